@@ -1,0 +1,67 @@
+"""fiberfill: fill any 3D shape with crimped short fibers.
+
+After Sakurai & Miyata, "Representation of an Aggregate Composed of Staple Fibers".
+The pipeline, one module per step of the paper: ``crimp`` (§3.1 fibers), ``shapes`` and
+``sdf`` (§3.2 the shape and its signed distance), ``place`` (§3.2.1 initial placement),
+``fit`` (§3.2.2 adjustment), ``measure`` (fit quality), ``io`` (files).
+
+Examples
+--------
+>>> import fiberfill as ff
+>>> agg = ff.fill(ff.builtin("blob"), 256, crimp="t2d", length=10, rng=1)
+>>> agg.measures["vertex_containment"] > 0.99
+True
+"""
+
+from .aggregate import Aggregate
+from .crimp import PRESETS, Crimp, FiberKind, Lengths, crimped_fibers, preset
+from .fit import FitParams
+from .io import read, write
+from .measure import fit_measures
+from .pipeline import fill
+from .sdf import SDFGrid, sdf_grid
+from .shapes import (
+    Blob,
+    Box,
+    Capsule,
+    Ellipsoid,
+    Mesh,
+    Shape,
+    Sphere,
+    Torus,
+    builtin,
+    load_mesh,
+    shape_from_spec,
+)
+from ._util import FiberfillError
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Aggregate",
+    "Blob",
+    "Box",
+    "Capsule",
+    "Crimp",
+    "Ellipsoid",
+    "FiberKind",
+    "FiberfillError",
+    "FitParams",
+    "Lengths",
+    "Mesh",
+    "PRESETS",
+    "SDFGrid",
+    "Shape",
+    "Sphere",
+    "Torus",
+    "builtin",
+    "crimped_fibers",
+    "fill",
+    "fit_measures",
+    "load_mesh",
+    "preset",
+    "read",
+    "sdf_grid",
+    "shape_from_spec",
+    "write",
+]

@@ -1,0 +1,299 @@
+"""Every compiled kernel: arrays and scalars in, arrays out, no checks.
+
+The public functions in ``sdf.py``, ``place.py`` and ``fit.py`` validate their input and
+call these. ``tests/reference.py`` holds a plain numpy version of each for the tests.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(cache=True, inline="always", fastmath=False)
+def _trilinear(values, ox, oy, oz, inv_h, h, x, y, z):
+    """Trilinear sample of a node grid; outside it, the boundary value plus the distance
+    to the grid box, so the value keeps growing away from the shape (SPEC §3)."""
+    nx, ny, nz = values.shape
+    gx = (x - ox) * inv_h
+    gy = (y - oy) * inv_h
+    gz = (z - oz) * inv_h
+    ext = 0.0
+    hx = nx - 1.0
+    hy = ny - 1.0
+    hz = nz - 1.0
+    if gx < 0.0 or gx > hx or gy < 0.0 or gy > hy or gz < 0.0 or gz > hz:
+        cx = min(max(gx, 0.0), hx)
+        cy = min(max(gy, 0.0), hy)
+        cz = min(max(gz, 0.0), hz)
+        ext = h * math.sqrt((gx - cx) ** 2 + (gy - cy) ** 2 + (gz - cz) ** 2)
+        gx, gy, gz = cx, cy, cz
+    i = min(int(gx), nx - 2)
+    j = min(int(gy), ny - 2)
+    k = min(int(gz), nz - 2)
+    fx = gx - i
+    fy = gy - j
+    fz = gz - k
+    c00 = values[i, j, k] * (1.0 - fx) + values[i + 1, j, k] * fx
+    c10 = values[i, j + 1, k] * (1.0 - fx) + values[i + 1, j + 1, k] * fx
+    c01 = values[i, j, k + 1] * (1.0 - fx) + values[i + 1, j, k + 1] * fx
+    c11 = values[i, j + 1, k + 1] * (1.0 - fx) + values[i + 1, j + 1, k + 1] * fx
+    c0 = c00 * (1.0 - fy) + c10 * fy
+    c1 = c01 * (1.0 - fy) + c11 * fy
+    return c0 * (1.0 - fz) + c1 * fz + ext
+
+
+@njit(cache=True, parallel=True)
+def sample_grid(values, origin, h, points):
+    """Trilinear samples ``(N,)`` of ``values (nx, ny, nz)`` at ``points (N, 3)``."""
+    n = points.shape[0]
+    out = np.empty(n)
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    inv_h = 1.0 / h
+    for p in prange(n):
+        out[p] = _trilinear(values, ox, oy, oz, inv_h, h, points[p, 0], points[p, 1], points[p, 2])
+    return out
+
+
+@njit(cache=True, inline="always")
+def _score(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin):
+    """Objective of one pose: ``C = -sum sdf``, the largest sdf, and how many vertices
+    are inside by ``margin``."""
+    total = 0.0
+    worst = -1e300
+    inside = 0
+    for i in range(n):
+        d = _trilinear(values, ox, oy, oz, inv_h, h, cx + r[i, 0], cy + r[i, 1], cz + r[i, 2])
+        total -= d
+        if d > worst:
+            worst = d
+        if d <= -margin:
+            inside += 1
+    return total, worst, inside
+
+
+@njit(cache=True, inline="always")
+def _rotate_into(r, out, n, axis, c, s):
+    """``out = Rot_axis(angle) @ r`` for every row, with ``c, s`` the angle's cos and sin."""
+    for i in range(n):
+        x, y, z = r[i, 0], r[i, 1], r[i, 2]
+        if axis == 0:
+            out[i, 0] = x
+            out[i, 1] = c * y - s * z
+            out[i, 2] = s * y + c * z
+        elif axis == 1:
+            out[i, 0] = c * x + s * z
+            out[i, 1] = y
+            out[i, 2] = -s * x + c * z
+        else:
+            out[i, 0] = c * x - s * y
+            out[i, 1] = s * x + c * y
+            out[i, 2] = z
+
+
+@njit(cache=True, inline="always")
+def _rotate_matrix(R, axis, c, s):
+    """``Rot_axis(angle) @ R`` as a new 3x3 matrix."""
+    out = np.empty((3, 3))
+    for col in range(3):
+        x, y, z = R[0, col], R[1, col], R[2, col]
+        if axis == 0:
+            out[0, col] = x
+            out[1, col] = c * y - s * z
+            out[2, col] = s * y + c * z
+        elif axis == 1:
+            out[0, col] = c * x + s * z
+            out[1, col] = y
+            out[2, col] = -s * x + c * z
+        else:
+            out[0, col] = c * x - s * y
+            out[1, col] = s * x + c * y
+            out[2, col] = z
+    return out
+
+
+@njit(cache=True)
+def _fit_one(points, s, e, mid, step, rot_step, margin, values, origin, h, max_moves, hist, f):
+    """Greedy 12-move search for one fiber (paper §3.2.2); updates ``points[s:e]``.
+
+    Returns ``(moves, status)``: status 0 fits, 1 stopped on a repeated pose, 2 hit the cap.
+    """
+    n = e - s
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    inv_h = 1.0 / h
+    cx, cy, cz = points[s + mid, 0], points[s + mid, 1], points[s + mid, 2]
+    q = np.empty((n, 3))
+    for i in range(n):
+        q[i, 0] = points[s + i, 0] - cx
+        q[i, 1] = points[s + i, 1] - cy
+        q[i, 2] = points[s + i, 2] - cz
+    total, worst, inside = _score(values, ox, oy, oz, inv_h, h, cx, cy, cz, q, n, margin)
+    H = hist.shape[1]
+    if H > 0:
+        hist[f, 0] = inside
+    if worst <= -margin:
+        for k in range(1, H):
+            hist[f, k] = inside
+        return 0, 0
+    R = np.eye(3)
+    r = q.copy()
+    rc = np.empty((n, 3))
+    cand = np.empty((n, 3))
+    best_r = np.empty((n, 3))
+    cs, sn = math.cos(rot_step), math.sin(rot_step)
+    cap = 64
+    seen_c = np.empty((cap, 3))
+    seen_R = np.empty((cap, 9))
+    seen_c[0, 0], seen_c[0, 1], seen_c[0, 2] = cx, cy, cz
+    for a in range(9):
+        seen_R[0, a] = R.ravel()[a]
+    n_seen = 1
+    tol_c = 1e-3 * step
+    tol_R = 1e-3 * rot_step
+    moves = 0
+    status = 2
+    while moves < max_moves:
+        best = -1e300
+        best_move = -1
+        best_worst = 0.0
+        best_inside = 0
+        # Six translations: +-step along x, y, z.
+        for m in range(6):
+            axis = m // 2
+            sign = 1.0 if m % 2 == 0 else -1.0
+            tx = cx + (sign * step if axis == 0 else 0.0)
+            ty = cy + (sign * step if axis == 1 else 0.0)
+            tz = cz + (sign * step if axis == 2 else 0.0)
+            t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, tx, ty, tz, r, n, margin)
+            if t_ > best:
+                best, best_move, best_worst, best_inside = t_, m, w_, in_
+        # Six rotations: +-rot_step about x, y, z through the middle vertex.
+        for m in range(6, 12):
+            axis = (m - 6) // 2
+            sign = 1.0 if m % 2 == 0 else -1.0
+            _rotate_into(r, cand, n, axis, cs, sign * sn)
+            t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, cx, cy, cz, cand, n, margin)
+            if t_ > best:
+                best, best_move, best_worst, best_inside = t_, m, w_, in_
+                best_r[:, :] = cand
+        # The pose the best move leads to.
+        ncx, ncy, ncz = cx, cy, cz
+        if best_move < 6:
+            axis = best_move // 2
+            sign = 1.0 if best_move % 2 == 0 else -1.0
+            if axis == 0:
+                ncx += sign * step
+            elif axis == 1:
+                ncy += sign * step
+            else:
+                ncz += sign * step
+            nR = R
+        else:
+            axis = (best_move - 6) // 2
+            sign = 1.0 if best_move % 2 == 0 else -1.0
+            nR = _rotate_matrix(R, axis, cs, sign * sn)
+        # The paper's rule: a move back to a pose already had means it can never fit.
+        repeated = False
+        for k in range(n_seen):
+            if (
+                abs(seen_c[k, 0] - ncx) < tol_c
+                and abs(seen_c[k, 1] - ncy) < tol_c
+                and abs(seen_c[k, 2] - ncz) < tol_c
+            ):
+                same = True
+                for a in range(9):
+                    if abs(seen_R[k, a] - nR.ravel()[a]) > tol_R:
+                        same = False
+                        break
+                if same:
+                    repeated = True
+                    break
+        if repeated:
+            status = 1
+            break
+        cx, cy, cz = ncx, ncy, ncz
+        if best_move >= 6:
+            R = nR
+            rc[:, :] = best_r
+            r, rc = rc, r
+        moves += 1
+        if n_seen == cap:
+            cap *= 2
+            grown_c = np.empty((cap, 3))
+            grown_R = np.empty((cap, 9))
+            grown_c[:n_seen] = seen_c[:n_seen]
+            grown_R[:n_seen] = seen_R[:n_seen]
+            seen_c, seen_R = grown_c, grown_R
+        seen_c[n_seen, 0], seen_c[n_seen, 1], seen_c[n_seen, 2] = cx, cy, cz
+        flat = R.ravel()
+        for a in range(9):
+            seen_R[n_seen, a] = flat[a]
+        n_seen += 1
+        inside = best_inside
+        if moves < H:
+            hist[f, moves] = inside
+        if best_worst <= -margin:
+            status = 0
+            break
+    for k in range(moves + 1, H):
+        hist[f, k] = inside
+    for i in range(n):
+        points[s + i, 0] = cx + r[i, 0]
+        points[s + i, 1] = cy + r[i, 1]
+        points[s + i, 2] = cz + r[i, 2]
+    return moves, status
+
+
+@njit(cache=True, parallel=True)
+def fit_fibers(
+    points, offsets, which, mids, steps, rot_steps, margins, values, origin, h, max_moves, hist
+):
+    """Fit the fibers listed in ``which`` in parallel; each one independently.
+
+    ``points (V, 3)`` is updated in place. Returns ``moves (len(which),)`` and
+    ``status (len(which),)``; ``hist (len(which), H)`` receives the inside count after each
+    move (H may be 0).
+    """
+    m = which.shape[0]
+    moves = np.zeros(m, np.int64)
+    status = np.zeros(m, np.int8)
+    for t in prange(m):
+        f = which[t]
+        mv, st = _fit_one(
+            points,
+            offsets[f],
+            offsets[f + 1],
+            mids[f],
+            steps[f],
+            rot_steps[f],
+            margins[f],
+            values,
+            origin,
+            h,
+            max_moves,
+            hist,
+            t,
+        )
+        moves[t] = mv
+        status[t] = st
+    return moves, status
+
+
+@njit(cache=True, parallel=True)
+def pose_fibers(local, offsets, mids, centers, rotations):
+    """``points (V, 3)``: each fiber's local vertices rotated about its middle vertex by
+    ``rotations[f]`` and moved so that the middle vertex lands on ``centers[f]``."""
+    out = np.empty_like(local)
+    for f in prange(offsets.shape[0] - 1):
+        s = offsets[f]
+        m = s + mids[f]
+        mx, my, mz = local[m, 0], local[m, 1], local[m, 2]
+        R = rotations[f]
+        for v in range(s, offsets[f + 1]):
+            x, y, z = local[v, 0] - mx, local[v, 1] - my, local[v, 2] - mz
+            out[v, 0] = centers[f, 0] + R[0, 0] * x + R[0, 1] * y + R[0, 2] * z
+            out[v, 1] = centers[f, 1] + R[1, 0] * x + R[1, 1] * y + R[1, 2] * z
+            out[v, 2] = centers[f, 2] + R[2, 0] * x + R[2, 1] * y + R[2, 2] * z
+    return out

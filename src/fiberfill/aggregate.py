@@ -1,0 +1,93 @@
+"""The result of a fill: fiber arrays, the parameters that made them, and their measures."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._util import FiberfillError
+
+__all__ = ["Aggregate"]
+
+
+@dataclass
+class Aggregate:
+    """Fibers as flat arrays, in the layout of USD's ``curveVertexCounts``.
+
+    Attributes
+    ----------
+    points : (V, 3) float64
+        All fiber vertices, fiber after fiber.
+    counts : (F,) int64
+        Vertices of each fiber; ``counts.sum() == V``.
+    radii : (F,) float64
+        Each fiber's radius (thickness for export and render).
+    lengths : (F,) float64
+        Each fiber's length.
+    colors : (F, 3) float32 or None
+        Linear RGB per fiber in [0, 1], where the aggregate has colours.
+    kinds : (F,) int32 or None
+        Index into ``params["kinds"]`` for mixtures.
+    params : dict
+        What made it: shape, crimp, counts, seed, fit settings (JSON-serialisable).
+    measures : dict
+        Fit quality and timings (SPEC §7), JSON-serialisable.
+    convergence : (R,) float64 or None
+        Share of vertices inside (by the fitting grid) after each adjustment round.
+    """
+
+    points: np.ndarray
+    counts: np.ndarray
+    radii: np.ndarray
+    lengths: np.ndarray
+    colors: np.ndarray | None = None
+    kinds: np.ndarray | None = None
+    params: dict = field(default_factory=dict)
+    measures: dict = field(default_factory=dict)
+    convergence: np.ndarray | None = None
+
+    def __post_init__(self):
+        self.points = np.ascontiguousarray(self.points, dtype=np.float64).reshape(-1, 3)
+        self.counts = np.ascontiguousarray(self.counts, dtype=np.int64).ravel()
+        f = len(self.counts)
+        if int(self.counts.sum()) != len(self.points):
+            raise FiberfillError(
+                f"aggregate has {len(self.points)} points but counts sum to {self.counts.sum()}"
+            )
+        if f and self.counts.min() < 2:
+            raise FiberfillError("every fiber needs at least 2 vertices")
+        self.radii = np.broadcast_to(np.asarray(self.radii, np.float64), (f,)).copy()
+        self.lengths = np.broadcast_to(np.asarray(self.lengths, np.float64), (f,)).copy()
+        if self.colors is not None:
+            self.colors = np.broadcast_to(np.asarray(self.colors, np.float32), (f, 3)).copy()
+        if self.kinds is not None:
+            self.kinds = np.asarray(self.kinds, np.int32).reshape(f)
+
+    @property
+    def n_fibers(self) -> int:
+        return len(self.counts)
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """``(F + 1,)`` int64: fiber ``i`` is ``points[offsets[i]:offsets[i + 1]]``."""
+        out = np.zeros(len(self.counts) + 1, np.int64)
+        np.cumsum(self.counts, out=out[1:])
+        return out
+
+    def fiber(self, i: int) -> np.ndarray:
+        """The vertices ``(counts[i], 3)`` of fiber ``i``."""
+        o = self.offsets
+        return self.points[o[i] : o[i + 1]]
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.points.min(axis=0), self.points.max(axis=0)
+
+    def segments(self) -> np.ndarray:
+        """``(S, 2)`` int64 vertex index pairs of every segment (edges of the polylines)."""
+        o = self.offsets
+        starts = np.arange(len(self.points) - 1)
+        last = np.zeros(len(self.points), bool)
+        last[o[1:] - 1] = True
+        keep = ~last[:-1]
+        return np.stack([starts[keep], starts[keep] + 1], axis=1)

@@ -1,0 +1,314 @@
+"""The ``fiberfill`` command: argument parsing and printing only.
+
+Every error from bad input prints one line, ``fiberfill: error: ...``, and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from ._util import FiberfillError
+
+EPILOG_FILL = """\
+examples:
+  fiberfill fill                                   # 2048 swirl fibers in the built-in blob
+  fiberfill fill ../shared/meshes/stanford-bunny.ply --scale-to 50 -n 2048 \\
+      --crimp t2d --length 10 -o bunny.npz -o bunny.obj
+  fiberfill fill builtin:torus --phi 0 36 --theta 0 10.8 --length 5 15 -o torus.npz
+
+shapes: a mesh file (OBJ, PLY, STL, OFF, GLB) or builtin:NAME with NAME one of
+blob (default), sphere, ellipsoid, box, torus, capsule (each about 50 units across).
+crimp: theta bends each joint (curvature), phi twists the bending plane (torsion);
+`fiberfill presets` lists the paper's presets.
+"""
+
+
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{value} must be > 0")
+    return value
+
+
+def _number(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="fiberfill",
+        description="Fill a 3D shape with crimped short fibers (dust, lint, cotton, wool, hair), "
+        "after Sakurai & Miyata's aggregate of staple fibers.",
+    )
+    parser.add_argument("--version", action="version", version=f"fiberfill {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    fill = sub.add_parser(
+        "fill",
+        help="fill a shape with fibers and write the aggregate",
+        description="Generate crimped fibers, place them at random inside the shape, and move "
+        "each one rigidly until it fits (the paper's 12-move search). Prints the fit measures.",
+        epilog=EPILOG_FILL,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    fill.add_argument(
+        "shape", nargs="?", default="builtin:blob", help="mesh file or builtin:NAME (default: blob)"
+    )
+    g = fill.add_argument_group("fibers")
+    g.add_argument("-n", "--count", type=_positive_int, default=2048, help="number of fibers")
+    g.add_argument(
+        "--length",
+        type=_number,
+        nargs="+",
+        metavar="L",
+        default=[10.0],
+        help="fiber length, or MIN MAX for lengths drawn uniformly (default 10)",
+    )
+    g.add_argument("--crimp", default=None, help="crimp preset (default t2d; see `presets`)")
+    g.add_argument("--phi", type=_number, nargs=2, metavar=("MIN", "MAX"), help="twist range, deg")
+    g.add_argument(
+        "--theta", type=_number, nargs=2, metavar=("MIN", "MAX"), help="bend range, degrees"
+    )
+    g.add_argument("--vertices", type=_positive_int, default=32, help="vertices per fiber (32)")
+    g.add_argument(
+        "--radius", type=_number, default=0.05, help="fiber radius for export/render (0.05)"
+    )
+    g = fill.add_argument_group("shape and grid")
+    g.add_argument("--scale-to", type=_number, help="rescale the mesh so its largest side is S")
+    g.add_argument(
+        "--resolution", type=_positive_int, default=128, help="grid cells on the longest side"
+    )
+    g = fill.add_argument_group("adjustment")
+    g.add_argument("--step", type=_number, help="translation step (default: one fiber segment)")
+    g.add_argument(
+        "--rot-step", type=_number, help="rotation step in degrees (default: step / (l/2) rad)"
+    )
+    g.add_argument("--max-moves", type=_positive_int, default=2000, help="move cap per fiber")
+    g.add_argument("--margin", type=_number, help="inside margin (default: the fiber radius)")
+    g.add_argument(
+        "--misfit",
+        choices=("replace", "keep", "drop"),
+        default="replace",
+        help="fibers that cannot fit: re-place them (default), keep them (paper) or drop them",
+    )
+    g = fill.add_argument_group("output")
+    g.add_argument(
+        "-o", "--output", action="append", default=[], help="output file (repeatable): .npz, .obj"
+    )
+    g.add_argument("--seed", type=int, help="random seed (default: drawn and reported)")
+    g.add_argument("--threads", type=_positive_int, help="worker threads (default: all cores)")
+    g.add_argument("--json", action="store_true", help="print the measures as JSON")
+    g.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    fill.set_defaults(func=cmd_fill)
+
+    presets = sub.add_parser("presets", help="list the crimp presets and their angles")
+    presets.add_argument("--json", action="store_true")
+    presets.set_defaults(func=cmd_presets)
+
+    info = sub.add_parser("info", help="print the measures of a saved aggregate (.npz)")
+    info.add_argument("file")
+    info.add_argument("--json", action="store_true")
+    info.set_defaults(func=cmd_info)
+    return parser
+
+
+class _Progress:
+    """tqdm bars on stderr for the grid and the fit, only when writing to a terminal."""
+
+    def __init__(self, enabled):
+        self.enabled = enabled
+        self.bars = {}
+
+    def __call__(self, stage, fraction):
+        if not self.enabled:
+            return
+        from tqdm import tqdm
+
+        bar = self.bars.get(stage)
+        if bar is None:
+            label = {"grid": "signed distance", "fit": "fitting"}.get(stage, stage)
+            bar = self.bars[stage] = tqdm(total=100, desc=label, leave=False, unit="%")
+        bar.update(max(0, round(100 * fraction) - bar.n))
+        if fraction >= 1:
+            bar.close()
+
+    def close(self):
+        for bar in self.bars.values():
+            bar.close()
+
+
+def _fmt(value):
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def _print_measures(measures: dict, out=sys.stdout):
+    rows = [
+        ("fibers", "fibers"),
+        ("vertex containment", "vertex_containment"),
+        ("fiber containment", "fiber_containment"),
+        ("worst protrusion", "worst_protrusion"),
+        ("  relative to length", "worst_protrusion_rel"),
+        ("uniformity CV (uniform)", None),
+        ("depth KS distance", "depth_ks"),
+        ("volume fraction", "volume_fraction"),
+        ("grid build (s)", "grid_seconds"),
+        ("t1 placement (s)", "t1"),
+        ("t2 per round (s)", "t2"),
+        ("I rounds", "I"),
+        ("fibers adjusted", "adjusted"),
+        ("re-placements", "replaced"),
+        ("dropped", "dropped"),
+        ("fill (s)", "fill_seconds"),
+    ]
+    width = max(len(r[0]) for r in rows)
+    for label, key in rows:
+        if key is None:
+            cv, ref = measures.get("uniformity_cv"), measures.get("uniformity_cv_poisson")
+            value = f"{_fmt(cv)} ({_fmt(ref)})"
+        elif key not in measures:
+            continue
+        else:
+            value = _fmt(measures[key])
+            if key.endswith("containment") and measures[key] is not None:
+                value = f"{100 * measures[key]:.3f} %"
+        print(f"{label:<{width}}  {value}", file=out)
+
+
+def cmd_fill(args) -> int:
+    from . import io
+    from .crimp import Crimp, Lengths, preset
+    from .fit import FitParams
+    from .pipeline import fill
+    from .shapes import shape_from_spec
+
+    if args.crimp and (args.phi or args.theta):
+        raise FiberfillError("give either --crimp PRESET or --phi/--theta ranges, not both")
+    for out in args.output:
+        suffix = Path(out).suffix.lower()
+        if suffix not in io.WRITERS:
+            raise FiberfillError(
+                f"output {out!r} has suffix {suffix or '(none)'!r}; "
+                f"known formats: {', '.join(sorted(io.WRITERS))}"
+            )
+        folder = Path(out).parent
+        if str(folder) and not folder.is_dir():
+            raise FiberfillError(f"output folder {str(folder)!r} does not exist; create it first")
+    if args.phi or args.theta:
+        phi, theta = args.phi or (0.0, 0.0), args.theta or (0.0, 0.0)
+        crimp = Crimp(phi[0], phi[1], theta[0], theta[1], name="custom")
+    else:
+        crimp = preset(args.crimp or "t2d")
+    if len(args.length) > 2:
+        raise FiberfillError(f"--length takes 1 or 2 values (L or MIN MAX), got {len(args.length)}")
+    length = Lengths.of(args.length[0] if len(args.length) == 1 else tuple(args.length))
+    fit_params = FitParams(
+        step=args.step,
+        rot_step=None if args.rot_step is None else math.radians(args.rot_step),
+        max_moves=args.max_moves,
+        margin=args.margin,
+        misfit=args.misfit,
+    )
+    if args.threads:
+        import numba
+
+        numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
+    shape = shape_from_spec(args.shape, scale_to=args.scale_to)
+    progress = _Progress(sys.stderr.isatty() and not args.quiet and not args.json)
+    try:
+        agg = fill(
+            shape,
+            args.count,
+            crimp=crimp,
+            length=length,
+            n_vertices=args.vertices,
+            radius=args.radius,
+            fit_params=fit_params,
+            resolution=args.resolution,
+            rng=args.seed,
+            progress=progress,
+        )
+    finally:
+        progress.close()
+    for out in args.output:
+        io.write(agg, out)
+    if args.json:
+        print(json.dumps({"measures": agg.measures, "params": agg.params, "outputs": args.output}))
+    elif not args.quiet:
+        print(f"filled {shape.name} with {agg.n_fibers} fibers (seed {agg.params['seed']})")
+        _print_measures(agg.measures)
+        for out in args.output:
+            print(f"wrote {out}")
+    return 0
+
+
+def cmd_presets(args) -> int:
+    from .crimp import PRESETS
+
+    if args.json:
+        print(json.dumps({k: v.as_dict() | {"look": v.look} for k, v in PRESETS.items()}))
+        return 0
+    print(f"{'preset':<9} {'phi (twist)':>14} {'theta (bend)':>14}  look")
+    for name, c in PRESETS.items():
+        phi = f"[{c.phi_min:g}, {c.phi_max:g}]"
+        theta = f"[{c.theta_min:g}, {c.theta_max:g}]"
+        print(f"{name:<9} {phi:>14} {theta:>14}  {c.look}")
+    return 0
+
+
+def cmd_info(args) -> int:
+    from . import io
+
+    agg = io.read(args.file)
+    if args.json:
+        print(json.dumps({"measures": agg.measures, "params": agg.params}))
+        return 0
+    shape = agg.params.get("shape", {}).get("name", "?")
+    print(f"{args.file}: {agg.n_fibers} fibers, {len(agg.points)} vertices, shape {shape}")
+    _print_measures(agg.measures)
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except FiberfillError as exc:
+        print(f"fiberfill: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("fiberfill: error: out of memory; ask for fewer fibers", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        return 0
+    except OSError as exc:
+        name = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
+        print(f"fiberfill: error: cannot write or read{name}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("fiberfill: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

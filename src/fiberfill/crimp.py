@@ -1,0 +1,338 @@
+"""Crimped fibers: crimp parameters, the paper's presets, fiber generation (paper §3.1).
+
+A fiber is a polyline of ``n`` vertices and length ``l``; every segment has length
+``s = l / (n - 1)``. The first segment lies on +y of the fiber's local frame. At each
+following joint ``j = 1 .. n-2`` two angles are drawn uniformly, in degrees:
+
+- ``theta_j`` in ``[theta_min, theta_max]``: the **bend**, a turn of the next segment within
+  the current bending plane (rotation about the local z axis): discrete curvature;
+- ``phi_j`` in ``[phi_min, phi_max]``: the **twist**, a turn of the bending plane about the
+  segment (rotation about the local y axis): discrete torsion.
+
+The frame is carried along, ``F_j = F_(j-1) R_y(phi_j) R_z(theta_j)``, and
+``v_(j+1) = v_j + s F_j e_y``. The paper calls phi "elevation" and theta "azimuth"; only
+"theta bends, phi twists" reproduces the looks it reports (see SPEC.md §2). Constant theta
+and phi give a helix.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._util import FiberfillError, as_rng
+
+__all__ = ["Crimp", "Lengths", "FiberKind", "PRESETS", "preset", "crimped_fibers", "split_count"]
+
+
+@dataclass(frozen=True)
+class Crimp:
+    """Ranges of the per-joint angles, in degrees.
+
+    Parameters
+    ----------
+    phi_min, phi_max : float
+        Range of the twist (rotation of the bending plane about the segment).
+    theta_min, theta_max : float
+        Range of the bend (turn of the next segment within the bending plane).
+    name, look : str
+        Optional preset name and a few words on how such fibers look.
+    """
+
+    phi_min: float = 0.0
+    phi_max: float = 0.0
+    theta_min: float = 0.0
+    theta_max: float = 0.0
+    name: str = ""
+    look: str = ""
+
+    def __post_init__(self):
+        for key in ("phi_min", "phi_max", "theta_min", "theta_max"):
+            value = getattr(self, key)
+            if not isinstance(value, int | float) or not math.isfinite(value):
+                raise FiberfillError(f"crimp {key} is {value!r}; it must be a finite number")
+            if abs(value) > 180:
+                raise FiberfillError(
+                    f"crimp {key} is {value} degrees; it must lie in [-180, 180]"
+                )
+        if self.phi_min > self.phi_max:
+            raise FiberfillError(
+                f"crimp phi range is [{self.phi_min}, {self.phi_max}]; min must be <= max"
+            )
+        if self.theta_min > self.theta_max:
+            raise FiberfillError(
+                f"crimp theta range is [{self.theta_min}, {self.theta_max}]; min must be <= max"
+            )
+
+    def as_dict(self) -> dict:
+        return {
+            "phi_min": self.phi_min,
+            "phi_max": self.phi_max,
+            "theta_min": self.theta_min,
+            "theta_max": self.theta_max,
+            "name": self.name,
+        }
+
+
+def _table(rows):
+    return {
+        name: Crimp(p0, p1, t0, t1, name=name, look=look) for name, p0, p1, t0, t1, look in rows
+    }
+
+
+#: The paper's Table 1 (a–j) and Table 2 (a–d), then a few named by look.
+PRESETS: dict[str, Crimp] = _table(
+    [
+        ("t1a", 0, 0, 0, 0, "straight"),
+        ("t1b", 0, 0, 3.6, 3.6, "arc"),
+        ("t1c", 0, 0, 7.2, 7.2, "tighter arc"),
+        ("t1d", 3.6, 3.6, 3.6, 3.6, "gentle helix"),
+        ("t1e", 7.2, 7.2, 3.6, 3.6, "helix"),
+        ("t1f", 10.8, 10.8, 3.6, 3.6, "stretched helix"),
+        ("t1g", 0, 0, -3.6, 3.6, "slightly wavy"),
+        ("t1h", 0, 0, -7.2, 7.2, "wavy"),
+        ("t1i", 0, 0, -3.6, 7.2, "wavy, drifting one way"),
+        ("t1j", 21.0, 39.6, -3.6, 18.0, "strongly crimped"),
+        ("t2a", 0, 0, 0, 0, "straight"),
+        ("t2b", 0, 0, 0, 10.8, "curved one way"),
+        ("t2c", 0, 0, -10.8, 10.8, "wavy"),
+        ("t2d", 0, 36, 0, 10.8, "swirl (the paper's default for Figs. 8-9)"),
+        # Named by look: the same angles as the table rows they copy.
+        ("straight", 0, 0, 0, 0, "straight (= t2a)"),
+        ("curved", 0, 0, 0, 10.8, "curved one way (= t2b)"),
+        ("wavy", 0, 0, -10.8, 10.8, "wavy (= t2c)"),
+        ("swirl", 0, 36, 0, 10.8, "swirl (= t2d)"),
+        ("helix", 7.2, 7.2, 3.6, 3.6, "helix (= t1e)"),
+        ("kinky", 21.0, 39.6, -3.6, 18.0, "strongly crimped (= t1j)"),
+    ]
+)
+
+
+def preset(name: str) -> Crimp:
+    """The crimp preset called ``name`` (``t1a`` … ``t1j``, ``t2a`` … ``t2d``, or a look)."""
+    try:
+        return PRESETS[name.lower()]
+    except KeyError:
+        raise FiberfillError(
+            f"unknown crimp preset {name!r}; known presets: {', '.join(PRESETS)}"
+        ) from None
+
+
+@dataclass(frozen=True)
+class Lengths:
+    """A distribution of fiber lengths.
+
+    ``kind`` is ``"constant"`` (``a``), ``"uniform"`` (between ``a`` and ``b``), or
+    ``"lognormal"`` (median ``a``, log-space standard deviation ``b``, clipped to
+    ``[lo, hi]`` when given). Real staple fibers have roughly log-normal lengths.
+    """
+
+    kind: str = "constant"
+    a: float = 10.0
+    b: float = 0.0
+    lo: float | None = None
+    hi: float | None = None
+
+    def __post_init__(self):
+        if self.kind not in ("constant", "uniform", "lognormal"):
+            raise FiberfillError(
+                f"length distribution {self.kind!r} is unknown; use constant, uniform or lognormal"
+            )
+        for key in ("a", "b"):
+            v = getattr(self, key)
+            if not isinstance(v, int | float) or not math.isfinite(v):
+                raise FiberfillError(f"fiber length {key} is {v!r}; it must be a finite number")
+        if self.a <= 0:
+            raise FiberfillError(f"fiber length is {self.a}; it must be > 0")
+        if self.kind == "uniform" and not (0 < self.a <= self.b):
+            raise FiberfillError(
+                f"fiber length range is [{self.a}, {self.b}]; it needs 0 < min <= max"
+            )
+        if self.kind == "lognormal" and self.b < 0:
+            raise FiberfillError(f"lognormal length sigma is {self.b}; it must be >= 0")
+        if self.lo is not None and self.hi is not None and not (0 < self.lo <= self.hi):
+            raise FiberfillError(
+                f"length clip range is [{self.lo}, {self.hi}]; it needs 0 < lo <= hi"
+            )
+
+    @classmethod
+    def of(cls, value) -> Lengths:
+        """Coerce a number (constant), a ``(min, max)`` pair (uniform) or a Lengths."""
+        if isinstance(value, Lengths):
+            return value
+        if isinstance(value, int | float | np.floating | np.integer):
+            return cls("constant", float(value))
+        try:
+            lo, hi = (float(v) for v in value)
+        except (TypeError, ValueError):
+            raise FiberfillError(
+                f"fiber length is {value!r}; give a number, a (min, max) pair or a Lengths"
+            ) from None
+        return cls("constant", lo) if lo == hi else cls("uniform", lo, hi)
+
+    @property
+    def max(self) -> float:
+        """The longest length this distribution can produce (a bound used for padding)."""
+        if self.kind == "constant":
+            return self.a
+        if self.kind == "uniform":
+            return self.b
+        if self.hi is not None:
+            return self.hi
+        return self.a * math.exp(4 * self.b)  # 4 sigma: beyond it, lengths are clipped
+
+    @property
+    def mean(self) -> float:
+        if self.kind == "constant":
+            return self.a
+        if self.kind == "uniform":
+            return 0.5 * (self.a + self.b)
+        return self.a * math.exp(0.5 * self.b**2)
+
+    def sample(self, count: int, rng: np.random.Generator) -> np.ndarray:
+        """Draw ``count`` lengths, shape ``(count,)``."""
+        if self.kind == "constant":
+            return np.full(count, self.a)
+        if self.kind == "uniform":
+            return rng.uniform(self.a, self.b, count)
+        lengths = self.a * np.exp(self.b * rng.standard_normal(count))
+        return np.clip(lengths, self.lo or 0.0, self.max)
+
+    def as_dict(self) -> dict:
+        return {"kind": self.kind, "a": self.a, "b": self.b, "lo": self.lo, "hi": self.hi}
+
+
+def crimped_fibers(
+    count: int,
+    crimp: Crimp | str = "t2d",
+    length: Lengths | float | tuple[float, float] = 10.0,
+    *,
+    n_vertices: int = 32,
+    rng: np.random.Generator | int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Generate ``count`` crimped fibers in their local frames.
+
+    Parameters
+    ----------
+    count : int
+        Number of fibers.
+    crimp : Crimp or str
+        Angle ranges or a preset name.
+    length : Lengths, float or (float, float)
+        Fiber length(s): a constant, a uniform ``(min, max)`` range or a distribution.
+    n_vertices : int
+        Vertices per fiber (the paper: 32). Crimp depends on it, not only on the angles.
+    rng : Generator, int or None
+
+    Returns
+    -------
+    points : (count * n_vertices, 3) float64
+        Vertex positions, fiber after fiber; vertex 0 at the origin, first segment on +y.
+    lengths : (count,) float64
+        Each fiber's length.
+
+    Examples
+    --------
+    >>> points, lengths = crimped_fibers(4, "t1e", 10.0, rng=1)
+    >>> points.shape
+    (128, 3)
+    """
+    crimp = preset(crimp) if isinstance(crimp, str) else crimp
+    lengths_spec = Lengths.of(length)
+    if not isinstance(count, int | np.integer) or count < 0:
+        raise FiberfillError(f"fiber count is {count!r}; it must be a whole number >= 0")
+    if not isinstance(n_vertices, int | np.integer) or n_vertices < 2:
+        raise FiberfillError(f"vertices per fiber is {n_vertices!r}; it must be >= 2")
+    rng = as_rng(rng)
+    n = int(n_vertices)
+    lengths = lengths_spec.sample(count, rng)
+    joints = n - 2
+    theta = np.radians(rng.uniform(crimp.theta_min, crimp.theta_max, (count, joints)))
+    phi = np.radians(rng.uniform(crimp.phi_min, crimp.phi_max, (count, joints)))
+    seg = lengths / (n - 1)
+
+    points = np.zeros((count, n, 3))
+    frame = np.broadcast_to(np.eye(3), (count, 3, 3)).copy()
+    points[:, 1] = seg[:, None] * frame[:, :, 1]
+    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
+    for j in range(joints):
+        # M = R_y(phi) R_z(theta), written out per fiber.
+        m = np.empty((count, 3, 3))
+        c_t, s_t, c_p, s_p = ct[:, j], st[:, j], cp[:, j], sp[:, j]
+        m[:, 0, 0] = c_p * c_t
+        m[:, 0, 1] = -c_p * s_t
+        m[:, 0, 2] = s_p
+        m[:, 1, 0] = s_t
+        m[:, 1, 1] = c_t
+        m[:, 1, 2] = 0.0
+        m[:, 2, 0] = -s_p * c_t
+        m[:, 2, 1] = s_p * s_t
+        m[:, 2, 2] = c_p
+        frame = np.matmul(frame, m)
+        points[:, j + 2] = points[:, j + 1] + seg[:, None] * frame[:, :, 1]
+    return points.reshape(-1, 3), lengths
+
+
+@dataclass(frozen=True)
+class FiberKind:
+    """One kind of fiber in an aggregate: its crimp, lengths, vertex count, radius, colour.
+
+    ``proportion`` is its share of the fibers in a mixture (normalised over the kinds).
+    """
+
+    crimp: Crimp = PRESETS["t2d"]
+    length: Lengths = Lengths()
+    n_vertices: int = 32
+    radius: float = 0.05
+    color: tuple[float, float, float] | None = None
+    proportion: float = 1.0
+    name: str = "fiber"
+
+    def __post_init__(self):
+        if isinstance(self.crimp, str):
+            object.__setattr__(self, "crimp", preset(self.crimp))
+        object.__setattr__(self, "length", Lengths.of(self.length))
+        if not isinstance(self.n_vertices, int | np.integer) or self.n_vertices < 3:
+            raise FiberfillError(
+                f"vertices per fiber is {self.n_vertices!r}; it must be a whole number >= 3"
+            )
+        if not (isinstance(self.radius, int | float) and math.isfinite(self.radius)):
+            raise FiberfillError(f"fiber radius is {self.radius!r}; it must be a finite number")
+        if self.radius < 0:
+            raise FiberfillError(f"fiber radius is {self.radius}; it must be >= 0")
+        if not (isinstance(self.proportion, int | float) and self.proportion > 0):
+            raise FiberfillError(
+                f"proportion of kind {self.name!r} is {self.proportion!r}; it must be > 0"
+            )
+        if self.color is not None:
+            c = tuple(float(v) for v in self.color)
+            if len(c) != 3 or not all(0.0 <= v <= 1.0 for v in c):
+                raise FiberfillError(
+                    f"colour of kind {self.name!r} is {self.color!r}; need 3 values in [0, 1]"
+                )
+            object.__setattr__(self, "color", c)
+
+    def as_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "crimp": self.crimp.as_dict(),
+            "length": self.length.as_dict(),
+            "n_vertices": int(self.n_vertices),
+            "radius": self.radius,
+            "color": list(self.color) if self.color else None,
+            "proportion": self.proportion,
+        }
+
+
+def split_count(count: int, proportions) -> np.ndarray:
+    """Whole counts that sum to ``count`` in the given proportions (largest remainder)."""
+    p = np.asarray(proportions, float)
+    p = p / p.sum()
+    raw = count * p
+    out = np.floor(raw).astype(np.int64)
+    rest = count - int(out.sum())
+    order = np.argsort(-(raw - out), kind="stable")
+    out[order[:rest]] += 1
+    return out

@@ -1,0 +1,280 @@
+"""Adjustment (paper §3.2.2, SPEC §5) and what to do with fibers that cannot fit.
+
+Only fibers with a vertex outside are adjusted. Each evaluates 12 rigid moves (translate
+by ``±step`` along x, y, z; rotate by ``±rot_step`` about x, y, z through its middle
+vertex) and takes the one that maximises ``C = -sum sdf`` over its vertices, until all its
+vertices are inside, or the best move would return it to a pose it already had (the
+paper's rule: then it can never fit), or it has made ``max_moves`` moves. Fibers do not
+interact, so each runs its own loop, in parallel; ``I``, the paper's round count, is the
+largest number of moves any fiber made.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _kernels
+from ._util import FiberfillError
+from .place import interior_points, random_rotations
+
+__all__ = ["FitParams", "FitResult", "fit", "MISFIT_POLICIES"]
+
+log = logging.getLogger(__name__)
+
+MISFIT_POLICIES = ("replace", "keep", "drop")
+
+#: Convergence histories are kept only up to this many moves, for this many fibers.
+_HISTORY_MOVES = 256
+_HISTORY_FIBERS = 200_000
+
+
+@dataclass(frozen=True)
+class FitParams:
+    """Settings of the adjustment.
+
+    Parameters
+    ----------
+    step : float or None
+        Translation step Δ in shape units; None: one segment of each fiber,
+        ``l / (n - 1)`` (see docs/method.md for how this default was chosen).
+    rot_step : float or None
+        Rotation step δ in radians; None: ``Δ / (l / 2)``, so a fiber's tip moves about Δ.
+    max_moves : int
+        Cap on the moves of one fiber.
+    margin : float or None
+        A fiber fits when every vertex has ``sdf <= -margin``; None: the fiber's radius,
+        so that the fiber's tube, not only its axis, lies inside.
+    misfit : str
+        ``"replace"`` (default: re-place a fiber that cannot fit at a new random point and
+        orientation and fit it again, up to ``replace_tries`` times; one that never fits
+        stays where its first try stopped), ``"keep"`` (the paper: leave it where it stopped) or ``"drop"`` (remove it).
+    replace_tries : int
+        Rounds of re-placement for the ``"replace"`` policy.
+    """
+
+    step: float | None = None
+    rot_step: float | None = None
+    max_moves: int = 2000
+    margin: float | None = None
+    misfit: str = "replace"
+    replace_tries: int = 8
+
+    def __post_init__(self):
+        for key in ("step", "rot_step", "margin"):
+            v = getattr(self, key)
+            if v is not None and not (isinstance(v, int | float) and math.isfinite(v)):
+                raise FiberfillError(f"fit {key} is {v!r}; it must be a finite number")
+        if self.step is not None and self.step <= 0:
+            raise FiberfillError(f"translation step is {self.step}; it must be > 0")
+        if self.rot_step is not None and not 0 < self.rot_step < math.pi:
+            raise FiberfillError(f"rotation step is {self.rot_step} rad; it must be in (0, pi)")
+        if self.margin is not None and self.margin < 0:
+            raise FiberfillError(f"fit margin is {self.margin}; it must be >= 0")
+        if not isinstance(self.max_moves, int) or self.max_moves < 0:
+            raise FiberfillError(f"max moves is {self.max_moves!r}; it must be an integer >= 0")
+        if self.misfit not in MISFIT_POLICIES:
+            raise FiberfillError(
+                f"misfit policy {self.misfit!r} is unknown; use one of {', '.join(MISFIT_POLICIES)}"
+            )
+        if not isinstance(self.replace_tries, int) or self.replace_tries < 0:
+            raise FiberfillError(f"replace tries is {self.replace_tries!r}; it must be >= 0")
+
+    def as_dict(self) -> dict:
+        return {
+            "step": self.step,
+            "rot_step": self.rot_step,
+            "max_moves": self.max_moves,
+            "margin": self.margin,
+            "misfit": self.misfit,
+            "replace_tries": self.replace_tries,
+        }
+
+
+@dataclass
+class FitResult:
+    """What the adjustment did.
+
+    Attributes
+    ----------
+    points : (V', 3) float64
+        Fitted vertices (fewer fibers than given where the policy dropped some).
+    keep : (F,) bool
+        Which input fibers are in ``points``.
+    moves : (F,) int64
+        Moves each fiber made in the first pass.
+    fits : (F,) bool
+        Whether each fiber ended with every vertex inside by the grid and margin.
+    rounds : int
+        ``I``: the largest number of moves in the first pass.
+    replaced : int
+        Re-placements made by the ``"replace"`` policy.
+    seconds, replace_seconds : float
+        Wall time of the first pass and of the re-placement rounds.
+    convergence : (R,) float64 or None
+        Share of vertices inside after each round of the first pass.
+    """
+
+    points: np.ndarray
+    keep: np.ndarray
+    moves: np.ndarray
+    fits: np.ndarray
+    rounds: int
+    replaced: int
+    seconds: float
+    replace_seconds: float
+    convergence: np.ndarray | None
+
+
+def _offsets(counts):
+    out = np.zeros(len(counts) + 1, np.int64)
+    np.cumsum(counts, out=out[1:])
+    return out
+
+
+def _adjust(points, offsets, which, mids, steps, rots, margins, grid, max_moves, history):
+    hist = np.zeros((len(which), history), np.int32)
+    moves, status = _kernels.fit_fibers(
+        points,
+        offsets,
+        which,
+        mids,
+        steps,
+        rots,
+        margins,
+        grid.values,
+        grid.origin,
+        float(grid.h),
+        int(max_moves),
+        hist,
+    )
+    return moves, status, hist
+
+
+def fit(
+    points: np.ndarray,
+    counts: np.ndarray,
+    lengths: np.ndarray,
+    radii: np.ndarray,
+    grid,
+    params: FitParams = FitParams(),
+    *,
+    rng: np.random.Generator,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> FitResult:
+    """Adjust posed fibers until they fit inside the grid's shape.
+
+    Parameters
+    ----------
+    points : (V, 3) float64
+        Posed fiber vertices (not modified).
+    counts : (F,) int64
+        Vertices per fiber.
+    lengths, radii : (F,) float64
+    grid : SDFGrid
+    params : FitParams
+    rng : Generator
+        Draws the new poses of the ``"replace"`` policy.
+    bounds : (lo, hi), optional
+        Box to draw new centres in; default the grid's box.
+    progress : callable, optional
+        Called with the fraction of fibers done.
+    """
+    points = np.array(points, dtype=np.float64, copy=True)
+    counts = np.asarray(counts, np.int64)
+    nf = len(counts)
+    offsets = _offsets(counts)
+    mids = counts // 2
+    steps = (
+        lengths / (counts - 1)
+        if params.step is None
+        else np.full(nf, float(params.step))
+    )
+    rots = (
+        steps / (0.5 * lengths)
+        if params.rot_step is None
+        else np.full(nf, float(params.rot_step))
+    )
+    rots = np.minimum(rots, 0.5)
+    margins = radii.astype(np.float64) if params.margin is None else np.full(nf, params.margin)
+
+    # Which fibers have a vertex outside: only those are adjusted.
+    worst = np.maximum.reduceat(grid.sample(points) + np.repeat(margins, counts), offsets[:-1])
+    active = np.flatnonzero(worst > 0)
+    history = _HISTORY_MOVES + 1 if 0 < len(active) <= _HISTORY_FIBERS else 0
+
+    t0 = time.perf_counter()
+    moves = np.zeros(nf, np.int64)
+    fits = np.ones(nf, bool)
+    hist_all = []
+    # Chunks only to report progress; every fiber is independent.
+    n_chunks = 1 if progress is None else min(20, max(1, len(active) // 2048))
+    for part in np.array_split(active, n_chunks) if len(active) else []:
+        mv, st, hist = _adjust(
+            points, offsets, part, mids, steps, rots, margins, grid, params.max_moves, history
+        )
+        moves[part] = mv
+        fits[part] = st == 0
+        hist_all.append(hist)
+        if progress is not None:
+            progress(0.0 if not len(active) else (part[-1] + 1) / (active[-1] + 1))
+    seconds = time.perf_counter() - t0
+    rounds = int(moves.max()) if nf else 0
+
+    convergence = None
+    if history:
+        inside_static = int(counts.sum() - counts[active].sum())
+        hist = np.concatenate(hist_all)
+        inside = inside_static + hist.sum(axis=0, dtype=np.int64)
+        convergence = inside[: min(rounds, _HISTORY_MOVES) + 1] / max(1, int(counts.sum()))
+
+    # The misfit policy.
+    t1 = time.perf_counter()
+    replaced = 0
+    keep = np.ones(nf, bool)
+    if params.misfit == "replace" and params.replace_tries > 0:
+        lo, hi = grid.bounds if bounds is None else bounds
+        for _ in range(params.replace_tries):
+            bad = np.flatnonzero(~fits)
+            if not len(bad):
+                break
+            replaced += len(bad)
+            centers = interior_points(grid, lo, hi, len(bad), rng)
+            rotations = random_rotations(len(bad), rng)
+            trial = points.copy()
+            sub_counts = counts[bad]
+            idx = np.concatenate([np.arange(offsets[f], offsets[f + 1]) for f in bad])
+            trial[idx] = _kernels.pose_fibers(
+                points[idx], _offsets(sub_counts), sub_counts // 2, centers, rotations
+            )
+            _, st, _ = _adjust(
+                trial, offsets, bad, mids, steps, rots, margins, grid, params.max_moves, 0
+            )
+            ok = bad[st == 0]
+            fits[ok] = True
+            if len(ok):
+                ok_idx = np.concatenate([np.arange(offsets[f], offsets[f + 1]) for f in ok])
+                points[ok_idx] = trial[ok_idx]
+    elif params.misfit == "drop":
+        keep = fits.copy()
+        points = points[np.repeat(keep, counts)]
+    replace_seconds = time.perf_counter() - t1
+    if progress is not None:
+        progress(1.0)
+    log.info(
+        "fit %d fibers (%d adjusted) in %.4f s, I=%d, %d re-placements",
+        nf,
+        len(active),
+        seconds,
+        rounds,
+        replaced,
+    )
+    return FitResult(
+        points, keep, moves, fits, rounds, replaced, seconds, replace_seconds, convergence
+    )

@@ -1,0 +1,87 @@
+"""Initial placement (paper §3.2.1, SPEC §4).
+
+Points are drawn uniformly in the shape's bounding box and kept where the signed distance
+is negative; each fiber gets a uniformly random orientation (uniform on SO(3)) and is
+moved so that its middle vertex (index ``n // 2``) sits on its point. Only the middle
+vertex is tested: testing all vertices would reject every fiber on a thin shape.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _kernels
+from ._util import FiberfillError
+
+__all__ = ["interior_points", "random_rotations", "placement"]
+
+
+def interior_points(grid, lo, hi, count: int, rng: np.random.Generator) -> np.ndarray:
+    """``count`` points ``(count, 3)`` uniform inside the shape, by rejection in its box."""
+    out = np.empty((count, 3))
+    got = 0
+    tries = 0
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    batch = max(1024, 2 * count)
+    while got < count:
+        pts = rng.uniform(lo, hi, (batch, 3))
+        keep = pts[grid.sample(pts) < 0]
+        take = min(len(keep), count - got)
+        out[got : got + take] = keep[:take]
+        got += take
+        tries += batch
+        if got == 0 and tries >= 50 * batch:
+            raise FiberfillError(
+                "no point of the shape's bounding box lies inside it after "
+                f"{tries} tries; the shape has no inside to fill"
+            )
+        batch = int(min(2**22, max(1024, 1.2 * (count - got) * tries / max(got, 1))))
+    return out
+
+
+def random_rotations(count: int, rng: np.random.Generator) -> np.ndarray:
+    """``count`` rotation matrices ``(count, 3, 3)`` uniform on SO(3) (normalised Gaussian
+    quaternions)."""
+    q = rng.standard_normal((count, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
+    )
+
+
+def placement(
+    local: np.ndarray, counts: np.ndarray, centers: np.ndarray, rotations: np.ndarray
+) -> np.ndarray:
+    """Pose fibers given in their local frames.
+
+    Parameters
+    ----------
+    local : (V, 3) float64
+        Vertices in each fiber's local frame.
+    counts : (F,) int64
+        Vertices per fiber.
+    centers : (F, 3) float64
+        Where each fiber's middle vertex goes.
+    rotations : (F, 3, 3) float64
+        Each fiber's orientation.
+
+    Returns
+    -------
+    points : (V, 3) float64
+    """
+    offsets = np.zeros(len(counts) + 1, np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    mids = np.asarray(counts, np.int64) // 2
+    return _kernels.pose_fibers(
+        np.ascontiguousarray(local, np.float64),
+        offsets,
+        mids,
+        np.ascontiguousarray(centers, np.float64),
+        np.ascontiguousarray(rotations, np.float64),
+    )

@@ -1,0 +1,405 @@
+"""Shapes to fill: built-in analytic shapes and triangle meshes (paper §3.2).
+
+Every shape answers ``sdf(points)``: the signed distance, negative inside, positive
+outside (the paper's ``d(x)`` is ``-sdf(x)``), and ``bounds``: its axis-aligned box.
+Analytic shapes are exact references for the grid in ``sdf.py``; a mesh's exact signed
+distance takes the unsigned distance to its triangles and the sign from the generalised
+winding number, which stays right on meshes with holes (the scanned bunny's base).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ._util import FiberfillError, check_finite
+
+__all__ = [
+    "Shape",
+    "Sphere",
+    "Ellipsoid",
+    "Box",
+    "Torus",
+    "Capsule",
+    "Blob",
+    "Mesh",
+    "BUILTINS",
+    "builtin",
+    "load_mesh",
+    "shape_from_spec",
+]
+
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
+
+
+class Shape:
+    """A solid to fill. Subclasses give ``sdf`` and ``bounds``."""
+
+    name: str = "shape"
+
+    def sdf(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance of ``points (N, 3)``: ``(N,)``, negative inside."""
+        raise NotImplementedError
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)``, each ``(3,)``: the axis-aligned bounding box."""
+        raise NotImplementedError
+
+    @property
+    def exact_volume(self) -> float | None:
+        """The volume in closed form, or None where only a grid estimate exists."""
+        return None
+
+    def describe(self) -> dict:
+        return {"name": self.name}
+
+
+def _norm(v):
+    return np.sqrt(np.einsum("...i,...i->...", v, v))
+
+
+@dataclass(frozen=True)
+class Sphere(Shape):
+    radius: float = 25.0
+    center: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    name: str = "sphere"
+
+    def sdf(self, points):
+        return _norm(np.asarray(points) - self.center) - self.radius
+
+    @property
+    def bounds(self):
+        c = np.asarray(self.center, float)
+        return c - self.radius, c + self.radius
+
+    @property
+    def exact_volume(self):
+        return 4.0 / 3.0 * math.pi * self.radius**3
+
+    def describe(self):
+        return {"name": self.name, "radius": self.radius, "center": list(self.center)}
+
+
+@dataclass(frozen=True)
+class Ellipsoid(Shape):
+    """Axis-aligned ellipsoid. Its distance is the standard first-order estimate
+    ``k0 (k0 - 1) / k1`` (exact sign, exact on the surface, close to the true distance
+    near it); use Sphere, Box, Torus or Capsule where an exact distance is needed."""
+
+    radii: tuple[float, float, float] = (25.0, 18.0, 14.0)
+    center: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    name: str = "ellipsoid"
+
+    def sdf(self, points):
+        p = np.asarray(points) - self.center
+        r = np.asarray(self.radii, float)
+        k0 = _norm(p / r)
+        k1 = _norm(p / (r * r))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            d = k0 * (k0 - 1.0) / k1
+        return np.where(k1 > 0, d, -float(r.min()))
+
+    @property
+    def bounds(self):
+        c, r = np.asarray(self.center, float), np.asarray(self.radii, float)
+        return c - r, c + r
+
+    @property
+    def exact_volume(self):
+        a, b, c = self.radii
+        return 4.0 / 3.0 * math.pi * a * b * c
+
+    def describe(self):
+        return {"name": self.name, "radii": list(self.radii), "center": list(self.center)}
+
+
+@dataclass(frozen=True)
+class Box(Shape):
+    half: tuple[float, float, float] = (25.0, 18.0, 14.0)
+    center: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    name: str = "box"
+
+    def sdf(self, points):
+        q = np.abs(np.asarray(points) - self.center) - np.asarray(self.half, float)
+        outside = _norm(np.maximum(q, 0.0))
+        inside = np.minimum(q.max(axis=-1), 0.0)
+        return outside + inside
+
+    @property
+    def bounds(self):
+        c, h = np.asarray(self.center, float), np.asarray(self.half, float)
+        return c - h, c + h
+
+    @property
+    def exact_volume(self):
+        return 8.0 * float(np.prod(self.half))
+
+    def describe(self):
+        return {"name": self.name, "half": list(self.half), "center": list(self.center)}
+
+
+@dataclass(frozen=True)
+class Torus(Shape):
+    """Torus about the z axis: ``major`` radius of the tube's centre circle, ``minor`` of the tube."""
+
+    major: float = 18.0
+    minor: float = 7.0
+    center: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    name: str = "torus"
+
+    def __post_init__(self):
+        if not 0 < self.minor < self.major:
+            raise FiberfillError(
+                f"torus radii are major={self.major}, minor={self.minor}; need 0 < minor < major"
+            )
+
+    def sdf(self, points):
+        p = np.asarray(points) - self.center
+        q = np.sqrt(p[..., 0] ** 2 + p[..., 1] ** 2) - self.major
+        return np.sqrt(q * q + p[..., 2] ** 2) - self.minor
+
+    @property
+    def bounds(self):
+        c = np.asarray(self.center, float)
+        e = np.array([self.major + self.minor] * 2 + [self.minor])
+        return c - e, c + e
+
+    @property
+    def exact_volume(self):
+        return 2.0 * math.pi**2 * self.major * self.minor**2
+
+    def describe(self):
+        return {"name": self.name, "major": self.major, "minor": self.minor}
+
+
+@dataclass(frozen=True)
+class Capsule(Shape):
+    a: tuple[float, float, float] = (-15.0, 0.0, 0.0)
+    b: tuple[float, float, float] = (15.0, 0.0, 0.0)
+    radius: float = 10.0
+    name: str = "capsule"
+
+    def sdf(self, points):
+        p = np.asarray(points)
+        a, b = np.asarray(self.a, float), np.asarray(self.b, float)
+        ba = b - a
+        t = np.clip(((p - a) @ ba) / (ba @ ba), 0.0, 1.0)
+        return _norm(p - a - t[..., None] * ba) - self.radius
+
+    @property
+    def bounds(self):
+        a, b = np.asarray(self.a, float), np.asarray(self.b, float)
+        return np.minimum(a, b) - self.radius, np.maximum(a, b) + self.radius
+
+    @property
+    def exact_volume(self):
+        h = float(np.linalg.norm(np.subtract(self.b, self.a)))
+        return math.pi * self.radius**2 * (h + 4.0 / 3.0 * self.radius)
+
+    def describe(self):
+        return {"name": self.name, "a": list(self.a), "b": list(self.b), "radius": self.radius}
+
+
+def _blob_spheres():
+    # A fixed, hand-checked layout: a core and lumps around it, like a dust clump.
+    centers = np.array(
+        [
+            [0.0, 0.0, 0.0],
+            [11.0, 3.0, 2.0],
+            [-10.0, 4.0, -3.0],
+            [3.0, -9.0, 4.0],
+            [-4.0, 8.0, 7.0],
+            [6.0, 5.0, -8.0],
+            [-7.0, -6.0, -6.0],
+            [15.0, -4.0, -3.0],
+        ]
+    )
+    radii = np.array([13.0, 9.0, 9.5, 8.0, 7.5, 7.0, 8.0, 6.0])
+    return centers, radii
+
+
+@dataclass(frozen=True)
+class Blob(Shape):
+    """A smooth union of spheres that looks like a dust clump (the default shape).
+
+    Its sign is exact; its magnitude is the smooth minimum of the spheres' distances,
+    which is within ``smoothness / 4`` of the true distance.
+    """
+
+    centers: np.ndarray = field(default_factory=lambda: _blob_spheres()[0])
+    radii: np.ndarray = field(default_factory=lambda: _blob_spheres()[1])
+    smoothness: float = 4.0
+    name: str = "blob"
+
+    def sdf(self, points):
+        p = np.asarray(points, float)
+        d = _norm(p[..., None, :] - self.centers) - self.radii
+        # Polynomial smooth minimum, folded over the spheres.
+        k = self.smoothness
+        out = d[..., 0]
+        for i in range(1, d.shape[-1]):
+            h = np.clip(0.5 + 0.5 * (d[..., i] - out) / k, 0.0, 1.0)
+            out = d[..., i] * (1 - h) + out * h - k * h * (1 - h)
+        return out
+
+    @property
+    def bounds(self):
+        lo = (self.centers - self.radii[:, None]).min(axis=0)
+        hi = (self.centers + self.radii[:, None]).max(axis=0)
+        return lo, hi
+
+    def describe(self):
+        return {"name": self.name, "spheres": len(self.radii), "smoothness": self.smoothness}
+
+
+BUILTINS: dict[str, type[Shape]] = {
+    "blob": Blob,
+    "sphere": Sphere,
+    "ellipsoid": Ellipsoid,
+    "box": Box,
+    "torus": Torus,
+    "capsule": Capsule,
+}
+
+
+def builtin(name: str) -> Shape:
+    """The built-in shape called ``name``, about 50 units across."""
+    try:
+        return BUILTINS[name.lower()]()
+    except KeyError:
+        raise FiberfillError(
+            f"unknown built-in shape {name!r}; known: {', '.join(BUILTINS)}"
+        ) from None
+
+
+class Mesh(Shape):
+    """A triangle mesh as a solid.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+    name : str
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, name: str = "mesh", source=None):
+        vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        faces = np.ascontiguousarray(faces, dtype=np.int64)
+        if vertices.ndim != 2 or vertices.shape[1] != 3:
+            raise FiberfillError(f"mesh vertices have shape {vertices.shape}; need (V, 3)")
+        if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
+            raise FiberfillError(
+                f"mesh {name!r} has faces of shape {faces.shape}; need at least one triangle"
+            )
+        if faces.min() < 0 or faces.max() >= len(vertices):
+            raise FiberfillError(f"mesh {name!r} has face indices outside [0, {len(vertices)})")
+        check_finite(f"mesh {name!r} vertex coordinates", vertices)
+        # Drop unreferenced vertices: they must not stretch the bounding box.
+        used, faces = np.unique(faces, return_inverse=True)
+        self.vertices = vertices[used]
+        self.faces = faces.reshape(-1, 3).astype(np.int64)
+        self.name = name
+        self.source = source
+        lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        if np.any(hi - lo <= 0):
+            raise FiberfillError(
+                f"mesh {name!r} is flat (bounding box {lo.tolist()} to {hi.tolist()}); "
+                "it has no inside to fill"
+            )
+        self._bounds = (lo, hi)
+
+    @property
+    def bounds(self):
+        return self._bounds
+
+    def sdf(self, points: np.ndarray, chunk: int = 262144) -> np.ndarray:
+        """Exact signed distance: distance to the triangles, sign from the winding number."""
+        import igl
+
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        out = np.empty(len(points))
+        for s in range(0, len(points), chunk):
+            out[s : s + chunk] = igl.signed_distance(
+                points[s : s + chunk],
+                self.vertices,
+                self.faces,
+                sign_type=igl.SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER,
+            )[0]
+        return out
+
+    def winding_number(self, points: np.ndarray) -> np.ndarray:
+        """Generalised winding number of ``points (N, 3)``: about 1 inside, 0 outside."""
+        import igl
+
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        return igl.fast_winding_number(self.vertices, self.faces, points)
+
+    def scaled_to(self, size: float) -> Mesh:
+        """A copy scaled about its bounding-box centre so that its largest side is ``size``."""
+        if not (isinstance(size, int | float) and math.isfinite(size) and size > 0):
+            raise FiberfillError(f"--scale-to is {size!r}; it must be a number > 0")
+        lo, hi = self.bounds
+        centre = 0.5 * (lo + hi)
+        k = size / float((hi - lo).max())
+        return Mesh(centre + (self.vertices - centre) * k, self.faces, self.name, self.source)
+
+    def describe(self):
+        return {
+            "name": self.name,
+            "source": str(self.source) if self.source else None,
+            "vertices": len(self.vertices),
+            "faces": len(self.faces),
+            "bounds": [self.bounds[0].tolist(), self.bounds[1].tolist()],
+        }
+
+
+def load_mesh(path: str | os.PathLike, *, scale_to: float | None = None) -> Mesh:
+    """Read a triangle mesh (OBJ, PLY, STL, OFF, GLB/glTF) as a solid.
+
+    Parameters
+    ----------
+    path : path-like
+    scale_to : float, optional
+        Rescale about the bounding-box centre so the largest side is this long.
+    """
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise FiberfillError(f"mesh file {str(path)!r} does not exist")
+    suffix = path.suffix.lower()
+    if suffix not in MESH_SUFFIXES:
+        raise FiberfillError(
+            f"mesh file {str(path)!r} has suffix {suffix!r}; supported: "
+            + ", ".join(MESH_SUFFIXES)
+        )
+    try:
+        loaded = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types on a broken file
+        raise FiberfillError(f"cannot read mesh {str(path)!r}: {exc}") from None
+    faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))))
+    if faces.size == 0:
+        raise FiberfillError(
+            f"mesh file {str(path)!r} has no triangles; fiberfill needs a triangle mesh"
+        )
+    mesh = Mesh(np.asarray(loaded.vertices), faces, name=path.stem, source=path)
+    return mesh.scaled_to(scale_to) if scale_to is not None else mesh
+
+
+def shape_from_spec(spec: str | None, *, scale_to: float | None = None) -> Shape:
+    """``builtin:NAME``, a bare built-in name, or a mesh path; None is the blob."""
+    if spec is None:
+        return builtin("blob")
+    if spec.startswith("builtin:"):
+        shape = builtin(spec.split(":", 1)[1])
+        if scale_to is not None:
+            raise FiberfillError("--scale-to applies to meshes; built-in shapes have fixed sizes")
+        return shape
+    if spec.lower() in BUILTINS and not Path(spec).exists():
+        return builtin(spec)
+    return load_mesh(spec, scale_to=scale_to)
