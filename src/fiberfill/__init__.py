@@ -13,6 +13,7 @@ Examples
 True
 """
 
+from ._util import FiberfillError
 from .aggregate import Aggregate
 from .crimp import PRESETS, Crimp, FiberKind, Lengths, crimped_fibers, preset
 from .fit import FitParams
@@ -33,7 +34,6 @@ from .shapes import (
     load_mesh,
     shape_from_spec,
 )
-from ._util import FiberfillError
 
 __version__ = "0.1.0"
 

@@ -47,16 +47,23 @@ def _number(text):
     return value
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (the usage is one ``--help`` away)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="fiberfill",
         description="Fill a 3D shape with crimped short fibers (dust, lint, cotton, wool, hair), "
         "after Sakurai & Miyata's aggregate of staple fibers.",
     )
     parser.add_argument("--version", action="version", version=f"fiberfill {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
     fill = sub.add_parser(
@@ -161,7 +168,8 @@ def _fmt(value):
     return str(value)
 
 
-def _print_measures(measures: dict, out=sys.stdout):
+def _print_measures(measures: dict, out=None):
+    out = out or sys.stdout
     rows = [
         ("fibers", "fibers"),
         ("vertex containment", "vertex_containment"),
@@ -303,7 +311,9 @@ def main(argv=None) -> int:
         return 0
     except OSError as exc:
         name = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
-        print(f"fiberfill: error: cannot write or read{name}: {exc.strerror or exc}", file=sys.stderr)
+        print(
+            f"fiberfill: error: cannot write or read{name}: {exc.strerror or exc}", file=sys.stderr
+        )
         return 2
     except KeyboardInterrupt:
         print("fiberfill: interrupted", file=sys.stderr)

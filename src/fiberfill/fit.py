@@ -53,7 +53,8 @@ class FitParams:
     misfit : str
         ``"replace"`` (default: re-place a fiber that cannot fit at a new random point and
         orientation and fit it again, up to ``replace_tries`` times; one that never fits
-        stays where its first try stopped), ``"keep"`` (the paper: leave it where it stopped) or ``"drop"`` (remove it).
+        stays where its first try stopped), ``"keep"`` (the paper: leave it where it
+        stopped) or ``"drop"`` (remove it).
     replace_tries : int
         Rounds of re-placement for the ``"replace"`` policy.
     """
@@ -191,15 +192,9 @@ def fit(
     nf = len(counts)
     offsets = _offsets(counts)
     mids = counts // 2
-    steps = (
-        lengths / (counts - 1)
-        if params.step is None
-        else np.full(nf, float(params.step))
-    )
+    steps = lengths / (counts - 1) if params.step is None else np.full(nf, float(params.step))
     rots = (
-        steps / (0.5 * lengths)
-        if params.rot_step is None
-        else np.full(nf, float(params.rot_step))
+        steps / (0.5 * lengths) if params.rot_step is None else np.full(nf, float(params.rot_step))
     )
     rots = np.minimum(rots, 0.5)
     margins = radii.astype(np.float64) if params.margin is None else np.full(nf, params.margin)

@@ -145,7 +145,8 @@ class Box(Shape):
 
 @dataclass(frozen=True)
 class Torus(Shape):
-    """Torus about the z axis: ``major`` radius of the tube's centre circle, ``minor`` of the tube."""
+    """Torus about the z axis: ``major``, radius of the tube's centre circle; ``minor``, of
+    the tube."""
 
     major: float = 18.0
     minor: float = 7.0
@@ -375,8 +376,7 @@ def load_mesh(path: str | os.PathLike, *, scale_to: float | None = None) -> Mesh
     suffix = path.suffix.lower()
     if suffix not in MESH_SUFFIXES:
         raise FiberfillError(
-            f"mesh file {str(path)!r} has suffix {suffix!r}; supported: "
-            + ", ".join(MESH_SUFFIXES)
+            f"mesh file {str(path)!r} has suffix {suffix!r}; supported: " + ", ".join(MESH_SUFFIXES)
         )
     try:
         loaded = trimesh.load(path, force="mesh", process=False)

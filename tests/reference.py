@@ -1,0 +1,83 @@
+"""Plain numpy versions of the compiled kernels, for the tests (slow, obvious, checked by eye)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def trilinear(values, origin, h, points):
+    """Trilinear sample with the outside extension: boundary value + distance to the box."""
+    values = np.asarray(values, np.float64)
+    dims = np.array(values.shape)
+    g = (np.asarray(points, float) - origin) / h
+    clamped = np.clip(g, 0, dims - 1)
+    ext = h * np.linalg.norm(g - clamped, axis=1)
+    i = np.minimum(np.floor(clamped).astype(int), dims - 2)
+    f = clamped - i
+    out = np.zeros(len(g))
+    for dx in (0, 1):
+        for dy in (0, 1):
+            for dz in (0, 1):
+                w = (
+                    (f[:, 0] if dx else 1 - f[:, 0])
+                    * (f[:, 1] if dy else 1 - f[:, 1])
+                    * (f[:, 2] if dz else 1 - f[:, 2])
+                )
+                out += w * values[i[:, 0] + dx, i[:, 1] + dy, i[:, 2] + dz]
+    return out + ext
+
+
+def _rot(axis, angle):
+    c, s = np.cos(angle), np.sin(angle)
+    if axis == 0:
+        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    if axis == 1:
+        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def fit_one(points, sdf, step, rot_step, margin, max_moves):
+    """The paper's greedy 12-move search for one fiber, written plainly.
+
+    ``sdf`` is a function of ``(N, 3)`` points. Returns ``(points, moves, status)``.
+    """
+    mid = len(points) // 2
+    c = points[mid].copy()
+    R = np.eye(3)
+    q = points - c
+    seen = [(c.copy(), R.copy())]
+    moves, status = 0, 2
+    if sdf(points).max() <= -margin:
+        return points.copy(), 0, 0
+    while moves < max_moves:
+        cands = []
+        for m in range(6):
+            axis, sign = m // 2, (1 if m % 2 == 0 else -1)
+            t = np.zeros(3)
+            t[axis] = sign * step
+            cands.append((c + t, R))
+        for m in range(6):
+            axis, sign = m // 2, (1 if m % 2 == 0 else -1)
+            cands.append((c, _rot(axis, sign * rot_step) @ R))
+        scores = [-sdf(cc + q @ RR.T).sum() for cc, RR in cands]
+        best = int(np.argmax(scores))
+        nc, nR = cands[best]
+        if any(
+            np.abs(sc - nc).max() < 1e-3 * step and np.abs(sR - nR).max() <= 1e-3 * rot_step
+            for sc, sR in seen
+        ):
+            status = 1
+            break
+        c, R = nc, nR
+        moves += 1
+        seen.append((c.copy(), R.copy()))
+        if sdf(c + q @ R.T).max() <= -margin:
+            status = 0
+            break
+    return c + q @ R.T, moves, status
+
+
+def pose(local, center, rotation):
+    """One fiber's vertices rotated about its middle vertex and moved onto ``center``."""
+    mid = local[len(local) // 2]
+    return center + (local - mid) @ rotation.T

@@ -1,0 +1,124 @@
+"""Fibers (paper §3.1): lengths, straightness, planarity, constant curvature and torsion."""
+
+import numpy as np
+import pytest
+
+import fiberfill as ff
+from fiberfill.crimp import Crimp, FiberKind, Lengths, crimped_fibers, split_count
+
+
+def _fibers(crimp, count=20, length=10.0, n=32, seed=3):
+    pts, lens = crimped_fibers(count, crimp, length, n_vertices=n, rng=seed)
+    return pts.reshape(count, n, 3), lens
+
+
+def _turning(d):
+    """Angles (degrees) between consecutive segment directions ``d (..., S, 3)``."""
+    u = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    return np.degrees(np.arccos(np.clip((u[..., 1:, :] * u[..., :-1, :]).sum(-1), -1, 1)))
+
+
+def _dihedral(d):
+    """Angles (degrees) between consecutive bending planes of directions ``d (S, 3)``."""
+    b = np.cross(d[:-1], d[1:])
+    b /= np.linalg.norm(b, axis=-1, keepdims=True)
+    return np.degrees(np.arccos(np.clip((b[1:] * b[:-1]).sum(-1), -1, 1)))
+
+
+@pytest.mark.parametrize("name", list(ff.PRESETS))
+def test_every_segment_has_length_l_over_n_minus_1(name):
+    pts, lens = _fibers(name, length=(5.0, 15.0))
+    seg = np.linalg.norm(np.diff(pts, axis=1), axis=2)
+    np.testing.assert_allclose(seg, np.repeat(lens[:, None] / 31, 31, axis=1), rtol=1e-12)
+
+
+def test_first_segment_on_plus_y_and_vertex_count():
+    pts, _ = _fibers("t1j", n=17)
+    assert pts.shape == (20, 17, 3)
+    np.testing.assert_allclose(pts[:, 0], 0)
+    d = pts[:, 1] - pts[:, 0]
+    np.testing.assert_allclose(d / np.linalg.norm(d, axis=1, keepdims=True), [[0, 1, 0]] * 20)
+
+
+@pytest.mark.parametrize("name", ["t1a", "t2a", "straight"])
+def test_straight_presets_are_straight(name):
+    pts, lens = _fibers(name)
+    np.testing.assert_allclose(np.linalg.norm(pts[:, -1] - pts[:, 0], axis=1), lens, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["t1b", "t1c", "t1g", "t1h", "t1i", "t2b", "t2c", "wavy"])
+def test_theta_only_presets_are_planar(name):
+    pts, _ = _fibers(name)
+    for fiber in pts:
+        centred = fiber - fiber.mean(axis=0)
+        smallest = np.linalg.svd(centred, compute_uv=False)[-1]
+        assert smallest < 1e-9, smallest
+
+
+@pytest.mark.parametrize("name", ["t1b", "t1c", "t1d", "t1e", "t1f"])
+def test_constant_angles_give_constant_curvature_and_torsion(name):
+    c = ff.preset(name)
+    pts, _ = _fibers(name, count=3)
+    d = np.diff(pts, axis=1)
+    np.testing.assert_allclose(_turning(d), c.theta_max, atol=1e-9)
+    if c.phi_max > 0:
+        for fiber_d in d:
+            np.testing.assert_allclose(_dihedral(fiber_d), c.phi_max, atol=1e-7)
+
+
+def test_angle_ranges_bound_the_bend():
+    pts, _ = _fibers("t2c", count=50)
+    turn = _turning(np.diff(pts, axis=1))
+    assert turn.max() <= 10.8 + 1e-9
+    assert turn.max() > 9.0  # the range is used, not only its middle
+
+
+def test_presets_are_the_papers_tables():
+    assert ff.preset("t1j") == Crimp(21.0, 39.6, -3.6, 18.0, name="t1j", look="strongly crimped")
+    assert ff.preset("T2D").phi_max == 36 and ff.preset("t2d").theta_max == 10.8
+    assert {f"t1{c}" for c in "abcdefghij"} | {f"t2{c}" for c in "abcd"} <= set(ff.PRESETS)
+
+
+def test_same_seed_same_fibers():
+    a, _ = crimped_fibers(10, "t2d", 10, rng=5)
+    b, _ = crimped_fibers(10, "t2d", 10, rng=5)
+    c, _ = crimped_fibers(10, "t2d", 10, rng=6)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(phi_min=5, phi_max=1), "phi range"),
+        (dict(theta_min=5, theta_max=1), "theta range"),
+        (dict(theta_min=float("nan")), "finite"),
+        (dict(phi_max=400), "[-180, 180]"),
+    ],
+)
+def test_bad_crimp_ranges(kwargs, message):
+    with pytest.raises(ff.FiberfillError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        Crimp(**kwargs)
+
+
+def test_bad_lengths_and_presets():
+    with pytest.raises(ff.FiberfillError, match="must be > 0"):
+        Lengths.of(-1.0)
+    with pytest.raises(ff.FiberfillError, match="min <= max"):
+        Lengths.of((5.0, 2.0))
+    with pytest.raises(ff.FiberfillError, match="unknown crimp preset"):
+        ff.preset("t3z")
+    with pytest.raises(ff.FiberfillError, match="vertices per fiber"):
+        FiberKind(n_vertices=2)
+
+
+def test_length_distributions():
+    rng = np.random.default_rng(1)
+    u = Lengths.of((5.0, 15.0)).sample(10000, rng)
+    assert 5 <= u.min() and u.max() <= 15 and abs(u.mean() - 10) < 0.2
+    ln = Lengths("lognormal", 10.0, 0.3, lo=4.0, hi=20.0).sample(10000, rng)
+    assert 4 <= ln.min() and ln.max() <= 20 and abs(np.median(ln) - 10) < 0.3
+
+
+def test_split_count_is_exact():
+    assert split_count(10, [1, 1, 1]).tolist() == [4, 3, 3]
+    assert split_count(2048, [0.5, 0.3, 0.2]).sum() == 2048
