@@ -36,8 +36,9 @@ def _rot(axis, angle):
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
-def fit_one(points, sdf, step, rot_step, margin, max_moves):
-    """The paper's greedy 12-move search for one fiber, written plainly.
+def fit_one(points, sdf, step, rot_step, margin, max_moves, levels=(1.0,)):
+    """The paper's greedy 12-move search for one fiber, written plainly, run once per
+    step multiplier in ``levels`` (coarse to fine).
 
     ``sdf`` is a function of ``(N, 3)`` points. Returns ``(points, moves, status)``.
     """
@@ -45,10 +46,21 @@ def fit_one(points, sdf, step, rot_step, margin, max_moves):
     c = points[mid].copy()
     R = np.eye(3)
     q = points - c
-    seen = [(c.copy(), R.copy())]
     moves, status = 0, 2
     if sdf(points).max() <= -margin:
         return points.copy(), 0, 0
+    base_step, base_rot = step, rot_step
+    for level in levels:
+        step, rot_step = base_step * level, min(base_rot * level, 0.5)
+        seen = [(c.copy(), R.copy())]
+        c, R, moves, status = _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen)
+        if status == 0 or moves >= max_moves:
+            break
+    return c + q @ R.T, moves, status
+
+
+def _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen):
+    status = 2
     while moves < max_moves:
         cands = []
         for m in range(6):
@@ -74,7 +86,7 @@ def fit_one(points, sdf, step, rot_step, margin, max_moves):
         if sdf(c + q @ R.T).max() <= -margin:
             status = 0
             break
-    return c + q @ R.T, moves, status
+    return c, R, moves, status
 
 
 def pose(local, center, rotation):

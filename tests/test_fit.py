@@ -22,7 +22,8 @@ def sphere_grid():
     return shape, ff.sdf_grid(shape, resolution=24, max_fiber_length=10.0)
 
 
-def test_fit_kernel_matches_reference(sphere_grid):
+@pytest.mark.parametrize("levels", [(1.0,), (4.0, 1.0), (3.0, 2.0, 0.5)])
+def test_fit_kernel_matches_reference(sphere_grid, levels):
     shape, grid = sphere_grid
     rng = np.random.default_rng(4)
     local, lengths = crimped_fibers(12, "t2d", 6.0, n_vertices=9, rng=rng)
@@ -50,13 +51,14 @@ def test_fit_kernel_matches_reference(sphere_grid):
         grid.origin,
         grid.h,
         300,
+        np.array(levels),
         np.zeros((12, 0), np.int32),
     )
     sdf = lambda p: trilinear(grid.values, grid.origin, grid.h, p)  # noqa: E731
     assert moves.sum() > 10  # the case exercises the search, not only fitted fibers
     for f in range(12):
         ref_pts, ref_moves, ref_status = fit_one(
-            posed[9 * f : 9 * f + 9], sdf, steps[f], rots[f], 0.0, 300
+            posed[9 * f : 9 * f + 9], sdf, steps[f], rots[f], 0.0, 300, levels
         )
         assert (moves[f], status[f]) == (ref_moves, ref_status)
         np.testing.assert_allclose(pts[9 * f : 9 * f + 9], ref_pts, atol=1e-8)

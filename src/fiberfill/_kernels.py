@@ -115,10 +115,16 @@ def _rotate_matrix(R, axis, c, s):
 
 
 @njit(cache=True)
-def _fit_one(points, s, e, mid, step, rot_step, margin, values, origin, h, max_moves, hist, f):
+def _fit_one(
+    points, s, e, mid, step, rot_step, margin, values, origin, h, max_moves, levels, hist, f
+):
     """Greedy 12-move search for one fiber (paper §3.2.2); updates ``points[s:e]``.
 
-    Returns ``(moves, status)``: status 0 fits, 1 stopped on a repeated pose, 2 hit the cap.
+    The search runs once per entry of ``levels``, with the steps multiplied by it (a
+    coarse-to-fine schedule; ``levels = [1.0]`` is the paper's search). Each level stops
+    when the fiber fits, or its best move would return it to a pose already had at that
+    level (the paper's rule). Returns ``(moves, status)``: status 0 fits, 1 stopped on a
+    repeated pose, 2 hit the cap.
     """
     n = e - s
     ox, oy, oz = origin[0], origin[1], origin[2]
@@ -142,100 +148,109 @@ def _fit_one(points, s, e, mid, step, rot_step, margin, values, origin, h, max_m
     rc = np.empty((n, 3))
     cand = np.empty((n, 3))
     best_r = np.empty((n, 3))
-    cs, sn = math.cos(rot_step), math.sin(rot_step)
     cap = 64
     seen_c = np.empty((cap, 3))
     seen_R = np.empty((cap, 9))
-    seen_c[0, 0], seen_c[0, 1], seen_c[0, 2] = cx, cy, cz
-    for a in range(9):
-        seen_R[0, a] = R.ravel()[a]
-    n_seen = 1
-    tol_c = 1e-3 * step
-    tol_R = 1e-3 * rot_step
     moves = 0
     status = 2
-    while moves < max_moves:
-        best = -1e300
-        best_move = -1
-        best_worst = 0.0
-        best_inside = 0
-        # Six translations: +-step along x, y, z.
-        for m in range(6):
-            axis = m // 2
-            sign = 1.0 if m % 2 == 0 else -1.0
-            tx = cx + (sign * step if axis == 0 else 0.0)
-            ty = cy + (sign * step if axis == 1 else 0.0)
-            tz = cz + (sign * step if axis == 2 else 0.0)
-            t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, tx, ty, tz, r, n, margin)
-            if t_ > best:
-                best, best_move, best_worst, best_inside = t_, m, w_, in_
-        # Six rotations: +-rot_step about x, y, z through the middle vertex.
-        for m in range(6, 12):
-            axis = (m - 6) // 2
-            sign = 1.0 if m % 2 == 0 else -1.0
-            _rotate_into(r, cand, n, axis, cs, sign * sn)
-            t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, cx, cy, cz, cand, n, margin)
-            if t_ > best:
-                best, best_move, best_worst, best_inside = t_, m, w_, in_
-                best_r[:, :] = cand
-        # The pose the best move leads to.
-        ncx, ncy, ncz = cx, cy, cz
-        if best_move < 6:
-            axis = best_move // 2
-            sign = 1.0 if best_move % 2 == 0 else -1.0
-            if axis == 0:
-                ncx += sign * step
-            elif axis == 1:
-                ncy += sign * step
-            else:
-                ncz += sign * step
-            nR = R
-        else:
-            axis = (best_move - 6) // 2
-            sign = 1.0 if best_move % 2 == 0 else -1.0
-            nR = _rotate_matrix(R, axis, cs, sign * sn)
-        # The paper's rule: a move back to a pose already had means it can never fit.
-        repeated = False
-        for k in range(n_seen):
-            if (
-                abs(seen_c[k, 0] - ncx) < tol_c
-                and abs(seen_c[k, 1] - ncy) < tol_c
-                and abs(seen_c[k, 2] - ncz) < tol_c
-            ):
-                same = True
-                for a in range(9):
-                    if abs(seen_R[k, a] - nR.ravel()[a]) > tol_R:
-                        same = False
-                        break
-                if same:
-                    repeated = True
-                    break
-        if repeated:
-            status = 1
-            break
-        cx, cy, cz = ncx, ncy, ncz
-        if best_move >= 6:
-            R = nR
-            rc[:, :] = best_r
-            r, rc = rc, r
-        moves += 1
-        if n_seen == cap:
-            cap *= 2
-            grown_c = np.empty((cap, 3))
-            grown_R = np.empty((cap, 9))
-            grown_c[:n_seen] = seen_c[:n_seen]
-            grown_R[:n_seen] = seen_R[:n_seen]
-            seen_c, seen_R = grown_c, grown_R
-        seen_c[n_seen, 0], seen_c[n_seen, 1], seen_c[n_seen, 2] = cx, cy, cz
+    for level in range(levels.shape[0]):
+        lstep = step * levels[level]
+        lrot = min(rot_step * levels[level], 0.5)
+        cs, sn = math.cos(lrot), math.sin(lrot)
+        tol_c = 1e-3 * lstep
+        tol_R = 1e-3 * lrot
+        # Poses are remembered per level: each level has its own lattice of moves.
+        seen_c[0, 0], seen_c[0, 1], seen_c[0, 2] = cx, cy, cz
         flat = R.ravel()
         for a in range(9):
-            seen_R[n_seen, a] = flat[a]
-        n_seen += 1
-        inside = best_inside
-        if moves < H:
-            hist[f, moves] = inside
-        if best_worst <= -margin:
-            status = 0
+            seen_R[0, a] = flat[a]
+        n_seen = 1
+        status = 2
+        while moves < max_moves:
+            best = -1e300
+            best_move = -1
+            best_worst = 0.0
+            best_inside = 0
+            # Six translations: +-step along x, y, z.
+            for m in range(6):
+                axis = m // 2
+                sign = 1.0 if m % 2 == 0 else -1.0
+                tx = cx + (sign * lstep if axis == 0 else 0.0)
+                ty = cy + (sign * lstep if axis == 1 else 0.0)
+                tz = cz + (sign * lstep if axis == 2 else 0.0)
+                t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, tx, ty, tz, r, n, margin)
+                if t_ > best:
+                    best, best_move, best_worst, best_inside = t_, m, w_, in_
+            # Six rotations: +-rot_step about x, y, z through the middle vertex.
+            for m in range(6, 12):
+                axis = (m - 6) // 2
+                sign = 1.0 if m % 2 == 0 else -1.0
+                _rotate_into(r, cand, n, axis, cs, sign * sn)
+                t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, cx, cy, cz, cand, n, margin)
+                if t_ > best:
+                    best, best_move, best_worst, best_inside = t_, m, w_, in_
+                    best_r[:, :] = cand
+            # The pose the best move leads to.
+            ncx, ncy, ncz = cx, cy, cz
+            if best_move < 6:
+                axis = best_move // 2
+                sign = 1.0 if best_move % 2 == 0 else -1.0
+                if axis == 0:
+                    ncx += sign * lstep
+                elif axis == 1:
+                    ncy += sign * lstep
+                else:
+                    ncz += sign * lstep
+                nR = R
+            else:
+                axis = (best_move - 6) // 2
+                sign = 1.0 if best_move % 2 == 0 else -1.0
+                nR = _rotate_matrix(R, axis, cs, sign * sn)
+            # The paper's rule: a move back to a pose already had means it can never fit.
+            repeated = False
+            nflat = nR.ravel()
+            for k in range(n_seen):
+                if (
+                    abs(seen_c[k, 0] - ncx) < tol_c
+                    and abs(seen_c[k, 1] - ncy) < tol_c
+                    and abs(seen_c[k, 2] - ncz) < tol_c
+                ):
+                    same = True
+                    for a in range(9):
+                        if abs(seen_R[k, a] - nflat[a]) > tol_R:
+                            same = False
+                            break
+                    if same:
+                        repeated = True
+                        break
+            if repeated:
+                status = 1
+                break
+            cx, cy, cz = ncx, ncy, ncz
+            if best_move >= 6:
+                R = nR
+                rc[:, :] = best_r
+                r, rc = rc, r
+            moves += 1
+            if n_seen == cap:
+                cap *= 2
+                grown_c = np.empty((cap, 3))
+                grown_R = np.empty((cap, 9))
+                grown_c[:n_seen] = seen_c[:n_seen]
+                grown_R[:n_seen] = seen_R[:n_seen]
+                seen_c, seen_R = grown_c, grown_R
+            seen_c[n_seen, 0], seen_c[n_seen, 1], seen_c[n_seen, 2] = cx, cy, cz
+            flat = R.ravel()
+            for a in range(9):
+                seen_R[n_seen, a] = flat[a]
+            n_seen += 1
+            inside = best_inside
+            if moves < H:
+                hist[f, moves] = inside
+            if best_worst <= -margin:
+                status = 0
+                break
+        if status == 0 or moves >= max_moves:
             break
     for k in range(moves + 1, H):
         hist[f, k] = inside
@@ -248,7 +263,19 @@ def _fit_one(points, s, e, mid, step, rot_step, margin, values, origin, h, max_m
 
 @njit(cache=True, parallel=True)
 def fit_fibers(
-    points, offsets, which, mids, steps, rot_steps, margins, values, origin, h, max_moves, hist
+    points,
+    offsets,
+    which,
+    mids,
+    steps,
+    rot_steps,
+    margins,
+    values,
+    origin,
+    h,
+    max_moves,
+    levels,
+    hist,
 ):
     """Fit the fibers listed in ``which`` in parallel; each one independently.
 
@@ -273,6 +300,7 @@ def fit_fibers(
             origin,
             h,
             max_moves,
+            levels,
             hist,
             t,
         )

@@ -106,6 +106,15 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument(
         "--rot-step", type=_number, help="rotation step in degrees (default: step / (l/2) rad)"
     )
+    g.add_argument(
+        "--schedule",
+        type=_number,
+        nargs="+",
+        metavar="K",
+        default=[4.0, 1.0],
+        help="step multipliers, coarse to fine (default 4 1; `--schedule 1` is the paper's "
+        "single-step search)",
+    )
     g.add_argument("--max-moves", type=_positive_int, default=2000, help="move cap per fiber")
     g.add_argument("--margin", type=_number, help="inside margin (default: the fiber radius)")
     g.add_argument(
@@ -235,6 +244,7 @@ def cmd_fill(args) -> int:
         max_moves=args.max_moves,
         margin=args.margin,
         misfit=args.misfit,
+        schedule=tuple(args.schedule),
     )
     if args.threads:
         import numba

@@ -57,6 +57,11 @@ class FitParams:
         stopped) or ``"drop"`` (remove it).
     replace_tries : int
         Rounds of re-placement for the ``"replace"`` policy.
+    schedule : tuple of float
+        Step multipliers, coarse to fine: the search runs at ``schedule[0] * step``
+        until it stops, then at the next entry, ending at ``step``. ``(1,)`` is the
+        paper's single-step search; the default ``(4, 1)`` reaches the same fit with
+        about a third of the moves (see BENCHMARKS.md).
     """
 
     step: float | None = None
@@ -65,8 +70,15 @@ class FitParams:
     margin: float | None = None
     misfit: str = "replace"
     replace_tries: int = 8
+    schedule: tuple[float, ...] = (4.0, 1.0)
 
     def __post_init__(self):
+        sched = tuple(float(v) for v in np.atleast_1d(self.schedule))
+        if not sched or not all(math.isfinite(v) and v > 0 for v in sched):
+            raise FiberfillError(
+                f"step schedule is {self.schedule!r}; it needs one or more multipliers > 0"
+            )
+        object.__setattr__(self, "schedule", sched)
         for key in ("step", "rot_step", "margin"):
             v = getattr(self, key)
             if v is not None and not (isinstance(v, int | float) and math.isfinite(v)):
@@ -94,6 +106,7 @@ class FitParams:
             "margin": self.margin,
             "misfit": self.misfit,
             "replace_tries": self.replace_tries,
+            "schedule": list(self.schedule),
         }
 
 
@@ -119,6 +132,8 @@ class FitResult:
         Wall time of the first pass and of the re-placement rounds.
     convergence : (R,) float64 or None
         Share of vertices inside after each round of the first pass.
+    inside_before : float
+        Share of vertices inside (by the grid) before the adjustment.
     """
 
     points: np.ndarray
@@ -130,6 +145,7 @@ class FitResult:
     seconds: float
     replace_seconds: float
     convergence: np.ndarray | None
+    inside_before: float = 1.0
 
 
 def _offsets(counts):
@@ -138,7 +154,7 @@ def _offsets(counts):
     return out
 
 
-def _adjust(points, offsets, which, mids, steps, rots, margins, grid, max_moves, history):
+def _adjust(points, offsets, which, mids, steps, rots, margins, grid, params, history):
     hist = np.zeros((len(which), history), np.int32)
     moves, status = _kernels.fit_fibers(
         points,
@@ -151,7 +167,8 @@ def _adjust(points, offsets, which, mids, steps, rots, margins, grid, max_moves,
         grid.values,
         grid.origin,
         float(grid.h),
-        int(max_moves),
+        int(params.max_moves),
+        np.asarray(params.schedule, np.float64),
         hist,
     )
     return moves, status, hist
@@ -168,6 +185,7 @@ def fit(
     rng: np.random.Generator,
     bounds: tuple[np.ndarray, np.ndarray] | None = None,
     progress: Callable[[float], None] | None = None,
+    copy: bool = True,
 ) -> FitResult:
     """Adjust posed fibers until they fit inside the grid's shape.
 
@@ -186,8 +204,10 @@ def fit(
         Box to draw new centres in; default the grid's box.
     progress : callable, optional
         Called with the fraction of fibers done.
+    copy : bool
+        False lets the fit work in ``points`` itself (float64, C-contiguous), saving a copy.
     """
-    points = np.array(points, dtype=np.float64, copy=True)
+    points = np.array(points, dtype=np.float64, copy=copy, order="C")
     counts = np.asarray(counts, np.int64)
     nf = len(counts)
     offsets = _offsets(counts)
@@ -200,7 +220,11 @@ def fit(
     margins = radii.astype(np.float64) if params.margin is None else np.full(nf, params.margin)
 
     # Which fibers have a vertex outside: only those are adjusted.
-    worst = np.maximum.reduceat(grid.sample(points) + np.repeat(margins, counts), offsets[:-1])
+    d = grid.sample(points)
+    inside_before = float(np.mean(d <= 0)) if len(d) else 1.0
+    d += np.repeat(margins, counts)
+    worst = np.maximum.reduceat(d, offsets[:-1]) if nf else d
+    del d
     active = np.flatnonzero(worst > 0)
     history = _HISTORY_MOVES + 1 if 0 < len(active) <= _HISTORY_FIBERS else 0
 
@@ -212,7 +236,7 @@ def fit(
     n_chunks = 1 if progress is None else min(20, max(1, len(active) // 2048))
     for part in np.array_split(active, n_chunks) if len(active) else []:
         mv, st, hist = _adjust(
-            points, offsets, part, mids, steps, rots, margins, grid, params.max_moves, history
+            points, offsets, part, mids, steps, rots, margins, grid, params, history
         )
         moves[part] = mv
         fits[part] = st == 0
@@ -248,9 +272,7 @@ def fit(
             trial[idx] = _kernels.pose_fibers(
                 points[idx], _offsets(sub_counts), sub_counts // 2, centers, rotations
             )
-            _, st, _ = _adjust(
-                trial, offsets, bad, mids, steps, rots, margins, grid, params.max_moves, 0
-            )
+            _, st, _ = _adjust(trial, offsets, bad, mids, steps, rots, margins, grid, params, 0)
             ok = bad[st == 0]
             fits[ok] = True
             if len(ok):
@@ -271,5 +293,14 @@ def fit(
         replaced,
     )
     return FitResult(
-        points, keep, moves, fits, rounds, replaced, seconds, replace_seconds, convergence
+        points,
+        keep,
+        moves,
+        fits,
+        rounds,
+        replaced,
+        seconds,
+        replace_seconds,
+        convergence,
+        inside_before,
     )

@@ -13,7 +13,7 @@ from .shapes import Shape
 __all__ = ["fit_measures", "uniformity"]
 
 #: Above this many vertices, the exact measures use a random sample of whole fibers.
-MAX_EXACT_VERTICES = 2_000_000
+MAX_EXACT_VERTICES = 262_144
 
 
 def uniformity(

@@ -155,7 +155,7 @@ def fill(
     rotations = random_rotations(len(counts), gen)
     posed = placement(local, counts, centers, rotations)
     t1 = time.perf_counter() - t0
-    before = float(np.mean(grid.sample(posed) <= 0))
+    del local, centers, rotations
 
     # Adjustment (§3.2.2).
     result = fit(
@@ -168,7 +168,9 @@ def fill(
         rng=gen,
         bounds=(lo, hi),
         progress=None if progress is None else (lambda f: progress("fit", f)),
+        copy=False,
     )
+    del posed
     keep = result.keep
     counts, lengths, radii, kind_ids = counts[keep], lengths[keep], radii[keep], kind_ids[keep]
     colors = colors[keep] if has_color else None
@@ -186,7 +188,7 @@ def fill(
         "replaced": result.replaced,
         "dropped": int((~keep).sum()),
         "adjusted": int((result.moves > 0).sum()),
-        "grid_vertex_containment_before": before,
+        "grid_vertex_containment_before": result.inside_before,
         "fill_seconds": t1 + result.seconds + result.replace_seconds,
         "volume_fraction": float(
             np.sum(lengths * np.pi * radii**2) / (shape.exact_volume or grid.inside_volume())
