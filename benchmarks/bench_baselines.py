@@ -48,39 +48,90 @@ def main():
     fill_s = float(np.median([a.measures["fill_seconds"] for a in runs]))
     fill_ms = 1000 * fill_s
     rows = [
-        ["paper's algorithm (numpy, nearest-vertex, synchronous)", f"{paper_s:.2f} s", paper_I,
-         f"{100 * pm['vertex_containment']:.3f} %", f"{100 * pm['fiber_containment']:.2f} %",
-         pm["worst_protrusion"], pm["depth_ks"]],
-        ["fiberfill default (grid, per-fiber parallel, replace)", f"{fill_ms:.1f} ms", om["I"],
-         f"{100 * om['vertex_containment']:.3f} %", f"{100 * om['fiber_containment']:.2f} %",
-         om["worst_protrusion"], om["depth_ks"]],
+        [
+            "paper's algorithm (numpy, nearest-vertex, synchronous)",
+            f"{paper_s:.2f} s",
+            paper_I,
+            f"{100 * pm['vertex_containment']:.3f} %",
+            f"{100 * pm['fiber_containment']:.2f} %",
+            pm["worst_protrusion"],
+            pm["depth_ks"],
+        ],
+        [
+            "fiberfill default (grid, per-fiber parallel, replace)",
+            f"{fill_ms:.1f} ms",
+            om["I"],
+            f"{100 * om['vertex_containment']:.3f} %",
+            f"{100 * om['fiber_containment']:.2f} %",
+            om["worst_protrusion"],
+            om["depth_ks"],
+        ],
     ]
-    side = table(["method", "time to steady state", "I", "vertex cont.", "fiber cont.",
-                  "worst protr.", "depth KS"], rows)
+    side = table(
+        [
+            "method",
+            "time to steady state",
+            "I",
+            "vertex cont.",
+            "fiber cont.",
+            "worst protr.",
+            "depth KS",
+        ],
+        rows,
+    )
     ratio = paper_s / fill_s
 
     # 2. Rejection sampling against the fit, by fiber length.
     rows = []
     for length in (5.0, 10.0, 20.0, 40.0):
         local, lengths, _, rng = posed_fibers(shape, grid, length, 2)
-        pts, acc, draws, rs = rejection_fill(local, 32, grid, shape.bounds, rng,
-                                             max_draws_per_fiber=4096 if length < 40 else 1024)
+        pts, acc, draws, rs = rejection_fill(
+            local, 32, grid, shape.bounds, rng, max_draws_per_fiber=4096 if length < 40 else 1024
+        )
         rm = measures(shape, pts, lengths[acc]) if acc.any() else {}
         runs = [ff.fill(shape, N, crimp="t2d", length=length, grid=grid, rng=2) for _ in range(5)]
         fm = dict(runs[-1].measures)
         fm["fill_seconds"] = float(np.median([a.measures["fill_seconds"] for a in runs]))
-        rows.append([f"{length:g}", "rejection", f"{100 * acc.mean():.1f} %",
-                     f"{acc.sum() / max(draws, 1):.2e}", f"{1000 * rs:.0f}",
-                     f"{100 * rm.get('vertex_containment', 0):.3f} %",
-                     f"{100 * rm.get('fiber_containment', 0):.2f} %",
-                     rm.get("depth_ks", "-"), rm.get("uniformity_cv", "-")])
-        rows.append([f"{length:g}", "fit (default)", "100 %", "-",
-                     f"{1000 * fm['fill_seconds']:.0f}",
-                     f"{100 * fm['vertex_containment']:.3f} %",
-                     f"{100 * fm['fiber_containment']:.2f} %", fm["depth_ks"],
-                     fm["uniformity_cv"]])
-    rej = table(["l", "method", "fibers placed", "acceptance", "time (ms)", "vertex cont.",
-                 "fiber cont.", "depth KS", "uniformity CV"], rows)
+        rows.append(
+            [
+                f"{length:g}",
+                "rejection",
+                f"{100 * acc.mean():.1f} %",
+                f"{acc.sum() / max(draws, 1):.2e}",
+                f"{1000 * rs:.0f}",
+                f"{100 * rm.get('vertex_containment', 0):.3f} %",
+                f"{100 * rm.get('fiber_containment', 0):.2f} %",
+                rm.get("depth_ks", "-"),
+                rm.get("uniformity_cv", "-"),
+            ]
+        )
+        rows.append(
+            [
+                f"{length:g}",
+                "fit (default)",
+                "100 %",
+                "-",
+                f"{1000 * fm['fill_seconds']:.0f}",
+                f"{100 * fm['vertex_containment']:.3f} %",
+                f"{100 * fm['fiber_containment']:.2f} %",
+                fm["depth_ks"],
+                fm["uniformity_cv"],
+            ]
+        )
+    rej = table(
+        [
+            "l",
+            "method",
+            "fibers placed",
+            "acceptance",
+            "time (ms)",
+            "vertex cont.",
+            "fiber cont.",
+            "depth KS",
+            "uniformity CV",
+        ],
+        rows,
+    )
     body = f"""
 Bunny (`stanford-bunny.ply`, holed) scaled to 50, 2048 fibers, t2d, grid 128. Measures by
 the exact signed distance. Both methods start from the same posed fibers (same seed).
@@ -107,8 +158,12 @@ more even). Rejection is unbiased among fully contained poses but its acceptance
 fast with length, and fibers that find no pose are lost; the fit always places every fiber
 and pushes fibers into the thick middle (the paper notes the same for long fibers).
 """
-    write_section("baselines", "Against the paper's algorithm and rejection sampling", body,
-                  "python benchmarks/bench_baselines.py")
+    write_section(
+        "baselines",
+        "Against the paper's algorithm and rejection sampling",
+        body,
+        "python benchmarks/bench_baselines.py",
+    )
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from _common import mesh, table, timed, write_section
+from _common import mesh, table, write_section
 
 import fiberfill as ff
 
@@ -21,9 +21,19 @@ def run(shape, grid, **kw):
     for seed in SEEDS:
         agg = ff.fill(shape, 2048, crimp="t2d", length=10.0, grid=grid, rng=seed, **kw)
         rows.append(agg.measures)
-    med = {k: float(np.median([r[k] for r in rows])) for k in (
-        "vertex_containment", "fiber_containment", "worst_protrusion", "I", "fill_seconds",
-        "replaced", "dropped", "depth_ks")}
+    med = {
+        k: float(np.median([r[k] for r in rows]))
+        for k in (
+            "vertex_containment",
+            "fiber_containment",
+            "worst_protrusion",
+            "I",
+            "fill_seconds",
+            "replaced",
+            "dropped",
+            "depth_ks",
+        )
+    }
     return med
 
 
@@ -37,21 +47,48 @@ def main():
         step = scale * seg
         p = ff.FitParams(step=step, rot_step=step / 5.0, misfit="keep", schedule=(1.0,))
         m = run(shape, grid, fit_params=p)
-        rows.append([f"{scale:g} segment ({step:.3f})", f"{math.degrees(step / 5):.2f}",
-                     f"{100 * m['vertex_containment']:.3f} %",
-                     f"{100 * m['fiber_containment']:.2f} %", m["worst_protrusion"], m["I"],
-                     f"{1000 * m['fill_seconds']:.1f}"])
-    steps = table(["Δ", "δ (deg)", "vertex cont.", "fiber cont.", "worst protr.", "I",
-                   "fill (ms)"], rows)
+        rows.append(
+            [
+                f"{scale:g} segment ({step:.3f})",
+                f"{math.degrees(step / 5):.2f}",
+                f"{100 * m['vertex_containment']:.3f} %",
+                f"{100 * m['fiber_containment']:.2f} %",
+                m["worst_protrusion"],
+                m["I"],
+                f"{1000 * m['fill_seconds']:.1f}",
+            ]
+        )
+    steps = table(
+        ["Δ", "δ (deg)", "vertex cont.", "fiber cont.", "worst protr.", "I", "fill (ms)"], rows
+    )
     rows = []
     for policy in ("keep", "drop", "replace"):
         m = run(shape, grid, fit_params=ff.FitParams(misfit=policy))
-        rows.append([policy, f"{100 * m['vertex_containment']:.3f} %",
-                     f"{100 * m['fiber_containment']:.2f} %", m["worst_protrusion"],
-                     int(m["dropped"]), int(m["replaced"]), m["depth_ks"],
-                     f"{1000 * m['fill_seconds']:.1f}"])
-    policies = table(["misfit policy", "vertex cont.", "fiber cont.", "worst protr.", "dropped",
-                      "re-placed", "depth KS", "fill (ms)"], rows)
+        rows.append(
+            [
+                policy,
+                f"{100 * m['vertex_containment']:.3f} %",
+                f"{100 * m['fiber_containment']:.2f} %",
+                m["worst_protrusion"],
+                int(m["dropped"]),
+                int(m["replaced"]),
+                m["depth_ks"],
+                f"{1000 * m['fill_seconds']:.1f}",
+            ]
+        )
+    policies = table(
+        [
+            "misfit policy",
+            "vertex cont.",
+            "fiber cont.",
+            "worst protr.",
+            "dropped",
+            "re-placed",
+            "depth KS",
+            "fill (ms)",
+        ],
+        rows,
+    )
     body = f"""
 Bunny (`stanford-bunny.ply`, holed) scaled to 50, 2048 fibers, t2d, length 10, grid 128,
 margin = fiber radius 0.05; medians over seeds {SEEDS}. Containment is by the exact signed
@@ -71,8 +108,12 @@ default: it reproduces the paper's round counts in trend (SPEC §5), and with `r
 the containment it leaves behind is recovered at little cost. `replace` is the default
 policy because it gives the best containment while keeping the requested count.
 """
-    write_section("fit_params", "Choosing the adjustment defaults", body,
-                  "python benchmarks/bench_fit_params.py")
+    write_section(
+        "fit_params",
+        "Choosing the adjustment defaults",
+        body,
+        "python benchmarks/bench_fit_params.py",
+    )
 
 
 if __name__ == "__main__":

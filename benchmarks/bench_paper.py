@@ -37,6 +37,11 @@ def med(runs, key):
     return float(np.median([r.measures[key] for r in runs]))
 
 
+def cont(runs):
+    v, f = med(runs, "vertex_containment"), med(runs, "fiber_containment")
+    return f"{100 * v:.3f} / {100 * f:.2f}"
+
+
 def main():
     shapes = {}
     for name, file in MODELS.items():
@@ -50,27 +55,47 @@ def main():
         paper = ff.FitParams(
             step=step, rot_step=step / (0.5 * length), misfit="keep", schedule=(1.0,)
         )
-        pr = [ff.fill(shape, count, crimp=crimp, length=length, grid=grid, rng=s,
-                      fit_params=paper) for s in SEEDS]
-        dr = [ff.fill(shape, count, crimp=crimp, length=length, grid=grid, rng=s)
-              for s in SEEDS]
+        pr = [
+            ff.fill(shape, count, crimp=crimp, length=length, grid=grid, rng=s, fit_params=paper)
+            for s in SEEDS
+        ]
+        dr = [ff.fill(shape, count, crimp=crimp, length=length, grid=grid, rng=s) for s in SEEDS]
         trend[case] = med(pr, "I")
-        rows.append([
-            case, model, crimp, length, count,
-            f"{pt1} / {pt2} / {pI}",
-            f"{1000 * med(pr, 't1'):.2f} / {1000 * med(pr, 't2'):.3f} / {med(pr, 'I'):.0f}",
-            f"{100 * med(pr, 'vertex_containment'):.3f} / {100 * med(pr, 'fiber_containment'):.2f}",
-            f"{med(pr, 'worst_protrusion'):.3f}",
-            f"{med(dr, 'I'):.0f}",
-            f"{1000 * med(dr, 'fill_seconds'):.1f}",
-            f"{100 * med(dr, 'vertex_containment'):.3f} / {100 * med(dr, 'fiber_containment'):.2f}",
-            f"{med(dr, 'depth_ks'):.3f}",
-            f"{med(dr, 'uniformity_cv'):.3f}",
-        ])
+        rows.append(
+            [
+                case,
+                model,
+                crimp,
+                length,
+                count,
+                f"{pt1} / {pt2} / {pI}",
+                f"{1000 * med(pr, 't1'):.2f} / {1000 * med(pr, 't2'):.3f} / {med(pr, 'I'):.0f}",
+                cont(pr),
+                f"{med(pr, 'worst_protrusion'):.3f}",
+                f"{med(dr, 'I'):.0f}",
+                f"{1000 * med(dr, 'fill_seconds'):.1f}",
+                cont(dr),
+                f"{med(dr, 'depth_ks'):.3f}",
+                f"{med(dr, 'uniformity_cv'):.3f}",
+            ]
+        )
     tab = table(
-        ["case", "model", "crimp", "l", "count", "paper t1 (s) / t2 (s) / I",
-         "paper setting: t1 (ms) / t2 (ms) / I", "vertex / fiber cont. (%)", "worst protr.",
-         "default: I", "fill (ms)", "vertex / fiber cont. (%)", "depth KS", "uniformity CV"],
+        [
+            "case",
+            "model",
+            "crimp",
+            "l",
+            "count",
+            "paper t1 (s) / t2 (s) / I",
+            "paper setting: t1 (ms) / t2 (ms) / I",
+            "vertex / fiber cont. (%)",
+            "worst protr.",
+            "default: I",
+            "fill (ms)",
+            "vertex / fiber cont. (%)",
+            "depth KS",
+            "uniformity CV",
+        ],
         rows,
     )
     r20 = trend["Fig 8a"] / trend["Fig 7d"]
@@ -97,8 +122,9 @@ Do the paper's trends hold (paper setting)?
 - The one-way-curved crimp (t2b) needs the most rounds: bunny I by crimp {bunny_I},
   dragon {dragon_I}.
 """
-    write_section("paper", "The paper's tables reproduced", body,
-                  "python benchmarks/bench_paper.py")
+    write_section(
+        "paper", "The paper's tables reproduced", body, "python benchmarks/bench_paper.py"
+    )
 
 
 if __name__ == "__main__":

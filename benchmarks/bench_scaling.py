@@ -40,8 +40,12 @@ print(json.dumps(m))
 
 
 def child(count, length, path):
-    run = subprocess.run([sys.executable, "-c", CHILD, str(count), str(length), str(path)],
-                         capture_output=True, text=True, check=True)
+    run = subprocess.run(
+        [sys.executable, "-c", CHILD, str(count), str(length), str(path)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return json.loads(run.stdout.strip().splitlines()[-1])
 
 
@@ -76,26 +80,65 @@ def main():
     for count in COUNTS:
         m = child(count, 10.0, path)
         by_count.append(m)
-        rows.append([count, f"{1000 * m['t1']:.1f}", f"{1000 * m['fit_seconds']:.1f}",
-                     f"{1000 * m['fill_seconds']:.1f}",
-                     f"{1e6 * m['fill_seconds'] / count:.2f}", f"{m['total']:.2f}",
-                     m["I"], f"{100 * m['vertex_containment']:.3f} %",
-                     f"{m['measured_fibers']}", f"{m['peak_rss_mb']:.0f}"])
-    counts_tab = table(["fibers", "t1 (ms)", "adjust (ms)", "fill (ms)", "µs / fiber",
-                        "fill() total (s)", "I", "vertex cont.", "measured fibers",
-                        "peak RSS (MB)"], rows)
+        rows.append(
+            [
+                count,
+                f"{1000 * m['t1']:.1f}",
+                f"{1000 * m['fit_seconds']:.1f}",
+                f"{1000 * m['fill_seconds']:.1f}",
+                f"{1e6 * m['fill_seconds'] / count:.2f}",
+                f"{m['total']:.2f}",
+                m["I"],
+                f"{100 * m['vertex_containment']:.3f} %",
+                f"{m['measured_fibers']}",
+                f"{m['peak_rss_mb']:.0f}",
+            ]
+        )
+    counts_tab = table(
+        [
+            "fibers",
+            "t1 (ms)",
+            "adjust (ms)",
+            "fill (ms)",
+            "µs / fiber",
+            "fill() total (s)",
+            "I",
+            "vertex cont.",
+            "measured fibers",
+            "peak RSS (MB)",
+        ],
+        rows,
+    )
     rows, by_len = [], []
     for length in LENGTHS:
         m = child(2048, length, path)
         by_len.append(m)
-        rows.append([length, f"{1000 * m['fill_seconds']:.1f}", m["I"],
-                     f"{100 * m['vertex_containment']:.3f} %",
-                     f"{100 * m['fiber_containment']:.2f} %", m["replaced"]])
-    len_tab = table(["length", "fill (ms)", "I", "vertex cont.", "fiber cont.", "re-placed"],
-                    rows)
+        rows.append(
+            [
+                length,
+                f"{1000 * m['fill_seconds']:.1f}",
+                m["I"],
+                f"{100 * m['vertex_containment']:.3f} %",
+                f"{100 * m['fiber_containment']:.2f} %",
+                m["replaced"],
+            ]
+        )
+    len_tab = table(["length", "fill (ms)", "I", "vertex cont.", "fiber cont.", "re-placed"], rows)
     # The whole command at a million fibers, as a user runs it (grid built, cache as is).
-    cmd = [sys.executable, "-m", "fiberfill.cli", "fill", str(path), "--scale-to", "50",
-           "-n", "1048576", "--seed", "1", "--json"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "fiberfill.cli",
+        "fill",
+        str(path),
+        "--scale-to",
+        "50",
+        "-n",
+        "1048576",
+        "--seed",
+        "1",
+        "--json",
+    ]
     t = time.perf_counter()
     run = subprocess.run(["/usr/bin/time", "-v", *cmd], capture_output=True, text=True)
     cli_s = time.perf_counter() - t

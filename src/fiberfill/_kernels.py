@@ -325,3 +325,38 @@ def pose_fibers(local, offsets, mids, centers, rotations):
             out[v, 1] = centers[f, 1] + R[1, 0] * x + R[1, 1] * y + R[1, 2] * z
             out[v, 2] = centers[f, 2] + R[2, 0] * x + R[2, 1] * y + R[2, 2] * z
     return out
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel on tiny inputs, once per process,
+    so that the timings of a fill measure the method, not the first call's compilation."""
+    global _warm
+    if _warm:
+        return
+    values = np.zeros((2, 2, 2), np.float32) - 1.0
+    origin = np.zeros(3)
+    pts = np.zeros((3, 3))
+    pts[:, 1] = (0.0, 0.5, 1.0)
+    offsets = np.array([0, 3], np.int64)
+    one = np.ones(1)
+    sample_grid(values, origin, 1.0, pts)
+    pose_fibers(pts, offsets, np.ones(1, np.int64), np.zeros((1, 3)), np.eye(3)[None])
+    fit_fibers(
+        pts.copy(),
+        offsets,
+        np.zeros(1, np.int64),
+        np.ones(1, np.int64),
+        one,
+        one,
+        one * 0.0,
+        values,
+        origin,
+        1.0,
+        1,
+        one,
+        np.zeros((1, 1), np.int32),
+    )
+    _warm = True

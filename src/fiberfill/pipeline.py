@@ -9,6 +9,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from . import _kernels
 from . import crimp as _crimp
 from ._util import FiberfillError, as_rng
 from .aggregate import Aggregate
@@ -118,6 +119,8 @@ def fill(
         seed = None
     gen = as_rng(seed if seed is not None else rng)
     t_start = time.perf_counter()
+    _kernels.warm_up()
+    kernel_seconds = time.perf_counter() - t_start
 
     # Fibers in their local frames (§3.1), kind after kind.
     local_parts, lengths, counts, radii, colors, kind_ids = [], [], [], [], [], []
@@ -178,6 +181,7 @@ def fill(
     measures = {
         "fibers": int(len(counts)),
         "vertices": int(counts.sum()),
+        "kernel_load_seconds": kernel_seconds,
         "grid_seconds": float(grid.build_seconds),
         "grid_shape": list(grid.values.shape),
         "t1": t1,
