@@ -111,6 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument(
         "-o", "--output", action="append", default=[], help="output file (repeatable): .npz, .obj"
     )
+    g.add_argument("--preview", metavar="PNG", help="also draw a fast line preview (.png/.jpg)")
+    g.add_argument("--preview-view", default="front", help="preview view (default front)")
     g.add_argument("--seed", type=int, help="random seed (default: drawn and reported)")
     g.add_argument("--threads", type=_positive_int, help="worker threads (default: all cores)")
     g.add_argument("--json", action="store_true", help="print the measures as JSON")
@@ -120,6 +122,44 @@ def build_parser() -> argparse.ArgumentParser:
     presets = sub.add_parser("presets", help="list the crimp presets and their angles")
     presets.add_argument("--json", action="store_true")
     presets.set_defaults(func=cmd_presets)
+
+    render = sub.add_parser(
+        "render",
+        help="path-trace a saved aggregate with Mitsuba 3",
+        description="Render the fibers as curves with their radius (hair or dark diffuse "
+        "material, soft light, white background) from a camera that frames them.",
+    )
+    render.add_argument("file", help="aggregate (.npz)")
+    render.add_argument("-o", "--output", required=True, help="image to write (.png or .jpg)")
+    render.add_argument(
+        "--view",
+        default="front",
+        help="front, back, left, right, top, "
+        "bottom, iso, or a direction x,y,z from the object to the camera",
+    )
+    render.add_argument("--up", default="y", choices=("x", "y", "z"), help="up axis (y)")
+    render.add_argument("--width", type=_positive_int, default=800, help="pixels (800)")
+    render.add_argument("--height", type=_positive_int, default=600, help="pixels (600)")
+    render.add_argument("--samples", type=_positive_int, default=64, help="per pixel (64)")
+    render.add_argument("--material", choices=("hair", "diffuse"), default="hair")
+    render.add_argument(
+        "--color",
+        type=_number,
+        nargs=3,
+        metavar=("R", "G", "B"),
+        help="fiber colour, linear RGB in [0, 1]",
+    )
+    render.add_argument("--radius", type=_number, help="fiber radius (default: the aggregate's)")
+    render.add_argument("--ghost", action="store_true", help="show the shape as a faint ghost")
+    render.add_argument("--fov", type=_number, default=30.0, help="vertical field of view, deg")
+    render.add_argument(
+        "--variant",
+        default="auto",
+        choices=("auto", "scalar_rgb", "llvm_ad_rgb"),
+        help="Mitsuba variant (auto: LLVM where it works, else scalar)",
+    )
+    render.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    render.set_defaults(func=cmd_render)
 
     info = sub.add_parser("info", help="print the measures of a saved aggregate (.npz)")
     info.add_argument("file")
@@ -213,6 +253,11 @@ def cmd_fill(args) -> int:
         folder = Path(out).parent
         if str(folder) and not folder.is_dir():
             raise FiberfillError(f"output folder {str(folder)!r} does not exist; create it first")
+    if args.preview:
+        from .render.camera import view_direction
+
+        _check_image_path(args.preview)
+        view_direction(args.preview_view)
     if args.phi or args.theta:
         phi, theta = args.phi or (0.0, 0.0), args.theta or (0.0, 0.0)
         crimp = Crimp(phi[0], phi[1], theta[0], theta[1], name="custom")
@@ -251,6 +296,10 @@ def cmd_fill(args) -> int:
         progress.close()
     for out in args.output:
         io.write(agg, out)
+    if args.preview:
+        from .render import preview
+
+        preview(agg, args.preview, view=args.preview_view)
     if args.json:
         print(json.dumps({"measures": agg.measures, "params": agg.params, "outputs": args.output}))
     elif not args.quiet:
@@ -258,6 +307,46 @@ def cmd_fill(args) -> int:
         _print_measures(agg.measures)
         for out in args.output:
             print(f"wrote {out}")
+        if args.preview:
+            print(f"wrote {args.preview}")
+    return 0
+
+
+def _check_image_path(path):
+    suffix = Path(path).suffix.lower()
+    if suffix not in (".png", ".jpg", ".jpeg"):
+        raise FiberfillError(f"image {path!r} has suffix {suffix or '(none)'!r}; use .png or .jpg")
+    folder = Path(path).parent
+    if str(folder) and not folder.is_dir():
+        raise FiberfillError(f"output folder {str(folder)!r} does not exist; create it first")
+
+
+def cmd_render(args) -> int:
+    from . import io
+    from .render.mitsuba import render
+
+    _check_image_path(args.output)
+    agg = io.read(args.file)
+    result = render(
+        agg,
+        args.output,
+        view=args.view,
+        up=args.up,
+        width=args.width,
+        height=args.height,
+        samples=args.samples,
+        material=args.material,
+        color=tuple(args.color) if args.color else None,
+        radius=args.radius,
+        ghost=args.ghost,
+        fov=args.fov,
+        variant=args.variant,
+    )
+    if not args.quiet:
+        print(
+            f"wrote {args.output} ({args.width}x{args.height}, {args.samples} spp, "
+            f"Mitsuba {result.variant}, {result.seconds:.2f} s)"
+        )
     return 0
 
 
@@ -303,7 +392,9 @@ def main(argv=None) -> int:
         return 0
     except OSError as exc:
         name = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
-        print(f"fiberfill: error: cannot write or read{name}: {exc.strerror or exc}", file=sys.stderr)
+        print(
+            f"fiberfill: error: cannot write or read{name}: {exc.strerror or exc}", file=sys.stderr
+        )
         return 2
     except KeyboardInterrupt:
         print("fiberfill: interrupted", file=sys.stderr)

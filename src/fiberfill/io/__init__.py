@@ -14,7 +14,7 @@ from pathlib import Path
 
 from .._util import FiberfillError
 from ..aggregate import Aggregate
-from . import npz, obj
+from . import mitsuba, npz, obj
 
 __all__ = ["WRITERS", "READERS", "write", "read", "suffix_of"]
 
@@ -23,6 +23,7 @@ Writer = Callable[..., None]
 WRITERS: dict[str, Writer] = {
     ".npz": npz.write,
     ".obj": obj.write,
+    ".xml": mitsuba.write,
 }
 
 READERS: dict[str, Callable[[Path], Aggregate]] = {
