@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean gallery
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -16,7 +16,11 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	mkdir -p demo-out
 	$(BIN)/fiberfill fill builtin:blob -n 2048 --crimp t2d --length 10 --seed 1 \
-		-o demo-out/blob.npz -o demo-out/blob.obj
+		-o demo-out/blob.npz -o demo-out/blob.obj --preview demo-out/blob.png
+
+# The paper's figures on the real meshes (docs/gallery/); several minutes on 2 cores.
+gallery: $(STAMP)
+	$(BIN)/python scripts/gallery.py
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
