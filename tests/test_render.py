@@ -148,3 +148,25 @@ def test_cli_fill_preview(tmp_path):
         f"fiberfill: error: image {str(tmp_path / 'p.gif')!r} has suffix '.gif'; use .png or .jpg"
     ]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.png"]
+
+
+def test_cli_presets_and_info_plots(tmp_path):
+    import subprocess
+    import sys
+
+    import fiberfill as ff
+
+    agg = make_aggregate()
+    ff.write(agg, tmp_path / "a.npz")
+    base = [sys.executable, "-m", "fiberfill.cli"]
+    for cmd, out in (
+        (["presets", "--plot", str(tmp_path / "p.png")], "p.png"),
+        (["info", str(tmp_path / "a.npz"), "--plot", str(tmp_path / "c.png")], "c.png"),
+    ):
+        run = subprocess.run(base + cmd, capture_output=True, text=True)
+        assert run.returncode == 0, run.stderr
+        assert (tmp_path / out).stat().st_size > 1000
+    bad = subprocess.run(
+        base + ["presets", "--plot", str(tmp_path / "p.gif")], capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "must end in" in bad.stderr

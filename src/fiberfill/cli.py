@@ -121,6 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     presets = sub.add_parser("presets", help="list the crimp presets and their angles")
     presets.add_argument("--json", action="store_true")
+    presets.add_argument("--plot", metavar="PNG", help="draw one fiber of each preset")
     presets.set_defaults(func=cmd_presets)
 
     render = sub.add_parser(
@@ -164,6 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="print the measures of a saved aggregate (.npz)")
     info.add_argument("file")
     info.add_argument("--json", action="store_true")
+    info.add_argument("--plot", metavar="PNG", help="plot the convergence of the fill")
     info.set_defaults(func=cmd_info)
     return parser
 
@@ -321,6 +323,15 @@ def _check_image_path(path):
         raise FiberfillError(f"output folder {str(folder)!r} does not exist; create it first")
 
 
+def _plot_presets(path):
+    from .crimp import PRESETS, crimped_fibers
+    from .render.plots import plot_fibers
+
+    names = [n for n in PRESETS if n.startswith("t1")]
+    fibers = [crimped_fibers(1, n, 10.0, rng=1)[0] for n in names]
+    plot_fibers(fibers, path, titles=[f"{n}: {PRESETS[n].look}" for n in names])
+
+
 def cmd_render(args) -> int:
     from . import io
     from .render.mitsuba import render
@@ -353,6 +364,8 @@ def cmd_render(args) -> int:
 def cmd_presets(args) -> int:
     from .crimp import PRESETS
 
+    if args.plot:
+        _plot_presets(args.plot)
     if args.json:
         print(json.dumps({k: v.as_dict() | {"look": v.look} for k, v in PRESETS.items()}))
         return 0
@@ -368,6 +381,10 @@ def cmd_info(args) -> int:
     from . import io
 
     agg = io.read(args.file)
+    if args.plot:
+        from .render.plots import plot_convergence
+
+        plot_convergence(agg, args.plot, title=args.file)
     if args.json:
         print(json.dumps({"measures": agg.measures, "params": agg.params}))
         return 0

@@ -332,15 +332,18 @@ def write_scene(
     )
     if options.min_pixel_width > 0:
         radii = np.maximum(radii, 0.5 * options.min_pixel_width / camera.pixels_per_unit_at_target)
-    offsets = aggregate.offsets
     groups = fiber_groups(aggregate, options)
     written, curve_files = [path], []
     files = {}
     for i, (fibers, color) in enumerate(groups):
         suffix = "" if len(groups) == 1 else f"_{i}"
         name = f"{path.stem}_curves{suffix}.txt"
-        idx = np.concatenate([np.arange(offsets[f], offsets[f + 1]) for f in fibers])
-        files[name] = curves_text(aggregate.points[idx], aggregate.counts[fibers], radii[fibers])
+        if len(groups) == 1:
+            pts = aggregate.points
+        else:
+            keep = np.repeat(np.isin(np.arange(aggregate.n_fibers), fibers), aggregate.counts)
+            pts = aggregate.points[keep]
+        files[name] = curves_text(pts, aggregate.counts[fibers], radii[fibers])
         curve_files.append((name, color))
     ghost_name = None
     if ghost is not None:

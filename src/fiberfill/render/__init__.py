@@ -5,14 +5,21 @@ imported only by the functions that need them.
 """
 
 from .camera import VIEWS, Camera, framing_camera, view_direction
+from .mitsuba import choose_variant, render, render_image
+from .plots import plot_convergence, plot_fibers
 from .preview import preview, preview_image, save_png
 
 __all__ = [
     "VIEWS",
     "Camera",
+    "choose_variant",
     "framing_camera",
+    "plot_convergence",
+    "plot_fibers",
     "preview",
     "preview_image",
+    "render",
+    "render_image",
     "save_png",
     "view_direction",
 ]

@@ -49,7 +49,7 @@ def preview_image(
     up: str = "y",
     width: int = 800,
     height: int = 600,
-    ink: float = 1.0,
+    ink: float = 1.5,
     depth_cue: float = 0.7,
     color: tuple[float, float, float] | None = None,
 ) -> np.ndarray:
