@@ -270,7 +270,7 @@ def scene_xml(
     for i, (name, color) in enumerate(curve_files):
         parts += [
             f'  <shape type="linearcurve" id="fibers{i}">',
-            f"    <string name={quoteattr('filename')} value={quoteattr(name)}/>",
+            f'    <string name="filename" value={quoteattr(name)}/>',
             f"    {_bsdf_xml(options.material, color)}",
             "  </shape>",
         ]
