@@ -41,6 +41,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser()
     parser.add_argument("--samples", type=int, default=64)
     parser.add_argument("--variant", default="auto")
+    parser.add_argument("--no-scalar", action="store_true", help="skip the scalar comparison")
     args = parser.parse_args(argv)
     import drjit
     import mitsuba
@@ -57,6 +58,14 @@ def main(argv=None):
         wall = time.perf_counter() - t
         variant = result.variant
         rows.append((crimp, agg.n_fibers, result.seconds, wall))
+    scalar = None
+    if variant != "scalar_rgb" and not args.no_scalar:
+        # The same first panel on the scalar variant, for comparison.
+        agg = gallery.aggregate("bunny", crimp="t2a")
+        w, h = gallery.PANEL
+        scalar = render_image(
+            agg, width=w, height=h, samples=args.samples, view="front", variant="scalar_rgb"
+        ).seconds
     agg = gallery.aggregate("bunny", crimp="t2d")
     preview_image(agg, width=800, height=600)
     times = []
@@ -87,7 +96,12 @@ def main(argv=None):
         "|---|---|---|---|",
     ]
     lines += [f"| {c} | {n} | {s:.2f} | {w:.2f} |" for c, n, s, w in rows]
+    if scalar is not None:
+        lines += ["", f"The t2a panel on `scalar_rgb` instead: {scalar:.2f} s."]
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     lines += [
+        "",
+        f"Load average when the run ended: {load:.1f} on {os.cpu_count()} cores.",
         "",
         f"Line preview (`fiberfill fill --preview`), 2048 fibers, 800x600: median "
         f"{1000 * statistics.median(times):.0f} ms, best {1000 * min(times):.0f} ms over "
