@@ -190,7 +190,7 @@ def fig5_6(args):
     ]
     montage([results[0].image], [labels[0]], "fig5_placement_bunny.jpg", 1)
     full = [
-        f"{t}: {100 * a.measures['vertex_containment']:.1f} % inside"
+        f"{t}: {100 * a.measures['vertex_containment']:.2f} % inside"
         for a, t in zip(aggs, labels, strict=True)
     ]
     montage([r.image for r in results], full, "fig6_adjustment_bunny.jpg", 2)
