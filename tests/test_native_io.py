@@ -51,3 +51,14 @@ def test_failed_write_leaves_nothing(agg, tmp_path):
     with pytest.raises(TypeError):
         ff.write(bad, tmp_path / "a.npz")  # params are not JSON: fails mid-write
     assert list(tmp_path.iterdir()) == []
+
+
+def test_written_files_follow_the_umask(agg, tmp_path):
+    import os
+
+    old = os.umask(0o022)
+    try:
+        path = ff.write(agg, tmp_path / "mode.npz")
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o644

@@ -33,8 +33,9 @@ class Aggregate:
         What made it: shape, crimp, counts, seed, fit settings (JSON-serialisable).
     measures : dict
         Fit quality and timings (SPEC §7), JSON-serialisable.
-    convergence : (R,) float64 or None
-        Share of vertices inside (by the fitting grid) after each adjustment round.
+    convergence : (I + 1,) float64 or None
+        Share of vertices inside by the fitting grid and margin: entry 0 before any move,
+        entry k after round k of the first pass (up to 256 rounds).
     """
 
     points: np.ndarray

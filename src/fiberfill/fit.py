@@ -285,9 +285,10 @@ def fit(
     if progress is not None:
         progress(1.0)
     log.info(
-        "fit %d fibers (%d adjusted) in %.4f s, I=%d, %d re-placements",
+        "fit %d fibers (%d outside, %d moved) in %.4f s, I=%d, %d re-placements",
         nf,
         len(active),
+        int((moves > 0).sum()),
         seconds,
         rounds,
         replaced,
