@@ -360,3 +360,42 @@ def warm_up() -> None:
         np.zeros((1, 1), np.int32),
     )
     _warm = True
+
+
+@njit(cache=True, parallel=True)
+def crimp_polylines(theta, phi, seg, n):
+    """Fibers in their local frames, ``(F * n, 3)``: vertex 0 at the origin, first segment
+    on +y, then at joint j the frame turns by ``R_y(phi[f, j]) R_z(theta[f, j])`` (radians)
+    and the next vertex is one segment ``seg[f]`` along the frame's y axis."""
+    count = theta.shape[0]
+    out = np.zeros((count * n, 3))
+    for f in prange(count):
+        # The frame's columns: x, y (the segment direction), z.
+        a0, a1, a2 = 1.0, 0.0, 0.0
+        b0, b1, b2 = 0.0, 1.0, 0.0
+        c0, c1, c2 = 0.0, 0.0, 1.0
+        base = f * n
+        s = seg[f]
+        out[base + 1, 1] = s
+        for j in range(n - 2):
+            ct, st = math.cos(theta[f, j]), math.sin(theta[f, j])
+            cp, sp = math.cos(phi[f, j]), math.sin(phi[f, j])
+            # M = R_y(phi) R_z(theta); new columns = F @ M[:, k].
+            m00, m01, m02 = cp * ct, -cp * st, sp
+            m10, m11, m12 = st, ct, 0.0
+            m20, m21, m22 = -sp * ct, sp * st, cp
+            na0 = a0 * m00 + b0 * m10 + c0 * m20
+            na1 = a1 * m00 + b1 * m10 + c1 * m20
+            na2 = a2 * m00 + b2 * m10 + c2 * m20
+            nb0 = a0 * m01 + b0 * m11 + c0 * m21
+            nb1 = a1 * m01 + b1 * m11 + c1 * m21
+            nb2 = a2 * m01 + b2 * m11 + c2 * m21
+            nc0 = a0 * m02 + b0 * m12 + c0 * m22
+            nc1 = a1 * m02 + b1 * m12 + c1 * m22
+            nc2 = a2 * m02 + b2 * m12 + c2 * m22
+            a0, a1, a2, b0, b1, b2, c0, c1, c2 = na0, na1, na2, nb0, nb1, nb2, nc0, nc1, nc2
+            v = base + j + 2
+            out[v, 0] = out[v - 1, 0] + s * b0
+            out[v, 1] = out[v - 1, 1] + s * b1
+            out[v, 2] = out[v - 1, 2] + s * b2
+    return out

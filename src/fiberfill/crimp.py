@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _kernels
 from ._util import FiberfillError, as_rng
 
 __all__ = ["Crimp", "Lengths", "FiberKind", "PRESETS", "preset", "crimped_fibers", "split_count"]
@@ -202,6 +203,14 @@ class Lengths:
         return {"kind": self.kind, "a": self.a, "b": self.b, "lo": self.lo, "hi": self.hi}
 
 
+def _angles(lo_deg, hi_deg, shape, rng):
+    """Uniform angles in radians; a constant range draws nothing."""
+    lo, hi = math.radians(lo_deg), math.radians(hi_deg)
+    if lo == hi:
+        return np.full(shape, lo)
+    return rng.uniform(lo, hi, shape)
+
+
 def crimped_fibers(
     count: int,
     crimp: Crimp | str = "t2d",
@@ -247,30 +256,10 @@ def crimped_fibers(
     n = int(n_vertices)
     lengths = lengths_spec.sample(count, rng)
     joints = n - 2
-    theta = np.radians(rng.uniform(crimp.theta_min, crimp.theta_max, (count, joints)))
-    phi = np.radians(rng.uniform(crimp.phi_min, crimp.phi_max, (count, joints)))
+    theta = _angles(crimp.theta_min, crimp.theta_max, (count, joints), rng)
+    phi = _angles(crimp.phi_min, crimp.phi_max, (count, joints), rng)
     seg = lengths / (n - 1)
-
-    points = np.zeros((count, n, 3))
-    frame = np.broadcast_to(np.eye(3), (count, 3, 3)).copy()
-    points[:, 1] = seg[:, None] * frame[:, :, 1]
-    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
-    for j in range(joints):
-        # M = R_y(phi) R_z(theta), written out per fiber.
-        m = np.empty((count, 3, 3))
-        c_t, s_t, c_p, s_p = ct[:, j], st[:, j], cp[:, j], sp[:, j]
-        m[:, 0, 0] = c_p * c_t
-        m[:, 0, 1] = -c_p * s_t
-        m[:, 0, 2] = s_p
-        m[:, 1, 0] = s_t
-        m[:, 1, 1] = c_t
-        m[:, 1, 2] = 0.0
-        m[:, 2, 0] = -s_p * c_t
-        m[:, 2, 1] = s_p * s_t
-        m[:, 2, 2] = c_p
-        frame = np.matmul(frame, m)
-        points[:, j + 2] = points[:, j + 1] + seg[:, None] * frame[:, :, 1]
-    return points.reshape(-1, 3), lengths
+    return _kernels.crimp_polylines(theta, phi, seg, n), lengths
 
 
 @dataclass(frozen=True)
