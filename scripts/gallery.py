@@ -68,7 +68,8 @@ def aggregate(name, *, count=2048, crimp="t2d", length=10.0, max_moves=2000, mis
         count,
         crimp=crimp,
         length=length,
-        fit_params=ff.FitParams(max_moves=max_moves, misfit=misfit),
+        # The paper's single-step search (schedule 1), so rounds compare with its figures.
+        fit_params=ff.FitParams(max_moves=max_moves, misfit=misfit, schedule=(1.0,)),
         grid=grid,
         rng=SEED,
     )
@@ -301,8 +302,8 @@ def write_readme():
         f"scaled so the largest side of the bounding box is {SCALE:g} units (an assumption, "
         "SPEC §6: the paper does not give the models' size). Signed distance grid "
         f"{RESOLUTION} cells on the longest side; seed {SEED}; 32 vertices per fiber; "
-        "adjustment with the default steps (one segment, and that over half the length "
-        "in radians) and the paper's misfit rule (fibers that cannot fit stay where they "
+        "adjustment with the paper's single-step search (Δ one segment, δ = Δ / (l/2) "
+        "radians, `schedule=(1,)`) and the paper's misfit rule (fibers that cannot fit stay where they "
         "stop). Renders: Mitsuba 3 path tracer, fibers as linear curves with the fiber "
         "radius (0.05, drawn at least 0.8 px wide), a hair BSDF, white environment and a "
         "soft key light. Containment is by exact signed distance (SPEC §7).",
