@@ -47,6 +47,93 @@ def _number(text):
     return value
 
 
+_FORMATS_HELP = ".npz, .obj, .ply, .usda/.usdc/.usd, .hair, .pbrt, .glb/.gltf"
+
+
+def _add_export_options(g) -> None:
+    """Options of the writers (``io``), shared by ``fill`` and ``convert``."""
+    g.add_argument(
+        "--tubes",
+        action="store_true",
+        help="write .obj/.ply/.glb/.gltf as triangle meshes of thin cylinders, not lines",
+    )
+    g.add_argument(
+        "--tube-sides", type=_positive_int, default=6, help="sides of each tube (6, at least 3)"
+    )
+    g.add_argument("--no-caps", action="store_true", help="leave the tube ends open")
+    g.add_argument(
+        "--with-shape", action="store_true", help="USD: add the shape's mesh as a second prim"
+    )
+    g.add_argument("--up-axis", choices=("Y", "Z"), default="Y", help="USD up axis (Y)")
+    g.add_argument(
+        "--meters-per-unit",
+        type=_number,
+        default=0.01,
+        help="USD/glTF: metres per shape unit (0.01: a 50-unit shape is 50 cm)",
+    )
+
+
+def _check_outputs(outputs, args) -> None:
+    from . import io
+
+    for out in outputs:
+        suffix = Path(out).suffix.lower()
+        if suffix not in io.WRITERS:
+            raise FiberfillError(
+                f"output {out!r} has suffix {suffix or '(none)'!r}; "
+                f"known formats: {', '.join(sorted(io.WRITERS))}"
+            )
+        folder = Path(out).parent
+        if str(folder) and not folder.is_dir():
+            raise FiberfillError(f"output folder {str(folder)!r} does not exist; create it first")
+    if args.tubes and not any(Path(o).suffix.lower() in io.TUBE_SUFFIXES for o in outputs):
+        raise FiberfillError(
+            "--tubes applies to .obj, .ply, .glb and .gltf outputs; none was given"
+        )
+    if args.tube_sides < 3:
+        raise FiberfillError(f"--tube-sides is {args.tube_sides}; a tube needs at least 3")
+    if not args.meters_per_unit > 0:
+        raise FiberfillError(f"--meters-per-unit is {args.meters_per_unit:g}; it must be > 0")
+
+
+def _export_options(out, args, shape=None) -> dict:
+    """The writer options for output ``out`` from the command line."""
+    from . import io
+
+    suffix = Path(out).suffix.lower()
+    opts = {}
+    if args.tubes and suffix in io.TUBE_SUFFIXES:
+        opts.update(tubes=True, sides=args.tube_sides, caps=not args.no_caps)
+    if suffix in (".usda", ".usdc", ".usd"):
+        opts.update(up_axis=args.up_axis, meters_per_unit=args.meters_per_unit)
+        if args.with_shape:
+            opts["shape"] = shape
+    if suffix in (".glb", ".gltf"):
+        opts["meters_per_unit"] = args.meters_per_unit
+    return opts
+
+
+def _saved_shape(agg):
+    """The shape an aggregate was filled in, rebuilt from its parameters (for --with-shape)."""
+    from .shapes import builtin, load_mesh
+
+    desc = agg.params.get("shape") or {}
+    name = desc.get("name")
+    if desc.get("source"):
+        mesh = load_mesh(desc["source"])
+        if desc.get("bounds"):
+            lo, hi = (list(map(float, b)) for b in desc["bounds"])
+            mesh = mesh.scaled_to(max(h - l for l, h in zip(lo, hi, strict=True)))
+        return mesh
+    try:
+        return builtin(name)
+    except FiberfillError:
+        raise FiberfillError(
+            f"--with-shape: the aggregate's shape {name!r} is neither a built-in shape nor a "
+            "mesh file it can find again"
+        ) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -109,8 +196,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     g = fill.add_argument_group("output")
     g.add_argument(
-        "-o", "--output", action="append", default=[], help="output file (repeatable): .npz, .obj"
+        "-o",
+        "--output",
+        action="append",
+        default=[],
+        help="output file (repeatable); the suffix picks the format: " + _FORMATS_HELP,
     )
+    _add_export_options(g)
     g.add_argument("--seed", type=int, help="random seed (default: drawn and reported)")
     g.add_argument("--threads", type=_positive_int, help="worker threads (default: all cores)")
     g.add_argument("--json", action="store_true", help="print the measures as JSON")
@@ -125,6 +217,21 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("file")
     info.add_argument("--json", action="store_true")
     info.set_defaults(func=cmd_info)
+
+    convert = sub.add_parser(
+        "convert",
+        help="write a saved aggregate (.npz, .hair) in other formats",
+        description="Read a saved aggregate and write it in the formats the output suffixes "
+        "name: " + _FORMATS_HELP + ".",
+        epilog="examples:\n  fiberfill convert bunny.npz bunny.usdc bunny.hair bunny.ply\n"
+        "  fiberfill convert bunny.npz bunny-tubes.glb --tubes --tube-sides 8",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    convert.add_argument("input", help="aggregate file (.npz, or .hair)")
+    convert.add_argument("outputs", nargs="+", metavar="OUTPUT", help="output file(s)")
+    _add_export_options(convert.add_argument_group("export"))
+    convert.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    convert.set_defaults(func=cmd_convert)
     return parser
 
 
@@ -203,16 +310,7 @@ def cmd_fill(args) -> int:
 
     if args.crimp and (args.phi or args.theta):
         raise FiberfillError("give either --crimp PRESET or --phi/--theta ranges, not both")
-    for out in args.output:
-        suffix = Path(out).suffix.lower()
-        if suffix not in io.WRITERS:
-            raise FiberfillError(
-                f"output {out!r} has suffix {suffix or '(none)'!r}; "
-                f"known formats: {', '.join(sorted(io.WRITERS))}"
-            )
-        folder = Path(out).parent
-        if str(folder) and not folder.is_dir():
-            raise FiberfillError(f"output folder {str(folder)!r} does not exist; create it first")
+    _check_outputs(args.output, args)
     if args.phi or args.theta:
         phi, theta = args.phi or (0.0, 0.0), args.theta or (0.0, 0.0)
         crimp = Crimp(phi[0], phi[1], theta[0], theta[1], name="custom")
@@ -250,7 +348,7 @@ def cmd_fill(args) -> int:
     finally:
         progress.close()
     for out in args.output:
-        io.write(agg, out)
+        io.write(agg, out, **_export_options(out, args, shape))
     if args.json:
         print(json.dumps({"measures": agg.measures, "params": agg.params, "outputs": args.output}))
     elif not args.quiet:
@@ -285,6 +383,19 @@ def cmd_info(args) -> int:
     shape = agg.params.get("shape", {}).get("name", "?")
     print(f"{args.file}: {agg.n_fibers} fibers, {len(agg.points)} vertices, shape {shape}")
     _print_measures(agg.measures)
+    return 0
+
+
+def cmd_convert(args) -> int:
+    from . import io
+
+    _check_outputs(args.outputs, args)
+    agg = io.read(args.input)
+    shape = _saved_shape(agg) if args.with_shape else None
+    for out in args.outputs:
+        io.write(agg, out, **_export_options(out, args, shape))
+        if not args.quiet:
+            print(f"wrote {out}")
     return 0
 
 

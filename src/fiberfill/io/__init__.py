@@ -8,25 +8,52 @@ pipeline: it reads an Aggregate and nothing else.
 
 from __future__ import annotations
 
+import inspect
 import os
 from collections.abc import Callable
 from pathlib import Path
 
 from .._util import FiberfillError
 from ..aggregate import Aggregate
-from . import npz, obj
+from . import gltf, hair, npz, obj, pbrt, ply, usd
 
-__all__ = ["WRITERS", "READERS", "write", "read", "suffix_of"]
+__all__ = ["WRITERS", "READERS", "TUBE_SUFFIXES", "FORMATS", "write", "read", "suffix_of"]
 
 Writer = Callable[..., None]
 
 WRITERS: dict[str, Writer] = {
     ".npz": npz.write,
     ".obj": obj.write,
+    ".ply": ply.write,
+    ".usda": usd.write,
+    ".usdc": usd.write,
+    ".usd": usd.write,
+    ".hair": hair.write,
+    ".pbrt": pbrt.write,
+    ".glb": gltf.write,
+    ".gltf": gltf.write,
+}
+
+#: Suffixes whose writers take ``tubes=True, sides=, caps=`` (a triangle mesh of cylinders).
+TUBE_SUFFIXES = frozenset({".obj", ".ply", ".glb", ".gltf"})
+
+#: One line per format, for help texts.
+FORMATS: dict[str, str] = {
+    ".npz": "fiberfill's own aggregate (reloads exactly)",
+    ".obj": "Wavefront OBJ polylines (or --tubes mesh)",
+    ".ply": "PLY vertex + edge elements (or --tubes mesh)",
+    ".usda": "USD text: one linear BasisCurves prim",
+    ".usdc": "USD binary crate: one linear BasisCurves prim",
+    ".usd": "USD (binary crate)",
+    ".hair": "Cem Yuksel's binary HAIR format",
+    ".pbrt": "pbrt-v4 scene of Bezier curve shapes",
+    ".glb": "binary glTF 2.0 lines (or --tubes mesh)",
+    ".gltf": "glTF 2.0 lines, buffer embedded (or --tubes mesh)",
 }
 
 READERS: dict[str, Callable[[Path], Aggregate]] = {
     ".npz": npz.read,
+    ".hair": hair.read,
 }
 
 
@@ -46,12 +73,20 @@ def write(aggregate: Aggregate, path: str | os.PathLike, **options) -> Path:
         )
     if not (path.parent if str(path.parent) else Path(".")).is_dir():
         raise FiberfillError(f"output folder {str(path.parent)!r} does not exist; create it first")
+    accepted = inspect.signature(writer).parameters
+    unknown = sorted(k for k in options if k not in accepted)
+    if unknown:
+        takes = sorted(k for k, p in accepted.items() if p.kind is p.KEYWORD_ONLY)
+        raise FiberfillError(
+            f"{suffix} output takes no option {', '.join(map(repr, unknown))}; "
+            f"it takes: {', '.join(takes) or 'none'}"
+        )
     writer(aggregate, path, **options)
     return path
 
 
 def read(path: str | os.PathLike) -> Aggregate:
-    """Read an aggregate saved by fiberfill (``.npz``)."""
+    """Read an aggregate saved by fiberfill (``.npz``) or a HAIR file (``.hair``)."""
     path = Path(path)
     reader = READERS.get(suffix_of(path))
     if reader is None:

@@ -1,0 +1,150 @@
+"""pbrt-v4 scene (``.pbrt``): each fiber a ``curve`` shape of cubic Bézier segments.
+
+Each fiber polyline of ``n`` vertices becomes one ``Shape "curve"`` with ``3 (n - 1) + 1``
+control points (``"string basis" "bezier"``, ``"integer degree" 3``, pbrt's rule for a
+multi-segment Bézier curve), ``"string type" "cylinder"`` and ``width0 = width1`` the
+fiber's diameter. ``smooth=True`` (the default) makes the Bézier segments the Catmull-Rom
+spline through the fiber's vertices (C1, passes through every vertex); ``smooth=False``
+places the inner control points at thirds of each segment, which is the polyline itself.
+
+The file is a whole scene: a camera that frames the aggregate, a film, an environment
+light and a diffuse material per fiber colour (fibers are grouped by colour so a mixture
+needs a handful of ``Material`` statements, not one per fiber). ``scene=False`` writes
+only the shapes, to ``Include`` from a scene of one's own.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from .._util import FiberfillError, atomic_path
+from ..aggregate import Aggregate
+
+__all__ = ["write", "bezier_control_points"]
+
+log = logging.getLogger(__name__)
+
+_CHUNK = 1 << 14  # fibers formatted per block
+
+
+def bezier_control_points(p: np.ndarray, *, smooth: bool = True) -> np.ndarray:
+    """Cubic Bézier control points of polylines ``p (G, n, 3)``: ``(G, 3 (n - 1) + 1, 3)``.
+
+    Segment ``i`` has control points ``p_i, b_i1, b_i2, p_(i+1)``. With ``smooth`` the
+    inner ones are Catmull-Rom tangents, ``b_i1 = p_i + (p_(i+1) - p_(i-1)) / 6`` and
+    ``b_i2 = p_(i+1) - (p_(i+2) - p_i) / 6``, end points repeated at the ends; without it,
+    ``p_i + (p_(i+1) - p_i) / 3`` and ``p_i + 2 (p_(i+1) - p_i) / 3``.
+    """
+    g, n, _ = p.shape
+    out = np.empty((g, 3 * (n - 1) + 1, 3))
+    out[:, 0::3] = p
+    a, b = p[:, :-1], p[:, 1:]
+    if smooth:
+        prev = np.concatenate([p[:, :1], p[:, :-2]], axis=1)
+        nxt = np.concatenate([p[:, 2:], p[:, -1:]], axis=1)
+        out[:, 1::3] = a + (b - prev) / 6.0
+        out[:, 2::3] = b - (nxt - a) / 6.0
+    else:
+        out[:, 1::3] = a + (b - a) / 3.0
+        out[:, 2::3] = a + 2.0 * (b - a) / 3.0
+    return out
+
+
+def _camera(aggregate: Aggregate, fov: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    lo, hi = aggregate.bounds() if len(aggregate.points) else (np.zeros(3), np.ones(3))
+    center = (lo + hi) / 2
+    radius = max(float(np.linalg.norm(hi - lo)) / 2, 1e-6)
+    distance = radius / np.sin(np.radians(fov) / 2) * 1.05
+    eye = center + distance * np.array([0.35, 0.3, 1.0]) / np.linalg.norm([0.35, 0.3, 1.0])
+    return eye, center, np.array([0.0, 1.0, 0.0])
+
+
+def write(
+    aggregate: Aggregate,
+    path,
+    *,
+    smooth: bool = True,
+    scene: bool = True,
+    resolution: tuple[int, int] = (640, 640),
+    spp: int = 64,
+    fov: float = 30.0,
+    color=(0.8, 0.75, 0.7),
+) -> None:
+    """Write ``aggregate`` as a pbrt-v4 scene of ``curve`` shapes.
+
+    Parameters
+    ----------
+    aggregate : Aggregate
+        ``points (V, 3)``, ``counts (F,)``, ``radii (F,)``, optional ``colors (F, 3)``.
+    path : path-like
+        The ``.pbrt`` file.
+    smooth : bool
+        Catmull-Rom Bézier segments through the vertices (default) or the exact polyline.
+    scene : bool
+        A complete scene (camera, film, light, materials) or only the shapes.
+    resolution, spp, fov
+        Film size in pixels, samples per pixel, vertical field of view in degrees.
+    color : (3,) float
+        Fiber reflectance where the aggregate has no colours.
+    """
+    if len(resolution) != 2 or min(resolution) < 1:
+        raise FiberfillError(f"resolution is {resolution!r}; it must be two positive integers")
+    counts, offsets = aggregate.counts, aggregate.offsets
+    widths = 2.0 * aggregate.radii
+    if aggregate.colors is not None:
+        palette, group = np.unique(aggregate.colors, axis=0, return_inverse=True)
+        group = group.ravel()
+    else:
+        palette, group = np.asarray([color], np.float32), np.zeros(len(counts), np.int64)
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as fh:
+        fh.write(f"# fiberfill aggregate: {len(counts)} fibers, pbrt-v4 curves\n")
+        if scene:
+            eye, look, up = _camera(aggregate, fov)
+            fh.write(
+                "LookAt {} {} {}\n       {} {} {}\n       {} {} {}\n".format(
+                    *(f"{x:.6g}" for x in (*eye, *look, *up))
+                )
+            )
+            fh.write(f'Camera "perspective" "float fov" [ {fov:g} ]\n')
+            fh.write(f'Sampler "zsobol" "integer pixelsamples" [ {int(spp)} ]\n')
+            fh.write('Integrator "volpath" "integer maxdepth" [ 8 ]\n')
+            fh.write(
+                f'Film "rgb" "integer xresolution" [ {int(resolution[0])} ] '
+                f'"integer yresolution" [ {int(resolution[1])} ] '
+                '"string filename" [ "fibers.exr" ]\n'
+            )
+            fh.write("WorldBegin\n")
+            fh.write('LightSource "infinite" "rgb L" [ 1 1 1 ]\n')
+        for gi, rgb in enumerate(palette):
+            members = np.flatnonzero(group == gi)
+            if len(members) == 0:
+                continue
+            fh.write("AttributeBegin\n")
+            fh.write(
+                '  Material "diffuse" "rgb reflectance" [ {:.6g} {:.6g} {:.6g} ]\n'.format(*rgb)
+            )
+            for n in np.unique(counts[members]):
+                same = members[counts[members] == n]
+                for c0 in range(0, len(same), _CHUNK):
+                    fibers = same[c0 : c0 + _CHUNK]
+                    idx = offsets[fibers][:, None] + np.arange(n)[None, :]
+                    cp = bezier_control_points(aggregate.points[idx], smooth=smooth)
+                    m = cp.shape[1]
+                    line = (
+                        '  Shape "curve" "string type" [ "cylinder" ] "string basis" [ "bezier" ] '
+                        '"integer degree" [ 3 ] "float width0" [ %.6g ] "float width1" [ %.6g ]\n'
+                        '    "point3 P" [ ' + "%.7g " * (3 * m) + "]\n"
+                    )
+                    vals = np.concatenate(
+                        [
+                            widths[fibers][:, None],
+                            widths[fibers][:, None],
+                            cp.reshape(len(fibers), -1),
+                        ],
+                        axis=1,
+                    )
+                    fh.write((line * len(fibers)) % tuple(vals.ravel().tolist()))
+            fh.write("AttributeEnd\n")
+    log.info("wrote %s: %d fibers", path, len(counts))
