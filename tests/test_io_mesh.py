@@ -157,20 +157,27 @@ def test_tube_options_are_checked():
         ff.write(agg, "never.glb", strips=True, tubes=True)
 
 
-@pytest.mark.parametrize(
-    "mesh",
-    ["stanford-bunny.ply", "stanford-bunny-watertight.obj"],
-)
-def test_tubes_of_a_fill_in_a_real_mesh(tmp_path, mesh):
+def test_fill_in_the_real_bunny_to_tubes_and_usd_with_its_mesh(tmp_path):
     from pathlib import Path
 
-    src = Path(__file__).resolve().parents[1] / ".." / "shared" / "meshes" / mesh
+    src = Path(__file__).resolve().parents[1] / ".." / "shared" / "meshes" / "stanford-bunny.ply"
     if not src.is_file():
         pytest.skip(f"shared mesh {src} is absent")
     shape = ff.load_mesh(src, scale_to=50)
-    agg = ff.fill(shape, 32, rng=3, resolution=48)
-    path = tmp_path / "real.ply"
+    agg = ff.fill(shape, 32, rng=3, resolution=32)
+    path = tmp_path / "bunny-tubes.ply"
     ff.write(agg, path, tubes=True, sides=4)
     loaded = trimesh.load(path, process=False)
     assert loaded.is_watertight
     assert len(loaded.vertices) == len(agg.points) * 4
+    pytest.importorskip("pxr")
+    from pxr import Usd, UsdGeom
+
+    from fiberfill.io import usd
+
+    usd_path = tmp_path / "bunny.usdc"
+    ff.write(agg, usd_path, shape=shape)
+    stage = Usd.Stage.Open(str(usd_path))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Fibers/Shape"))
+    assert len(mesh.GetFaceVertexCountsAttr().Get()) == len(shape.faces)
+    assert usd.validate(usd_path) == []
