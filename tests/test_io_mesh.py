@@ -50,8 +50,12 @@ def test_ply_vertex_and_edge_elements_read_by_trimesh(tmp_path, binary):
     np.testing.assert_array_equal(rgb, want)
 
 
-def test_obj_polylines_vertices_by_trimesh_and_l_elements(tmp_path):
+@pytest.mark.parametrize("same_counts", [False, True])
+def test_obj_polylines_vertices_by_trimesh_and_l_elements(tmp_path, same_counts):
     agg = helix_aggregate(colors=False)
+    if same_counts:  # the writer's block-formatted path
+        pts = np.random.default_rng(1).normal(size=(7 * 32, 3))
+        agg = ff.Aggregate(pts, np.full(7, 32), 0.05, 10.0)
     path = tmp_path / "fibers.obj"
     ff.write(agg, path)
     # trimesh's OBJ reader keeps the vertices but skips ``l`` elements (a point cloud);

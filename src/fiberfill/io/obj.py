@@ -50,10 +50,16 @@ def write(
         fh.write(f"# fiberfill aggregate: {len(counts)} fibers, {len(pts)} vertices\n")
         for s in range(0, len(pts), _CHUNK * 32):
             block = pts[s : s + _CHUNK * 32]
-            fh.write((fmt_v * len(block)) % tuple(block.ravel()))
+            fh.write((fmt_v * len(block)) % tuple(block.ravel().tolist()))
         fh.write("g fibers\n")
         for f0 in range(0, len(counts), _CHUNK):
             f1 = min(len(counts), f0 + _CHUNK)
+            n = int(counts[f0])
+            if (counts[f0:f1] == n).all():
+                # The usual case, fibers of one vertex count: one format for the block.
+                idx = offsets[f0:f1, None] + np.arange(1, n + 1)
+                fh.write((("l" + " %d" * n + "\n") * (f1 - f0)) % tuple(idx.ravel().tolist()))
+                continue
             lines = []
             for f in range(f0, f1):
                 idx = np.arange(offsets[f] + 1, offsets[f + 1] + 1)

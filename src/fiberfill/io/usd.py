@@ -5,10 +5,10 @@ The stage holds ``/Fibers`` (an ``Xform``, the default prim, kind ``component``)
 from ``Aggregate.counts``, ``points`` as float32, per-vertex ``widths`` (twice the fiber's
 radius), ``displayColor`` per fiber (``uniform``) where the aggregate has colours, and
 each fiber's length as the ``uniform`` primvar ``fiberLength``. The stage's ``upAxis`` and
-``metersPerUnit`` are set. The parameters and measures are stored as custom data on the
-``/Fibers`` prim (``fiberfill:params`` and ``fiberfill:measures``, JSON text, lossless) and
-as a nested dictionary of their scalar entries, readable in any USD viewer's metadata
-panel. Optionally the shape's triangle mesh is a second prim, ``/Fibers/Shape``.
+``metersPerUnit`` are set. The parameters and measures are stored in the ``/Fibers`` prim's
+custom data, dictionary ``fiberfill``: ``paramsJson`` and ``measuresJson`` (JSON text,
+lossless) and ``params`` and ``measures``, nested dictionaries of their scalar entries that
+any USD viewer's metadata panel shows. Optionally the shape's triangle mesh is a second prim, ``/Fibers/Shape``.
 
 Arrays go to USD through ``Vt.*Array.FromNumpy`` in one call each, so a million fibers
 take seconds. usd-core (``pip install usd-core``) is imported only when a USD file is
@@ -194,15 +194,17 @@ def write(
             lo, hi = vertices.min(axis=0), vertices.max(axis=0)
             prim.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*lo.tolist()), Gf.Vec3f(*hi.tolist())]))
 
-    meta = root.GetPrim()
-    meta.SetCustomDataByKey("fiberfill:params", dumps(aggregate.params))
-    meta.SetCustomDataByKey("fiberfill:measures", dumps(aggregate.measures))
-    meta.SetCustomDataByKey("fiberfill:fibers", int(len(counts)))
-    scalars = {
-        "params": _scalar_dict(aggregate.params),
-        "measures": _scalar_dict(aggregate.measures),
+    # One customData dictionary, "fiberfill" (a ":" in a key would nest it).
+    info = {
+        "fibers": int(len(counts)),
+        "paramsJson": dumps(aggregate.params),
+        "measuresJson": dumps(aggregate.measures),
     }
-    meta.SetCustomDataByKey("fiberfill", {k: v for k, v in scalars.items() if v})
+    for key in ("params", "measures"):
+        scalars = _scalar_dict(getattr(aggregate, key))
+        if scalars:
+            info[key] = scalars
+    root.GetPrim().SetCustomDataByKey("fiberfill", info)
     stage.GetRootLayer().documentation = (
         f"fiberfill aggregate: {len(counts)} fibers, {len(pts)} vertices"
     )
