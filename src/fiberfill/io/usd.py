@@ -8,7 +8,8 @@ each fiber's length as the ``uniform`` primvar ``fiberLength``. The stage's ``up
 ``metersPerUnit`` are set. The parameters and measures are stored in the ``/Fibers`` prim's
 custom data, dictionary ``fiberfill``: ``paramsJson`` and ``measuresJson`` (JSON text,
 lossless) and ``params`` and ``measures``, nested dictionaries of their scalar entries that
-any USD viewer's metadata panel shows. Optionally the shape's triangle mesh is a second prim, ``/Fibers/Shape``.
+any USD viewer's metadata panel shows. Optionally the shape's triangle mesh is a second
+prim, ``/Fibers/Shape``.
 
 Arrays go to USD through ``Vt.*Array.FromNumpy`` in one call each, so a million fibers
 take seconds. usd-core (``pip install usd-core``) is imported only when a USD file is
