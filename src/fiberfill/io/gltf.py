@@ -40,7 +40,7 @@ class _Buffer:
         self.chunks, self.views, self.accessors, self.size = [], [], [], 0
 
     def add(self, array: np.ndarray, target: int | None) -> int:
-        data = array.tobytes()
+        data = np.ascontiguousarray(array).ravel().view(np.uint8)  # written as is, no copy
         view = {"buffer": 0, "byteOffset": self.size, "byteLength": len(data)}
         if target is not None:
             view["target"] = target
@@ -178,7 +178,7 @@ def write(
             for chunk in buf.chunks:
                 fh.write(chunk)
         else:
-            data = base64.b64encode(b"".join(buf.chunks)).decode("ascii")
+            data = base64.b64encode(b"".join(bytes(c) for c in buf.chunks)).decode("ascii")
             doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + data
             fh.write(json.dumps(doc, separators=(",", ":"), allow_nan=False).encode("utf-8"))
     log.info("wrote %s: %d fibers", path, aggregate.n_fibers)
