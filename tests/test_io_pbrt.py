@@ -154,3 +154,23 @@ def test_pbrt_parser_rejects_bad_syntax():
         parse('Shape "curve" "float width" [ 1 ] "P" [ 0 0 0 ]')
     with pytest.raises(AssertionError):
         parse("Frobnicate")
+
+
+def test_pbrt_many_colours_get_a_material_per_fiber(tmp_path):
+    rng = np.random.default_rng(5)
+    n = 300  # more distinct colours than the writer groups
+    pts = np.cumsum(rng.normal(size=(n * 4, 3)), axis=0)
+    agg = ff.Aggregate(pts, np.full(n, 4), 0.05, 1.0, colors=rng.random((n, 3)))
+    path = tmp_path / "many.pbrt"
+    ff.write(agg, path)
+    statements = parse(path.read_text())
+    names = [s[0] for s in statements]
+    assert names.count("AttributeBegin") == names.count("Material") == names.count("Shape") == n
+    # Each Shape follows its own Material, whose colour is that fiber's.
+    for k, (name, _, params) in enumerate(statements):
+        if name != "Shape":
+            continue
+        material = statements[k - 1][2]["reflectance"][1]
+        start = np.reshape(params["P"][1], (-1, 3))[0]
+        fiber = int(np.argmin(np.linalg.norm(pts[::4] - start, axis=1)))
+        np.testing.assert_allclose(material, agg.colors[fiber], atol=1e-4)

@@ -12,6 +12,7 @@ import numpy as np
 from .._util import atomic_path
 from ..aggregate import Aggregate
 from . import tubes as _tubes
+from ._text import decimals_for, format_rows
 
 _CHUNK = 1 << 16  # fibers per formatted block: bounded memory for a million fibers
 
@@ -34,7 +35,8 @@ def write(
     path : path-like
         The ``.obj`` file.
     precision : int
-        Significant digits of each coordinate.
+        Significant digits of the largest coordinate (fixed point: every coordinate gets
+        the same number of decimals).
     tubes, sides, caps
         Write a triangle mesh of cylinders (see ``io.tubes.tube_mesh``).
     """
@@ -45,26 +47,26 @@ def write(
     pts = aggregate.points
     counts = aggregate.counts
     offsets = aggregate.offsets
-    fmt_v = f"v %.{precision}g %.{precision}g %.{precision}g\n"
-    with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as fh:
-        fh.write(f"# fiberfill aggregate: {len(counts)} fibers, {len(pts)} vertices\n")
-        for s in range(0, len(pts), _CHUNK * 32):
-            block = pts[s : s + _CHUNK * 32]
-            fh.write((fmt_v * len(block)) % tuple(block.ravel().tolist()))
-        fh.write("g fibers\n")
+    dec = decimals_for(pts, precision)
+    step = _CHUNK * 32
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(f"# fiberfill aggregate: {len(counts)} fibers, {len(pts)} vertices\n".encode())
+        for s in range(0, len(pts), step):
+            fh.write(format_rows(pts[s : s + step], [b"v ", b" ", b" ", b"\n"], dec))
+        fh.write(b"g fibers\n")
         for f0 in range(0, len(counts), _CHUNK):
             f1 = min(len(counts), f0 + _CHUNK)
             n = int(counts[f0])
             if (counts[f0:f1] == n).all():
-                # The usual case, fibers of one vertex count: one format for the block.
+                # The usual case, fibers of one vertex count: one table for the block.
                 idx = offsets[f0:f1, None] + np.arange(1, n + 1)
-                fh.write((("l" + " %d" * n + "\n") * (f1 - f0)) % tuple(idx.ravel().tolist()))
+                fh.write(format_rows(idx, [b"l "] + [b" "] * (n - 1) + [b"\n"], 0))
                 continue
             lines = []
             for f in range(f0, f1):
                 idx = np.arange(offsets[f] + 1, offsets[f + 1] + 1)
                 lines.append("l " + " ".join(map(str, idx.tolist())))
-            fh.write("\n".join(lines) + "\n")
+            fh.write(("\n".join(lines) + "\n").encode())
 
 
 def write_mesh(
@@ -76,18 +78,19 @@ def write_mesh(
     precision: int = 7,
 ) -> None:
     """Write a triangle mesh: ``vertices (N, 3)``, ``faces (M, 3)``, ``colors (N, 3)`` in [0, 1]."""
-    g = f"%.{precision}g"
+    dec = [decimals_for(vertices, precision)] * 3
     if colors is None:
-        rows, fmt_v = vertices, f"v {g} {g} {g}\n"
+        rows, lits = vertices, [b"v ", b" ", b" ", b"\n"]
     else:
-        rows, fmt_v = np.hstack([vertices, colors]), f"v {g} {g} {g} %.4g %.4g %.4g\n"
+        rows, lits = np.hstack([vertices, colors]), [b"v "] + [b" "] * 5 + [b"\n"]
+        dec += [4, 4, 4]
     step = _CHUNK * 32
-    with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as fh:
-        fh.write(f"# fiberfill tube mesh: {len(vertices)} vertices, {len(faces)} triangles\n")
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(
+            f"# fiberfill tube mesh: {len(vertices)} vertices, {len(faces)} triangles\n".encode()
+        )
         for s in range(0, len(rows), step):
-            block = rows[s : s + step]
-            fh.write((fmt_v * len(block)) % tuple(block.ravel().tolist()))
-        fh.write("g tubes\n")
+            fh.write(format_rows(rows[s : s + step], lits, dec))
+        fh.write(b"g tubes\n")
         for s in range(0, len(faces), step):
-            block = faces[s : s + step] + 1
-            fh.write(("f %d %d %d\n" * len(block)) % tuple(block.ravel().tolist()))
+            fh.write(format_rows(faces[s : s + step] + 1, [b"f ", b" ", b" ", b"\n"], 0))

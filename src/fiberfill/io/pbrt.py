@@ -8,8 +8,10 @@ spline through the fiber's vertices (C1, passes through every vertex); ``smooth=
 places the inner control points at thirds of each segment, which is the polyline itself.
 
 The file is a whole scene: a camera that frames the aggregate, a film, an environment
-light and a diffuse material per fiber colour (fibers are grouped by colour so a mixture
-needs a handful of ``Material`` statements, not one per fiber). ``scene=False`` writes
+light and a diffuse material per fiber colour (fibers are grouped by colour, so a mixture
+needs a handful of ``Material`` statements; past 256 distinct colours each fiber gets its
+own). Numbers are fixed-point text written by a compiled formatter (``io._text``), 7
+significant digits of the largest coordinate. ``scene=False`` writes
 only the shapes, to ``Include`` from a scene of one's own.
 """
 
@@ -19,14 +21,16 @@ import logging
 
 import numpy as np
 
-from .._util import FiberfillError, atomic_path
+from .._util import FiberfillError, atomic_path, check_finite
 from ..aggregate import Aggregate
+from ._text import decimals_for, format_rows
 
 __all__ = ["write", "bezier_control_points"]
 
 log = logging.getLogger(__name__)
 
-_CHUNK = 1 << 14  # fibers formatted per block
+_CHUNK = 1 << 12  # fibers formatted per block
+_MAX_GROUPS = 256  # more distinct colours than this: one Material per fiber
 
 
 def bezier_control_points(p: np.ndarray, *, smooth: bool = True) -> np.ndarray:
@@ -50,6 +54,50 @@ def bezier_control_points(p: np.ndarray, *, smooth: bool = True) -> np.ndarray:
         out[:, 1::3] = a + (b - a) / 3.0
         out[:, 2::3] = a + 2.0 * (b - a) / 3.0
     return out
+
+
+def _material(rgb) -> bytes:
+    return b'  Material "diffuse" "rgb reflectance" [ %.6g %.6g %.6g ]\n' % tuple(map(float, rgb))
+
+
+def _write_curves(raw, aggregate, fibers_in, widths, rgb, smooth, p_dec, w_dec) -> None:
+    """Shape lines of ``fibers_in`` (sorted by count), each in its own Material block
+    where ``rgb (F, 3)`` is given."""
+    counts, offsets = aggregate.counts, aggregate.offsets
+    sorted_counts = counts[fibers_in]
+    cuts = np.flatnonzero(np.diff(sorted_counts)) + 1
+    shape = (
+        b'  Shape "curve" "string type" [ "cylinder" ] "string basis" [ "bezier" ] '
+        b'"integer degree" [ 3 ] "float width0" [ '
+    )
+    for same in np.split(fibers_in, cuts):
+        if len(same) == 0:
+            continue
+        n = int(counts[same[0]])
+        for c0 in range(0, len(same), _CHUNK):
+            fibers = same[c0 : c0 + _CHUNK]
+            idx = offsets[fibers][:, None] + np.arange(n)[None, :]
+            cp = bezier_control_points(aggregate.points[idx], smooth=smooth)
+            m = cp.shape[1]
+            w = widths[fibers][:, None]
+            cols = [w, w, cp.reshape(len(fibers), -1)]
+            dec = [w_dec, w_dec] + [p_dec] * (3 * m)
+            head = [shape]
+            tail = b" ]\n"
+            if rgb is not None:
+                cols.insert(0, rgb[fibers])
+                dec = [4, 4, 4] + dec
+                head = [b'AttributeBegin\n  Material "diffuse" "rgb reflectance" [ ', b" ", b" "]
+                head.append(b" ]\n" + shape)
+                tail = b" ]\nAttributeEnd\n"
+            literals = [
+                *head,
+                b' ] "float width1" [ ',
+                b' ]\n    "point3 P" [ ',
+                *([b" "] * (3 * m - 1)),
+                tail,
+            ]
+            raw.write(format_rows(np.concatenate(cols, axis=1), literals, dec))
 
 
 def _camera(aggregate: Aggregate, fov: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -91,13 +139,18 @@ def write(
     """
     if len(resolution) != 2 or min(resolution) < 1:
         raise FiberfillError(f"resolution is {resolution!r}; it must be two positive integers")
-    counts, offsets = aggregate.counts, aggregate.offsets
+    counts = aggregate.counts
     widths = 2.0 * aggregate.radii
     if aggregate.colors is not None:
         palette, group = np.unique(aggregate.colors, axis=0, return_inverse=True)
         group = group.ravel()
     else:
         palette, group = np.asarray([color], np.float32), np.zeros(len(counts), np.int64)
+    check_finite("fiber points", aggregate.points)
+    # Fixed-point text: 7 significant digits of the largest coordinate and the thinnest width.
+    p_dec = decimals_for(aggregate.points, 7)
+    positive = widths[widths > 0]
+    w_dec = decimals_for(positive.min(keepdims=True), 7) if len(positive) else 0
     with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as fh:
         fh.write(f"# fiberfill aggregate: {len(counts)} fibers, pbrt-v4 curves\n")
         if scene:
@@ -117,34 +170,21 @@ def write(
             )
             fh.write("WorldBegin\n")
             fh.write('LightSource "infinite" "rgb L" [ 1 1 1 ]\n')
-        for gi, rgb in enumerate(palette):
-            members = np.flatnonzero(group == gi)
-            if len(members) == 0:
-                continue
-            fh.write("AttributeBegin\n")
-            fh.write(
-                '  Material "diffuse" "rgb reflectance" [ {:.6g} {:.6g} {:.6g} ]\n'.format(*rgb)
-            )
-            for n in np.unique(counts[members]):
-                same = members[counts[members] == n]
-                for c0 in range(0, len(same), _CHUNK):
-                    fibers = same[c0 : c0 + _CHUNK]
-                    idx = offsets[fibers][:, None] + np.arange(n)[None, :]
-                    cp = bezier_control_points(aggregate.points[idx], smooth=smooth)
-                    m = cp.shape[1]
-                    line = (
-                        '  Shape "curve" "string type" [ "cylinder" ] "string basis" [ "bezier" ] '
-                        '"integer degree" [ 3 ] "float width0" [ %.6g ] "float width1" [ %.6g ]\n'
-                        '    "point3 P" [ ' + "%.7g " * (3 * m) + "]\n"
-                    )
-                    vals = np.concatenate(
-                        [
-                            widths[fibers][:, None],
-                            widths[fibers][:, None],
-                            cp.reshape(len(fibers), -1),
-                        ],
-                        axis=1,
-                    )
-                    fh.write((line * len(fibers)) % tuple(vals.ravel().tolist()))
-            fh.write("AttributeEnd\n")
+        fh.flush()
+        raw = fh.buffer
+        # Fibers sorted by colour, then vertex count: each block is one table of numbers.
+        order = np.lexsort((counts, group))
+        if len(palette) <= _MAX_GROUPS:
+            cuts = np.flatnonzero(np.diff(group[order])) + 1
+            for members in np.split(order, cuts):
+                if len(members) == 0:
+                    continue
+                raw.write(b"AttributeBegin\n")
+                raw.write(_material(palette[group[members[0]]]))
+                _write_curves(raw, aggregate, members, widths, None, smooth, p_dec, w_dec)
+                raw.write(b"AttributeEnd\n")
+        else:
+            # Many colours (one per fiber): each fiber its own attribute block.
+            rgb = palette[group].astype(np.float64)
+            _write_curves(raw, aggregate, order, widths, rgb, smooth, p_dec, w_dec)
     log.info("wrote %s: %d fibers", path, len(counts))
