@@ -31,6 +31,8 @@ log = logging.getLogger(__name__)
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 _FLOAT, _UNSIGNED_INT = 5126, 5125
 _LINES, _LINE_STRIP, _TRIANGLES = 1, 3, 4
+_URI_MARK = "@@fiberfill-buffer@@"
+_B64_BLOCK = 3 << 20
 
 
 class _Buffer:
@@ -178,7 +180,18 @@ def write(
             for chunk in buf.chunks:
                 fh.write(chunk)
         else:
-            data = base64.b64encode(b"".join(bytes(c) for c in buf.chunks)).decode("ascii")
-            doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + data
-            fh.write(json.dumps(doc, separators=(",", ":"), allow_nan=False).encode("utf-8"))
+            # The buffer as a base64 data URI, streamed in blocks of 3 MiB (no 1 GB copies).
+            doc["buffers"][0]["uri"] = _URI_MARK
+            text = json.dumps(doc, separators=(",", ":"), allow_nan=False)
+            head, tail = text.split(_URI_MARK)
+            fh.write(head.encode("utf-8") + b"data:application/octet-stream;base64,")
+            carry = b""
+            for chunk in buf.chunks:
+                view = memoryview(chunk).cast("B")
+                for s in range(0, len(view), _B64_BLOCK):
+                    block = carry + bytes(view[s : s + _B64_BLOCK])
+                    cut = len(block) - len(block) % 3
+                    fh.write(base64.b64encode(block[:cut]))
+                    carry = block[cut:]
+            fh.write(base64.b64encode(carry) + tail.encode("utf-8"))
     log.info("wrote %s: %d fibers", path, aggregate.n_fibers)
