@@ -185,3 +185,11 @@ def test_fill_in_the_real_bunny_to_tubes_and_usd_with_its_mesh(tmp_path):
     mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Fibers/Shape"))
     assert len(mesh.GetFaceVertexCountsAttr().Get()) == len(shape.faces)
     assert usd.validate(usd_path) == []
+
+
+def test_segment_pairs_match_the_aggregate_segments():
+    from fiberfill.io._common import segment_pairs
+
+    agg = helix_aggregate()
+    np.testing.assert_array_equal(segment_pairs(agg.counts), agg.segments())
+    assert segment_pairs(agg.counts, np.uint32).dtype == np.uint32

@@ -22,7 +22,7 @@ import numpy as np
 from .._util import FiberfillError, atomic_path
 from ..aggregate import Aggregate
 from . import tubes as _tubes
-from ._common import json_safe
+from ._common import json_safe, segment_pairs
 
 __all__ = ["write"]
 
@@ -117,7 +117,7 @@ def write(
         col = None
         if aggregate.colors is not None:
             col = np.repeat(aggregate.colors.astype(np.float32), aggregate.counts, axis=0)
-        idx = None if strips else np.ascontiguousarray(aggregate.segments(), np.uint32).ravel()
+        idx = None if strips else segment_pairs(aggregate.counts, np.uint32).ravel()
         mode = _LINE_STRIP if strips else _LINES
     if len(pos) >= 2**32:
         raise FiberfillError(f"glTF indices are 32-bit: {len(pos)} vertices is too many")

@@ -18,6 +18,7 @@ import numpy as np
 from .._util import atomic_path
 from ..aggregate import Aggregate
 from . import tubes as _tubes
+from ._common import segment_pairs
 
 __all__ = ["write", "write_mesh"]
 
@@ -39,7 +40,7 @@ def _header(fmt: str, comment: str, elements: list[tuple[str, int, list[str]]]) 
 
 def _write_table(fh, table: np.ndarray, binary: bool, fmt_row: str) -> None:
     if binary:
-        fh.write(table.tobytes())
+        fh.write(table.view(np.uint8))  # the records as they are, no copy
         return
     flat = [table[name] for name in table.dtype.names]
     columns = []
@@ -94,9 +95,8 @@ def write(
     if aggregate.colors is not None:
         rgb = np.repeat(_rgb8(aggregate.colors), counts, axis=0)
         vert["red"], vert["green"], vert["blue"] = rgb[:, 0], rgb[:, 1], rgb[:, 2]
-    seg = aggregate.segments()
-    edge = np.empty(len(seg), dtype=[("vertex1", "<i4"), ("vertex2", "<i4")])
-    edge["vertex1"], edge["vertex2"] = seg[:, 0], seg[:, 1]
+    seg = segment_pairs(counts, np.dtype("<i4"))
+    edge = seg.view([("vertex1", "<i4"), ("vertex2", "<i4")]).reshape(-1)
     fmt = "binary_little_endian" if binary else "ascii"
     header = _header(
         fmt,
