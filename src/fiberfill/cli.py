@@ -58,7 +58,11 @@ def _add_export_options(g) -> None:
         help="write .obj/.ply/.glb/.gltf as triangle meshes of thin cylinders, not lines",
     )
     g.add_argument(
-        "--tube-sides", type=_positive_int, default=6, help="sides of each tube (6, at least 3)"
+        "--tube-sides",
+        type=_positive_int,
+        default=6,
+        metavar="N",
+        help="sides of each tube (6, at least 3)",
     )
     g.add_argument("--no-caps", action="store_true", help="leave the tube ends open")
     g.add_argument(
@@ -69,6 +73,7 @@ def _add_export_options(g) -> None:
         "--meters-per-unit",
         type=_number,
         default=0.01,
+        metavar="M",
         help="USD/glTF: metres per shape unit (0.01: a 50-unit shape is 50 cm)",
     )
 
@@ -221,7 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     convert = sub.add_parser(
         "convert",
         help="write a saved aggregate (.npz, .hair) in other formats",
-        description="Read a saved aggregate and write it in the formats the output suffixes "
+        description="Read a saved aggregate and write it in the formats the output suffixes\n"
         "name: " + _FORMATS_HELP + ".",
         epilog="examples:\n  fiberfill convert bunny.npz bunny.usdc bunny.hair bunny.ply\n"
         "  fiberfill convert bunny.npz bunny-tubes.glb --tubes --tube-sides 8",
