@@ -104,6 +104,7 @@ def main(argv=None) -> int:
     parser.add_argument("--tmp", type=Path, default=None, help="folder for the written files")
     args = parser.parse_args(argv)
 
+    load_start = os.getloadavg()[0]
     rows: dict[str, dict[int, tuple]] = {}
     with tempfile.TemporaryDirectory(dir=args.tmp) as tmp:
         # One untimed write per format first: the first USD write loads pxr's plugins.
@@ -127,6 +128,7 @@ def main(argv=None) -> int:
             tube_rows[suffix] = (t, k, size)
             print(f"{suffix:6} tubes {args.tube_size:>6} fibers  {t:8.3f} s  {size / 1e6:9.1f} MB")
 
+    load_end = os.getloadavg()[0]
     sizes = args.sizes
     head = "| format | " + " | ".join(f"{n:,} fibers (s)" for n in sizes)
     head += " | " + " | ".join(f"{n:,} fibers file (MB)" for n in sizes) + " |"
@@ -158,10 +160,11 @@ def main(argv=None) -> int:
         + ". Tubes are for thousands of fibers: a million would be 192 M vertices.",
         "",
         f"Machine: {_machine()}. The machine is shared with other agents' builds and tests "
-        "(2 cores in all), so the figures are noisy: read them as orders of magnitude.",
+        "(2 cores in all), so the figures are noisy: read them as orders of magnitude "
+        f"(1-minute load average {load_start:.1f} at the start, {load_end:.1f} at the end).",
         "",
-        "Command: `.venv/bin/python benchmarks/bench_io.py "
-        + " ".join(argv if argv is not None else sys.argv[1:])
+        "Command: `"
+        + " ".join([".venv/bin/python benchmarks/bench_io.py", *(argv or sys.argv[1:])])
         + "`",
         "",
     ]

@@ -56,21 +56,21 @@ class _Buffer:
         return len(self.views) - 1
 
     def accessor(
-        self, view: int, array: np.ndarray, kind: str, *, offset=0, count=None, bounds=False
+        self, view: int, array: np.ndarray, kind: str, *, start=0, count=None, bounds=False
     ):
-        comp = _FLOAT if array.dtype == np.float32 else _UNSIGNED_INT
+        """An accessor of rows ``start : start + count`` of ``array`` (all rows by default)."""
+        part = array[start:] if count is None else array[start : start + count]
         acc = {
             "bufferView": view,
-            "byteOffset": int(offset),
-            "componentType": comp,
-            "count": int(len(array) if count is None else count),
+            "byteOffset": int(start * array[:1].nbytes),
+            "componentType": _FLOAT if array.dtype == np.float32 else _UNSIGNED_INT,
+            "count": len(part),
             "type": kind,
         }
         if bounds:
-            part = array if count is None else array[offset // array[0].nbytes :][:count]
-            lo = part.min(axis=0) if len(part) else np.zeros(array.shape[1])
-            hi = part.max(axis=0) if len(part) else np.zeros(array.shape[1])
-            acc["min"], acc["max"] = lo.tolist(), hi.tolist()
+            width = array.shape[1]
+            acc["min"] = part.min(axis=0).tolist() if len(part) else [0.0] * width
+            acc["max"] = part.max(axis=0).tolist() if len(part) else [0.0] * width
         self.accessors.append(acc)
         return len(self.accessors) - 1
 
@@ -128,12 +128,12 @@ def write(
         for f in range(len(counts)):
             attrs = {
                 "POSITION": buf.accessor(
-                    pos_view, pos, "VEC3", offset=offsets[f] * 12, count=counts[f], bounds=True
+                    pos_view, pos, "VEC3", start=offsets[f], count=counts[f], bounds=True
                 )
             }
             if col_view is not None:
                 attrs["COLOR_0"] = buf.accessor(
-                    col_view, col, "VEC3", offset=offsets[f] * 12, count=counts[f]
+                    col_view, col, "VEC3", start=offsets[f], count=counts[f]
                 )
             primitives.append({"attributes": attrs, "mode": mode})
     else:
