@@ -4,6 +4,22 @@ The fit reads the signed distance millions of times, so it reads a regular node 
 trilinear interpolation rather than the mesh. Outside the grid the sampled value is the
 boundary value plus the distance to the grid box, so a fiber tip that leaves the grid is
 still pulled back.
+
+Two ways to build a mesh's grid (``method=``; ``docs/sdf.md`` compares them):
+
+``"exact"`` (the default)
+    Exact point-to-triangle distance at every node within :data:`BAND_CELLS` cells of the
+    surface; farther out, the distance to the nearest triangle of the nearest band node
+    (found by a Euclidean distance transform). The sign is the generalised winding number
+    (``> 1/2`` inside), evaluated on a coarse lattice and refined only in the coarse cells
+    that the surface passes through or where the corners disagree.
+``"nearest-vertex"``
+    The paper's formula (§3.2.1): distance to the nearest surface vertex, negative when
+    ``(x - v) . n_v < 0``, after Loop subdivision until the mean edge is at most
+    :data:`NV_SPACING_CELLS` of a cell. Point clouds with normals always use it.
+
+Mesh grids are cached on disk (``cache.py``) under a key of the mesh content, transform,
+resolution, padding and method.
 """
 
 from __future__ import annotations
@@ -15,11 +31,34 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import _kernels
+from . import _kernels, _sdf_kernels
+from . import cache as _cache
 from ._util import FiberfillError
-from .shapes import Mesh, Shape
+from .shapes import Mesh, PointCloud, Shape
 
-__all__ = ["SDFGrid", "sdf_grid", "grid_padding"]
+__all__ = ["SDFGrid", "sdf_grid", "grid_padding", "METHODS", "dense_surface"]
+
+#: Grid build methods for meshes (``--sdf``).
+METHODS = ("exact", "nearest-vertex")
+#: Half-width of the exact band, in cells: every node this close to the mesh gets its
+#: exact distance, so the trilinear stencil of any point within two cells is exact.
+BAND_CELLS = 3.0
+#: Node stride of the coarse winding-number lattice.
+SIGN_STRIDE = 4
+#: A coarse cell may hold surface when one of its nodes is this close (cells) to the
+#: mesh: any point of a cell lies within sqrt(3)/2 cell of one of its nodes.
+CLEAR_CELLS = 0.87
+#: A coarse cell is decided when all its corners' winding numbers are beyond 1/2 by this.
+SIGN_MARGIN = 0.1
+#: Loop subdivision (nearest-vertex method) stops when the mean edge is below this many
+#: cells: then the formula's overestimate between vertices (up to edge / sqrt 3 on the
+#: surface) stays under a third of a cell, about the grid's own interpolation error.
+NV_SPACING_CELLS = 0.5
+#: At most this many Loop levels, and no level that would pass this many faces.
+NV_MAX_LEVELS = 3
+NV_MAX_FACES = 4_000_000
+#: Bumped whenever the build changes what it writes, so old cache entries miss.
+BUILD_VERSION = 1
 
 log = logging.getLogger(__name__)
 
@@ -95,37 +134,93 @@ def sdf_grid(
     resolution: int = 128,
     max_fiber_length: float = 0.0,
     progress: Callable[[float], None] | None = None,
+    method: str | None = None,
+    cache: bool = True,
 ) -> SDFGrid:
     """Sample the signed distance of ``shape`` on a grid.
 
     Parameters
     ----------
     shape : Shape
-        A built-in shape or a Mesh.
+        A built-in shape, a Mesh or a PointCloud.
     resolution : int
         Cells along the longest side of the shape's bounding box.
     max_fiber_length : float
         The longest fiber to be fitted; the grid is padded by half of it plus two cells.
     progress : callable, optional
         Called with the fraction done, 0 to 1.
+    method : {"exact", "nearest-vertex"}, optional
+        How a mesh's grid is built (see the module doc). Default: ``"exact"`` for meshes,
+        ``"nearest-vertex"`` (the only one possible) for point clouds. Ignored for
+        analytic shapes, which are sampled exactly.
+    cache : bool
+        Read and write the on-disk grid cache (meshes and point clouds only).
 
     Returns
     -------
     SDFGrid
+        ``values (nx, ny, nz) float32``; ``info`` records the build's details and whether
+        it came from the cache.
+
+    Examples
+    --------
+    >>> import fiberfill as ff
+    >>> g = ff.sdf_grid(ff.builtin("sphere"), resolution=32)
+    >>> float(g.sample([[0.0, 0.0, 0.0]])[0]) < 0
+    True
     """
-    if not isinstance(resolution, int | np.integer) or not 8 <= resolution <= 1024:
+    if (
+        not isinstance(resolution, int | np.integer)
+        or isinstance(resolution, bool)
+        or not 8 <= resolution <= 1024
+    ):
         raise FiberfillError(f"grid resolution is {resolution!r}; it must be in [8, 1024]")
+    if not (np.isfinite(max_fiber_length) and max_fiber_length >= 0):
+        raise FiberfillError(
+            f"max_fiber_length is {max_fiber_length!r}; it must be a finite number >= 0"
+        )
+    if method is not None and method not in METHODS:
+        raise FiberfillError(f"signed distance method is {method!r}; known: {', '.join(METHODS)}")
+    if isinstance(shape, PointCloud):
+        if method == "exact":
+            raise FiberfillError(
+                f"{shape.name!r} is a point cloud with normals; it has no triangles for the "
+                "exact method: use method 'nearest-vertex' (--sdf nearest-vertex)"
+            )
+        method = "nearest-vertex"
+    elif isinstance(shape, Mesh):
+        method = method or "exact"
     t0 = time.perf_counter()
     lo, hi = (np.asarray(b, float) for b in shape.bounds)
     origin, h, dims = _grid_nodes(lo, hi, int(resolution), float(max_fiber_length))
-    values = np.empty(tuple(dims), dtype=np.float32)
-    slab = max(1, int(2**18 // (dims[1] * dims[2])))
-    for i0 in range(0, dims[0], slab):
-        i1 = min(dims[0], i0 + slab)
-        pts = _node_points(origin, h, dims, i0, i1)
-        values[i0:i1] = shape.sdf(pts).reshape(i1 - i0, dims[1], dims[2])
-        if progress is not None:
-            progress(i1 / dims[0])
+    info = {"resolution": int(resolution)}
+    if isinstance(shape, Mesh | PointCloud):
+        key = _cache.grid_key(
+            "fiberfill-sdf", BUILD_VERSION, method, shape.digest(), int(resolution),
+            float(max_fiber_length), origin, float(h), dims,
+        )  # fmt: skip
+        hit = _cache.load_grid(key) if cache else None
+        if hit is not None and hit[0].shape == tuple(dims):
+            values, origin, h, meta = hit
+            name = meta.pop("method", _method_name(method))
+            info.update(meta, cached=True)
+            grid = SDFGrid(values, origin, float(h), name, time.perf_counter() - t0, info)
+            log.info("loaded %s grid %s from the cache", name, values.shape)
+            if progress is not None:
+                progress(1.0)
+            return grid
+        if isinstance(shape, PointCloud):
+            values = _nearest_vertex_values(
+                shape.points, shape.normals, origin, h, dims, info, progress
+            )
+        elif method == "nearest-vertex":
+            _reject_open_sheet(shape, origin, h, dims)
+            pts, nrm = dense_surface(shape, NV_SPACING_CELLS * h, info)
+            values = _nearest_vertex_values(pts, nrm, origin, h, dims, info, progress)
+        else:
+            values = _exact_values(shape, origin, h, dims, info, progress)
+    else:
+        values = _analytic_values(shape, origin, h, dims, progress)
     if not np.isfinite(values).all():
         raise FiberfillError(f"signed distance of {shape.name!r} has NaN values on the grid")
     if not (values < 0).any():
@@ -134,9 +229,231 @@ def sdf_grid(
             "lies inside it (an open sheet, a zero-volume mesh, or a shape thinner than a cell); "
             "a closed or nearly closed surface is required"
         )
-    method = "mesh-exact-winding" if isinstance(shape, Mesh) else "analytic"
-    grid = SDFGrid(
-        values, origin, float(h), method, time.perf_counter() - t0, {"resolution": int(resolution)}
-    )
-    log.info("built %s grid %s in %.3f s", method, values.shape, grid.build_seconds)
+    name = _method_name(method) if isinstance(shape, Mesh | PointCloud) else "analytic"
+    grid = SDFGrid(values, origin, float(h), name, time.perf_counter() - t0, info)
+    log.info("built %s grid %s in %.3f s", name, values.shape, grid.build_seconds)
+    if isinstance(shape, Mesh | PointCloud):
+        info["cached"] = False
+        if cache:
+            meta = {k: v for k, v in info.items() if k != "cached"} | {"method": name}
+            _cache.store_grid(key, values, origin, h, meta)
     return grid
+
+
+def _method_name(method):
+    return {"exact": "mesh-exact-winding", "nearest-vertex": "nearest-vertex"}[method]
+
+
+def _analytic_values(shape, origin, h, dims, progress):
+    values = np.empty(tuple(dims), dtype=np.float32)
+    slab = max(1, int(2**18 // (dims[1] * dims[2])))
+    for i0 in range(0, dims[0], slab):
+        i1 = min(dims[0], i0 + slab)
+        pts = _node_points(origin, h, dims, i0, i1)
+        values[i0:i1] = shape.sdf(pts).reshape(i1 - i0, dims[1], dims[2])
+        if progress is not None:
+            progress(i1 / dims[0])
+    return values
+
+
+def _coarse_index(n, s):
+    """Fine indices of the coarse lattice nodes along an axis of ``n`` nodes."""
+    cells = max(1, -(-(n - 1) // s))
+    return np.minimum(s * np.arange(cells + 1), n - 1)
+
+
+def _winding(mesh, points):
+    import igl
+
+    if len(points) == 0:
+        return np.empty(0)
+    return igl.fast_winding_number(mesh.vertices, mesh.faces, np.ascontiguousarray(points))
+
+
+def _open_sheet_error(mesh, wmax):
+    return FiberfillError(
+        f"mesh {mesh.name!r} encloses no volume: its winding number is at most {wmax:.3f} "
+        "everywhere on the grid, never above 1/2 (an open sheet or a surface with huge "
+        "holes); a closed or nearly closed surface is required"
+    )
+
+
+def _reject_open_sheet(mesh, origin, h, dims):
+    """Raise if the winding number stays at or below 1/2 on the coarse lattice."""
+    axes = [origin[a] + h * _coarse_index(int(dims[a]), SIGN_STRIDE) for a in range(3)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    w = _winding(mesh, pts)
+    if not (w > 0.5).any():
+        raise _open_sheet_error(mesh, float(w.max()))
+
+
+def _exact_values(mesh, origin, h, dims, info, progress):
+    """Exact-near-the-surface signed distance of a mesh at the grid nodes (module doc)."""
+    from scipy import ndimage
+
+    V, F = mesh.vertices, mesh.faces
+    dims = np.asarray(dims, np.int64)
+    radius = BAND_CELLS * h
+    t = time.perf_counter()
+    dist2, tri = _sdf_kernels.band_distance(V, F, origin, float(h), dims, float(radius))
+    band = dist2 <= radius * radius
+    # Nearest band node of every node: its triangle is (almost always) the nearest one.
+    ix, iy, iz = ndimage.distance_transform_edt(~band, return_distances=False, return_indices=True)
+    udf = _sdf_kernels.far_distance(
+        V, F, origin, float(h), dist2, tri, float(radius * radius), ix, iy, iz
+    )
+    del dist2, tri, ix, iy, iz
+    t_dist = time.perf_counter() - t
+    if progress is not None:
+        progress(0.4)
+
+    # Sign: the winding number on a coarse lattice and at every node of the coarse cells
+    # the surface may pass through (one batch), then at the nodes of the other cells whose
+    # corners cannot decide (near holes; usually none).
+    t = time.perf_counter()
+    nx, ny, nz = (int(n) for n in dims)
+    ci = [_coarse_index(int(dims[a]), SIGN_STRIDE) for a in range(3)]
+    axes = [origin[a] + h * ci[a] for a in range(3)]
+    coarse = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    surface = _sdf_kernels.surface_cells(udf, SIGN_STRIDE, float(CLEAR_CELLS * h))
+    near = _sdf_kernels.cell_nodes(surface, SIGN_STRIDE, nx, ny, nz)
+    sub = np.ix_(*ci)
+    near[sub] = False
+    near_idx = np.flatnonzero(near.reshape(-1))
+    del near
+    near_pts = origin + h * np.stack(np.unravel_index(near_idx, (nx, ny, nz)), -1)
+    w = _winding(mesh, np.concatenate([coarse, near_pts]))
+    wc = w[: len(coarse)].reshape(len(ci[0]), len(ci[1]), len(ci[2]))
+    if progress is not None:
+        progress(0.8)
+    sign = _sdf_kernels.classify_cells(
+        wc, surface, SIGN_STRIDE, nx, ny, nz, 0.5 - SIGN_MARGIN, 0.5 + SIGN_MARGIN
+    )
+    flat = sign.reshape(-1)
+    flat[near_idx] = np.where(w[len(coarse) :] > 0.5, -1, 1)
+    sign[sub] = np.where(wc > 0.5, -1, 1)
+    todo = np.flatnonzero(flat == 0)
+    w2 = _winding(mesh, origin + h * np.stack(np.unravel_index(todo, (nx, ny, nz)), -1))
+    flat[todo] = np.where(w2 > 0.5, -1, 1)
+    wmax = max(float(w.max()), float(w2.max()) if len(w2) else -np.inf)
+    if wmax <= 0.5:
+        raise _open_sheet_error(mesh, wmax)
+    values = _sdf_kernels.apply_sign(udf, sign)
+    t_sign = time.perf_counter() - t
+    if progress is not None:
+        progress(1.0)
+    info.update(
+        band_cells=BAND_CELLS,
+        sign_stride=SIGN_STRIDE,
+        winding_evaluations=int(len(w) + len(w2)),
+        nodes=int(np.prod(dims)),
+        distance_seconds=t_dist,
+        sign_seconds=t_sign,
+    )
+    return values
+
+
+def _nearest_vertex_values(points, normals, origin, h, dims, info, progress):
+    """The paper's formula at every node: nearest surface point and its normal."""
+    from scipy.spatial import cKDTree
+
+    t = time.perf_counter()
+    tree = cKDTree(points)
+    values = np.empty(tuple(dims), dtype=np.float32)
+    slab = max(1, int(2**19 // (dims[1] * dims[2])))
+    for i0 in range(0, dims[0], slab):
+        i1 = min(dims[0], i0 + slab)
+        pts = _node_points(origin, h, dims, i0, i1)
+        idx = tree.query(pts, workers=-1)[1].astype(np.int64)
+        d = _sdf_kernels.nearest_vertex_sdf(pts, points, normals, idx)
+        values[i0:i1] = d.reshape(i1 - i0, dims[1], dims[2])
+        if progress is not None:
+            progress(i1 / dims[0])
+    info.update(surface_points=int(len(points)), query_seconds=time.perf_counter() - t)
+    return values
+
+
+def _weld(vertices, faces):
+    """Merge vertices at exactly the same position; drop faces that collapse."""
+    uniq, inv = np.unique(vertices, axis=0, return_inverse=True)
+    f = inv.reshape(-1)[faces]
+    ok = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])
+    return uniq, np.ascontiguousarray(f[ok])
+
+
+def _singular_reason(F):
+    """Why Loop subdivision does not apply to faces ``F`` (None if it does): non-manifold
+    edges or vertices, or boundary edges (paper: no subdivision at singular points)."""
+    import igl
+
+    e = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    if (counts > 2).any():
+        return f"{int((counts > 2).sum())} non-manifold edges"
+    if (counts == 1).any():
+        return f"{int((counts == 1).sum())} boundary edges"
+    if not np.asarray(igl.is_vertex_manifold(F)).all():
+        return "non-manifold vertices"
+    return None
+
+
+def _mean_edge(V, F):
+    e = V[F[:, [1, 2, 0]]] - V[F]
+    return float(np.sqrt((e * e).sum(-1)).mean())
+
+
+def dense_surface(
+    mesh: Mesh, spacing: float, info: dict | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Surface vertices and unit normals for the paper's formula (§3.2.1).
+
+    Duplicate vertices are welded, then the mesh is Loop-subdivided until its mean edge
+    length is at most ``spacing`` (at most :data:`NV_MAX_LEVELS` levels and
+    :data:`NV_MAX_FACES` faces). A mesh with non-manifold edges or vertices or with
+    boundary edges is not subdivided (the paper skips meshes with singular points).
+
+    Parameters
+    ----------
+    mesh : Mesh
+    spacing : float
+        Target mean edge length, > 0.
+    info : dict, optional
+        Receives ``loop_levels``, ``loop_skipped`` (the reason, or None) and
+        ``mean_edge``.
+
+    Returns
+    -------
+    points : (P, 3) float64
+    normals : (P, 3) float64
+        Angle-weighted vertex normals, unit length.
+    """
+    import igl
+
+    if not (np.isfinite(spacing) and spacing > 0):
+        raise FiberfillError(f"vertex spacing is {spacing!r}; it must be a number > 0")
+    V, F = _weld(mesh.vertices, mesh.faces)
+    reason = _singular_reason(F)
+    levels = 0
+    if reason is None:
+        while _mean_edge(V, F) > spacing and levels < NV_MAX_LEVELS and 4 * len(F) <= NV_MAX_FACES:
+            V, F = igl.loop(V, F)
+            levels += 1
+    N = igl.per_vertex_normals(V, F, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_ANGLE)
+    edge = _mean_edge(V, F)
+    N = np.nan_to_num(np.asarray(N, float))
+    # Vertices without a usable normal (unreferenced, or in a degenerate fan) cannot give
+    # the formula a sign; leave them out.
+    used = np.zeros(len(V), bool)
+    used[F.reshape(-1)] = True
+    ln = np.linalg.norm(N, axis=1)
+    keep = used & (ln > 0)
+    V, N = V[keep], N[keep] / ln[keep, None]
+    if info is not None:
+        info.update(loop_levels=levels, loop_skipped=reason, mean_edge=edge)
+    log.info(
+        "nearest-vertex surface: %d vertices after %d Loop levels%s",
+        len(V),
+        levels,
+        f" (subdivision skipped: {reason})" if reason else "",
+    )
+    return np.ascontiguousarray(V), np.ascontiguousarray(N)

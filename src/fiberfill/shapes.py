@@ -27,9 +27,11 @@ __all__ = [
     "Capsule",
     "Blob",
     "Mesh",
+    "PointCloud",
     "BUILTINS",
     "builtin",
     "load_mesh",
+    "load_point_cloud",
     "shape_from_spec",
 ]
 
@@ -332,6 +334,15 @@ class Mesh(Shape):
             )[0]
         return out
 
+    def digest(self) -> str:
+        """SHA-256 of the vertices (after any transform) and faces: the cache key's part."""
+        import hashlib
+
+        h = hashlib.sha256(b"mesh")
+        h.update(self.vertices.tobytes())
+        h.update(self.faces.tobytes())
+        return h.hexdigest()
+
     def winding_number(self, points: np.ndarray) -> np.ndarray:
         """Generalised winding number of ``points (N, 3)``: about 1 inside, 0 outside."""
         import igl
@@ -358,8 +369,123 @@ class Mesh(Shape):
         }
 
 
-def load_mesh(path: str | os.PathLike, *, scale_to: float | None = None) -> Mesh:
-    """Read a triangle mesh (OBJ, PLY, STL, OFF, GLB/glTF) as a solid.
+class PointCloud(Shape):
+    """Surface points with outward normals: the paper's own input (§3.2.1, "dense surface
+    vertices and their normals"). Its signed distance is the paper's formula: the distance
+    to the nearest point, negative when ``(x - p) . n_p < 0``.
+
+    Parameters
+    ----------
+    points : (P, 3) float64
+    normals : (P, 3) float64
+        Outward normals; normalised here. Zero normals are rejected.
+    name : str
+    """
+
+    def __init__(self, points: np.ndarray, normals: np.ndarray, name: str = "points", source=None):
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        normals = np.ascontiguousarray(normals, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 3 or len(points) < 4:
+            raise FiberfillError(
+                f"point cloud {name!r} has points of shape {points.shape}; need (P, 3), P >= 4"
+            )
+        if normals.shape != points.shape:
+            raise FiberfillError(
+                f"point cloud {name!r} has normals of shape {normals.shape}; "
+                f"need one per point, {points.shape}"
+            )
+        check_finite(f"point cloud {name!r} coordinates", points)
+        check_finite(f"point cloud {name!r} normals", normals)
+        length = np.linalg.norm(normals, axis=1)
+        if not (length > 0).all():
+            raise FiberfillError(
+                f"point cloud {name!r} has {int((length <= 0).sum())} zero normals; "
+                "every point needs a nonzero normal"
+            )
+        self.points = points
+        self.normals = normals / length[:, None]
+        self.name = name
+        self.source = source
+        lo, hi = points.min(axis=0), points.max(axis=0)
+        if np.any(hi - lo <= 0):
+            raise FiberfillError(
+                f"point cloud {name!r} is flat (bounding box {lo.tolist()} to {hi.tolist()}); "
+                "it has no inside to fill"
+            )
+        self._bounds = (lo, hi)
+        self._tree = None
+
+    @property
+    def bounds(self):
+        return self._bounds
+
+    def nearest(self, points: np.ndarray) -> np.ndarray:
+        """Index ``(N,)`` of the nearest surface point to each of ``points (N, 3)``."""
+        from scipy.spatial import cKDTree
+
+        if self._tree is None:
+            self._tree = cKDTree(self.points)
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        return self._tree.query(points, workers=-1)[1].astype(np.int64)
+
+    def sdf(self, points: np.ndarray) -> np.ndarray:
+        """The paper's signed distance (nearest point and its normal) at ``points (N, 3)``."""
+        from ._sdf_kernels import nearest_vertex_sdf
+
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        return nearest_vertex_sdf(points, self.points, self.normals, self.nearest(points))
+
+    def digest(self) -> str:
+        """SHA-256 of the points (after any transform) and normals."""
+        import hashlib
+
+        h = hashlib.sha256(b"points")
+        h.update(self.points.tobytes())
+        h.update(self.normals.tobytes())
+        return h.hexdigest()
+
+    def scaled_to(self, size: float) -> PointCloud:
+        """A copy scaled about its bounding-box centre so that its largest side is ``size``."""
+        if not (isinstance(size, int | float) and math.isfinite(size) and size > 0):
+            raise FiberfillError(f"--scale-to is {size!r}; it must be a number > 0")
+        lo, hi = self.bounds
+        centre = 0.5 * (lo + hi)
+        k = size / float((hi - lo).max())
+        return PointCloud(centre + (self.points - centre) * k, self.normals, self.name, self.source)
+
+    def describe(self):
+        return {
+            "name": self.name,
+            "source": str(self.source) if self.source else None,
+            "points": len(self.points),
+            "bounds": [self.bounds[0].tolist(), self.bounds[1].tolist()],
+        }
+
+
+def _ply_normals(loaded) -> np.ndarray | None:
+    """The ``nx ny nz`` vertex properties of a PLY trimesh loaded, or None."""
+    raw = getattr(loaded, "metadata", {}).get("_ply_raw", {})
+    data = raw.get("vertex", {}).get("data") if isinstance(raw, dict) else None
+    names = ("nx", "ny", "nz")
+    if isinstance(data, np.ndarray) and data.dtype.names:
+        data = {k: data[k] for k in data.dtype.names}
+    if isinstance(data, dict) and all(k in data for k in names):
+        return np.column_stack([np.asarray(data[k], float).reshape(-1) for k in names])
+    return None
+
+
+def _check_path(path: Path) -> None:
+    if not path.is_file():
+        raise FiberfillError(f"mesh file {str(path)!r} does not exist")
+    suffix = path.suffix.lower()
+    if suffix not in MESH_SUFFIXES:
+        raise FiberfillError(
+            f"mesh file {str(path)!r} has suffix {suffix!r}; supported: " + ", ".join(MESH_SUFFIXES)
+        )
+
+
+def load_point_cloud(path: str | os.PathLike, *, scale_to: float | None = None) -> PointCloud:
+    """Read a point cloud with normals (PLY with ``x y z nx ny nz`` vertices, no faces).
 
     Parameters
     ----------
@@ -370,22 +496,55 @@ def load_mesh(path: str | os.PathLike, *, scale_to: float | None = None) -> Mesh
     import trimesh
 
     path = Path(path)
-    if not path.is_file():
-        raise FiberfillError(f"mesh file {str(path)!r} does not exist")
-    suffix = path.suffix.lower()
-    if suffix not in MESH_SUFFIXES:
-        raise FiberfillError(
-            f"mesh file {str(path)!r} has suffix {suffix!r}; supported: "
-            + ", ".join(MESH_SUFFIXES)
-        )
+    _check_path(path)
     try:
-        loaded = trimesh.load(path, force="mesh", process=False)
+        loaded = trimesh.load(path, process=False)
+    except Exception as exc:  # trimesh raises many types on a broken file
+        raise FiberfillError(f"cannot read point cloud {str(path)!r}: {exc}") from None
+    normals = _ply_normals(loaded)
+    points = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), float)
+    if normals is None or len(normals) != len(points):
+        raise FiberfillError(
+            f"file {str(path)!r} has no triangles and no per-vertex normals; fiberfill needs "
+            "a triangle mesh or a point cloud with normals (PLY with nx ny nz)"
+        )
+    cloud = PointCloud(points, normals, name=path.stem, source=path)
+    return cloud.scaled_to(scale_to) if scale_to is not None else cloud
+
+
+def load_mesh(path: str | os.PathLike, *, scale_to: float | None = None) -> Mesh | PointCloud:
+    """Read a triangle mesh (OBJ, PLY, STL, OFF, GLB/glTF) as a solid.
+
+    A PLY file with vertices and normals (``nx ny nz``) but no faces is read as a
+    :class:`PointCloud`, whose signed distance is the paper's formula.
+
+    Parameters
+    ----------
+    path : path-like
+    scale_to : float, optional
+        Rescale about the bounding-box centre so the largest side is this long.
+    """
+    import trimesh
+
+    path = Path(path)
+    _check_path(path)
+    try:
+        loaded = trimesh.load(path, process=False)
+        if isinstance(loaded, trimesh.PointCloud):
+            return load_point_cloud(path, scale_to=scale_to)
+        if not isinstance(loaded, trimesh.Trimesh):
+            loaded = trimesh.load(path, force="mesh", process=False)
+    except FiberfillError:
+        raise
     except Exception as exc:  # trimesh raises many types on a broken file
         raise FiberfillError(f"cannot read mesh {str(path)!r}: {exc}") from None
     faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))))
     if faces.size == 0:
+        if _ply_normals(loaded) is not None:
+            return load_point_cloud(path, scale_to=scale_to)
         raise FiberfillError(
-            f"mesh file {str(path)!r} has no triangles; fiberfill needs a triangle mesh"
+            f"mesh file {str(path)!r} has no triangles; fiberfill needs a triangle mesh "
+            "or a point cloud with normals (PLY with nx ny nz)"
         )
     mesh = Mesh(np.asarray(loaded.vertices), faces, name=path.stem, source=path)
     return mesh.scaled_to(scale_to) if scale_to is not None else mesh

@@ -1,0 +1,174 @@
+"""On-disk cache of signed distance grids, so a second fill of the same mesh skips the build.
+
+A grid is stored in one file named by its key: the SHA-256 of everything the values depend
+on (the mesh's vertices after any transform, its faces or normals, the method, the
+resolution, the padding and the build's version). The file holds a small JSON header
+with the SHA-256 of the payload; a file that is short, garbled or fails that check is
+deleted and rebuilt, never trusted.
+
+The folder is ``platformdirs.user_cache_dir("fiberfill")/sdf`` (``~/.cache/fiberfill/sdf``
+on Linux), or ``$FIBERFILL_CACHE_DIR`` when that is set.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import os
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from ._util import FiberfillError, atomic_path
+
+__all__ = ["cache_dir", "grid_key", "load_grid", "store_grid", "clear", "entries"]
+
+log = logging.getLogger(__name__)
+
+#: Environment variable that overrides the cache folder (tests point it at a tmp dir).
+ENV = "FIBERFILL_CACHE_DIR"
+_MAGIC = b"FFSDF1\n"
+_SUFFIX = ".sdfgrid"
+
+
+def cache_dir() -> Path:
+    """The folder grids are cached in (not created here)."""
+    env = os.environ.get(ENV)
+    if env:
+        return Path(env).expanduser()
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("fiberfill")) / "sdf"
+
+
+def grid_key(*parts: object) -> str:
+    """SHA-256 hex digest of ``parts``: arrays by dtype, shape and bytes, the rest by repr."""
+    digest = hashlib.sha256()
+    for part in parts:
+        if isinstance(part, np.ndarray):
+            a = np.ascontiguousarray(part)
+            digest.update(f"array:{a.dtype.str}:{a.shape}:".encode())
+            digest.update(a.data)
+        else:
+            digest.update(f"{type(part).__name__}:{part!r}:".encode())
+    return digest.hexdigest()
+
+
+def _path(key: str) -> Path:
+    return cache_dir() / f"{key}{_SUFFIX}"
+
+
+def store_grid(
+    key: str, values: np.ndarray, origin: np.ndarray, h: float, meta: dict
+) -> Path | None:
+    """Write a grid under ``key``; returns the file, or None if the folder is not writable.
+
+    Parameters
+    ----------
+    key : str
+        From :func:`grid_key`.
+    values : (nx, ny, nz) float32
+    origin : (3,) float64
+    h : float
+    meta : dict
+        JSON-serialisable details stored beside the values (method, build info).
+    """
+    values = np.ascontiguousarray(values, dtype=np.float32)
+    payload = values.data
+    header = {
+        "key": key,
+        "shape": list(values.shape),
+        "dtype": values.dtype.str,
+        "origin": [float(x) for x in origin],
+        "h": float(h),
+        "meta": meta,
+        "payload_bytes": values.nbytes,
+        "payload_sha256": hashlib.sha256(payload).hexdigest(),
+    }
+    head = json.dumps(header).encode()
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        path = _path(key)
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            f.write(_MAGIC)
+            f.write(struct.pack("<Q", len(head)))
+            f.write(head)
+            f.write(payload)
+    except (OSError, FiberfillError) as exc:
+        log.warning("cannot write the grid cache in %s: %s", folder, exc)
+        return None
+    log.info("cached grid %s in %s", values.shape, path)
+    return path
+
+
+def load_grid(key: str) -> tuple[np.ndarray, np.ndarray, float, dict] | None:
+    """The grid stored under ``key`` as ``(values, origin, h, meta)``, or None.
+
+    A missing file is a miss. A file that does not check out (wrong magic, short, header
+    unreadable, key or size mismatch, payload hash mismatch) is logged, deleted and
+    reported as a miss, so the caller rebuilds it.
+    """
+    path = _path(key)
+    try:
+        blob = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        log.warning("cannot read cached grid %s: %s", path, exc)
+        return None
+    try:
+        if not blob.startswith(_MAGIC):
+            raise ValueError("not a fiberfill grid file")
+        p = len(_MAGIC)
+        (n,) = struct.unpack_from("<Q", blob, p)
+        p += 8
+        header = json.loads(blob[p : p + n].decode())
+        p += n
+        shape = tuple(int(x) for x in header["shape"])
+        dtype = np.dtype(header["dtype"])
+        nbytes = int(np.prod(shape)) * dtype.itemsize
+        if header["key"] != key or dtype != np.float32 or len(shape) != 3:
+            raise ValueError("header does not match the key")
+        if header["payload_bytes"] != nbytes or len(blob) - p != nbytes:
+            raise ValueError(f"payload is {len(blob) - p} bytes, expected {nbytes} (truncated?)")
+        payload = memoryview(blob)[p:]
+        if hashlib.sha256(payload).hexdigest() != header["payload_sha256"]:
+            raise ValueError("payload checksum mismatch")
+        values = np.frombuffer(payload, dtype=dtype).reshape(shape).copy()
+        origin = np.asarray(header["origin"], dtype=np.float64)
+        h = float(header["h"])
+        if origin.shape != (3,) or not np.isfinite(values).all() or not h > 0:
+            raise ValueError("grid values, origin or spacing are invalid")
+    except (ValueError, KeyError, TypeError, struct.error, UnicodeDecodeError) as exc:
+        log.warning("cached grid %s is corrupt (%s); rebuilding it", path, exc)
+        with contextlib.suppress(OSError):
+            path.unlink()
+        return None
+    return values, origin, h, dict(header.get("meta") or {})
+
+
+def entries() -> list[Path]:
+    """The cached grid files."""
+    folder = cache_dir()
+    if not folder.is_dir():
+        return []
+    return sorted(folder.glob(f"*{_SUFFIX}"))
+
+
+def clear() -> tuple[int, int]:
+    """Delete every cached grid; returns ``(files, bytes)`` removed."""
+    files = nbytes = 0
+    for path in entries():
+        try:
+            size = path.stat().st_size
+            path.unlink()
+        except OSError as exc:
+            log.warning("cannot remove %s: %s", path, exc)
+            continue
+        files += 1
+        nbytes += size
+    return files, nbytes
