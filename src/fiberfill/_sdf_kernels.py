@@ -323,6 +323,68 @@ def apply_sign(udf, sign):
 
 
 @njit(cache=True, parallel=True)
+def band_nearest_point(P, origin, h, dims, radius):
+    """Nearest of the points ``P (M, 3)`` at every node within ``radius`` of one of them.
+
+    Returns ``dist2 (nx, ny, nz) float64`` (``inf`` where no point came within reach) and
+    ``idx (nx, ny, nz) int32`` (``-1`` there). Split by x-planes like ``band_distance``.
+    """
+    nx = dims[0]
+    lo_i, hi_i = _item_ranges(P, P, origin, h, dims, radius)
+    starts, items = _plane_lists(lo_i[:, 0].copy(), hi_i[:, 0].copy(), nx)
+    dist2 = np.full((dims[0], dims[1], dims[2]), np.inf)
+    idx = np.full((dims[0], dims[1], dims[2]), -1, np.int32)
+    order = np.arange(nx)
+    if nx % 7919 != 0:
+        order = (order * 7919) % nx
+    for q in prange(nx):
+        i = order[q]
+        px = origin[0] + h * i
+        for s in range(starts[i], starts[i + 1]):
+            t = items[s]
+            dx = px - P[t, 0]
+            for j in range(lo_i[t, 1], hi_i[t, 1] + 1):
+                dy = origin[1] + h * j - P[t, 1]
+                for k in range(lo_i[t, 2], hi_i[t, 2] + 1):
+                    dz = origin[2] + h * k - P[t, 2]
+                    d = dx * dx + dy * dy + dz * dz
+                    if d < dist2[i, j, k]:
+                        dist2[i, j, k] = d
+                        idx[i, j, k] = t
+    return dist2, idx
+
+
+@njit(cache=True, parallel=True)
+def nearest_vertex_grid(P, N, origin, h, dist2, idx, r2, ix, iy, iz):
+    """The paper's signed distance (§3.2.1) at every node, ``(nx, ny, nz) float32``.
+
+    The nearest point is exact where ``dist2 <= r2`` (the band); elsewhere it is the
+    nearer of the node's own candidate and the nearest point of the nearest band node
+    (``ix, iy, iz`` from a Euclidean distance transform). The value is ``|x - p|``,
+    negative when ``(x - p) . n_p < 0``.
+    """
+    nx, ny, nz = dist2.shape
+    out = np.empty((nx, ny, nz), np.float32)
+    for i in prange(nx):
+        px = origin[0] + h * i
+        for j in range(ny):
+            py = origin[1] + h * j
+            for k in range(nz):
+                pz = origin[2] + h * k
+                v = idx[i, j, k]
+                d = dist2[i, j, k]
+                if d > r2:
+                    u = idx[ix[i, j, k], iy[i, j, k], iz[i, j, k]]
+                    e = (px - P[u, 0]) ** 2 + (py - P[u, 1]) ** 2 + (pz - P[u, 2]) ** 2
+                    if e < d:
+                        d = e
+                        v = u
+                dot = (px - P[v, 0]) * N[v, 0] + (py - P[v, 1]) * N[v, 1] + (pz - P[v, 2]) * N[v, 2]
+                out[i, j, k] = -math.sqrt(d) if dot < 0.0 else math.sqrt(d)
+    return out
+
+
+@njit(cache=True, parallel=True)
 def nearest_vertex_sdf(points, verts, normals, idx):
     """The paper's signed distance (§3.2.1) at ``points (N, 3)`` given the nearest vertex
     ``idx (N,)``: ``|x - v|``, negative when ``(x - v) . n_v < 0`` (inside)."""

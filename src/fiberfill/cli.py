@@ -94,6 +94,16 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument(
         "--resolution", type=_positive_int, default=128, help="grid cells on the longest side"
     )
+    g.add_argument(
+        "--sdf",
+        choices=("exact", "nearest-vertex"),
+        default=None,
+        help="mesh signed distance: exact (default for meshes) or the paper's nearest-vertex "
+        "formula (always used for point clouds)",
+    )
+    g.add_argument(
+        "--no-cache", action="store_true", help="build the mesh's grid afresh; do not cache it"
+    )
     g = fill.add_argument_group("adjustment")
     g.add_argument("--step", type=_number, help="translation step (default: one fiber segment)")
     g.add_argument(
@@ -120,6 +130,15 @@ def build_parser() -> argparse.ArgumentParser:
     presets = sub.add_parser("presets", help="list the crimp presets and their angles")
     presets.add_argument("--json", action="store_true")
     presets.set_defaults(func=cmd_presets)
+
+    cache = sub.add_parser(
+        "cache",
+        help="show or clear the signed distance grid cache",
+        description="Mesh grids are cached under the user's cache folder "
+        "(or $FIBERFILL_CACHE_DIR) so a second fill of the same mesh skips the build.",
+    )
+    cache.add_argument("action", choices=("clear", "info"), help="clear it, or show where it is")
+    cache.set_defaults(func=cmd_cache)
 
     info = sub.add_parser("info", help="print the measures of a saved aggregate (.npz)")
     info.add_argument("file")
@@ -244,6 +263,8 @@ def cmd_fill(args) -> int:
             radius=args.radius,
             fit_params=fit_params,
             resolution=args.resolution,
+            sdf_method=args.sdf,
+            sdf_cache=not args.no_cache,
             rng=args.seed,
             progress=progress,
         )
@@ -285,6 +306,19 @@ def cmd_info(args) -> int:
     shape = agg.params.get("shape", {}).get("name", "?")
     print(f"{args.file}: {agg.n_fibers} fibers, {len(agg.points)} vertices, shape {shape}")
     _print_measures(agg.measures)
+    return 0
+
+
+def cmd_cache(args) -> int:
+    from . import cache
+
+    if args.action == "clear":
+        files, nbytes = cache.clear()
+        print(f"removed {files} cached grids ({nbytes / 2**20:.1f} MiB) from {cache.cache_dir()}")
+        return 0
+    paths = cache.entries()
+    size = sum(p.stat().st_size for p in paths)
+    print(f"{cache.cache_dir()}: {len(paths)} cached grids, {size / 2**20:.1f} MiB")
     return 0
 
 

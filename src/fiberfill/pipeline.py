@@ -52,6 +52,8 @@ def fill(
     kinds: Sequence[FiberKind] | None = None,
     fit_params: FitParams = FitParams(),
     resolution: int = 128,
+    sdf_method: str | None = None,
+    sdf_cache: bool = True,
     grid: SDFGrid | None = None,
     rng: np.random.Generator | int | None = None,
     measure: bool = True,
@@ -74,6 +76,11 @@ def fill(
         Step sizes, move cap, margin and misfit policy.
     resolution : int
         Signed distance grid cells on the longest side (ignored when ``grid`` is given).
+    sdf_method : {"exact", "nearest-vertex"}, optional
+        How a mesh's grid is built (``sdf.sdf_grid``); default exact for meshes, the
+        paper's nearest-vertex formula for point clouds.
+    sdf_cache : bool
+        Read and write the on-disk grid cache for meshes.
     grid : SDFGrid, optional
         A prebuilt grid (reuse it across fills of the same shape).
     rng : Generator, int or None
@@ -144,6 +151,8 @@ def fill(
         grid = sdf_grid(
             shape,
             resolution=resolution,
+            method=sdf_method,
+            cache=sdf_cache,
             max_fiber_length=max(k.length.max for k in kinds),
             progress=None if progress is None else (lambda f: progress("grid", f)),
         )

@@ -50,6 +50,11 @@ SIGN_STRIDE = 4
 CLEAR_CELLS = 0.87
 #: A coarse cell is decided when all its corners' winding numbers are beyond 1/2 by this.
 SIGN_MARGIN = 0.1
+#: A mesh is an open sheet, and rejected, when its winding number stays below this on
+#: the grid. The bare rule "never above 1/2" lets every curved sheet through: on its
+#: concave side the winding number is a little above 1/2 (0.58 for a wavy height field),
+#: while a solid, even with holes in it, reaches nearly 1 inside (0.95 in the holed bunny).
+OPEN_SHEET_WINDING = 0.75
 #: Loop subdivision (nearest-vertex method) stops when the mean edge is below this many
 #: cells: then the formula's overestimate between vertices (up to edge / sqrt 3 on the
 #: surface) stays under a third of a cell, about the grid's own interpolation error.
@@ -214,9 +219,9 @@ def sdf_grid(
                 shape.points, shape.normals, origin, h, dims, info, progress
             )
         elif method == "nearest-vertex":
-            _reject_open_sheet(shape, origin, h, dims)
             pts, nrm = dense_surface(shape, NV_SPACING_CELLS * h, info)
             values = _nearest_vertex_values(pts, nrm, origin, h, dims, info, progress)
+            _reject_open_sheet(shape, origin, h, values)
         else:
             values = _exact_values(shape, origin, h, dims, info, progress)
     else:
@@ -272,18 +277,24 @@ def _winding(mesh, points):
 
 def _open_sheet_error(mesh, wmax):
     return FiberfillError(
-        f"mesh {mesh.name!r} encloses no volume: its winding number is at most {wmax:.3f} "
-        "everywhere on the grid, never above 1/2 (an open sheet or a surface with huge "
-        "holes); a closed or nearly closed surface is required"
+        f"mesh {mesh.name!r} encloses no volume: its winding number is at most {wmax:.2f} "
+        f"on the grid, where a solid reaches about 1 inside (at least {OPEN_SHEET_WINDING} "
+        "is required); it is an open sheet or a surface with huge holes: a closed or nearly "
+        "closed surface is required"
     )
 
 
-def _reject_open_sheet(mesh, origin, h, dims):
-    """Raise if the winding number stays at or below 1/2 on the coarse lattice."""
-    axes = [origin[a] + h * _coarse_index(int(dims[a]), SIGN_STRIDE) for a in range(3)]
-    pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    w = _winding(mesh, pts)
-    if not (w > 0.5).any():
+def _reject_open_sheet(mesh, origin, h, values, rng_seed=0):
+    """Raise if the winding number stays below :data:`OPEN_SHEET_WINDING` at the nodes
+    ``values`` puts inside (up to 20000 of them, drawn with a fixed seed)."""
+    inside = np.flatnonzero(values.reshape(-1) < 0)
+    if len(inside) == 0:
+        return  # the caller's "no inside" check reports it
+    if len(inside) > 20000:
+        inside = np.random.default_rng(rng_seed).choice(inside, 20000, replace=False)
+    ijk = np.stack(np.unravel_index(inside, values.shape), -1)
+    w = _winding(mesh, origin + h * ijk)
+    if not (w >= OPEN_SHEET_WINDING).any():
         raise _open_sheet_error(mesh, float(w.max()))
 
 
@@ -336,7 +347,7 @@ def _exact_values(mesh, origin, h, dims, info, progress):
     w2 = _winding(mesh, origin + h * np.stack(np.unravel_index(todo, (nx, ny, nz)), -1))
     flat[todo] = np.where(w2 > 0.5, -1, 1)
     wmax = max(float(w.max()), float(w2.max()) if len(w2) else -np.inf)
-    if wmax <= 0.5:
+    if wmax < OPEN_SHEET_WINDING:
         raise _open_sheet_error(mesh, wmax)
     values = _sdf_kernels.apply_sign(udf, sign)
     t_sign = time.perf_counter() - t
@@ -354,28 +365,33 @@ def _exact_values(mesh, origin, h, dims, info, progress):
 
 
 def _nearest_vertex_values(points, normals, origin, h, dims, info, progress):
-    """The paper's formula at every node: nearest surface point and its normal."""
-    from scipy.spatial import cKDTree
+    """The paper's formula at every node: nearest surface point and its normal, found
+    exactly within :data:`BAND_CELLS` cells of a point and through the nearest band node
+    farther out (the same route as the exact method's distance)."""
+    from scipy import ndimage
 
     t = time.perf_counter()
-    tree = cKDTree(points)
-    values = np.empty(tuple(dims), dtype=np.float32)
-    slab = max(1, int(2**19 // (dims[1] * dims[2])))
-    for i0 in range(0, dims[0], slab):
-        i1 = min(dims[0], i0 + slab)
-        pts = _node_points(origin, h, dims, i0, i1)
-        idx = tree.query(pts, workers=-1)[1].astype(np.int64)
-        d = _sdf_kernels.nearest_vertex_sdf(pts, points, normals, idx)
-        values[i0:i1] = d.reshape(i1 - i0, dims[1], dims[2])
-        if progress is not None:
-            progress(i1 / dims[0])
+    dims = np.asarray(dims, np.int64)
+    radius = BAND_CELLS * h
+    dist2, idx = _sdf_kernels.band_nearest_point(points, origin, float(h), dims, float(radius))
+    band = dist2 <= radius * radius
+    if progress is not None:
+        progress(0.4)
+    ix, iy, iz = ndimage.distance_transform_edt(~band, return_distances=False, return_indices=True)
+    values = _sdf_kernels.nearest_vertex_grid(
+        points, normals, origin, float(h), dist2, idx, float(radius * radius), ix, iy, iz
+    )
+    if progress is not None:
+        progress(1.0)
     info.update(surface_points=int(len(points)), query_seconds=time.perf_counter() - t)
     return values
 
 
 def _weld(vertices, faces):
     """Merge vertices at exactly the same position; drop faces that collapse."""
-    uniq, inv = np.unique(vertices, axis=0, return_inverse=True)
+    rows = np.ascontiguousarray(vertices).view(np.dtype((np.void, 24))).reshape(-1)
+    _, first, inv = np.unique(rows, return_index=True, return_inverse=True)
+    uniq = vertices[first]
     f = inv.reshape(-1)[faces]
     ok = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])
     return uniq, np.ascontiguousarray(f[ok])
@@ -387,7 +403,7 @@ def _singular_reason(F):
     import igl
 
     e = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    _, counts = np.unique(e, axis=0, return_counts=True)
+    _, counts = np.unique(e[:, 0] * (int(F.max()) + 1) + e[:, 1], return_counts=True)
     if (counts > 2).any():
         return f"{int((counts > 2).sum())} non-manifold edges"
     if (counts == 1).any():
