@@ -54,7 +54,9 @@ class Crimp:
             if not isinstance(value, int | float) or not math.isfinite(value):
                 raise FiberfillError(f"crimp {key} is {value!r}; it must be a finite number")
             if abs(value) > 180:
-                raise FiberfillError(f"crimp {key} is {value} degrees; it must lie in [-180, 180]")
+                raise FiberfillError(
+                    f"crimp {key} is {value} degrees; it must lie in [-180, 180]"
+                )
         if self.phi_min > self.phi_max:
             raise FiberfillError(
                 f"crimp phi range is [{self.phi_min}, {self.phi_max}]; min must be <= max"

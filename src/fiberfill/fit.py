@@ -191,9 +191,15 @@ def fit(
     nf = len(counts)
     offsets = _offsets(counts)
     mids = counts // 2
-    steps = lengths / (counts - 1) if params.step is None else np.full(nf, float(params.step))
+    steps = (
+        lengths / (counts - 1)
+        if params.step is None
+        else np.full(nf, float(params.step))
+    )
     rots = (
-        steps / (0.5 * lengths) if params.rot_step is None else np.full(nf, float(params.rot_step))
+        steps / (0.5 * lengths)
+        if params.rot_step is None
+        else np.full(nf, float(params.rot_step))
     )
     rots = np.minimum(rots, 0.5)
     margins = radii.astype(np.float64) if params.margin is None else np.full(nf, params.margin)
