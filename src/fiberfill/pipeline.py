@@ -198,7 +198,8 @@ def fill(
         "grid_vertex_containment_before": before,
         "fill_seconds": t1 + result.seconds + result.replace_seconds,
         "volume_fraction": float(
-            np.sum(lengths * np.pi * radii**2) / (shape.exact_volume or grid.inside_volume())
+            np.sum(lengths * np.pi * radii**2)
+            / (shape.exact_volume or grid.inside_volume())
         ),
     }
     if measure:
