@@ -337,9 +337,7 @@ def main(argv=None) -> int:
         return 0
     except OSError as exc:
         name = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
-        print(
-            f"fiberfill: error: cannot write or read{name}: {exc.strerror or exc}", file=sys.stderr
-        )
+        print(f"fiberfill: error: cannot write or read{name}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("fiberfill: interrupted", file=sys.stderr)
