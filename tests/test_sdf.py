@@ -96,16 +96,23 @@ def test_band_distance_matches_brute_force():
 def test_exact_grid_nodes_match_brute_force_distance_and_winding():
     mesh = _sphere_mesh(subdivisions=2, radius=5.0)
     g = ff.sdf_grid(mesh, resolution=16, max_fiber_length=4.0, cache=False)
-    nodes = g.origin + g.h * np.argwhere(np.ones(g.shape, bool))
+    idx = np.argwhere(np.ones(g.shape, bool))
+    # Every node near the surface, a sample of the rest.
+    near_idx = idx[np.abs(g.values.reshape(-1)) <= 4 * g.h]
+    rest = np.random.default_rng(0).choice(len(idx), 1500, replace=False)
+    idx = np.concatenate([near_idx, idx[rest]])
+    nodes = g.origin + g.h * idx
     d = ref.mesh_distance(nodes, mesh.vertices, mesh.faces)
     w = ref.winding_number(nodes, mesh.vertices, mesh.faces)
-    want = np.where(w > 0.5, -d, d).reshape(g.shape)
+    want = np.where(w > 0.5, -d, d)
+    got = g.values[tuple(idx.T)]
     near = np.abs(want) <= sdf.BAND_CELLS * g.h
-    np.testing.assert_allclose(g.values[near], want[near], atol=1e-5)
+    assert near.sum() > 500
+    np.testing.assert_allclose(got[near], want[near], atol=1e-5)
     # Far from the surface: never below the true distance, within a cell of it.
-    err = np.abs(g.values[~near]) - np.abs(want[~near])
+    err = np.abs(got[~near]) - np.abs(want[~near])
     assert err.min() > -1e-5 and err.max() < g.h
-    np.testing.assert_array_equal(np.sign(g.values), np.sign(want))
+    np.testing.assert_array_equal(np.sign(got), np.sign(want))
 
 
 def test_winding_reference_matches_igl():

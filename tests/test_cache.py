@@ -1,0 +1,121 @@
+"""The on-disk grid cache: hit, miss on every key part, corrupt files rebuilt, clear, CLI."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+import fiberfill as ff
+from fiberfill import cache
+
+
+@pytest.fixture
+def cache_dir(tmp_path, monkeypatch):
+    folder = tmp_path / "cache"
+    monkeypatch.setenv(cache.ENV, str(folder))
+    return folder
+
+
+@pytest.fixture(scope="module")
+def mesh():
+    s = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    return ff.Mesh(s.vertices, s.faces, "sphere")
+
+
+def test_cache_dir_follows_the_environment(cache_dir):
+    assert cache.cache_dir() == cache_dir
+
+
+def test_second_build_is_a_hit(cache_dir, mesh):
+    a = ff.sdf_grid(mesh, resolution=24, max_fiber_length=2.0)
+    assert a.info["cached"] is False
+    assert len(cache.entries()) == 1
+    b = ff.sdf_grid(mesh, resolution=24, max_fiber_length=2.0)
+    assert b.info["cached"] is True
+    np.testing.assert_array_equal(a.values, b.values)
+    np.testing.assert_array_equal(a.origin, b.origin)
+    assert a.h == b.h and a.method == b.method
+    assert b.info["winding_evaluations"] == a.info["winding_evaluations"]
+
+
+def test_every_key_part_misses(cache_dir, mesh):
+    ff.sdf_grid(mesh, resolution=24, max_fiber_length=2.0)
+    variants = [
+        dict(resolution=25, max_fiber_length=2.0),
+        dict(resolution=24, max_fiber_length=3.0),
+        dict(resolution=24, max_fiber_length=2.0, method="nearest-vertex"),
+    ]
+    for kw in variants:
+        assert ff.sdf_grid(mesh, **kw).info["cached"] is False, kw
+    moved = ff.Mesh(mesh.vertices + [0.5, 0.0, 0.0], mesh.faces, "sphere")
+    assert ff.sdf_grid(moved, resolution=24, max_fiber_length=2.0).info["cached"] is False
+    scaled = mesh.scaled_to(21.0)
+    assert ff.sdf_grid(scaled, resolution=24, max_fiber_length=2.0).info["cached"] is False
+    assert len(cache.entries()) == 6
+
+
+def test_no_cache_neither_reads_nor_writes(cache_dir, mesh):
+    ff.sdf_grid(mesh, resolution=24, cache=False)
+    assert cache.entries() == []
+    ff.sdf_grid(mesh, resolution=24)
+    assert ff.sdf_grid(mesh, resolution=24, cache=False).info["cached"] is False
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "garbage", "empty", "header"])
+def test_corrupt_file_is_rebuilt(cache_dir, mesh, damage):
+    good = ff.sdf_grid(mesh, resolution=24)
+    (path,) = cache.entries()
+    blob = bytearray(path.read_bytes())
+    if damage == "truncate":
+        blob = blob[: len(blob) - 100]
+    elif damage == "flip":
+        blob[-7] ^= 0x40  # one bit in the payload
+    elif damage == "garbage":
+        blob = bytearray(b"not a grid at all" * 10)
+    elif damage == "empty":
+        blob = bytearray()
+    else:
+        blob[20:40] = b"x" * 20  # inside the JSON header
+    path.write_bytes(bytes(blob))
+    again = ff.sdf_grid(mesh, resolution=24)
+    assert again.info["cached"] is False
+    np.testing.assert_array_equal(again.values, good.values)
+    # The rebuilt file is whole again.
+    assert ff.sdf_grid(mesh, resolution=24).info["cached"] is True
+
+
+def test_unwritable_cache_still_builds(tmp_path, monkeypatch, mesh):
+    blocker = tmp_path / "file"
+    blocker.write_text("a file where the cache folder should be")
+    monkeypatch.setenv(cache.ENV, str(blocker / "sub"))
+    g = ff.sdf_grid(mesh, resolution=16)
+    assert g.info["cached"] is False and (g.values < 0).any()
+
+
+def test_analytic_shapes_are_not_cached(cache_dir):
+    ff.sdf_grid(ff.builtin("sphere"), resolution=16)
+    assert cache.entries() == []
+
+
+def test_point_cloud_is_cached(cache_dir):
+    P = np.random.default_rng(0).normal(size=(500, 3))
+    P /= np.linalg.norm(P, axis=1, keepdims=True)
+    cloud = ff.PointCloud(10 * P, P)
+    assert ff.sdf_grid(cloud, resolution=16).info["cached"] is False
+    assert ff.sdf_grid(cloud, resolution=16).info["cached"] is True
+    flipped = ff.PointCloud(10 * P, -P)
+    assert ff.sdf_grid(flipped, resolution=16).info["cached"] is False
+
+
+def test_clear_and_cli(cache_dir, mesh, capsys):
+    from fiberfill.cli import main
+
+    ff.sdf_grid(mesh, resolution=16)
+    ff.sdf_grid(mesh, resolution=20)
+    assert main(["cache", "info"]) == 0
+    assert "2 cached grids" in capsys.readouterr().out
+    assert main(["cache", "clear"]) == 0
+    assert "removed 2 cached grids" in capsys.readouterr().out
+    assert cache.entries() == []
+    assert cache.clear() == (0, 0)
