@@ -318,31 +318,55 @@ def _exact_values(mesh, origin, h, dims, info, progress):
     if progress is not None:
         progress(0.4)
 
-    # Sign: the winding number on a coarse lattice and at every node of the coarse cells
-    # the surface may pass through (one batch), then at the nodes of the other cells whose
-    # corners cannot decide (near holes; usually none).
+    # Sign: the winding number on a stride-4 lattice; in the stride-4 cells the surface
+    # may cross, on a stride-2 lattice; in the stride-2 cells it may cross, at every node.
+    # Which nodes those are follows from the distance alone, so they go in one batch. A
+    # cell without surface takes its corners' sign when they agree by a margin; the few
+    # nodes left (near holes, where the winding number drifts) go in a second batch.
     t = time.perf_counter()
     nx, ny, nz = (int(n) for n in dims)
-    ci = [_coarse_index(int(dims[a]), SIGN_STRIDE) for a in range(3)]
-    axes = [origin[a] + h * ci[a] for a in range(3)]
-    coarse = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    surface = _sdf_kernels.surface_cells(udf, SIGN_STRIDE, float(CLEAR_CELLS * h))
-    near = _sdf_kernels.cell_nodes(surface, SIGN_STRIDE, nx, ny, nz)
-    sub = np.ix_(*ci)
-    near[sub] = False
-    near_idx = np.flatnonzero(near.reshape(-1))
-    del near
-    near_pts = origin + h * np.stack(np.unravel_index(near_idx, (nx, ny, nz)), -1)
-    w = _winding(mesh, np.concatenate([coarse, near_pts]))
-    wc = w[: len(coarse)].reshape(len(ci[0]), len(ci[1]), len(ci[2]))
+    s4, s2 = SIGN_STRIDE, SIGN_STRIDE // 2
+    clear = float(CLEAR_CELLS * h)
+    ci4 = [_coarse_index(n, s4) for n in (nx, ny, nz)]
+    ci2 = [_coarse_index(n, s2) for n in (nx, ny, nz)]
+    surf4 = _sdf_kernels.surface_cells(udf, s4, clear)
+    surf2 = _sdf_kernels.surface_cells(udf, s2, clear)
+    # Stride-2 cells inside a stride-4 surface cell are decided at level 2; others skip.
+    in4 = surf4[np.ix_(*[np.arange(len(c) - 1) // (s4 // s2) for c in ci2])]
+    skip2 = surf2 | ~in4
+    # Corners of the stride-2 cells decided by their corners.
+    corners2 = np.zeros(tuple(len(c) for c in ci2), bool)
+    open2 = ~skip2
+    for dx in (0, 1):
+        for dy in (0, 1):
+            for dz in (0, 1):
+                corners2[
+                    dx : dx + open2.shape[0], dy : dy + open2.shape[1], dz : dz + open2.shape[2]
+                ] |= open2
+    evaluate = _sdf_kernels.cell_nodes(surf2, s2, nx, ny, nz)
+    evaluate[np.ix_(*ci4)] = True
+    c2 = np.nonzero(corners2)
+    evaluate[ci2[0][c2[0]], ci2[1][c2[1]], ci2[2][c2[2]]] = True
+    first = np.flatnonzero(evaluate.reshape(-1))
+    del evaluate
+    w = _winding(mesh, origin + h * np.stack(np.unravel_index(first, (nx, ny, nz)), -1))
+    wgrid = np.full(nx * ny * nz, np.nan)
+    wgrid[first] = w
+    wgrid = wgrid.reshape(nx, ny, nz)
     if progress is not None:
         progress(0.8)
+    lo_w, hi_w = 0.5 - SIGN_MARGIN, 0.5 + SIGN_MARGIN
     sign = _sdf_kernels.classify_cells(
-        wc, surface, SIGN_STRIDE, nx, ny, nz, 0.5 - SIGN_MARGIN, 0.5 + SIGN_MARGIN
+        np.ascontiguousarray(wgrid[np.ix_(*ci4)]), surf4, s4, nx, ny, nz, lo_w, hi_w
     )
+    sign2 = _sdf_kernels.classify_cells(
+        np.ascontiguousarray(wgrid[np.ix_(*ci2)]), skip2, s2, nx, ny, nz, lo_w, hi_w
+    )
+    del wgrid
+    np.copyto(sign, sign2, where=sign2 != 0)
+    del sign2
     flat = sign.reshape(-1)
-    flat[near_idx] = np.where(w[len(coarse) :] > 0.5, -1, 1)
-    sign[sub] = np.where(wc > 0.5, -1, 1)
+    flat[first] = np.where(w > 0.5, -1, 1)
     todo = np.flatnonzero(flat == 0)
     w2 = _winding(mesh, origin + h * np.stack(np.unravel_index(todo, (nx, ny, nz)), -1))
     flat[todo] = np.where(w2 > 0.5, -1, 1)
