@@ -11,8 +11,8 @@ Two ways to build a mesh's grid (``method=``; ``docs/sdf.md`` compares them):
     Exact point-to-triangle distance at every node within :data:`BAND_CELLS` cells of the
     surface; farther out, the distance to the nearest triangle of the nearest band node
     (found by a Euclidean distance transform). The sign is the generalised winding number
-    (``> 1/2`` inside), evaluated on a coarse lattice and refined only in the coarse cells
-    that the surface passes through or where the corners disagree.
+    (``> 1/2`` inside), evaluated on a stride-4 lattice, refined to stride 2 and then to
+    every node only in the cells the surface may cross or whose corners disagree.
 ``"nearest-vertex"``
     The paper's formula (§3.2.1): distance to the nearest surface vertex, negative when
     ``(x - v) . n_v < 0``, after Loop subdivision until the mean edge is at most
@@ -43,7 +43,7 @@ METHODS = ("exact", "nearest-vertex")
 #: Half-width of the exact band, in cells: every node this close to the mesh gets its
 #: exact distance, so the trilinear stencil of any point within two cells is exact.
 BAND_CELLS = 3.0
-#: Node stride of the coarse winding-number lattice.
+#: Node stride of the coarse winding-number lattice (even: the next level is half of it).
 SIGN_STRIDE = 4
 #: A coarse cell may hold surface when one of its nodes is this close (cells) to the
 #: mesh: any point of a cell lies within sqrt(3)/2 cell of one of its nodes.
@@ -180,7 +180,11 @@ def sdf_grid(
         or not 8 <= resolution <= 1024
     ):
         raise FiberfillError(f"grid resolution is {resolution!r}; it must be in [8, 1024]")
-    if not (np.isfinite(max_fiber_length) and max_fiber_length >= 0):
+    if not (
+        isinstance(max_fiber_length, int | float | np.number)
+        and np.isfinite(max_fiber_length)
+        and max_fiber_length >= 0
+    ):
         raise FiberfillError(
             f"max_fiber_length is {max_fiber_length!r}; it must be a finite number >= 0"
         )
