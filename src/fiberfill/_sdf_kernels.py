@@ -172,11 +172,22 @@ def band_distance(V, F, origin, h, dims, radius):
             mn = math.sqrt(mx * mx + my * my + mz * mz)
             if mn > 0.0:
                 mx, my, mz = mx / mn, my / mn, mz / mn
+            # Bounding sphere about the centroid for a cheap lateral rejection.
+            gx, gy, gz = (ax + bx + cx) / 3.0, (ay + by + cy) / 3.0, (az + bz + cz) / 3.0
+            rad = math.sqrt(max((ax - gx) ** 2 + (ay - gy) ** 2 + (az - gz) ** 2,
+                                (bx - gx) ** 2 + (by - gy) ** 2 + (bz - gz) ** 2,
+                                (cx - gx) ** 2 + (cy - gy) ** 2 + (cz - gz) ** 2))  # fmt: skip
+            ex = px - gx
             for j in range(lo_i[t, 1], hi_i[t, 1] + 1):
                 py = origin[1] + h * j
+                ey = py - gy
                 for k in range(lo_i[t, 2], hi_i[t, 2] + 1):
                     pz = origin[2] + h * k
                     best = min(dist2[i, j, k], r2)
+                    ez = pz - gz
+                    g = math.sqrt(ex * ex + ey * ey + ez * ez) - rad
+                    if g > 0.0 and g * g >= best:
+                        continue
                     if mn > 0.0:
                         e = mx * (px - ax) + my * (py - ay) + mz * (pz - az)
                         if e * e >= best:
