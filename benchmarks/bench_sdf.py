@@ -116,9 +116,16 @@ def build_times(res, repeats, log):
             assert hit.info["cached"]
             size = sum(p.stat().st_size for p in Path(tmp).iterdir())
         del os.environ["FIBERFILL_CACHE_DIR"]
-        near = np.abs(v_before) <= 2 * g.h
-        diff_near = float(np.abs(g.values - v_before)[near].max() / g.h)
-        sign_diff = float(np.mean(np.sign(g.values) != np.sign(v_before)))
+        # Both against the exact unsigned distance (libigl's AABB tree) at every node
+        # within two cells of the surface.
+        import igl
+
+        near = np.argwhere(np.abs(g.values) <= 2 * g.h)
+        p = g.origin + g.h * near
+        udf = np.sqrt(igl.point_mesh_squared_distance(p, mesh.vertices, mesh.faces)[0])
+        err_after = float(np.abs(np.abs(g.values[tuple(near.T)]) - udf).max() / g.h)
+        err_before = float(np.abs(np.abs(v_before[tuple(near.T)]) - udf).max() / g.h)
+        sign_diff = int(np.count_nonzero(np.sign(g.values) != np.sign(v_before)))
         row = dict(
             name=name,
             faces=len(mesh.faces),
@@ -133,7 +140,9 @@ def build_times(res, repeats, log):
             nv=t_nv,
             hit=t_hit,
             mib=size / 2**20,
-            diff_near=diff_near,
+            err_after=err_after,
+            err_before=err_before,
+            n_near=len(near),
             sign_diff=sign_diff,
         )
         log(f"{name}: before {t_before:.2f} s, after {t_after:.2f} s, hit {t_hit * 1e3:.1f} ms")
@@ -243,11 +252,15 @@ def write(res, repeats, builds, acc, agree, n):
         )
     out += [
         "",
-        "After against before, same nodes: largest difference within two cells of the "
-        "surface, in cells, and the fraction of nodes whose sign differs: "
-        + "; ".join(f"{r['name']} {r['diff_near']:.2g} h, {pct(r['sign_diff'])}" for r in builds)
-        + ". (Both are exact there; the differences are float32 rounding and the "
-        "fast winding number's approximation right at the surface.)",
+        "Check against the exact unsigned distance (`igl.point_mesh_squared_distance`) at "
+        "every node within two cells of the surface — largest error in cells, after / "
+        "before — and the number of nodes whose sign differs between the two: "
+        + "; ".join(
+            f"{r['name']} ({r['n_near']:,} nodes) {r['err_after']:.1e} h / "
+            f"{r['err_before']:.1e} h, {r['sign_diff']} nodes"
+            for r in builds
+        )
+        + ".",
         "",
         "Individual 'after' runs (s): "
         + "; ".join(f"{r['name']} " + ", ".join(f"{t:.2f}" for t in r["after_all"]) for r in builds)
