@@ -80,13 +80,19 @@ def load(name):
 
 
 def before_grid(mesh, resolution):
-    """The straightforward route: igl.signed_distance at every node."""
+    """The straightforward route: igl.signed_distance (fast winding number) at every node,
+    as the core package built it."""
+    import igl
+
     origin, h, dims = sdf._grid_nodes(*mesh.bounds, resolution, 10.0)
     values = np.empty(tuple(dims), np.float32)
     for i0 in range(0, dims[0], 8):
         i1 = min(dims[0], i0 + 8)
         pts = sdf._node_points(origin, h, dims, i0, i1)
-        values[i0:i1] = mesh.sdf(pts).reshape(i1 - i0, dims[1], dims[2])
+        s = igl.signed_distance(
+            pts, mesh.vertices, mesh.faces, sign_type=igl.SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER
+        )[0]
+        values[i0:i1] = s.reshape(i1 - i0, dims[1], dims[2])
     return values
 
 

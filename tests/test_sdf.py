@@ -333,3 +333,16 @@ def test_cli_sdf_options(tmp_path, capsys):
     assert '"grid_method": "nearest-vertex"' in out
     assert main(args) == 0
     assert '"grid_method": "mesh-exact-winding"' in capsys.readouterr().out
+
+
+def test_mesh_sdf_is_exact_on_a_holed_mesh():
+    # igl.signed_distance with the fast winding number returns (1 - 2w) * distance, which
+    # is off near holes; Mesh.sdf (the measures' exact reference) must not be.
+    s = trimesh.creation.icosphere(subdivisions=2, radius=5.0)
+    holed = ff.Mesh(s.vertices, s.faces[8:], "holed")
+    p = np.random.default_rng(2).uniform(-7, 7, size=(2000, 3))
+    d = ref.mesh_distance(p, holed.vertices, holed.faces)
+    w = ref.winding_number(p, holed.vertices, holed.faces)
+    np.testing.assert_allclose(np.abs(holed.sdf(p)), d, atol=1e-9)
+    confident = np.abs(w - 0.5) > 0.01
+    np.testing.assert_array_equal((holed.sdf(p) < 0)[confident], (w > 0.5)[confident])

@@ -320,18 +320,22 @@ class Mesh(Shape):
         return self._bounds
 
     def sdf(self, points: np.ndarray, chunk: int = 262144) -> np.ndarray:
-        """Exact signed distance: distance to the triangles, sign from the winding number."""
+        """Exact signed distance: distance to the triangles, sign from the winding number.
+
+        Not ``igl.signed_distance(..., FAST_WINDING_NUMBER)``: that returns
+        ``(1 - 2 w) * distance``, which is off the distance wherever the winding number ``w``
+        is not exactly 0 or 1 (by up to 1.7 units near the scanned bunny's holes at size
+        50; libigl issue #1060, PR #2348).
+        """
         import igl
 
         points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         out = np.empty(len(points))
         for s in range(0, len(points), chunk):
-            out[s : s + chunk] = igl.signed_distance(
-                points[s : s + chunk],
-                self.vertices,
-                self.faces,
-                sign_type=igl.SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER,
-            )[0]
+            p = points[s : s + chunk]
+            d = np.sqrt(igl.point_mesh_squared_distance(p, self.vertices, self.faces)[0])
+            w = igl.fast_winding_number(self.vertices, self.faces, p)
+            out[s : s + chunk] = np.where(w > 0.5, -d, d)
         return out
 
     def digest(self) -> str:
