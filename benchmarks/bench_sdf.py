@@ -242,8 +242,11 @@ def write(res, repeats, builds, acc, agree, n):
         "cells). *Before*: igl.signed_distance with fast-winding-number sign at every node "
         '(the core package\'s route). *After*: `method="exact"` — exact distance in a '
         f"{sdf.BAND_CELLS:g}-cell band, feature transform beyond it, winding number on a "
-        f"stride-{sdf.SIGN_STRIDE} lattice and refined only in coarse cells the surface "
-        "crosses.",
+        f"stride-{sdf.SIGN_STRIDE} lattice, refined to stride 2 and then to every node only "
+        "in the cells the surface may cross. The baseline's magnitude is libigl's "
+        "`(1 - 2w) * distance`, which is off the distance wherever the winding number w is "
+        "not 0 or 1 (near the bunny's holes, and slightly everywhere: the fast winding "
+        "number is approximate); `Mesh.sdf` no longer uses it.",
         "",
         "| mesh | faces | grid | before (s) | after (s) | speed-up | of which distance / sign"
         " (s) | winding evaluations | nearest-vertex (s) | cache hit (ms) | cache file (MiB) |",
