@@ -346,3 +346,17 @@ def test_mesh_sdf_is_exact_on_a_holed_mesh():
     np.testing.assert_allclose(np.abs(holed.sdf(p)), d, atol=1e-9)
     confident = np.abs(w - 0.5) > 0.01
     np.testing.assert_array_equal((holed.sdf(p) < 0)[confident], (w > 0.5)[confident])
+
+
+def test_closed_mesh_shortcut_gives_the_same_signs(monkeypatch):
+    # spot.obj is closed only once its UV-seam duplicates are welded.
+    spot = ff.load_mesh(mesh_path("spot.obj"), scale_to=50)
+    assert sdf._is_closed(spot)
+    teapot = ff.load_mesh(mesh_path("teapot.obj"), scale_to=50)
+    assert not sdf._is_closed(teapot)
+    fast = ff.sdf_grid(spot, resolution=40, cache=False)
+    monkeypatch.setattr(sdf, "_is_closed", lambda mesh: False)
+    slow = ff.sdf_grid(spot, resolution=40, cache=False)
+    assert fast.info["closed"] and not slow.info["closed"]
+    assert fast.info["winding_evaluations"] < slow.info["winding_evaluations"]
+    np.testing.assert_array_equal(fast.values, slow.values)

@@ -321,6 +321,74 @@ def classify_cells(wc, surface, s, nx, ny, nz, lo_w, hi_w):
     return sign
 
 
+@njit(cache=True, inline="always")
+def _odd_axes(i, j, k, nx, ny, nz):
+    """Axes on which node ``(i, j, k)`` is off the stride-2 lattice (odd and not last)."""
+    m = 0
+    if i % 2 == 1 and i != nx - 1:
+        m += 1
+    if j % 2 == 1 and j != ny - 1:
+        m += 1
+    if k % 2 == 1 and k != nz - 1:
+        m += 1
+    return m
+
+
+@njit(cache=True)
+def _lower(i, n):
+    """The stride-2 lattice index at or just below node index ``i`` of ``n``."""
+    if i % 2 == 1 and i != n - 1:
+        return i - 1
+    return i
+
+
+@njit(cache=True, parallel=True)
+def fine_needs(udf, surf2, h):
+    """Nodes of the stride-2 surface cells whose winding number must be evaluated when the
+    mesh is closed: the cells' corners, and the nodes no nearer to their lower corner than
+    to the surface. ``(nx, ny, nz) bool``.
+
+    On a closed mesh the winding number is constant on each surface-free region, and the
+    ball of radius ``udf`` about a node is surface-free; a node farther from the surface
+    than from its lower corner ``(2 floor(i/2), ...)`` (``h sqrt(m)`` away, ``m`` the axes
+    where the node is off the lattice) has that corner's sign (see ``sign_from_corner``).
+    """
+    nx, ny, nz = udf.shape
+    ncx, ncy, ncz = surf2.shape
+    out = np.zeros((nx, ny, nz), np.bool_)
+    for a in prange(ncx):
+        for b in range(ncy):
+            for c in range(ncz):
+                if not surf2[a, b, c]:
+                    continue
+                for i in range(2 * a, _cell_end(a, 2, nx) + 1):
+                    for j in range(2 * b, _cell_end(b, 2, ny) + 1):
+                        for k in range(2 * c, _cell_end(c, 2, nz) + 1):
+                            m = _odd_axes(i, j, k, nx, ny, nz)
+                            if m == 0 or udf[i, j, k] <= 1.000001 * h * math.sqrt(m):
+                                out[i, j, k] = True
+    return out
+
+
+@njit(cache=True, parallel=True)
+def sign_from_corner(udf, sign, h):
+    """Give every unsigned node off the stride-2 lattice the sign of its lower corner when
+    it is farther from the surface than from that corner (closed meshes only: see
+    ``fine_needs``). In place; lattice nodes are only read."""
+    nx, ny, nz = udf.shape
+    for p in prange(nx):
+        i = np.int64(p)  # the prange index may be unsigned; i - 1 must stay an integer
+        for j in range(ny):
+            for k in range(nz):
+                if sign[i, j, k] != 0:
+                    continue
+                m = _odd_axes(i, j, k, nx, ny, nz)
+                if m == 0 or udf[i, j, k] <= 1.000001 * h * math.sqrt(m):
+                    continue
+                sign[i, j, k] = sign[_lower(i, nx), _lower(j, ny), _lower(k, nz)]
+    return sign
+
+
 @njit(cache=True, parallel=True)
 def apply_sign(udf, sign):
     """``udf`` with the sign of ``sign`` (-1 inside, +1 outside), in place; returns it."""

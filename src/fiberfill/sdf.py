@@ -63,7 +63,7 @@ NV_SPACING_CELLS = 0.5
 NV_MAX_LEVELS = 3
 NV_MAX_FACES = 4_000_000
 #: Bumped whenever the build changes what it writes, so old cache entries miss.
-BUILD_VERSION = 1
+BUILD_VERSION = 2
 
 log = logging.getLogger(__name__)
 
@@ -288,6 +288,19 @@ def _open_sheet_error(mesh, wmax):
     )
 
 
+def _is_closed(mesh):
+    """Whether the welded mesh is a closed surface: every directed edge is matched by its
+    reverse (non-manifold edges allowed), so the winding number is a whole number,
+    constant on each region the surface bounds."""
+    V, F = _weld(mesh.vertices, mesh.faces)
+    n = np.int64(len(V))
+    a = F.reshape(-1)
+    b = F[:, [1, 2, 0]].reshape(-1)
+    fwd = np.sort(a * n + b)
+    rev = np.sort(b * n + a)
+    return bool(np.array_equal(fwd, rev))
+
+
 def _reject_open_sheet(mesh, origin, h, values, rng_seed=0):
     """Raise if the winding number stays below :data:`OPEN_SHEET_WINDING` at the nodes
     ``values`` puts inside (up to 20000 of them, drawn with a fixed seed)."""
@@ -347,7 +360,11 @@ def _exact_values(mesh, origin, h, dims, info, progress):
                 corners2[
                     dx : dx + open2.shape[0], dy : dy + open2.shape[1], dz : dz + open2.shape[2]
                 ] |= open2
-    evaluate = _sdf_kernels.cell_nodes(surf2, s2, nx, ny, nz)
+    closed = _is_closed(mesh)
+    if closed:
+        evaluate = _sdf_kernels.fine_needs(udf, surf2, float(h))
+    else:
+        evaluate = _sdf_kernels.cell_nodes(surf2, s2, nx, ny, nz)
     evaluate[np.ix_(*ci4)] = True
     c2 = np.nonzero(corners2)
     evaluate[ci2[0][c2[0]], ci2[1][c2[1]], ci2[2][c2[2]]] = True
@@ -371,6 +388,8 @@ def _exact_values(mesh, origin, h, dims, info, progress):
     del sign2
     flat = sign.reshape(-1)
     flat[first] = np.where(w > 0.5, -1, 1)
+    if closed:
+        _sdf_kernels.sign_from_corner(udf, sign, float(h))
     todo = np.flatnonzero(flat == 0)
     w2 = _winding(mesh, origin + h * np.stack(np.unravel_index(todo, (nx, ny, nz)), -1))
     flat[todo] = np.where(w2 > 0.5, -1, 1)
@@ -385,6 +404,7 @@ def _exact_values(mesh, origin, h, dims, info, progress):
         band_cells=BAND_CELLS,
         sign_stride=SIGN_STRIDE,
         winding_evaluations=int(len(w) + len(w2)),
+        closed=bool(closed),
         nodes=int(np.prod(dims)),
         distance_seconds=t_dist,
         sign_seconds=t_sign,
