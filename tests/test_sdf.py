@@ -348,15 +348,27 @@ def test_mesh_sdf_is_exact_on_a_holed_mesh():
     np.testing.assert_array_equal((holed.sdf(p) < 0)[confident], (w > 0.5)[confident])
 
 
-def test_closed_mesh_shortcut_gives_the_same_signs(monkeypatch):
-    # spot.obj is closed only once its UV-seam duplicates are welded.
-    spot = ff.load_mesh(mesh_path("spot.obj"), scale_to=50)
-    assert sdf._is_closed(spot)
-    teapot = ff.load_mesh(mesh_path("teapot.obj"), scale_to=50)
-    assert not sdf._is_closed(teapot)
-    fast = ff.sdf_grid(spot, resolution=40, cache=False)
-    monkeypatch.setattr(sdf, "_is_closed", lambda mesh: False)
-    slow = ff.sdf_grid(spot, resolution=40, cache=False)
-    assert fast.info["closed"] and not slow.info["closed"]
+@pytest.mark.parametrize("name", ["spot.obj", "stanford-bunny.ply", "teapot.obj"])
+def test_sign_shortcuts_give_the_same_signs(name, monkeypatch):
+    # spot.obj is closed once its UV-seam duplicates are welded; the bunny and the teapot
+    # are open (the shortcut there is bounded by the boundary's Biot-Savart integral).
+    mesh = ff.load_mesh(mesh_path(name), scale_to=50)
+    rim = sdf._open_edges(mesh)
+    assert (len(rim) == 0) == (name == "spot.obj")
+    fast = ff.sdf_grid(mesh, resolution=40, cache=False)
+    monkeypatch.setattr(sdf, "MAX_OPEN_EDGES", -1)
+    monkeypatch.setattr(sdf, "_open_edges", lambda mesh: np.zeros((1, 2, 3)))
+    slow = ff.sdf_grid(mesh, resolution=40, cache=False)
     assert fast.info["winding_evaluations"] < slow.info["winding_evaluations"]
     np.testing.assert_array_equal(fast.values, slow.values)
+
+
+def test_open_edges_of_a_holed_sphere():
+    s = trimesh.creation.icosphere(subdivisions=2, radius=5.0)
+    holed = ff.Mesh(s.vertices, s.faces[1:], "holed")
+    rim = sdf._open_edges(holed)
+    assert rim.shape == (3, 2, 3)
+    # The rim runs around the missing face, opposite to that face's own edges.
+    a, b, c = s.vertices[s.faces[0]]
+    want = {tuple(np.round(np.r_[p, q], 9)) for p, q in ((b, a), (c, b), (a, c))}
+    assert {tuple(np.round(np.r_[p, q], 9)) for p, q in rim} == want

@@ -390,6 +390,56 @@ def sign_from_corner(udf, sign, h):
 
 
 @njit(cache=True, parallel=True)
+def sign_from_corner_open(udf, sign, wgrid, h, A, B, margin):
+    """``sign_from_corner`` for a mesh with boundary (open) edges ``A -> B (E, 3)``.
+
+    Off the surface, the gradient of the winding number is a line integral over the
+    boundary only (the solid angle's gradient is the Biot-Savart field of the boundary
+    curve), so ``|grad w(y)| <= sum_e len_e / (4 pi dist(y, e)^2)``. Along the segment
+    from a node to its lower corner (``delta`` long, inside the surface-free ball of radius
+    ``udf``), ``w`` then changes by at most ``delta`` times that sum with every distance
+    shortened by ``delta``. The node takes the corner's sign when the corner's winding
+    number ``wgrid`` is farther from 1/2 than that bound plus ``margin``. In place.
+    """
+    nx, ny, nz = udf.shape
+    E = A.shape[0]
+    inv4pi = 1.0 / (4.0 * math.pi)
+    for p in prange(nx):
+        i = np.int64(p)  # the prange index may be unsigned; i - 1 must stay an integer
+        for j in range(ny):
+            for k in range(nz):
+                if sign[i, j, k] != 0:
+                    continue
+                m = _odd_axes(i, j, k, nx, ny, nz)
+                delta = h * math.sqrt(m)
+                if m == 0 or udf[i, j, k] <= 1.000001 * delta:
+                    continue
+                ci, cj, ck = _lower(i, nx), _lower(j, ny), _lower(k, nz)
+                wc = wgrid[ci, cj, ck]
+                if not (wc == wc):  # NaN: the corner was not evaluated
+                    continue
+                px, py, pz = i * h, j * h, k * h  # grid frame: A, B are given in it
+                total = 0.0
+                ok = True
+                for e in range(E):
+                    d = math.sqrt(
+                        _seg_dist2(px, py, pz, A[e, 0], A[e, 1], A[e, 2], B[e, 0], B[e, 1], B[e, 2])
+                    )
+                    if d <= delta:
+                        ok = False
+                        break
+                    ln = math.sqrt(
+                        (B[e, 0] - A[e, 0]) ** 2
+                        + (B[e, 1] - A[e, 1]) ** 2
+                        + (B[e, 2] - A[e, 2]) ** 2
+                    )
+                    total += ln / ((d - delta) * (d - delta))
+                if ok and abs(wc - 0.5) > delta * inv4pi * total + margin:
+                    sign[i, j, k] = -1 if wc > 0.5 else 1
+    return sign
+
+
+@njit(cache=True, parallel=True)
 def apply_sign(udf, sign):
     """``udf`` with the sign of ``sign`` (-1 inside, +1 outside), in place; returns it."""
     nx, ny, nz = udf.shape

@@ -57,6 +57,9 @@ SIGN_MARGIN = 0.1
 #: concave side the winding number is a little above 1/2 (0.58 for a wavy height field),
 #: while a solid, even with holes in it, reaches nearly 1 inside (0.95 in the holed bunny).
 OPEN_SHEET_WINDING = 0.75
+#: The sign shortcut near open meshes sums over every boundary edge per node; above this
+#: many boundary edges the build evaluates the winding number instead.
+MAX_OPEN_EDGES = 4096
 #: Loop subdivision (nearest-vertex method) stops when the mean edge is below this many
 #: cells: then the formula's overestimate between vertices (up to edge / sqrt 3 on the
 #: surface) stays under a third of a cell, about the grid's own interpolation error.
@@ -65,7 +68,7 @@ NV_SPACING_CELLS = 0.5
 NV_MAX_LEVELS = 3
 NV_MAX_FACES = 4_000_000
 #: Bumped whenever the build changes what it writes, so old cache entries miss.
-BUILD_VERSION = 2
+BUILD_VERSION = 3
 
 log = logging.getLogger(__name__)
 
@@ -290,17 +293,33 @@ def _open_sheet_error(mesh, wmax):
     )
 
 
-def _is_closed(mesh):
-    """Whether the welded mesh is a closed surface: every directed edge is matched by its
-    reverse (non-manifold edges allowed), so the winding number is a whole number,
-    constant on each region the surface bounds."""
+def _open_edges(mesh):
+    """The welded mesh's boundary as directed segments ``(E, 2, 3)``: each directed edge
+    ``a -> b`` as many times as it outnumbers ``b -> a``. None of them means a closed surface
+    (non-manifold edges allowed) whose winding number is a whole number, constant on each
+    region the surface bounds; otherwise the winding number's gradient off the surface is
+    a line integral over these segments only."""
     V, F = _weld(mesh.vertices, mesh.faces)
     n = np.int64(len(V))
-    a = F.reshape(-1)
-    b = F[:, [1, 2, 0]].reshape(-1)
-    fwd = np.sort(a * n + b)
-    rev = np.sort(b * n + a)
-    return bool(np.array_equal(fwd, rev))
+    a = F.reshape(-1).astype(np.int64)
+    b = F[:, [1, 2, 0]].reshape(-1).astype(np.int64)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    key = lo * n + hi
+    orient = np.where(a < b, 1, -1)
+    uniq, inv = np.unique(key, return_inverse=True)
+    net = np.bincount(inv.reshape(-1), weights=orient, minlength=len(uniq)).astype(np.int64)
+    keep = net != 0
+    u, c = uniq[keep], net[keep]
+    s, t = u // n, u % n
+    s, t = np.where(c > 0, s, t), np.where(c > 0, t, s)
+    reps = np.abs(c)
+    s, t = np.repeat(s, reps), np.repeat(t, reps)
+    return np.stack([V[s], V[t]], axis=1)
+
+
+def _is_closed(mesh):
+    """Whether the welded mesh is closed (see :func:`_open_edges`)."""
+    return len(_open_edges(mesh)) == 0
 
 
 def _reject_open_sheet(mesh, origin, h, values, rng_seed=0):
@@ -362,8 +381,10 @@ def _exact_values(mesh, origin, h, dims, info, progress):
                 corners2[
                     dx : dx + open2.shape[0], dy : dy + open2.shape[1], dz : dz + open2.shape[2]
                 ] |= open2
-    closed = _is_closed(mesh)
-    if closed:
+    rim = _open_edges(mesh)
+    closed = len(rim) == 0
+    shortcut = len(rim) <= MAX_OPEN_EDGES
+    if shortcut:
         evaluate = _sdf_kernels.fine_needs(udf, surf2, float(h))
     else:
         evaluate = _sdf_kernels.cell_nodes(surf2, s2, nx, ny, nz)
@@ -375,7 +396,7 @@ def _exact_values(mesh, origin, h, dims, info, progress):
     w = _winding(mesh, origin + h * np.stack(np.unravel_index(first, (nx, ny, nz)), -1))
     wgrid = np.full(nx * ny * nz, np.nan)
     wgrid[first] = w
-    wgrid = wgrid.reshape(nx, ny, nz)
+    wgrid = wgrid.reshape(nx, ny, nz).astype(np.float32)
     if progress is not None:
         progress(0.8)
     lo_w, hi_w = 0.5 - SIGN_MARGIN, 0.5 + SIGN_MARGIN
@@ -385,13 +406,18 @@ def _exact_values(mesh, origin, h, dims, info, progress):
     sign2 = _sdf_kernels.classify_cells(
         np.ascontiguousarray(wgrid[np.ix_(*ci2)]), skip2, s2, nx, ny, nz, lo_w, hi_w
     )
-    del wgrid
     np.copyto(sign, sign2, where=sign2 != 0)
     del sign2
     flat = sign.reshape(-1)
     flat[first] = np.where(w > 0.5, -1, 1)
     if closed:
         _sdf_kernels.sign_from_corner(udf, sign, float(h))
+    elif shortcut:
+        # Boundary edges in the grid's frame (node (i, j, k) at h * (i, j, k)).
+        A = np.ascontiguousarray(rim[:, 0] - origin)
+        B = np.ascontiguousarray(rim[:, 1] - origin)
+        _sdf_kernels.sign_from_corner_open(udf, sign, wgrid, float(h), A, B, 0.02)
+    del wgrid
     todo = np.flatnonzero(flat == 0)
     w2 = _winding(mesh, origin + h * np.stack(np.unravel_index(todo, (nx, ny, nz)), -1))
     flat[todo] = np.where(w2 > 0.5, -1, 1)
@@ -407,6 +433,7 @@ def _exact_values(mesh, origin, h, dims, info, progress):
         sign_stride=SIGN_STRIDE,
         winding_evaluations=int(len(w) + len(w2)),
         closed=bool(closed),
+        open_edges=int(len(rim)),
         nodes=int(np.prod(dims)),
         distance_seconds=t_dist,
         sign_seconds=t_sign,
