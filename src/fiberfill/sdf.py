@@ -12,9 +12,9 @@ Two ways to build a mesh's grid (``method=``; ``docs/sdf.md`` compares them):
     surface; farther out, the distance to the nearest triangle of the nearest band node
     (found by a Euclidean distance transform). The sign is the generalised winding number
     (``> 1/2`` inside), evaluated on a stride-4 lattice, refined to stride 2 and then to
-    every node only in the cells the surface may cross or whose corners disagree; on a
-    closed mesh, a node farther from the surface than from a lattice corner takes the
-    corner's sign.
+    every node only in the cells the surface may cross or whose corners disagree; a node
+    farther from the surface than from a lattice corner takes the corner's sign when the
+    mesh is closed, or when the boundary's bound on the winding number's drift allows it.
 ``"nearest-vertex"``
     The paper's formula (§3.2.1): distance to the nearest surface vertex, negative when
     ``(x - v) . n_v < 0``, after Loop subdivision until the mean edge is at most
