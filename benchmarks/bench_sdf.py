@@ -318,8 +318,9 @@ def write(res, repeats, builds, acc, agree, n):
     out += [
         "",
         "Points that disagree under the exact method lie within a fraction of a cell of "
-        "the surface or in parts thinner than a cell, where no grid of this resolution can "
-        "hold the sign; the node columns show the build's own sign.",
+        "the surface (checked on lucy and the watertight dragon: all within 0.2 h), where "
+        "trilinear interpolation between exact nodes moves the zero crossing; the node "
+        "columns show the build's own sign.",
         "",
     ]
     RESULTS.mkdir(parents=True, exist_ok=True)
