@@ -303,8 +303,9 @@ def write_readme():
         "SPEC §6: the paper does not give the models' size). Signed distance grid "
         f"{RESOLUTION} cells on the longest side; seed {SEED}; 32 vertices per fiber; "
         "adjustment with the paper's single-step search (Δ one segment, δ = Δ / (l/2) "
-        "radians, `schedule=(1,)`) and the paper's misfit rule (fibers that cannot fit stay where they "
-        "stop). Renders: Mitsuba 3 path tracer, fibers as linear curves with the fiber "
+        "radians, `schedule=(1,)`) and the paper's misfit rule (fibers that cannot fit "
+        "stay where they stop). "
+        "Renders: Mitsuba 3 path tracer, fibers as linear curves with the fiber "
         "radius (0.05, drawn at least 0.8 px wide), a hair BSDF, white environment and a "
         "soft key light. Containment is by exact signed distance (SPEC §7).",
         "",

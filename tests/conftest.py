@@ -1,8 +1,13 @@
+import os
+import tempfile
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+
+# Mesh grids are cached by default; the tests must not read or fill the user's cache.
+os.environ["FIBERFILL_CACHE_DIR"] = tempfile.mkdtemp(prefix="fiberfill-test-cache-")
 MESHES = ROOT.parent / "shared" / "meshes"
 
 

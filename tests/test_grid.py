@@ -64,7 +64,9 @@ def test_sign_of_the_holed_bunny(bunny50):
     p = rng.uniform(lo, hi, (40_000, 3))
     exact = shape.sdf(p)
     g = grid.sample(p)
-    deep, far = exact < -2 * grid.h, exact > 2 * grid.h
+    # Across the open holes of the base the sign flips on the holes' disks, away from any
+    # triangle; "deep" and "far" are therefore more than 2.5 units (5 % of the size) away.
+    deep, far = exact < -2.5, exact > 2.5
     assert deep.sum() > 1000 and far.sum() > 1000
     assert np.all(g[deep] < 0)
     assert np.all(g[far] > 0)
