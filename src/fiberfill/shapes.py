@@ -533,12 +533,18 @@ def load_mesh(path: str | os.PathLike, *, scale_to: float | None = None) -> Mesh
 
     path = Path(path)
     _check_path(path)
+    # Geometry only: textures would need Pillow and say nothing about the solid.
+    opts = (
+        {"process": False, "skip_materials": True}
+        if path.suffix.lower() == ".obj"
+        else {"process": False}
+    )
     try:
-        loaded = trimesh.load(path, process=False)
+        loaded = trimesh.load(path, **opts)
         if isinstance(loaded, trimesh.PointCloud):
             return load_point_cloud(path, scale_to=scale_to)
         if not isinstance(loaded, trimesh.Trimesh):
-            loaded = trimesh.load(path, force="mesh", process=False)
+            loaded = trimesh.load(path, force="mesh", **opts)
     except FiberfillError:
         raise
     except Exception as exc:  # trimesh raises many types on a broken file

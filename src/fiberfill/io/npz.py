@@ -8,6 +8,7 @@ strings ``params`` and ``measures``. ``format_version`` is 1.
 from __future__ import annotations
 
 import json
+import math
 import zipfile
 
 import numpy as np
@@ -18,6 +19,21 @@ from ..aggregate import Aggregate
 FORMAT_VERSION = 1
 
 
+def _json(value) -> str:
+    """Strict JSON: a NaN or infinity is stored as null, so every JSON reader can load it."""
+
+    def clean(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [clean(x) for x in v]
+        return v
+
+    return json.dumps(clean(value), allow_nan=False)
+
+
 def write(aggregate: Aggregate, path, *, compress: bool = False) -> None:
     arrays = {
         "format_version": np.array(FORMAT_VERSION),
@@ -25,8 +41,8 @@ def write(aggregate: Aggregate, path, *, compress: bool = False) -> None:
         "counts": aggregate.counts,
         "radii": aggregate.radii,
         "lengths": aggregate.lengths,
-        "params": np.array(json.dumps(aggregate.params)),
-        "measures": np.array(json.dumps(aggregate.measures)),
+        "params": np.array(_json(aggregate.params)),
+        "measures": np.array(_json(aggregate.measures)),
     }
     for key in ("colors", "kinds", "convergence"):
         value = getattr(aggregate, key)
