@@ -136,3 +136,27 @@ def rejection_fill(local, n, grid, bounds, rng, *, max_draws_per_fiber=20000, ba
         tries += batch
     keep = np.repeat(accepted, n)
     return out[keep], accepted, draws, time.perf_counter() - t0
+
+
+def crimp_numpy(theta, phi, seg, n):
+    """Fiber generation as the first version did it: numpy, one batched 3x3 product per
+    joint for all fibers at once (kept to measure the numba kernel against)."""
+    count = len(theta)
+    points = np.zeros((count, n, 3))
+    frame = np.broadcast_to(np.eye(3), (count, 3, 3)).copy()
+    points[:, 1] = seg[:, None] * frame[:, :, 1]
+    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
+    for j in range(n - 2):
+        m = np.empty((count, 3, 3))
+        m[:, 0, 0] = cp[:, j] * ct[:, j]
+        m[:, 0, 1] = -cp[:, j] * st[:, j]
+        m[:, 0, 2] = sp[:, j]
+        m[:, 1, 0] = st[:, j]
+        m[:, 1, 1] = ct[:, j]
+        m[:, 1, 2] = 0.0
+        m[:, 2, 0] = -sp[:, j] * ct[:, j]
+        m[:, 2, 1] = sp[:, j] * st[:, j]
+        m[:, 2, 2] = cp[:, j]
+        frame = np.matmul(frame, m)
+        points[:, j + 2] = points[:, j + 1] + seg[:, None] * frame[:, :, 1]
+    return points.reshape(-1, 3)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from _common import mesh, table, write_section
+from _common import mesh, table, timed, write_section
 
 import fiberfill as ff
 
@@ -100,6 +100,11 @@ The coarse-to-fine schedule is {base / best:.2f}× faster than the paper's singl
 search on 2 threads in this run ({1000 * base:.1f} → {1000 * best:.1f} ms), with the same
 containment. Target: under 30 ms and more than 800× faster than the paper's reported
 {PAPER_TOTAL:.1f} s.
+
+Fiber generation for 1,048,576 fibers of 32 vertices (t2d), same run, medians of 3: the
+first version's numpy loop (one batched 3×3 product per joint) {t_np:.2f} s, the numba
+kernel `_kernels.crimp_polylines` {t_nb:.2f} s ({t_np / t_nb:.1f}× faster); it was the
+largest cost of a million-fiber fill after the adjustment.
 """
     write_section(
         "fit", "Headline: 2048 fibers on the bunny", body, "python benchmarks/bench_fit.py"

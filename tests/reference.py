@@ -93,3 +93,16 @@ def pose(local, center, rotation):
     """One fiber's vertices rotated about its middle vertex and moved onto ``center``."""
     mid = local[len(local) // 2]
     return center + (local - mid) @ rotation.T
+
+
+def crimp(theta, phi, seg, n):
+    """Fibers in their local frames by carrying the frame with 3x3 products (SPEC §2):
+    ``F_j = F_(j-1) R_y(phi_j) R_z(theta_j)``, ``v_(j+1) = v_j + s F_j e_y``."""
+    out = np.zeros((len(theta), n, 3))
+    for f in range(len(theta)):
+        frame = np.eye(3)
+        out[f, 1] = [0, seg[f], 0]
+        for j in range(n - 2):
+            frame = frame @ _rot(1, phi[f, j]) @ _rot(2, theta[f, j])
+            out[f, j + 2] = out[f, j + 1] + seg[f] * frame[:, 1]
+    return out.reshape(-1, 3)

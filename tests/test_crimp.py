@@ -122,3 +122,16 @@ def test_length_distributions():
 def test_split_count_is_exact():
     assert split_count(10, [1, 1, 1]).tolist() == [4, 3, 3]
     assert split_count(2048, [0.5, 0.3, 0.2]).sum() == 2048
+
+
+def test_crimp_kernel_matches_reference():
+    from reference import crimp
+
+    from fiberfill import _kernels
+
+    rng = np.random.default_rng(9)
+    theta, phi = rng.uniform(-0.5, 0.5, (7, 10)), rng.uniform(-1, 1, (7, 10))
+    seg = rng.uniform(0.1, 2, 7)
+    np.testing.assert_allclose(
+        _kernels.crimp_polylines(theta, phi, seg, 12), crimp(theta, phi, seg, 12), atol=1e-12
+    )
