@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from _common import mesh, table, timed, write_section
+from _common import mesh, table, write_section
 
 import fiberfill as ff
 
