@@ -72,6 +72,21 @@ def main():
                 f"{PAPER_TOTAL / m('fill_seconds'):.0f}×",
             ]
         )
+    # Fiber generation at a million fibers: the first version's numpy loop vs the kernel.
+    from baselines import crimp_numpy
+
+    from fiberfill import _kernels
+
+    rng = np.random.default_rng(0)
+    nf = 1 << 20
+    theta = rng.uniform(0, np.radians(10.8), (nf, 30))
+    phi = rng.uniform(0, np.radians(36), (nf, 30))
+    seg = np.full(nf, 10 / 31)
+    _kernels.crimp_polylines(theta[:8], phi[:8], seg[:8], 32)
+    t_np, _, a = timed(lambda: crimp_numpy(theta, phi, seg, 32), 3)
+    t_nb, _, b = timed(lambda: _kernels.crimp_polylines(theta, phi, seg, 32), 3)
+    assert np.allclose(a, b, atol=1e-9)
+    del a, b, theta, phi
     tab = table(
         [
             "configuration",
