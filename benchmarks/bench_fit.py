@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from _common import mesh, table, write_section
+from _common import mesh, table, timed, write_section
 
 import fiberfill as ff
 
@@ -86,7 +86,7 @@ def main():
     t_np, _, a = timed(lambda: crimp_numpy(theta, phi, seg, 32), 3)
     t_nb, _, b = timed(lambda: _kernels.crimp_polylines(theta, phi, seg, 32), 3)
     assert np.allclose(a, b, atol=1e-9)
-    del a, b, theta, phi
+    del a, b
     tab = table(
         [
             "configuration",
