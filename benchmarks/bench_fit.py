@@ -112,9 +112,10 @@ def main():
 {tab}
 
 The coarse-to-fine schedule is {base / best:.2f}× faster than the paper's single-step
-search on 2 threads in this run ({1000 * base:.1f} → {1000 * best:.1f} ms), with the same
-containment. Target: under 30 ms and more than 800× faster than the paper's reported
-{PAPER_TOTAL:.1f} s.
+search on 2 threads in this run ({1000 * base:.1f} → {1000 * best:.1f} ms), with
+containment at least as good (the coarse steps carry fibers past small local maxima of
+the fine search). Target: under 30 ms and more than 800× faster than the paper's
+reported {PAPER_TOTAL:.1f} s.
 
 Fiber generation for 1,048,576 fibers of 32 vertices (t2d), same run, medians of 3: the
 first version's numpy loop (one batched 3×3 product per joint) {t_np:.2f} s, the numba

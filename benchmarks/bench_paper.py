@@ -61,6 +61,7 @@ def main():
         ]
         dr = [ff.fill(shape, count, crimp=crimp, length=length, grid=grid, rng=s) for s in SEEDS]
         trend[case] = med(pr, "I")
+        trend[case + " t2"] = med(pr, "t2")
         rows.append(
             [
                 case,
@@ -101,6 +102,11 @@ def main():
     r20 = trend["Fig 8a"] / trend["Fig 7d"]
     r5 = trend["Fig 8b"] / trend["Fig 7d"]
     counts = [trend["Fig 7d"], trend["Fig 9a"], trend["Fig 9b"]]
+    t2s = [1000 * trend[f"{c} t2"] for c in ("Fig 7d", "Fig 9a", "Fig 9b")]
+
+    def fmt(d):
+        return " / ".join(f"{v:.0f}" for v in d.values())
+
     bunny_I = {c: trend[f"Fig 7{x}"] for c, x in zip(["t2a", "t2b", "t2c", "t2d"], "abcd")}
     dragon_I = {c: trend[f"Fig 7{x}"] for c, x in zip(["t2a", "t2b", "t2c", "t2d"], "efgh")}
     body = f"""
@@ -118,9 +124,16 @@ Do the paper's trends hold (paper setting)?
 - I does not depend on the count: I = {counts[0]:.0f}, {counts[1]:.0f}, {counts[2]:.0f}
   for 2048, 1024, 512 fibers (paper 31, 31, 32). I is a maximum over fibers, so it creeps
   up with the count as the tail of the distribution is sampled further.
-- t2 grows with the count: see the t2 column of Fig 7d, 9a, 9b.
-- The one-way-curved crimp (t2b) needs the most rounds: bunny I by crimp {bunny_I},
-  dragon {dragon_I}.
+- t2 grows with the count: t2 = {t2s[0]:.3f}, {t2s[1]:.3f}, {t2s[2]:.3f} ms for 2048, 1024,
+  512 fibers (paper 0.840, 0.444, 0.209 s).
+- The one-way-curved crimp (t2b) needs the most rounds: I by crimp t2a / t2b / t2c / t2d,
+  bunny {fmt(bunny_I)}, dragon {fmt(dragon_I)} (paper: bunny 35 / 54 / 37 / 31, dragon
+  28 / 37 / 27 / 30).
+
+Times on this shared 2-core machine are noisy (other jobs ran beside this one); the round
+counts and containment are exact for the seeds. The paper-setting fibers that cannot fit
+stay where they stop (its rule), which is what the lower containment of that column
+counts; the default re-places them.
 """
     write_section(
         "paper", "The paper's tables reproduced", body, "python benchmarks/bench_paper.py"
