@@ -45,9 +45,31 @@ def _trilinear(values, ox, oy, oz, inv_h, h, x, y, z):
     return c0 * (1.0 - fz) + c1 * fz + ext
 
 
-@njit(cache=True, parallel=True)
+#: Below this many points a kernel runs on one thread: waking the pool costs more than it
+#: saves, and on a busy machine a parallel region waits for its slowest thread.
+SERIAL_BELOW = 1 << 18
+
+
 def sample_grid(values, origin, h, points):
     """Trilinear samples ``(N,)`` of ``values (nx, ny, nz)`` at ``points (N, 3)``."""
+    if points.shape[0] < SERIAL_BELOW:
+        return _sample_grid_serial(values, origin, h, points)
+    return _sample_grid_parallel(values, origin, h, points)
+
+
+@njit(cache=True)
+def _sample_grid_serial(values, origin, h, points):
+    n = points.shape[0]
+    out = np.empty(n)
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    inv_h = 1.0 / h
+    for p in range(n):
+        out[p] = _trilinear(values, ox, oy, oz, inv_h, h, points[p, 0], points[p, 1], points[p, 2])
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _sample_grid_parallel(values, origin, h, points):
     n = points.shape[0]
     out = np.empty(n)
     ox, oy, oz = origin[0], origin[1], origin[2]
@@ -309,22 +331,41 @@ def fit_fibers(
     return moves, status
 
 
-@njit(cache=True, parallel=True)
 def pose_fibers(local, offsets, mids, centers, rotations):
     """``points (V, 3)``: each fiber's local vertices rotated about its middle vertex by
     ``rotations[f]`` and moved so that the middle vertex lands on ``centers[f]``."""
+    if local.shape[0] < SERIAL_BELOW:
+        return _pose_fibers_serial(local, offsets, mids, centers, rotations)
+    return _pose_fibers_parallel(local, offsets, mids, centers, rotations)
+
+
+@njit(cache=True)
+def _pose_fibers_serial(local, offsets, mids, centers, rotations):
+    out = np.empty_like(local)
+    for f in range(offsets.shape[0] - 1):
+        _pose_one(local, offsets, mids, centers, rotations, out, f)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _pose_fibers_parallel(local, offsets, mids, centers, rotations):
     out = np.empty_like(local)
     for f in prange(offsets.shape[0] - 1):
-        s = offsets[f]
-        m = s + mids[f]
-        mx, my, mz = local[m, 0], local[m, 1], local[m, 2]
-        R = rotations[f]
-        for v in range(s, offsets[f + 1]):
-            x, y, z = local[v, 0] - mx, local[v, 1] - my, local[v, 2] - mz
-            out[v, 0] = centers[f, 0] + R[0, 0] * x + R[0, 1] * y + R[0, 2] * z
-            out[v, 1] = centers[f, 1] + R[1, 0] * x + R[1, 1] * y + R[1, 2] * z
-            out[v, 2] = centers[f, 2] + R[2, 0] * x + R[2, 1] * y + R[2, 2] * z
+        _pose_one(local, offsets, mids, centers, rotations, out, f)
     return out
+
+
+@njit(cache=True, inline="always")
+def _pose_one(local, offsets, mids, centers, rotations, out, f):
+    s = offsets[f]
+    m = s + mids[f]
+    mx, my, mz = local[m, 0], local[m, 1], local[m, 2]
+    R = rotations[f]
+    for v in range(s, offsets[f + 1]):
+        x, y, z = local[v, 0] - mx, local[v, 1] - my, local[v, 2] - mz
+        out[v, 0] = centers[f, 0] + R[0, 0] * x + R[0, 1] * y + R[0, 2] * z
+        out[v, 1] = centers[f, 1] + R[1, 0] * x + R[1, 1] * y + R[1, 2] * z
+        out[v, 2] = centers[f, 2] + R[2, 0] * x + R[2, 1] * y + R[2, 2] * z
 
 
 _warm = False
@@ -342,8 +383,10 @@ def warm_up() -> None:
     pts[:, 1] = (0.0, 0.5, 1.0)
     offsets = np.array([0, 3], np.int64)
     one = np.ones(1)
-    sample_grid(values, origin, 1.0, pts)
-    pose_fibers(pts, offsets, np.ones(1, np.int64), np.zeros((1, 3)), np.eye(3)[None])
+    for sample in (_sample_grid_serial, _sample_grid_parallel):
+        sample(values, origin, 1.0, pts)
+    for pose in (_pose_fibers_serial, _pose_fibers_parallel):
+        pose(pts, offsets, np.ones(1, np.int64), np.zeros((1, 3)), np.eye(3)[None])
     fit_fibers(
         pts.copy(),
         offsets,
