@@ -283,7 +283,10 @@ def _fit_one(
     return moves, status
 
 
-@njit(cache=True, parallel=True)
+#: Fewer fibers than this are fitted on one thread (the re-placement rounds).
+SERIAL_FIBERS_BELOW = 256
+
+
 def fit_fibers(
     points,
     offsets,
@@ -305,10 +308,86 @@ def fit_fibers(
     ``status (len(which),)``; ``hist (len(which), H)`` receives the inside count after each
     move (H may be 0).
     """
+    kernel = _fit_fibers_serial if which.shape[0] < SERIAL_FIBERS_BELOW else _fit_fibers_parallel
+    return kernel(
+        points,
+        offsets,
+        which,
+        mids,
+        steps,
+        rot_steps,
+        margins,
+        values,
+        origin,
+        h,
+        max_moves,
+        levels,
+        hist,
+    )
+
+
+@njit(cache=True, parallel=True)
+def _fit_fibers_parallel(
+    points,
+    offsets,
+    which,
+    mids,
+    steps,
+    rot_steps,
+    margins,
+    values,
+    origin,
+    h,
+    max_moves,
+    levels,
+    hist,
+):
     m = which.shape[0]
     moves = np.zeros(m, np.int64)
     status = np.zeros(m, np.int8)
     for t in prange(m):
+        f = which[t]
+        mv, st = _fit_one(
+            points,
+            offsets[f],
+            offsets[f + 1],
+            mids[f],
+            steps[f],
+            rot_steps[f],
+            margins[f],
+            values,
+            origin,
+            h,
+            max_moves,
+            levels,
+            hist,
+            t,
+        )
+        moves[t] = mv
+        status[t] = st
+    return moves, status
+
+
+@njit(cache=True)
+def _fit_fibers_serial(
+    points,
+    offsets,
+    which,
+    mids,
+    steps,
+    rot_steps,
+    margins,
+    values,
+    origin,
+    h,
+    max_moves,
+    levels,
+    hist,
+):
+    m = which.shape[0]
+    moves = np.zeros(m, np.int64)
+    status = np.zeros(m, np.int8)
+    for t in range(m):
         f = which[t]
         mv, st = _fit_one(
             points,
@@ -368,43 +447,6 @@ def _pose_one(local, offsets, mids, centers, rotations, out, f):
         out[v, 2] = centers[f, 2] + R[2, 0] * x + R[2, 1] * y + R[2, 2] * z
 
 
-_warm = False
-
-
-def warm_up() -> None:
-    """Compile (or load from numba's cache) every kernel on tiny inputs, once per process,
-    so that the timings of a fill measure the method, not the first call's compilation."""
-    global _warm
-    if _warm:
-        return
-    values = np.zeros((2, 2, 2), np.float32) - 1.0
-    origin = np.zeros(3)
-    pts = np.zeros((3, 3))
-    pts[:, 1] = (0.0, 0.5, 1.0)
-    offsets = np.array([0, 3], np.int64)
-    one = np.ones(1)
-    for sample in (_sample_grid_serial, _sample_grid_parallel):
-        sample(values, origin, 1.0, pts)
-    for pose in (_pose_fibers_serial, _pose_fibers_parallel):
-        pose(pts, offsets, np.ones(1, np.int64), np.zeros((1, 3)), np.eye(3)[None])
-    fit_fibers(
-        pts.copy(),
-        offsets,
-        np.zeros(1, np.int64),
-        np.ones(1, np.int64),
-        one,
-        one,
-        one * 0.0,
-        values,
-        origin,
-        1.0,
-        1,
-        one,
-        np.zeros((1, 1), np.int32),
-    )
-    _warm = True
-
-
 @njit(cache=True, parallel=True)
 def crimp_polylines(theta, phi, seg, n):
     """Fibers in their local frames, ``(F * n, 3)``: vertex 0 at the origin, first segment
@@ -442,3 +484,42 @@ def crimp_polylines(theta, phi, seg, n):
             out[v, 1] = out[v - 1, 1] + s * b1
             out[v, 2] = out[v - 1, 2] + s * b2
     return out
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel on tiny inputs, once per process,
+    so that the timings of a fill measure the method, not the first call's compilation."""
+    global _warm
+    if _warm:
+        return
+    values = np.zeros((2, 2, 2), np.float32) - 1.0
+    origin = np.zeros(3)
+    pts = np.zeros((3, 3))
+    pts[:, 1] = (0.0, 0.5, 1.0)
+    offsets = np.array([0, 3], np.int64)
+    one = np.ones(1)
+    for sample in (_sample_grid_serial, _sample_grid_parallel):
+        sample(values, origin, 1.0, pts)
+    for pose in (_pose_fibers_serial, _pose_fibers_parallel):
+        pose(pts, offsets, np.ones(1, np.int64), np.zeros((1, 3)), np.eye(3)[None])
+    for kernel in (_fit_fibers_serial, _fit_fibers_parallel):
+        kernel(
+            pts.copy(),
+            offsets,
+            np.zeros(1, np.int64),
+            np.ones(1, np.int64),
+            one,
+            one,
+            one * 0.0,
+            values,
+            origin,
+            1.0,
+            1,
+            one,
+            np.zeros((1, 1), np.int32),
+        )
+    crimp_polylines(np.zeros((1, 1)), np.zeros((1, 1)), one, 3)
+    _warm = True
