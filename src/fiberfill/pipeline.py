@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import math
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -12,6 +14,7 @@ import numpy as np
 from . import crimp as _crimp
 from ._util import FiberfillError, as_rng
 from .aggregate import Aggregate
+from .contact import ContactParams, resolve_contacts
 from .crimp import FiberKind, crimped_fibers, split_count
 from .fit import FitParams, fit
 from .measure import fit_measures
@@ -19,7 +22,7 @@ from .place import interior_points, placement, random_rotations
 from .sdf import SDFGrid, sdf_grid
 from .shapes import Shape
 
-__all__ = ["fill", "fiber_memory_bytes"]
+__all__ = ["fill", "fiber_memory_bytes", "count_for"]
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +43,87 @@ def _available_memory() -> int | None:
         return None
 
 
+def _fiber_volume(kinds: Sequence[FiberKind]) -> float:
+    """Expected volume of one fiber of the mixture, ``sum p_k * mean(l_k) * pi r_k^2``."""
+    p = np.array([k.proportion for k in kinds], float)
+    v = np.array([k.length.mean * math.pi * k.radius**2 for k in kinds])
+    return float((p / p.sum()) @ v)
+
+
+def _fraction_tolerance(kinds, volume):
+    """Fill fractions closer than one longest, thickest fiber's volume count as reached."""
+    return max(k.length.max * math.pi * k.radius**2 for k in kinds) / volume
+
+
+def count_for(
+    volume: float,
+    kinds: Sequence[FiberKind],
+    *,
+    fill_fraction: float | None = None,
+    density: float | None = None,
+) -> int:
+    """The fiber count for a fill fraction or a density.
+
+    Parameters
+    ----------
+    volume : float
+        The shape's volume (``shape.exact_volume`` or ``grid.inside_volume()``).
+    kinds : sequence of FiberKind
+        The mixture (proportions, mean lengths and radii set each fiber's volume).
+    fill_fraction : float, optional
+        Fiber volume (``length * pi r^2`` summed) over shape volume, in (0, 1).
+    density : float, optional
+        Fibers per unit volume, > 0.
+
+    Returns
+    -------
+    int
+        At least 1.
+
+    Examples
+    --------
+    >>> from fiberfill.crimp import FiberKind
+    >>> count_for(1000.0, [FiberKind(length=10.0, radius=0.1)], fill_fraction=0.01)
+    32
+    """
+    if (fill_fraction is None) == (density is None):
+        raise FiberfillError("give exactly one of a fill fraction and a density")
+    if not (isinstance(volume, int | float) and math.isfinite(volume) and volume > 0):
+        raise FiberfillError(f"shape volume is {volume!r}; it must be > 0")
+    if fill_fraction is not None:
+        if not (isinstance(fill_fraction, int | float) and 0 < fill_fraction < 1):
+            raise FiberfillError(f"fill fraction is {fill_fraction!r}; it must be in (0, 1)")
+        per = _fiber_volume(kinds)
+        if per <= 0:
+            raise FiberfillError("a fill fraction needs fibers with a radius > 0")
+        n = round(fill_fraction * volume / per)
+    else:
+        if not (isinstance(density, int | float) and math.isfinite(density) and density > 0):
+            raise FiberfillError(f"density is {density!r} fibers per unit volume; it must be > 0")
+        n = round(density * volume)
+    return max(1, int(n))
+
+
+def _check_fuzz(fuzz):
+    if fuzz is None:
+        return None
+    try:
+        share, depth = (float(v) for v in fuzz)
+    except (TypeError, ValueError):
+        raise FiberfillError(f"fuzz is {fuzz!r}; give (share, depth)") from None
+    if not 0 <= share <= 1:
+        raise FiberfillError(f"fuzz share is {share}; it must be in [0, 1]")
+    if not (math.isfinite(depth) and depth >= 0):
+        raise FiberfillError(f"fuzz depth is {depth}; it must be a finite number >= 0")
+    return share, depth
+
+
+def _check_gap(gap):
+    if not (isinstance(gap, int | float) and math.isfinite(gap) and gap >= 0):
+        raise FiberfillError(f"gap is {gap!r}; it must be a finite number >= 0")
+    return gap
+
+
 def fill(
     shape: Shape,
     count: int = 2048,
@@ -56,6 +140,12 @@ def fill(
     rng: np.random.Generator | int | None = None,
     measure: bool = True,
     progress: Callable[[str, float], None] | None = None,
+    no_overlap: bool = False,
+    gap: float = 0.0,
+    contact_params: ContactParams | None = None,
+    fill_fraction: float | None = None,
+    density: float | None = None,
+    fuzz: tuple[float, float] | None = None,
 ) -> Aggregate:
     """Fill ``shape`` with ``count`` crimped fibers.
 
@@ -82,6 +172,25 @@ def fill(
         Compute the exact-distance measures (SPEC §7).
     progress : callable, optional
         ``progress(stage, fraction)`` with stage ``"grid"`` or ``"fit"``.
+    no_overlap : bool
+        After the fit, move fibers rigidly until no two segments of different fibers are
+        closer than ``r_f + r_g + gap`` (``contact.py``; beyond the paper). Fibers that
+        cannot be freed follow ``fit_params.misfit`` (``"replace"`` and ``"drop"`` remove
+        the ones never freed; ``"keep"`` keeps them, counted in the measures).
+    gap : float
+        Extra clearance between fiber surfaces for ``no_overlap``.
+    contact_params : ContactParams, optional
+        Finer settings of the non-penetration pass (its ``gap`` is replaced by ``gap``).
+    fill_fraction : float, optional
+        Choose the count so that the fibers' volume (``sum length * pi r^2``) is this
+        fraction of the shape's volume (replaces ``count``). The fraction reached is
+        ``measures["volume_fraction"]``; with ``no_overlap`` it can fall short, and
+        ``measures["fill_fraction_short"]`` says so.
+    density : float, optional
+        Choose the count as this many fibers per unit volume (replaces ``count``).
+    fuzz : (share, depth), optional
+        Let this share of the fibers stick out of the surface by up to ``depth`` (loose
+        ends, as real dust has); off by default, as in the paper.
 
     Returns
     -------
@@ -94,13 +203,29 @@ def fill(
     >>> agg.points.shape
     (2048, 3)
     """
-    if not isinstance(count, int | np.integer) or isinstance(count, bool) or count <= 0:
-        raise FiberfillError(f"fiber count is {count!r}; it must be a whole number > 0")
     if kinds is None:
         kinds = [FiberKind(crimp, length, n_vertices, radius, color, 1.0, "fiber")]
     kinds = list(kinds)
     if not kinds:
         raise FiberfillError("a mixture needs at least one fiber kind")
+    if fill_fraction is not None or density is not None:
+        if grid is None and shape.exact_volume is None:
+            grid = sdf_grid(
+                shape,
+                resolution=resolution,
+                max_fiber_length=max(k.length.max for k in kinds),
+                progress=None if progress is None else (lambda f: progress("grid", f)),
+            )
+        count = count_for(
+            shape.exact_volume or grid.inside_volume(),
+            kinds,
+            fill_fraction=fill_fraction,
+            density=density,
+        )
+    if not isinstance(count, int | np.integer) or isinstance(count, bool) or count <= 0:
+        raise FiberfillError(f"fiber count is {count!r}; it must be a whole number > 0")
+    fuzz = _check_fuzz(fuzz)
+    gap = float(_check_gap(gap))
     per_kind = split_count(int(count), [k.proportion for k in kinds])
     total_vertices = int(sum(int(c) * k.n_vertices for c, k in zip(per_kind, kinds, strict=True)))
     need = fiber_memory_bytes(total_vertices)
@@ -157,14 +282,19 @@ def fill(
     t1 = time.perf_counter() - t0
     before = float(np.mean(grid.sample(posed) <= 0))
 
-    # Adjustment (§3.2.2).
+    # Adjustment (§3.2.2). Fuzzy fibers fit with a negative margin: they may stick out.
+    fit_margins = radii if fit_params.margin is None else np.full(len(counts), fit_params.margin)
+    fuzzy = np.zeros(len(counts), bool)
+    if fuzz is not None:
+        fuzzy[gen.permutation(len(counts))[: round(fuzz[0] * len(counts))]] = True
+        fit_margins = np.where(fuzzy, -fuzz[1], fit_margins)
     result = fit(
         posed,
         counts,
         lengths,
-        radii,
+        fit_margins,  # fit() reads radii only as margins (with fit_params.margin None)
         grid,
-        fit_params,
+        dataclasses.replace(fit_params, margin=None),
         rng=gen,
         bounds=(lo, hi),
         progress=None if progress is None else (lambda f: progress("fit", f)),
@@ -172,6 +302,29 @@ def fill(
     keep = result.keep
     counts, lengths, radii, kind_ids = counts[keep], lengths[keep], radii[keep], kind_ids[keep]
     colors = colors[keep] if has_color else None
+    fit_margins = fit_margins[keep]
+
+    # Beyond the paper: fibers that touch but do not cross.
+    contact = None
+    if no_overlap:
+        cp = dataclasses.replace(contact_params or ContactParams(), gap=gap)
+        contact = resolve_contacts(
+            result.points,
+            counts,
+            lengths,
+            radii,
+            grid,
+            cp,
+            fit_params,
+            rng=gen,
+            must_fit=result.fits[keep],
+            margins=fit_margins,
+            bounds=(lo, hi),
+        )
+        result.points = contact.points
+        k2 = contact.keep
+        counts, lengths, radii, kind_ids = counts[k2], lengths[k2], radii[k2], kind_ids[k2]
+        colors = colors[k2] if has_color else None
 
     measures = {
         "fibers": int(len(counts)),
@@ -193,6 +346,24 @@ def fill(
             / (shape.exact_volume or grid.inside_volume())
         ),
     }
+    if contact is not None:
+        measures.update(contact.measures())
+        measures["fill_seconds"] += contact.seconds
+    if fill_fraction is not None:
+        measures["fill_fraction_target"] = float(fill_fraction)
+        measures["fill_fraction_short"] = bool(
+            measures["volume_fraction"]
+            < float(fill_fraction)
+            - _fraction_tolerance(kinds, shape.exact_volume or grid.inside_volume())
+        )
+        if measures["fill_fraction_short"]:
+            log.warning(
+                "fill fraction %.4g not reached without overlap; reached %.4g",
+                fill_fraction,
+                measures["volume_fraction"],
+            )
+    if density is not None:
+        measures["density_target"] = float(density)
     if measure:
         t_m = time.perf_counter()
         measures.update(fit_measures(shape, result.points, counts, lengths, rng=gen))
@@ -207,6 +378,14 @@ def fill(
         "grid_method": grid.method,
         "seed": seed,
     }
+    if no_overlap:
+        params["contact"] = cp.as_dict()
+    if fill_fraction is not None:
+        params["fill_fraction"] = float(fill_fraction)
+    if density is not None:
+        params["density"] = float(density)
+    if fuzz is not None:
+        params["fuzz"] = {"share": fuzz[0], "depth": fuzz[1]}
     return Aggregate(
         points=result.points,
         counts=counts,
