@@ -19,6 +19,8 @@ examples:
   fiberfill fill ../shared/meshes/stanford-bunny.ply --scale-to 50 -n 2048 \\
       --crimp t2d --length 10 -o bunny.npz -o bunny.obj
   fiberfill fill builtin:torus --phi 0 36 --theta 0 10.8 --length 5 15 -o torus.npz
+  fiberfill fill builtin:sphere --no-overlap --radius 0.1 --fill 0.02   # touch, never cross
+  fiberfill fill --recipe house-dust --fill 0.01 -o dust.npz             # a mixture
 
 shapes: a mesh file (OBJ, PLY, STL, OFF, GLB) or builtin:NAME with NAME one of
 blob (default), sphere, ellipsoid, box, torus, capsule (each about 50 units across).
@@ -71,13 +73,14 @@ def build_parser() -> argparse.ArgumentParser:
         "shape", nargs="?", default="builtin:blob", help="mesh file or builtin:NAME (default: blob)"
     )
     g = fill.add_argument_group("fibers")
-    g.add_argument("-n", "--count", type=_positive_int, default=2048, help="number of fibers")
+    g.add_argument(
+        "-n", "--count", type=_positive_int, help="number of fibers (default 2048)"
+    )
     g.add_argument(
         "--length",
         type=_number,
         nargs="+",
         metavar="L",
-        default=[10.0],
         help="fiber length, or MIN MAX for lengths drawn uniformly (default 10)",
     )
     g.add_argument("--crimp", default=None, help="crimp preset (default t2d; see `presets`)")
@@ -87,7 +90,41 @@ def build_parser() -> argparse.ArgumentParser:
     )
     g.add_argument("--vertices", type=_positive_int, default=32, help="vertices per fiber (32)")
     g.add_argument(
-        "--radius", type=_number, default=0.05, help="fiber radius for export/render (0.05)"
+        "--radius", type=_number, help="fiber radius for export, render and --no-overlap (0.05)"
+    )
+    g.add_argument(
+        "--recipe",
+        help="a mixture of fiber kinds: a TOML recipe file or a shipped recipe name "
+        "(see `fiberfill recipes`); replaces the crimp, length, vertex and radius options",
+    )
+    g = fill.add_argument_group("contact and count (beyond the paper)")
+    g.add_argument(
+        "--no-overlap",
+        action="store_true",
+        help="move fibers until no two are closer than the sum of their radii (+ --gap)",
+    )
+    g.add_argument("--gap", type=_number, default=0.0, help="extra clearance for --no-overlap")
+    g.add_argument(
+        "--fill",
+        type=_number,
+        metavar="FRACTION",
+        help="choose the count so that fiber volume (length x pi r^2) is this share of the "
+        "shape's volume (replaces -n)",
+    )
+    g.add_argument(
+        "--density", type=_number, metavar="N", help="choose the count: N fibers per unit volume"
+    )
+    g.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit with code 3 when the --fill fraction cannot be reached without overlap",
+    )
+    g.add_argument(
+        "--fuzz",
+        type=_number,
+        nargs=2,
+        metavar=("SHARE", "DEPTH"),
+        help="let this share of the fibers stick out of the surface by up to DEPTH",
     )
     g = fill.add_argument_group("shape and grid")
     g.add_argument("--scale-to", type=_number, help="rescale the mesh so its largest side is S")
@@ -120,6 +157,10 @@ def build_parser() -> argparse.ArgumentParser:
     presets = sub.add_parser("presets", help="list the crimp presets and their angles")
     presets.add_argument("--json", action="store_true")
     presets.set_defaults(func=cmd_presets)
+
+    recipes = sub.add_parser("recipes", help="list the shipped mixture recipes")
+    recipes.add_argument("--json", action="store_true")
+    recipes.set_defaults(func=cmd_recipes)
 
     info = sub.add_parser("info", help="print the measures of a saved aggregate (.npz)")
     info.add_argument("file")
@@ -171,6 +212,11 @@ def _print_measures(measures: dict, out=sys.stdout):
         ("uniformity CV (uniform)", None),
         ("depth KS distance", "depth_ks"),
         ("volume fraction", "volume_fraction"),
+        ("  asked for", "fill_fraction_target"),
+        ("overlapping fibers", "overlapping_fibers"),
+        ("contact rounds", "contact_rounds"),
+        ("contact dropped", "contact_dropped"),
+        ("contact (s)", "contact_seconds"),
         ("grid build (s)", "grid_seconds"),
         ("t1 placement (s)", "t1"),
         ("t2 per round (s)", "t2"),
@@ -203,6 +249,24 @@ def cmd_fill(args) -> int:
 
     if args.crimp and (args.phi or args.theta):
         raise FiberfillError("give either --crimp PRESET or --phi/--theta ranges, not both")
+    kinds = None
+    if args.recipe:
+        from .mixture import load_recipe
+
+        given = [o for o, v in (("--crimp", args.crimp), ("--phi", args.phi),
+                                ("--theta", args.theta), ("--length", args.length),
+                                ("--radius", args.radius)) if v is not None]  # fmt: skip
+        if given:
+            raise FiberfillError(
+                f"--recipe sets the fiber kinds; drop {', '.join(given)} or the recipe"
+            )
+        kinds = load_recipe(args.recipe).kinds
+    counts_given = [o for o, v in (("-n", args.count), ("--fill", args.fill),
+                                   ("--density", args.density)) if v is not None]  # fmt: skip
+    if len(counts_given) > 1:
+        raise FiberfillError(f"give one of -n, --fill, --density; got {' and '.join(counts_given)}")
+    if args.strict and args.fill is None:
+        raise FiberfillError("--strict applies to --fill; give --fill FRACTION too")
     for out in args.output:
         suffix = Path(out).suffix.lower()
         if suffix not in io.WRITERS:
@@ -218,6 +282,7 @@ def cmd_fill(args) -> int:
         crimp = Crimp(phi[0], phi[1], theta[0], theta[1], name="custom")
     else:
         crimp = preset(args.crimp or "t2d")
+    args.length = [10.0] if args.length is None else args.length
     if len(args.length) > 2:
         raise FiberfillError(f"--length takes 1 or 2 values (L or MIN MAX), got {len(args.length)}")
     length = Lengths.of(args.length[0] if len(args.length) == 1 else tuple(args.length))
@@ -237,15 +302,21 @@ def cmd_fill(args) -> int:
     try:
         agg = fill(
             shape,
-            args.count,
+            args.count or 2048,
             crimp=crimp,
             length=length,
             n_vertices=args.vertices,
-            radius=args.radius,
+            radius=0.05 if args.radius is None else args.radius,
+            kinds=kinds,
             fit_params=fit_params,
             resolution=args.resolution,
             rng=args.seed,
             progress=progress,
+            no_overlap=args.no_overlap,
+            gap=args.gap,
+            fill_fraction=args.fill,
+            density=args.density,
+            fuzz=None if args.fuzz is None else tuple(args.fuzz),
         )
     finally:
         progress.close()
@@ -258,6 +329,31 @@ def cmd_fill(args) -> int:
         _print_measures(agg.measures)
         for out in args.output:
             print(f"wrote {out}")
+    if agg.measures.get("fill_fraction_short"):
+        msg = (
+            f"fill fraction {args.fill:g} not reached without overlap; the largest reached is "
+            f"{agg.measures['volume_fraction']:.4g}"
+        )
+        if args.strict:
+            print(f"fiberfill: error: {msg} (--strict)", file=sys.stderr)
+            return 3
+        if not args.quiet and not args.json:
+            print(f"note: {msg}")
+    return 0
+
+
+def cmd_recipes(args) -> int:
+    from .mixture import load_recipe, recipe_names
+
+    recipes = [load_recipe(n) for n in recipe_names()]
+    if args.json:
+        print(json.dumps({r.name: {"description": r.description,
+                                   "kinds": [k.as_dict() for k in r.kinds]}
+                          for r in recipes}))  # fmt: skip
+        return 0
+    for r in recipes:
+        parts = ", ".join(f"{k.name} {k.proportion:g}" for k in r.kinds)
+        print(f"{r.name:<12} {r.description}\n{'':<12} kinds: {parts}")
     return 0
 
 

@@ -1,0 +1,270 @@
+"""Mixtures of fiber kinds from small TOML recipe files (beyond the paper: SPEC §8).
+
+A recipe names one or more ``[[kind]]`` tables; each becomes a ``FiberKind``::
+
+    name = "my-dust"
+    description = "grey lint with a few hairs"
+
+    [[kind]]
+    name = "lint"
+    proportion = 0.8                 # share of the fibers (normalised over the kinds)
+    crimp = "wavy"                   # a preset, or {phi = [0, 36], theta = [0, 10.8]}
+    length = {median = 6.0, sigma = 0.5, min = 2.0, max = 20.0}   # lognormal
+    vertices = 32
+    radius = 0.02
+    color = [0.45, 0.45, 0.47]       # linear RGB in [0, 1]
+
+    [[kind]]
+    name = "hair"
+    proportion = 0.2
+    crimp = "t1g"
+    length = [20.0, 40.0]            # uniform between min and max; or one number
+    radius = 0.04
+    color = [0.08, 0.05, 0.03]
+
+Recipes shipped with fiberfill live in ``fiberfill/recipes/`` and are named by their file
+stem (``house-dust``, ``cotton-ball``, ``wool-tuft``, ``hair-clump``). Every error names
+the file and the line of the offending key.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from ._util import FiberfillError
+from .crimp import Crimp, FiberKind, Lengths, preset
+
+__all__ = ["Recipe", "load_recipe", "parse_recipe", "recipe_names"]
+
+_TOP_KEYS = ("name", "description", "kind")
+_KIND_KEYS = ("name", "proportion", "crimp", "length", "vertices", "radius", "color")
+
+
+class _RecipeError(FiberfillError):
+    """A recipe error that already names its line."""
+
+
+_KEY_LINE = re.compile(r"""^\s*(?:"([^"]*)"|'([^']*)'|([A-Za-z0-9_-]+))\s*=""")
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """A named mixture of fiber kinds.
+
+    Attributes
+    ----------
+    name : str
+    description : str
+    kinds : tuple of FiberKind
+        In file order; ``fill(shape, count, kinds=recipe.kinds)`` uses them.
+    source : str
+        Where it was read from.
+    """
+
+    name: str
+    description: str
+    kinds: tuple[FiberKind, ...]
+    source: str = "<recipe>"
+
+
+def recipe_names() -> list[str]:
+    """Names of the recipes shipped with fiberfill."""
+    folder = resources.files("fiberfill") / "recipes"
+    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def load_recipe(recipe: str | Path) -> Recipe:
+    """Read a recipe: a path to a ``.toml`` file, or the name of a shipped recipe.
+
+    Examples
+    --------
+    >>> r = load_recipe("house-dust")
+    >>> [k.name for k in r.kinds][:2]
+    ['cotton', 'grey-lint']
+    """
+    path = Path(recipe)
+    if path.is_file():
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise FiberfillError(f"cannot read recipe {str(path)!r}: {exc}") from None
+        return parse_recipe(text, source=str(path), default_name=path.stem)
+    name = str(recipe)
+    if name in recipe_names():
+        res = resources.files("fiberfill") / "recipes" / f"{name}.toml"
+        return parse_recipe(res.read_text(encoding="utf-8"), source=f"{name}.toml",
+                            default_name=name)  # fmt: skip
+    raise FiberfillError(
+        f"recipe {name!r} is neither a file nor a shipped recipe; "
+        f"shipped recipes: {', '.join(recipe_names())}"
+    )
+
+
+def _key_lines(text: str) -> tuple[dict, dict]:
+    """Line numbers of keys: ``top[key]`` and ``kinds[(index, key)]`` (1-based lines)."""
+    top, kinds = {}, {}
+    table, index = "", -1
+    for n, line in enumerate(text.splitlines(), start=1):
+        s = line.split("#", 1)[0].strip()
+        if s.startswith("[["):
+            table = s.strip("[] ")
+            if table == "kind":
+                index += 1
+                kinds[(index, None)] = n
+            continue
+        if s.startswith("["):
+            table = s.strip("[] ")
+            top.setdefault(table, n)
+            continue
+        m = _KEY_LINE.match(line)
+        if m:
+            key = next(g for g in m.groups() if g is not None)
+            if table == "":
+                top.setdefault(key, n)
+            elif table == "kind":
+                kinds.setdefault((index, key), n)
+    return top, kinds
+
+
+def parse_recipe(text: str, *, source: str = "<recipe>", default_name: str = "recipe") -> Recipe:
+    """Parse recipe TOML ``text`` into a Recipe (see the module notes for the format).
+
+    Raises
+    ------
+    FiberfillError
+        On bad TOML or a bad key, naming ``source`` and the line.
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise FiberfillError(f"recipe {source}: not valid TOML: {exc}") from None
+    top, lines = _key_lines(text)
+
+    def fail(msg, key=None, index=None):
+        if index is None:
+            n = top.get(key)
+        else:
+            n = lines.get((index, key), lines.get((index, None)))
+        where = f"recipe {source}" + (f", line {n}" if n else "")
+        raise _RecipeError(f"{where}: {msg}")
+
+    for key in data:
+        if key not in _TOP_KEYS:
+            fail(f"unknown key {key!r}; a recipe has {', '.join(_TOP_KEYS)}", key)
+    name = data.get("name", default_name)
+    if not isinstance(name, str) or not name:
+        fail(f"name is {name!r}; it must be a non-empty string", "name")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        fail(f"description is {description!r}; it must be a string", "description")
+    raw = data.get("kind")
+    if raw is None:
+        fail("no [[kind]] tables; a recipe needs at least one fiber kind")
+    if not isinstance(raw, list):
+        fail("'kind' must be an array of tables, written [[kind]]", "kind")
+    kinds = []
+    for i, table in enumerate(raw):
+        kinds.append(_kind(table, i, fail))
+    names = [k.name for k in kinds]
+    for i, n in enumerate(names):
+        if n in names[:i]:
+            fail(f"kind name {n!r} is used twice; each kind needs its own name", "name", i)
+    return Recipe(name, description, tuple(kinds), source)
+
+
+def _number(value, what, key, index, fail):
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        fail(f"{what} is {value!r}; it must be a finite number", key, index)
+    return float(value)
+
+
+def _kind(table, i, fail) -> FiberKind:
+    label = f"kind {i + 1}"
+    if not isinstance(table, dict):
+        fail(f"{label} is not a table", None, i)
+    for key in table:
+        if key not in _KIND_KEYS:
+            fail(f"{label}: unknown key {key!r}; a kind has {', '.join(_KIND_KEYS)}", key, i)
+    name = table.get("name", f"kind{i + 1}")
+    if not isinstance(name, str) or not name:
+        fail(f"{label}: name is {name!r}; it must be a non-empty string", "name", i)
+    label = f"kind {name!r}"
+
+    def guard(key, make):
+        try:
+            return make()
+        except _RecipeError:
+            raise
+        except FiberfillError as exc:
+            fail(f"{label}: {key}: {exc}", key, i)
+
+    kw = {"name": name}
+    if "crimp" in table:
+        kw["crimp"] = guard("crimp", lambda: _crimp(table["crimp"], label, i, fail))
+    if "length" in table:
+        kw["length"] = guard("length", lambda: _length(table["length"], label, i, fail))
+    if "proportion" in table:
+        kw["proportion"] = _number(table["proportion"], f"{label}: proportion", "proportion",
+                                   i, fail)  # fmt: skip
+    if "radius" in table:
+        kw["radius"] = _number(table["radius"], f"{label}: radius", "radius", i, fail)
+    if "vertices" in table:
+        v = table["vertices"]
+        if isinstance(v, bool) or not isinstance(v, int):
+            fail(f"{label}: vertices is {v!r}; it must be a whole number >= 3", "vertices", i)
+        kw["n_vertices"] = v
+    if "color" in table:
+        c = table["color"]
+        if not isinstance(c, list) or len(c) != 3:
+            fail(f"{label}: color is {c!r}; give [r, g, b] in [0, 1] (linear RGB)", "color", i)
+        kw["color"] = tuple(_number(x, f"{label}: color", "color", i, fail) for x in c)
+    # FiberKind checks each value's range; name the key that carried it.
+    for key, field in (("proportion", "proportion"), ("radius", "radius"),
+                       ("vertices", "n_vertices"), ("color", "color")):  # fmt: skip
+        if field in kw:
+            guard(key, lambda f=field: FiberKind(**{f: kw[f], "name": name}))
+    return FiberKind(**kw)
+
+
+def _crimp(value, label, i, fail) -> Crimp:
+    if isinstance(value, str):
+        return preset(value)
+    if not isinstance(value, dict):
+        fail(f"{label}: crimp is {value!r}; give a preset name or {{phi = [min, max], "
+             "theta = [min, max]}", "crimp", i)  # fmt: skip
+    extra = set(value) - {"phi", "theta"}
+    if extra:
+        fail(f"{label}: crimp has unknown key(s) {sorted(extra)}; use phi and theta", "crimp", i)
+    out = {}
+    for key in ("phi", "theta"):
+        r = value.get(key, [0.0, 0.0])
+        if isinstance(r, int | float) and not isinstance(r, bool):
+            r = [r, r]
+        if not isinstance(r, list) or len(r) != 2:
+            fail(f"{label}: crimp {key} is {r!r}; give [min, max] in degrees", "crimp", i)
+        out[key] = [_number(x, f"{label}: crimp {key}", "crimp", i, fail) for x in r]
+    return Crimp(out["phi"][0], out["phi"][1], out["theta"][0], out["theta"][1], name="recipe")
+
+
+def _length(value, label, i, fail) -> Lengths:
+    if isinstance(value, list):
+        if len(value) != 2:
+            fail(f"{label}: length is {value!r}; give L, [min, max] or a table", "length", i)
+        lo, hi = (_number(x, f"{label}: length", "length", i, fail) for x in value)
+        return Lengths.of((lo, hi))
+    if isinstance(value, dict):
+        extra = set(value) - {"median", "sigma", "min", "max"}
+        if extra:
+            fail(f"{label}: length has unknown key(s) {sorted(extra)}; a log-normal length "
+                 "has median, sigma, min, max", "length", i)  # fmt: skip
+        if "median" not in value:
+            fail(f"{label}: a log-normal length needs a median", "length", i)
+        num = {k: _number(v, f"{label}: length {k}", "length", i, fail) for k, v in value.items()}
+        return Lengths("lognormal", num["median"], num.get("sigma", 0.0), num.get("min"),
+                       num.get("max"))  # fmt: skip
+    return Lengths.of(_number(value, f"{label}: length", "length", i, fail))
