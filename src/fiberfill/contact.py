@@ -12,16 +12,23 @@ overlap first: a move is better when its penalty
 is smaller (the second sum only for fibers that fitted the shape, so they stay inside),
 and, at equal penalty, when the paper's ``C = -sum sdf`` is larger.
 
-Rounds are Jacobi rounds: a uniform hash of segment midpoints is built on a frozen
-snapshot; every fiber that overlaps anything (or sticks out) makes up to
-``moves_per_round`` moves against that snapshot, writing only its own vertices; then the
-snapshot is replaced. Nothing depends on the thread count or on which thread ran first,
-so the same seed gives the same aggregate bit for bit on 1 or 16 threads. Rounds stop when
-no fiber overlaps, after ``max_rounds``, or when the number of overlapping fibers has not
-reached a new low for ``patience`` rounds. Fibers still overlapping then follow the misfit
-policy of ``FitParams``: ``"replace"`` re-places them at new random points and tries again
-(``replace_tries`` times) and drops the ones never freed; ``"drop"`` drops them;
-``"keep"`` keeps them (and the measures count them).
+Rounds run in parallel without races. Each round takes a snapshot, hashes segment
+midpoints in a uniform grid (cells as large as the farthest two fibers can reach each
+other in one round, so a 3x3x3 block of cells holds every candidate), lists the active
+fibers (those that overlap or stick out) and the pairs of them that could meet if both
+moved, and picks a maximal independent set of that graph, greedily, in an order drawn
+afresh each round from a fixed hash of (fiber, round). Only those fibers move, up to
+``moves_per_round`` moves each; no two of them are within reach, so moving them at once
+gives the same result as moving them one by one, in any order, on any number of threads:
+the same seed gives the same aggregate bit for bit on 1 or 16 threads. (Letting every
+active fiber move against the same snapshot, Jacobi style, deadlocks: two crossing fibers
+both step away, then both step back.) Only fibers near a mover are checked again. Rounds
+stop when nothing overlaps, after ``max_rounds``, or when the number of active fibers has
+not reached a new low for ``patience`` rounds. Fibers still overlapping then follow the
+misfit policy of ``FitParams``: ``"replace"`` re-places them at new random points and
+tries again (``replace_tries`` times), then drops as few of the ones never freed as a
+greedy choice can (a maximal set of them that do not overlap each other stays);
+``"drop"`` does that at once; ``"keep"`` keeps them all (and the measures count them).
 """
 
 from __future__ import annotations
@@ -282,6 +289,21 @@ class _Pass:
         return n, over, prot, clear
 
 
+def _largest_free_set(points, run, over, overlapping):
+    """``(F,)`` bool: a maximal set of the overlapping fibers of which no two overlap,
+    chosen greedily from the least overlap up; dropping the rest leaves no overlap and
+    keeps as many fibers as a greedy choice can."""
+    bad = np.flatnonzero(overlapping)
+    mids = _ck.midpoints(points, run.offsets)
+    hsh = _Hash(mids, run.offsets, run.fine, *_box(points))
+    head, nb = _ck.conflict_graph(
+        bad, points, mids, run.offsets, run.fiber_of, hsh.order, hsh.start, hsh.lo, hsh.cell,
+        hsh.dims, run.radii, run.gap, run.seg_len, np.zeros(len(run.counts)), overlapping,
+    )  # fmt: skip
+    rank = np.argsort(over[bad], kind="stable")
+    return _ck.independent_set(bad, head, nb, rank, len(run.counts))
+
+
 def _box(points):
     return points.min(axis=0) - 1e-9, points.max(axis=0) + 1e-9
 
@@ -484,7 +506,7 @@ def resolve_contacts(
     overlapping = over > 0
     keep = np.ones(nf, bool)
     if policy in ("replace", "drop") and overlapping.any():
-        keep = ~overlapping
+        keep = ~overlapping | _largest_free_set(points, run, over, overlapping)
         points = points[np.repeat(keep, counts)]
         # Dropping fibers cannot create overlap, only remove it; the clearance is read
         # again without the dropped ones.
