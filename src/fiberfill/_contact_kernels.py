@@ -217,13 +217,17 @@ def overlap_state(points, mids, offsets, fiber_of, order, start, lo, cell, dims,
 
 @njit(cache=True)
 def _neighbours(f, points, mids, offsets, fiber_of, order, start, lo, cell, dims, radii, gap,
-                seg_len, reach, active, nb):  # fmt: skip
+                seg_len, reach, active, nb, table):  # fmt: skip
     """Distinct active fibers that could interact with ``f`` when both move by their reach:
     some pair of segments closer than ``r_f + r_g + gap + reach_f + reach_g``. Writes them
-    to ``nb`` when it is large enough; returns how many there are."""
+    to ``nb`` in the order found, while it has room; returns how many there are.
+    ``table`` (a power of two long, more than twice ``len(nb)``) is scratch space for the
+    set of fibers already found."""
     nx, ny, nz = dims[0], dims[1], dims[2]
     inv = 1.0 / cell
     cap = nb.shape[0]
+    mask = table.shape[0] - 1
+    table[:] = -1
     k = 0
     for v in range(offsets[f], offsets[f + 1] - 1):
         mx, my, mz = mids[v, 0], mids[v, 1], mids[v, 2]
@@ -244,12 +248,11 @@ def _neighbours(f, points, mids, offsets, fiber_of, order, start, lo, cell, dims
                         dz = mz - mids[u, 2]
                         if dx * dx + dy * dy + dz * dz >= lim * lim:
                             continue
-                        seen = False
-                        for j in range(min(k, cap)):
-                            if nb[j] == g:
-                                seen = True
-                                break
-                        if seen:
+                        # Already found? (open addressing, linear probing)
+                        slot = (g * 2654435761) & mask
+                        while table[slot] != -1 and table[slot] != g:
+                            slot = (slot + 1) & mask
+                        if table[slot] == g:
                             continue
                         d = _seg_dist(
                             points[v, 0], points[v, 1], points[v, 2],
@@ -259,42 +262,40 @@ def _neighbours(f, points, mids, offsets, fiber_of, order, start, lo, cell, dims
                         )  # fmt: skip
                         if d >= near:
                             continue
-                        for j in range(min(k, cap)):
-                            if nb[j] == g:
-                                seen = True
-                                break
-                        if not seen:
-                            if k < cap:
-                                nb[k] = g
-                            k += 1
+                        if k >= cap:
+                            return k + 1  # out of room: the caller retries, larger
+                        table[slot] = g
+                        nb[k] = g
+                        k += 1
     return k
 
 
 @njit(cache=True, parallel=True)
-def conflict_graph(which, points, mids, offsets, fiber_of, order, start, lo, cell, dims, radii, gap,
-                   seg_len, reach, active):  # fmt: skip
+def conflict_graph(which, points, mids, offsets, fiber_of, order, start, lo, cell, dims, radii,
+                   gap, seg_len, reach, active):  # fmt: skip
     """The graph of active fibers that must not move in the same round, as CSR:
     ``nb[head[t]:head[t + 1]]`` are the neighbours of ``which[t]``."""
     m = which.shape[0]
     deg = np.zeros(m, np.int64)
+    lists = [np.empty(0, np.int64) for _ in range(m)]
     for t in prange(m):
-        nb = np.empty(64, np.int64)
-        k = _neighbours(which[t], points, mids, offsets, fiber_of, order, start, lo, cell, dims,
-                        radii, gap, seg_len, reach, active, nb)  # fmt: skip
-        if k > 64:
-            nb = np.empty(k, np.int64)
-            k = _neighbours(which[t], points, mids, offsets, fiber_of, order, start, lo, cell, dims,
-                            radii, gap, seg_len, reach, active, nb)  # fmt: skip
+        cap = 64
+        while True:
+            nb = np.empty(cap, np.int64)
+            k = _neighbours(which[t], points, mids, offsets, fiber_of, order, start, lo, cell,
+                            dims, radii, gap, seg_len, reach, active, nb,
+                            np.empty(4 * cap, np.int64))  # fmt: skip
+            if k <= cap:
+                break
+            cap *= 4
         deg[t] = k
+        lists[t] = nb[:k].copy()
     head = np.zeros(m + 1, np.int64)
     for t in range(m):
         head[t + 1] = head[t] + deg[t]
     out = np.empty(head[m], np.int64)
     for t in prange(m):
-        nb = np.empty(deg[t], np.int64)
-        _neighbours(which[t], points, mids, offsets, fiber_of, order, start, lo, cell, dims, radii,
-                    gap, seg_len, reach, active, nb)  # fmt: skip
-        out[head[t] : head[t + 1]] = nb
+        out[head[t] : head[t + 1]] = lists[t]
     return head, out
 
 
@@ -313,6 +314,34 @@ def independent_set(which, head, nb, rank, nf):
         for j in range(head[t], head[t + 1]):
             blocked[nb[j]] = True
     return chosen
+
+
+@njit(cache=True)
+def colouring(which, head, nb, rank, nf):
+    """Greedy colouring of the conflict graph, visiting fibers in the order ``rank``
+    (indices into ``which``): each takes the smallest colour none of its coloured
+    neighbours has. Serial, so it is fixed. Returns ``colour (len(which),)``; fibers of one
+    colour form an independent set."""
+    colour_of = np.full(nf, -1, np.int64)
+    out = np.empty(which.shape[0], np.int64)
+    used = np.zeros(16, np.int64)  # used[c] == stamp: colour c is taken by a neighbour
+    for i in range(rank.shape[0]):
+        t = rank[i]
+        stamp = i + 1
+        for j in range(head[t], head[t + 1]):
+            c = colour_of[nb[j]]
+            if c >= 0:
+                if c >= used.shape[0]:
+                    grown = np.zeros(2 * c + 2, np.int64)
+                    grown[: used.shape[0]] = used
+                    used = grown
+                used[c] = stamp
+        c = 0
+        while c < used.shape[0] and used[c] == stamp:
+            c += 1
+        colour_of[which[t]] = c
+        out[t] = c
+    return out
 
 
 @njit(cache=True, inline="always")

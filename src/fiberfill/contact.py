@@ -211,9 +211,9 @@ class _Pass:
         self.fine = float(2 * radii.max() + self.gap + seg_len.max())
         self.cell = self.fine + 2 * float(self.reach.max())
 
-    def overlap(self, points, mids, which):
+    def overlap(self, points, mids, which, box):
         """Overlap and clearance ``(len(which),)`` of the fibers ``which``."""
-        fine = _Hash(mids, self.offsets, self.fine, *_box(points))
+        fine = _Hash(mids, self.offsets, self.fine, *box)
         return _ck.overlap_state(
             points, mids, self.offsets, self.fiber_of, fine.order, fine.start, fine.lo,
             fine.cell, fine.dims, self.radii, self.gap, self.seg_len, which,
@@ -239,7 +239,8 @@ class _Pass:
         nf = len(self.counts)
         everyone = np.arange(nf, dtype=np.int64)
         mids = _ck.midpoints(points, self.offsets)
-        over, clear = self.overlap(points, mids, everyone)
+        box = _box(points)
+        over, clear = self.overlap(points, mids, everyone, box)
         prot = self.protrusion(points, must_fit, everyone)
         best = None
         stall = 0
@@ -255,37 +256,48 @@ class _Pass:
                 stall += 1
                 if stall >= patience:
                     break
-            hsh = _Hash(mids, self.offsets, self.cell, *_box(points))
-            # Movers: a maximal independent set of the active fibers that could meet, in an
-            # order that changes from round to round.
+            hsh = _Hash(mids, self.offsets, self.cell, *box)
+            # Every active fiber moves once a round, colour class after colour class of
+            # the conflict graph (greedy colouring, in an order drawn afresh each round):
+            # within a class no two are within reach, so they move at once, race-free.
+            # The hash stays valid for the round: its cells cover two reaches.
             snap = points.copy()
             head, nb = _ck.conflict_graph(
                 active, snap, mids, self.offsets, self.fiber_of, hsh.order, hsh.start, hsh.lo,
                 hsh.cell, hsh.dims, self.radii, self.gap, self.seg_len, self.reach, bad,
             )  # fmt: skip
             rank = np.argsort(_priorities(nf, round0 + n)[active], kind="stable")
-            go = _ck.independent_set(active, head, nb, rank, nf)
-            movers = np.flatnonzero(go)
-            mv, _ = _ck.free_fibers(
-                points, snap, mids, self.offsets, movers, self.mids, self.steps, self.rots,
-                self.margins, must_fit, self.reach, self.fiber_of, hsh.order, hsh.start,
-                hsh.lo, hsh.cell, hsh.dims, self.radii, self.gap, self.seg_len, g.values,
-                g.origin, float(g.h), self.k_moves, go,
-            )  # fmt: skip
-            movers = movers[mv > 0]
-            moved[movers] = True
-            # Only fibers a mover could reach can have a new overlap; only movers a new
-            # protrusion.
+            colour = _ck.colouring(active, head, nb, rank, nf)
             dirty = np.zeros(nf, bool)
-            _ck.near_fibers(movers, snap, mids, self.offsets, self.fiber_of, hsh.order, hsh.start,
-                            hsh.lo, hsh.cell, hsh.dims, self.radii, self.gap, self.seg_len,
-                            self.reach, dirty)  # fmt: skip
+            n_moved = 0
+            for c in range(int(colour.max()) + 1):
+                movers = active[colour == c]
+                go = np.zeros(nf, bool)
+                go[movers] = True
+                if c:
+                    snap = points.copy()
+                    mids = _ck.midpoints(points, self.offsets)
+                mv, _ = _ck.free_fibers(
+                    points, snap, mids, self.offsets, movers, self.mids, self.steps, self.rots,
+                    self.margins, must_fit, self.reach, self.fiber_of, hsh.order, hsh.start,
+                    hsh.lo, hsh.cell, hsh.dims, self.radii, self.gap, self.seg_len, g.values,
+                    g.origin, float(g.h), self.k_moves, go,
+                )  # fmt: skip
+                movers = movers[mv > 0]
+                moved[movers] = True
+                n_moved += len(movers)
+                # Only fibers a mover could reach can have a new overlap; only movers a
+                # new protrusion.
+                _ck.near_fibers(movers, snap, mids, self.offsets, self.fiber_of, hsh.order,
+                                hsh.start, hsh.lo, hsh.cell, hsh.dims, self.radii, self.gap,
+                                self.seg_len, self.reach, dirty)  # fmt: skip
+                prot[movers] = self.protrusion(points, must_fit, movers)
             mids = _ck.midpoints(points, self.offsets)
+            box = _box(points)
             which = np.flatnonzero(dirty)
-            over[which], clear[which] = self.overlap(points, mids, which)
-            prot[movers] = self.protrusion(points, must_fit, movers)
+            over[which], clear[which] = self.overlap(points, mids, which, box)
             n += 1
-            log.debug("contact round %d: %d active, %d moved", n, len(active), len(movers))
+            log.debug("contact round %d: %d active, %d moved", n, len(active), n_moved)
         return n, over, prot, clear
 
 
