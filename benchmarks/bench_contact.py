@@ -149,9 +149,9 @@ def main(argv=None):
             "### Time with and without `no_overlap` (sphere of radius 25, crimp t2d, l = 10)",
             "",
             "Median wall time of `fill` (placement, fit, contact; the grid prebuilt, measures",
-            "off, kernels loaded) over the runs shown. The 100k case uses radius 0.01: at radius 0.05, 100k",
-            "fibers of length 10 are 12 % of the sphere's volume, more than a random packing",
-            "of such thin rods (aspect ratio 100) can hold, so it could not be freed at all.",
+            "off, kernels loaded) over the runs shown. The 100k case uses radius 0.01: at",
+            "radius 0.05, 100k fibers of length 10 are 12 % of the sphere's volume, more than",
+            "a random packing of such thin rods (aspect ratio 100) can hold.",
             "",
             "| fibers | radius | no_overlap | runs | fill (s) | contact (s) | rounds | moved "
             "| dropped | fill fraction |",
