@@ -29,6 +29,27 @@ ROOT = Path(__file__).resolve().parents[1]
 BUNNY = ROOT.parent / "shared" / "meshes" / "stanford-bunny.ply"
 
 
+NOTES = [
+    "### Notes",
+    "",
+    "- 100k fibers with `no_overlap` (radius 0.01, 0.48 % of the sphere) did not finish:",
+    "  a first run was stopped after 16 min 42 s on this shared 2-core machine. Even that",
+    "  thin, 100k fibers of length 10 cross about 5 others each (excluded volume",
+    "  ~ (pi/2) l^2 2r per fiber times 1.5 fibers per unit volume), so nearly every fiber",
+    "  is active in the first rounds. For each one, the conflict graph and the pair lists",
+    "  scan about 40k candidate segments a round (27 cells of about 47 segments, for each",
+    "  of 31 segments). The pass is linear in the count at a fixed fill fraction, but its",
+    "  constant is large. Ways to cut it: keep the conflict graph between rounds, move",
+    "  several steps a round once few fibers are active, and use a smaller step where",
+    "  fibers are thin.",
+    "- In the fill-fraction ladder, the fraction after the last rung is a lower bound on",
+    "  what this method can reach. The failed rung usually keeps almost all of its target,",
+    "  so a finer ladder would find more. Most of a failed rung's time goes to re-placement",
+    "  tries, each ending on the patience rule.",
+    "",
+]
+
+
 def machine() -> str:
     import numba
 
@@ -76,11 +97,11 @@ def timed_fills(shape, grid, count, radius, repeats, **kw):
     return statistics.median(fill_s), statistics.median(contact_s), last
 
 
-def speed_rows(shape, grid, cases, repeats_small):
+def speed_rows(shape, grid, cases, repeats_small, no_overlap_max):
     rows = []
     for count, radius in cases:
         reps = repeats_small if count <= 10_000 else 1
-        for no_overlap in (False, True):
+        for no_overlap in (False, True) if count <= no_overlap_max else (False,):
             f, c, agg = timed_fills(shape, grid, count, radius, reps, no_overlap=no_overlap)
             m = agg.measures
             rows.append(
@@ -125,11 +146,14 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "contact.md")
     ap.add_argument("--skip-speed", action="store_true")
     ap.add_argument("--skip-bunny", action="store_true")
+    ap.add_argument("--counts", type=int, nargs="+", default=[2048, 100_000],
+                    help="fiber counts of the speed table")  # fmt: skip
+    ap.add_argument("--no-overlap-max", type=int, default=10**9,
+                    help="time no_overlap only up to this many fibers")  # fmt: skip
     args = ap.parse_args(argv)
     command = "python benchmarks/bench_contact.py " + " ".join(sys.argv[1:])
     started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     info = machine()
-    big = 5_000 if args.quick else 100_000
     lines = [
         "## Non-penetration and fill fractions (beyond the paper)",
         "",
@@ -144,12 +168,15 @@ def main(argv=None):
     if not args.skip_speed:
         sphere = ff.builtin("sphere")
         grid = ff.sdf_grid(sphere, resolution=128, max_fiber_length=10.0)
-        rows = speed_rows(sphere, grid, [(2048, 0.05), (big, 0.01)], 1 if args.quick else 3)
+        counts = [5000 if args.quick and c > 5000 else c for c in args.counts]
+        cases = [(c, 0.05 if c <= 2048 else 0.01) for c in counts]
+        rows = speed_rows(sphere, grid, cases, 1 if args.quick else 3, args.no_overlap_max)
+        skipped = [c for c in counts if c > args.no_overlap_max]
         lines += [
             "### Time with and without `no_overlap` (sphere of radius 25, crimp t2d, l = 10)",
             "",
             "Median wall time of `fill` (placement, fit, contact; the grid prebuilt, measures",
-            "off, kernels loaded) over the runs shown. The 100k case uses radius 0.01: at",
+            "off, kernels loaded) over the runs shown. Counts above 2048 use radius 0.01: at",
             "radius 0.05, 100k fibers of length 10 are 12 % of the sphere's volume, more than",
             "a random packing of such thin rods (aspect ratio 100) can hold.",
             "",
@@ -159,6 +186,12 @@ def main(argv=None):
             *rows,
             "",
         ]
+        if skipped:
+            lines += [
+                f"Not timed with `no_overlap`: {', '.join(map(str, skipped))} fibers "
+                "(`--no-overlap-max`; see the notes below the tables).",
+                "",
+            ]
     if not args.skip_bunny:
         shape, grid = bunny_grid(args.grid_cache)
         lines += [
@@ -180,6 +213,7 @@ def main(argv=None):
             lines += rows
             summary.append(f"radius {radius:g}: {100 * best:.2f} %")
         lines += ["", "Largest reached: " + "; ".join(summary) + ".", ""]
+    lines += NOTES
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines))
     print(f"wrote {args.out}")
