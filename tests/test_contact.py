@@ -248,3 +248,15 @@ def test_same_result_on_one_and_two_threads():
         assert run.returncode == 0, run.stderr
         out.append(run.stdout.strip())
     assert out[0] == out[1]
+
+
+def test_replace_policy_re_places_rigidly_and_leaves_no_overlap(crowded):
+    shape, grid, agg = crowded
+    res = resolve_contacts(agg.points, agg.counts, agg.lengths, agg.radii, grid,
+                           ContactParams(max_rounds=2), FitParams(replace_tries=3),
+                           rng=np.random.default_rng(0))  # fmt: skip
+    assert res.replaced > 0
+    kept = np.repeat(res.keep, agg.counts)
+    worst, _ = min_distance_between_fibers(res.points, agg.counts[res.keep], agg.radii[res.keep])
+    assert worst >= -TOL
+    assert rigid(agg.points[kept], res.points, agg.counts[res.keep]) < 1e-9

@@ -33,6 +33,7 @@ greedy choice can (a maximal set of them that do not overlap each other stays);
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -41,10 +42,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _contact_kernels as _ck
-from . import _kernels
 from ._util import FiberfillError, check_finite
 from .fit import FitParams
-from .place import interior_points, random_rotations
+from .fit import fit as fit_shape
+from .place import interior_points, placement, random_rotations
 
 __all__ = ["ContactParams", "ContactResult", "resolve_contacts", "contact_state"]
 
@@ -498,16 +499,20 @@ def resolve_contacts(
             replaced += len(bad)
             idx = np.concatenate([np.arange(offsets[f], offsets[f + 1]) for f in bad])
             sub = counts[bad]
-            points[idx] = _kernels.pose_fibers(
-                points[idx], _offsets(sub), sub // 2,
-                interior_points(grid, lo, hi, len(bad), rng), random_rotations(len(bad), rng),
-            )  # fmt: skip
-            _, status = _kernels.fit_fibers(
-                points, offsets, bad.astype(np.int64), run.mids, steps, rots, margins,
-                grid.values, grid.origin, float(grid.h), int(fit_params.max_moves),
-                np.zeros((len(bad), 0), np.int32),
-            )  # fmt: skip
-            must_fit[bad] = status == 0
+            # A new random pose (rigid: about the middle vertex), then the shape fit.
+            posed = placement(points[idx], sub, interior_points(grid, lo, hi, len(bad), rng),
+                              random_rotations(len(bad), rng))  # fmt: skip
+            again = fit_shape(
+                posed,
+                sub,
+                lengths[bad],
+                margins[bad],
+                grid,
+                dataclasses.replace(fit_params, misfit="keep", margin=None),
+                rng=rng,
+            )  # fit reads its radii argument only as margins; fmt: skip
+            points[idx] = again.points
+            must_fit[bad] = again.fits
             n, over, prot, clear = run.rounds(
                 points, must_fit, params.max_rounds, params.patience, moved, rounds
             )
