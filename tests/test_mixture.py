@@ -194,14 +194,13 @@ def test_fuzz_lets_a_share_stick_out_by_at_most_depth():
 
 
 def _box_obj(tmp_path, size):
-    v = [(x, y, z) for x in (0, size) for y in (0, size) for z in (0, size)]
-    faces = [(1, 3, 4), (1, 4, 2), (5, 6, 8), (5, 8, 7), (1, 2, 6), (1, 6, 5),
-             (3, 7, 8), (3, 8, 4), (1, 5, 7), (1, 7, 3), (2, 4, 8), (2, 8, 6)]  # fmt: skip
+    """A closed, consistently oriented cube ``[0, size]^3`` as an OBJ file."""
+    import trimesh
+
+    box = trimesh.creation.box(extents=(size, size, size))
+    box.apply_translation((size / 2, size / 2, size / 2))
     path = tmp_path / "box.obj"
-    path.write_text(
-        "".join(f"v {x} {y} {z}\n" for x, y, z in v)
-        + "".join(f"f {a} {b} {c}\n" for a, b, c in faces)
-    )
+    box.export(path)
     return path
 
 

@@ -13,6 +13,7 @@ Examples
 True
 """
 
+from ._util import FiberfillError
 from .aggregate import Aggregate
 from .crimp import PRESETS, Crimp, FiberKind, Lengths, crimped_fibers, preset
 from .fit import FitParams
@@ -26,14 +27,15 @@ from .shapes import (
     Capsule,
     Ellipsoid,
     Mesh,
+    PointCloud,
     Shape,
     Sphere,
     Torus,
     builtin,
     load_mesh,
+    load_point_cloud,
     shape_from_spec,
 )
-from ._util import FiberfillError
 
 __version__ = "0.1.0"
 
@@ -49,6 +51,7 @@ __all__ = [
     "FitParams",
     "Lengths",
     "Mesh",
+    "PointCloud",
     "PRESETS",
     "SDFGrid",
     "Shape",
@@ -59,6 +62,7 @@ __all__ = [
     "fill",
     "fit_measures",
     "load_mesh",
+    "load_point_cloud",
     "preset",
     "read",
     "sdf_grid",

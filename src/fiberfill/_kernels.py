@@ -115,10 +115,16 @@ def _rotate_matrix(R, axis, c, s):
 
 
 @njit(cache=True)
-def _fit_one(points, s, e, mid, step, rot_step, margin, values, origin, h, max_moves, hist, f):
+def _fit_one(
+    points, s, e, mid, step, rot_step, margin, values, origin, h, max_moves, levels, hist, f
+):
     """Greedy 12-move search for one fiber (paper §3.2.2); updates ``points[s:e]``.
 
-    Returns ``(moves, status)``: status 0 fits, 1 stopped on a repeated pose, 2 hit the cap.
+    The search runs once per entry of ``levels``, with the steps multiplied by it (a
+    coarse-to-fine schedule; ``levels = [1.0]`` is the paper's search). Each level stops
+    when the fiber fits, or its best move would return it to a pose already had at that
+    level (the paper's rule). Returns ``(moves, status)``: status 0 fits, 1 stopped on a
+    repeated pose, 2 hit the cap.
     """
     n = e - s
     ox, oy, oz = origin[0], origin[1], origin[2]
@@ -142,100 +148,109 @@ def _fit_one(points, s, e, mid, step, rot_step, margin, values, origin, h, max_m
     rc = np.empty((n, 3))
     cand = np.empty((n, 3))
     best_r = np.empty((n, 3))
-    cs, sn = math.cos(rot_step), math.sin(rot_step)
     cap = 64
     seen_c = np.empty((cap, 3))
     seen_R = np.empty((cap, 9))
-    seen_c[0, 0], seen_c[0, 1], seen_c[0, 2] = cx, cy, cz
-    for a in range(9):
-        seen_R[0, a] = R.ravel()[a]
-    n_seen = 1
-    tol_c = 1e-3 * step
-    tol_R = 1e-3 * rot_step
     moves = 0
     status = 2
-    while moves < max_moves:
-        best = -1e300
-        best_move = -1
-        best_worst = 0.0
-        best_inside = 0
-        # Six translations: +-step along x, y, z.
-        for m in range(6):
-            axis = m // 2
-            sign = 1.0 if m % 2 == 0 else -1.0
-            tx = cx + (sign * step if axis == 0 else 0.0)
-            ty = cy + (sign * step if axis == 1 else 0.0)
-            tz = cz + (sign * step if axis == 2 else 0.0)
-            t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, tx, ty, tz, r, n, margin)
-            if t_ > best:
-                best, best_move, best_worst, best_inside = t_, m, w_, in_
-        # Six rotations: +-rot_step about x, y, z through the middle vertex.
-        for m in range(6, 12):
-            axis = (m - 6) // 2
-            sign = 1.0 if m % 2 == 0 else -1.0
-            _rotate_into(r, cand, n, axis, cs, sign * sn)
-            t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, cx, cy, cz, cand, n, margin)
-            if t_ > best:
-                best, best_move, best_worst, best_inside = t_, m, w_, in_
-                best_r[:, :] = cand
-        # The pose the best move leads to.
-        ncx, ncy, ncz = cx, cy, cz
-        if best_move < 6:
-            axis = best_move // 2
-            sign = 1.0 if best_move % 2 == 0 else -1.0
-            if axis == 0:
-                ncx += sign * step
-            elif axis == 1:
-                ncy += sign * step
-            else:
-                ncz += sign * step
-            nR = R
-        else:
-            axis = (best_move - 6) // 2
-            sign = 1.0 if best_move % 2 == 0 else -1.0
-            nR = _rotate_matrix(R, axis, cs, sign * sn)
-        # The paper's rule: a move back to a pose already had means it can never fit.
-        repeated = False
-        for k in range(n_seen):
-            if (
-                abs(seen_c[k, 0] - ncx) < tol_c
-                and abs(seen_c[k, 1] - ncy) < tol_c
-                and abs(seen_c[k, 2] - ncz) < tol_c
-            ):
-                same = True
-                for a in range(9):
-                    if abs(seen_R[k, a] - nR.ravel()[a]) > tol_R:
-                        same = False
-                        break
-                if same:
-                    repeated = True
-                    break
-        if repeated:
-            status = 1
-            break
-        cx, cy, cz = ncx, ncy, ncz
-        if best_move >= 6:
-            R = nR
-            rc[:, :] = best_r
-            r, rc = rc, r
-        moves += 1
-        if n_seen == cap:
-            cap *= 2
-            grown_c = np.empty((cap, 3))
-            grown_R = np.empty((cap, 9))
-            grown_c[:n_seen] = seen_c[:n_seen]
-            grown_R[:n_seen] = seen_R[:n_seen]
-            seen_c, seen_R = grown_c, grown_R
-        seen_c[n_seen, 0], seen_c[n_seen, 1], seen_c[n_seen, 2] = cx, cy, cz
+    for level in range(levels.shape[0]):
+        lstep = step * levels[level]
+        lrot = min(rot_step * levels[level], 0.5)
+        cs, sn = math.cos(lrot), math.sin(lrot)
+        tol_c = 1e-3 * lstep
+        tol_R = 1e-3 * lrot
+        # Poses are remembered per level: each level has its own lattice of moves.
+        seen_c[0, 0], seen_c[0, 1], seen_c[0, 2] = cx, cy, cz
         flat = R.ravel()
         for a in range(9):
-            seen_R[n_seen, a] = flat[a]
-        n_seen += 1
-        inside = best_inside
-        if moves < H:
-            hist[f, moves] = inside
-        if best_worst <= -margin:
-            status = 0
+            seen_R[0, a] = flat[a]
+        n_seen = 1
+        status = 2
+        while moves < max_moves:
+            best = -1e300
+            best_move = -1
+            best_worst = 0.0
+            best_inside = 0
+            # Six translations: +-step along x, y, z.
+            for m in range(6):
+                axis = m // 2
+                sign = 1.0 if m % 2 == 0 else -1.0
+                tx = cx + (sign * lstep if axis == 0 else 0.0)
+                ty = cy + (sign * lstep if axis == 1 else 0.0)
+                tz = cz + (sign * lstep if axis == 2 else 0.0)
+                t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, tx, ty, tz, r, n, margin)
+                if t_ > best:
+                    best, best_move, best_worst, best_inside = t_, m, w_, in_
+            # Six rotations: +-rot_step about x, y, z through the middle vertex.
+            for m in range(6, 12):
+                axis = (m - 6) // 2
+                sign = 1.0 if m % 2 == 0 else -1.0
+                _rotate_into(r, cand, n, axis, cs, sign * sn)
+                t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, cx, cy, cz, cand, n, margin)
+                if t_ > best:
+                    best, best_move, best_worst, best_inside = t_, m, w_, in_
+                    best_r[:, :] = cand
+            # The pose the best move leads to.
+            ncx, ncy, ncz = cx, cy, cz
+            if best_move < 6:
+                axis = best_move // 2
+                sign = 1.0 if best_move % 2 == 0 else -1.0
+                if axis == 0:
+                    ncx += sign * lstep
+                elif axis == 1:
+                    ncy += sign * lstep
+                else:
+                    ncz += sign * lstep
+                nR = R
+            else:
+                axis = (best_move - 6) // 2
+                sign = 1.0 if best_move % 2 == 0 else -1.0
+                nR = _rotate_matrix(R, axis, cs, sign * sn)
+            # The paper's rule: a move back to a pose already had means it can never fit.
+            repeated = False
+            nflat = nR.ravel()
+            for k in range(n_seen):
+                if (
+                    abs(seen_c[k, 0] - ncx) < tol_c
+                    and abs(seen_c[k, 1] - ncy) < tol_c
+                    and abs(seen_c[k, 2] - ncz) < tol_c
+                ):
+                    same = True
+                    for a in range(9):
+                        if abs(seen_R[k, a] - nflat[a]) > tol_R:
+                            same = False
+                            break
+                    if same:
+                        repeated = True
+                        break
+            if repeated:
+                status = 1
+                break
+            cx, cy, cz = ncx, ncy, ncz
+            if best_move >= 6:
+                R = nR
+                rc[:, :] = best_r
+                r, rc = rc, r
+            moves += 1
+            if n_seen == cap:
+                cap *= 2
+                grown_c = np.empty((cap, 3))
+                grown_R = np.empty((cap, 9))
+                grown_c[:n_seen] = seen_c[:n_seen]
+                grown_R[:n_seen] = seen_R[:n_seen]
+                seen_c, seen_R = grown_c, grown_R
+            seen_c[n_seen, 0], seen_c[n_seen, 1], seen_c[n_seen, 2] = cx, cy, cz
+            flat = R.ravel()
+            for a in range(9):
+                seen_R[n_seen, a] = flat[a]
+            n_seen += 1
+            inside = best_inside
+            if moves < H:
+                hist[f, moves] = inside
+            if best_worst <= -margin:
+                status = 0
+                break
+        if status == 0 or moves >= max_moves:
             break
     for k in range(moves + 1, H):
         hist[f, k] = inside
@@ -248,7 +263,19 @@ def _fit_one(points, s, e, mid, step, rot_step, margin, values, origin, h, max_m
 
 @njit(cache=True, parallel=True)
 def fit_fibers(
-    points, offsets, which, mids, steps, rot_steps, margins, values, origin, h, max_moves, hist
+    points,
+    offsets,
+    which,
+    mids,
+    steps,
+    rot_steps,
+    margins,
+    values,
+    origin,
+    h,
+    max_moves,
+    levels,
+    hist,
 ):
     """Fit the fibers listed in ``which`` in parallel; each one independently.
 
@@ -273,6 +300,7 @@ def fit_fibers(
             origin,
             h,
             max_moves,
+            levels,
             hist,
             t,
         )
@@ -296,4 +324,78 @@ def pose_fibers(local, offsets, mids, centers, rotations):
             out[v, 0] = centers[f, 0] + R[0, 0] * x + R[0, 1] * y + R[0, 2] * z
             out[v, 1] = centers[f, 1] + R[1, 0] * x + R[1, 1] * y + R[1, 2] * z
             out[v, 2] = centers[f, 2] + R[2, 0] * x + R[2, 1] * y + R[2, 2] * z
+    return out
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel on tiny inputs, once per process,
+    so that the timings of a fill measure the method, not the first call's compilation."""
+    global _warm
+    if _warm:
+        return
+    values = np.zeros((2, 2, 2), np.float32) - 1.0
+    origin = np.zeros(3)
+    pts = np.zeros((3, 3))
+    pts[:, 1] = (0.0, 0.5, 1.0)
+    offsets = np.array([0, 3], np.int64)
+    one = np.ones(1)
+    sample_grid(values, origin, 1.0, pts)
+    pose_fibers(pts, offsets, np.ones(1, np.int64), np.zeros((1, 3)), np.eye(3)[None])
+    fit_fibers(
+        pts.copy(),
+        offsets,
+        np.zeros(1, np.int64),
+        np.ones(1, np.int64),
+        one,
+        one,
+        one * 0.0,
+        values,
+        origin,
+        1.0,
+        1,
+        one,
+        np.zeros((1, 1), np.int32),
+    )
+    _warm = True
+
+
+@njit(cache=True, parallel=True)
+def crimp_polylines(theta, phi, seg, n):
+    """Fibers in their local frames, ``(F * n, 3)``: vertex 0 at the origin, first segment
+    on +y, then at joint j the frame turns by ``R_y(phi[f, j]) R_z(theta[f, j])`` (radians)
+    and the next vertex is one segment ``seg[f]`` along the frame's y axis."""
+    count = theta.shape[0]
+    out = np.zeros((count * n, 3))
+    for f in prange(count):
+        # The frame's columns: x, y (the segment direction), z.
+        a0, a1, a2 = 1.0, 0.0, 0.0
+        b0, b1, b2 = 0.0, 1.0, 0.0
+        c0, c1, c2 = 0.0, 0.0, 1.0
+        base = f * n
+        s = seg[f]
+        out[base + 1, 1] = s
+        for j in range(n - 2):
+            ct, st = math.cos(theta[f, j]), math.sin(theta[f, j])
+            cp, sp = math.cos(phi[f, j]), math.sin(phi[f, j])
+            # M = R_y(phi) R_z(theta); new columns = F @ M[:, k].
+            m00, m01, m02 = cp * ct, -cp * st, sp
+            m10, m11, m12 = st, ct, 0.0
+            m20, m21, m22 = -sp * ct, sp * st, cp
+            na0 = a0 * m00 + b0 * m10 + c0 * m20
+            na1 = a1 * m00 + b1 * m10 + c1 * m20
+            na2 = a2 * m00 + b2 * m10 + c2 * m20
+            nb0 = a0 * m01 + b0 * m11 + c0 * m21
+            nb1 = a1 * m01 + b1 * m11 + c1 * m21
+            nb2 = a2 * m01 + b2 * m11 + c2 * m21
+            nc0 = a0 * m02 + b0 * m12 + c0 * m22
+            nc1 = a1 * m02 + b1 * m12 + c1 * m22
+            nc2 = a2 * m02 + b2 * m12 + c2 * m22
+            a0, a1, a2, b0, b1, b2, c0, c1, c2 = na0, na1, na2, nb0, nb1, nb2, nc0, nc1, nc2
+            v = base + j + 2
+            out[v, 0] = out[v - 1, 0] + s * b0
+            out[v, 1] = out[v - 1, 1] + s * b1
+            out[v, 2] = out[v - 1, 2] + s * b2
     return out

@@ -49,16 +49,115 @@ def _number(text):
     return value
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (the usage is one ``--help`` away)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+_FORMATS_HELP = ".npz, .obj, .ply, .usda/.usdc/.usd, .hair, .pbrt, .glb/.gltf, .xml (Mitsuba)"
+
+
+def _add_export_options(g) -> None:
+    """Options of the writers (``io``), shared by ``fill`` and ``convert``."""
+    g.add_argument(
+        "--tubes",
+        action="store_true",
+        help="write .obj/.ply/.glb/.gltf as triangle meshes of thin cylinders, not lines",
+    )
+    g.add_argument(
+        "--tube-sides",
+        type=_positive_int,
+        default=6,
+        metavar="N",
+        help="sides of each tube (6, at least 3)",
+    )
+    g.add_argument("--no-caps", action="store_true", help="leave the tube ends open")
+    g.add_argument(
+        "--with-shape", action="store_true", help="USD: add the shape's mesh as a second prim"
+    )
+    g.add_argument("--up-axis", choices=("Y", "Z"), default="Y", help="USD up axis (Y)")
+    g.add_argument(
+        "--meters-per-unit",
+        type=_number,
+        default=0.01,
+        metavar="M",
+        help="USD/glTF: metres per shape unit (0.01: a 50-unit shape is 50 cm)",
+    )
+
+
+def _check_outputs(outputs, args) -> None:
+    from . import io
+
+    for out in outputs:
+        suffix = Path(out).suffix.lower()
+        if suffix not in io.WRITERS:
+            raise FiberfillError(
+                f"output {out!r} has suffix {suffix or '(none)'!r}; "
+                f"known formats: {', '.join(sorted(io.WRITERS))}"
+            )
+        folder = Path(out).parent
+        if str(folder) and not folder.is_dir():
+            raise FiberfillError(f"output folder {str(folder)!r} does not exist; create it first")
+    if args.tubes and not any(Path(o).suffix.lower() in io.TUBE_SUFFIXES for o in outputs):
+        raise FiberfillError(
+            "--tubes applies to .obj, .ply, .glb and .gltf outputs; none was given"
+        )
+    if args.tube_sides < 3:
+        raise FiberfillError(f"--tube-sides is {args.tube_sides}; a tube needs at least 3")
+    if not args.meters_per_unit > 0:
+        raise FiberfillError(f"--meters-per-unit is {args.meters_per_unit:g}; it must be > 0")
+
+
+def _export_options(out, args, shape=None) -> dict:
+    """The writer options for output ``out`` from the command line."""
+    from . import io
+
+    suffix = Path(out).suffix.lower()
+    opts = {}
+    if args.tubes and suffix in io.TUBE_SUFFIXES:
+        opts.update(tubes=True, sides=args.tube_sides, caps=not args.no_caps)
+    if suffix in (".usda", ".usdc", ".usd"):
+        opts.update(up_axis=args.up_axis, meters_per_unit=args.meters_per_unit)
+        if args.with_shape:
+            opts["shape"] = shape
+    if suffix in (".glb", ".gltf"):
+        opts["meters_per_unit"] = args.meters_per_unit
+    return opts
+
+
+def _saved_shape(agg):
+    """The shape an aggregate was filled in, rebuilt from its parameters (for --with-shape)."""
+    from .shapes import builtin, load_mesh
+
+    desc = agg.params.get("shape") or {}
+    name = desc.get("name")
+    if desc.get("source"):
+        mesh = load_mesh(desc["source"])
+        if desc.get("bounds"):
+            lo, hi = (list(map(float, b)) for b in desc["bounds"])
+            mesh = mesh.scaled_to(max(h - l for l, h in zip(lo, hi, strict=True)))
+        return mesh
+    try:
+        return builtin(name)
+    except FiberfillError:
+        raise FiberfillError(
+            f"--with-shape: the aggregate's shape {name!r} is neither a built-in shape nor a "
+            "mesh file it can find again"
+        ) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="fiberfill",
         description="Fill a 3D shape with crimped short fibers (dust, lint, cotton, wool, hair), "
         "after Sakurai & Miyata's aggregate of staple fibers.",
     )
     parser.add_argument("--version", action="version", version=f"fiberfill {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
     fill = sub.add_parser(
@@ -73,9 +172,7 @@ def build_parser() -> argparse.ArgumentParser:
         "shape", nargs="?", default="builtin:blob", help="mesh file or builtin:NAME (default: blob)"
     )
     g = fill.add_argument_group("fibers")
-    g.add_argument(
-        "-n", "--count", type=_positive_int, help="number of fibers (default 2048)"
-    )
+    g.add_argument("-n", "--count", type=_positive_int, help="number of fibers (default 2048)")
     g.add_argument(
         "--length",
         type=_number,
@@ -131,10 +228,29 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument(
         "--resolution", type=_positive_int, default=128, help="grid cells on the longest side"
     )
+    g.add_argument(
+        "--sdf",
+        choices=("exact", "nearest-vertex"),
+        default=None,
+        help="mesh signed distance: exact (default for meshes) or the paper's nearest-vertex "
+        "formula (always used for point clouds)",
+    )
+    g.add_argument(
+        "--no-cache", action="store_true", help="build the mesh's grid afresh; do not cache it"
+    )
     g = fill.add_argument_group("adjustment")
     g.add_argument("--step", type=_number, help="translation step (default: one fiber segment)")
     g.add_argument(
         "--rot-step", type=_number, help="rotation step in degrees (default: step / (l/2) rad)"
+    )
+    g.add_argument(
+        "--schedule",
+        type=_number,
+        nargs="+",
+        metavar="K",
+        default=[4.0, 1.0],
+        help="step multipliers, coarse to fine (default 4 1; `--schedule 1` is the paper's "
+        "single-step search)",
     )
     g.add_argument("--max-moves", type=_positive_int, default=2000, help="move cap per fiber")
     g.add_argument("--margin", type=_number, help="inside margin (default: the fiber radius)")
@@ -146,8 +262,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     g = fill.add_argument_group("output")
     g.add_argument(
-        "-o", "--output", action="append", default=[], help="output file (repeatable): .npz, .obj"
+        "-o",
+        "--output",
+        action="append",
+        default=[],
+        help="output file (repeatable); the suffix picks the format: " + _FORMATS_HELP,
     )
+    g.add_argument("--preview", metavar="PNG", help="also draw a fast line preview (.png/.jpg)")
+    g.add_argument("--preview-view", default="front", help="preview view (default front)")
+    _add_export_options(g)
     g.add_argument("--seed", type=int, help="random seed (default: drawn and reported)")
     g.add_argument("--threads", type=_positive_int, help="worker threads (default: all cores)")
     g.add_argument("--json", action="store_true", help="print the measures as JSON")
@@ -156,16 +279,79 @@ def build_parser() -> argparse.ArgumentParser:
 
     presets = sub.add_parser("presets", help="list the crimp presets and their angles")
     presets.add_argument("--json", action="store_true")
+    presets.add_argument("--plot", metavar="PNG", help="draw one fiber of each preset")
     presets.set_defaults(func=cmd_presets)
 
     recipes = sub.add_parser("recipes", help="list the shipped mixture recipes")
     recipes.add_argument("--json", action="store_true")
     recipes.set_defaults(func=cmd_recipes)
+    render = sub.add_parser(
+        "render",
+        help="path-trace a saved aggregate with Mitsuba 3",
+        description="Render the fibers as curves with their radius (hair or dark diffuse "
+        "material, soft light, white background) from a camera that frames them.",
+    )
+    render.add_argument("file", help="aggregate (.npz)")
+    render.add_argument("-o", "--output", required=True, help="image to write (.png or .jpg)")
+    render.add_argument(
+        "--view",
+        default="front",
+        help="front, back, left, right, top, "
+        "bottom, iso, or a direction x,y,z from the object to the camera",
+    )
+    render.add_argument("--up", default="y", choices=("x", "y", "z"), help="up axis (y)")
+    render.add_argument("--width", type=_positive_int, default=800, help="pixels (800)")
+    render.add_argument("--height", type=_positive_int, default=600, help="pixels (600)")
+    render.add_argument("--samples", type=_positive_int, default=64, help="per pixel (64)")
+    render.add_argument("--material", choices=("hair", "diffuse"), default="hair")
+    render.add_argument(
+        "--color",
+        type=_number,
+        nargs=3,
+        metavar=("R", "G", "B"),
+        help="fiber colour, linear RGB in [0, 1]",
+    )
+    render.add_argument("--radius", type=_number, help="fiber radius (default: the aggregate's)")
+    render.add_argument("--ghost", action="store_true", help="show the shape as a faint ghost")
+    render.add_argument("--fov", type=_number, default=30.0, help="vertical field of view, deg")
+    render.add_argument(
+        "--variant",
+        default="auto",
+        choices=("auto", "scalar_rgb", "llvm_ad_rgb"),
+        help="Mitsuba variant (auto: LLVM where it works, else scalar)",
+    )
+    render.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    render.set_defaults(func=cmd_render)
+
+    cache = sub.add_parser(
+        "cache",
+        help="show or clear the signed distance grid cache",
+        description="Mesh grids are cached under the user's cache folder "
+        "(or $FIBERFILL_CACHE_DIR) so a second fill of the same mesh skips the build.",
+    )
+    cache.add_argument("action", choices=("clear", "info"), help="clear it, or show where it is")
+    cache.set_defaults(func=cmd_cache)
 
     info = sub.add_parser("info", help="print the measures of a saved aggregate (.npz)")
     info.add_argument("file")
     info.add_argument("--json", action="store_true")
+    info.add_argument("--plot", metavar="PNG", help="plot the convergence of the fill")
     info.set_defaults(func=cmd_info)
+
+    convert = sub.add_parser(
+        "convert",
+        help="write a saved aggregate (.npz, .hair) in other formats",
+        description="Read a saved aggregate and write it in the formats the output suffixes\n"
+        "name: " + _FORMATS_HELP + ".",
+        epilog="examples:\n  fiberfill convert bunny.npz bunny.usdc bunny.hair bunny.ply\n"
+        "  fiberfill convert bunny.npz bunny-tubes.glb --tubes --tube-sides 8",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    convert.add_argument("input", help="aggregate file (.npz, or .hair)")
+    convert.add_argument("outputs", nargs="+", metavar="OUTPUT", help="output file(s)")
+    _add_export_options(convert.add_argument_group("export"))
+    convert.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    convert.set_defaults(func=cmd_convert)
     return parser
 
 
@@ -202,7 +388,8 @@ def _fmt(value):
     return str(value)
 
 
-def _print_measures(measures: dict, out=sys.stdout):
+def _print_measures(measures: dict, out=None):
+    out = out or sys.stdout
     rows = [
         ("fibers", "fibers"),
         ("vertex containment", "vertex_containment"),
@@ -267,16 +454,12 @@ def cmd_fill(args) -> int:
         raise FiberfillError(f"give one of -n, --fill, --density; got {' and '.join(counts_given)}")
     if args.strict and args.fill is None:
         raise FiberfillError("--strict applies to --fill; give --fill FRACTION too")
-    for out in args.output:
-        suffix = Path(out).suffix.lower()
-        if suffix not in io.WRITERS:
-            raise FiberfillError(
-                f"output {out!r} has suffix {suffix or '(none)'!r}; "
-                f"known formats: {', '.join(sorted(io.WRITERS))}"
-            )
-        folder = Path(out).parent
-        if str(folder) and not folder.is_dir():
-            raise FiberfillError(f"output folder {str(folder)!r} does not exist; create it first")
+    _check_outputs(args.output, args)
+    if args.preview:
+        from .render.camera import view_direction
+
+        _check_image_path(args.preview)
+        view_direction(args.preview_view)
     if args.phi or args.theta:
         phi, theta = args.phi or (0.0, 0.0), args.theta or (0.0, 0.0)
         crimp = Crimp(phi[0], phi[1], theta[0], theta[1], name="custom")
@@ -292,6 +475,7 @@ def cmd_fill(args) -> int:
         max_moves=args.max_moves,
         margin=args.margin,
         misfit=args.misfit,
+        schedule=tuple(args.schedule),
     )
     if args.threads:
         import numba
@@ -310,6 +494,8 @@ def cmd_fill(args) -> int:
             kinds=kinds,
             fit_params=fit_params,
             resolution=args.resolution,
+            sdf_method=args.sdf,
+            sdf_cache=not args.no_cache,
             rng=args.seed,
             progress=progress,
             no_overlap=args.no_overlap,
@@ -321,7 +507,11 @@ def cmd_fill(args) -> int:
     finally:
         progress.close()
     for out in args.output:
-        io.write(agg, out)
+        io.write(agg, out, **_export_options(out, args, shape))
+    if args.preview:
+        from .render import preview
+
+        preview(agg, args.preview, view=args.preview_view)
     if args.json:
         print(json.dumps({"measures": agg.measures, "params": agg.params, "outputs": args.output}))
     elif not args.quiet:
@@ -329,6 +519,8 @@ def cmd_fill(args) -> int:
         _print_measures(agg.measures)
         for out in args.output:
             print(f"wrote {out}")
+        if args.preview:
+            print(f"wrote {args.preview}")
     if agg.measures.get("fill_fraction_short"):
         msg = (
             f"fill fraction {args.fill:g} not reached without overlap; the largest reached is "
@@ -357,9 +549,58 @@ def cmd_recipes(args) -> int:
     return 0
 
 
+def _check_image_path(path):
+    suffix = Path(path).suffix.lower()
+    if suffix not in (".png", ".jpg", ".jpeg"):
+        raise FiberfillError(f"image {path!r} has suffix {suffix or '(none)'!r}; use .png or .jpg")
+    folder = Path(path).parent
+    if str(folder) and not folder.is_dir():
+        raise FiberfillError(f"output folder {str(folder)!r} does not exist; create it first")
+
+
+def _plot_presets(path):
+    from .crimp import PRESETS, crimped_fibers
+    from .render.plots import plot_fibers
+
+    names = [n for n in PRESETS if n.startswith("t1")]
+    fibers = [crimped_fibers(1, n, 10.0, rng=1)[0] for n in names]
+    plot_fibers(fibers, path, titles=[f"{n}: {PRESETS[n].look}" for n in names])
+
+
+def cmd_render(args) -> int:
+    from . import io
+    from .render.mitsuba import render
+
+    _check_image_path(args.output)
+    agg = io.read(args.file)
+    result = render(
+        agg,
+        args.output,
+        view=args.view,
+        up=args.up,
+        width=args.width,
+        height=args.height,
+        samples=args.samples,
+        material=args.material,
+        color=tuple(args.color) if args.color else None,
+        radius=args.radius,
+        ghost=args.ghost,
+        fov=args.fov,
+        variant=args.variant,
+    )
+    if not args.quiet:
+        print(
+            f"wrote {args.output} ({args.width}x{args.height}, {args.samples} spp, "
+            f"Mitsuba {result.variant}, {result.seconds:.2f} s)"
+        )
+    return 0
+
+
 def cmd_presets(args) -> int:
     from .crimp import PRESETS
 
+    if args.plot:
+        _plot_presets(args.plot)
     if args.json:
         print(json.dumps({k: v.as_dict() | {"look": v.look} for k, v in PRESETS.items()}))
         return 0
@@ -375,12 +616,42 @@ def cmd_info(args) -> int:
     from . import io
 
     agg = io.read(args.file)
+    if args.plot:
+        from .render.plots import plot_convergence
+
+        plot_convergence(agg, args.plot, title=args.file)
     if args.json:
         print(json.dumps({"measures": agg.measures, "params": agg.params}))
         return 0
     shape = agg.params.get("shape", {}).get("name", "?")
     print(f"{args.file}: {agg.n_fibers} fibers, {len(agg.points)} vertices, shape {shape}")
     _print_measures(agg.measures)
+    return 0
+
+
+def cmd_convert(args) -> int:
+    from . import io
+
+    _check_outputs(args.outputs, args)
+    agg = io.read(args.input)
+    shape = _saved_shape(agg) if args.with_shape else None
+    for out in args.outputs:
+        io.write(agg, out, **_export_options(out, args, shape))
+        if not args.quiet:
+            print(f"wrote {out}")
+    return 0
+
+
+def cmd_cache(args) -> int:
+    from . import cache
+
+    if args.action == "clear":
+        files, nbytes = cache.clear()
+        print(f"removed {files} cached grids ({nbytes / 2**20:.1f} MiB) from {cache.cache_dir()}")
+        return 0
+    paths = cache.entries()
+    size = sum(p.stat().st_size for p in paths)
+    print(f"{cache.cache_dir()}: {len(paths)} cached grids, {size / 2**20:.1f} MiB")
     return 0
 
 
@@ -399,7 +670,9 @@ def main(argv=None) -> int:
         return 0
     except OSError as exc:
         name = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
-        print(f"fiberfill: error: cannot write or read{name}: {exc.strerror or exc}", file=sys.stderr)
+        print(
+            f"fiberfill: error: cannot write or read{name}: {exc.strerror or exc}", file=sys.stderr
+        )
         return 2
     except KeyboardInterrupt:
         print("fiberfill: interrupted", file=sys.stderr)

@@ -11,6 +11,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from . import _kernels
 from . import crimp as _crimp
 from ._util import FiberfillError, as_rng
 from .aggregate import Aggregate
@@ -136,6 +137,8 @@ def fill(
     kinds: Sequence[FiberKind] | None = None,
     fit_params: FitParams = FitParams(),
     resolution: int = 128,
+    sdf_method: str | None = None,
+    sdf_cache: bool = True,
     grid: SDFGrid | None = None,
     rng: np.random.Generator | int | None = None,
     measure: bool = True,
@@ -164,6 +167,11 @@ def fill(
         Step sizes, move cap, margin and misfit policy.
     resolution : int
         Signed distance grid cells on the longest side (ignored when ``grid`` is given).
+    sdf_method : {"exact", "nearest-vertex"}, optional
+        How a mesh's grid is built (``sdf.sdf_grid``); default exact for meshes, the
+        paper's nearest-vertex formula for point clouds.
+    sdf_cache : bool
+        Read and write the on-disk grid cache for meshes.
     grid : SDFGrid, optional
         A prebuilt grid (reuse it across fills of the same shape).
     rng : Generator, int or None
@@ -214,6 +222,8 @@ def fill(
                 shape,
                 resolution=resolution,
                 max_fiber_length=max(k.length.max for k in kinds),
+                method=sdf_method,
+                cache=sdf_cache,
                 progress=None if progress is None else (lambda f: progress("grid", f)),
             )
         count = count_for(
@@ -243,6 +253,8 @@ def fill(
         seed = None
     gen = as_rng(seed if seed is not None else rng)
     t_start = time.perf_counter()
+    _kernels.warm_up()
+    kernel_seconds = time.perf_counter() - t_start
 
     # Fibers in their local frames (§3.1), kind after kind.
     local_parts, lengths, counts, radii, colors, kind_ids = [], [], [], [], [], []
@@ -269,6 +281,8 @@ def fill(
         grid = sdf_grid(
             shape,
             resolution=resolution,
+            method=sdf_method,
+            cache=sdf_cache,
             max_fiber_length=max(k.length.max for k in kinds),
             progress=None if progress is None else (lambda f: progress("grid", f)),
         )
@@ -280,7 +294,7 @@ def fill(
     rotations = random_rotations(len(counts), gen)
     posed = placement(local, counts, centers, rotations)
     t1 = time.perf_counter() - t0
-    before = float(np.mean(grid.sample(posed) <= 0))
+    del local, centers, rotations
 
     # Adjustment (§3.2.2). Fuzzy fibers fit with a negative margin: they may stick out.
     fit_margins = radii if fit_params.margin is None else np.full(len(counts), fit_params.margin)
@@ -298,7 +312,9 @@ def fill(
         rng=gen,
         bounds=(lo, hi),
         progress=None if progress is None else (lambda f: progress("fit", f)),
+        copy=False,
     )
+    del posed
     keep = result.keep
     counts, lengths, radii, kind_ids = counts[keep], lengths[keep], radii[keep], kind_ids[keep]
     colors = colors[keep] if has_color else None
@@ -329,6 +345,7 @@ def fill(
     measures = {
         "fibers": int(len(counts)),
         "vertices": int(counts.sum()),
+        "kernel_load_seconds": kernel_seconds,
         "grid_seconds": float(grid.build_seconds),
         "grid_shape": list(grid.values.shape),
         "t1": t1,
@@ -339,11 +356,10 @@ def fill(
         "replaced": result.replaced,
         "dropped": int((~keep).sum()),
         "adjusted": int((result.moves > 0).sum()),
-        "grid_vertex_containment_before": before,
+        "grid_vertex_containment_before": result.inside_before,
         "fill_seconds": t1 + result.seconds + result.replace_seconds,
         "volume_fraction": float(
-            np.sum(lengths * np.pi * radii**2)
-            / (shape.exact_volume or grid.inside_volume())
+            np.sum(lengths * np.pi * radii**2) / (shape.exact_volume or grid.inside_volume())
         ),
     }
     if contact is not None:
