@@ -22,6 +22,10 @@ demo: $(STAMP)
 gallery: $(STAMP)
 	$(BIN)/python scripts/gallery.py
 
+# Rerun benchmarks/ and rewrite BENCHMARKS.md; `make bench ONLY="fit paper"` for some.
+bench: $(STAMP)
+	$(BIN)/python benchmarks/run_all.py $(ONLY)
+
 test: $(STAMP)
 	$(BIN)/python -m pytest
 
