@@ -15,11 +15,13 @@ True
 
 from ._util import FiberfillError
 from .aggregate import Aggregate
+from .contact import ContactParams, resolve_contacts
 from .crimp import PRESETS, Crimp, FiberKind, Lengths, crimped_fibers, preset
 from .fit import FitParams
 from .io import read, write
 from .measure import fit_measures
-from .pipeline import fill
+from .mixture import Recipe, load_recipe, recipe_names
+from .pipeline import count_for, fill
 from .sdf import SDFGrid, sdf_grid
 from .shapes import (
     Blob,
@@ -44,6 +46,7 @@ __all__ = [
     "Blob",
     "Box",
     "Capsule",
+    "ContactParams",
     "Crimp",
     "Ellipsoid",
     "FiberKind",
@@ -53,18 +56,23 @@ __all__ = [
     "Mesh",
     "PointCloud",
     "PRESETS",
+    "Recipe",
     "SDFGrid",
     "Shape",
     "Sphere",
     "Torus",
     "builtin",
+    "count_for",
     "crimped_fibers",
     "fill",
     "fit_measures",
     "load_mesh",
+    "load_recipe",
     "load_point_cloud",
     "preset",
     "read",
+    "recipe_names",
+    "resolve_contacts",
     "sdf_grid",
     "shape_from_spec",
     "write",
