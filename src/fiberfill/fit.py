@@ -154,6 +154,20 @@ def _offsets(counts):
     return out
 
 
+def _vertex_index(offsets, counts, fibers):
+    """Indices of the vertices of ``fibers``, fiber after fiber."""
+    sub = counts[fibers]
+    starts = np.repeat(offsets[fibers], sub)
+    local = np.arange(int(sub.sum())) - np.repeat(_offsets(sub)[:-1], sub)
+    return starts + local
+
+
+def _worst(points, counts, margins, grid):
+    """Largest ``sdf + margin`` of each fiber of ``points`` (by the grid)."""
+    d = grid.sample(points) + np.repeat(margins, counts)
+    return np.maximum.reduceat(d, _offsets(counts)[:-1])
+
+
 def _adjust(points, offsets, which, mids, steps, rots, margins, grid, params, history):
     hist = np.zeros((len(which), history), np.int32)
     moves, status = _kernels.fit_fibers(
@@ -259,25 +273,43 @@ def fit(
     keep = np.ones(nf, bool)
     if params.misfit == "replace" and params.replace_tries > 0:
         lo, hi = grid.bounds if bounds is None else bounds
+        # Each misfit keeps the try that fits, or else its least protruding one.
+        best_worst = np.full(nf, np.inf)
+        first = np.flatnonzero(~fits)
+        if len(first):
+            best_worst[first] = _worst(
+                points[_vertex_index(offsets, counts, first)], counts[first], margins[first], grid
+            )
         for _ in range(params.replace_tries):
             bad = np.flatnonzero(~fits)
             if not len(bad):
                 break
             replaced += len(bad)
+            sub_counts = counts[bad]
+            sub_off = _offsets(sub_counts)
+            idx = _vertex_index(offsets, counts, bad)
             centers = interior_points(grid, lo, hi, len(bad), rng)
             rotations = random_rotations(len(bad), rng)
-            trial = points.copy()
-            sub_counts = counts[bad]
-            idx = np.concatenate([np.arange(offsets[f], offsets[f + 1]) for f in bad])
-            trial[idx] = _kernels.pose_fibers(
-                points[idx], _offsets(sub_counts), sub_counts // 2, centers, rotations
+            trial = _kernels.pose_fibers(points[idx], sub_off, sub_counts // 2, centers, rotations)
+            sub = np.arange(len(bad))
+            _, st, _ = _adjust(
+                trial,
+                sub_off,
+                sub,
+                sub_counts // 2,
+                steps[bad],
+                rots[bad],
+                margins[bad],
+                grid,
+                params,
+                0,
             )
-            _, st, _ = _adjust(trial, offsets, bad, mids, steps, rots, margins, grid, params, 0)
-            ok = bad[st == 0]
-            fits[ok] = True
-            if len(ok):
-                ok_idx = np.concatenate([np.arange(offsets[f], offsets[f + 1]) for f in ok])
-                points[ok_idx] = trial[ok_idx]
+            w = _worst(trial, sub_counts, margins[bad], grid)
+            better = (st == 0) | (w < best_worst[bad])
+            fits[bad[st == 0]] = True
+            best_worst[bad[better]] = w[better]
+            take = np.repeat(better, sub_counts)
+            points[idx[take]] = trial[take]
     elif params.misfit == "drop":
         keep = fits.copy()
         points = points[np.repeat(keep, counts)]
