@@ -145,7 +145,10 @@ fiberfill reaches its steady state **{ratio:.0f}× faster** than the paper's alg
 written plainly with numpy, in the same run (the paper reports I × t2 ≈ 31 × 0.835 s ≈ 26 s
 on its GPU for this case). The nearest-vertex distance overestimates the distance between
 vertices and its sign breaks near the holes of the base, so the paper's fit leaves vertices
-outside by the exact distance.
+outside by the exact distance. fiberfill's worst protrusion is a vertex in one of the
+base's open holes, where the winding number is 0.49: neither in nor out. The grid's
+nodes around it are inside (w just above 1/2), the exact test at the vertex says outside,
+and its distance to the nearest triangle (the hole's rim) is what the column shows.
 
 **Rejection sampling against the fit**, by fiber length (rejection: up to 4096 poses per
 fiber, 1024 at l = 40; "fibers placed" is the share that found a fully inside pose):

@@ -1,7 +1,8 @@
 """``make bench``: run every ``bench_*.py`` and join their sections into BENCHMARKS.md.
 
-Usage: ``python benchmarks/run_all.py [NAME ...]`` (names without ``bench_``; default all).
-A section whose script is not run keeps its last result file.
+Usage: ``python benchmarks/run_all.py [NAME ...]`` (names without ``bench_``; default all;
+``--join`` runs nothing and only rejoins the sections). A section whose script is not run
+keeps its last result file.
 """
 
 from __future__ import annotations
@@ -25,8 +26,14 @@ of the bounding box is 50 units (an assumption of SPEC §6: the paper gives no s
 
 def main(argv):
     names = argv or [p.stem[len("bench_") :] for p in sorted(HERE.glob("bench_*.py"))]
+    if names == ["--join"]:
+        names = []
     for name in names:
         script = HERE / f"bench_{name}.py"
+        if not script.is_file():
+            sys.exit(
+                f"no benchmark {script.name}; known: {sorted(p.stem for p in HERE.glob('bench_*.py'))}"
+            )
         print(f"== {script.name}", flush=True)
         subprocess.run([sys.executable, str(script)], check=True)
     results = HERE / "results"
