@@ -31,9 +31,8 @@ def main(argv):
     for name in names:
         script = HERE / f"bench_{name}.py"
         if not script.is_file():
-            sys.exit(
-                f"no benchmark {script.name}; known: {sorted(p.stem for p in HERE.glob('bench_*.py'))}"
-            )
+            known = sorted(p.stem for p in HERE.glob("bench_*.py"))
+            sys.exit(f"no benchmark {script.name}; known: {', '.join(known)}")
         print(f"== {script.name}", flush=True)
         subprocess.run([sys.executable, str(script)], check=True)
     results = HERE / "results"
