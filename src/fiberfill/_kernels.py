@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -308,8 +309,7 @@ def fit_fibers(
     ``status (len(which),)``; ``hist (len(which), H)`` receives the inside count after each
     move (H may be 0).
     """
-    kernel = _fit_fibers_serial if which.shape[0] < SERIAL_FIBERS_BELOW else _fit_fibers_parallel
-    return kernel(
+    args = (
         points,
         offsets,
         which,
@@ -324,6 +324,15 @@ def fit_fibers(
         levels,
         hist,
     )
+    if which.shape[0] >= SERIAL_FIBERS_BELOW:
+        return _fit_fibers_parallel(*args)
+    # Few fibers: one thread, without compiling a second, serial copy of the kernel.
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        return _fit_fibers_parallel(*args)
+    finally:
+        numba.set_num_threads(threads)
 
 
 @njit(cache=True, parallel=True)
@@ -346,48 +355,6 @@ def _fit_fibers_parallel(
     moves = np.zeros(m, np.int64)
     status = np.zeros(m, np.int8)
     for t in prange(m):
-        f = which[t]
-        mv, st = _fit_one(
-            points,
-            offsets[f],
-            offsets[f + 1],
-            mids[f],
-            steps[f],
-            rot_steps[f],
-            margins[f],
-            values,
-            origin,
-            h,
-            max_moves,
-            levels,
-            hist,
-            t,
-        )
-        moves[t] = mv
-        status[t] = st
-    return moves, status
-
-
-@njit(cache=True)
-def _fit_fibers_serial(
-    points,
-    offsets,
-    which,
-    mids,
-    steps,
-    rot_steps,
-    margins,
-    values,
-    origin,
-    h,
-    max_moves,
-    levels,
-    hist,
-):
-    m = which.shape[0]
-    moves = np.zeros(m, np.int64)
-    status = np.zeros(m, np.int8)
-    for t in range(m):
         f = which[t]
         mv, st = _fit_one(
             points,
@@ -505,21 +472,20 @@ def warm_up() -> None:
         sample(values, origin, 1.0, pts)
     for pose in (_pose_fibers_serial, _pose_fibers_parallel):
         pose(pts, offsets, np.ones(1, np.int64), np.zeros((1, 3)), np.eye(3)[None])
-    for kernel in (_fit_fibers_serial, _fit_fibers_parallel):
-        kernel(
-            pts.copy(),
-            offsets,
-            np.zeros(1, np.int64),
-            np.ones(1, np.int64),
-            one,
-            one,
-            one * 0.0,
-            values,
-            origin,
-            1.0,
-            1,
-            one,
-            np.zeros((1, 1), np.int32),
-        )
+    _fit_fibers_parallel(
+        pts.copy(),
+        offsets,
+        np.zeros(1, np.int64),
+        np.ones(1, np.int64),
+        one,
+        one,
+        one * 0.0,
+        values,
+        origin,
+        1.0,
+        1,
+        one,
+        np.zeros((1, 1), np.int32),
+    )
     crimp_polylines(np.zeros((1, 1)), np.zeros((1, 1)), one, 3)
     _warm = True
