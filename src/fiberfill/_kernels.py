@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(cache=True, inline="always", fastmath=False)
+@njit(cache=True)
 def _trilinear(values, ox, oy, oz, inv_h, h, x, y, z):
     """Trilinear sample of a node grid; outside it, the boundary value plus the distance
     to the grid box, so the value keeps growing away from the shape (SPEC §3)."""
@@ -80,7 +80,7 @@ def _sample_grid_parallel(values, origin, h, points):
     return out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _score(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin):
     """Objective of one pose: ``C = -sum sdf``, the largest sdf, and how many vertices
     are inside by ``margin``."""
@@ -97,7 +97,7 @@ def _score(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin):
     return total, worst, inside
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rotate_into(r, out, n, axis, c, s):
     """``out = Rot_axis(angle) @ r`` for every row, with ``c, s`` the angle's cos and sin."""
     for i in range(n):
@@ -116,7 +116,7 @@ def _rotate_into(r, out, n, axis, c, s):
             out[i, 2] = z
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rotate_matrix(R, axis, c, s):
     """``Rot_axis(angle) @ R`` as a new 3x3 matrix."""
     out = np.empty((3, 3))
@@ -401,7 +401,7 @@ def _pose_fibers_parallel(local, offsets, mids, centers, rotations):
     return out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _pose_one(local, offsets, mids, centers, rotations, out, f):
     s = offsets[f]
     m = s + mids[f]
