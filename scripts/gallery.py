@@ -274,6 +274,35 @@ def fig9(args):
     }
 
 
+def dust(args):
+    """Beyond the paper: the house-dust recipe in the bunny, fibers touching, never crossing."""
+    shape, grid = shape_and_grid("bunny")
+    recipe = ff.load_recipe("house-dust")
+    count = 3000
+    agg = ff.fill(shape, count, kinds=recipe.kinds, grid=grid, rng=SEED, no_overlap=True)
+    m = agg.measures
+    label = (
+        f"house dust: {agg.n_fibers} fibers of {len(recipe.kinds)} kinds, no overlap, "
+        f"{100 * m['vertex_containment']:.2f} % of vertices inside"
+    )
+    result = panel(agg, label, args.samples, material="diffuse")
+    montage([result.image], [label], "dust_bunny.jpg", 1)
+    kinds = ", ".join(
+        f"{k.name} {100 * k.proportion:.0f} % ({k.crimp.name}, radius {k.radius:g})"
+        for k in recipe.kinds
+    )
+    note = render_note(result)
+    note["material"] = "diffuse, each kind in its recipe colour"
+    CAPTIONS["dust_bunny.jpg"] = {
+        "title": "Beyond the paper: a house-dust mixture in the bunny (recipe house-dust)",
+        "note": f"`ff.fill(bunny, {count}, kinds=ff.load_recipe('house-dust').kinds, "
+        f"no_overlap=True, rng={SEED})`, default fit (coarse-to-fine, replace). Kinds: "
+        f"{kinds}. No two segments of different fibers closer than the sum of their radii; "
+        f"volume fraction {100 * m['volume_fraction']:.3f} %.",
+        "render": note,
+    }
+
+
 def render_note(result, ghost=False):
     return {
         "mitsuba_variant": result.variant,
@@ -286,7 +315,14 @@ def render_note(result, ghost=False):
     }
 
 
-FIGURES = {"fig2": fig2, "fig5": fig5_6, "fig7": fig7, "fig8": fig8, "fig9": fig9}
+FIGURES = {
+    "fig2": fig2,
+    "fig5": fig5_6,
+    "fig7": fig7,
+    "fig8": fig8,
+    "fig9": fig9,
+    "dust": dust,
+}
 ARGS = None
 
 
@@ -321,6 +357,7 @@ def write_readme():
         "convergence_dragon_crimps.png",
         "fig8_length_bunny.jpg",
         "fig9_count_bunny.jpg",
+        "dust_bunny.jpg",
     ]
     for name in sorted(old, key=lambda n: order.index(n) if n in order else len(order)):
         c = old[name]
