@@ -288,42 +288,15 @@ def _fit_one(
 SERIAL_FIBERS_BELOW = 256
 
 
-def fit_fibers(
-    points,
-    offsets,
-    which,
-    mids,
-    steps,
-    rot_steps,
-    margins,
-    values,
-    origin,
-    h,
-    max_moves,
-    levels,
-    hist,
-):
+def fit_fibers(points, offsets, which, *rest):
     """Fit the fibers listed in ``which`` in parallel; each one independently.
 
-    ``points (V, 3)`` is updated in place. Returns ``moves (len(which),)`` and
-    ``status (len(which),)``; ``hist (len(which), H)`` receives the inside count after each
-    move (H may be 0).
+    ``rest`` is ``mids, steps, rot_steps, margins, values, origin, h, max_moves, levels,
+    hist`` (see ``_fit_one``). ``points (V, 3)`` is updated in place. Returns
+    ``moves (len(which),)`` and ``status (len(which),)``; ``hist (len(which), H)`` receives
+    the inside count after each move (H may be 0).
     """
-    args = (
-        points,
-        offsets,
-        which,
-        mids,
-        steps,
-        rot_steps,
-        margins,
-        values,
-        origin,
-        h,
-        max_moves,
-        levels,
-        hist,
-    )
+    args = (points, offsets, which, *rest)
     if which.shape[0] >= SERIAL_FIBERS_BELOW:
         return _fit_fibers_parallel(*args)
     # Few fibers: one thread, without compiling a second, serial copy of the kernel.

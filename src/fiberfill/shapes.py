@@ -280,6 +280,15 @@ def builtin(name: str) -> Shape:
         ) from None
 
 
+def _scaled_about_centre(points, bounds, size):
+    """``points (N, 3)`` scaled about the centre of ``bounds`` so the largest side is ``size``."""
+    if not (isinstance(size, int | float) and math.isfinite(size) and size > 0):
+        raise FiberfillError(f"--scale-to is {size!r}; it must be a number > 0")
+    lo, hi = bounds
+    centre = 0.5 * (lo + hi)
+    return centre + (points - centre) * (size / float((hi - lo).max()))
+
+
 class Mesh(Shape):
     """A triangle mesh as a solid.
 
@@ -357,12 +366,8 @@ class Mesh(Shape):
 
     def scaled_to(self, size: float) -> Mesh:
         """A copy scaled about its bounding-box centre so that its largest side is ``size``."""
-        if not (isinstance(size, int | float) and math.isfinite(size) and size > 0):
-            raise FiberfillError(f"--scale-to is {size!r}; it must be a number > 0")
-        lo, hi = self.bounds
-        centre = 0.5 * (lo + hi)
-        k = size / float((hi - lo).max())
-        return Mesh(centre + (self.vertices - centre) * k, self.faces, self.name, self.source)
+        vertices = _scaled_about_centre(self.vertices, self.bounds, size)
+        return Mesh(vertices, self.faces, self.name, self.source)
 
     def describe(self):
         return {
@@ -451,12 +456,8 @@ class PointCloud(Shape):
 
     def scaled_to(self, size: float) -> PointCloud:
         """A copy scaled about its bounding-box centre so that its largest side is ``size``."""
-        if not (isinstance(size, int | float) and math.isfinite(size) and size > 0):
-            raise FiberfillError(f"--scale-to is {size!r}; it must be a number > 0")
-        lo, hi = self.bounds
-        centre = 0.5 * (lo + hi)
-        k = size / float((hi - lo).max())
-        return PointCloud(centre + (self.points - centre) * k, self.normals, self.name, self.source)
+        points = _scaled_about_centre(self.points, self.bounds, size)
+        return PointCloud(points, self.normals, self.name, self.source)
 
     def describe(self):
         return {
