@@ -53,7 +53,7 @@ class FitParams:
     misfit : str
         ``"replace"`` (default: re-place a fiber that cannot fit at a new random point and
         orientation and fit it again, up to ``replace_tries`` times; one that never fits
-        stays where its first try stopped), ``"keep"`` (the paper: leave it where it
+        keeps its least protruding try), ``"keep"`` (the paper: leave it where it
         stopped) or ``"drop"`` (remove it).
     replace_tries : int
         Rounds of re-placement for the ``"replace"`` policy.
