@@ -230,3 +230,11 @@ def test_cli_recipe_and_bad_combinations(capsys):
     assert cli.main(["fill", "--strict"]) == 2
     assert cli.main(["recipes"]) == 0
     assert "house-dust" in capsys.readouterr().out
+
+
+def test_unreachable_non_overlapping_fraction_is_refused(capsys):
+    # Rods of aspect ratio 100 pack randomly to about 5.4 %: 50 % is refused at once.
+    code = cli.main(["fill", "builtin:sphere", "--fill", "0.5", "--no-overlap", "-q"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "aspect ratio 100" in err and "5.4 / aspect" in err

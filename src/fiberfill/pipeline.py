@@ -105,6 +105,29 @@ def count_for(
     return max(1, int(n))
 
 
+#: Random packings of long rigid rods without overlap reach a volume fraction of about
+#: 5.4 / aspect ratio (the random contact equation; Philipse 1996). Asking for more
+#: with ``no_overlap`` can never succeed, and would only run for a long time.
+_RANDOM_ROD_CONTACTS = 5.4
+
+
+def _check_reachable(fill_fraction, kinds, gap):
+    """Refuse a non-overlapping fill fraction beyond what random rod packings reach."""
+    weights = np.array([k.proportion for k in kinds], float)
+    weights /= weights.sum()
+    thick = np.array([2 * k.radius + gap for k in kinds])
+    if np.any(thick <= 0):
+        return
+    aspect = float(np.sum(weights * np.array([k.length.mean for k in kinds]) / thick))
+    bound = min(1.0, _RANDOM_ROD_CONTACTS / max(aspect, 1.0))
+    if fill_fraction > bound:
+        raise FiberfillError(
+            f"fill fraction {fill_fraction:g} with --no-overlap is beyond what random packings "
+            f"of fibers of aspect ratio {aspect:.0f} reach (about 5.4 / aspect = {bound:.3g}); "
+            "ask for less, use thicker or shorter fibers, or drop --no-overlap"
+        )
+
+
 def _check_fuzz(fuzz):
     if fuzz is None:
         return None
@@ -216,6 +239,8 @@ def fill(
     kinds = list(kinds)
     if not kinds:
         raise FiberfillError("a mixture needs at least one fiber kind")
+    if fill_fraction is not None and no_overlap:
+        _check_reachable(fill_fraction, kinds, gap)
     if fill_fraction is not None or density is not None:
         if grid is None and shape.exact_volume is None:
             grid = sdf_grid(
