@@ -24,6 +24,7 @@ from importlib import metadata
 from pathlib import Path
 
 import numpy as np
+from _common import cpu_model
 
 import fiberfill as ff
 from fiberfill import io
@@ -65,14 +66,7 @@ def time_write(agg, path: Path, repeats: int, slow: float, **options) -> tuple[f
 
 
 def _machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     versions = []
     for pkg in ("numpy", "usd-core", "trimesh"):
         try:

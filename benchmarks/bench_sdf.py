@@ -30,21 +30,13 @@ RESULTS = ROOT / "benchmarks" / "results"
 MESHES = ROOT.parent / "shared" / "meshes"
 sys.path.insert(0, str(ROOT / "src"))
 
+from _common import cpu_model  # noqa: E402
+
 import fiberfill as ff  # noqa: E402
 from fiberfill import sdf  # noqa: E402
 
 TIMED = ["stanford-bunny.ply", "stanford-dragon-res3.obj", "armadillo.obj"]
 ALL = sorted(p.name for p in MESHES.glob("*") if p.suffix in (".ply", ".obj", ".off"))
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def machine() -> str:
