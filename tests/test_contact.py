@@ -228,6 +228,19 @@ def test_fill_no_overlap_reports_measures():
     assert "overlapping_fibers" not in plain.measures
 
 
+def test_fill_no_overlap_reports_progress():
+    calls = []
+    ff.fill(ff.Sphere(radius=6.0), 60, length=6.0, n_vertices=16, radius=0.15,
+            no_overlap=True, resolution=32, rng=2, measure=False,
+            progress=lambda stage, f: calls.append((stage, f)))  # fmt: skip
+    contact = [f for stage, f in calls if stage == "contact"]
+    assert len(contact) >= 2  # each round, then the end
+    assert contact[-1] == 1.0
+    assert all(0.0 <= f <= 1.0 for f in contact)
+    # The contact pass runs after the fit.
+    assert [stage for stage, _ in calls].index("contact") > [s for s, _ in calls].index("fit")
+
+
 SCRIPT = textwrap.dedent(
     """
     import hashlib, numpy as np, fiberfill as ff
@@ -235,6 +248,12 @@ SCRIPT = textwrap.dedent(
                   no_overlap=True, resolution=32, rng=7, measure=False)
     print(hashlib.sha256(agg.points.tobytes()).hexdigest(), agg.n_fibers,
           agg.measures["contact_rounds"])
+    # Short fibers in a larger sphere: many blocks of each colour, moved in parallel.
+    agg = ff.fill(ff.Sphere(radius=10.0), 1500, length=3.0, n_vertices=12, radius=0.1,
+                  no_overlap=True, resolution=48, rng=3, measure=False)
+    m = agg.measures
+    print(hashlib.sha256(agg.points.tobytes()).hexdigest(), agg.n_fibers,
+          m["contact_rounds"], m["contact_moved"], m["overlapping_fibers"])
     """
 )
 

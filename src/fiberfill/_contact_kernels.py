@@ -1,14 +1,15 @@
 """Compiled kernels of the non-penetration pass (``contact.py``): no checks.
 
 Segments are named by the index of their first vertex ``v`` (the segment ``v -> v + 1``).
-A uniform hash of segment midpoints (cells at least as large as the reach of any pair
-that can touch during one round) finds every pair in a cell's 3x3x3 neighbourhood.
+A uniform hash of segment midpoints (``segment_hash``) stores each segment's midpoint,
+fiber and pad (how far from its midpoint the segment, its tube and any slack reach),
+cell after cell; a query scans the cells that span its own pad plus the largest pad.
 
-Every parallel loop here runs over fibers. In a round of moves, the fibers that move form
-an independent set (no two within reach of each other: the one with the higher priority
-among neighbours moves, the other waits), the hash and the pair lists read a frozen
-snapshot of the midpoints, and a fiber reads only its own vertices and those of fibers
-that do not move this round; so results do not depend on the number of threads.
+Parallel loops run over fibers, or, in a round of moves (``sweep``), over spatial blocks
+of one colour: blocks so far apart that no fiber of one can reach a fiber of another
+during the round. Within a block fibers move one after another. So no two threads ever
+read or write the same fiber's vertices, and results do not depend on the number of
+threads.
 """
 
 from __future__ import annotations
@@ -77,26 +78,27 @@ def midpoints(points, offsets):
 
 
 @njit(cache=True)
-def segment_hash(mids, offsets, lo, cell, dims):
+def segment_hash(mids, offsets, pad, lo, cell, dims):
     """Counting sort of every segment by the cell of its midpoint ``mids (V, 3)``.
 
-    Returns ``order (S,)`` (first-vertex indices of the segments, cell after cell) and
-    ``start (nx * ny * nz + 1,)``: the segments of cell ``c`` are
-    ``order[start[c]:start[c + 1]]``. Serial, so the order is fixed.
+    Returns ``start (nx * ny * nz + 1,)`` and, cell after cell, each segment's first
+    vertex ``seg (S,)``, fiber ``fib (S,)`` and ``dat (S, 4)``: its midpoint and the pad
+    ``pad[fiber]`` (how far from its midpoint the segment, with its tube and slack,
+    reaches). The segments of cell ``c`` are rows ``start[c]:start[c + 1]``; cells run
+    with z fastest, so a run of cells along z is one run of rows. Serial, so the order
+    is fixed.
     """
     nf = offsets.shape[0] - 1
     nx, ny, nz = dims[0], dims[1], dims[2]
     ncell = nx * ny * nz
     n_seg = offsets[nf] - nf
     keys = np.empty(n_seg, np.int64)
-    segs = np.empty(n_seg, np.int64)
     inv = 1.0 / cell
     k = 0
     for f in range(nf):
         for v in range(offsets[f], offsets[f + 1] - 1):
             ix, iy, iz = _cell_of(mids[v, 0], mids[v, 1], mids[v, 2], lo, inv, nx, ny, nz)
             keys[k] = (ix * ny + iy) * nz + iz
-            segs[k] = v
             k += 1
     start = np.zeros(ncell + 1, np.int64)
     for i in range(n_seg):
@@ -104,50 +106,22 @@ def segment_hash(mids, offsets, lo, cell, dims):
     for c in range(ncell):
         start[c + 1] += start[c]
     fill = start[:-1].copy()
-    order = np.empty(n_seg, np.int64)
-    for i in range(n_seg):
-        order[fill[keys[i]]] = segs[i]
-        fill[keys[i]] += 1
-    return order, start
-
-
-@njit(cache=True)
-def near_fibers(which, snap, mids, offsets, fiber_of, order, start, lo, cell, dims, radii, gap,
-                seg_len, reach, out):  # fmt: skip
-    """Set ``out[g] = True`` for the fibers in ``which`` and every fiber ``g`` that one of
-    them could touch after moving by its reach (the fibers whose overlap a move of
-    ``which`` can change). Serial."""
-    nx, ny, nz = dims[0], dims[1], dims[2]
-    inv = 1.0 / cell
-    for t in range(which.shape[0]):
-        f = which[t]
-        out[f] = True
+    seg = np.empty(n_seg, np.int64)
+    fib = np.empty(n_seg, np.int64)
+    dat = np.empty((n_seg, 4))
+    k = 0
+    for f in range(nf):
         for v in range(offsets[f], offsets[f + 1] - 1):
-            ix, iy, iz = _cell_of(mids[v, 0], mids[v, 1], mids[v, 2], lo, inv, nx, ny, nz)
-            for ax in range(max(ix - 1, 0), min(ix + 2, nx)):
-                for ay in range(max(iy - 1, 0), min(iy + 2, ny)):
-                    for az in range(max(iz - 1, 0), min(iz + 2, nz)):
-                        c = (ax * ny + ay) * nz + az
-                        for q in range(start[c], start[c + 1]):
-                            u = order[q]
-                            g = fiber_of[u]
-                            if out[g]:
-                                continue
-                            near = radii[f] + radii[g] + gap + reach[f]
-                            lim = near + 0.5 * (seg_len[f] + seg_len[g])
-                            dx = mids[v, 0] - mids[u, 0]
-                            dy = mids[v, 1] - mids[u, 1]
-                            dz = mids[v, 2] - mids[u, 2]
-                            if dx * dx + dy * dy + dz * dz >= lim * lim:
-                                continue
-                            d = _seg_dist(
-                                snap[v, 0], snap[v, 1], snap[v, 2],
-                                snap[v + 1, 0], snap[v + 1, 1], snap[v + 1, 2],
-                                snap[u, 0], snap[u, 1], snap[u, 2],
-                                snap[u + 1, 0], snap[u + 1, 1], snap[u + 1, 2],
-                            )  # fmt: skip
-                            if d < near:
-                                out[g] = True
+            row = fill[keys[k]]
+            fill[keys[k]] += 1
+            seg[row] = v
+            fib[row] = f
+            dat[row, 0] = mids[v, 0]
+            dat[row, 1] = mids[v, 1]
+            dat[row, 2] = mids[v, 2]
+            dat[row, 3] = pad[f]
+            k += 1
+    return start, seg, fib, dat
 
 
 @njit(cache=True, inline="always")
@@ -158,123 +132,188 @@ def _cell_of(x, y, z, lo, inv, nx, ny, nz):
     return ix, iy, iz
 
 
+@njit(cache=True, inline="always")
+def _span(x, q, lo, inv, n):
+    """Cells ``[a, b)`` along one axis that hold every midpoint within ``q`` of ``x``."""
+    a = min(max(int((x - q - lo) * inv), 0), n - 1)
+    b = min(max(int((x + q - lo) * inv), 0), n - 1)
+    return a, b + 1
+
+
 @njit(cache=True, parallel=True)
-def overlap_state(points, mids, offsets, fiber_of, order, start, lo, cell, dims, radii, gap,
-                  seg_len, which):  # fmt: skip
-    """Overlap of each fiber in ``which`` with every other fiber, on the frozen snapshot.
+def overlap_state(points, mids, offsets, start, seg, fib, dat, lo, cell, dims, pad, radii, gap,
+                  which):  # fmt: skip
+    """Overlap of each fiber in ``which`` with every other fiber.
 
     Returns ``overlap (len(which),)``: the sum over pairs of one of its segments and a
     segment of another fiber of ``max(0, r_f + r_g + gap - distance)``, and
     ``clearance (len(which),)``: the smallest ``distance - (r_f + r_g + gap)`` over the
     pairs whose midpoints are close enough for the segments to touch (``inf`` where there
-    are none). Cells must be at least ``max(r_f + r_g) + gap + max(s)``.
+    are none). ``mids`` and the hash ``start, seg, fib, dat`` (``segment_hash``) may be a
+    snapshot from which every fiber ``f`` has moved at most ``slack_f``; ``pad[f]`` is
+    ``r_f + s_f / 2 + slack_f``, ``s_f`` its longest segment.
     """
     nx, ny, nz = dims[0], dims[1], dims[2]
     inv = 1.0 / cell
+    pad_max = pad.max()
     m = which.shape[0]
     overlap = np.zeros(m)
     clearance = np.full(m, np.inf)
     for t in prange(m):
         f = which[t]
         rf = radii[f]
+        pf = pad[f] + gap
+        q = pf + pad_max
         acc = 0.0
         best = np.inf
         for v in range(offsets[f], offsets[f + 1] - 1):
-            p0x, p0y, p0z = points[v, 0], points[v, 1], points[v, 2]
-            p1x, p1y, p1z = points[v + 1, 0], points[v + 1, 1], points[v + 1, 2]
-            ix, iy, iz = _cell_of(
-                0.5 * (p0x + p1x), 0.5 * (p0y + p1y), 0.5 * (p0z + p1z), lo, inv, nx, ny, nz
-            )
-            for ax in range(max(ix - 1, 0), min(ix + 2, nx)):
-                for ay in range(max(iy - 1, 0), min(iy + 2, ny)):
-                    for az in range(max(iz - 1, 0), min(iz + 2, nz)):
-                        c = (ax * ny + ay) * nz + az
-                        for q in range(start[c], start[c + 1]):
-                            u = order[q]
-                            g = fiber_of[u]
-                            if g == f:
-                                continue
-                            dmin = rf + radii[g] + gap
-                            lim = dmin + 0.5 * (seg_len[f] + seg_len[g])
-                            dx = mids[v, 0] - mids[u, 0]
-                            dy = mids[v, 1] - mids[u, 1]
-                            dz = mids[v, 2] - mids[u, 2]
-                            if dx * dx + dy * dy + dz * dz >= lim * lim:
-                                continue
-                            d = _seg_dist(
-                                p0x, p0y, p0z, p1x, p1y, p1z,
-                                points[u, 0], points[u, 1], points[u, 2],
-                                points[u + 1, 0], points[u + 1, 1], points[u + 1, 2],
-                            )  # fmt: skip
-                            if d < dmin:
-                                acc += dmin - d
-                            if d - dmin < best:
-                                best = d - dmin
-        overlap[t] = acc
-        clearance[t] = best
-    return overlap, clearance
-
-
-@njit(cache=True)
-def _neighbours(f, points, mids, offsets, fiber_of, order, start, lo, cell, dims, radii, gap,
-                seg_len, reach, active, nb, table):  # fmt: skip
-    """Distinct active fibers that could interact with ``f`` when both move by their reach:
-    some pair of segments closer than ``r_f + r_g + gap + reach_f + reach_g``. Writes them
-    to ``nb`` in the order found, while it has room; returns how many there are.
-    ``table`` (a power of two long, more than twice ``len(nb)``) is scratch space for the
-    set of fibers already found."""
-    nx, ny, nz = dims[0], dims[1], dims[2]
-    inv = 1.0 / cell
-    cap = nb.shape[0]
-    mask = table.shape[0] - 1
-    table[:] = -1
-    k = 0
-    for v in range(offsets[f], offsets[f + 1] - 1):
-        mx, my, mz = mids[v, 0], mids[v, 1], mids[v, 2]
-        ix, iy, iz = _cell_of(mx, my, mz, lo, inv, nx, ny, nz)
-        for ax in range(max(ix - 1, 0), min(ix + 2, nx)):
-            for ay in range(max(iy - 1, 0), min(iy + 2, ny)):
-                for az in range(max(iz - 1, 0), min(iz + 2, nz)):
-                    c = (ax * ny + ay) * nz + az
-                    for q in range(start[c], start[c + 1]):
-                        u = order[q]
-                        g = fiber_of[u]
-                        if g == f or not active[g]:
+            mx, my, mz = mids[v, 0], mids[v, 1], mids[v, 2]
+            x0, x1 = _span(mx, q, lo[0], inv, nx)
+            y0, y1 = _span(my, q, lo[1], inv, ny)
+            z0, z1 = _span(mz, q, lo[2], inv, nz)
+            for ax in range(x0, x1):
+                for ay in range(y0, y1):
+                    row = (ax * ny + ay) * nz
+                    for k in range(start[row + z0], start[row + z1]):
+                        g = fib[k]
+                        if g == f:
                             continue
-                        near = radii[f] + radii[g] + gap + reach[f] + reach[g]
-                        lim = near + 0.5 * (seg_len[f] + seg_len[g])
-                        dx = mx - mids[u, 0]
-                        dy = my - mids[u, 1]
-                        dz = mz - mids[u, 2]
+                        lim = pf + dat[k, 3]
+                        dx = mx - dat[k, 0]
+                        dy = my - dat[k, 1]
+                        dz = mz - dat[k, 2]
                         if dx * dx + dy * dy + dz * dz >= lim * lim:
                             continue
-                        # Already found? (open addressing, linear probing)
-                        slot = (g * 2654435761) & mask
-                        while table[slot] != -1 and table[slot] != g:
-                            slot = (slot + 1) & mask
-                        if table[slot] == g:
-                            continue
+                        u = seg[k]
                         d = _seg_dist(
                             points[v, 0], points[v, 1], points[v, 2],
                             points[v + 1, 0], points[v + 1, 1], points[v + 1, 2],
                             points[u, 0], points[u, 1], points[u, 2],
                             points[u + 1, 0], points[u + 1, 1], points[u + 1, 2],
                         )  # fmt: skip
-                        if d >= near:
+                        dmin = rf + radii[g] + gap
+                        if d < dmin:
+                            acc += dmin - d
+                        if d - dmin < best:
+                            best = d - dmin
+        overlap[t] = acc
+        clearance[t] = best
+    return overlap, clearance
+
+
+@njit(cache=True, parallel=True)
+def pose_overlap(qpoints, qoffsets, qfiber, points, start, seg, fib, dat, lo, cell, dims, pad,
+                 radii, gap, ignore):  # fmt: skip
+    """Overlap of candidate poses ``qpoints`` (fibers ``qoffsets``, each a pose of fiber
+    ``qfiber[t]``) with the fibers hashed from ``points``, leaving out those flagged in
+    ``ignore``: ``(len(qoffsets) - 1,)``, the sum over pairs of segments of
+    ``max(0, r + r_g + gap - distance)``. The hash is of ``points`` (``pad = r + s / 2``).
+    """
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    inv = 1.0 / cell
+    pad_max = pad.max()
+    m = qoffsets.shape[0] - 1
+    out = np.zeros(m)
+    for t in prange(m):
+        f = qfiber[t]
+        rf = radii[f]
+        pf = pad[f] + gap
+        q = pf + pad_max
+        acc = 0.0
+        for v in range(qoffsets[t], qoffsets[t + 1] - 1):
+            mx = 0.5 * (qpoints[v, 0] + qpoints[v + 1, 0])
+            my = 0.5 * (qpoints[v, 1] + qpoints[v + 1, 1])
+            mz = 0.5 * (qpoints[v, 2] + qpoints[v + 1, 2])
+            x0, x1 = _span(mx, q, lo[0], inv, nx)
+            y0, y1 = _span(my, q, lo[1], inv, ny)
+            z0, z1 = _span(mz, q, lo[2], inv, nz)
+            for ax in range(x0, x1):
+                for ay in range(y0, y1):
+                    row = (ax * ny + ay) * nz
+                    for k in range(start[row + z0], start[row + z1]):
+                        g = fib[k]
+                        lim = pf + dat[k, 3]
+                        dx = mx - dat[k, 0]
+                        dy = my - dat[k, 1]
+                        dz = mz - dat[k, 2]
+                        if dx * dx + dy * dy + dz * dz >= lim * lim or ignore[g]:
                             continue
-                        if k >= cap:
-                            return k + 1  # out of room: the caller retries, larger
-                        table[slot] = g
-                        nb[k] = g
-                        k += 1
+                        u = seg[k]
+                        d = _seg_dist(
+                            qpoints[v, 0], qpoints[v, 1], qpoints[v, 2],
+                            qpoints[v + 1, 0], qpoints[v + 1, 1], qpoints[v + 1, 2],
+                            points[u, 0], points[u, 1], points[u, 2],
+                            points[u + 1, 0], points[u + 1, 1], points[u + 1, 2],
+                        )  # fmt: skip
+                        dmin = rf + radii[g] + gap
+                        if d < dmin:
+                            acc += dmin - d
+        out[t] = acc
+    return out
+
+
+@njit(cache=True)
+def _neighbours(f, points, mids, offsets, start, seg, fib, dat, lo, cell, dims, pad, radii, gap,
+                active, nb, table):  # fmt: skip
+    """Distinct active fibers that overlap ``f``: some pair of segments closer than
+    ``r_f + r_g + gap``. Writes them to ``nb`` in the order found, while it has room;
+    returns how many there are. ``table`` (a power of two long, more than twice
+    ``len(nb)``) is scratch space for the set of fibers already found. The hash is of
+    ``points`` (``pad = r + s / 2``)."""
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    inv = 1.0 / cell
+    cap = nb.shape[0]
+    mask = table.shape[0] - 1
+    table[:] = -1
+    pf = pad[f] + gap
+    q = pf + pad.max()
+    k = 0
+    for v in range(offsets[f], offsets[f + 1] - 1):
+        mx, my, mz = mids[v, 0], mids[v, 1], mids[v, 2]
+        x0, x1 = _span(mx, q, lo[0], inv, nx)
+        y0, y1 = _span(my, q, lo[1], inv, ny)
+        z0, z1 = _span(mz, q, lo[2], inv, nz)
+        for ax in range(x0, x1):
+            for ay in range(y0, y1):
+                row = (ax * ny + ay) * nz
+                for j in range(start[row + z0], start[row + z1]):
+                    g = fib[j]
+                    if g == f:
+                        continue
+                    lim = pf + dat[j, 3]
+                    dx = mx - dat[j, 0]
+                    dy = my - dat[j, 1]
+                    dz = mz - dat[j, 2]
+                    if dx * dx + dy * dy + dz * dz >= lim * lim or not active[g]:
+                        continue
+                    # Already found? (open addressing, linear probing)
+                    slot = (g * 2654435761) & mask
+                    while table[slot] != -1 and table[slot] != g:
+                        slot = (slot + 1) & mask
+                    if table[slot] == g:
+                        continue
+                    u = seg[j]
+                    d = _seg_dist(
+                        points[v, 0], points[v, 1], points[v, 2],
+                        points[v + 1, 0], points[v + 1, 1], points[v + 1, 2],
+                        points[u, 0], points[u, 1], points[u, 2],
+                        points[u + 1, 0], points[u + 1, 1], points[u + 1, 2],
+                    )  # fmt: skip
+                    if d >= radii[f] + radii[g] + gap:
+                        continue
+                    if k >= cap:
+                        return k + 1  # out of room: the caller retries, larger
+                    table[slot] = g
+                    nb[k] = g
+                    k += 1
     return k
 
 
 @njit(cache=True, parallel=True)
-def conflict_graph(which, points, mids, offsets, fiber_of, order, start, lo, cell, dims, radii,
-                   gap, seg_len, reach, active):  # fmt: skip
-    """The graph of active fibers that must not move in the same round, as CSR:
-    ``nb[head[t]:head[t + 1]]`` are the neighbours of ``which[t]``."""
+def conflict_graph(which, points, mids, offsets, start, seg, fib, dat, lo, cell, dims, pad, radii,
+                   gap, active):  # fmt: skip
+    """The graph of overlapping active fibers, as CSR: ``nb[head[t]:head[t + 1]]`` are the
+    active fibers that overlap ``which[t]``."""
     m = which.shape[0]
     deg = np.zeros(m, np.int64)
     lists = [np.empty(0, np.int64) for _ in range(m)]
@@ -282,8 +321,8 @@ def conflict_graph(which, points, mids, offsets, fiber_of, order, start, lo, cel
         cap = 64
         while True:
             nb = np.empty(cap, np.int64)
-            k = _neighbours(which[t], points, mids, offsets, fiber_of, order, start, lo, cell,
-                            dims, radii, gap, seg_len, reach, active, nb,
+            k = _neighbours(which[t], points, mids, offsets, start, seg, fib, dat, lo, cell,
+                            dims, pad, radii, gap, active, nb,
                             np.empty(4 * cap, np.int64))  # fmt: skip
             if k <= cap:
                 break
@@ -316,34 +355,6 @@ def independent_set(which, head, nb, rank, nf):
     return chosen
 
 
-@njit(cache=True)
-def colouring(which, head, nb, rank, nf):
-    """Greedy colouring of the conflict graph, visiting fibers in the order ``rank``
-    (indices into ``which``): each takes the smallest colour none of its coloured
-    neighbours has. Serial, so it is fixed. Returns ``colour (len(which),)``; fibers of one
-    colour form an independent set."""
-    colour_of = np.full(nf, -1, np.int64)
-    out = np.empty(which.shape[0], np.int64)
-    used = np.zeros(16, np.int64)  # used[c] == stamp: colour c is taken by a neighbour
-    for i in range(rank.shape[0]):
-        t = rank[i]
-        stamp = i + 1
-        for j in range(head[t], head[t + 1]):
-            c = colour_of[nb[j]]
-            if c >= 0:
-                if c >= used.shape[0]:
-                    grown = np.zeros(2 * c + 2, np.int64)
-                    grown[: used.shape[0]] = used
-                    used = grown
-                used[c] = stamp
-        c = 0
-        while c < used.shape[0] and used[c] == stamp:
-            c += 1
-        colour_of[which[t]] = c
-        out[t] = c
-    return out
-
-
 @njit(cache=True, inline="always")
 def _penalty(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin, must_fit, pa, pu, pd,
              n_pairs, points):  # fmt: skip
@@ -372,89 +383,97 @@ def _penalty(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin, must_fit, p
 
 
 @njit(cache=True)
-def _pairs(snap, mids, s, e, f, reach, fiber_of, order, start, lo, cell, dims, radii, gap, seg_len,
-           pa, pu, pd, store):  # fmt: skip
+def _pairs(points, mids, s, e, f, reach, start, seg, fib, dat, lo, cell, dims, pad, pad_max,
+           radii, gap, pa, pu, pd, pg, store):  # fmt: skip
     """Count (and, with ``store``, list) the pairs ``(own segment, other segment)`` of
-    fiber ``f`` closer than ``r_f + r_g + gap + reach_f`` in the snapshot ``snap``: those
-    that can touch after ``f`` moves by its reach."""
+    fiber ``f`` closer than ``r_f + r_g + gap + reach_f`` now: those that can touch while
+    ``f`` moves by its reach.
+
+    ``mids`` and the hash are a snapshot taken when no fiber had moved further than its
+    reach from it, and ``pad = r + s / 2 + reach``; ``points`` are the positions now. So
+    the candidates are the segments whose snapshot midpoints are closer than
+    ``pad_f + pad_g + gap`` to one of this fiber's."""
     nx, ny, nz = dims[0], dims[1], dims[2]
     inv = 1.0 / cell
+    pf = pad[f] + gap
+    q = pf + pad_max
     n_pairs = 0
     for a in range(e - s - 1):
         v = s + a
         mx, my, mz = mids[v, 0], mids[v, 1], mids[v, 2]
-        ix, iy, iz = _cell_of(mx, my, mz, lo, inv, nx, ny, nz)
-        for ax in range(max(ix - 1, 0), min(ix + 2, nx)):
-            for ay in range(max(iy - 1, 0), min(iy + 2, ny)):
-                for az in range(max(iz - 1, 0), min(iz + 2, nz)):
-                    c = (ax * ny + ay) * nz + az
-                    for q in range(start[c], start[c + 1]):
-                        u = order[q]
-                        g = fiber_of[u]
-                        if g == f:
-                            continue
-                        dmin = radii[f] + radii[g] + gap
-                        lim = dmin + 0.5 * (seg_len[f] + seg_len[g]) + reach[f]
-                        dx = mx - mids[u, 0]
-                        dy = my - mids[u, 1]
-                        dz = mz - mids[u, 2]
-                        if dx * dx + dy * dy + dz * dz >= lim * lim:
-                            continue
-                        d = _seg_dist(
-                            snap[v, 0], snap[v, 1], snap[v, 2],
-                            snap[v + 1, 0], snap[v + 1, 1], snap[v + 1, 2],
-                            snap[u, 0], snap[u, 1], snap[u, 2],
-                            snap[u + 1, 0], snap[u + 1, 1], snap[u + 1, 2],
-                        )  # fmt: skip
-                        if d >= dmin + reach[f]:
-                            continue
-                        if store:
-                            pa[n_pairs] = a
-                            pu[n_pairs] = u
-                            pd[n_pairs] = dmin
-                        n_pairs += 1
+        x0, x1 = _span(mx, q, lo[0], inv, nx)
+        y0, y1 = _span(my, q, lo[1], inv, ny)
+        z0, z1 = _span(mz, q, lo[2], inv, nz)
+        for ax in range(x0, x1):
+            for ay in range(y0, y1):
+                row = (ax * ny + ay) * nz
+                for k in range(start[row + z0], start[row + z1]):
+                    g = fib[k]
+                    if g == f:
+                        continue
+                    lim = pf + dat[k, 3]
+                    dx = mx - dat[k, 0]
+                    dy = my - dat[k, 1]
+                    dz = mz - dat[k, 2]
+                    if dx * dx + dy * dy + dz * dz >= lim * lim:
+                        continue
+                    u = seg[k]
+                    d = _seg_dist(
+                        points[v, 0], points[v, 1], points[v, 2],
+                        points[v + 1, 0], points[v + 1, 1], points[v + 1, 2],
+                        points[u, 0], points[u, 1], points[u, 2],
+                        points[u + 1, 0], points[u + 1, 1], points[u + 1, 2],
+                    )  # fmt: skip
+                    dmin = radii[f] + radii[g] + gap
+                    if d >= dmin + reach[f]:
+                        continue
+                    if store:
+                        pa[n_pairs] = a
+                        pu[n_pairs] = u
+                        pd[n_pairs] = dmin
+                        pg[n_pairs] = g
+                    n_pairs += 1
     return n_pairs
 
 
 @njit(cache=True)
-def _free_one(points, snap, mids, s, e, f, mid, step, rot_step, margin, must_fit, reach, fiber_of,
-              order, start, lo, cell, dims, radii, gap, seg_len, values, origin, h, k_moves,
-              active):  # fmt: skip
-    """Up to ``k_moves`` of the 12-move search for fiber ``f`` (the others stay put).
+def _free_one(points, mids, s, e, f, mid, step, rot_step, margin, must_fit, reach, start, seg,
+              fib, dat, lo, cell, dims, pad, pad_max, radii, gap, values, origin, h, k_moves,
+              dirty):  # fmt: skip
+    """Up to ``k_moves`` of the 12-move search for fiber ``f``, against the others where
+    they are now (which do not move meanwhile).
 
     The objective is the pair ``(P, C)`` compared in order: least penalty P (overlap plus,
     where the fiber must fit, protrusion), then the paper's largest ``C = -sum sdf``. As in
     the paper the best move is taken even when it is worse than staying. Writes the pose to
-    ``points[s:e]``; returns ``(moves, P)`` of the final pose (``P = -1`` when it waited).
+    ``points[s:e]``, and when it moved, flags it and every fiber it could have touched on
+    the way in ``dirty``. Returns the moves made (0 where nothing overlapped or stuck out).
     """
     n = e - s
     # Pairs that can come within reach while this fiber moves at most k_moves steps.
     empty_i = np.empty(0, np.int64)
-    n_pairs = _pairs(snap, mids, s, e, f, reach, fiber_of, order, start, lo, cell, dims, radii,
-                     gap, seg_len, empty_i, empty_i, np.empty(0), False)  # fmt: skip
+    n_pairs = _pairs(points, mids, s, e, f, reach, start, seg, fib, dat, lo, cell, dims, pad,
+                     pad_max, radii, gap, empty_i, empty_i, np.empty(0), empty_i,
+                     False)  # fmt: skip
     pa = np.empty(n_pairs, np.int64)
     pu = np.empty(n_pairs, np.int64)
     pd = np.empty(n_pairs)
-    _pairs(snap, mids, s, e, f, reach, fiber_of, order, start, lo, cell, dims, radii, gap, seg_len,
-           pa, pu, pd, True)  # fmt: skip
-    # The movers of a round are an independent set of the conflict graph, so no other
-    # mover is in this list; this check only guards that promise (it never fires).
-    for k in range(n_pairs):
-        if active[fiber_of[pu[k]]]:
-            return 0, -1.0
+    pg = np.empty(n_pairs, np.int64)
+    _pairs(points, mids, s, e, f, reach, start, seg, fib, dat, lo, cell, dims, pad, pad_max,
+           radii, gap, pa, pu, pd, pg, True)  # fmt: skip
     ox, oy, oz = origin[0], origin[1], origin[2]
     inv_h = 1.0 / h
-    cx, cy, cz = snap[s + mid, 0], snap[s + mid, 1], snap[s + mid, 2]
+    cx, cy, cz = points[s + mid, 0], points[s + mid, 1], points[s + mid, 2]
     r = np.empty((n, 3))
     for i in range(n):
-        r[i, 0] = snap[s + i, 0] - cx
-        r[i, 1] = snap[s + i, 1] - cy
-        r[i, 2] = snap[s + i, 2] - cz
+        r[i, 0] = points[s + i, 0] - cx
+        r[i, 1] = points[s + i, 1] - cy
+        r[i, 2] = points[s + i, 2] - cz
     cand = np.empty((n, 3))
     best_r = np.empty((n, 3))
     cs, sn = math.cos(rot_step), math.sin(rot_step)
     P, C = _penalty(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin, must_fit,
-                    pa, pu, pd, n_pairs, snap)  # fmt: skip
+                    pa, pu, pd, n_pairs, points)  # fmt: skip
     moves = 0
     while moves < k_moves and P > 0.0:
         best_p = np.inf
@@ -468,11 +487,11 @@ def _free_one(points, snap, mids, s, e, f, mid, step, rot_step, margin, must_fit
                 ty = cy + (sign * step if axis == 1 else 0.0)
                 tz = cz + (sign * step if axis == 2 else 0.0)
                 p_, c_ = _penalty(values, ox, oy, oz, inv_h, h, tx, ty, tz, r, n, margin,
-                                  must_fit, pa, pu, pd, n_pairs, snap)  # fmt: skip
+                                  must_fit, pa, pu, pd, n_pairs, points)  # fmt: skip
             else:
                 _rotate_into(r, cand, n, axis, cs, sign * sn)
                 p_, c_ = _penalty(values, ox, oy, oz, inv_h, h, cx, cy, cz, cand, n, margin,
-                                  must_fit, pa, pu, pd, n_pairs, snap)  # fmt: skip
+                                  must_fit, pa, pu, pd, n_pairs, points)  # fmt: skip
             if p_ < best_p or (p_ == best_p and c_ > best_c):
                 best_p, best_c, best_m = p_, c_, m
                 if m >= 6:
@@ -490,39 +509,46 @@ def _free_one(points, snap, mids, s, e, f, mid, step, rot_step, margin, must_fit
             r[:, :] = best_r
         P = best_p
         moves += 1
-    for i in range(n):
-        points[s + i, 0] = cx + r[i, 0]
-        points[s + i, 1] = cy + r[i, 1]
-        points[s + i, 2] = cz + r[i, 2]
-    return moves, P
+    if moves:
+        for i in range(n):
+            points[s + i, 0] = cx + r[i, 0]
+            points[s + i, 1] = cy + r[i, 1]
+            points[s + i, 2] = cz + r[i, 2]
+        # Every fiber within reach of the old or the new pose is in the pair list.
+        dirty[f] = True
+        for k in range(n_pairs):
+            dirty[pg[k]] = True
+    return moves
 
 
 @njit(cache=True, parallel=True)
-def free_fibers(points, snap, mids, offsets, which, mid_index, steps, rot_steps, margins, must_fit,
-                reach, fiber_of, order, start, lo, cell, dims, radii, gap, seg_len, values,
-                origin, h, k_moves, active):  # fmt: skip
-    """One round: the fibers in ``which`` move; each reads the snapshot ``snap`` (a copy of
-    ``points`` before the round) and writes only its own rows of ``points``. ``active``
-    flags them; they must form an independent set of ``conflict_graph``, so none of them
-    is within reach of another and the result is the same as moving them one by one.
+def sweep(points, mids, offsets, fibers, block_start, colour_start, mid_index, steps,
+          rot_steps, margins, must_fit, reach, start, seg, fib, dat, lo, cell, dims, pad, radii,
+          gap, values, origin, h, k_moves, dirty):  # fmt: skip
+    """One round of moves, Gauss–Seidel: each fiber in ``fibers`` moves in turn against
+    the others where they are at that moment.
 
-    ``mids`` and the hash ``order, start`` are the snapshot taken before the round.
-    Returns ``moves (len(which),)`` (0 for a fiber that waited) and ``penalty
-    (len(which),)`` after the moves (-1 for a fiber that waited).
+    ``fibers`` lists the fibers to move block after block, ``block_start`` delimits the
+    blocks and ``colour_start`` groups the blocks by colour. Colours run one after the
+    other; the blocks of one colour run in parallel, each on one thread, its fibers in
+    the listed order. Blocks of one colour lie so far apart that no fiber of one can reach
+    a fiber of another, so the result does not depend on the number of threads (the
+    caller builds them so: ``contact._Pass.blocks``). ``mids`` and the hash are the
+    snapshot at the start of the round, with ``pad = r + s / 2 + reach``. Returns
+    ``moves (len(fibers),)``; ``dirty`` flags the fibers whose overlap may have changed.
     """
-    m = which.shape[0]
-    moves = np.zeros(m, np.int64)
-    penalty = np.zeros(m)
-    for t in prange(m):
-        f = which[t]
-        mv, p = _free_one(
-            points, snap, mids, offsets[f], offsets[f + 1], f, mid_index[f], steps[f], rot_steps[f],
-            margins[f], must_fit[f], reach, fiber_of, order, start, lo, cell, dims, radii,
-            gap, seg_len, values, origin, h, k_moves, active,
-        )  # fmt: skip
-        moves[t] = mv
-        penalty[t] = p
-    return moves, penalty
+    moves = np.zeros(fibers.shape[0], np.int64)
+    pad_max = pad.max()
+    for c in range(colour_start.shape[0] - 1):
+        for b in prange(colour_start[c], colour_start[c + 1]):
+            for j in range(block_start[b], block_start[b + 1]):
+                f = fibers[j]
+                moves[j] = _free_one(
+                    points, mids, offsets[f], offsets[f + 1], f, mid_index[f], steps[f],
+                    rot_steps[f], margins[f], must_fit[f], reach, start, seg, fib, dat, lo,
+                    cell, dims, pad, pad_max, radii, gap, values, origin, h, k_moves, dirty,
+                )  # fmt: skip
+    return moves
 
 
 @njit(cache=True, parallel=True)

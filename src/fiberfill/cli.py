@@ -355,8 +355,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_STAGES = {"grid": "signed distance", "fit": "fitting", "contact": "freeing overlaps"}
+
+
 class _Progress:
-    """tqdm bars on stderr for the grid and the fit, only when writing to a terminal."""
+    """tqdm bars on stderr for the grid, the fit and the contact pass, only when writing
+    to a terminal."""
 
     def __init__(self, enabled):
         self.enabled = enabled
@@ -369,7 +373,7 @@ class _Progress:
 
         bar = self.bars.get(stage)
         if bar is None:
-            label = {"grid": "signed distance", "fit": "fitting"}.get(stage, stage)
+            label = _STAGES.get(stage, stage)
             bar = self.bars[stage] = tqdm(total=100, desc=label, leave=False, unit="%")
         bar.update(max(0, round(100 * fraction) - bar.n))
         if fraction >= 1:

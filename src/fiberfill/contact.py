@@ -12,23 +12,32 @@ overlap first: a move is better when its penalty
 is smaller (the second sum only for fibers that fitted the shape, so they stay inside),
 and, at equal penalty, when the paper's ``C = -sum sdf`` is larger.
 
-Rounds run in parallel without races. Each round takes a snapshot, hashes segment
-midpoints in a uniform grid (cells as large as the farthest two fibers can reach each
-other in one round, so a 3x3x3 block of cells holds every candidate), lists the active
-fibers (those that overlap or stick out) and the pairs of them that could meet if both
-moved, and picks a maximal independent set of that graph, greedily, in an order drawn
-afresh each round from a fixed hash of (fiber, round). Only those fibers move, up to
-``moves_per_round`` moves each; no two of them are within reach, so moving them at once
-gives the same result as moving them one by one, in any order, on any number of threads:
-the same seed gives the same aggregate bit for bit on 1 or 16 threads. (Letting every
-active fiber move against the same snapshot, Jacobi style, deadlocks: two crossing fibers
-both step away, then both step back.) Only fibers near a mover are checked again. Rounds
-stop when nothing overlaps, after ``max_rounds``, or when the number of active fibers has
-not reached a new low for ``patience`` rounds. Fibers still overlapping then follow the
-misfit policy of ``FitParams``: ``"replace"`` re-places them at new random points and
-tries again (``replace_tries`` times), then drops as few of the ones never freed as a
-greedy choice can (a maximal set of them that do not overlap each other stays);
-``"drop"`` does that at once; ``"keep"`` keeps them all (and the measures count them).
+Rounds run in parallel without races, Gauss–Seidel style. Each round takes a snapshot,
+hashes segment midpoints in a uniform grid, and lists the active fibers (those that
+overlap or stick out). They go to cubic blocks by their middle vertex, and the blocks to
+8 colours by the parity of their indices; blocks are wider than two fibers' extents plus
+what two fibers can reach in a round, so fibers in two blocks of one colour can never
+meet. Colour after colour, the blocks of one colour run in parallel, one thread a block,
+and within a block the fibers move one after another (``moves_per_round`` moves each),
+each against the others where they are at that moment, in an order drawn afresh each
+round from a fixed hash of (fiber, round). So the same seed gives the same aggregate bit
+for bit on 1 or 16 threads. (Letting every active fiber move at once against the same
+snapshot, Jacobi style, deadlocks: two crossing fibers both step away, then both step
+back.) Only fibers near a mover are checked again.
+
+The steps start as the fit's (one segment) and halve after a round that frees less than
+a quarter of the active fibers, down to half the clearance two fibers need: big steps
+free most fibers at once where few others are near, while in a crowd they only trade one
+overlap for another and small steps slide fibers off each other. A pass stops when
+nothing overlaps, after ``max_rounds``, when the number of active fibers has not reached
+a new low for ``patience`` rounds, or when it has fallen by less than a quarter in
+``patience`` rounds. Fibers still overlapping then follow the misfit policy of
+``FitParams``: ``"replace"`` gives each of them the best of 16 random poses (fitted to
+the shape, least overlap with the fibers that stay) and runs another pass, up to
+``replace_tries`` times or until a try frees less than a quarter of the fibers it moved;
+then it drops as few of the ones never freed as a greedy choice can (a maximal set of
+them that do not overlap each other stays). ``"drop"`` does that at once; ``"keep"``
+keeps them all (and the measures count them).
 """
 
 from __future__ import annotations
@@ -65,16 +74,19 @@ class ContactParams:
         Extra clearance between fiber surfaces: segments of fibers ``f`` and ``g`` must be
         at least ``r_f + r_g + gap`` apart.
     step : float or None
-        Translation step; None: the fit's step (one segment of each fiber by default).
+        First translation step; None: the fit's step (one segment of each fiber by
+        default). It halves after slow rounds, down to ``r + gap / 2`` (half the clearance
+        two fibers of the same radius need).
     rot_step : float or None
-        Rotation step in radians; None: the fit's (``Δ / (l / 2)``, at most 0.5).
+        First rotation step in radians; None: the fit's (``Δ / (l / 2)``, at most 0.5).
+        It halves with the translation step.
     moves_per_round : int
-        Moves each overlapping fiber makes against one frozen snapshot.
+        Moves each overlapping fiber makes in its turn of a round.
     max_rounds : int
         Cap on the rounds of one pass.
     patience : int
         Stop a pass when the count of overlapping fibers has not reached a new low for
-        this many rounds.
+        this many rounds, or has fallen by less than a quarter over them.
     """
 
     gap: float = 0.0
@@ -170,15 +182,23 @@ def _offsets(counts):
 
 
 class _Hash:
-    """A segment-midpoint hash of one snapshot, with cells of at least ``cell``."""
+    """A segment-midpoint hash of one snapshot (``_ck.segment_hash``), with cells of at
+    least ``cell``; ``pad (F,)`` is each fiber's ``r + s / 2 + slack``."""
 
-    def __init__(self, mids, offsets, cell, lo, hi):
+    def __init__(self, mids, offsets, pad, cell, lo, hi):
         dims = np.floor((hi - lo) / cell).astype(np.int64) + 1
         while int(np.prod(dims)) > _MAX_CELLS:
             cell *= 1.25
             dims = np.floor((hi - lo) / cell).astype(np.int64) + 1
-        self.lo, self.cell, self.dims = lo, float(cell), dims
-        self.order, self.start = _ck.segment_hash(mids, offsets, lo, self.cell, dims)
+        self.lo, self.cell, self.dims, self.pad = lo, float(cell), dims, pad
+        self.start, self.seg, self.fib, self.dat = _ck.segment_hash(
+            mids, offsets, pad, lo, self.cell, dims
+        )
+
+    def args(self):
+        """The hash as the kernels take it: ``start, seg, fib, dat, lo, cell, dims, pad``."""
+        return (self.start, self.seg, self.fib, self.dat, self.lo, self.cell, self.dims,
+                self.pad)  # fmt: skip
 
 
 def _priorities(nf, round_):
@@ -194,31 +214,53 @@ def _priorities(nf, round_):
 class _Pass:
     """Arrays shared by the rounds of one call to ``resolve_contacts``."""
 
-    def __init__(self, counts, radii, margins, steps, rots, gap, k_moves, grid, seg_len):
+    def __init__(self, points, counts, radii, margins, steps, rots, gap, k_moves, grid):
         self.counts = counts
         self.offsets = _offsets(counts)
         self.mids = counts // 2
-        self.fiber_of = np.repeat(np.arange(len(counts), dtype=np.int64), counts)
         self.radii, self.margins = radii, margins
-        self.steps, self.rots = steps, rots
         self.gap, self.k_moves, self.grid = float(gap), int(k_moves), grid
-        # A vertex moves at most max(step, rho * rot) per move, rho its distance to the
-        # middle vertex (at most the longer half of the polyline).
-        half = np.maximum(self.mids, counts - 1 - self.mids) * seg_len
-        self.reach = self.k_moves * np.maximum(steps, half * rots) * (1 + 1e-6)
-        self.seg_len = seg_len
-        # Coarse cells cover the reach of a conflict (two fibers that both move); fine
-        # cells the reach of an overlap on one snapshot.
-        self.fine = float(2 * radii.max() + self.gap + seg_len.max())
-        self.cell = self.fine + 2 * float(self.reach.max())
+        self.seg_len = _segment_lengths(points, self.offsets)
+        self.pad = radii + 0.5 * self.seg_len  # a segment's reach from its midpoint
+        # How far a vertex can be from its fiber's middle vertex (rigid moves keep it).
+        centre = np.repeat(points[self.offsets[:-1] + self.mids], counts, axis=0)
+        dist = np.linalg.norm(points - centre, axis=1)
+        self.extent = np.maximum.reduceat(dist, self.offsets[:-1])
+        self.fine = float(2 * radii.max() + self.gap + self.seg_len.max())
+        self.full_steps, self.full_rots = steps, rots
+        # The finest steps: half the clearance two fibers need (never above the first).
+        self.floor = np.minimum(steps, 0.5 * (2 * radii + self.gap))
+        self.scale(1.0)
+        self.progress = None  # progress(fraction) after each round, if set
+        self.first = None  # active fibers at the first round
 
-    def overlap(self, points, mids, which, box):
-        """Overlap and clearance ``(len(which),)`` of the fibers ``which``."""
-        fine = _Hash(mids, self.offsets, self.fine, *box)
-        return _ck.overlap_state(
-            points, mids, self.offsets, self.fiber_of, fine.order, fine.start, fine.lo,
-            fine.cell, fine.dims, self.radii, self.gap, self.seg_len, which,
-        )  # fmt: skip
+    def scale(self, factor):
+        """Use ``factor`` times the full steps (no step below its floor); returns whether
+        any step is still above its floor, so that a smaller factor would change one."""
+        self.factor = factor
+        self.steps = np.maximum(self.full_steps * factor, self.floor)
+        self.rots = self.full_rots * (self.steps / self.full_steps)
+        # A vertex moves at most max(step, rho * rot) per move, rho <= the extent.
+        self.reach = self.k_moves * np.maximum(self.steps, self.extent * self.rots) * (1 + 1e-6)
+        # The sweep's cells are half the reach of a pair during a round (both fibers move),
+        # which they scan in full.
+        self.near = self.fine + 2 * float(self.reach.max())
+        # Blocks of one colour are further apart than any two fibers can reach.
+        self.block = (2 * float(self.extent.max()) + self.near) * (1 + 1e-6)
+        return bool(np.any(self.steps > self.floor))
+
+    def overlap(self, points, which, snapshot=None):
+        """Overlap and clearance ``(len(which),)`` of the fibers ``which``.
+
+        ``snapshot`` is ``(mids, hash)`` of a round's start, from which no fiber has moved
+        further than its reach; without it a hash of ``points`` is built."""
+        if snapshot is None:
+            mids = _ck.midpoints(points, self.offsets)
+            hsh = _Hash(mids, self.offsets, self.pad, self.fine, *_box(points))
+        else:
+            mids, hsh = snapshot
+        return _ck.overlap_state(points, mids, self.offsets, *hsh.args(), self.radii, self.gap,
+                                 which)  # fmt: skip
 
     def protrusion(self, points, must_fit, which):
         """Protrusion ``(len(which),)`` of the fibers ``which`` (0 where not must_fit)."""
@@ -230,6 +272,29 @@ class _Pass:
                                        g.values, g.origin, float(g.h))  # fmt: skip
         return prot
 
+    def blocks(self, points, active, round_):
+        """The active fibers grouped for ``_ck.sweep``: ``(fibers, block_start,
+        colour_start)``.
+
+        Fibers go to cubic blocks of side ``self.block`` by their middle vertex, and the
+        blocks to 8 colours by the parity of their indices. Two blocks of one colour are a
+        block apart, so the middles of their fibers are more than ``self.block`` apart and
+        no two of their fibers can come within reach during a round. Within a block the
+        fibers move in an order drawn afresh each round."""
+        centre = points[self.offsets[active] + self.mids[active]]
+        cell = np.floor((centre - centre.min(axis=0)) / self.block).astype(np.int64)
+        dims = cell.max(axis=0) + 1
+        colour = (cell[:, 0] % 2) * 4 + (cell[:, 1] % 2) * 2 + cell[:, 2] % 2
+        block = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+        order = np.lexsort((_priorities(len(self.counts), round_)[active], block, colour))
+        block, colour = block[order], colour[order]
+        new_block = np.flatnonzero(np.diff(block) != 0) + 1
+        block_start = np.concatenate([[0], new_block, [len(order)]]).astype(np.int64)
+        first = colour[block_start[:-1]]
+        new_colour = np.flatnonzero(np.diff(first) != 0) + 1
+        colour_start = np.concatenate([[0], new_colour, [len(first)]]).astype(np.int64)
+        return active[order], block_start, colour_start
+
     def rounds(self, points, must_fit, max_rounds, patience, moved, round0):
         """Rounds of moves until nothing overlaps or sticks out (points change in place).
 
@@ -239,66 +304,58 @@ class _Pass:
         g = self.grid
         nf = len(self.counts)
         everyone = np.arange(nf, dtype=np.int64)
-        mids = _ck.midpoints(points, self.offsets)
-        box = _box(points)
-        over, clear = self.overlap(points, mids, everyone, box)
+        over, clear = self.overlap(points, everyone)
         prot = self.protrusion(points, must_fit, everyone)
+        # Later passes (after re-placements) go on with the steps the last one ended with.
+        finer = self.scale(self.factor)
         best = None
         stall = 0
+        seen = []  # active fibers at the start of each round of this step size
         n = 0
         while n < max_rounds:
-            bad = (over > 0) | (prot > 0)
-            active = np.flatnonzero(bad)
+            active = np.flatnonzero((over > 0) | (prot > 0))
             if not len(active):
                 break
+            # A round that freed less than a quarter: halve the steps. Big steps free most
+            # fibers at once where few others are near; in a crowd they only trade one
+            # overlap for another, and small ones slide fibers off each other.
+            if finer and seen and 4 * len(active) > 3 * seen[-1]:
+                finer = self.scale(0.5 * self.factor)
+                best, stall, seen = None, 0, []
             if best is None or len(active) < best:
                 best, stall = len(active), 0
             else:
                 stall += 1
                 if stall >= patience:
                     break
-            hsh = _Hash(mids, self.offsets, self.cell, *box)
-            # Every active fiber moves once a round, colour class after colour class of
-            # the conflict graph (greedy colouring, in an order drawn afresh each round):
-            # within a class no two are within reach, so they move at once, race-free.
-            # The hash stays valid for the round: its cells cover two reaches.
-            snap = points.copy()
-            head, nb = _ck.conflict_graph(
-                active, snap, mids, self.offsets, self.fiber_of, hsh.order, hsh.start, hsh.lo,
-                hsh.cell, hsh.dims, self.radii, self.gap, self.seg_len, self.reach, bad,
-            )  # fmt: skip
-            rank = np.argsort(_priorities(nf, round0 + n)[active], kind="stable")
-            colour = _ck.colouring(active, head, nb, rank, nf)
-            dirty = np.zeros(nf, bool)
-            n_moved = 0
-            for c in range(int(colour.max()) + 1):
-                movers = active[colour == c]
-                go = np.zeros(nf, bool)
-                go[movers] = True
-                if c:
-                    snap = points.copy()
-                    mids = _ck.midpoints(points, self.offsets)
-                mv, _ = _ck.free_fibers(
-                    points, snap, mids, self.offsets, movers, self.mids, self.steps, self.rots,
-                    self.margins, must_fit, self.reach, self.fiber_of, hsh.order, hsh.start,
-                    hsh.lo, hsh.cell, hsh.dims, self.radii, self.gap, self.seg_len, g.values,
-                    g.origin, float(g.h), self.k_moves, go,
-                )  # fmt: skip
-                movers = movers[mv > 0]
-                moved[movers] = True
-                n_moved += len(movers)
-                # Only fibers a mover could reach can have a new overlap; only movers a
-                # new protrusion.
-                _ck.near_fibers(movers, snap, mids, self.offsets, self.fiber_of, hsh.order,
-                                hsh.start, hsh.lo, hsh.cell, hsh.dims, self.radii, self.gap,
-                                self.seg_len, self.reach, dirty)  # fmt: skip
-                prot[movers] = self.protrusion(points, must_fit, movers)
+            # Too slow: less than a quarter freed in `patience` rounds.
+            if len(seen) >= patience and 4 * len(active) > 3 * seen[-patience]:
+                break
+            seen.append(len(active))
+            if self.first is None:
+                self.first = len(active)
+            if self.progress is not None:
+                self.progress(min(0.99, max(0.0, 1.0 - len(active) / self.first)))
+            # The hash of this snapshot stays valid for the round: no fiber moves further
+            # than its reach, and the sweep looks that much further.
             mids = _ck.midpoints(points, self.offsets)
-            box = _box(points)
+            hsh = _Hash(mids, self.offsets, self.pad + self.reach, 0.5 * self.near,
+                        *_box(points))  # fmt: skip
+            fibers, block_start, colour_start = self.blocks(points, active, round0 + n)
+            dirty = np.zeros(nf, bool)
+            mv = _ck.sweep(
+                points, mids, self.offsets, fibers, block_start, colour_start, self.mids,
+                self.steps, self.rots, self.margins, must_fit, self.reach, *hsh.args(),
+                self.radii, self.gap, g.values, g.origin, float(g.h), self.k_moves, dirty,
+            )  # fmt: skip
+            moved[fibers[mv > 0]] = True
             which = np.flatnonzero(dirty)
-            over[which], clear[which] = self.overlap(points, mids, which, box)
+            over[which], clear[which] = self.overlap(points, which, (mids, hsh))
+            prot[which] = self.protrusion(points, must_fit, which)
             n += 1
-            log.debug("contact round %d: %d active, %d moved", n, len(active), n_moved)
+            log.debug("contact round %d: %d active, %d moved, %d blocks in %d colours",
+                      n, len(active), int((mv > 0).sum()), len(block_start) - 1,
+                      len(colour_start) - 1)  # fmt: skip
         return n, over, prot, clear
 
 
@@ -308,13 +365,53 @@ def _largest_free_set(points, run, over, overlapping):
     keeps as many fibers as a greedy choice can."""
     bad = np.flatnonzero(overlapping)
     mids = _ck.midpoints(points, run.offsets)
-    hsh = _Hash(mids, run.offsets, run.fine, *_box(points))
-    head, nb = _ck.conflict_graph(
-        bad, points, mids, run.offsets, run.fiber_of, hsh.order, hsh.start, hsh.lo, hsh.cell,
-        hsh.dims, run.radii, run.gap, run.seg_len, np.zeros(len(run.counts)), overlapping,
-    )  # fmt: skip
+    hsh = _Hash(mids, run.offsets, run.pad, run.fine, *_box(points))
+    head, nb = _ck.conflict_graph(bad, points, mids, run.offsets, *hsh.args(), run.radii,
+                                  run.gap, overlapping)  # fmt: skip
     rank = np.argsort(over[bad], kind="stable")
     return _ck.independent_set(bad, head, nb, rank, len(run.counts))
+
+
+#: Random poses tried for each re-placed fiber (fewer when many are re-placed at once).
+_POSES = 16
+
+
+def _re_place(points, bad, run, lengths, grid, fit_params, lo, hi, rng, must_fit):
+    """Give the fibers ``bad`` new poses (points and must_fit change in place).
+
+    Each gets ``_POSES`` random poses (a random centre and orientation, rigid about the
+    middle vertex, then the shape fit); it keeps the one that fits the shape with the
+    least overlap with the fibers that stay, so that a re-placed fiber disturbs as few
+    settled ones as it can."""
+    off, counts = run.offsets, run.counts
+    tries = max(1, min(_POSES, 2**18 // len(bad)))
+    who = np.repeat(bad, tries)  # candidate t is a pose of fiber who[t]
+    sub = counts[who]
+    qoff = _offsets(sub)
+    src = _ranges(off[who], sub)  # each candidate's vertices, from its fiber's
+    posed = placement(points[src], sub, interior_points(grid, lo, hi, len(who), rng),
+                      random_rotations(len(who), rng))  # fmt: skip
+    # fit reads its radii argument only as margins.
+    again = fit_shape(posed, sub, lengths[who], run.margins[who], grid,
+                      dataclasses.replace(fit_params, misfit="keep", margin=None),
+                      rng=rng)  # fmt: skip
+    ignore = np.zeros(len(counts), bool)
+    ignore[bad] = True
+    mids = _ck.midpoints(points, off)
+    hsh = _Hash(mids, off, run.pad, run.fine, *_box(points))
+    over = _ck.pose_overlap(again.points, qoff, who, points, *hsh.args(), run.radii, run.gap,
+                            ignore)  # fmt: skip
+    # Best pose of each fiber: fits first, then the least overlap, then the first drawn.
+    rank = np.lexsort((np.arange(len(who)), over, ~again.fits, who))
+    best = rank[np.arange(len(bad)) * tries]
+    points[_ranges(off[bad], counts[bad])] = again.points[_ranges(qoff[best], counts[bad])]
+    must_fit[bad] = again.fits[best]
+
+
+def _ranges(starts, lengths):
+    """``concatenate([arange(a, a + n) for a, n in zip(starts, lengths)])``."""
+    local = np.arange(int(lengths.sum())) - np.repeat(_offsets(lengths)[:-1], lengths)
+    return np.repeat(starts, lengths) + local
 
 
 def _box(points):
@@ -370,12 +467,9 @@ def contact_state(
     seg_len = _segment_lengths(points, offsets)
     cell = float(2 * radii.max() + gap + seg_len.max()) or 1.0
     mids = _ck.midpoints(points, offsets)
-    hsh = _Hash(mids, offsets, cell, *_box(points))
-    return _ck.overlap_state(
-        points, mids, offsets, np.repeat(np.arange(len(counts), dtype=np.int64), counts),
-        hsh.order, hsh.start, hsh.lo, hsh.cell, hsh.dims, radii, gap, seg_len,
-        np.arange(len(counts)),
-    )  # fmt: skip
+    hsh = _Hash(mids, offsets, radii + 0.5 * seg_len, cell, *_box(points))
+    return _ck.overlap_state(points, mids, offsets, *hsh.args(), radii, gap,
+                             np.arange(len(counts)))  # fmt: skip
 
 
 def _check_gap(gap):
@@ -415,6 +509,7 @@ def resolve_contacts(
     must_fit: np.ndarray | None = None,
     margins: np.ndarray | None = None,
     bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    progress=None,
 ) -> ContactResult:
     """Move fibers rigidly until no two of them overlap (see the module notes).
 
@@ -441,6 +536,9 @@ def resolve_contacts(
         Inside margins (default: the fit's: the radius, or ``fit_params.margin``).
     bounds : (lo, hi), optional
         Box to draw new centres in; default the grid's box.
+    progress : callable, optional
+        ``progress(fraction)``: after each round, the share of the fibers active in the
+        first round that are free (it can fall back after re-placements); 1 at the end.
 
     Returns
     -------
@@ -481,8 +579,9 @@ def resolve_contacts(
                                   grid.origin, float(grid.h)) == 0  # fmt: skip
     must_fit = np.ascontiguousarray(must_fit, dtype=np.bool_).reshape(nf).copy()
 
-    run = _Pass(counts, radii, margins, steps, rots, params.gap, params.moves_per_round, grid,
-                _segment_lengths(points, offsets))  # fmt: skip
+    run = _Pass(points, counts, radii, margins, steps, rots, params.gap, params.moves_per_round,
+                grid)  # fmt: skip
+    run.progress = progress
     moved = np.zeros(nf, bool)
     rounds, over, prot, clear = run.rounds(
         points, must_fit, params.max_rounds, params.patience, moved, 0
@@ -497,27 +596,16 @@ def resolve_contacts(
             if not len(bad):
                 break
             replaced += len(bad)
-            idx = np.concatenate([np.arange(offsets[f], offsets[f + 1]) for f in bad])
-            sub = counts[bad]
-            # A new random pose (rigid: about the middle vertex), then the shape fit.
-            posed = placement(points[idx], sub, interior_points(grid, lo, hi, len(bad), rng),
-                              random_rotations(len(bad), rng))  # fmt: skip
-            again = fit_shape(
-                posed,
-                sub,
-                lengths[bad],
-                margins[bad],
-                grid,
-                dataclasses.replace(fit_params, misfit="keep", margin=None),
-                rng=rng,
-            )  # fit reads its radii argument only as margins; fmt: skip
-            points[idx] = again.points
-            must_fit[bad] = again.fits
+            _re_place(points, bad, run, lengths, grid, fit_params, lo, hi, rng, must_fit)
             n, over, prot, clear = run.rounds(
                 points, must_fit, params.max_rounds, params.patience, moved, rounds
             )
             rounds += n
             stuck = (over > 0) | (prot > 0)
+            # Re-placing at random recreates a crowd as dense as the one it replaced: stop
+            # when a try frees less than a quarter of the fibers it moved.
+            if 4 * int(stuck.sum()) > 3 * len(bad):
+                break
     # Only overlap decides what the policy removes; a fiber that sticks out but touches
     # nothing is the shape fit's misfit, already handled there.
     overlapping = over > 0
@@ -535,6 +623,8 @@ def resolve_contacts(
     min_clear = float(clear[live].min()) if live.any() else math.inf
     fits = keep & (prot == 0) & must_fit
     seconds = time.perf_counter() - t0
+    if progress is not None:
+        progress(1.0)
     log.info(
         "contact: %d fibers, %d rounds, %d moved, %d re-placed, %d dropped, %d overlap, %.3f s",
         nf, rounds, int(moved.sum()), replaced, int((~keep).sum()), int(overlapping.sum()),

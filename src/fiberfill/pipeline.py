@@ -202,7 +202,7 @@ def fill(
     measure : bool
         Compute the exact-distance measures (SPEC §7).
     progress : callable, optional
-        ``progress(stage, fraction)`` with stage ``"grid"`` or ``"fit"``.
+        ``progress(stage, fraction)`` with stage ``"grid"``, ``"fit"`` or ``"contact"``.
     no_overlap : bool
         After the fit, move fibers rigidly until no two segments of different fibers are
         closer than ``r_f + r_g + gap`` (``contact.py``; beyond the paper). Fibers that
@@ -361,6 +361,7 @@ def fill(
             must_fit=result.fits[keep],
             margins=fit_margins,
             bounds=(lo, hi),
+            progress=None if progress is None else (lambda f: progress("contact", f)),
         )
         result.points = contact.points
         k2 = contact.keep
