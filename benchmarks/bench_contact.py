@@ -11,6 +11,7 @@ Writes ``benchmarks/results/contact.md``: fill time with and without ``no_overla
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import statistics
@@ -33,23 +34,65 @@ BUNNY = ROOT.parent / "shared" / "meshes" / "stanford-bunny.ply"
 NOTES = [
     "### Notes",
     "",
-    "- 100k fibers with `no_overlap` (radius 0.01, 0.48 % of the sphere) did not finish:",
-    "  two runs were stopped, after 16 min 42 s and after 12 min, on this shared 2-core",
-    "  machine (the shape fit of the same 100k fibers takes 1.1 s). Even that",
-    "  thin, 100k fibers of length 10 cross about 5 others each (excluded volume",
-    "  ~ (pi/2) l^2 2r per fiber times 1.5 fibers per unit volume), so nearly every fiber",
-    "  is active in the first rounds. For each one, the conflict graph and the pair lists",
-    "  scan about 40k candidate segments a round (27 cells of about 47 segments, for each",
-    "  of 31 segments). The pass is linear in the count at a fixed fill fraction, but its",
-    "  constant is large. Ways to cut it: keep the conflict graph between rounds, move",
-    "  several steps a round once few fibers are active, and use a smaller step where",
-    "  fibers are thin.",
+    "- What changed: the previous pass built a conflict graph of the active fibers each",
+    "  round (joined when both could meet if both moved), coloured it greedily and moved",
+    "  the colour classes one after another, with a copy of all points per class. In a",
+    "  crowd nearly every active fiber is within reach of another, so the classes were",
+    "  many and small. It now moves the active fibers in spatial blocks (8 colours of",
+    "  blocks wider than two fibers can reach; one thread per block, Gauss-Seidel inside),",
+    "  halves the steps after a round that frees less than a quarter, and gives each",
+    "  re-placed fiber the best of 16 random poses. The hash stores each segment's",
+    "  midpoint, fiber and pad contiguously, cell after cell.",
+    "- Crowding, not the count, sets the cost. At the 2048-fiber row's crowding, 100k",
+    "  fibers take 50 to 60 times as long as 2048 fibers (48.8 times as many). There the",
+    "  new pass is about as fast as the old one: this machine's noise (an earlier run",
+    "  of the same code gave 5.4 s for that row) is as large as the difference. The",
+    "  crowded 100k row (44 % of the rod packing bound, 4.8 overlaps a fiber) now ends",
+    "  with no fiber dropped; the previous pass did not finish it (here in 5 minutes, in",
+    "  the last session in 16). About 40 % of its time is the first round (84 s of 194 s",
+    "  in a trial run), when nearly every fiber overlaps others and the steps are still",
+    "  a whole segment: each fiber then checks some 400 segment pairs for each of its 12",
+    "  moves.",
+    "- Ladder, before and after on this machine: radius 0.05 reaches 2.08 % (before",
+    "  1.96 %), 0.1 reaches 3.99 % (3.81 %), 0.2 reaches 7.23 % (7.61 %: lower, the",
+    "  thick fibers gained from the previous pass's 276 rounds at the full step, which",
+    "  the new stopping rules cut to 48). The rungs 2 %, 4 % and 8 % take 14, 5 and 5 s,",
+    "  against 87, 60 and 26 s before.",
     "- In the fill-fraction ladder, the fraction after the last rung is a lower bound on",
     "  what this method can reach. The failed rung usually keeps almost all of its target,",
-    "  so a finer ladder would find more. Most of a failed rung's time goes to re-placement",
-    "  tries, each ending on the patience rule.",
+    "  so a finer ladder would find more.",
     "",
 ]
+
+
+LADDER_HEAD = [
+    "| radius | asked | count | kept | reached | rounds | time (s) |",
+    "|---|---|---|---|---|---|---|",
+]
+
+
+def before_section(paths: list[Path]) -> list[str]:
+    """The tables of runs of this script on an older checkout (``--before``)."""
+    speed, ladder, heads = [], [], []
+    for path in paths:
+        text = path.read_text().splitlines()
+        heads.append(next((ln for ln in text if ln.startswith("Machine:")), "Machine: ?"))
+        for ln in text:
+            if ln.startswith("| ") and ln[2:3].isdigit():
+                (speed if ln.count("|") == SPEED_HEAD[1].count("|") else ladder).append(ln)
+    out = [
+        "### Before: the previous pass (commit 4532ba8), same machine, run just before",
+        "",
+        *[f"{h}" for h in heads],
+        "(With `PYTHONPATH=<a checkout of 4532ba8>/src`, then passed here as `--before`.)",
+        "",
+    ]
+    if speed:
+        out += ["The crowded 100k case was stopped after 5 minutes; it did not finish.", ""]
+        out += [*SPEED_HEAD, *speed, ""]
+    if ladder:
+        out += [*LADDER_HEAD, *ladder, ""]
+    return out
 
 
 def machine() -> str:
@@ -92,20 +135,54 @@ def timed_fills(shape, grid, count, radius, repeats, **kw):
     return statistics.median(fill_s), statistics.median(contact_s), last
 
 
-def speed_rows(shape, grid, cases, repeats_small, no_overlap_max):
+def crowding(count, radius, volume, length=10.0):
+    """Mean number of other fibers a fiber placed at random overlaps: the excluded volume
+    of two randomly oriented rods, (pi / 2) l^2 (2 r), times the number density."""
+    return math.pi / 2 * length**2 * 2 * radius * count / volume
+
+
+def speed_rows(cases, repeats_small, no_overlap_max):
     rows = []
-    for count, radius in cases:
+    for count, radius, sphere_r in cases:
+        sphere = ff.Sphere(radius=sphere_r)
+        grid = ff.sdf_grid(sphere, resolution=128, max_fiber_length=10.0)
         reps = repeats_small if count <= 10_000 else 1
+        c = crowding(count, radius, sphere.exact_volume)
+        bound = 5.4 / (10.0 / (2 * radius))  # random rod packing, Philipse 1996
         for no_overlap in (False, True) if count <= no_overlap_max else (False,):
-            f, c, agg = timed_fills(shape, grid, count, radius, reps, no_overlap=no_overlap)
+            f, t, agg = timed_fills(sphere, grid, count, radius, reps, no_overlap=no_overlap)
             m = agg.measures
+            phi = m["volume_fraction"]
             rows.append(
-                f"| {count} | {radius:g} | {'yes' if no_overlap else 'no'} | {reps} | {f:.2f} | "
-                f"{c:.2f} | {m.get('contact_rounds', '-')} | {m.get('contact_moved', '-')} | "
-                f"{m.get('contact_dropped', '-')} | {100 * m['volume_fraction']:.3f} % |"
+                f"| {count} | {radius:g} | {sphere_r:g} | {100 * phi:.3f} % | "
+                f"{100 * phi / bound:.0f} % | {c:.1f} | {'yes' if no_overlap else 'no'} | "
+                f"{reps} | {f:.2f} | {t:.2f} | {m.get('contact_rounds', '-')} | "
+                f"{m.get('contact_moved', '-')} | {m.get('contact_replaced', '-')} | "
+                f"{m.get('contact_dropped', '-')} |"
             )
             print(rows[-1], flush=True)
     return rows
+
+
+SPEED_HEAD = [
+    "| fibers | radius | sphere radius | fill fraction | of the rod packing bound "
+    "| crowding | no_overlap | runs | fill (s) | contact (s) | rounds | moved | re-placed "
+    "| dropped |",
+    "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+]
+
+
+def _case(text):
+    try:
+        count, radius, sphere_r = text.split(":")
+        return int(count), float(radius), float(sphere_r)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: need COUNT:RADIUS:SPHERE_RADIUS") from None
+
+
+#: The speed table: 2048 fibers; 100k at the same crowding in a larger sphere (the
+#: sphere's volume grows with the count); and 100k in the same sphere, thinner.
+CASES = [(2048, 0.05, 25.0), (20_000, 0.01, 25.0), (100_000, 0.05, 91.4), (100_000, 0.01, 25.0)]
 
 
 def ladder(shape, grid, radius, start, stop, tries):
@@ -141,8 +218,10 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "contact.md")
     ap.add_argument("--skip-speed", action="store_true")
     ap.add_argument("--skip-bunny", action="store_true")
-    ap.add_argument("--counts", type=int, nargs="+", default=[2048, 100_000],
-                    help="fiber counts of the speed table")  # fmt: skip
+    ap.add_argument("--cases", type=_case, nargs="+", default=CASES,
+                    help="speed table rows, COUNT:RADIUS:SPHERE_RADIUS")  # fmt: skip
+    ap.add_argument("--before", type=Path, nargs="+",
+                    help="add the speed table of a run on an older checkout")  # fmt: skip
     ap.add_argument("--no-overlap-max", type=int, default=10**9,
                     help="time no_overlap only up to this many fibers")  # fmt: skip
     args = ap.parse_args(argv)
@@ -161,32 +240,33 @@ def main(argv=None):
     ff.fill(ff.Sphere(radius=6.0), 40, length=6.0, radius=0.15, no_overlap=True, rng=0,
             resolution=16, measure=False)  # fmt: skip
     if not args.skip_speed:
-        sphere = ff.builtin("sphere")
-        grid = ff.sdf_grid(sphere, resolution=128, max_fiber_length=10.0)
-        counts = [5000 if args.quick and c > 5000 else c for c in args.counts]
-        cases = [(c, 0.05 if c <= 2048 else 0.01) for c in counts]
-        rows = speed_rows(sphere, grid, cases, 1 if args.quick else 3, args.no_overlap_max)
-        skipped = [c for c in counts if c > args.no_overlap_max]
+        cases = [(min(c, 5000) if args.quick else c, r, R) for c, r, R in args.cases]
+        rows = speed_rows(cases, 1 if args.quick else 3, args.no_overlap_max)
+        skipped = sorted({c for c, _, _ in cases if c > args.no_overlap_max})
         lines += [
-            "### Time with and without `no_overlap` (sphere of radius 25, crimp t2d, l = 10)",
+            "### Time with and without `no_overlap` (spheres, crimp t2d, l = 10)",
             "",
             "Median wall time of `fill` (placement, fit, contact; the grid prebuilt, measures",
-            "off, kernels loaded) over the runs shown. Counts above 2048 use radius 0.01: at",
-            "radius 0.05, 100k fibers of length 10 are 12 % of the sphere's volume, more than",
-            "a random packing of such thin rods (aspect ratio 100) can hold.",
+            "off, kernels loaded) over the runs shown. *Crowding* is the mean number of other",
+            "fibers a fiber placed at random overlaps ((pi/2) l^2 2r times fibers per unit",
+            "volume); *of the rod packing bound* compares the fill fraction with what random",
+            "packings of rigid rods of that aspect ratio hold (5.4 / (l / 2r), Philipse 1996).",
+            "The 2048-fiber row and the first 100k row have the same crowding: the sphere",
+            "grows with the count. The last row puts 100k thinner fibers in the first",
+            "sphere, ten times as crowded.",
             "",
-            "| fibers | radius | no_overlap | runs | fill (s) | contact (s) | rounds | moved "
-            "| dropped | fill fraction |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            *SPEED_HEAD,
             *rows,
             "",
         ]
         if skipped:
             lines += [
                 f"Not timed with `no_overlap`: {', '.join(map(str, skipped))} fibers "
-                "(`--no-overlap-max`; see the notes below the tables).",
+                "(`--no-overlap-max`).",
                 "",
             ]
+    if args.before is not None:
+        lines += before_section(args.before)
     if not args.skip_bunny:
         shape, grid = bunny_grid(args.grid_cache)
         lines += [
@@ -197,8 +277,7 @@ def main(argv=None):
             "the fraction kept is reported). Crimp t2d, 32 vertices, grid 128, seed 1. Bunny",
             f"volume by the grid: {grid.inside_volume():.0f} cubic units.",
             "",
-            "| radius | asked | count | kept | reached | rounds | time (s) |",
-            "|---|---|---|---|---|---|---|",
+            *LADDER_HEAD,
         ]
         summary = []
         for radius, start in ((0.05, 0.01), (0.1, 0.02), (0.2, 0.04)):
