@@ -77,7 +77,31 @@ def midpoints(points, offsets):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
+def bounds(points):
+    """``(lo, hi)``: the smallest and largest coordinate of ``points (V, 3)`` on each
+    axis (numpy's ``min(axis=0)`` is a strided, serial reduction)."""
+    n = points.shape[0]
+    chunks = 64
+    part_lo = np.full((chunks, 3), np.inf)
+    part_hi = np.full((chunks, 3), -np.inf)
+    for c in prange(chunks):
+        for i in range(c * n // chunks, (c + 1) * n // chunks):
+            for a in range(3):
+                x = points[i, a]
+                if x < part_lo[c, a]:
+                    part_lo[c, a] = x
+                if x > part_hi[c, a]:
+                    part_hi[c, a] = x
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for a in range(3):
+        lo[a] = part_lo[:, a].min()
+        hi[a] = part_hi[:, a].max()
+    return lo, hi
+
+
+@njit(cache=True, parallel=True)
 def segment_hash(mids, offsets, pad, lo, cell, dims):
     """Counting sort of every segment by the cell of its midpoint ``mids (V, 3)``.
 
@@ -85,8 +109,9 @@ def segment_hash(mids, offsets, pad, lo, cell, dims):
     vertex ``seg (S,)``, fiber ``fib (S,)`` and ``dat (S, 4)``: its midpoint and the pad
     ``pad[fiber]`` (how far from its midpoint the segment, with its tube and slack,
     reaches). The segments of cell ``c`` are rows ``start[c]:start[c + 1]``; cells run
-    with z fastest, so a run of cells along z is one run of rows. Serial, so the order
-    is fixed.
+    with z fastest, so a run of cells along z is one run of rows. Within a cell, segments
+    keep their order (the rows are counted serially), so the hash is the same on any
+    number of threads.
     """
     nf = offsets.shape[0] - 1
     nx, ny, nz = dims[0], dims[1], dims[2]
@@ -94,33 +119,32 @@ def segment_hash(mids, offsets, pad, lo, cell, dims):
     n_seg = offsets[nf] - nf
     keys = np.empty(n_seg, np.int64)
     inv = 1.0 / cell
-    k = 0
-    for f in range(nf):
+    for f in prange(nf):
         for v in range(offsets[f], offsets[f + 1] - 1):
             ix, iy, iz = _cell_of(mids[v, 0], mids[v, 1], mids[v, 2], lo, inv, nx, ny, nz)
-            keys[k] = (ix * ny + iy) * nz + iz
-            k += 1
+            keys[v - f] = (ix * ny + iy) * nz + iz  # segment v of fiber f is number v - f
     start = np.zeros(ncell + 1, np.int64)
-    for i in range(n_seg):
-        start[keys[i] + 1] += 1
+    for k in range(n_seg):
+        start[keys[k] + 1] += 1
     for c in range(ncell):
         start[c + 1] += start[c]
+    rows = np.empty(n_seg, np.int64)
     fill = start[:-1].copy()
+    for k in range(n_seg):
+        rows[k] = fill[keys[k]]
+        fill[keys[k]] += 1
     seg = np.empty(n_seg, np.int64)
     fib = np.empty(n_seg, np.int64)
     dat = np.empty((n_seg, 4))
-    k = 0
-    for f in range(nf):
+    for f in prange(nf):
         for v in range(offsets[f], offsets[f + 1] - 1):
-            row = fill[keys[k]]
-            fill[keys[k]] += 1
+            row = rows[v - f]
             seg[row] = v
             fib[row] = f
             dat[row, 0] = mids[v, 0]
             dat[row, 1] = mids[v, 1]
             dat[row, 2] = mids[v, 2]
             dat[row, 3] = pad[f]
-            k += 1
     return start, seg, fib, dat
 
 

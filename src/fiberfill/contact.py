@@ -186,8 +186,12 @@ class _Hash:
     least ``cell``; ``pad (F,)`` is each fiber's ``r + s / 2 + slack``."""
 
     def __init__(self, mids, offsets, pad, cell, lo, hi):
+        # At most about two cells a segment: emptier cells cost more to build and clear
+        # than they save in a query.
+        n_seg = int(offsets[-1]) - (len(offsets) - 1)
+        most = min(_MAX_CELLS, max(4096, 2 * n_seg))
         dims = np.floor((hi - lo) / cell).astype(np.int64) + 1
-        while int(np.prod(dims)) > _MAX_CELLS:
+        while int(np.prod(dims)) > most:
             cell *= 1.25
             dims = np.floor((hi - lo) / cell).astype(np.int64) + 1
         self.lo, self.cell, self.dims, self.pad = lo, float(cell), dims, pad
@@ -415,7 +419,8 @@ def _ranges(starts, lengths):
 
 
 def _box(points):
-    return points.min(axis=0) - 1e-9, points.max(axis=0) + 1e-9
+    lo, hi = _ck.bounds(points)
+    return lo - 1e-9, hi + 1e-9
 
 
 def _segment_lengths(points, offsets):
