@@ -381,9 +381,15 @@ def independent_set(which, head, nb, rank, nf):
 
 @njit(cache=True, inline="always")
 def _penalty(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin, must_fit, pa, pu, pd,
-             n_pairs, points):  # fmt: skip
+             pc, n_pairs, points, rho, prior, step, rot, kind):  # fmt: skip
     """``(P, C)`` of one pose: P the overlap with the listed pairs plus, for a fiber that
-    must fit, how far its vertices are outside by ``margin``; C the paper's ``-sum sdf``."""
+    must fit, how far its vertices are outside by ``margin``; C the paper's ``-sum sdf``.
+
+    ``kind`` is 0 for the pose the fiber starts from, 1 for a translation by ``step`` and
+    2 for a rotation by ``rot`` after ``prior`` moves. A pair is skipped where it cannot
+    overlap: its distance at the start ``pc``, less the farthest its own segment can
+    have moved since, is at least the clearance needed. A segment whose vertices are at
+    most ``rho`` from the middle vertex moves at most ``max(step, rho * rot)`` a move."""
     total = 0.0
     outside = 0.0
     for i in range(n):
@@ -394,6 +400,11 @@ def _penalty(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin, must_fit, p
     over = 0.0
     for k in range(n_pairs):
         a = pa[k]
+        if kind:
+            ra = rho[a]
+            shift = prior * max(step, ra * rot) + (step if kind == 1 else ra * rot)
+            if pc[k] - shift >= pd[k]:
+                continue
         u = pu[k]
         d = _seg_dist(
             cx + r[a, 0], cy + r[a, 1], cz + r[a, 2],
@@ -408,10 +419,11 @@ def _penalty(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin, must_fit, p
 
 @njit(cache=True)
 def _pairs(points, mids, s, e, f, reach, start, seg, fib, dat, lo, cell, dims, pad, pad_max,
-           radii, gap, pa, pu, pd, pg, store):  # fmt: skip
-    """Count (and, with ``store``, list) the pairs ``(own segment, other segment)`` of
-    fiber ``f`` closer than ``r_f + r_g + gap + reach_f`` now: those that can touch while
-    ``f`` moves by its reach.
+           radii, gap, pa, pu, pd, pc, pg):  # fmt: skip
+    """Count the pairs ``(own segment, other segment)`` of fiber ``f`` closer than
+    ``r_f + r_g + gap + reach_f`` now (those that can touch while ``f`` moves by its
+    reach), and list as many as ``pa, pu, pd, pc, pg`` hold: own segment, other
+    segment's first vertex, clearance needed, distance now, other fiber.
 
     ``mids`` and the hash are a snapshot taken when no fiber had moved further than its
     reach from it, and ``pad = r + s / 2 + reach``; ``points`` are the positions now. So
@@ -451,10 +463,11 @@ def _pairs(points, mids, s, e, f, reach, start, seg, fib, dat, lo, cell, dims, p
                     dmin = radii[f] + radii[g] + gap
                     if d >= dmin + reach[f]:
                         continue
-                    if store:
+                    if n_pairs < pa.shape[0]:
                         pa[n_pairs] = a
                         pu[n_pairs] = u
                         pd[n_pairs] = dmin
+                        pc[n_pairs] = d
                         pg[n_pairs] = g
                     n_pairs += 1
     return n_pairs
@@ -474,17 +487,20 @@ def _free_one(points, mids, s, e, f, mid, step, rot_step, margin, must_fit, reac
     the way in ``dirty``. Returns the moves made (0 where nothing overlapped or stuck out).
     """
     n = e - s
-    # Pairs that can come within reach while this fiber moves at most k_moves steps.
-    empty_i = np.empty(0, np.int64)
-    n_pairs = _pairs(points, mids, s, e, f, reach, start, seg, fib, dat, lo, cell, dims, pad,
-                     pad_max, radii, gap, empty_i, empty_i, np.empty(0), empty_i,
-                     False)  # fmt: skip
-    pa = np.empty(n_pairs, np.int64)
-    pu = np.empty(n_pairs, np.int64)
-    pd = np.empty(n_pairs)
-    pg = np.empty(n_pairs, np.int64)
-    _pairs(points, mids, s, e, f, reach, start, seg, fib, dat, lo, cell, dims, pad, pad_max,
-           radii, gap, pa, pu, pd, pg, True)  # fmt: skip
+    # Pairs that can come within reach while this fiber moves at most k_moves steps; a
+    # second scan, into room for all of them, only where the first ran out of room.
+    cap = 32 * n
+    while True:
+        pa = np.empty(cap, np.int64)
+        pu = np.empty(cap, np.int64)
+        pd = np.empty(cap)
+        pc = np.empty(cap)
+        pg = np.empty(cap, np.int64)
+        n_pairs = _pairs(points, mids, s, e, f, reach, start, seg, fib, dat, lo, cell, dims,
+                         pad, pad_max, radii, gap, pa, pu, pd, pc, pg)  # fmt: skip
+        if n_pairs <= cap:
+            break
+        cap = n_pairs
     ox, oy, oz = origin[0], origin[1], origin[2]
     inv_h = 1.0 / h
     cx, cy, cz = points[s + mid, 0], points[s + mid, 1], points[s + mid, 2]
@@ -493,11 +509,17 @@ def _free_one(points, mids, s, e, f, mid, step, rot_step, margin, must_fit, reac
         r[i, 0] = points[s + i, 0] - cx
         r[i, 1] = points[s + i, 1] - cy
         r[i, 2] = points[s + i, 2] - cz
+    # How far each segment's vertices are from the middle vertex (rigid moves keep it).
+    rho = np.empty(n)
+    for i in range(n - 1):
+        r0 = math.sqrt(r[i, 0] ** 2 + r[i, 1] ** 2 + r[i, 2] ** 2)
+        r1 = math.sqrt(r[i + 1, 0] ** 2 + r[i + 1, 1] ** 2 + r[i + 1, 2] ** 2)
+        rho[i] = max(r0, r1) * (1 + 1e-9)
     cand = np.empty((n, 3))
     best_r = np.empty((n, 3))
     cs, sn = math.cos(rot_step), math.sin(rot_step)
     P, C = _penalty(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin, must_fit,
-                    pa, pu, pd, n_pairs, points)  # fmt: skip
+                    pa, pu, pd, pc, n_pairs, points, rho, 0, step, rot_step, 0)  # fmt: skip
     moves = 0
     while moves < k_moves and P > 0.0:
         best_p = np.inf
@@ -511,11 +533,13 @@ def _free_one(points, mids, s, e, f, mid, step, rot_step, margin, must_fit, reac
                 ty = cy + (sign * step if axis == 1 else 0.0)
                 tz = cz + (sign * step if axis == 2 else 0.0)
                 p_, c_ = _penalty(values, ox, oy, oz, inv_h, h, tx, ty, tz, r, n, margin,
-                                  must_fit, pa, pu, pd, n_pairs, points)  # fmt: skip
+                                  must_fit, pa, pu, pd, pc, n_pairs, points, rho, moves,
+                                  step, rot_step, 1)  # fmt: skip
             else:
                 _rotate_into(r, cand, n, axis, cs, sign * sn)
                 p_, c_ = _penalty(values, ox, oy, oz, inv_h, h, cx, cy, cz, cand, n, margin,
-                                  must_fit, pa, pu, pd, n_pairs, points)  # fmt: skip
+                                  must_fit, pa, pu, pd, pc, n_pairs, points, rho, moves,
+                                  step, rot_step, 2)  # fmt: skip
             if p_ < best_p or (p_ == best_p and c_ > best_c):
                 best_p, best_c, best_m = p_, c_, m
                 if m >= 6:
