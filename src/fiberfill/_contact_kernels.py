@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ._kernels import _rotate_into, _trilinear
+from ._kernels import _rotate_into, _translated, _trilinear
 
 
 @njit(cache=True, inline="always")
@@ -526,17 +526,14 @@ def _free_one(points, mids, s, e, f, mid, step, rot_step, margin, must_fit, reac
         best_c = -np.inf
         best_m = -1
         for m in range(12):
-            axis = (m % 6) // 2
-            sign = 1.0 if m % 2 == 0 else -1.0
             if m < 6:
-                tx = cx + (sign * step if axis == 0 else 0.0)
-                ty = cy + (sign * step if axis == 1 else 0.0)
-                tz = cz + (sign * step if axis == 2 else 0.0)
+                tx, ty, tz = _translated(cx, cy, cz, m, step)
                 p_, c_ = _penalty(values, ox, oy, oz, inv_h, h, tx, ty, tz, r, n, margin,
                                   must_fit, pa, pu, pd, pc, n_pairs, points, rho, moves,
                                   step, rot_step, 1)  # fmt: skip
             else:
-                _rotate_into(r, cand, n, axis, cs, sign * sn)
+                sign = 1.0 if m % 2 == 0 else -1.0
+                _rotate_into(r, cand, n, (m - 6) // 2, cs, sign * sn)
                 p_, c_ = _penalty(values, ox, oy, oz, inv_h, h, cx, cy, cz, cand, n, margin,
                                   must_fit, pa, pu, pd, pc, n_pairs, points, rho, moves,
                                   step, rot_step, 2)  # fmt: skip
@@ -545,14 +542,7 @@ def _free_one(points, mids, s, e, f, mid, step, rot_step, margin, must_fit, reac
                 if m >= 6:
                     best_r[:, :] = cand
         if best_m < 6:
-            axis = best_m // 2
-            sign = 1.0 if best_m % 2 == 0 else -1.0
-            if axis == 0:
-                cx += sign * step
-            elif axis == 1:
-                cy += sign * step
-            else:
-                cz += sign * step
+            cx, cy, cz = _translated(cx, cy, cz, best_m, step)
         else:
             r[:, :] = best_r
         P = best_p

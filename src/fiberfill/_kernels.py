@@ -97,6 +97,16 @@ def _score(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin):
     return total, worst, inside
 
 
+@njit(cache=True, inline="always")
+def _translated(cx, cy, cz, m, step):
+    """The centre after translation move ``m`` (0 to 5: +x, -x, +y, -y, +z, -z) by
+    ``step``."""
+    d = step if m % 2 == 0 else -step
+    axis = m // 2
+    return (cx + d if axis == 0 else cx, cy + d if axis == 1 else cy,
+            cz + d if axis == 2 else cz)  # fmt: skip
+
+
 @njit(cache=True)
 def _rotate_into(r, out, n, axis, c, s):
     """``out = Rot_axis(angle) @ r`` for every row, with ``c, s`` the angle's cos and sin."""
@@ -196,11 +206,7 @@ def _fit_one(
             best_inside = 0
             # Six translations: +-step along x, y, z.
             for m in range(6):
-                axis = m // 2
-                sign = 1.0 if m % 2 == 0 else -1.0
-                tx = cx + (sign * lstep if axis == 0 else 0.0)
-                ty = cy + (sign * lstep if axis == 1 else 0.0)
-                tz = cz + (sign * lstep if axis == 2 else 0.0)
+                tx, ty, tz = _translated(cx, cy, cz, m, lstep)
                 t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, tx, ty, tz, r, n, margin)
                 if t_ > best:
                     best, best_move, best_worst, best_inside = t_, m, w_, in_
@@ -216,14 +222,7 @@ def _fit_one(
             # The pose the best move leads to.
             ncx, ncy, ncz = cx, cy, cz
             if best_move < 6:
-                axis = best_move // 2
-                sign = 1.0 if best_move % 2 == 0 else -1.0
-                if axis == 0:
-                    ncx += sign * lstep
-                elif axis == 1:
-                    ncy += sign * lstep
-                else:
-                    ncz += sign * lstep
+                ncx, ncy, ncz = _translated(cx, cy, cz, best_move, lstep)
                 nR = R
             else:
                 axis = (best_move - 6) // 2

@@ -258,13 +258,13 @@ class _Pass:
 
         ``snapshot`` is ``(mids, hash)`` of a round's start, from which no fiber has moved
         further than its reach; without it a hash of ``points`` is built."""
-        if snapshot is None:
-            mids = _ck.midpoints(points, self.offsets)
-            hsh = _Hash(mids, self.offsets, self.pad, self.fine, *_box(points))
-        else:
-            mids, hsh = snapshot
+        mids, hsh = self.snapshot(points) if snapshot is None else snapshot
         return _ck.overlap_state(points, mids, self.offsets, *hsh.args(), self.radii, self.gap,
                                  which)  # fmt: skip
+
+    def snapshot(self, points):
+        """``(mids, hash)`` of ``points`` as they are, with fine cells and no slack."""
+        return _snapshot(points, self.offsets, self.pad, self.fine)
 
     def protrusion(self, points, must_fit, which):
         """Protrusion ``(len(which),)`` of the fibers ``which`` (0 where not must_fit)."""
@@ -342,9 +342,7 @@ class _Pass:
                 self.progress(min(0.99, max(0.0, 1.0 - len(active) / self.first)))
             # The hash of this snapshot stays valid for the round: no fiber moves further
             # than its reach, and the sweep looks that much further.
-            mids = _ck.midpoints(points, self.offsets)
-            hsh = _Hash(mids, self.offsets, self.pad + self.reach, 0.5 * self.near,
-                        *_box(points))  # fmt: skip
+            mids, hsh = _snapshot(points, self.offsets, self.pad + self.reach, 0.5 * self.near)
             fibers, block_start, colour_start = self.blocks(points, active, round0 + n)
             dirty = np.zeros(nf, bool)
             mv = _ck.sweep(
@@ -368,8 +366,7 @@ def _largest_free_set(points, run, over, overlapping):
     chosen greedily from the least overlap up; dropping the rest leaves no overlap and
     keeps as many fibers as a greedy choice can."""
     bad = np.flatnonzero(overlapping)
-    mids = _ck.midpoints(points, run.offsets)
-    hsh = _Hash(mids, run.offsets, run.pad, run.fine, *_box(points))
+    mids, hsh = run.snapshot(points)
     head, nb = _ck.conflict_graph(bad, points, mids, run.offsets, *hsh.args(), run.radii,
                                   run.gap, overlapping)  # fmt: skip
     rank = np.argsort(over[bad], kind="stable")
@@ -401,8 +398,7 @@ def _re_place(points, bad, run, lengths, grid, fit_params, lo, hi, rng, must_fit
                       rng=rng)  # fmt: skip
     ignore = np.zeros(len(counts), bool)
     ignore[bad] = True
-    mids = _ck.midpoints(points, off)
-    hsh = _Hash(mids, off, run.pad, run.fine, *_box(points))
+    _, hsh = run.snapshot(points)
     over = _ck.pose_overlap(again.points, qoff, who, points, *hsh.args(), run.radii, run.gap,
                             ignore)  # fmt: skip
     # Best pose of each fiber: fits first, then the least overlap, then the first drawn.
@@ -416,6 +412,12 @@ def _ranges(starts, lengths):
     """``concatenate([arange(a, a + n) for a, n in zip(starts, lengths)])``."""
     local = np.arange(int(lengths.sum())) - np.repeat(_offsets(lengths)[:-1], lengths)
     return np.repeat(starts, lengths) + local
+
+
+def _snapshot(points, offsets, pad, cell):
+    """``(mids, hash)`` of ``points``: segment midpoints and their hash, cells of ``cell``."""
+    mids = _ck.midpoints(points, offsets)
+    return mids, _Hash(mids, offsets, pad, cell, *_box(points))
 
 
 def _box(points):
@@ -471,8 +473,7 @@ def contact_state(
     offsets = _offsets(counts)
     seg_len = _segment_lengths(points, offsets)
     cell = float(2 * radii.max() + gap + seg_len.max()) or 1.0
-    mids = _ck.midpoints(points, offsets)
-    hsh = _Hash(mids, offsets, radii + 0.5 * seg_len, cell, *_box(points))
+    mids, hsh = _snapshot(points, offsets, radii + 0.5 * seg_len, cell)
     return _ck.overlap_state(points, mids, offsets, *hsh.args(), radii, gap,
                              np.arange(len(counts)))  # fmt: skip
 
