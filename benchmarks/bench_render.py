@@ -22,19 +22,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
 
 import gallery  # noqa: E402
+from _common import cpu_model  # noqa: E402
 
 from fiberfill.render import preview_image  # noqa: E402
 from fiberfill.render.mitsuba import render_image  # noqa: E402
-
-
-def cpu_name():
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def main(argv=None):
@@ -79,7 +70,7 @@ def main(argv=None):
     lines = [
         "## Rendering (`benchmarks/bench_render.py`)",
         "",
-        f"Machine: {cpu_name()}, {os.cpu_count()} logical cores, shared with other jobs "
+        f"Machine: {cpu_model()}, {os.cpu_count()} logical cores, shared with other jobs "
         "(the numbers are noisy: take them as a guide, not a measurement to the percent). "
         f"Python {platform.python_version()}, Mitsuba {mitsuba.__version__}, drjit "
         f"{drjit.__version__}, variant `{variant}`"

@@ -13,14 +13,9 @@ as a fill of the paper's setup would build it.
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
-import platform
-import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -30,45 +25,14 @@ RESULTS = ROOT / "benchmarks" / "results"
 MESHES = ROOT.parent / "shared" / "meshes"
 sys.path.insert(0, str(ROOT / "src"))
 
-from _common import cpu_model  # noqa: E402
+from _common import commit, machine, timed  # noqa: E402
+from _common import mesh as mesh_path  # noqa: E402
 
 import fiberfill as ff  # noqa: E402
 from fiberfill import sdf  # noqa: E402
 
 TIMED = ["stanford-bunny.ply", "stanford-dragon-res3.obj", "armadillo.obj"]
 ALL = sorted(p.name for p in MESHES.glob("*") if p.suffix in (".ply", ".obj", ".off"))
-
-
-def machine() -> str:
-    import numba
-
-    nproc = subprocess.run(["nproc"], capture_output=True, text=True).stdout.strip() or "?"
-    return (
-        f"{cpu_model()}, nproc {nproc}, {numba.get_num_threads()} numba threads, "
-        f"Python {platform.python_version()}, numba {numba.__version__}, "
-        f"{datetime.date.today().isoformat()}"
-    )
-
-
-def commit() -> str:
-    out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
-    return out.stdout.strip() or "?"
-
-
-def median_time(fn, repeats):
-    times, result = [], None
-    for _ in range(repeats):
-        t = time.perf_counter()
-        result = fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), times, result
-
-
-def load(name):
-    path = MESHES / name
-    if not path.is_file():
-        sys.exit(f"benchmark needs {path} (../shared/meshes beside the repository); it is absent")
-    return ff.load_mesh(path, scale_to=50.0)
 
 
 def before_grid(mesh, resolution):
@@ -91,14 +55,14 @@ def before_grid(mesh, resolution):
 def build_times(res, repeats, log):
     rows = []
     for name in TIMED:
-        mesh = load(name)
+        mesh = ff.load_mesh(mesh_path(name), scale_to=50.0)
         ff.sdf_grid(mesh, resolution=32, cache=False)  # compile the kernels once
-        t_before, _, v_before = median_time(lambda m=mesh: before_grid(m, res), 1)
-        t_after, all_after, g = median_time(
+        t_before, _, v_before = timed(lambda m=mesh: before_grid(m, res), 1)
+        t_after, all_after, g = timed(
             lambda m=mesh: ff.sdf_grid(m, resolution=res, max_fiber_length=10.0, cache=False),
             repeats,
         )
-        t_nv, _, _ = median_time(
+        t_nv, _, _ = timed(
             lambda m=mesh: ff.sdf_grid(
                 m, resolution=res, max_fiber_length=10.0, cache=False, method="nearest-vertex"
             ),
@@ -107,7 +71,7 @@ def build_times(res, repeats, log):
         with tempfile.TemporaryDirectory() as tmp:
             os.environ["FIBERFILL_CACHE_DIR"] = tmp
             ff.sdf_grid(mesh, resolution=res, max_fiber_length=10.0)
-            t_hit, _, hit = median_time(
+            t_hit, _, hit = timed(
                 lambda m=mesh: ff.sdf_grid(m, resolution=res, max_fiber_length=10.0),
                 max(repeats, 5),
             )
@@ -193,7 +157,7 @@ def agreement(res, n, log):
 
     rows = []
     for name in ALL:
-        mesh = load(name)
+        mesh = ff.load_mesh(mesh_path(name), scale_to=50.0)
         rng = np.random.default_rng(11)
         lo, hi = mesh.bounds
         p = lo + rng.random((n, 3)) * (hi - lo)
