@@ -26,7 +26,7 @@ from .._util import FiberfillError
 from ..aggregate import Aggregate
 from ..io import mitsuba as mitsuba_io
 from .camera import Camera
-from .preview import _to_srgb8, save_png
+from .preview import _to_srgb8, check_image_path, save_png
 
 __all__ = ["RenderResult", "choose_variant", "render", "render_image"]
 
@@ -181,12 +181,7 @@ def render(aggregate: Aggregate, path: str | os.PathLike, **options) -> RenderRe
     >>> render(agg, "bunny.png", view="front", samples=64).variant  # doctest: +SKIP
     'llvm_ad_rgb'
     """
-    suffix = Path(path).suffix.lower()
-    if suffix not in (".png", ".jpg", ".jpeg"):
-        raise FiberfillError(f"render output {str(path)!r} must end in .png, .jpg or .jpeg")
-    folder = Path(path).parent
-    if str(folder) and not folder.is_dir():
-        raise FiberfillError(f"output folder {str(folder)!r} does not exist; create it first")
+    check_image_path(path, "render output")
     result = render_image(aggregate, **options)
     save_png(result.image, path)
     return result

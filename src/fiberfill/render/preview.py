@@ -122,6 +122,21 @@ def _to_srgb8(rgb: np.ndarray) -> np.ndarray:
     return np.round(255.0 * s).astype(np.uint8)
 
 
+IMAGE_SUFFIXES = ("png", "jpg", "jpeg")
+
+
+def check_image_path(path: str | os.PathLike, what: str = "image") -> str:
+    """Refuse an image path before any work: a suffix other than .png, .jpg or .jpeg, or a
+    folder that does not exist. Returns the suffix, lower case, without the dot."""
+    suffix = os.path.splitext(os.fspath(path))[1].lower().lstrip(".")
+    if suffix not in IMAGE_SUFFIXES:
+        raise FiberfillError(f"{what} {os.fspath(path)!r} must end in .png, .jpg or .jpeg")
+    folder = os.path.dirname(os.fspath(path))
+    if folder and not os.path.isdir(folder):
+        raise FiberfillError(f"output folder {folder!r} does not exist; create it first")
+    return suffix
+
+
 def save_png(image: np.ndarray, path: str | os.PathLike) -> None:
     """Write ``image (H, W, 3) uint8`` to ``path`` (PNG or JPEG by suffix), atomically."""
     try:
@@ -130,9 +145,7 @@ def save_png(image: np.ndarray, path: str | os.PathLike) -> None:
         raise FiberfillError(
             "writing images needs Pillow: pip install pillow (or fiberfill[render])"
         ) from None
-    suffix = os.fspath(path).lower().rsplit(".", 1)[-1]
-    if suffix not in ("png", "jpg", "jpeg"):
-        raise FiberfillError(f"image {os.fspath(path)!r} must end in .png, .jpg or .jpeg")
+    suffix = check_image_path(path)
     with atomic_path(path) as tmp:
         im = Image.fromarray(np.ascontiguousarray(image, np.uint8))
         if suffix == "png":
