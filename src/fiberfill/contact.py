@@ -205,11 +205,11 @@ class _Hash:
                 self.pad)  # fmt: skip
 
 
-def _priorities(nf, round_):
-    """``(F,)`` uint64: a fixed pseudo-random rank of every fiber for one round (splitmix64),
-    so that which of two neighbours moves first changes from round to round."""
+def _priorities(fibers, round_):
+    """uint64 per fiber index in ``fibers``: a fixed pseudo-random rank for one round
+    (splitmix64), so that which of two neighbours moves first changes from round to round."""
     with np.errstate(over="ignore"):
-        z = np.arange(nf, dtype=np.uint64) + np.uint64(round_ + 1) * np.uint64(0x9E3779B97F4A7C15)
+        z = fibers.astype(np.uint64) + np.uint64(round_ + 1) * np.uint64(0x9E3779B97F4A7C15)
         z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
         z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
         return z ^ (z >> np.uint64(31))
@@ -290,7 +290,7 @@ class _Pass:
         dims = cell.max(axis=0) + 1
         colour = (cell[:, 0] % 2) * 4 + (cell[:, 1] % 2) * 2 + cell[:, 2] % 2
         block = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
-        order = np.lexsort((_priorities(len(self.counts), round_)[active], block, colour))
+        order = np.lexsort((_priorities(active, round_), block, colour))
         block, colour = block[order], colour[order]
         new_block = np.flatnonzero(np.diff(block) != 0) + 1
         block_start = np.concatenate([[0], new_block, [len(order)]]).astype(np.int64)
