@@ -13,14 +13,13 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import platform
 import statistics
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
-from _common import cpu_model
+from _common import machine as common_machine
 
 import fiberfill as ff
 from fiberfill.fit import FitParams
@@ -97,18 +96,12 @@ def before_section(paths: list[Path]) -> list[str]:
 
 
 def machine() -> str:
-    import numba
-
+    """``_common.machine()`` with the load average: this benchmark's times depend on it."""
     try:
         load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     except OSError:
         load = "?"
-    cpu = cpu_model()
-    return (
-        f"{cpu}, {os.cpu_count()} cores, numba {numba.__version__} with "
-        f"{numba.get_num_threads()} threads, Python {platform.python_version()}; "
-        f"load average at start {load}"
-    )
+    return f"{common_machine()}; load average at start {load}"
 
 
 def bunny_grid(cache: Path | None):
