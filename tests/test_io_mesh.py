@@ -188,8 +188,12 @@ def test_fill_in_the_real_bunny_to_tubes_and_usd_with_its_mesh(tmp_path):
 
 
 def test_segment_pairs_match_the_aggregate_segments():
-    from fiberfill.io._common import segment_pairs
+    from fiberfill.aggregate import segment_pairs
 
     agg = helix_aggregate()
     np.testing.assert_array_equal(segment_pairs(agg.counts), agg.segments())
     assert segment_pairs(agg.counts, np.uint32).dtype == np.uint32
+    # Against a plain loop: each fiber's consecutive vertices.
+    off = np.concatenate([[0], np.cumsum(agg.counts)])
+    plain = [(v, v + 1) for a, b in zip(off[:-1], off[1:], strict=True) for v in range(a, b - 1)]
+    np.testing.assert_array_equal(agg.segments(), np.array(plain))

@@ -86,9 +86,20 @@ class Aggregate:
 
     def segments(self) -> np.ndarray:
         """``(S, 2)`` int64 vertex index pairs of every segment (edges of the polylines)."""
-        o = self.offsets
-        starts = np.arange(len(self.points) - 1)
-        last = np.zeros(len(self.points), bool)
-        last[o[1:] - 1] = True
-        keep = ~last[:-1]
-        return np.stack([starts[keep], starts[keep] + 1], axis=1)
+        return segment_pairs(self.counts, np.int64)
+
+
+def segment_pairs(counts: np.ndarray, dtype=np.int32) -> np.ndarray:
+    """``(V - F, 2)`` vertex index pairs of every segment, in ``dtype`` from the start.
+
+    Built in ``dtype`` directly (the writers use int32): for a million fibers that is a
+    few hundred megabytes and seconds less than int64 temporaries.
+    """
+    counts = np.asarray(counts, np.int64)
+    n = int(counts.sum())
+    keep = np.ones(n, bool)
+    keep[np.cumsum(counts) - 1] = False  # the last vertex of a fiber starts no segment
+    out = np.empty((n - len(counts), 2), dtype)
+    out[:, 0] = np.flatnonzero(keep)
+    out[:, 1] = out[:, 0] + 1
+    return out

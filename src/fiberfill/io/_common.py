@@ -26,19 +26,3 @@ def json_safe(value):
 def dumps(value) -> str:
     """Strict JSON text of ``value`` (see ``json_safe``)."""
     return json.dumps(json_safe(value), allow_nan=False)
-
-
-def segment_pairs(counts: np.ndarray, dtype=np.int32) -> np.ndarray:
-    """``(V - F, 2)`` vertex index pairs of every segment, in ``dtype`` from the start.
-
-    The same pairs as ``Aggregate.segments()`` without its int64 temporaries: for a
-    million fibers that is a few hundred megabytes and seconds less.
-    """
-    counts = np.asarray(counts, np.int64)
-    n = int(counts.sum())
-    keep = np.ones(n, bool)
-    keep[np.cumsum(counts) - 1] = False  # the last vertex of a fiber starts no segment
-    out = np.empty((n - len(counts), 2), dtype)
-    out[:, 0] = np.flatnonzero(keep)
-    out[:, 1] = out[:, 0] + 1
-    return out

@@ -20,9 +20,9 @@ import struct
 import numpy as np
 
 from .._util import FiberfillError, atomic_path
-from ..aggregate import Aggregate
+from ..aggregate import Aggregate, segment_pairs
 from . import tubes as _tubes
-from ._common import json_safe, segment_pairs
+from ._common import json_safe
 
 __all__ = ["write"]
 

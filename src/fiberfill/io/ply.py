@@ -16,9 +16,8 @@ import logging
 import numpy as np
 
 from .._util import atomic_path
-from ..aggregate import Aggregate
+from ..aggregate import Aggregate, segment_pairs
 from . import tubes as _tubes
-from ._common import segment_pairs
 
 __all__ = ["write", "write_mesh"]
 
