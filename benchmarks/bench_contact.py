@@ -123,7 +123,7 @@ def timed_fills(shape, grid, count, radius, repeats, **kw):
     fill_s, contact_s, last = [], [], None
     for seed in range(1, repeats + 1):
         t0 = time.perf_counter()
-        last = ff.fill(shape, count, radius=radius, grid=grid, rng=seed, measure=False, **kw)
+        last = ff.fill(shape, count, radius=radius, grid=grid, rng=seed, measures="none", **kw)
         fill_s.append(time.perf_counter() - t0)
         contact_s.append(last.measures.get("contact_seconds", 0.0))
     return statistics.median(fill_s), statistics.median(contact_s), last
@@ -186,7 +186,7 @@ def ladder(shape, grid, radius, start, stop, tries):
     fit = FitParams(replace_tries=tries)
     while f <= stop:
         t0 = time.perf_counter()
-        agg = ff.fill(shape, length=10.0, radius=radius, grid=grid, rng=1, measure=False,
+        agg = ff.fill(shape, length=10.0, radius=radius, grid=grid, rng=1, measures="none",
                       no_overlap=True, fill_fraction=f, fit_params=fit)  # fmt: skip
         dt = time.perf_counter() - t0
         m = agg.measures
@@ -232,7 +232,7 @@ def main(argv=None):
     ]
     # Warm up: load the compiled kernels (numba's cache) outside the timings.
     ff.fill(ff.Sphere(radius=6.0), 40, length=6.0, radius=0.15, no_overlap=True, rng=0,
-            resolution=16, measure=False)  # fmt: skip
+            resolution=16, measures="none")  # fmt: skip
     if not args.skip_speed:
         cases = [(min(c, 5000) if args.quick else c, r, R) for c, r, R in args.cases]
         rows = speed_rows(cases, 1 if args.quick else 3, args.no_overlap_max)

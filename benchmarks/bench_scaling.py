@@ -26,7 +26,7 @@ shape = ff.load_mesh(path, scale_to=50)
 t = time.perf_counter()
 grid = ff.sdf_grid(shape, resolution=128, max_fiber_length=max(length, 10.0))
 grid_s = time.perf_counter() - t
-ff.fill(shape, 64, length=length, grid=grid, rng=0, measure=False)  # compiled, warm
+ff.fill(shape, 64, length=length, grid=grid, rng=0, measures="none")  # compiled, warm
 base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 t = time.perf_counter()
 agg = ff.fill(shape, count, crimp="t2d", length=length, grid=grid, rng=1)

@@ -50,16 +50,21 @@ def fit_one(points, sdf, step, rot_step, margin, max_moves, levels=(1.0,)):
     if sdf(points).max() <= -margin:
         return points.copy(), 0, 0
     base_step, base_rot = step, rot_step
-    for level in levels:
-        step, rot_step = base_step * level, min(base_rot * level, 0.5)
+    for i, level in enumerate(levels):
+        step = base_step * level
+        # Coarse levels turn faster too, up to 0.5 rad, never below the fine turn.
+        rot_step = max(base_rot, min(base_rot * level, 0.5)) if level > 1 else base_rot * level
         seen = [(c.copy(), R.copy())]
-        c, R, moves, status = _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen)
+        final = i == len(levels) - 1
+        c, R, moves, status = _search(
+            c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, final
+        )
         if status == 0 or moves >= max_moves:
             break
     return c + q @ R.T, moves, status
 
 
-def _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen):
+def _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, final=True):
     status = 2
     while moves < max_moves:
         cands = []
@@ -74,6 +79,9 @@ def _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen):
         scores = [-sdf(cc + q @ RR.T).sum() for cc, RR in cands]
         best = int(np.argmax(scores))
         nc, nR = cands[best]
+        # A coarse level hands the last move, the one that would fit, to the finer level.
+        if not final and sdf(nc + q @ nR.T).max() <= -margin:
+            break
         if any(
             np.abs(sc - nc).max() < 1e-3 * step and np.abs(sR - nR).max() <= 1e-3 * rot_step
             for sc, sR in seen

@@ -93,9 +93,15 @@ def test_unwritable_cache_still_builds(tmp_path, monkeypatch, mesh):
     assert g.info["cached"] is False and (g.values < 0).any()
 
 
-def test_analytic_shapes_are_not_cached(cache_dir):
-    ff.sdf_grid(ff.builtin("sphere"), resolution=16)
-    assert cache.entries() == []
+def test_analytic_grids_are_cached_by_their_parameters(cache_dir):
+    # The blob's grid costs seconds to sample; a second fill loads it.
+    first = ff.sdf_grid(ff.builtin("sphere"), resolution=16)
+    assert first.info["cached"] is False and len(cache.entries()) == 1
+    again = ff.sdf_grid(ff.builtin("sphere"), resolution=16)
+    assert again.info["cached"] is True and again.method == "analytic"
+    np.testing.assert_array_equal(first.values, again.values)
+    other = ff.sdf_grid(ff.Sphere(radius=20.0), resolution=16)
+    assert other.info["cached"] is False and len(cache.entries()) == 2
 
 
 def test_point_cloud_is_cached(cache_dir):

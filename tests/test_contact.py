@@ -158,7 +158,7 @@ def crowded():
     shape = ff.Sphere(radius=6.0)
     grid = ff.sdf_grid(shape, resolution=32, max_fiber_length=6.0)
     agg = ff.fill(shape, 80, length=6.0, n_vertices=16, radius=0.15, grid=grid, rng=5,
-                  measure=False)  # fmt: skip
+                  measures="none")  # fmt: skip
     return shape, grid, agg
 
 
@@ -231,7 +231,7 @@ def test_fill_no_overlap_reports_measures():
 def test_fill_no_overlap_reports_progress():
     calls = []
     ff.fill(ff.Sphere(radius=6.0), 60, length=6.0, n_vertices=16, radius=0.15,
-            no_overlap=True, resolution=32, rng=2, measure=False,
+            no_overlap=True, resolution=32, rng=2, measures="none",
             progress=lambda stage, f: calls.append((stage, f)))  # fmt: skip
     contact = [f for stage, f in calls if stage == "contact"]
     assert len(contact) >= 2  # each round, then the end
@@ -245,12 +245,12 @@ SCRIPT = textwrap.dedent(
     """
     import hashlib, numpy as np, fiberfill as ff
     agg = ff.fill(ff.Sphere(radius=6.0), 80, length=6.0, n_vertices=16, radius=0.15,
-                  no_overlap=True, resolution=32, rng=7, measure=False)
+                  no_overlap=True, resolution=32, rng=7, measures="none")
     print(hashlib.sha256(agg.points.tobytes()).hexdigest(), agg.n_fibers,
           agg.measures["contact_rounds"])
     # Short fibers in a larger sphere: many blocks of each colour, moved in parallel.
     agg = ff.fill(ff.Sphere(radius=10.0), 1500, length=3.0, n_vertices=12, radius=0.1,
-                  no_overlap=True, resolution=48, rng=3, measure=False)
+                  no_overlap=True, resolution=48, rng=3, measures="none")
     m = agg.measures
     print(hashlib.sha256(agg.points.tobytes()).hexdigest(), agg.n_fibers,
           m["contact_rounds"], m["contact_moved"], m["overlapping_fibers"])

@@ -90,7 +90,7 @@ def _pairwise(points):
 
 def test_fit_moves_fibers_rigidly():
     shape = ff.builtin("torus")
-    agg = ff.fill(shape, 300, crimp="t1j", length=10.0, rng=7, resolution=48, measure=False)
+    agg = ff.fill(shape, 300, crimp="t1j", length=10.0, rng=7, resolution=48, measures="none")
     local, _ = crimped_fibers(300, "t1j", 10.0, rng=np.random.default_rng(7))
     assert agg.measures["adjusted"] > 50
     np.testing.assert_allclose(
@@ -130,7 +130,7 @@ SCRIPT = textwrap.dedent(
     """
     import hashlib, fiberfill as ff
     agg = ff.fill(ff.builtin("blob"), 3000, crimp="t2d", length=10.0, rng=11, resolution=48,
-                  measure=False)
+                  measures="none")
     print(hashlib.sha256(agg.points.tobytes()).hexdigest())
     """
 )
@@ -146,3 +146,86 @@ def test_same_seed_same_aggregate_on_1_and_2_threads():
         assert run.returncode == 0, run.stderr
         outs.append(run.stdout.strip())
     assert outs[0] == outs[1]
+
+
+def test_explicit_rotation_step_is_honoured_by_kernel_and_reference(sphere_grid):
+    # 45 degrees, beyond the 0.5 rad cap of the default (derived) rotation step: the
+    # kernel turns by exactly what was asked, as the plain version does.
+    shape, grid = sphere_grid
+    rng = np.random.default_rng(8)
+    local, lengths = crimped_fibers(6, "t2d", 6.0, n_vertices=9, rng=rng)
+    centers = rng.uniform(-7.5, 7.5, (6, 3))
+    posed = np.concatenate(
+        [
+            pose(f, c, r)
+            for f, c, r in zip(local.reshape(6, 9, 3), centers, random_rotations(6, rng))
+        ]
+    )
+    params = ff.FitParams(rot_step=np.radians(45.0), schedule=(1.0,))
+    steps, rots, margins = params.per_fiber(lengths, np.full(6, 9), np.zeros(6))
+    np.testing.assert_allclose(rots, np.radians(45.0))
+    pts = posed.copy()
+    moves, status = _kernels.fit_fibers(
+        pts, np.arange(7) * 9, np.arange(6), np.full(6, 4), steps, rots, margins, grid.values,
+        grid.origin, grid.h, 300, np.array([1.0]), np.zeros((6, 0), np.int32),
+    )  # fmt: skip
+    sdf = lambda p: trilinear(grid.values, grid.origin, grid.h, p)  # noqa: E731
+    for f in range(6):
+        ref_pts, ref_moves, _ = fit_one(posed[9 * f : 9 * f + 9], sdf, steps[f], rots[f], 0.0, 300)
+        assert moves[f] == ref_moves
+        np.testing.assert_allclose(pts[9 * f : 9 * f + 9], ref_pts, atol=1e-8)
+
+
+def test_default_rotation_step_is_capped_and_named():
+    from fiberfill.fit import DEFAULT_ROT_STEP_MAX
+
+    # 4 vertices: one segment is l/3, so l/3 / (l/2) = 0.67 rad > the cap.
+    steps, rots, margins = ff.FitParams().per_fiber(np.array([9.0, 9.0]), np.array([4, 32]))
+    np.testing.assert_allclose(steps, [3.0, 9.0 / 31])
+    np.testing.assert_allclose(rots, [DEFAULT_ROT_STEP_MAX, (9.0 / 31) / 4.5])
+    assert margins is None
+    _, _, margins = ff.FitParams(margin=0.2).per_fiber(np.ones(2), np.array([4, 4]), np.ones(2))
+    np.testing.assert_allclose(margins, 0.2)
+
+
+def test_rotation_step_out_of_range_is_refused():
+    with pytest.raises(ff.FiberfillError, match="rotation step"):
+        ff.FitParams(rot_step=np.radians(200.0))
+
+
+def test_fit_takes_margins_by_name(sphere_grid):
+    # A negative margin (fuzz) lets a fiber stick out; it is passed by name, not through
+    # the radii.
+    _, grid = sphere_grid
+    from fiberfill.fit import fit
+
+    local, lengths = crimped_fibers(20, "t2d", 6.0, n_vertices=9, rng=1)
+    counts = np.full(20, 9)
+    posed = ff.place.placement(
+        local, counts, np.zeros((20, 3)), random_rotations(20, np.random.default_rng(2))
+    )
+    res = fit(posed, counts, lengths, grid, rng=np.random.default_rng(0), margins=np.full(20, -1.0))
+    assert res.fits.all()
+    with pytest.raises(ff.FiberfillError, match="radii or margins"):
+        fit(posed, counts, lengths, grid, rng=np.random.default_rng(0))
+
+
+def test_coarse_steps_keep_the_outline():
+    # The default (4, 1) schedule hands the last move to the fine step, so fibers stop as
+    # close to the surface as the paper's single-step search: the same surface coverage
+    # within its sampling error, and the same depth distribution within its noise.
+    shape = ff.builtin("blob")
+    grid = ff.sdf_grid(shape, max_fiber_length=10.0)
+    got = {}
+    for sched in ((4.0, 1.0), (1.0,)):
+        cov, ks = [], []
+        for seed in (1, 2):
+            m = ff.fill(shape, 1024, grid=grid, rng=seed, measures="full",
+                        fit_params=ff.FitParams(schedule=sched)).measures  # fmt: skip
+            cov.append(m["surface_coverage"])
+            ks.append(m["depth_ks"])
+            se = m["surface_coverage_se"]
+        got[sched] = (np.mean(cov), np.mean(ks), se)
+    (c4, k4, se), (c1, k1, _) = got[(4.0, 1.0)], got[(1.0,)]
+    assert abs(c4 - c1) < 4 * se, got
+    assert abs(k4 - k1) < 0.03, got

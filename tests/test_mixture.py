@@ -112,7 +112,7 @@ def test_recipe_without_kinds_and_unknown_recipe(tmp_path):
 
 def test_mixture_proportions_are_exact_and_colours_follow_kinds():
     kinds = parse_recipe(GOOD).kinds
-    agg = ff.fill(SHAPE, 101, kinds=kinds, resolution=32, rng=1, measure=False)
+    agg = ff.fill(SHAPE, 101, kinds=kinds, resolution=32, rng=1, measures="none")
     want = split_count(101, [k.proportion for k in kinds])
     np.testing.assert_array_equal(np.bincount(agg.kinds, minlength=2), want)
     assert want.tolist() == [76, 25]
@@ -129,7 +129,7 @@ def test_mixture_proportions_are_exact_and_colours_follow_kinds():
 
 def test_fill_fraction_is_reached_within_one_fiber():
     agg = ff.fill(SHAPE, length=5.0, radius=0.1, fill_fraction=0.01, resolution=32, rng=1,
-                  measure=False)  # fmt: skip
+                  measures="none")  # fmt: skip
     one_fiber = 5.0 * math.pi * 0.1**2 / SHAPE.exact_volume
     assert abs(agg.measures["volume_fraction"] - 0.01) <= one_fiber
     assert agg.measures["fill_fraction_target"] == 0.01
@@ -140,13 +140,13 @@ def test_fill_fraction_of_a_mixture():
     # Constant lengths: the mixture's mean fiber volume is exact, so is the count.
     kinds = [FiberKind(length=4.0, radius=0.1, proportion=1, name="a", n_vertices=8),
              FiberKind(length=6.0, radius=0.05, proportion=1, name="b", n_vertices=8)]  # fmt: skip
-    agg = ff.fill(SHAPE, kinds=kinds, fill_fraction=0.005, resolution=32, rng=1, measure=False)
+    agg = ff.fill(SHAPE, kinds=kinds, fill_fraction=0.005, resolution=32, rng=1, measures="none")
     biggest = 4.0 * math.pi * 0.1**2 / SHAPE.exact_volume
     assert abs(agg.measures["volume_fraction"] - 0.005) <= biggest
 
 
 def test_density_sets_the_count():
-    agg = ff.fill(SHAPE, density=0.05, length=5.0, resolution=32, rng=1, measure=False)
+    agg = ff.fill(SHAPE, density=0.05, length=5.0, resolution=32, rng=1, measures="none")
     assert agg.n_fibers == round(0.05 * SHAPE.exact_volume)
     assert agg.measures["density_target"] == 0.05
 
@@ -167,7 +167,7 @@ def test_mesh_volume_comes_from_the_grid(tmp_path):
     shape = ff.load_mesh(box)
     grid = ff.sdf_grid(shape, resolution=32, max_fiber_length=4.0)
     agg = ff.fill(shape, length=4.0, radius=0.1, fill_fraction=0.01, grid=grid, rng=1,
-                  measure=False)  # fmt: skip
+                  measures="none")  # fmt: skip
     v = grid.inside_volume()
     assert abs(v - 512.0) / 512.0 < 0.15
     assert abs(agg.measures["volume_fraction"] - 0.01) <= 4.0 * math.pi * 0.01 / v
@@ -177,9 +177,9 @@ def test_mesh_volume_comes_from_the_grid(tmp_path):
 
 
 def test_fuzz_lets_a_share_stick_out_by_at_most_depth():
-    plain = ff.fill(SHAPE, 200, length=5.0, resolution=32, rng=3, measure=False)
+    plain = ff.fill(SHAPE, 200, length=5.0, resolution=32, rng=3, measures="none")
     fuzzy = ff.fill(SHAPE, 200, length=5.0, resolution=32, rng=3, fuzz=(0.5, 1.0),
-                    measure=False)  # fmt: skip
+                    measures="none")  # fmt: skip
     off = fuzzy.offsets
     worst = np.maximum.reduceat(SHAPE.sdf(fuzzy.points), off[:-1])
     assert (worst > 0).any()

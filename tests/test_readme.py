@@ -2,18 +2,23 @@
 
 import re
 
-import pytest
-from conftest import MESHES, ROOT
+from conftest import ROOT
 
 
 def test_readme_python_example_runs(tmp_path, monkeypatch):
-    if not MESHES.is_dir():
-        pytest.skip(f"{MESHES} is absent (../shared/meshes beside the repository)")
+    # As written: the examples use the shipped builtin:spot, not ../shared/meshes.
     text = (ROOT / "README.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
     assert blocks, "the README has no Python example"
     monkeypatch.chdir(tmp_path)
     for code in blocks:
-        code = code.replace("../shared/meshes", str(MESHES))
+        assert "../shared" not in code
         exec(compile(code, "README.md", "exec"), {})
-    assert (tmp_path / "bunny.npz").is_file()
+    assert (tmp_path / "spot.npz").is_file()
+
+
+def test_readme_commands_need_no_repository_neighbours():
+    text = (ROOT / "README.md").read_text()
+    commands = [ln.strip() for ln in text.splitlines() if ln.startswith("    fiberfill ")]
+    assert commands
+    assert not [c for c in commands if "../shared" in c]

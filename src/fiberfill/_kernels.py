@@ -147,6 +147,12 @@ def _rotate_matrix(R, axis, c, s):
     return out
 
 
+#: A coarse level of the schedule multiplies the rotation step as it does the translation
+#: step, but turns by at most this many radians a move (never less than the fine step):
+#: beyond it a coarse turn swings a fiber's ends by more than its half length.
+COARSE_ROT_STEP_MAX = 0.5
+
+
 @njit(cache=True)
 def _fit_one(
     points, s, e, mid, step, rot_step, margin, values, origin, h, max_moves, levels, hist, f
@@ -156,8 +162,10 @@ def _fit_one(
     The search runs once per entry of ``levels``, with the steps multiplied by it (a
     coarse-to-fine schedule; ``levels = [1.0]`` is the paper's search). Each level stops
     when the fiber fits, or its best move would return it to a pose already had at that
-    level (the paper's rule). Returns ``(moves, status)``: status 0 fits, 1 stopped on a
-    repeated pose, 2 hit the cap.
+    level (the paper's rule). A coarse level also stops, without taking it, when its best
+    move would make the fiber fit: the fit is always completed at the finest step.
+    Returns ``(moves, status)``: status 0 fits, 1 stopped on a repeated pose, 2 hit the
+    cap.
     """
     n = e - s
     ox, oy, oz = origin[0], origin[1], origin[2]
@@ -186,9 +194,12 @@ def _fit_one(
     seen_R = np.empty((cap, 9))
     moves = 0
     status = 2
+    last = levels.shape[0] - 1
     for level in range(levels.shape[0]):
         lstep = step * levels[level]
-        lrot = min(rot_step * levels[level], 0.5)
+        lrot = rot_step * levels[level]
+        if levels[level] > 1.0:
+            lrot = max(rot_step, min(lrot, COARSE_ROT_STEP_MAX))
         cs, sn = math.cos(lrot), math.sin(lrot)
         tol_c = 1e-3 * lstep
         tol_R = 1e-3 * lrot
@@ -219,6 +230,12 @@ def _fit_one(
                 if t_ > best:
                     best, best_move, best_worst, best_inside = t_, m, w_, in_
                     best_r[:, :] = cand
+            # A coarse level never completes the fit: when its best move would bring the
+            # fiber inside, the finer levels take it from here, so it stops within a fine
+            # step of the surface, as the paper's single-step search does, not up to a
+            # coarse step deeper (the aggregate keeps the shape's outline).
+            if level < last and best_worst <= -margin:
+                break
             # The pose the best move leads to.
             ncx, ncy, ncz = cx, cy, cz
             if best_move < 6:

@@ -8,7 +8,7 @@ import numpy as np
 
 from ._util import FiberfillError
 
-__all__ = ["Aggregate"]
+__all__ = ["Aggregate", "fiber_offsets", "vertex_index", "vertex_ranges", "segment_pairs"]
 
 
 @dataclass
@@ -65,6 +65,27 @@ class Aggregate:
         if self.kinds is not None:
             self.kinds = np.asarray(self.kinds, np.int32).reshape(f)
 
+    def __repr__(self) -> str:
+        """A short summary (a notebook's last line), not every array."""
+        shape = self.params.get("shape", {}) if isinstance(self.params, dict) else {}
+        kinds = self.params.get("kinds", []) if isinstance(self.params, dict) else []
+        m = self.measures if isinstance(self.measures, dict) else {}
+        parts = [
+            f"{self.n_fibers} fibers",
+            f"{len(self.points)} vertices",
+            f"{len(kinds) or 1} kind{'s' if len(kinds) > 1 else ''}",
+        ]
+        if isinstance(shape, dict) and shape.get("name"):
+            parts.append(f"shape {shape['name']!r}")
+        if isinstance(self.params, dict) and self.params.get("seed") is not None:
+            parts.append(f"seed {self.params['seed']}")
+        for key, label in (("vertex_containment", "containment"),
+                           ("surface_coverage", "coverage"),
+                           ("volume_fraction", "volume fraction")):  # fmt: skip
+            if isinstance(m.get(key), float):
+                parts.append(f"{label} {m[key]:.4g}")
+        return f"Aggregate({', '.join(parts)})"
+
     @property
     def n_fibers(self) -> int:
         return len(self.counts)
@@ -72,9 +93,7 @@ class Aggregate:
     @property
     def offsets(self) -> np.ndarray:
         """``(F + 1,)`` int64: fiber ``i`` is ``points[offsets[i]:offsets[i + 1]]``."""
-        out = np.zeros(len(self.counts) + 1, np.int64)
-        np.cumsum(self.counts, out=out[1:])
-        return out
+        return fiber_offsets(self.counts)
 
     def fiber(self, i: int) -> np.ndarray:
         """The vertices ``(counts[i], 3)`` of fiber ``i``."""
@@ -87,6 +106,48 @@ class Aggregate:
     def segments(self) -> np.ndarray:
         """``(S, 2)`` int64 vertex index pairs of every segment (edges of the polylines)."""
         return segment_pairs(self.counts, np.int64)
+
+
+def fiber_offsets(counts: np.ndarray) -> np.ndarray:
+    """``(F + 1,)`` int64 starts of each fiber in the points array, and the end.
+
+    Examples
+    --------
+    >>> fiber_offsets(np.array([3, 2])).tolist()
+    [0, 3, 5]
+    """
+    counts = np.asarray(counts, np.int64)
+    out = np.zeros(len(counts) + 1, np.int64)
+    np.cumsum(counts, out=out[1:])
+    return out
+
+
+def vertex_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """``concatenate([arange(a, a + n) for a, n in zip(starts, counts)])``, int64, without
+    the Python loop.
+
+    Examples
+    --------
+    >>> vertex_ranges(np.array([5, 0]), np.array([2, 3])).tolist()
+    [5, 6, 0, 1, 2]
+    """
+    counts = np.asarray(counts, np.int64)
+    local = np.arange(int(counts.sum())) - np.repeat(fiber_offsets(counts)[:-1], counts)
+    return np.repeat(np.asarray(starts, np.int64), counts) + local
+
+
+def vertex_index(offsets: np.ndarray, counts: np.ndarray, fibers: np.ndarray) -> np.ndarray:
+    """``(sum counts[fibers],)`` int64 indices of the vertices of ``fibers``, fiber after
+    fiber (``offsets`` from ``fiber_offsets(counts)``).
+
+    Examples
+    --------
+    >>> c = np.array([3, 2, 4])
+    >>> vertex_index(fiber_offsets(c), c, np.array([2, 0])).tolist()
+    [5, 6, 7, 8, 0, 1, 2]
+    """
+    fibers = np.asarray(fibers, np.int64)
+    return vertex_ranges(np.asarray(offsets, np.int64)[fibers], np.asarray(counts)[fibers])
 
 
 def segment_pairs(counts: np.ndarray, dtype=np.int32) -> np.ndarray:

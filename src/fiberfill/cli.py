@@ -56,7 +56,16 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-_FORMATS_HELP = ".npz, .obj, .ply, .usda/.usdc/.usd, .hair, .pbrt, .glb/.gltf, .xml (Mitsuba)"
+def _formats_help() -> str:
+    """The output formats, from the io registry (the one place they are listed)."""
+    from . import io
+
+    return ", ".join(sorted(io.WRITERS))
+
+
+def _default(cls, name):
+    """The default of dataclass field ``name``: the library is the one home of defaults."""
+    return cls.__dataclass_fields__[name].default
 
 
 def _add_export_options(g) -> None:
@@ -129,27 +138,28 @@ def _export_options(out, args, shape=None) -> dict:
 
 def _saved_shape(agg):
     """The shape an aggregate was filled in, rebuilt from its parameters (for --with-shape)."""
-    from .shapes import builtin, load_mesh
+    from .shapes import shape_from_description
 
     desc = agg.params.get("shape") or {}
-    name = desc.get("name")
-    if desc.get("source"):
-        mesh = load_mesh(desc["source"])
-        if desc.get("bounds"):
-            lo, hi = (list(map(float, b)) for b in desc["bounds"])
-            mesh = mesh.scaled_to(max(h - l for l, h in zip(lo, hi, strict=True)))
-        return mesh
-    try:
-        return builtin(name)
-    except FiberfillError:
+    shape = shape_from_description(desc)
+    if shape is None:
         raise FiberfillError(
-            f"--with-shape: the aggregate's shape {name!r} is neither a built-in shape nor a "
-            "mesh file it can find again"
-        ) from None
+            f"--with-shape: the aggregate's shape {desc.get('name')!r} is neither a built-in "
+            "shape nor a mesh file it can find again"
+        )
+    return shape
 
 
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
+    from .crimp import FiberKind
+    from .fit import MISFIT_POLICIES, FitParams
+    from .measure import MEASURE_LEVELS
+    from .pipeline import DEFAULT_COUNT
+    from .sdf import DEFAULT_RESOLUTION, METHODS
+
+    kind = FiberKind()
+    schedule = " ".join(f"{v:g}" for v in _default(FitParams, "schedule"))
 
     parser = _Parser(
         prog="fiberfill",
@@ -172,22 +182,28 @@ def build_parser() -> argparse.ArgumentParser:
         "shape", nargs="?", default="builtin:blob", help="mesh file or builtin:NAME (default: blob)"
     )
     g = fill.add_argument_group("fibers")
-    g.add_argument("-n", "--count", type=_positive_int, help="number of fibers (default 2048)")
+    g.add_argument(
+        "-n", "--count", type=_positive_int, help=f"number of fibers (default {DEFAULT_COUNT})"
+    )
     g.add_argument(
         "--length",
         type=_number,
         nargs="+",
         metavar="L",
-        help="fiber length, or MIN MAX for lengths drawn uniformly (default 10)",
+        help=f"fiber length, or MIN MAX for lengths drawn uniformly (default {kind.length.a:g})",
     )
-    g.add_argument("--crimp", default=None, help="crimp preset (default t2d; see `presets`)")
+    g.add_argument(
+        "--crimp", default=None, help=f"crimp preset (default {kind.crimp.name}; see `presets`)"
+    )
     g.add_argument("--phi", type=_number, nargs=2, metavar=("MIN", "MAX"), help="twist range, deg")
     g.add_argument(
         "--theta", type=_number, nargs=2, metavar=("MIN", "MAX"), help="bend range, degrees"
     )
-    g.add_argument("--vertices", type=_positive_int, default=32, help="vertices per fiber (32)")
+    g.add_argument("--vertices", type=_positive_int, help=f"vertices per fiber ({kind.n_vertices})")
     g.add_argument(
-        "--radius", type=_number, help="fiber radius for export, render and --no-overlap (0.05)"
+        "--radius",
+        type=_number,
+        help=f"fiber radius for export, render and --no-overlap ({kind.radius:g})",
     )
     g.add_argument(
         "--recipe",
@@ -200,7 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="move fibers until no two are closer than the sum of their radii (+ --gap)",
     )
-    g.add_argument("--gap", type=_number, default=0.0, help="extra clearance for --no-overlap")
+    g.add_argument("--gap", type=_number, help="extra clearance for --no-overlap (0)")
     g.add_argument(
         "--fill",
         type=_number,
@@ -226,11 +242,13 @@ def build_parser() -> argparse.ArgumentParser:
     g = fill.add_argument_group("shape and grid")
     g.add_argument("--scale-to", type=_number, help="rescale the mesh so its largest side is S")
     g.add_argument(
-        "--resolution", type=_positive_int, default=128, help="grid cells on the longest side"
+        "--resolution",
+        type=_positive_int,
+        help=f"grid cells on the longest side ({DEFAULT_RESOLUTION})",
     )
     g.add_argument(
         "--sdf",
-        choices=("exact", "nearest-vertex"),
+        choices=METHODS,
         default=None,
         help="mesh signed distance: exact (default for meshes) or the paper's nearest-vertex "
         "formula (always used for point clouds)",
@@ -248,17 +266,20 @@ def build_parser() -> argparse.ArgumentParser:
         type=_number,
         nargs="+",
         metavar="K",
-        default=[4.0, 1.0],
-        help="step multipliers, coarse to fine (default 4 1; `--schedule 1` is the paper's "
-        "single-step search)",
+        help=f"step multipliers, coarse to fine (default {schedule}; `--schedule 1` is the "
+        "paper's single-step search)",
     )
-    g.add_argument("--max-moves", type=_positive_int, default=2000, help="move cap per fiber")
+    g.add_argument(
+        "--max-moves",
+        type=_positive_int,
+        help=f"move cap per fiber ({_default(FitParams, 'max_moves')})",
+    )
     g.add_argument("--margin", type=_number, help="inside margin (default: the fiber radius)")
     g.add_argument(
         "--misfit",
-        choices=("replace", "keep", "drop"),
-        default="replace",
-        help="fibers that cannot fit: re-place them (default), keep them (paper) or drop them",
+        choices=MISFIT_POLICIES,
+        help="fibers that cannot fit: re-place them, keep them (paper) or drop them "
+        f"(default {_default(FitParams, 'misfit')})",
     )
     g = fill.add_argument_group("output")
     g.add_argument(
@@ -266,13 +287,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--output",
         action="append",
         default=[],
-        help="output file (repeatable); the suffix picks the format: " + _FORMATS_HELP,
+        help="output file (repeatable); the suffix picks the format: " + _formats_help(),
     )
     g.add_argument("--preview", metavar="PNG", help="also draw a fast line preview (.png/.jpg)")
     g.add_argument("--preview-view", default="front", help="preview view (default front)")
     _add_export_options(g)
     g.add_argument("--seed", type=int, help="random seed (default: drawn and reported)")
     g.add_argument("--threads", type=_positive_int, help="worker threads (default: all cores)")
+    g.add_argument(
+        "--measures",
+        choices=MEASURE_LEVELS,
+        default=MEASURE_LEVELS[0],
+        help="fast: sized to cost about what the fill does, with their errors (default); "
+        "full: by exact distance on up to 262k vertices; none",
+    )
     g.add_argument("--json", action="store_true", help="print the measures as JSON")
     g.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     fill.set_defaults(func=cmd_fill)
@@ -342,7 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
         "convert",
         help="write a saved aggregate (.npz, .hair) in other formats",
         description="Read a saved aggregate and write it in the formats the output suffixes\n"
-        "name: " + _FORMATS_HELP + ".",
+        "name: " + _formats_help() + ".",
         epilog="examples:\n  fiberfill convert bunny.npz bunny.usdc bunny.hair bunny.ply\n"
         "  fiberfill convert bunny.npz bunny-tubes.glb --tubes --tube-sides 8",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -402,6 +430,7 @@ def _print_measures(measures: dict, out=None):
         ("  relative to length", "worst_protrusion_rel"),
         ("uniformity CV (uniform)", None),
         ("depth KS distance", "depth_ks"),
+        ("surface coverage (uniform)", "surface_coverage"),
         ("volume fraction", "volume_fraction"),
         ("  asked for", "fill_fraction_target"),
         ("overlapping fibers", "overlapping_fibers"),
@@ -422,12 +451,16 @@ def _print_measures(measures: dict, out=None):
         if key is None:
             cv, ref = measures.get("uniformity_cv"), measures.get("uniformity_cv_poisson")
             value = f"{_fmt(cv)} ({_fmt(ref)})"
+        elif key == "surface_coverage" and key in measures:
+            value = f"{_fmt(measures[key])} ({_fmt(measures.get('surface_coverage_uniform'))})"
         elif key not in measures:
             continue
         else:
             value = _fmt(measures[key])
             if key.endswith("containment") and measures[key] is not None:
                 value = f"{100 * measures[key]:.3f} %"
+                if measures.get("distance_source") == "grid":
+                    value += f" (by the grid, ±{measures['grid_error']:.2g})"
         print(f"{label:<{width}}  {value}", file=out)
 
 
@@ -446,7 +479,8 @@ def cmd_fill(args) -> int:
 
         given = [o for o, v in (("--crimp", args.crimp), ("--phi", args.phi),
                                 ("--theta", args.theta), ("--length", args.length),
-                                ("--radius", args.radius)) if v is not None]  # fmt: skip
+                                ("--radius", args.radius), ("--vertices", args.vertices))
+                 if v is not None]  # fmt: skip
         if given:
             raise FiberfillError(
                 f"--recipe sets the fiber kinds; drop {', '.join(given)} or the recipe"
@@ -464,23 +498,27 @@ def cmd_fill(args) -> int:
 
         _check_image_path(args.preview)
         view_direction(args.preview_view)
+    crimp = length = None
     if args.phi or args.theta:
         phi, theta = args.phi or (0.0, 0.0), args.theta or (0.0, 0.0)
         crimp = Crimp(phi[0], phi[1], theta[0], theta[1], name="custom")
-    else:
-        crimp = preset(args.crimp or "t2d")
-    args.length = [10.0] if args.length is None else args.length
-    if len(args.length) > 2:
-        raise FiberfillError(f"--length takes 1 or 2 values (L or MIN MAX), got {len(args.length)}")
-    length = Lengths.of(args.length[0] if len(args.length) == 1 else tuple(args.length))
-    fit_params = FitParams(
-        step=args.step,
-        rot_step=None if args.rot_step is None else math.radians(args.rot_step),
-        max_moves=args.max_moves,
-        margin=args.margin,
-        misfit=args.misfit,
-        schedule=tuple(args.schedule),
-    )
+    elif args.crimp:
+        crimp = preset(args.crimp)
+    if args.length is not None:
+        if len(args.length) > 2:
+            raise FiberfillError(
+                f"--length takes 1 or 2 values (L or MIN MAX), got {len(args.length)}"
+            )
+        length = Lengths.of(args.length[0] if len(args.length) == 1 else tuple(args.length))
+    given = {
+        "step": args.step,
+        "rot_step": None if args.rot_step is None else math.radians(args.rot_step),
+        "max_moves": args.max_moves,
+        "margin": args.margin,
+        "misfit": args.misfit,
+        "schedule": None if args.schedule is None else tuple(args.schedule),
+    }
+    fit_params = FitParams(**{k: v for k, v in given.items() if v is not None})
     if args.threads:
         import numba
 
@@ -490,11 +528,11 @@ def cmd_fill(args) -> int:
     try:
         agg = fill(
             shape,
-            args.count or 2048,
+            args.count,
             crimp=crimp,
             length=length,
             n_vertices=args.vertices,
-            radius=0.05 if args.radius is None else args.radius,
+            radius=args.radius,
             kinds=kinds,
             fit_params=fit_params,
             resolution=args.resolution,
@@ -507,6 +545,7 @@ def cmd_fill(args) -> int:
             fill_fraction=args.fill,
             density=args.density,
             fuzz=None if args.fuzz is None else tuple(args.fuzz),
+            measures=args.measures,
         )
     finally:
         progress.close()

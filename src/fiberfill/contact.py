@@ -52,6 +52,7 @@ import numpy as np
 
 from . import _contact_kernels as _ck
 from ._util import FiberfillError, check_finite
+from .aggregate import fiber_offsets, vertex_ranges
 from .fit import FitParams
 from .fit import fit as fit_shape
 from .place import interior_points, placement, random_rotations
@@ -175,12 +176,6 @@ class ContactResult:
         }
 
 
-def _offsets(counts):
-    out = np.zeros(len(counts) + 1, np.int64)
-    np.cumsum(counts, out=out[1:])
-    return out
-
-
 class _Hash:
     """A segment-midpoint hash of one snapshot (``_ck.segment_hash``), with cells of at
     least ``cell``; ``pad (F,)`` is each fiber's ``r + s / 2 + slack``."""
@@ -220,7 +215,7 @@ class _Pass:
 
     def __init__(self, points, counts, radii, margins, steps, rots, gap, k_moves, grid):
         self.counts = counts
-        self.offsets = _offsets(counts)
+        self.offsets = fiber_offsets(counts)
         self.mids = counts // 2
         self.radii, self.margins = radii, margins
         self.gap, self.k_moves, self.grid = float(gap), int(k_moves), grid
@@ -388,14 +383,13 @@ def _re_place(points, bad, run, lengths, grid, fit_params, lo, hi, rng, must_fit
     tries = max(1, min(_POSES, 2**18 // len(bad)))
     who = np.repeat(bad, tries)  # candidate t is a pose of fiber who[t]
     sub = counts[who]
-    qoff = _offsets(sub)
-    src = _ranges(off[who], sub)  # each candidate's vertices, from its fiber's
+    qoff = fiber_offsets(sub)
+    src = vertex_ranges(off[who], sub)  # each candidate's vertices, from its fiber's
     posed = placement(points[src], sub, interior_points(grid, lo, hi, len(who), rng),
                       random_rotations(len(who), rng))  # fmt: skip
-    # fit reads its radii argument only as margins.
-    again = fit_shape(posed, sub, lengths[who], run.margins[who], grid,
-                      dataclasses.replace(fit_params, misfit="keep", margin=None),
-                      rng=rng)  # fmt: skip
+    keep_misfits = dataclasses.replace(fit_params, misfit="keep")
+    again = fit_shape(posed, sub, lengths[who], grid, keep_misfits, rng=rng,
+                      margins=run.margins[who])  # fmt: skip
     ignore = np.zeros(len(counts), bool)
     ignore[bad] = True
     _, hsh = run.snapshot(points)
@@ -404,14 +398,10 @@ def _re_place(points, bad, run, lengths, grid, fit_params, lo, hi, rng, must_fit
     # Best pose of each fiber: fits first, then the least overlap, then the first drawn.
     rank = np.lexsort((np.arange(len(who)), over, ~again.fits, who))
     best = rank[np.arange(len(bad)) * tries]
-    points[_ranges(off[bad], counts[bad])] = again.points[_ranges(qoff[best], counts[bad])]
+    points[vertex_ranges(off[bad], counts[bad])] = again.points[
+        vertex_ranges(qoff[best], counts[bad])
+    ]
     must_fit[bad] = again.fits[best]
-
-
-def _ranges(starts, lengths):
-    """``concatenate([arange(a, a + n) for a, n in zip(starts, lengths)])``."""
-    local = np.arange(int(lengths.sum())) - np.repeat(_offsets(lengths)[:-1], lengths)
-    return np.repeat(starts, lengths) + local
 
 
 def _snapshot(points, offsets, pad, cell):
@@ -470,7 +460,7 @@ def contact_state(
     gap = _check_gap(gap)
     if not len(counts):
         return np.zeros(0), np.zeros(0)
-    offsets = _offsets(counts)
+    offsets = fiber_offsets(counts)
     seg_len = _segment_lengths(points, offsets)
     cell = float(2 * radii.max() + gap + seg_len.max()) or 1.0
     mids, hsh = _snapshot(points, offsets, radii + 0.5 * seg_len, cell)
@@ -568,15 +558,16 @@ def resolve_contacts(
     fit_params = FitParams() if fit_params is None else fit_params
     if not isinstance(params, ContactParams):
         raise FiberfillError(f"contact params are {params!r}; need a ContactParams")
-    offsets = _offsets(counts)
-    if margins is None:
-        margins = radii.copy() if fit_params.margin is None else np.full(nf, fit_params.margin)
+    offsets = fiber_offsets(counts)
+    # The fit's steps, unless the contact pass has its own.
+    moving = dataclasses.replace(
+        fit_params,
+        step=fit_params.step if params.step is None else params.step,
+        rot_step=fit_params.rot_step if params.rot_step is None else params.rot_step,
+    )
+    steps, rots, default_margins = moving.per_fiber(lengths, counts, radii)
+    margins = default_margins if margins is None else margins
     margins = np.broadcast_to(np.asarray(margins, np.float64), (nf,)).copy()
-    step = params.step if params.step is not None else fit_params.step
-    rot = params.rot_step if params.rot_step is not None else fit_params.rot_step
-    steps = lengths / (counts - 1) if step is None else np.full(nf, float(step))
-    rots = steps / (0.5 * lengths) if rot is None else np.full(nf, float(rot))
-    rots = np.minimum(rots, 0.5)
     if nf == 0:
         return ContactResult(points, np.ones(0, bool), np.zeros(0, bool), np.ones(0, bool),
                              0, 0, 0, math.inf, 0.0)  # fmt: skip

@@ -21,6 +21,7 @@ import numpy as np
 
 from . import _kernels
 from ._util import FiberfillError
+from .aggregate import fiber_offsets, vertex_index
 from .place import interior_points, random_rotations
 
 __all__ = ["FitParams", "FitResult", "fit", "MISFIT_POLICIES"]
@@ -28,6 +29,11 @@ __all__ = ["FitParams", "FitResult", "fit", "MISFIT_POLICIES"]
 log = logging.getLogger(__name__)
 
 MISFIT_POLICIES = ("replace", "keep", "drop")
+
+#: The default rotation step ``Δ / (l / 2)`` is at most this many radians: a fiber of few
+#: vertices (``Δ = l / 3`` for 4) would otherwise turn by more than a radian a move. A
+#: rotation step that is given is used as given.
+DEFAULT_ROT_STEP_MAX = 0.5
 
 #: Convergence histories are kept only up to this many moves, for this many fibers.
 _HISTORY_MOVES = 256
@@ -44,7 +50,9 @@ class FitParams:
         Translation step Δ in shape units; None: one segment of each fiber,
         ``l / (n - 1)`` (see docs/method.md for how this default was chosen).
     rot_step : float or None
-        Rotation step δ in radians; None: ``Δ / (l / 2)``, so a fiber's tip moves about Δ.
+        Rotation step δ in radians; None: ``Δ / (l / 2)``, so a fiber's tip moves about Δ
+        (at most ``DEFAULT_ROT_STEP_MAX``). Coarse levels of ``schedule`` multiply it too,
+        up to ``_kernels.COARSE_ROT_STEP_MAX`` (never below δ).
     max_moves : int
         Cap on the moves of one fiber.
     margin : float or None
@@ -98,6 +106,45 @@ class FitParams:
         if not isinstance(self.replace_tries, int) or self.replace_tries < 0:
             raise FiberfillError(f"replace tries is {self.replace_tries!r}; it must be >= 0")
 
+    def per_fiber(
+        self, lengths: np.ndarray, counts: np.ndarray, radii: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """The steps and margins each fiber moves with: the one place they are worked out.
+
+        Parameters
+        ----------
+        lengths : (F,) float64
+        counts : (F,) int64
+            Vertices per fiber.
+        radii : (F,) float64, optional
+            The default margins (``margin`` None).
+
+        Returns
+        -------
+        steps, rot_steps : (F,) float64
+            Translation step Δ and rotation step δ (radians).
+        margins : (F,) float64 or None
+            ``margin`` for every fiber, or the radii; None when neither is known.
+        """
+        lengths = np.asarray(lengths, np.float64)
+        nf = len(lengths)
+        counts = np.asarray(counts, np.int64)
+        if self.step is None:
+            steps = lengths / (counts - 1)
+        else:
+            steps = np.full(nf, float(self.step))
+        if self.rot_step is None:
+            rots = np.minimum(steps / (0.5 * lengths), DEFAULT_ROT_STEP_MAX)
+        else:
+            rots = np.full(nf, float(self.rot_step))
+        if self.margin is not None:
+            margins = np.full(nf, float(self.margin))
+        elif radii is not None:
+            margins = np.broadcast_to(np.asarray(radii, np.float64), (nf,)).copy()
+        else:
+            margins = None
+        return steps, rots, margins
+
     def as_dict(self) -> dict:
         return {
             "step": self.step,
@@ -148,24 +195,10 @@ class FitResult:
     inside_before: float = 1.0
 
 
-def _offsets(counts):
-    out = np.zeros(len(counts) + 1, np.int64)
-    np.cumsum(counts, out=out[1:])
-    return out
-
-
-def _vertex_index(offsets, counts, fibers):
-    """Indices of the vertices of ``fibers``, fiber after fiber."""
-    sub = counts[fibers]
-    starts = np.repeat(offsets[fibers], sub)
-    local = np.arange(int(sub.sum())) - np.repeat(_offsets(sub)[:-1], sub)
-    return starts + local
-
-
 def _worst(points, counts, margins, grid):
     """Largest ``sdf + margin`` of each fiber of ``points`` (by the grid)."""
     d = grid.sample(points) + np.repeat(margins, counts)
-    return np.maximum.reduceat(d, _offsets(counts)[:-1])
+    return np.maximum.reduceat(d, fiber_offsets(counts)[:-1])
 
 
 def _adjust(points, offsets, which, mids, steps, rots, margins, grid, params, history):
@@ -192,11 +225,12 @@ def fit(
     points: np.ndarray,
     counts: np.ndarray,
     lengths: np.ndarray,
-    radii: np.ndarray,
     grid,
-    params: FitParams = FitParams(),
+    params: FitParams | None = None,
     *,
     rng: np.random.Generator,
+    radii: np.ndarray | None = None,
+    margins: np.ndarray | None = None,
     bounds: tuple[np.ndarray, np.ndarray] | None = None,
     progress: Callable[[float], None] | None = None,
     copy: bool = True,
@@ -209,11 +243,18 @@ def fit(
         Posed fiber vertices (not modified).
     counts : (F,) int64
         Vertices per fiber.
-    lengths, radii : (F,) float64
+    lengths : (F,) float64
     grid : SDFGrid
-    params : FitParams
+    params : FitParams, optional
+        Default ``FitParams()``.
     rng : Generator
         Draws the new poses of the ``"replace"`` policy.
+    radii : (F,) float64, optional
+        Fiber radii: the margins when ``params.margin`` is None.
+    margins : (F,) float64, optional
+        Each fiber's inside margin, replacing ``params.margin`` and ``radii``: a fiber fits
+        when every vertex has ``sdf <= -margin``. A negative margin lets that fiber stick
+        out by up to its size (the fuzz of ``pipeline.fill``).
     bounds : (lo, hi), optional
         Box to draw new centres in; default the grid's box.
     progress : callable, optional
@@ -221,17 +262,20 @@ def fit(
     copy : bool
         False lets the fit work in ``points`` itself (float64, C-contiguous), saving a copy.
     """
+    params = FitParams() if params is None else params
     points = np.array(points, dtype=np.float64, copy=copy, order="C")
     counts = np.asarray(counts, np.int64)
     nf = len(counts)
-    offsets = _offsets(counts)
+    offsets = fiber_offsets(counts)
     mids = counts // 2
-    steps = lengths / (counts - 1) if params.step is None else np.full(nf, float(params.step))
-    rots = (
-        steps / (0.5 * lengths) if params.rot_step is None else np.full(nf, float(params.rot_step))
-    )
-    rots = np.minimum(rots, 0.5)
-    margins = radii.astype(np.float64) if params.margin is None else np.full(nf, params.margin)
+    steps, rots, default_margins = params.per_fiber(lengths, counts, radii)
+    if margins is None:
+        if default_margins is None:
+            raise FiberfillError("fit needs the fibers' radii or margins (or a fit margin)")
+        margins = default_margins
+    margins = np.broadcast_to(np.asarray(margins, np.float64), (nf,)).copy()
+    if not np.isfinite(margins).all():
+        raise FiberfillError("fit margins must be finite numbers")
 
     # Which fibers have a vertex outside: only those are adjusted.
     d = grid.sample(points)
@@ -278,7 +322,7 @@ def fit(
         first = np.flatnonzero(~fits)
         if len(first):
             best_worst[first] = _worst(
-                points[_vertex_index(offsets, counts, first)], counts[first], margins[first], grid
+                points[vertex_index(offsets, counts, first)], counts[first], margins[first], grid
             )
         for _ in range(params.replace_tries):
             bad = np.flatnonzero(~fits)
@@ -286,8 +330,8 @@ def fit(
                 break
             replaced += len(bad)
             sub_counts = counts[bad]
-            sub_off = _offsets(sub_counts)
-            idx = _vertex_index(offsets, counts, bad)
+            sub_off = fiber_offsets(sub_counts)
+            idx = vertex_index(offsets, counts, bad)
             centers = interior_points(grid, lo, hi, len(bad), rng)
             rotations = random_rotations(len(bad), rng)
             trial = _kernels.pose_fibers(points[idx], sub_off, sub_counts // 2, centers, rotations)

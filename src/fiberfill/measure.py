@@ -2,24 +2,210 @@
 
 The fit reads a grid; these measures read the exact distance (analytic, or the mesh's
 triangles with the winding-number sign), so grid error shows up here rather than hiding.
+Beside containment and uniformity, ``surface_coverage`` asks whether the aggregate draws
+the shape's outline: the point of the paper's fit is that fibers stop just inside the
+surface, which whole-pose rejection sampling does not do.
+
+Levels (``MEASURE_LEVELS``): ``"full"`` reads up to ``MAX_EXACT_VERTICES`` vertices and
+``FULL_SAMPLES`` reference and surface points; ``"fast"`` (the default of a fill) reads
+every vertex by the exact distance where that is cheap (analytic shapes) and by the
+fill's grid where it is not (meshes: the exact distance of 65k points costs some hundred
+times the fill), the reference depths by the grid, and ``FAST_SAMPLES`` surface points, so
+that measuring costs about what the fill does; it records the error of each figure it
+estimates (``grid_error``, ``depth_ks_noise``, ``surface_coverage_se``).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from .shapes import Shape
+from .aggregate import fiber_offsets, vertex_index
+from .shapes import Mesh, PointCloud, Shape
 
-__all__ = ["fit_measures", "uniformity"]
+__all__ = [
+    "MEASURE_LEVELS",
+    "fit_measures",
+    "ks_distance",
+    "surface_coverage",
+    "surface_points",
+    "uniformity",
+]
 
-#: Above this many vertices, the exact measures use a random sample of whole fibers.
+MEASURE_LEVELS = ("fast", "full", "none")
+
+#: Above this many vertices, the full measures use a random sample of whole fibers.
 MAX_EXACT_VERTICES = 262_144
+#: Uniform reference points (depth distribution) and surface points (coverage), full.
+FULL_SAMPLES = 20_000
+#: The same, fast: the depth KS distance is then within about ±0.03, the coverage ±0.01.
+FAST_SAMPLES = 2_000
+#: A surface point is covered when a fiber vertex lies within this share of the
+#: bounding box's largest side.
+COVERAGE_DISTANCE = 0.02
+#: A trilinear read of a grid of exact distances is off by at most about half a cell
+#: diagonal (the distance is 1-Lipschitz): the error the fast measures state for meshes.
+GRID_ERROR_CELLS = 0.87
+#: Points in each coverage ball that read how much of it lies inside (the reference).
+BALL_SAMPLES = 64
+#: Cells of the coarse grid of the uniformity CV along the longest side.
+UNIFORMITY_CELLS = 12
+
+
+def _shell_points(shape: Shape, count: int, rng: np.random.Generator, grid=None) -> np.ndarray:
+    """Points on the zero set of an analytic ``sdf``: uniform in a thin shell around it,
+    then moved along the gradient onto it (shell volume is area x thickness, so the
+    points are uniform by area up to the shell's curvature error). A grid, where given,
+    screens the candidates so that the exact distance reads only those near the shell."""
+    lo, hi = (np.asarray(b, float) for b in shape.bounds)
+    extent = float((hi - lo).max())
+    eps = 2e-3 * extent
+    lo, hi = lo - 2 * eps, hi + 2 * eps
+    out, got, tries = [], 0, 0
+    batch = 1 << 16 if grid is not None else 1 << 18
+    while got < count and tries < 800:
+        cand = rng.uniform(lo, hi, (batch, 3))
+        if grid is not None:
+            cand = cand[np.abs(grid.sample(cand)) < eps + grid.h]
+        near = cand[np.abs(shape.sdf(cand)) < eps]
+        out.append(near[: count - got])
+        got += len(out[-1])
+        tries += 1
+    pts = np.concatenate(out) if out else np.zeros((0, 3))
+    h = 1e-4 * extent
+    for _ in range(3):
+        d = shape.sdf(pts)
+        grad = np.stack(
+            [(shape.sdf(pts + h * e) - shape.sdf(pts - h * e)) / (2 * h) for e in np.eye(3)], -1
+        )
+        norm = np.linalg.norm(grad, axis=1, keepdims=True)
+        pts = pts - d[:, None] * grad / np.maximum(norm, 1e-12)
+    return pts
+
+
+def surface_points(shape: Shape, count: int, rng: np.random.Generator, grid=None) -> np.ndarray:
+    """``(count, 3)`` points uniform by area on the shape's surface (a mesh's triangles,
+    a point cloud's own points, an analytic shape's zero set, found faster with its
+    ``grid``)."""
+    if isinstance(shape, Mesh):
+        tri = shape.vertices[shape.faces]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        face = rng.choice(len(area), count, p=area / area.sum())
+        u, v = rng.random(count), rng.random(count)
+        flip = u + v > 1
+        u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+        t = tri[face]
+        return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    if isinstance(shape, PointCloud):
+        return shape.points[rng.choice(len(shape.points), count, replace=count > len(shape.points))]
+    return _shell_points(shape, count, rng, grid)
+
+
+def surface_coverage(
+    shape: Shape,
+    points: np.ndarray,
+    surface: np.ndarray,
+    *,
+    distance: float | None = None,
+    grid=None,
+    values: np.ndarray | None = None,
+) -> float:
+    """Share of ``surface (S, 3)`` points with a vertex of ``points (V, 3)`` within
+    ``distance`` (default ``COVERAGE_DISTANCE`` times the box's largest side): how much of
+    the shape's outline the aggregate draws. A ``grid`` drops the vertices farther than
+    ``distance`` from the surface first (their ``|sdf|`` says so, to within a cell;
+    ``values (V,)``: the grid's ``sdf`` of the points, when already read)."""
+    from scipy.spatial import cKDTree
+
+    if distance is None:
+        lo, hi = (np.asarray(b, float) for b in shape.bounds)
+        distance = COVERAGE_DISTANCE * float((hi - lo).max())
+    if grid is not None and len(points):
+        values = grid.sample(points) if values is None else values
+        points = points[np.abs(values) <= distance + grid.h]
+    if not len(points) or not len(surface):
+        return 0.0
+    d, _ = cKDTree(points).query(surface, distance_upper_bound=distance)
+    return float(np.mean(d <= distance))
+
+
+def _uniform_coverage(shape, count, surface, rng, grid=None):
+    """The expected coverage of ``count`` uniformly random interior points: the reference.
+
+    A surface point ``s`` is missed by all of them with probability ``(1 - a(s) / V)^count``,
+    ``a(s)`` the volume of the ball of the coverage distance about ``s`` that lies inside
+    and ``V`` the shape's volume; ``a(s)`` is read with ``BALL_SAMPLES`` points in the ball
+    (by the grid, cheap). Without a grid, ``count`` (at most ``MAX_EXACT_VERTICES``)
+    uniform points are drawn and counted.
+    """
+    lo, hi = (np.asarray(b, float) for b in shape.bounds)
+    distance = COVERAGE_DISTANCE * float((hi - lo).max())
+    if grid is None:
+        uniform, _ = _uniform_interior(shape, min(count, MAX_EXACT_VERTICES), rng)
+        return surface_coverage(shape, uniform, surface, distance=distance)
+    n = BALL_SAMPLES
+    dirs = rng.standard_normal((len(surface), n, 3))  # uniform in the ball
+    dirs /= np.linalg.norm(dirs, axis=2, keepdims=True).clip(1e-300)
+    offsets = dirs * (distance * rng.random((len(surface), n, 1)) ** (1 / 3))
+    inside = grid.sample((surface[:, None, :] + offsets).reshape(-1, 3)) < 0
+    ball = inside.reshape(len(surface), n).mean(axis=1) * (4 / 3) * math.pi * distance**3
+    volume = shape.exact_volume or grid.inside_volume()
+    return float(np.mean(1.0 - (1.0 - np.minimum(ball / volume, 1.0)) ** count))
+
+
+def _uniform_interior(shape, count, rng, grid=None):
+    """``(count, 3)`` uniform points inside (by the grid's sign where given: cheap) and
+    their signed distances ``(count,)``."""
+    lo, hi = (np.asarray(b, float) for b in shape.bounds)
+    sdf = shape.sdf if grid is None else grid.sample
+    out, dist, got, tries = [], [], 0, 0
+    while got < count and tries < 100:
+        cand = rng.uniform(lo, hi, (max(1024, 2 * (count - got)), 3))
+        d = sdf(cand)
+        inside = np.flatnonzero(d < 0)[: count - got]
+        out.append(cand[inside])
+        dist.append(d[inside])
+        got += len(inside)
+        tries += 1
+    if not out:
+        return np.zeros((0, 3)), np.zeros(0)
+    return np.concatenate(out), np.concatenate(dist)
+
+
+def ks_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Two-sample Kolmogorov–Smirnov distance: the largest gap between the empirical
+    distribution functions of ``a (N,)`` and ``b (M,)`` (``scipy.stats.ks_2samp``'s
+    statistic, without its p-value)."""
+    a, b = np.sort(a), np.sort(b)
+    both = np.concatenate([a, b])
+    fa = np.searchsorted(a, both, side="right") / len(a)
+    fb = np.searchsorted(b, both, side="right") / len(b)
+    return float(np.abs(fa - fb).max())
 
 
 def uniformity(
-    shape: Shape, points: np.ndarray, rng: np.random.Generator, *, cells: int = 12
+    shape: Shape,
+    points: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    cells: int = UNIFORMITY_CELLS,
+    samples: int = FULL_SAMPLES,
+    depth: np.ndarray | None = None,
+    grid=None,
 ) -> dict:
     """How evenly ``points (N, 3)`` occupy the shape's interior.
+
+    Parameters
+    ----------
+    samples : int
+        Uniform reference points for the depth distribution (at most; fewer when there
+        are fewer points inside).
+    depth : (N,) float64, optional
+        ``-sdf(points)`` when already known.
+    grid : SDFGrid, optional
+        Read the grid's distance instead of the exact one, for the interior voxels and
+        the reference depths (cheap; ``depth`` should then come from the grid too).
 
     Returns
     -------
@@ -28,17 +214,19 @@ def uniformity(
         coarse grid (``cells`` along the longest side) that lie wholly inside the shape;
         ``uniformity_cv_poisson``: what uniformly random points would give (1/sqrt(mean));
         ``depth_ks``: Kolmogorov–Smirnov distance between the depths ``-sdf`` of the points
-        inside and those of uniform interior points (0: same depth distribution).
+        inside and those of uniform interior points (0: same depth distribution), and
+        ``depth_ks_noise``: the distance two samples of these sizes from one distribution
+        stay under 95 % of the time.
     """
-    from scipy.stats import ks_2samp
-
     lo, hi = (np.asarray(b, float) for b in shape.bounds)
     h = float((hi - lo).max()) / cells
     dims = np.maximum(1, np.ceil((hi - lo) / h).astype(int))
     idx = np.stack(np.meshgrid(*[np.arange(d) for d in dims], indexing="ij"), -1).reshape(-1, 3)
     centers = lo + (idx + 0.5) * h
-    interior = shape.sdf(centers) < -0.5 * np.sqrt(3) * h
-    out = {"uniformity_cv": None, "uniformity_cv_poisson": None, "depth_ks": None}
+    sdf = shape.sdf if grid is None else grid.sample
+    interior = sdf(centers) < -0.5 * np.sqrt(3) * h
+    out = {"uniformity_cv": None, "uniformity_cv_poisson": None, "depth_ks": None,
+           "depth_ks_noise": None}  # fmt: skip
     if interior.sum() >= 2 and len(points):
         cell = np.floor((points - lo) / h).astype(np.int64)
         ok = np.all((cell >= 0) & (cell < dims), axis=1)
@@ -49,22 +237,36 @@ def uniformity(
         if mean > 0:
             out["uniformity_cv"] = float(inner.std() / mean)
             out["uniformity_cv_poisson"] = float(1.0 / np.sqrt(mean))
-    depth = -shape.sdf(points)
+    depth = -shape.sdf(points) if depth is None else depth
     depth = depth[depth >= 0]
-    n_ref = min(20000, max(1000, len(depth)))
-    ref = []
-    got = 0
-    while got < n_ref:
-        cand = rng.uniform(lo, hi, (4 * n_ref, 3))
-        d = -shape.sdf(cand)
-        d = d[d >= 0][: n_ref - got]
-        ref.append(d)
-        got += len(d)
-        if got == 0:
-            break
-    if len(depth) and got:
-        out["depth_ks"] = float(ks_2samp(depth, np.concatenate(ref)).statistic)
+    ref = -_uniform_interior(shape, min(samples, max(1000, len(depth))), rng, grid)[1]
+    ref = ref[ref >= 0]
+    if len(depth) and len(ref):
+        out["depth_ks"] = ks_distance(depth, ref)
+        n, m = len(depth), len(ref)
+        out["depth_ks_noise"] = float(1.36 * math.sqrt((n + m) / (n * m)))
     return out
+
+
+def _fast_containment(shape, points, counts, grid):
+    """Containment and protrusion at the fast level: by the exact distance where it is
+    cheap (``Shape.cheap_sdf``: the simple analytic shapes), else by the fill's grid, whose
+    nodes hold the exact distance near the surface (trilinear reads between them are off
+    by less than ``grid_error``, recorded)."""
+    if not shape.cheap_sdf:
+        d, source = grid.sample(points), "grid"
+    else:
+        d, source = shape.sdf(points), "exact"
+    worst_per_fiber = np.maximum.reduceat(d, fiber_offsets(counts)[:-1])
+    out = {
+        "vertex_containment": float(np.mean(d <= 0)),
+        "fiber_containment": float(np.mean(worst_per_fiber <= 0)),
+        "worst_protrusion": max(0.0, float(d.max())),
+        "distance_source": source,
+    }
+    if source == "grid":
+        out["grid_error"] = float(GRID_ERROR_CELLS * grid.h)
+    return d, out
 
 
 def fit_measures(
@@ -74,9 +276,11 @@ def fit_measures(
     lengths: np.ndarray,
     *,
     rng: np.random.Generator | None = None,
-    max_vertices: int = MAX_EXACT_VERTICES,
+    level: str = "full",
+    grid=None,
+    max_vertices: int | None = None,
 ) -> dict:
-    """Vertex and fiber containment, worst protrusion and uniformity, by exact distance.
+    """Containment, protrusion, uniformity and surface coverage, by exact distance.
 
     Parameters
     ----------
@@ -85,40 +289,71 @@ def fit_measures(
     counts : (F,) int64
     lengths : (F,) float64
     rng : Generator, optional
-        Picks the sample of fibers when there are more than ``max_vertices`` vertices, and
-        the uniform reference points of the uniformity figures.
+        Picks the samples of fibers, vertices, reference and surface points.
+    level : {"full", "fast"}
+        ``"full"``: every vertex (up to ``max_vertices``, else whole fibers at random) by
+        exact distance, ``FULL_SAMPLES`` reference and surface points. ``"fast"`` (needs
+        ``grid``): every vertex, by the exact distance for analytic shapes and by the
+        grid for meshes (``_fast_containment``); the reference depths and the
+        uniformity's voxels by the grid, ``FAST_SAMPLES`` surface points.
+    grid : SDFGrid, optional
+        The fill's grid (for ``"fast"``, and to draw the coverage's uniform reference).
+    max_vertices : int, optional
+        Vertices read by exact distance at the full level (``MAX_EXACT_VERTICES``).
 
     Returns
     -------
-    dict of floats (JSON-serialisable); ``measured_fibers`` says how many fibers were read.
+    dict of floats (JSON-serialisable); ``measured_fibers`` says how many fibers were read,
+    ``measures_level`` at which level; ``surface_coverage_uniform`` is the coverage of as
+    many uniformly random interior points as there are vertices (the reference);
+    ``*_se`` and ``depth_ks_noise`` are sampling errors.
     """
+    if level not in ("full", "fast"):
+        raise ValueError(f"measure level {level!r}")
+    if level == "fast" and grid is None:
+        level = "full"
+    full = level == "full"
     rng = np.random.default_rng(0) if rng is None else rng
+    samples = FULL_SAMPLES if full else FAST_SAMPLES
     counts = np.asarray(counts, np.int64)
     nf = len(counts)
     if nf == 0:
-        return {"vertex_containment": None, "fiber_containment": None, "measured_fibers": 0}
-    offsets = np.zeros(nf + 1, np.int64)
-    np.cumsum(counts, out=offsets[1:])
-    fibers = np.arange(nf)
-    if len(points) > max_vertices:
-        take = max(1, int(nf * max_vertices / len(points)))
-        fibers = np.sort(rng.choice(nf, take, replace=False))
-        sel = np.concatenate([np.arange(offsets[f], offsets[f + 1]) for f in fibers])
-        pts = points[sel]
-        sub_counts = counts[fibers]
+        return {"vertex_containment": None, "fiber_containment": None, "measured_fibers": 0,
+                "measures_level": level}  # fmt: skip
+    if full:
+        max_vertices = MAX_EXACT_VERTICES if max_vertices is None else max_vertices
+        if len(points) > max_vertices:
+            take = max(1, int(nf * max_vertices / len(points)))
+            fibers = np.sort(rng.choice(nf, take, replace=False))
+            pts = points[vertex_index(fiber_offsets(counts), counts, fibers)]
+            sub_counts = counts[fibers]
+        else:
+            pts, sub_counts = points, counts
+        d = shape.sdf(pts)
+        worst_per_fiber = np.maximum.reduceat(d, fiber_offsets(sub_counts)[:-1])
+        out = {
+            "vertex_containment": float(np.mean(d <= 0)),
+            "fiber_containment": float(np.mean(worst_per_fiber <= 0)),
+            "worst_protrusion": max(0.0, float(d.max())),
+        }
+        out.update(uniformity(shape, pts, rng, samples=samples, depth=-d))
     else:
         pts, sub_counts = points, counts
-    d = shape.sdf(pts)
-    sub_off = np.zeros(len(sub_counts) + 1, np.int64)
-    np.cumsum(sub_counts, out=sub_off[1:])
-    worst_per_fiber = np.maximum.reduceat(d, sub_off[:-1])
-    worst = float(d.max())
-    out = {
-        "vertex_containment": float(np.mean(d <= 0)),
-        "fiber_containment": float(np.mean(worst_per_fiber <= 0)),
-        "worst_protrusion": max(0.0, worst),
-        "worst_protrusion_rel": max(0.0, worst) / float(np.mean(lengths)),
-        "measured_fibers": int(len(sub_counts)),
-    }
-    out.update(uniformity(shape, pts, rng))
+        d, out = _fast_containment(shape, points, counts, grid)
+        # The uniformity and the depth distribution from a random subset of the vertices
+        # (their noise, depth_ks_noise and the Poisson CV, follows the subset's size).
+        sub = slice(None)
+        if len(points) > MAX_EXACT_VERTICES:
+            sub = np.sort(rng.choice(len(points), MAX_EXACT_VERTICES, replace=False))
+        out.update(uniformity(shape, points[sub], rng, samples=FULL_SAMPLES, depth=-d[sub],
+                              grid=grid))  # fmt: skip
+    out["worst_protrusion_rel"] = out["worst_protrusion"] / float(np.mean(lengths))
+    out["measured_fibers"] = int(len(sub_counts))
+    out["measures_level"] = level
+    surface = surface_points(shape, samples, rng, None if full else grid)
+    grid_d = None if full or out.get("distance_source") != "grid" else d
+    cov = surface_coverage(shape, points, surface, grid=grid, values=grid_d)
+    out["surface_coverage"] = cov
+    out["surface_coverage_uniform"] = _uniform_coverage(shape, len(points), surface, rng, grid)
+    out["surface_coverage_se"] = float(math.sqrt(max(cov * (1 - cov), 1e-12) / len(surface)))
     return out

@@ -1,4 +1,11 @@
-"""The whole method in one call: generate fibers, place them, adjust them, measure them."""
+"""The whole method in one call: generate fibers, place them, adjust them, measure them.
+
+``fill`` runs the paper's steps in order, each a function of its own here or in its
+module: ``fiber_kinds`` and ``make_fibers`` (§3.1, ``crimp.py``), ``shape_grid`` (§3.2,
+``sdf.py``), ``fiber_count`` (beyond the paper: a count from a fill fraction or a density),
+``place_fibers`` (§3.2.1, ``place.py``), ``fit`` (§3.2.2, ``fit.py``), ``resolve_contacts``
+(beyond the paper, ``contact.py``) and ``fit_measures`` (SPEC §7, ``measure.py``).
+"""
 
 from __future__ import annotations
 
@@ -18,14 +25,32 @@ from .aggregate import Aggregate
 from .contact import ContactParams, resolve_contacts
 from .crimp import FiberKind, crimped_fibers, split_count
 from .fit import FitParams, fit
-from .measure import fit_measures
+from .measure import MEASURE_LEVELS, fit_measures
 from .place import interior_points, placement, random_rotations
 from .sdf import SDFGrid, sdf_grid
 from .shapes import Shape
 
-__all__ = ["fill", "fiber_memory_bytes", "count_for"]
+__all__ = [
+    "DEFAULT_COUNT",
+    "Fibers",
+    "count_for",
+    "fiber_count",
+    "fiber_kinds",
+    "fiber_memory_bytes",
+    "fill",
+    "make_fibers",
+    "place_fibers",
+    "shape_grid",
+]
 
 log = logging.getLogger(__name__)
+
+#: Fibers in a fill when neither a count, a fill fraction nor a density is given: the
+#: paper's figures use 2048.
+DEFAULT_COUNT = 2048
+
+#: The grey of uncoloured kinds in a mixture where some kinds have colours (linear RGB).
+UNCOLORED_GREY = 0.35
 
 #: Bytes of working memory per fiber vertex during a fill (local, posed and fitted copies
 #: of the points, their samples and the measures' share), measured on 1M fibers.
@@ -37,11 +62,35 @@ def fiber_memory_bytes(n_vertices_total: int) -> int:
     return int(n_vertices_total) * _BYTES_PER_VERTEX
 
 
-def _available_memory() -> int | None:
+def available_memory(meminfo: str = "/proc/meminfo") -> int | None:
+    """Bytes the kernel says can be allocated without swapping (``MemAvailable``: free
+    memory plus the page cache it can drop), or None where that is not known.
+
+    ``SC_AVPHYS_PAGES`` counts free pages only, which on a machine that has read a few
+    files is far less than what a fill can use.
+    """
+    try:
+        with open(meminfo, encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
     try:
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):
         return None
+
+
+def check_memory(n_fibers: int, n_vertices: int, have: int | None = None) -> None:
+    """Refuse a fill whose working memory is more than the machine has available."""
+    need = fiber_memory_bytes(n_vertices)
+    have = available_memory() if have is None else have
+    if have is not None and need > have:
+        raise FiberfillError(
+            f"{n_fibers} fibers ({n_vertices} vertices) need about {need / 2**30:.1f} GiB; "
+            f"only {have / 2**30:.1f} GiB of memory is available"
+        )
 
 
 def _fiber_volume(kinds: Sequence[FiberKind]) -> float:
@@ -148,80 +197,271 @@ def _check_gap(gap):
     return gap
 
 
+def fiber_kinds(
+    kinds: Sequence[FiberKind] | None = None,
+    *,
+    crimp: _crimp.Crimp | str | None = None,
+    length: _crimp.Lengths | float | tuple[float, float] | None = None,
+    n_vertices: int | None = None,
+    radius: float | None = None,
+    color: tuple[float, float, float] | None = None,
+) -> list[FiberKind]:
+    """The mixture to fill with: ``kinds``, or one ``FiberKind`` of the settings given
+    (the others at ``FiberKind``'s defaults, the only place they live).
+
+    Examples
+    --------
+    >>> [k.radius for k in fiber_kinds(radius=0.1)]
+    [0.1]
+    """
+    one = {"crimp": crimp, "length": length, "n_vertices": n_vertices, "radius": radius,
+           "color": color}  # fmt: skip
+    given = {k: v for k, v in one.items() if v is not None}
+    if kinds is None:
+        return [FiberKind(**given)]
+    if given:
+        raise FiberfillError(
+            f"give either kinds or the settings of one kind ({', '.join(given)}), not both"
+        )
+    kinds = list(kinds)
+    if not kinds:
+        raise FiberfillError("a mixture needs at least one fiber kind")
+    if not all(isinstance(k, FiberKind) for k in kinds):
+        raise FiberfillError("kinds must be FiberKind instances")
+    return kinds
+
+
+def shape_grid(
+    shape: Shape,
+    kinds: Sequence[FiberKind],
+    *,
+    grid: SDFGrid | None = None,
+    resolution: int | None = None,
+    sdf_method: str | None = None,
+    sdf_cache: bool = True,
+    progress: Callable[[str, float], None] | None = None,
+) -> SDFGrid:
+    """The signed distance grid the fit reads (§3.2): ``grid`` if given, else built (or
+    loaded from the cache) and padded for the longest fiber of ``kinds``."""
+    if grid is not None:
+        if not isinstance(grid, SDFGrid):
+            raise FiberfillError(f"grid is {type(grid).__name__}; need an SDFGrid")
+        return grid
+    return sdf_grid(
+        shape,
+        resolution=resolution,
+        max_fiber_length=max(k.length.max for k in kinds),
+        method=sdf_method,
+        cache=sdf_cache,
+        progress=None if progress is None else (lambda f: progress("grid", f)),
+    )
+
+
+def fiber_count(
+    count: int | None,
+    volume: float,
+    kinds: Sequence[FiberKind],
+    *,
+    fill_fraction: float | None = None,
+    density: float | None = None,
+    no_overlap: bool = False,
+    gap: float = 0.0,
+) -> int:
+    """How many fibers: ``count``, or the count of a fill fraction or a density, or
+    ``DEFAULT_COUNT``; checked."""
+    given = [n for n, v in (("count", count), ("fill_fraction", fill_fraction),
+                            ("density", density)) if v is not None]  # fmt: skip
+    if len(given) > 1:
+        raise FiberfillError(f"give one of count, fill_fraction and density; got {given}")
+    if fill_fraction is not None and no_overlap:
+        _check_reachable(fill_fraction, kinds, gap)
+    if fill_fraction is not None or density is not None:
+        count = count_for(volume, kinds, fill_fraction=fill_fraction, density=density)
+    count = DEFAULT_COUNT if count is None else count
+    if not isinstance(count, int | np.integer) or isinstance(count, bool) or count <= 0:
+        raise FiberfillError(f"fiber count is {count!r}; it must be a whole number > 0")
+    return int(count)
+
+
+@dataclasses.dataclass
+class Fibers:
+    """Fibers of a fill with their per-fiber data, before and while they are posed.
+
+    Attributes
+    ----------
+    points : (V, 3) float64
+        Local frames (from ``make_fibers``), then posed, then fitted vertices.
+    counts : (F,) int64
+    lengths, radii : (F,) float64
+    colors : (F, 3) float32 or None
+    kinds : (F,) int32
+    """
+
+    points: np.ndarray
+    counts: np.ndarray
+    lengths: np.ndarray
+    radii: np.ndarray
+    colors: np.ndarray | None
+    kinds: np.ndarray
+
+    def subset(self, keep: np.ndarray, points: np.ndarray) -> Fibers:
+        """The fibers ``keep (F,) bool`` with their vertices ``points`` (already taken)."""
+        colors = None if self.colors is None else self.colors[keep]
+        return Fibers(points, self.counts[keep], self.lengths[keep], self.radii[keep], colors,
+                      self.kinds[keep])  # fmt: skip
+
+
+def make_fibers(
+    kinds: Sequence[FiberKind], per_kind: Sequence[int], rng: np.random.Generator
+) -> Fibers:
+    """Crimped fibers in their local frames (§3.1), kind after kind."""
+    parts, lengths, counts, radii, colors, kind_ids = [], [], [], [], [], []
+    for i, (k, c) in enumerate(zip(kinds, per_kind, strict=True)):
+        c = int(c)
+        pts, lens = crimped_fibers(c, k.crimp, k.length, n_vertices=k.n_vertices, rng=rng)
+        parts.append(pts)
+        lengths.append(lens)
+        counts.append(np.full(c, k.n_vertices, np.int64))
+        radii.append(np.full(c, k.radius))
+        colors.append(np.tile(k.color if k.color else (np.nan,) * 3, (c, 1)))
+        kind_ids.append(np.full(c, i, np.int32))
+    colors = np.concatenate(colors).astype(np.float32)
+    if np.isnan(colors).all():
+        colors = None
+    else:
+        colors = np.where(np.isnan(colors), np.float32(UNCOLORED_GREY), colors)
+    return Fibers(np.concatenate(parts), np.concatenate(counts), np.concatenate(lengths),
+                  np.concatenate(radii), colors, np.concatenate(kind_ids))  # fmt: skip
+
+
+def place_fibers(
+    fibers: Fibers, grid: SDFGrid, bounds: tuple[np.ndarray, np.ndarray], rng
+) -> np.ndarray:
+    """Initial placement (§3.2.1): ``(V, 3)`` posed vertices, each fiber's middle vertex at
+    a uniform random point inside, in a uniform random orientation."""
+    lo, hi = (np.asarray(b, float) for b in bounds)
+    centers = interior_points(grid, lo, hi, len(fibers.counts), rng)
+    rotations = random_rotations(len(fibers.counts), rng)
+    return placement(fibers.points, fibers.counts, centers, rotations)
+
+
+def _seed(rng):
+    """The seed to record and the generator to draw with."""
+    if isinstance(rng, int | np.integer) and not isinstance(rng, bool):
+        seed = int(rng)
+    elif rng is None:
+        seed = int(np.random.SeedSequence().entropy % (2**63))
+    else:
+        seed = None
+    return seed, as_rng(seed if seed is not None else rng)
+
+
+def _fit_margins(fibers, fit_params, fuzz, rng):
+    """Each fiber's inside margin; fuzzy fibers get ``-depth``: they may stick out."""
+    _, _, margins = fit_params.per_fiber(fibers.lengths, fibers.counts, fibers.radii)
+    if fuzz is not None:
+        n = len(fibers.counts)
+        fuzzy = np.zeros(n, bool)
+        fuzzy[rng.permutation(n)[: round(fuzz[0] * n)]] = True
+        margins = np.where(fuzzy, -fuzz[1], margins)
+    return margins
+
+
+def _contact_params(contact_params, gap):
+    """One gap: the ``gap`` argument or the ContactParams' own, never one silently over
+    the other."""
+    if contact_params is not None and not isinstance(contact_params, ContactParams):
+        raise FiberfillError(f"contact_params is {contact_params!r}; need a ContactParams")
+    cp = contact_params or ContactParams()
+    if gap is None:
+        return cp
+    gap = float(_check_gap(gap))
+    if contact_params is not None and contact_params.gap not in (0.0, gap):
+        raise FiberfillError(
+            f"gap is {gap:g} but contact_params.gap is {contact_params.gap:g}; give one"
+        )
+    return dataclasses.replace(cp, gap=gap)
+
+
 def fill(
     shape: Shape,
-    count: int = 2048,
+    count: int | None = None,
     *,
-    crimp: _crimp.Crimp | str = "t2d",
-    length: _crimp.Lengths | float | tuple[float, float] = 10.0,
-    n_vertices: int = 32,
-    radius: float = 0.05,
-    color: tuple[float, float, float] | None = None,
     kinds: Sequence[FiberKind] | None = None,
-    fit_params: FitParams = FitParams(),
-    resolution: int = 128,
+    crimp: _crimp.Crimp | str | None = None,
+    length: _crimp.Lengths | float | tuple[float, float] | None = None,
+    n_vertices: int | None = None,
+    radius: float | None = None,
+    color: tuple[float, float, float] | None = None,
+    fit_params: FitParams | None = None,
+    resolution: int | None = None,
     sdf_method: str | None = None,
     sdf_cache: bool = True,
     grid: SDFGrid | None = None,
     rng: np.random.Generator | int | None = None,
-    measure: bool = True,
+    measures: str = "fast",
+    measure: bool | None = None,
     progress: Callable[[str, float], None] | None = None,
     no_overlap: bool = False,
-    gap: float = 0.0,
+    gap: float | None = None,
     contact_params: ContactParams | None = None,
     fill_fraction: float | None = None,
     density: float | None = None,
     fuzz: tuple[float, float] | None = None,
 ) -> Aggregate:
-    """Fill ``shape`` with ``count`` crimped fibers.
+    """Fill ``shape`` with crimped fibers.
 
     Parameters
     ----------
     shape : Shape
         A built-in shape (``shapes.builtin("blob")``) or a mesh (``shapes.load_mesh``).
-    count : int
-        Number of fibers.
-    crimp, length, n_vertices, radius, color
-        One fiber kind (ignored when ``kinds`` is given): a preset name or Crimp; a length,
-        a ``(min, max)`` range or a Lengths; vertices per fiber; radius; RGB colour.
+    count : int, optional
+        Number of fibers (default ``DEFAULT_COUNT``, 2048).
     kinds : sequence of FiberKind, optional
-        A mixture; ``count`` is split over the kinds by their proportions, exactly.
-    fit_params : FitParams
-        Step sizes, move cap, margin and misfit policy.
-    resolution : int
-        Signed distance grid cells on the longest side (ignored when ``grid`` is given).
+        A mixture; the count is split over the kinds by their proportions, exactly.
+    crimp, length, n_vertices, radius, color : optional
+        The settings of one ``FiberKind`` instead of ``kinds`` (the others at its
+        defaults: preset t2d, length 10, 32 vertices, radius 0.05, no colour).
+    fit_params : FitParams, optional
+        Step sizes, schedule, move cap, margin and misfit policy (default ``FitParams()``).
+    resolution : int, optional
+        Signed distance grid cells on the longest side (``sdf.DEFAULT_RESOLUTION``;
+        ignored when ``grid`` is given).
     sdf_method : {"exact", "nearest-vertex"}, optional
-        How a mesh's grid is built (``sdf.sdf_grid``); default exact for meshes, the
-        paper's nearest-vertex formula for point clouds.
+        How a mesh's grid is built (``sdf.sdf_grid``).
     sdf_cache : bool
         Read and write the on-disk grid cache for meshes.
     grid : SDFGrid, optional
         A prebuilt grid (reuse it across fills of the same shape).
     rng : Generator, int or None
         Seed. None draws one, which is recorded in ``params["seed"]``.
-    measure : bool
-        Compute the exact-distance measures (SPEC §7).
+    measures : {"fast", "full", "none"}
+        The exact-distance measures of SPEC §7 (``measure.MEASURE_LEVELS``): ``"fast"``
+        reads samples sized to cost less than the fill and records their error,
+        ``"full"`` reads up to ``measure.MAX_EXACT_VERTICES`` vertices, ``"none"`` only
+        the counts, timings and volume fraction.
+    measure : bool, optional
+        Older spelling: False is ``measures="none"``.
     progress : callable, optional
         ``progress(stage, fraction)`` with stage ``"grid"``, ``"fit"`` or ``"contact"``.
     no_overlap : bool
         After the fit, move fibers rigidly until no two segments of different fibers are
         closer than ``r_f + r_g + gap`` (``contact.py``; beyond the paper). Fibers that
-        cannot be freed follow ``fit_params.misfit`` (``"replace"`` and ``"drop"`` remove
-        the ones never freed; ``"keep"`` keeps them, counted in the measures).
-    gap : float
-        Extra clearance between fiber surfaces for ``no_overlap``.
+        cannot be freed follow ``fit_params.misfit``.
+    gap : float, optional
+        Extra clearance between fiber surfaces for ``no_overlap`` (default 0, or
+        ``contact_params.gap``).
     contact_params : ContactParams, optional
-        Finer settings of the non-penetration pass (its ``gap`` is replaced by ``gap``).
+        Finer settings of the non-penetration pass.
     fill_fraction : float, optional
         Choose the count so that the fibers' volume (``sum length * pi r^2``) is this
-        fraction of the shape's volume (replaces ``count``). The fraction reached is
+        fraction of the shape's volume (instead of ``count``). The fraction reached is
         ``measures["volume_fraction"]``; with ``no_overlap`` it can fall short, and
         ``measures["fill_fraction_short"]`` says so.
     density : float, optional
-        Choose the count as this many fibers per unit volume (replaces ``count``).
+        Choose the count as this many fibers per unit volume (instead of ``count``).
     fuzz : (share, depth), optional
-        Let this share of the fibers stick out of the surface by up to ``depth`` (loose
-        ends, as real dust has); off by default, as in the paper.
+        Let this share of the fibers stick out of the surface by up to ``depth``.
 
     Returns
     -------
@@ -234,143 +474,59 @@ def fill(
     >>> agg.points.shape
     (2048, 3)
     """
-    if kinds is None:
-        kinds = [FiberKind(crimp, length, n_vertices, radius, color, 1.0, "fiber")]
-    kinds = list(kinds)
-    if not kinds:
-        raise FiberfillError("a mixture needs at least one fiber kind")
-    if fill_fraction is not None and no_overlap:
-        _check_reachable(fill_fraction, kinds, gap)
-    if fill_fraction is not None or density is not None:
-        if grid is None and shape.exact_volume is None:
-            grid = sdf_grid(
-                shape,
-                resolution=resolution,
-                max_fiber_length=max(k.length.max for k in kinds),
-                method=sdf_method,
-                cache=sdf_cache,
-                progress=None if progress is None else (lambda f: progress("grid", f)),
-            )
-        count = count_for(
-            shape.exact_volume or grid.inside_volume(),
-            kinds,
-            fill_fraction=fill_fraction,
-            density=density,
-        )
-    if not isinstance(count, int | np.integer) or isinstance(count, bool) or count <= 0:
-        raise FiberfillError(f"fiber count is {count!r}; it must be a whole number > 0")
+    if measure is not None:
+        measures = "fast" if measure else "none"
+    if measures not in MEASURE_LEVELS:
+        raise FiberfillError(f"measures is {measures!r}; use one of {', '.join(MEASURE_LEVELS)}")
+    kinds = fiber_kinds(kinds, crimp=crimp, length=length, n_vertices=n_vertices,
+                        radius=radius, color=color)  # fmt: skip
+    fit_params = FitParams() if fit_params is None else fit_params
+    if not isinstance(fit_params, FitParams):
+        raise FiberfillError(f"fit_params is {fit_params!r}; need a FitParams")
     fuzz = _check_fuzz(fuzz)
-    gap = float(_check_gap(gap))
-    per_kind = split_count(int(count), [k.proportion for k in kinds])
-    total_vertices = int(sum(int(c) * k.n_vertices for c, k in zip(per_kind, kinds, strict=True)))
-    need = fiber_memory_bytes(total_vertices)
-    have = _available_memory()
-    if have is not None and need > have:
-        raise FiberfillError(
-            f"{count} fibers ({total_vertices} vertices) need about {need / 2**30:.1f} GiB; "
-            f"only {have / 2**30:.1f} GiB of memory is free"
-        )
-    if isinstance(rng, int | np.integer):
-        seed = int(rng)
-    elif rng is None:
-        seed = int(np.random.SeedSequence().entropy % (2**63))
-    else:
-        seed = None
-    gen = as_rng(seed if seed is not None else rng)
+    cp = _contact_params(contact_params, gap)
     t_start = time.perf_counter()
     _kernels.warm_up()
     kernel_seconds = time.perf_counter() - t_start
 
-    # Fibers in their local frames (§3.1), kind after kind.
-    local_parts, lengths, counts, radii, colors, kind_ids = [], [], [], [], [], []
-    for i, (k, c) in enumerate(zip(kinds, per_kind, strict=True)):
-        pts, lens = crimped_fibers(int(c), k.crimp, k.length, n_vertices=k.n_vertices, rng=gen)
-        local_parts.append(pts)
-        lengths.append(lens)
-        counts.append(np.full(int(c), k.n_vertices, np.int64))
-        radii.append(np.full(int(c), k.radius))
-        colors.append(np.tile(k.color if k.color else (np.nan,) * 3, (int(c), 1)))
-        kind_ids.append(np.full(int(c), i, np.int32))
-    local = np.concatenate(local_parts)
-    lengths = np.concatenate(lengths)
-    counts = np.concatenate(counts)
-    radii = np.concatenate(radii)
-    colors = np.concatenate(colors).astype(np.float32)
-    has_color = not np.isnan(colors).all()
-    if has_color:
-        colors = np.where(np.isnan(colors), np.float32(0.35), colors)
-    kind_ids = np.concatenate(kind_ids)
+    # The signed distance grid (§3.2), built once; the volume, read once.
+    grid = shape_grid(shape, kinds, grid=grid, resolution=resolution, sdf_method=sdf_method,
+                      sdf_cache=sdf_cache, progress=progress)  # fmt: skip
+    volume = shape.exact_volume or grid.inside_volume()
+    count = fiber_count(count, volume, kinds, fill_fraction=fill_fraction, density=density,
+                        no_overlap=no_overlap, gap=cp.gap)  # fmt: skip
+    per_kind = split_count(count, [k.proportion for k in kinds])
+    total_vertices = int(sum(int(c) * k.n_vertices for c, k in zip(per_kind, kinds, strict=True)))
+    check_memory(count, total_vertices)
+    seed, gen = _seed(rng)
 
-    # The signed distance grid (§3.2).
-    if grid is None:
-        grid = sdf_grid(
-            shape,
-            resolution=resolution,
-            method=sdf_method,
-            cache=sdf_cache,
-            max_fiber_length=max(k.length.max for k in kinds),
-            progress=None if progress is None else (lambda f: progress("grid", f)),
-        )
-
-    # Initial placement (§3.2.1).
+    # Fibers in their local frames (§3.1), then the initial placement (§3.2.1).
+    fibers = make_fibers(kinds, per_kind, gen)
     t0 = time.perf_counter()
-    lo, hi = (np.asarray(b, float) for b in shape.bounds)
-    centers = interior_points(grid, lo, hi, len(counts), gen)
-    rotations = random_rotations(len(counts), gen)
-    posed = placement(local, counts, centers, rotations)
+    fibers.points = place_fibers(fibers, grid, shape.bounds, gen)
     t1 = time.perf_counter() - t0
-    del local, centers, rotations
 
-    # Adjustment (§3.2.2). Fuzzy fibers fit with a negative margin: they may stick out.
-    fit_margins = radii if fit_params.margin is None else np.full(len(counts), fit_params.margin)
-    fuzzy = np.zeros(len(counts), bool)
-    if fuzz is not None:
-        fuzzy[gen.permutation(len(counts))[: round(fuzz[0] * len(counts))]] = True
-        fit_margins = np.where(fuzzy, -fuzz[1], fit_margins)
-    result = fit(
-        posed,
-        counts,
-        lengths,
-        fit_margins,  # fit() reads radii only as margins (with fit_params.margin None)
-        grid,
-        dataclasses.replace(fit_params, margin=None),
-        rng=gen,
-        bounds=(lo, hi),
-        progress=None if progress is None else (lambda f: progress("fit", f)),
-        copy=False,
-    )
-    del posed
-    keep = result.keep
-    counts, lengths, radii, kind_ids = counts[keep], lengths[keep], radii[keep], kind_ids[keep]
-    colors = colors[keep] if has_color else None
-    fit_margins = fit_margins[keep]
+    # Adjustment (§3.2.2).
+    margins = _fit_margins(fibers, fit_params, fuzz, gen)
+    result = fit(fibers.points, fibers.counts, fibers.lengths, grid, fit_params, rng=gen,
+                 margins=margins, bounds=shape.bounds, copy=False,
+                 progress=None if progress is None else (lambda f: progress("fit", f)))  # fmt: skip
+    fibers = fibers.subset(result.keep, result.points)
 
     # Beyond the paper: fibers that touch but do not cross.
     contact = None
     if no_overlap:
-        cp = dataclasses.replace(contact_params or ContactParams(), gap=gap)
         contact = resolve_contacts(
-            result.points,
-            counts,
-            lengths,
-            radii,
-            grid,
-            cp,
-            fit_params,
-            rng=gen,
-            must_fit=result.fits[keep],
-            margins=fit_margins,
-            bounds=(lo, hi),
+            fibers.points, fibers.counts, fibers.lengths, fibers.radii, grid, cp, fit_params,
+            rng=gen, must_fit=result.fits[result.keep], margins=margins[result.keep],
+            bounds=shape.bounds,
             progress=None if progress is None else (lambda f: progress("contact", f)),
-        )
-        result.points = contact.points
-        k2 = contact.keep
-        counts, lengths, radii, kind_ids = counts[k2], lengths[k2], radii[k2], kind_ids[k2]
-        colors = colors[k2] if has_color else None
+        )  # fmt: skip
+        fibers = fibers.subset(contact.keep, contact.points)
 
-    measures = {
-        "fibers": int(len(counts)),
-        "vertices": int(counts.sum()),
+    out = {
+        "fibers": int(len(fibers.counts)),
+        "vertices": int(fibers.counts.sum()),
         "kernel_load_seconds": kernel_seconds,
         "grid_seconds": float(grid.build_seconds),
         "grid_shape": list(grid.values.shape),
@@ -380,40 +536,34 @@ def fill(
         "fit_seconds": result.seconds,
         "replace_seconds": result.replace_seconds,
         "replaced": result.replaced,
-        "dropped": int((~keep).sum()),
+        "dropped": int((~result.keep).sum()),
         "adjusted": int((result.moves > 0).sum()),
         "grid_vertex_containment_before": result.inside_before,
         "fill_seconds": t1 + result.seconds + result.replace_seconds,
-        "volume_fraction": float(
-            np.sum(lengths * np.pi * radii**2) / (shape.exact_volume or grid.inside_volume())
-        ),
+        "volume_fraction": float(np.sum(fibers.lengths * np.pi * fibers.radii**2) / volume),
     }
     if contact is not None:
-        measures.update(contact.measures())
-        measures["fill_seconds"] += contact.seconds
+        out.update(contact.measures())
+        out["fill_seconds"] += contact.seconds
     if fill_fraction is not None:
-        measures["fill_fraction_target"] = float(fill_fraction)
-        measures["fill_fraction_short"] = bool(
-            measures["volume_fraction"]
-            < float(fill_fraction)
-            - _fraction_tolerance(kinds, shape.exact_volume or grid.inside_volume())
+        out["fill_fraction_target"] = float(fill_fraction)
+        out["fill_fraction_short"] = bool(
+            out["volume_fraction"] < float(fill_fraction) - _fraction_tolerance(kinds, volume)
         )
-        if measures["fill_fraction_short"]:
-            log.warning(
-                "fill fraction %.4g not reached without overlap; reached %.4g",
-                fill_fraction,
-                measures["volume_fraction"],
-            )
+        if out["fill_fraction_short"]:
+            log.warning("fill fraction %.4g not reached without overlap; reached %.4g",
+                        fill_fraction, out["volume_fraction"])  # fmt: skip
     if density is not None:
-        measures["density_target"] = float(density)
-    if measure:
+        out["density_target"] = float(density)
+    if measures != "none":
         t_m = time.perf_counter()
-        measures.update(fit_measures(shape, result.points, counts, lengths, rng=gen))
-        measures["measure_seconds"] = time.perf_counter() - t_m
-    measures["total_seconds"] = time.perf_counter() - t_start
+        out.update(fit_measures(shape, fibers.points, fibers.counts, fibers.lengths, rng=gen,
+                                level=measures, grid=grid))  # fmt: skip
+        out["measure_seconds"] = time.perf_counter() - t_m
+    out["total_seconds"] = time.perf_counter() - t_start
     params = {
         "shape": shape.describe(),
-        "count": int(count),
+        "count": count,
         "kinds": [k.as_dict() for k in kinds],
         "fit": fit_params.as_dict(),
         "resolution": grid.info.get("resolution"),
@@ -429,13 +579,13 @@ def fill(
     if fuzz is not None:
         params["fuzz"] = {"share": fuzz[0], "depth": fuzz[1]}
     return Aggregate(
-        points=result.points,
-        counts=counts,
-        radii=radii,
-        lengths=lengths,
-        colors=colors,
-        kinds=kind_ids,
+        points=fibers.points,
+        counts=fibers.counts,
+        radii=fibers.radii,
+        lengths=fibers.lengths,
+        colors=fibers.colors,
+        kinds=fibers.kinds,
         params=params,
-        measures=measures,
+        measures=out,
         convergence=result.convergence,
     )

@@ -12,6 +12,7 @@ import numpy as np
 
 from . import _kernels
 from ._util import FiberfillError
+from .aggregate import fiber_offsets
 
 __all__ = ["interior_points", "random_rotations", "placement"]
 
@@ -75,8 +76,7 @@ def placement(
     -------
     points : (V, 3) float64
     """
-    offsets = np.zeros(len(counts) + 1, np.int64)
-    np.cumsum(counts, out=offsets[1:])
+    offsets = fiber_offsets(counts)
     mids = np.asarray(counts, np.int64) // 2
     return _kernels.pose_fibers(
         np.ascontiguousarray(local, np.float64),

@@ -42,6 +42,9 @@ __all__ = ["SDFGrid", "sdf_grid", "grid_padding", "METHODS", "dense_surface"]
 
 #: Grid build methods for meshes (``--sdf``).
 METHODS = ("exact", "nearest-vertex")
+#: Grid cells along the longest side of the shape's box: the fit's grid error at the
+#: default is a small share of a fiber segment (docs/sdf.md).
+DEFAULT_RESOLUTION = 128
 #: Half-width of the exact band, in cells: every node this close to the mesh gets its
 #: exact distance, so the trilinear stencil of any point within two cells is exact.
 BAND_CELLS = 3.0
@@ -52,6 +55,10 @@ SIGN_STRIDE = 4
 CLEAR_CELLS = 0.87
 #: A coarse cell is decided when all its corners' winding numbers are beyond 1/2 by this.
 SIGN_MARGIN = 0.1
+#: Near an open mesh a node takes its lower corner's sign only when the corner's winding
+#: number clears 1/2 by the bound on its change plus this (``sign_from_corner_open``):
+#: slack for the fast winding number's own error.
+OPEN_SIGN_MARGIN = 0.02
 #: A mesh is an open sheet, and rejected, when its winding number stays below this on
 #: the grid. The bare rule "never above 1/2" lets every curved sheet through: on its
 #: concave side the winding number is a little above 1/2 (0.58 for a wavy height field),
@@ -141,7 +148,7 @@ def _node_points(origin, h, dims, i0, i1):
 def sdf_grid(
     shape: Shape,
     *,
-    resolution: int = 128,
+    resolution: int | None = None,
     max_fiber_length: float = 0.0,
     progress: Callable[[float], None] | None = None,
     method: str | None = None,
@@ -153,8 +160,9 @@ def sdf_grid(
     ----------
     shape : Shape
         A built-in shape, a Mesh or a PointCloud.
-    resolution : int
-        Cells along the longest side of the shape's bounding box.
+    resolution : int, optional
+        Cells along the longest side of the shape's bounding box (default
+        ``DEFAULT_RESOLUTION``).
     max_fiber_length : float
         The longest fiber to be fitted; the grid is padded by half of it plus two cells.
     progress : callable, optional
@@ -164,7 +172,7 @@ def sdf_grid(
         ``"nearest-vertex"`` (the only one possible) for point clouds. Ignored for
         analytic shapes, which are sampled exactly.
     cache : bool
-        Read and write the on-disk grid cache (meshes and point clouds only).
+        Read and write the on-disk grid cache.
 
     Returns
     -------
@@ -179,6 +187,7 @@ def sdf_grid(
     >>> float(g.sample([[0.0, 0.0, 0.0]])[0]) < 0
     True
     """
+    resolution = DEFAULT_RESOLUTION if resolution is None else resolution
     if (
         not isinstance(resolution, int | np.integer)
         or isinstance(resolution, bool)
@@ -208,21 +217,23 @@ def sdf_grid(
     lo, hi = (np.asarray(b, float) for b in shape.bounds)
     origin, h, dims = _grid_nodes(lo, hi, int(resolution), float(max_fiber_length))
     info = {"resolution": int(resolution)}
-    if isinstance(shape, Mesh | PointCloud):
-        key = _cache.grid_key(
-            "fiberfill-sdf", BUILD_VERSION, method, shape.digest(), int(resolution),
-            float(max_fiber_length), origin, float(h), dims,
-        )  # fmt: skip
-        hit = _cache.load_grid(key) if cache else None
-        if hit is not None and hit[0].shape == tuple(dims):
-            values, origin, h, meta = hit
-            name = meta.pop("method", _method_name(method))
-            info.update(meta, cached=True)
-            grid = SDFGrid(values, origin, float(h), name, time.perf_counter() - t0, info)
-            log.info("loaded %s grid %s from the cache", name, values.shape)
-            if progress is not None:
-                progress(1.0)
-            return grid
+    is_mesh = isinstance(shape, Mesh | PointCloud)
+    # Analytic grids are cached too: the blob's 16 spheres cost seconds at 128 cells.
+    key = _cache.grid_key(
+        "fiberfill-sdf", BUILD_VERSION, method if is_mesh else "analytic", shape.digest(),
+        int(resolution), float(max_fiber_length), origin, float(h), dims,
+    )  # fmt: skip
+    hit = _cache.load_grid(key) if cache else None
+    if hit is not None and hit[0].shape == tuple(dims):
+        values, origin, h, meta = hit
+        name = meta.pop("method", _method_name(method) if is_mesh else "analytic")
+        info.update(meta, cached=True)
+        grid = SDFGrid(values, origin, float(h), name, time.perf_counter() - t0, info)
+        log.info("loaded %s grid %s from the cache", name, values.shape)
+        if progress is not None:
+            progress(1.0)
+        return grid
+    if is_mesh:
         if isinstance(shape, PointCloud):
             values = _nearest_vertex_values(
                 shape.points, shape.normals, origin, h, dims, info, progress
@@ -243,14 +254,13 @@ def sdf_grid(
             "lies inside it (an open sheet, a zero-volume mesh, or a shape thinner than a cell); "
             "a closed or nearly closed surface is required"
         )
-    name = _method_name(method) if isinstance(shape, Mesh | PointCloud) else "analytic"
+    name = _method_name(method) if is_mesh else "analytic"
     grid = SDFGrid(values, origin, float(h), name, time.perf_counter() - t0, info)
     log.info("built %s grid %s in %.3f s", name, values.shape, grid.build_seconds)
-    if isinstance(shape, Mesh | PointCloud):
-        info["cached"] = False
-        if cache:
-            meta = {k: v for k, v in info.items() if k != "cached"} | {"method": name}
-            _cache.store_grid(key, values, origin, h, meta)
+    info["cached"] = False
+    if cache:
+        meta = {k: v for k, v in info.items() if k != "cached"} | {"method": name}
+        _cache.store_grid(key, values, origin, h, meta)
     return grid
 
 
@@ -315,11 +325,6 @@ def _open_edges(mesh):
     reps = np.abs(c)
     s, t = np.repeat(s, reps), np.repeat(t, reps)
     return np.stack([V[s], V[t]], axis=1)
-
-
-def _is_closed(mesh):
-    """Whether the welded mesh is closed (see :func:`_open_edges`)."""
-    return len(_open_edges(mesh)) == 0
 
 
 def _reject_open_sheet(mesh, origin, h, values, rng_seed=0):
@@ -416,7 +421,7 @@ def _exact_values(mesh, origin, h, dims, info, progress):
         # Boundary edges in the grid's frame (node (i, j, k) at h * (i, j, k)).
         A = np.ascontiguousarray(rim[:, 0] - origin)
         B = np.ascontiguousarray(rim[:, 1] - origin)
-        _sdf_kernels.sign_from_corner_open(udf, sign, wgrid, float(h), A, B, 0.02)
+        _sdf_kernels.sign_from_corner_open(udf, sign, wgrid, float(h), A, B, OPEN_SIGN_MARGIN)
     del wgrid
     todo = np.flatnonzero(flat == 0)
     w2 = _winding(mesh, origin + h * np.stack(np.unravel_index(todo, (nx, ny, nz)), -1))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,6 +34,7 @@ __all__ = [
     "load_mesh",
     "load_point_cloud",
     "shape_from_spec",
+    "shape_from_description",
 ]
 
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
@@ -42,6 +44,9 @@ class Shape:
     """A solid to fill. Subclasses give ``sdf`` and ``bounds``."""
 
     name: str = "shape"
+    #: Whether ``sdf`` costs a few arithmetic operations a point (the fast measures then
+    #: read it for every vertex; else they read the grid).
+    cheap_sdf = True
 
     def sdf(self, points: np.ndarray) -> np.ndarray:
         """Signed distance of ``points (N, 3)``: ``(N,)``, negative inside."""
@@ -59,6 +64,21 @@ class Shape:
 
     def describe(self) -> dict:
         return {"name": self.name}
+
+    def digest(self) -> str:
+        """SHA-256 of the shape's class and parameters: the grid cache key's part."""
+        import dataclasses
+        import hashlib
+
+        h = hashlib.sha256(type(self).__name__.encode())
+        for f in dataclasses.fields(self) if dataclasses.is_dataclass(self) else ():
+            value = getattr(self, f.name)
+            h.update(f.name.encode())
+            if isinstance(value, np.ndarray):
+                h.update(np.ascontiguousarray(value, np.float64).tobytes())
+            else:
+                h.update(repr(value).encode())
+        return h.hexdigest()
 
 
 def _norm(v):
@@ -234,6 +254,8 @@ class Blob(Shape):
     which is within ``smoothness / 4`` of the true distance.
     """
 
+    cheap_sdf = False  # a smooth minimum over 16 spheres
+
     centers: np.ndarray = field(default_factory=lambda: _blob_spheres()[0])
     radii: np.ndarray = field(default_factory=lambda: _blob_spheres()[1])
     smoothness: float = 4.0
@@ -260,24 +282,41 @@ class Blob(Shape):
         return {"name": self.name, "spheres": len(self.radii), "smoothness": self.smoothness}
 
 
-BUILTINS: dict[str, type[Shape]] = {
+#: The size of every built-in shape: the largest side of its box, in shape units.
+BUILTIN_SIZE = 50.0
+
+
+def _spot() -> Mesh:
+    """Keenan Crane's Spot (public domain; ``data/README.md``), scaled to 50 units: a real
+    closed mesh that ships with the package."""
+    from importlib.resources import as_file, files
+
+    with as_file(files("fiberfill") / "data" / "spot.obj") as path:
+        mesh = load_mesh(path, scale_to=BUILTIN_SIZE)
+    mesh.name, mesh.source, mesh.builtin = "spot", None, "spot"
+    return mesh
+
+
+BUILTINS: dict[str, Callable[[], Shape]] = {
     "blob": Blob,
     "sphere": Sphere,
     "ellipsoid": Ellipsoid,
     "box": Box,
     "torus": Torus,
     "capsule": Capsule,
+    "spot": _spot,
 }
 
 
 def builtin(name: str) -> Shape:
-    """The built-in shape called ``name``, about 50 units across."""
+    """The built-in shape called ``name``, about 50 units across (``BUILTINS``)."""
     try:
-        return BUILTINS[name.lower()]()
+        make = BUILTINS[name.lower()]
     except KeyError:
         raise FiberfillError(
             f"unknown built-in shape {name!r}; known: {', '.join(BUILTINS)}"
         ) from None
+    return make()
 
 
 def _scaled_about_centre(points, bounds, size):
@@ -299,6 +338,8 @@ class Mesh(Shape):
     name : str
     """
 
+    cheap_sdf = False
+
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, name: str = "mesh", source=None):
         vertices = np.ascontiguousarray(vertices, dtype=np.float64)
         faces = np.ascontiguousarray(faces, dtype=np.int64)
@@ -317,6 +358,7 @@ class Mesh(Shape):
         self.faces = faces.reshape(-1, 3).astype(np.int64)
         self.name = name
         self.source = source
+        self.builtin = None  # the BUILTINS name of a shipped mesh
         lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
         if np.any(hi - lo <= 0):
             raise FiberfillError(
@@ -337,16 +379,31 @@ class Mesh(Shape):
         is not exactly 0 or 1 (by up to 1.7 units near the scanned bunny's holes at size
         50; libigl issue #1060, PR #2348).
         """
-        import igl
-
         points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        tree, bvh = self._trees()
         out = np.empty(len(points))
         for s in range(0, len(points), chunk):
             p = points[s : s + chunk]
-            d = np.sqrt(igl.point_mesh_squared_distance(p, self.vertices, self.faces)[0])
-            w = igl.fast_winding_number(self.vertices, self.faces, p)
+            d = np.sqrt(tree.squared_distance(self.vertices, self.faces, p)[0])
+            w = bvh.winding_number(p)
             out[s : s + chunk] = np.where(w > 0.5, -d, d)
         return out
+
+    def __getstate__(self):
+        # libigl's trees do not pickle (Dask ships shapes to workers); they are rebuilt.
+        return {k: v for k, v in self.__dict__.items() if k != "_tree_cache"}
+
+    def _trees(self):
+        """libigl's distance tree and winding-number hierarchy, built once per mesh."""
+        if getattr(self, "_tree_cache", None) is None:
+            import igl
+
+            tree = igl.AABB()
+            tree.init(self.vertices, self.faces)
+            bvh = igl.FastWindingNumberBVH()
+            bvh.init(self.vertices, self.faces)
+            self._tree_cache = (tree, bvh)
+        return self._tree_cache
 
     def digest(self) -> str:
         """SHA-256 of the vertices (after any transform) and faces: the cache key's part."""
@@ -357,13 +414,6 @@ class Mesh(Shape):
         h.update(self.faces.tobytes())
         return h.hexdigest()
 
-    def winding_number(self, points: np.ndarray) -> np.ndarray:
-        """Generalised winding number of ``points (N, 3)``: about 1 inside, 0 outside."""
-        import igl
-
-        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
-        return igl.fast_winding_number(self.vertices, self.faces, points)
-
     def scaled_to(self, size: float) -> Mesh:
         """A copy scaled about its bounding-box centre so that its largest side is ``size``."""
         vertices = _scaled_about_centre(self.vertices, self.bounds, size)
@@ -372,6 +422,7 @@ class Mesh(Shape):
     def describe(self):
         return {
             "name": self.name,
+            "builtin": self.builtin,
             "source": str(self.source) if self.source else None,
             "vertices": len(self.vertices),
             "faces": len(self.faces),
@@ -391,6 +442,8 @@ class PointCloud(Shape):
         Outward normals; normalised here. Zero normals are rejected.
     name : str
     """
+
+    cheap_sdf = False
 
     def __init__(self, points: np.ndarray, normals: np.ndarray, name: str = "points", source=None):
         points = np.ascontiguousarray(points, dtype=np.float64)
@@ -462,6 +515,7 @@ class PointCloud(Shape):
     def describe(self):
         return {
             "name": self.name,
+            "builtin": self.builtin,
             "source": str(self.source) if self.source else None,
             "points": len(self.points),
             "bounds": [self.bounds[0].tolist(), self.bounds[1].tolist()],
@@ -574,3 +628,33 @@ def shape_from_spec(spec: str | None, *, scale_to: float | None = None) -> Shape
     if spec.lower() in BUILTINS and not Path(spec).exists():
         return builtin(spec)
     return load_mesh(spec, scale_to=scale_to)
+
+
+def shape_from_description(desc: dict) -> Shape | None:
+    """The shape an aggregate was filled in, rebuilt from ``Shape.describe()`` (saved in
+    ``params["shape"]``): a built-in shape by name, or the mesh file it names, mapped
+    onto the recorded bounds (the fill may have rescaled it). None when that file is no
+    longer there; a file that is there but cannot be read raises FiberfillError.
+    """
+    desc = desc if isinstance(desc, dict) else {}
+    name = desc.get("builtin") or desc.get("name")
+    source = desc.get("source")
+    if desc.get("builtin") or (not source and isinstance(name, str) and name in BUILTINS):
+        return builtin(str(name))
+    if not source or not Path(source).is_file():
+        return None
+    shape = load_mesh(source)
+    bounds = desc.get("bounds")
+    if bounds is None:
+        return shape
+    try:
+        lo1, hi1 = (np.asarray(b, float).reshape(3) for b in bounds)
+    except (TypeError, ValueError):
+        raise FiberfillError(f"recorded shape bounds {bounds!r} are not two 3-vectors") from None
+    check_finite("recorded shape bounds", np.stack([lo1, hi1]))
+    lo0, hi0 = shape.bounds
+    k = float((hi1 - lo1).max() / (hi0 - lo0).max())
+    moved = 0.5 * (lo1 + hi1) + (shape.vertices - 0.5 * (lo0 + hi0)) * k
+    if isinstance(shape, PointCloud):
+        return PointCloud(moved, shape.normals, shape.name, shape.source)
+    return Mesh(moved, shape.faces, shape.name, shape.source)

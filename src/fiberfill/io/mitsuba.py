@@ -133,34 +133,22 @@ def curves_text(points: np.ndarray, counts: np.ndarray, radii: np.ndarray) -> st
 def ghost_mesh(aggregate: Aggregate):
     """The filled shape's mesh, in the aggregate's coordinates, or None where unknown.
 
-    Reads the mesh file recorded in ``params["shape"]["source"]`` and maps it onto the
-    recorded ``bounds`` (the fill may have rescaled it).
+    Rebuilds the shape from ``params["shape"]`` (``shapes.shape_from_description``): the
+    mesh file it names, mapped onto the recorded bounds, or a shipped built-in mesh
+    (``builtin:spot``). A mesh file that is there but cannot be read is an error, not a
+    missing ghost.
 
     Returns
     -------
     (vertices (V, 3) float64, faces (F, 3) int64) or None
     """
-    desc = aggregate.params.get("shape", {}) if isinstance(aggregate.params, dict) else {}
-    source = desc.get("source")
-    if not source or not Path(source).is_file():
-        return None
-    import trimesh
+    from ..shapes import Mesh, shape_from_description
 
-    try:
-        mesh = trimesh.load(source, force="mesh", process=False)
-    except Exception:  # trimesh raises many types on a broken file
+    desc = aggregate.params.get("shape", {}) if isinstance(aggregate.params, dict) else {}
+    shape = shape_from_description(desc)
+    if not isinstance(shape, Mesh):
         return None
-    faces = np.asarray(mesh.faces, np.int64)
-    used, faces = np.unique(faces, return_inverse=True)
-    v = np.asarray(mesh.vertices, float)[used]
-    faces = faces.reshape(-1, 3)
-    bounds = desc.get("bounds")
-    if bounds is not None:
-        lo0, hi0 = v.min(axis=0), v.max(axis=0)
-        lo1, hi1 = np.asarray(bounds[0], float), np.asarray(bounds[1], float)
-        k = float((hi1 - lo1).max() / max((hi0 - lo0).max(), 1e-300))
-        v = 0.5 * (lo1 + hi1) + (v - 0.5 * (lo0 + hi0)) * k
-    return v, faces
+    return shape.vertices, shape.faces
 
 
 def _hair_sigma_a(color) -> np.ndarray:

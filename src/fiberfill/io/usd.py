@@ -31,8 +31,6 @@ __all__ = ["write", "validate", "surface_mesh"]
 
 log = logging.getLogger(__name__)
 
-SUFFIXES = (".usda", ".usdc", ".usd")
-
 
 def _pxr():
     try:
