@@ -55,16 +55,16 @@ def fit_one(points, sdf, step, rot_step, margin, max_moves, levels=(1.0,)):
         # Coarse levels turn faster too, up to 0.5 rad, never below the fine turn.
         rot_step = max(base_rot, min(base_rot * level, 0.5)) if level > 1 else base_rot * level
         seen = [(c.copy(), R.copy())]
-        final = i == len(levels) - 1
+        fine = None if i == len(levels) - 1 else (base_step * levels[-1], base_rot * levels[-1])
         c, R, moves, status = _search(
-            c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, final
+            c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, fine
         )
         if status == 0 or moves >= max_moves:
             break
     return c + q @ R.T, moves, status
 
 
-def _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, final=True):
+def _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, fine=None):
     status = 2
     while moves < max_moves:
         cands = []
@@ -79,9 +79,6 @@ def _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, final=
         scores = [-sdf(cc + q @ RR.T).sum() for cc, RR in cands]
         best = int(np.argmax(scores))
         nc, nR = cands[best]
-        # A coarse level hands the last move, the one that would fit, to the finer level.
-        if not final and sdf(nc + q @ nR.T).max() <= -margin:
-            break
         if any(
             np.abs(sc - nc).max() < 1e-3 * step and np.abs(sR - nR).max() <= 1e-3 * rot_step
             for sc, sR in seen
@@ -93,8 +90,28 @@ def _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, final=
         seen.append((c.copy(), R.copy()))
         if sdf(c + q @ R.T).max() <= -margin:
             status = 0
+            if fine is not None:  # a coarse move: back out by fine steps while it fits
+                c, R = _back_out(c, R, q, sdf, best, step, rot_step, fine, margin)
             break
     return c, R, moves, status
+
+
+def _back_out(c, R, q, sdf, move, step, rot_step, fine, margin):
+    axis, sign = (move % 6) // 2, (1 if move % 2 == 0 else -1)
+    if move < 6:
+        n, back = int(step / fine[0] + 0.5) - 1, np.zeros(3)
+        back[axis] = -sign * fine[0]
+        for _ in range(n):
+            if sdf(c + back + q @ R.T).max() > -margin:
+                break
+            c = c + back
+    else:
+        n, turn = int(rot_step / fine[1] + 0.5) - 1, _rot(axis, -sign * fine[1])
+        for _ in range(n):
+            if sdf(c + q @ (turn @ R).T).max() > -margin:
+                break
+            R = turn @ R
+    return c, R
 
 
 def pose(local, center, rotation):

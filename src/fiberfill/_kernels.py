@@ -162,9 +162,8 @@ def _fit_one(
     The search runs once per entry of ``levels``, with the steps multiplied by it (a
     coarse-to-fine schedule; ``levels = [1.0]`` is the paper's search). Each level stops
     when the fiber fits, or its best move would return it to a pose already had at that
-    level (the paper's rule). A coarse level also stops, without taking it, when its best
-    move would make the fiber fit: the fit is always completed at the finest step.
-    Returns ``(moves, status)``: status 0 fits, 1 stopped on a repeated pose, 2 hit the
+    level (the paper's rule). When a coarse level's move makes the fiber fit, the fiber
+    backs out the way it came, a finest step at a time, while it still fits. Returns ``(moves, status)``: status 0 fits, 1 stopped on a repeated pose, 2 hit the
     cap.
     """
     n = e - s
@@ -230,12 +229,6 @@ def _fit_one(
                 if t_ > best:
                     best, best_move, best_worst, best_inside = t_, m, w_, in_
                     best_r[:, :] = cand
-            # A coarse level never completes the fit: when its best move would bring the
-            # fiber inside, the finer levels take it from here, so it stops within a fine
-            # step of the surface, as the paper's single-step search does, not up to a
-            # coarse step deeper (the aggregate keeps the shape's outline).
-            if level < last and best_worst <= -margin:
-                break
             # The pose the best move leads to.
             ncx, ncy, ncz = cx, cy, cz
             if best_move < 6:
@@ -284,10 +277,44 @@ def _fit_one(
                 seen_R[n_seen, a] = flat[a]
             n_seen += 1
             inside = best_inside
-            if moves < H:
-                hist[f, moves] = inside
             if best_worst <= -margin:
                 status = 0
+                if level < last:
+                    # A coarse move brought it inside, up to a coarse step deep: back it
+                    # out the way it came, a fine step at a time, while it stays inside,
+                    # so it stops within a fine step of the surface as the paper's search
+                    # does (the aggregate keeps the shape's outline). One pose is read a
+                    # step, not twelve.
+                    fstep = step * levels[last]
+                    frot = rot_step * levels[last]
+                    if best_move < 6:
+                        axis = best_move // 2
+                        back = -fstep if best_move % 2 == 0 else fstep
+                        for _ in range(int(lstep / fstep + 0.5) - 1):
+                            tx = cx + back if axis == 0 else cx
+                            ty = cy + back if axis == 1 else cy
+                            tz = cz + back if axis == 2 else cz
+                            t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, tx, ty, tz, r,
+                                                 n, margin)  # fmt: skip
+                            if w_ > -margin:
+                                break
+                            cx, cy, cz, inside = tx, ty, tz, in_
+                    else:
+                        axis = (best_move - 6) // 2
+                        sign = 1.0 if best_move % 2 == 0 else -1.0
+                        fc, fs = math.cos(frot), -sign * math.sin(frot)
+                        for _ in range(int(lrot / frot + 0.5) - 1):
+                            _rotate_into(r, cand, n, axis, fc, fs)
+                            t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, cx, cy, cz,
+                                                 cand, n, margin)  # fmt: skip
+                            if w_ > -margin:
+                                break
+                            r[:, :] = cand
+                            R = _rotate_matrix(R, axis, fc, fs)
+                            inside = in_
+            if moves < H:
+                hist[f, moves] = inside
+            if status == 0:
                 break
         if status == 0 or moves >= max_moves:
             break
@@ -439,6 +466,74 @@ def crimp_polylines(theta, phi, seg, n):
             out[v, 0] = out[v - 1, 0] + s * b0
             out[v, 1] = out[v - 1, 1] + s * b1
             out[v, 2] = out[v - 1, 2] + s * b2
+    return out
+
+
+@njit(cache=True)
+def _cell_sort(points, lo, inv_cell, dims):
+    """Counting sort of ``points (N, 3)`` into cells: ``(start (C + 1,), order (N,))``."""
+    n = points.shape[0]
+    ncell = dims[0] * dims[1] * dims[2]
+    key = np.empty(n, np.int64)
+    start = np.zeros(ncell + 1, np.int64)
+    for p in range(n):
+        i = min(max(int((points[p, 0] - lo[0]) * inv_cell), 0), dims[0] - 1)
+        j = min(max(int((points[p, 1] - lo[1]) * inv_cell), 0), dims[1] - 1)
+        k = min(max(int((points[p, 2] - lo[2]) * inv_cell), 0), dims[2] - 1)
+        key[p] = (i * dims[1] + j) * dims[2] + k
+        start[key[p] + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, np.int64)
+    for p in range(n):
+        order[fill[key[p]]] = p
+        fill[key[p]] += 1
+    return start, order
+
+
+@njit(cache=True, parallel=True)
+def covered(points, queries, distance):
+    """``(Q,) bool``: whether some row of ``points (N, 3)`` lies within ``distance`` of each
+    row of ``queries (Q, 3)``, through a uniform hash of the points in cells of that size
+    (a query reads its 27 neighbouring cells)."""
+    q = queries.shape[0]
+    out = np.zeros(q, np.bool_)
+    if points.shape[0] == 0 or q == 0:
+        return out
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for a in range(3):
+        lo[a] = min(points[:, a].min(), queries[:, a].min()) - distance
+        hi[a] = max(points[:, a].max(), queries[:, a].max()) + distance
+    inv = 1.0 / distance
+    dims = np.empty(3, np.int64)
+    for a in range(3):
+        dims[a] = max(1, int((hi[a] - lo[a]) * inv) + 1)
+    start, order = _cell_sort(points, lo, inv, dims)
+    d2 = distance * distance
+    for t in prange(q):
+        ci = int((queries[t, 0] - lo[0]) * inv)
+        cj = int((queries[t, 1] - lo[1]) * inv)
+        ck = int((queries[t, 2] - lo[2]) * inv)
+        hit = False
+        for i in range(max(ci - 1, 0), min(ci + 2, dims[0])):
+            for j in range(max(cj - 1, 0), min(cj + 2, dims[1])):
+                for k in range(max(ck - 1, 0), min(ck + 2, dims[2])):
+                    c = (i * dims[1] + j) * dims[2] + k
+                    for u in range(start[c], start[c + 1]):
+                        p = order[u]
+                        dx = points[p, 0] - queries[t, 0]
+                        dy = points[p, 1] - queries[t, 1]
+                        dz = points[p, 2] - queries[t, 2]
+                        if dx * dx + dy * dy + dz * dz <= d2:
+                            hit = True
+                            break
+                    if hit:
+                        break
+                if hit:
+                    break
+        out[t] = hit
     return out
 
 

@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from . import _kernels
 from .aggregate import fiber_offsets, vertex_index
 from .shapes import Mesh, PointCloud, Shape
 
@@ -116,8 +117,6 @@ def surface_coverage(
     the shape's outline the aggregate draws. A ``grid`` drops the vertices farther than
     ``distance`` from the surface first (their ``|sdf|`` says so, to within a cell;
     ``values (V,)``: the grid's ``sdf`` of the points, when already read)."""
-    from scipy.spatial import cKDTree
-
     if distance is None:
         lo, hi = (np.asarray(b, float) for b in shape.bounds)
         distance = COVERAGE_DISTANCE * float((hi - lo).max())
@@ -126,8 +125,9 @@ def surface_coverage(
         points = points[np.abs(values) <= distance + grid.h]
     if not len(points) or not len(surface):
         return 0.0
-    d, _ = cKDTree(points).query(surface, distance_upper_bound=distance)
-    return float(np.mean(d <= distance))
+    points = np.ascontiguousarray(points, np.float64)
+    surface = np.ascontiguousarray(surface, np.float64)
+    return float(np.mean(_kernels.covered(points, surface, float(distance))))
 
 
 def _uniform_coverage(shape, count, surface, rng, grid=None):
