@@ -163,8 +163,8 @@ def _fit_one(
     coarse-to-fine schedule; ``levels = [1.0]`` is the paper's search). Each level stops
     when the fiber fits, or its best move would return it to a pose already had at that
     level (the paper's rule). When a coarse level's move makes the fiber fit, the fiber
-    backs out the way it came, a finest step at a time, while it still fits. Returns ``(moves, status)``: status 0 fits, 1 stopped on a repeated pose, 2 hit the
-    cap.
+    backs out the way it came, a finest step at a time, while it still fits. Returns
+    ``(moves, status)``: status 0 fits, 1 stopped on a repeated pose, 2 hit the cap.
     """
     n = e - s
     ox, oy, oz = origin[0], origin[1], origin[2]
