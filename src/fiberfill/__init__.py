@@ -13,7 +13,7 @@ Examples
 True
 """
 
-from ._util import FiberfillError
+from ._util import FiberfillError  # first: it checks NUMBA_NUM_THREADS before numba loads
 from .aggregate import Aggregate
 from .contact import ContactParams, resolve_contacts
 from .crimp import PRESETS, Crimp, FiberKind, Lengths, crimped_fibers, preset

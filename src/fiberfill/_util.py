@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import os
+import signal
+import stat
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -16,6 +20,31 @@ class FiberfillError(ValueError):
 
     The CLI prints the message on one line and exits with code 2.
     """
+
+
+def numba_env_problem() -> str | None:
+    """Check ``NUMBA_NUM_THREADS`` before numba is imported; drop it if it is unusable.
+
+    Returns the problem in one line, or None. numba itself fails at import on ``0`` and
+    prints a traceback on a non-number, so the value is removed from the environment and
+    the caller reports it.
+    """
+    text = os.environ.get("NUMBA_NUM_THREADS")
+    if text is None:
+        return None
+    if text.strip().isdigit() and int(text) >= 1:
+        return None
+    del os.environ["NUMBA_NUM_THREADS"]
+    return (
+        f"NUMBA_NUM_THREADS is {text!r}; it must be a whole number >= 1, or unset "
+        "(use --threads N to limit the threads)"
+    )
+
+
+# A bad NUMBA_NUM_THREADS makes numba fail at import (0) or print a traceback (abc); it is
+# dropped before numba is imported (this module is the package's first import) and the
+# CLI reports it as one line.
+ENV_PROBLEM = numba_env_problem()
 
 
 def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
@@ -36,19 +65,166 @@ def check_finite(name: str, a: np.ndarray) -> None:
         )
 
 
+#: Temporary files are named ``.STEM.tmp-PID-RANDOMSUFFIX``; the tag and the pid let a later
+#: run tell a stale one (its writer is gone) from one being written now.
+TMP_TAG = ".tmp-"
+#: The stem is cut to this many characters in a temporary name, so a long output name
+#: (up to the folder's limit, 255 bytes on most) never makes its temporary name too long.
+_TMP_STEM = 40
+
+_group: contextvars.ContextVar[WriteGroup | None] = contextvars.ContextVar(
+    "fiberfill_write_group", default=None
+)
+
+
+def temp_prefix(path: Path) -> str:
+    """The start of a temporary name for ``path`` (see ``TMP_TAG``)."""
+    return f".{path.stem[:_TMP_STEM]}{TMP_TAG}{os.getpid()}-"
+
+
+def temp_owner(name: str) -> int | None:
+    """The pid that wrote the temporary file ``name``, or None if ``name`` is not one."""
+    if not name.startswith(".") or TMP_TAG not in name:
+        return None
+    rest = name.rsplit(TMP_TAG, 1)[1]
+    pid = rest.split("-", 1)[0]
+    return int(pid) if pid.isdigit() else None
+
+
+def check_writable_target(path: Path) -> None:
+    """Refuse a target that a rename would destroy wrongly: a folder or a non-regular file."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise FiberfillError(f"output {str(path)!r} cannot be checked: {exc.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise FiberfillError(f"output {str(path)!r} is a folder; name a file in it")
+    if not stat.S_ISREG(st.st_mode):
+        raise FiberfillError(
+            f"output {str(path)!r} exists and is not a regular file (a device, pipe or "
+            "socket); fiberfill replaces only regular files"
+        )
+
+
+class WriteGroup:
+    """Outputs written together: each to a temporary file, all renamed only at the end.
+
+    Made by :func:`write_group`; :func:`atomic_path` joins the active group. ``protect``
+    holds files (the inputs) that no output may replace, compared by resolved path and
+    by inode, so an alias (``sub/../x.obj``, a hard or symbolic link) is caught too.
+    """
+
+    def __init__(self, protect=()):
+        self.pending: list[tuple[Path, Path]] = []
+        self.committed: list[Path] = []
+        self._protect = []
+        for p in protect:
+            p = Path(p)
+            with contextlib.suppress(OSError):
+                st = os.stat(p)
+                self._protect.append((p, p.resolve(), (st.st_dev, st.st_ino)))
+
+    def check(self, path: Path) -> None:
+        """Raise if ``path`` is a protected input or already written in this group."""
+        resolved = path.resolve()
+        try:
+            st = os.stat(path)
+            inode = (st.st_dev, st.st_ino)
+        except OSError:
+            inode = None
+        for given, res, ino in self._protect:
+            if resolved == res or inode == ino:
+                raise FiberfillError(
+                    f"output {str(path)!r} is the input {str(given)!r}; "
+                    "name a different output file"
+                )
+        if any(target.resolve() == resolved for _, target in self.pending):
+            raise FiberfillError(f"output {str(path)!r} is named twice; name each file once")
+
+    @property
+    def targets(self) -> list[Path]:
+        """The files this group writes, in the order they were written."""
+        return self.committed + [target for _, target in self.pending]
+
+    def commit(self) -> None:
+        """Rename every temporary file onto its target, with SIGINT and SIGTERM held back
+        so that an interrupt finds all old files or all new ones."""
+        held = threading.current_thread() is threading.main_thread()
+        if held:
+            old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            while self.pending:
+                tmp, target = self.pending[0]
+                os.replace(tmp, target)
+                self.committed.append(target)
+                self.pending.pop(0)
+        finally:
+            if held:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+    def discard(self) -> None:
+        for tmp, _ in self.pending:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+        self.pending = []
+
+
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+def write_group(protect=()) -> Iterator[WriteGroup]:
+    """Group the writes in the block: every :func:`atomic_path` in it writes a temporary
+    file, and the targets are replaced only when the whole block has succeeded.
+
+    On any exception (a writer's limit, a full disk, Ctrl-C, SIGTERM raised as an
+    exception) every temporary file is removed and no target is touched.
+
+    Parameters
+    ----------
+    protect : iterable of path-like
+        Inputs no output may replace (see :class:`WriteGroup`).
+    """
+    group = WriteGroup(protect)
+    token = _group.set(group)
+    try:
+        yield group
+        _group.reset(token)
+        token = None
+        group.commit()
+    finally:
+        if token is not None:
+            _group.reset(token)
+        group.discard()
+
+
+@contextlib.contextmanager
+def outside_write_group() -> Iterator[None]:
+    """Write scratch files in the block at once, outside any :func:`write_group`."""
+    token = _group.set(None)
+    try:
+        yield
+    finally:
+        _group.reset(token)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, *, alone: bool = False) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only on success.
 
     A failed write (an exception, a full disk) leaves no file at ``path`` and removes the
-    temporary one, so a reader never sees a half-written file.
+    temporary one, so a reader never sees a half-written file. Inside :func:`write_group`
+    the rename waits for the end of the group (``alone=True`` opts out: the grid cache).
     """
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise FiberfillError(f"output folder {str(folder)!r} does not exist; create it first")
+    check_writable_target(path)
+    group = None if alone else _group.get()
+    if group is not None:
+        group.check(path)
     # Keep the suffix: some writers (USD, trimesh) choose the format from it.
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.tmp-", suffix=path.suffix, dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path), suffix=path.suffix, dir=folder)
     os.close(fd)
     tmp = Path(tmp)
     try:
@@ -57,7 +233,10 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
+        if group is None:
+            os.replace(tmp, path)
+        else:
+            group.pending.append((tmp, path))
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()

@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ._util import FiberfillError, atomic_path
+from ._util import FiberfillError, atomic_path, temp_owner
 
-__all__ = ["cache_dir", "grid_key", "load_grid", "store_grid", "clear", "entries"]
+__all__ = ["cache_dir", "grid_key", "load_grid", "store_grid", "clear", "entries", "sweep"]
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +32,8 @@ log = logging.getLogger(__name__)
 ENV = "FIBERFILL_CACHE_DIR"
 _MAGIC = b"FFSDF1\n"
 _SUFFIX = ".sdfgrid"
+#: A temporary grid whose writer is still alive is left alone unless it is this old (s).
+_STALE_SECONDS = 24 * 3600
 
 
 def cache_dir() -> Path:
@@ -93,7 +95,8 @@ def store_grid(
     try:
         folder.mkdir(parents=True, exist_ok=True)
         path = _path(key)
-        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        sweep()
+        with atomic_path(path, alone=True) as tmp, open(tmp, "wb") as f:
             f.write(_MAGIC)
             f.write(struct.pack("<Q", len(head)))
             f.write(head)
@@ -128,11 +131,15 @@ def load_grid(key: str) -> tuple[np.ndarray, np.ndarray, float, dict] | None:
         p += 8
         header = json.loads(blob[p : p + n].decode())
         p += n
+        if not isinstance(header, dict) or not isinstance(header.get("meta", {}), dict):
+            raise ValueError("header is not a JSON object with a meta object")
         shape = tuple(int(x) for x in header["shape"])
         dtype = np.dtype(header["dtype"])
         nbytes = int(np.prod(shape)) * dtype.itemsize
         if header["key"] != key or dtype != np.float32 or len(shape) != 3:
             raise ValueError("header does not match the key")
+        if not isinstance(header["payload_sha256"], str):
+            raise ValueError("header has no payload checksum")
         if header["payload_bytes"] != nbytes or len(blob) - p != nbytes:
             raise ValueError(f"payload is {len(blob) - p} bytes, expected {nbytes} (truncated?)")
         payload = memoryview(blob)[p:]
@@ -152,16 +159,59 @@ def load_grid(key: str) -> tuple[np.ndarray, np.ndarray, float, dict] | None:
 
 
 def entries() -> list[Path]:
-    """The cached grid files."""
+    """The cached grid files (temporary files being written, or left by a killed run, are
+    not cached grids)."""
     folder = cache_dir()
     if not folder.is_dir():
         return []
-    return sorted(folder.glob(f"*{_SUFFIX}"))
+    return sorted(p for p in folder.glob(f"*{_SUFFIX}") if not p.name.startswith("."))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def sweep() -> tuple[int, int]:
+    """Delete stale temporary grids: their writer has exited (killed mid-write) or they are
+    over a day old. Returns ``(files, bytes)`` removed."""
+    import time
+
+    folder = cache_dir()
+    files = nbytes = 0
+    if not folder.is_dir():
+        return files, nbytes
+    now = time.time()
+    for path in folder.iterdir():
+        if not path.name.startswith("."):
+            continue
+        pid = temp_owner(path.name)
+        if pid == os.getpid():
+            continue
+        try:
+            st = path.stat()
+            fresh = now - st.st_mtime < _STALE_SECONDS
+            # No pid (an older fiberfill's name) or a live writer: only once it is a day old.
+            if fresh and (pid is None or _alive(pid)):
+                continue
+            path.unlink()
+        except OSError:
+            continue
+        files += 1
+        nbytes += st.st_size
+    if files:
+        log.info("removed %d stale temporary grids (%d bytes) from %s", files, nbytes, folder)
+    return files, nbytes
 
 
 def clear() -> tuple[int, int]:
     """Delete every cached grid; returns ``(files, bytes)`` removed."""
-    files = nbytes = 0
+    files, nbytes = sweep()
     for path in entries():
         try:
             size = path.stat().st_size

@@ -6,6 +6,7 @@ Every error from bad input prints one line, ``fiberfill: error: ...``, and exits
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -56,7 +57,10 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-_FORMATS_HELP = ".npz, .obj, .ply, .usda/.usdc/.usd, .hair, .pbrt, .glb/.gltf, .xml (Mitsuba)"
+_FORMATS_HELP = (
+    ".npz, .obj, .ply, .usda/.usdc/.usd, .hair, .pbrt, .glb/.gltf, "
+    ".xml (Mitsuba; also writes NAME_curves.txt beside it)"
+)
 
 
 def _add_export_options(g) -> None:
@@ -87,19 +91,12 @@ def _add_export_options(g) -> None:
     )
 
 
-def _check_outputs(outputs, args) -> None:
+def _check_outputs(outputs, args, *, inputs=(), images=()):
+    """The output plan (``io._atomic``): every output checked before the work starts."""
     from . import io
+    from .io._atomic import plan_outputs
 
-    for out in outputs:
-        suffix = Path(out).suffix.lower()
-        if suffix not in io.WRITERS:
-            raise FiberfillError(
-                f"output {out!r} has suffix {suffix or '(none)'!r}; "
-                f"known formats: {', '.join(sorted(io.WRITERS))}"
-            )
-        folder = Path(out).parent
-        if str(folder) and not folder.is_dir():
-            raise FiberfillError(f"output folder {str(folder)!r} does not exist; create it first")
+    plan = plan_outputs(outputs, images=images, inputs=inputs)
     if args.tubes and not any(Path(o).suffix.lower() in io.TUBE_SUFFIXES for o in outputs):
         raise FiberfillError(
             "--tubes applies to .obj, .ply, .glb and .gltf outputs; none was given"
@@ -108,6 +105,12 @@ def _check_outputs(outputs, args) -> None:
         raise FiberfillError(f"--tube-sides is {args.tube_sides}; a tube needs at least 3")
     if not args.meters_per_unit > 0:
         raise FiberfillError(f"--meters-per-unit is {args.meters_per_unit:g}; it must be > 0")
+    return plan
+
+
+def _print_written(targets) -> None:
+    for path in targets:
+        print(f"wrote {path}")
 
 
 def _export_options(out, args, shape=None) -> dict:
@@ -214,7 +217,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument(
         "--strict",
         action="store_true",
-        help="exit with code 3 when the --fill fraction cannot be reached without overlap",
+        help="exit with code 3, writing no output, when the --fill fraction cannot be "
+        "reached without overlap",
     )
     g.add_argument(
         "--fuzz",
@@ -266,7 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--output",
         action="append",
         default=[],
-        help="output file (repeatable); the suffix picks the format: " + _FORMATS_HELP,
+        help="output file (repeatable); the suffix picks the format: "
+        + _FORMATS_HELP
+        + "; all are written, or none (an existing file stays as it was)",
     )
     g.add_argument("--preview", metavar="PNG", help="also draw a fast line preview (.png/.jpg)")
     g.add_argument("--preview-view", default="front", help="preview view (default front)")
@@ -458,7 +464,9 @@ def cmd_fill(args) -> int:
         raise FiberfillError(f"give one of -n, --fill, --density; got {' and '.join(counts_given)}")
     if args.strict and args.fill is None:
         raise FiberfillError("--strict applies to --fill; give --fill FRACTION too")
-    _check_outputs(args.output, args)
+    plan = _check_outputs(
+        args.output, args, images=[args.preview], inputs=[_input_file(args.shape), args.recipe]
+    )
     if args.preview:
         from .render.camera import view_direction
 
@@ -510,32 +518,39 @@ def cmd_fill(args) -> int:
         )
     finally:
         progress.close()
-    for out in args.output:
-        io.write(agg, out, **_export_options(out, args, shape))
-    if args.preview:
-        from .render import preview
-
-        preview(agg, args.preview, view=args.preview_view)
-    if args.json:
-        print(json.dumps({"measures": agg.measures, "params": agg.params, "outputs": args.output}))
-    elif not args.quiet:
-        print(f"filled {shape.name} with {agg.n_fibers} fibers (seed {agg.params['seed']})")
-        _print_measures(agg.measures)
-        for out in args.output:
-            print(f"wrote {out}")
-        if args.preview:
-            print(f"wrote {args.preview}")
-    if agg.measures.get("fill_fraction_short"):
+    short = agg.measures.get("fill_fraction_short")
+    if short:
         msg = (
             f"fill fraction {args.fill:g} not reached without overlap; the largest reached is "
             f"{agg.measures['volume_fraction']:.4g}"
         )
         if args.strict:
-            print(f"fiberfill: error: {msg} (--strict)", file=sys.stderr)
+            print(f"fiberfill: error: {msg} (--strict: nothing written)", file=sys.stderr)
             return 3
-        if not args.quiet and not args.json:
-            print(f"note: {msg}")
+    from .io._atomic import writing
+
+    with writing(plan) as written:
+        for out in args.output:
+            io.write(agg, out, **_export_options(out, args, shape))
+        if args.preview:
+            from .render import preview
+
+            preview(agg, args.preview, view=args.preview_view)
+    targets = [str(t) for t in written.targets]
+    if args.json:
+        print(json.dumps({"measures": agg.measures, "params": agg.params, "outputs": targets}))
+    elif not args.quiet:
+        print(f"filled {shape.name} with {agg.n_fibers} fibers (seed {agg.params['seed']})")
+        _print_measures(agg.measures)
+        _print_written(targets)
+    if short and not args.quiet and not args.json:
+        print(f"note: {msg}")
     return 0
+
+
+def _input_file(spec):
+    """``spec`` when it names a file (a mesh), None for ``builtin:NAME``."""
+    return None if spec is None or spec.startswith("builtin:") else spec
 
 
 def cmd_recipes(args) -> int:
@@ -562,6 +577,12 @@ def _check_image_path(path):
         raise FiberfillError(f"output folder {str(folder)!r} does not exist; create it first")
 
 
+def _image_plan(path, inputs=()):
+    from .io._atomic import plan_outputs
+
+    return plan_outputs([], images=[path], inputs=inputs)
+
+
 def _plot_presets(path):
     from .crimp import PRESETS, crimped_fibers
     from .render.plots import plot_fibers
@@ -573,25 +594,28 @@ def _plot_presets(path):
 
 def cmd_render(args) -> int:
     from . import io
+    from .io._atomic import writing
     from .render.mitsuba import render
 
     _check_image_path(args.output)
+    plan = _image_plan(args.output, inputs=[args.file])
     agg = io.read(args.file)
-    result = render(
-        agg,
-        args.output,
-        view=args.view,
-        up=args.up,
-        width=args.width,
-        height=args.height,
-        samples=args.samples,
-        material=args.material,
-        color=tuple(args.color) if args.color else None,
-        radius=args.radius,
-        ghost=args.ghost,
-        fov=args.fov,
-        variant=args.variant,
-    )
+    with writing(plan):
+        result = render(
+            agg,
+            args.output,
+            view=args.view,
+            up=args.up,
+            width=args.width,
+            height=args.height,
+            samples=args.samples,
+            material=args.material,
+            color=tuple(args.color) if args.color else None,
+            radius=args.radius,
+            ghost=args.ghost,
+            fov=args.fov,
+            variant=args.variant,
+        )
     if not args.quiet:
         print(
             f"wrote {args.output} ({args.width}x{args.height}, {args.samples} spp, "
@@ -604,7 +628,10 @@ def cmd_presets(args) -> int:
     from .crimp import PRESETS
 
     if args.plot:
-        _plot_presets(args.plot)
+        from .io._atomic import writing
+
+        with writing(_image_plan(args.plot)):
+            _plot_presets(args.plot)
     if args.json:
         print(json.dumps({k: v.as_dict() | {"look": v.look} for k, v in PRESETS.items()}))
         return 0
@@ -619,11 +646,14 @@ def cmd_presets(args) -> int:
 def cmd_info(args) -> int:
     from . import io
 
+    plan = _image_plan(args.plot, inputs=[args.file]) if args.plot else None
     agg = io.read(args.file)
     if args.plot:
+        from .io._atomic import writing
         from .render.plots import plot_convergence
 
-        plot_convergence(agg, args.plot, title=args.file)
+        with writing(plan):
+            plot_convergence(agg, args.plot, title=args.file)
     if args.json:
         print(json.dumps({"measures": agg.measures, "params": agg.params}))
         return 0
@@ -635,14 +665,16 @@ def cmd_info(args) -> int:
 
 def cmd_convert(args) -> int:
     from . import io
+    from .io._atomic import writing
 
-    _check_outputs(args.outputs, args)
+    plan = _check_outputs(args.outputs, args, inputs=[args.input])
     agg = io.read(args.input)
     shape = _saved_shape(agg) if args.with_shape else None
-    for out in args.outputs:
-        io.write(agg, out, **_export_options(out, args, shape))
-        if not args.quiet:
-            print(f"wrote {out}")
+    with writing(plan) as written:
+        for out in args.outputs:
+            io.write(agg, out, **_export_options(out, args, shape))
+    if not args.quiet:
+        _print_written(written.targets)
     return 0
 
 
@@ -653,22 +685,46 @@ def cmd_cache(args) -> int:
         files, nbytes = cache.clear()
         print(f"removed {files} cached grids ({nbytes / 2**20:.1f} MiB) from {cache.cache_dir()}")
         return 0
+    stale, _ = cache.sweep()
     paths = cache.entries()
     size = sum(p.stat().st_size for p in paths)
-    print(f"{cache.cache_dir()}: {len(paths)} cached grids, {size / 2**20:.1f} MiB")
+    swept = f" (removed {stale} stale temporary files)" if stale else ""
+    print(f"{cache.cache_dir()}: {len(paths)} cached grids, {size / 2**20:.1f} MiB{swept}")
     return 0
 
 
+def _unencodable_safe() -> None:
+    """Print a name the terminal cannot encode as escapes instead of failing after the work
+    (a unicode ``-o`` on a non-UTF-8 terminal)."""
+    for stream in (sys.stdout, sys.stderr):
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is not None:
+            with contextlib.suppress(ValueError, OSError):
+                reconfigure(errors="backslashreplace")
+
+
 def main(argv=None) -> int:
+    from ._util import ENV_PROBLEM
+    from .io._atomic import Terminated, sigterm_raises
+
+    _unencodable_safe()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        if ENV_PROBLEM:
+            raise FiberfillError(ENV_PROBLEM)
+        with sigterm_raises():
+            return args.func(args)
     except FiberfillError as exc:
         print(f"fiberfill: error: {exc}", file=sys.stderr)
         return 2
     except MemoryError:
-        print("fiberfill: error: out of memory; ask for fewer fibers", file=sys.stderr)
+        print(
+            "fiberfill: error: out of memory; the largest arrays are the signed distance grid "
+            "(--resolution, and the shape's size against --length) and the fibers "
+            "(-n x --vertices, --tube-sides for tubes)",
+            file=sys.stderr,
+        )
         return 2
     except BrokenPipeError:
         return 0
@@ -681,6 +737,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("fiberfill: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("fiberfill: terminated", file=sys.stderr)
+        return 143
 
 
 if __name__ == "__main__":

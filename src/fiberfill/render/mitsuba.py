@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._util import FiberfillError
+from .._util import FiberfillError, outside_write_group
 from ..aggregate import Aggregate
 from ..io import mitsuba as mitsuba_io
 from .camera import Camera
@@ -153,7 +153,8 @@ def render_image(
         ghost = mitsuba_io.ghost_mesh(aggregate) if opts.ghost else None
         if camera is None:
             camera = mitsuba_io.scene_camera(aggregate, opts, ghost)
-        mitsuba_io.write_scene(aggregate, scene_path, opts, camera=camera)
+        with outside_write_group():  # a private scratch file, not one of the outputs
+            mitsuba_io.write_scene(aggregate, scene_path, opts, camera=camera)
         t0 = time.perf_counter()
         scene = mi.load_file(str(scene_path))
         linear = np.array(mi.render(scene, spp=opts.samples, seed=seed), dtype=np.float32)
