@@ -432,7 +432,7 @@ def _print_measures(measures: dict, out=None):
             continue
         else:
             value = _fmt(measures[key])
-            if key.endswith("containment") and measures[key] is not None:
+            if key.endswith("containment") and isinstance(measures[key], int | float):
                 value = f"{100 * measures[key]:.3f} %"
         print(f"{label:<{width}}  {value}", file=out)
 

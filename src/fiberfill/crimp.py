@@ -119,6 +119,12 @@ def preset(name: str) -> Crimp:
         ) from None
 
 
+#: The widest log-normal length spread: beyond it exp(sigma^2 / 2) overflows for nothing.
+MAX_SIGMA = 10.0
+#: The largest relative share of a kind; keeps the sum over kinds finite.
+MAX_PROPORTION = 1e9
+
+
 @dataclass(frozen=True)
 class Lengths:
     """A distribution of fiber lengths.
@@ -149,8 +155,10 @@ class Lengths:
             raise FiberfillError(
                 f"fiber length range is [{self.a}, {self.b}]; it needs 0 < min <= max"
             )
-        if self.kind == "lognormal" and self.b < 0:
-            raise FiberfillError(f"lognormal length sigma is {self.b}; it must be >= 0")
+        if self.kind == "lognormal" and not 0 <= self.b <= MAX_SIGMA:
+            raise FiberfillError(
+                f"lognormal length sigma is {self.b}; it must be in [0, {MAX_SIGMA:g}]"
+            )
         if self.lo is not None and self.hi is not None and not (0 < self.lo <= self.hi):
             raise FiberfillError(
                 f"length clip range is [{self.lo}, {self.hi}]; it needs 0 < lo <= hi"
@@ -289,9 +297,10 @@ class FiberKind:
             raise FiberfillError(f"fiber radius is {self.radius!r}; it must be a finite number")
         if self.radius < 0:
             raise FiberfillError(f"fiber radius is {self.radius}; it must be >= 0")
-        if not (isinstance(self.proportion, int | float) and self.proportion > 0):
+        if not (isinstance(self.proportion, int | float) and 0 < self.proportion <= MAX_PROPORTION):
             raise FiberfillError(
-                f"proportion of kind {self.name!r} is {self.proportion!r}; it must be > 0"
+                f"proportion of kind {self.name!r} is {self.proportion!r}; it must be > 0 and "
+                f"at most {MAX_PROPORTION:g} (proportions are relative shares)"
             )
         if self.color is not None:
             c = tuple(float(v) for v in self.color)

@@ -42,6 +42,9 @@ from .crimp import Crimp, FiberKind, Lengths, preset
 __all__ = ["Recipe", "load_recipe", "parse_recipe", "recipe_names"]
 
 _TOP_KEYS = ("name", "description", "kind")
+#: The most kinds in one recipe, and the largest recipe file read (bytes).
+MAX_KINDS = 1000
+MAX_RECIPE_BYTES = 1 << 20
 _KIND_KEYS = ("name", "proportion", "crimp", "length", "vertices", "radius", "color")
 
 
@@ -89,6 +92,11 @@ def load_recipe(recipe: str | Path) -> Recipe:
     """
     path = Path(recipe)
     if path.is_file():
+        size = path.stat().st_size
+        if size > MAX_RECIPE_BYTES:
+            raise FiberfillError(
+                f"recipe {str(path)!r} is {size} bytes; a recipe is at most {MAX_RECIPE_BYTES}"
+            )
         try:
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
@@ -143,6 +151,10 @@ def parse_recipe(text: str, *, source: str = "<recipe>", default_name: str = "re
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise FiberfillError(f"recipe {source}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise FiberfillError(
+            f"recipe {source}: nested too deeply; a recipe's tables are one level deep"
+        ) from None
     top, lines = _key_lines(text)
 
     def fail(msg, key=None, index=None):
@@ -167,13 +179,16 @@ def parse_recipe(text: str, *, source: str = "<recipe>", default_name: str = "re
         fail("no [[kind]] tables; a recipe needs at least one fiber kind")
     if not isinstance(raw, list):
         fail("'kind' must be an array of tables, written [[kind]]", "kind")
+    if len(raw) > MAX_KINDS:
+        fail(f"{len(raw)} kinds; a recipe has at most {MAX_KINDS}", "kind")
     kinds = []
     for i, table in enumerate(raw):
         kinds.append(_kind(table, i, fail))
-    names = [k.name for k in kinds]
-    for i, n in enumerate(names):
-        if n in names[:i]:
-            fail(f"kind name {n!r} is used twice; each kind needs its own name", "name", i)
+    seen = set()
+    for i, k in enumerate(kinds):
+        if k.name in seen:
+            fail(f"kind name {k.name!r} is used twice; each kind needs its own name", "name", i)
+        seen.add(k.name)
     return Recipe(name, description, tuple(kinds), source)
 
 

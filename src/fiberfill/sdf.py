@@ -121,13 +121,27 @@ def grid_padding(max_fiber_length: float, h: float) -> float:
     return 0.5 * max_fiber_length + 2.0 * h
 
 
+#: The most grid nodes built (float32 values: 1 GiB, and about as much again while it is
+#: built). A shape of 50 units at --resolution 128 with 10-unit fibers has 7.6 M nodes.
+MAX_GRID_NODES = 2**28
+
+
 def _grid_nodes(lo, hi, resolution, max_fiber_length):
     extent = float((hi - lo).max())
     h = extent / resolution
     pad = grid_padding(max_fiber_length, h)
     origin = lo - pad
-    dims = np.ceil((hi + pad - origin) / h).astype(int) + 1
-    return origin, h, dims
+    span = np.ceil((hi + pad - origin) / h) + 1
+    nodes = float(np.prod(span))
+    if not nodes <= MAX_GRID_NODES:
+        raise FiberfillError(
+            f"the signed distance grid would have {nodes:.3g} nodes ({4 * nodes / 2**30:.3g} GiB), "
+            f"more than the {MAX_GRID_NODES / 2**20:g} M allowed: it spans the shape "
+            f"({extent:.3g} units across) plus half the longest fiber ({max_fiber_length:.3g}) "
+            f"on each side in {resolution} cells per shape width; use shorter fibers "
+            "(--length), a larger shape (--scale-to) or a lower --resolution"
+        )
+    return origin, h, span.astype(int)
 
 
 def _node_points(origin, h, dims, i0, i1):

@@ -280,10 +280,39 @@ def builtin(name: str) -> Shape:
         ) from None
 
 
+#: The sizes fiberfill works with: a shape's largest side, in units (a mesh or --scale-to).
+#: Outside it the grid's float32 distances, the volume (side**3) and the winding number's
+#: squared distances lose their meaning or overflow, so it is refused before any kernel.
+SIZE_RANGE = (1e-6, 1e9)
+#: The largest coordinate accepted: a shape far from the origin loses its float precision.
+MAX_COORDINATE = 1e12
+
+
+def check_extent(what: str, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Refuse a bounding box ``lo, hi (3,)`` outside ``SIZE_RANGE`` or ``MAX_COORDINATE``."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        reach = float(np.max(np.abs(np.concatenate([lo, hi]))))
+        side = float(np.max(hi - lo))
+    if not reach <= MAX_COORDINATE:
+        raise FiberfillError(
+            f"{what} has coordinates up to {reach:.3g}; fiberfill accepts coordinates up "
+            f"to {MAX_COORDINATE:g}: rescale or recentre it in the file"
+        )
+    if not SIZE_RANGE[0] <= side <= SIZE_RANGE[1]:
+        raise FiberfillError(
+            f"{what} is {side:.3g} units across; fiberfill works with shapes "
+            f"{SIZE_RANGE[0]:g} to {SIZE_RANGE[1]:g} units across: give --scale-to S"
+        )
+
+
 def _scaled_about_centre(points, bounds, size):
     """``points (N, 3)`` scaled about the centre of ``bounds`` so the largest side is ``size``."""
     if not (isinstance(size, int | float) and math.isfinite(size) and size > 0):
         raise FiberfillError(f"--scale-to is {size!r}; it must be a number > 0")
+    if not SIZE_RANGE[0] <= size <= SIZE_RANGE[1]:
+        raise FiberfillError(
+            f"--scale-to is {size:g}; it must be between {SIZE_RANGE[0]:g} and {SIZE_RANGE[1]:g}"
+        )
     lo, hi = bounds
     centre = 0.5 * (lo + hi)
     return centre + (points - centre) * (size / float((hi - lo).max()))
@@ -313,6 +342,11 @@ class Mesh(Shape):
         check_finite(f"mesh {name!r} vertex coordinates", vertices)
         # Drop unreferenced vertices: they must not stretch the bounding box.
         used, faces = np.unique(faces, return_inverse=True)
+        if len(used) < 4:
+            raise FiberfillError(
+                f"mesh {name!r} has {len(used)} vertices in its triangles; a closed solid "
+                "needs at least 4"
+            )
         self.vertices = vertices[used]
         self.faces = faces.reshape(-1, 3).astype(np.int64)
         self.name = name
@@ -323,6 +357,7 @@ class Mesh(Shape):
                 f"mesh {name!r} is flat (bounding box {lo.tolist()} to {hi.tolist()}); "
                 "it has no inside to fill"
             )
+        check_extent(f"mesh {name!r}", lo, hi)
         self._bounds = (lo, hi)
 
     @property
@@ -406,7 +441,10 @@ class PointCloud(Shape):
             )
         check_finite(f"point cloud {name!r} coordinates", points)
         check_finite(f"point cloud {name!r} normals", normals)
-        length = np.linalg.norm(normals, axis=1)
+        with np.errstate(over="ignore"):
+            length = np.linalg.norm(normals, axis=1)
+        if not np.isfinite(length).all():
+            raise FiberfillError(f"point cloud {name!r} has normals too long to normalise")
         if not (length > 0).all():
             raise FiberfillError(
                 f"point cloud {name!r} has {int((length <= 0).sum())} zero normals; "
@@ -422,6 +460,7 @@ class PointCloud(Shape):
                 f"point cloud {name!r} is flat (bounding box {lo.tolist()} to {hi.tolist()}); "
                 "it has no inside to fill"
             )
+        check_extent(f"point cloud {name!r}", lo, hi)
         self._bounds = (lo, hi)
         self._tree = None
 
