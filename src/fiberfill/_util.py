@@ -237,6 +237,14 @@ def atomic_path(path: str | os.PathLike, *, alone: bool = False) -> Iterator[Pat
             os.replace(tmp, path)
         else:
             group.pending.append((tmp, path))
+    except OSError as exc:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        if isinstance(exc, FileNotFoundError | IsADirectoryError | PermissionError) and (
+            exc.filename not in (None, str(tmp))
+        ):
+            raise  # about another file; the caller's message names it
+        raise FiberfillError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()

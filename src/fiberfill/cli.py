@@ -9,6 +9,8 @@ import argparse
 import contextlib
 import json
 import math
+import os
+import re
 import sys
 from pathlib import Path
 
@@ -40,6 +42,16 @@ def _positive_int(text):
     return value
 
 
+def _seed(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 0 <= value < 2**128:
+        raise argparse.ArgumentTypeError(f"{value} must be in [0, 2^128)")
+    return value
+
+
 def _number(text):
     try:
         value = float(text)
@@ -51,7 +63,12 @@ def _number(text):
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse, but a usage error is one line (the usage is one ``--help`` away)."""
+    """argparse, but a usage error is one line (the usage is one ``--help`` away), and a
+    negative number in any notation (``-1e6``, ``-.5``) is a value, not an option."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -277,7 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--preview", metavar="PNG", help="also draw a fast line preview (.png/.jpg)")
     g.add_argument("--preview-view", default="front", help="preview view (default front)")
     _add_export_options(g)
-    g.add_argument("--seed", type=int, help="random seed (default: drawn and reported)")
+    g.add_argument("--seed", type=_seed, help="random seed (default: drawn and reported)")
     g.add_argument("--threads", type=_positive_int, help="worker threads (default: all cores)")
     g.add_argument("--json", action="store_true", help="print the measures as JSON")
     g.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
@@ -703,6 +720,11 @@ def _unencodable_safe() -> None:
                 reconfigure(errors="backslashreplace")
 
 
+def _first_line(exc) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else ""
+
+
 def main(argv=None) -> int:
     from ._util import ENV_PROBLEM
     from .io._atomic import Terminated, sigterm_raises
@@ -737,6 +759,26 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("fiberfill: interrupted", file=sys.stderr)
         return 130
+    except (OverflowError, FloatingPointError) as exc:
+        print(
+            f"fiberfill: error: a number is out of range ({exc}); check the sizes given "
+            "(--length, --radius, --scale-to, the mesh's coordinates)",
+            file=sys.stderr,
+        )
+        return 2
+    except RecursionError:
+        print("fiberfill: error: an input is nested too deeply to read", file=sys.stderr)
+        return 2
+    except Exception as exc:  # a bug: one line, code 70, the traceback on request
+        if os.environ.get("FIBERFILL_DEBUG"):
+            raise
+        print(
+            f"fiberfill: internal error: {type(exc).__name__}: {_first_line(exc)} (please "
+            "report it; "
+            "FIBERFILL_DEBUG=1 shows the traceback)",
+            file=sys.stderr,
+        )
+        return 70
     except Terminated:
         print("fiberfill: terminated", file=sys.stderr)
         return 143

@@ -298,7 +298,13 @@ def _winding(mesh, points):
     return igl.fast_winding_number(mesh.vertices, mesh.faces, np.ascontiguousarray(points))
 
 
-def _open_sheet_error(mesh, wmax):
+def _open_sheet_error(mesh, wmax, wmin=0.0):
+    if wmin <= -OPEN_SHEET_WINDING:
+        return FiberfillError(
+            f"mesh {mesh.name!r} is inside out: its winding number reaches {wmin:.2f} inside, "
+            "where a solid reaches +1; its faces wind clockwise seen from outside: flip them "
+            "(reverse each face's vertex order, e.g. trimesh's mesh.invert())"
+        )
     return FiberfillError(
         f"mesh {mesh.name!r} encloses no volume: its winding number is at most {wmax:.2f} "
         f"on the grid, where a solid reaches about 1 inside (at least {OPEN_SHEET_WINDING} "
@@ -347,7 +353,7 @@ def _reject_open_sheet(mesh, origin, h, values, rng_seed=0):
     ijk = np.stack(np.unravel_index(inside, values.shape), -1)
     w = _winding(mesh, origin + h * ijk)
     if not (w >= OPEN_SHEET_WINDING).any():
-        raise _open_sheet_error(mesh, float(w.max()))
+        raise _open_sheet_error(mesh, float(w.max()), float(w.min()))
 
 
 def _exact_values(mesh, origin, h, dims, info, progress):
@@ -437,7 +443,8 @@ def _exact_values(mesh, origin, h, dims, info, progress):
     flat[todo] = np.where(w2 > 0.5, -1, 1)
     wmax = max(float(w.max()), float(w2.max()) if len(w2) else -np.inf)
     if wmax < OPEN_SHEET_WINDING:
-        raise _open_sheet_error(mesh, wmax)
+        wmin = min(float(w.min()), float(w2.min()) if len(w2) else np.inf)
+        raise _open_sheet_error(mesh, wmax, wmin)
     values = _sdf_kernels.apply_sign(udf, sign)
     t_sign = time.perf_counter() - t
     if progress is not None:

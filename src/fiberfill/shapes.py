@@ -9,14 +9,18 @@ winding number, which stays right on meshes with holes (the scanned bunny's base
 
 from __future__ import annotations
 
+import logging
 import math
 import os
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ._util import FiberfillError, check_finite
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "Shape",
@@ -520,13 +524,42 @@ def _ply_normals(loaded) -> np.ndarray | None:
 
 
 def _check_path(path: Path) -> None:
-    if not path.is_file():
-        raise FiberfillError(f"mesh file {str(path)!r} does not exist")
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise FiberfillError(f"mesh file {str(path)!r} does not exist") from None
+    except OSError as exc:
+        raise FiberfillError(f"cannot read mesh file {str(path)!r}: {exc.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise FiberfillError(f"mesh file {str(path)!r} is a folder; name a mesh file in it")
+    if not stat.S_ISREG(st.st_mode):
+        raise FiberfillError(
+            f"mesh file {str(path)!r} is not a regular file (a device, pipe or socket); "
+            "fiberfill reads meshes from files"
+        )
+    if st.st_size == 0:
+        raise FiberfillError(f"mesh file {str(path)!r} is empty")
     suffix = path.suffix.lower()
     if suffix not in MESH_SUFFIXES:
         raise FiberfillError(
             f"mesh file {str(path)!r} has suffix {suffix!r}; supported: " + ", ".join(MESH_SUFFIXES)
         )
+
+
+def _unreadable(what: str, path: Path, exc: Exception) -> FiberfillError:
+    """One line for a file trimesh cannot parse, without its internals ("not enough values
+    to unpack", "index 0 is out of bounds", a missing optional encoding detector)."""
+    log.info("trimesh cannot read %s: %r", path, exc)
+    fmt = path.suffix.lower().lstrip(".").upper()
+    if isinstance(exc, ImportError):
+        # trimesh guesses a text encoding (charset_normalizer) only for bytes that are
+        # neither the binary form nor plain ASCII.
+        why = "its bytes are neither the binary nor the text form of the format"
+    elif isinstance(exc, MemoryError):
+        why = "its header claims more data than fits in memory"
+    else:
+        why = "it is malformed or truncated (its header does not match its data)"
+    return FiberfillError(f"cannot read {what} {str(path)!r}: not a valid {fmt} file: {why}")
 
 
 def load_point_cloud(path: str | os.PathLike, *, scale_to: float | None = None) -> PointCloud:
@@ -545,7 +578,7 @@ def load_point_cloud(path: str | os.PathLike, *, scale_to: float | None = None) 
     try:
         loaded = trimesh.load(path, process=False)
     except Exception as exc:  # trimesh raises many types on a broken file
-        raise FiberfillError(f"cannot read point cloud {str(path)!r}: {exc}") from None
+        raise _unreadable("point cloud", path, exc) from None
     normals = _ply_normals(loaded)
     points = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), float)
     if normals is None or len(normals) != len(points):
@@ -588,7 +621,7 @@ def load_mesh(path: str | os.PathLike, *, scale_to: float | None = None) -> Mesh
     except FiberfillError:
         raise
     except Exception as exc:  # trimesh raises many types on a broken file
-        raise FiberfillError(f"cannot read mesh {str(path)!r}: {exc}") from None
+        raise _unreadable("mesh", path, exc) from None
     faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))))
     if faces.size == 0:
         if _ply_normals(loaded) is not None:

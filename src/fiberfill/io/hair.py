@@ -118,12 +118,24 @@ def read(path) -> Aggregate:
         pos += size
         return arr
 
-    if flags & SEGMENTS_BIT:
-        counts = take("<u2", n_strands).astype(np.int64) + 1
-    else:
-        counts = np.full(n_strands, d_seg + 1, np.int64)
     if not flags & POINTS_BIT:
         raise FiberfillError(f"{str(path)!r} has no points array")
+    # The sizes the header claims, checked against the file before anything is allocated.
+    need = 12 * n_points + (2 * n_strands if flags & SEGMENTS_BIT else 0)
+    if need > len(data) - pos:
+        raise FiberfillError(
+            f"{str(path)!r} is truncated: its header promises {n_strands} strands and "
+            f"{n_points} points, more than its {len(data)} bytes hold"
+        )
+    if flags & SEGMENTS_BIT:
+        counts = take("<u2", n_strands).astype(np.int64) + 1
+    elif n_strands * (d_seg + 1) != n_points:
+        raise FiberfillError(
+            f"{str(path)!r}: {n_strands} strands of {d_seg} segments are "
+            f"{n_strands * (d_seg + 1)} points, header says {n_points}"
+        )
+    else:
+        counts = np.full(n_strands, d_seg + 1, np.int64)
     points = take("<f4", 3 * n_points).reshape(-1, 3).astype(np.float64)
     if int(counts.sum()) != n_points:
         raise FiberfillError(
@@ -140,6 +152,11 @@ def read(path) -> Aggregate:
     colors = None
     if flags & COLORS_BIT:
         colors = take("<f4", 3 * n_points).reshape(-1, 3)[first]
+    for name, a in (("points", points), ("thickness", radii), ("colours", colors)):
+        if a is not None and not np.isfinite(a).all():
+            raise FiberfillError(f"{str(path)!r} has NaN or infinite {name}")
+    if (radii < 0).any():
+        raise FiberfillError(f"{str(path)!r} has negative thickness")
     seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
     cum = np.concatenate([[0.0], np.cumsum(seg)])
     last = first + counts - 1

@@ -20,6 +20,10 @@ from ..aggregate import Aggregate
 __all__ = ["tube_mesh"]
 
 
+#: The most sides of a tube: the mesh grows as V * sides, and 64 sides are round at any size.
+MAX_SIDES = 64
+
+
 def _frames(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Normals and binormals ``(G, n, 3)`` along polylines ``p (G, n, 3)`` (parallel transport)."""
     seg = np.diff(p, axis=1)
@@ -78,8 +82,14 @@ def tube_mesh(
     >>> v.shape, f.shape
     ((8, 3), (12, 3))
     """
-    if isinstance(sides, bool) or not isinstance(sides, int | np.integer) or sides < 3:
-        raise FiberfillError(f"tube sides is {sides!r}; it must be a whole number >= 3")
+    if (
+        isinstance(sides, bool)
+        or not isinstance(sides, int | np.integer)
+        or not 3 <= sides <= MAX_SIDES
+    ):
+        raise FiberfillError(
+            f"tube sides is {sides!r}; it must be a whole number from 3 to {MAX_SIDES}"
+        )
     sides = int(sides)
     counts, offsets = aggregate.counts, aggregate.offsets
     angle = 2 * np.pi * np.arange(sides) / sides

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import logging
 import math
+import re
+import shutil
 
 import numpy as np
 
@@ -210,9 +212,25 @@ def write(
         f"fiberfill aggregate: {len(counts)} fibers, {len(pts)} vertices"
     )
 
+    from pxr import Tf
+
     with atomic_path(path) as tmp:
-        if not stage.GetRootLayer().Export(str(tmp)):
-            raise OSError(f"USD could not write {str(path)!r}")
+        try:
+            ok = stage.GetRootLayer().Export(str(tmp))
+        except Tf.ErrorException as exc:
+            # pxr's error is many lines of C++ context; the quoted part says what failed.
+            said = re.search(r" : '([^']*)'", str(exc))
+            log.info("USD export of %s failed: %s", path, exc)
+            ok, why = False, said.group(1) if said else "an error"
+        else:
+            why = "the layer could not be saved"
+        if not ok:
+            free = shutil.disk_usage(tmp.parent).free
+            hint = " (the disk is full)" if free < 1 << 20 else ""
+            raise FiberfillError(
+                f"cannot write {str(path)!r}: USD reports {why[:160]!r}{hint}; "
+                "check the folder is writable and has space"
+            )
     log.info("wrote %s: %d fibers", path, len(counts))
 
 
