@@ -108,6 +108,19 @@ def check_writable_target(path: Path) -> None:
         )
 
 
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back in the block (main thread only); they arrive after it."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 class WriteGroup:
     """Outputs written together: each to a temporary file, all renamed only at the end.
 
@@ -151,18 +164,12 @@ class WriteGroup:
     def commit(self) -> None:
         """Rename every temporary file onto its target, with SIGINT and SIGTERM held back
         so that an interrupt finds all old files or all new ones."""
-        held = threading.current_thread() is threading.main_thread()
-        if held:
-            old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-        try:
+        with _signals_held():
             while self.pending:
                 tmp, target = self.pending[0]
                 os.replace(tmp, target)
                 self.committed.append(target)
                 self.pending.pop(0)
-        finally:
-            if held:
-                signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
     def discard(self) -> None:
         for tmp, _ in self.pending:
@@ -223,10 +230,13 @@ def atomic_path(path: str | os.PathLike, *, alone: bool = False) -> Iterator[Pat
     group = None if alone else _group.get()
     if group is not None:
         group.check(path)
-    # Keep the suffix: some writers (USD, trimesh) choose the format from it.
-    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path), suffix=path.suffix, dir=folder)
-    os.close(fd)
-    tmp = Path(tmp)
+    # Keep the suffix: some writers (USD, trimesh) choose the format from it. Signals are
+    # held while the file is made, so an interrupt cannot fall between its creation and
+    # the block that removes it.
+    with _signals_held():
+        fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path), suffix=path.suffix, dir=folder)
+        os.close(fd)
+        tmp = Path(tmp)
     try:
         yield tmp
         # mkstemp makes the file private (0600); give it the mode a plain open() would.

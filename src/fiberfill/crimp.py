@@ -121,6 +121,8 @@ def preset(name: str) -> Crimp:
 
 #: The widest log-normal length spread: beyond it exp(sigma^2 / 2) overflows for nothing.
 MAX_SIGMA = 10.0
+#: The largest fiber radius (the largest shape fiberfill takes; its square stays finite).
+MAX_RADIUS = 1e9
 #: The largest relative share of a kind; keeps the sum over kinds finite.
 MAX_PROPORTION = 1e9
 
@@ -295,8 +297,10 @@ class FiberKind:
             )
         if not (isinstance(self.radius, int | float) and math.isfinite(self.radius)):
             raise FiberfillError(f"fiber radius is {self.radius!r}; it must be a finite number")
-        if self.radius < 0:
-            raise FiberfillError(f"fiber radius is {self.radius}; it must be >= 0")
+        if not 0 <= self.radius <= MAX_RADIUS:
+            raise FiberfillError(
+                f"fiber radius is {self.radius:g}; it must be in [0, {MAX_RADIUS:g}]"
+            )
         if not (isinstance(self.proportion, int | float) and 0 < self.proportion <= MAX_PROPORTION):
             raise FiberfillError(
                 f"proportion of kind {self.name!r} is {self.proportion!r}; it must be > 0 and "

@@ -131,8 +131,9 @@ def _grid_nodes(lo, hi, resolution, max_fiber_length):
     h = extent / resolution
     pad = grid_padding(max_fiber_length, h)
     origin = lo - pad
-    span = np.ceil((hi + pad - origin) / h) + 1
-    nodes = float(np.prod(span))
+    with np.errstate(over="ignore", invalid="ignore"):  # an absurd length is refused below
+        span = np.ceil((hi + pad - origin) / h) + 1
+        nodes = float(np.prod(span))
     if not nodes <= MAX_GRID_NODES:
         raise FiberfillError(
             f"the signed distance grid would have {nodes:.3g} nodes ({4 * nodes / 2**30:.3g} GiB), "
