@@ -119,6 +119,14 @@ def preset(name: str) -> Crimp:
         ) from None
 
 
+#: The widest log-normal length spread: beyond it exp(sigma^2 / 2) overflows for nothing.
+MAX_SIGMA = 10.0
+#: The largest fiber radius (the largest shape fiberfill takes; its square stays finite).
+MAX_RADIUS = 1e9
+#: The largest relative share of a kind; keeps the sum over kinds finite.
+MAX_PROPORTION = 1e9
+
+
 @dataclass(frozen=True)
 class Lengths:
     """A distribution of fiber lengths.
@@ -149,8 +157,10 @@ class Lengths:
             raise FiberfillError(
                 f"fiber length range is [{self.a}, {self.b}]; it needs 0 < min <= max"
             )
-        if self.kind == "lognormal" and self.b < 0:
-            raise FiberfillError(f"lognormal length sigma is {self.b}; it must be >= 0")
+        if self.kind == "lognormal" and not 0 <= self.b <= MAX_SIGMA:
+            raise FiberfillError(
+                f"lognormal length sigma is {self.b}; it must be in [0, {MAX_SIGMA:g}]"
+            )
         if self.lo is not None and self.hi is not None and not (0 < self.lo <= self.hi):
             raise FiberfillError(
                 f"length clip range is [{self.lo}, {self.hi}]; it needs 0 < lo <= hi"
@@ -287,11 +297,14 @@ class FiberKind:
             )
         if not (isinstance(self.radius, int | float) and math.isfinite(self.radius)):
             raise FiberfillError(f"fiber radius is {self.radius!r}; it must be a finite number")
-        if self.radius < 0:
-            raise FiberfillError(f"fiber radius is {self.radius}; it must be >= 0")
-        if not (isinstance(self.proportion, int | float) and self.proportion > 0):
+        if not 0 <= self.radius <= MAX_RADIUS:
             raise FiberfillError(
-                f"proportion of kind {self.name!r} is {self.proportion!r}; it must be > 0"
+                f"fiber radius is {self.radius:g}; it must be in [0, {MAX_RADIUS:g}]"
+            )
+        if not (isinstance(self.proportion, int | float) and 0 < self.proportion <= MAX_PROPORTION):
+            raise FiberfillError(
+                f"proportion of kind {self.name!r} is {self.proportion!r}; it must be > 0 and "
+                f"at most {MAX_PROPORTION:g} (proportions are relative shares)"
             )
         if self.color is not None:
             c = tuple(float(v) for v in self.color)

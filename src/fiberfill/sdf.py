@@ -128,13 +128,28 @@ def grid_padding(max_fiber_length: float, h: float) -> float:
     return 0.5 * max_fiber_length + 2.0 * h
 
 
+#: The most grid nodes built (float32 values: 1 GiB, and about as much again while it is
+#: built). A shape of 50 units at --resolution 128 with 10-unit fibers has 7.6 M nodes.
+MAX_GRID_NODES = 2**28
+
+
 def _grid_nodes(lo, hi, resolution, max_fiber_length):
     extent = float((hi - lo).max())
     h = extent / resolution
     pad = grid_padding(max_fiber_length, h)
     origin = lo - pad
-    dims = np.ceil((hi + pad - origin) / h).astype(int) + 1
-    return origin, h, dims
+    with np.errstate(over="ignore", invalid="ignore"):  # an absurd length is refused below
+        span = np.ceil((hi + pad - origin) / h) + 1
+        nodes = float(np.prod(span))
+    if not nodes <= MAX_GRID_NODES:
+        raise FiberfillError(
+            f"the signed distance grid would have {nodes:.3g} nodes ({4 * nodes / 2**30:.3g} GiB), "
+            f"more than the {MAX_GRID_NODES / 2**20:g} M allowed: it spans the shape "
+            f"({extent:.3g} units across) plus half the longest fiber ({max_fiber_length:.3g}) "
+            f"on each side in {resolution} cells per shape width; use shorter fibers "
+            "(--length), a larger shape (--scale-to) or a lower --resolution"
+        )
+    return origin, h, span.astype(int)
 
 
 def _node_points(origin, h, dims, i0, i1):
@@ -294,7 +309,13 @@ def _winding(mesh, points):
     return igl.fast_winding_number(mesh.vertices, mesh.faces, np.ascontiguousarray(points))
 
 
-def _open_sheet_error(mesh, wmax):
+def _open_sheet_error(mesh, wmax, wmin=0.0):
+    if wmin <= -OPEN_SHEET_WINDING:
+        return FiberfillError(
+            f"mesh {mesh.name!r} is inside out: its winding number reaches {wmin:.2f} inside, "
+            "where a solid reaches +1; its faces wind clockwise seen from outside: flip them "
+            "(reverse each face's vertex order, e.g. trimesh's mesh.invert())"
+        )
     return FiberfillError(
         f"mesh {mesh.name!r} encloses no volume: its winding number is at most {wmax:.2f} "
         f"on the grid, where a solid reaches about 1 inside (at least {OPEN_SHEET_WINDING} "
@@ -338,7 +359,7 @@ def _reject_open_sheet(mesh, origin, h, values, rng_seed=0):
     ijk = np.stack(np.unravel_index(inside, values.shape), -1)
     w = _winding(mesh, origin + h * ijk)
     if not (w >= OPEN_SHEET_WINDING).any():
-        raise _open_sheet_error(mesh, float(w.max()))
+        raise _open_sheet_error(mesh, float(w.max()), float(w.min()))
 
 
 def _exact_values(mesh, origin, h, dims, info, progress):
@@ -428,7 +449,8 @@ def _exact_values(mesh, origin, h, dims, info, progress):
     flat[todo] = np.where(w2 > 0.5, -1, 1)
     wmax = max(float(w.max()), float(w2.max()) if len(w2) else -np.inf)
     if wmax < OPEN_SHEET_WINDING:
-        raise _open_sheet_error(mesh, wmax)
+        wmin = min(float(w.min()), float(w2.min()) if len(w2) else np.inf)
+        raise _open_sheet_error(mesh, wmax, wmin)
     values = _sdf_kernels.apply_sign(udf, sign)
     t_sign = time.perf_counter() - t
     if progress is not None:

@@ -9,8 +9,10 @@ winding number, which stays right on meshes with holes (the scanned bunny's base
 
 from __future__ import annotations
 
+import logging
 import math
 import os
+import stat
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from ._util import FiberfillError, check_finite
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "Shape",
@@ -319,10 +323,39 @@ def builtin(name: str) -> Shape:
     return make()
 
 
+#: The sizes fiberfill works with: a shape's largest side, in units (a mesh or --scale-to).
+#: Outside it the grid's float32 distances, the volume (side**3) and the winding number's
+#: squared distances lose their meaning or overflow, so it is refused before any kernel.
+SIZE_RANGE = (1e-6, 1e9)
+#: The largest coordinate accepted: a shape far from the origin loses its float precision.
+MAX_COORDINATE = 1e12
+
+
+def check_extent(what: str, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Refuse a bounding box ``lo, hi (3,)`` outside ``SIZE_RANGE`` or ``MAX_COORDINATE``."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        reach = float(np.max(np.abs(np.concatenate([lo, hi]))))
+        side = float(np.max(hi - lo))
+    if not reach <= MAX_COORDINATE:
+        raise FiberfillError(
+            f"{what} has coordinates up to {reach:.3g}; fiberfill accepts coordinates up "
+            f"to {MAX_COORDINATE:g}: rescale or recentre it in the file"
+        )
+    if not SIZE_RANGE[0] <= side <= SIZE_RANGE[1]:
+        raise FiberfillError(
+            f"{what} is {side:.3g} units across; fiberfill works with shapes "
+            f"{SIZE_RANGE[0]:g} to {SIZE_RANGE[1]:g} units across: give --scale-to S"
+        )
+
+
 def _scaled_about_centre(points, bounds, size):
     """``points (N, 3)`` scaled about the centre of ``bounds`` so the largest side is ``size``."""
     if not (isinstance(size, int | float) and math.isfinite(size) and size > 0):
         raise FiberfillError(f"--scale-to is {size!r}; it must be a number > 0")
+    if not SIZE_RANGE[0] <= size <= SIZE_RANGE[1]:
+        raise FiberfillError(
+            f"--scale-to is {size:g}; it must be between {SIZE_RANGE[0]:g} and {SIZE_RANGE[1]:g}"
+        )
     lo, hi = bounds
     centre = 0.5 * (lo + hi)
     return centre + (points - centre) * (size / float((hi - lo).max()))
@@ -354,6 +387,11 @@ class Mesh(Shape):
         check_finite(f"mesh {name!r} vertex coordinates", vertices)
         # Drop unreferenced vertices: they must not stretch the bounding box.
         used, faces = np.unique(faces, return_inverse=True)
+        if len(used) < 4:
+            raise FiberfillError(
+                f"mesh {name!r} has {len(used)} vertices in its triangles; a closed solid "
+                "needs at least 4"
+            )
         self.vertices = vertices[used]
         self.faces = faces.reshape(-1, 3).astype(np.int64)
         self.name = name
@@ -365,6 +403,7 @@ class Mesh(Shape):
                 f"mesh {name!r} is flat (bounding box {lo.tolist()} to {hi.tolist()}); "
                 "it has no inside to fill"
             )
+        check_extent(f"mesh {name!r}", lo, hi)
         self._bounds = (lo, hi)
 
     @property
@@ -459,7 +498,10 @@ class PointCloud(Shape):
             )
         check_finite(f"point cloud {name!r} coordinates", points)
         check_finite(f"point cloud {name!r} normals", normals)
-        length = np.linalg.norm(normals, axis=1)
+        with np.errstate(over="ignore"):
+            length = np.linalg.norm(normals, axis=1)
+        if not np.isfinite(length).all():
+            raise FiberfillError(f"point cloud {name!r} has normals too long to normalise")
         if not (length > 0).all():
             raise FiberfillError(
                 f"point cloud {name!r} has {int((length <= 0).sum())} zero normals; "
@@ -475,6 +517,7 @@ class PointCloud(Shape):
                 f"point cloud {name!r} is flat (bounding box {lo.tolist()} to {hi.tolist()}); "
                 "it has no inside to fill"
             )
+        check_extent(f"point cloud {name!r}", lo, hi)
         self._bounds = (lo, hi)
         self._tree = None
 
@@ -535,13 +578,42 @@ def _ply_normals(loaded) -> np.ndarray | None:
 
 
 def _check_path(path: Path) -> None:
-    if not path.is_file():
-        raise FiberfillError(f"mesh file {str(path)!r} does not exist")
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise FiberfillError(f"mesh file {str(path)!r} does not exist") from None
+    except OSError as exc:
+        raise FiberfillError(f"cannot read mesh file {str(path)!r}: {exc.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise FiberfillError(f"mesh file {str(path)!r} is a folder; name a mesh file in it")
+    if not stat.S_ISREG(st.st_mode):
+        raise FiberfillError(
+            f"mesh file {str(path)!r} is not a regular file (a device, pipe or socket); "
+            "fiberfill reads meshes from files"
+        )
+    if st.st_size == 0:
+        raise FiberfillError(f"mesh file {str(path)!r} is empty")
     suffix = path.suffix.lower()
     if suffix not in MESH_SUFFIXES:
         raise FiberfillError(
             f"mesh file {str(path)!r} has suffix {suffix!r}; supported: " + ", ".join(MESH_SUFFIXES)
         )
+
+
+def _unreadable(what: str, path: Path, exc: Exception) -> FiberfillError:
+    """One line for a file trimesh cannot parse, without its internals ("not enough values
+    to unpack", "index 0 is out of bounds", a missing optional encoding detector)."""
+    log.info("trimesh cannot read %s: %r", path, exc)
+    fmt = path.suffix.lower().lstrip(".").upper()
+    if isinstance(exc, ImportError):
+        # trimesh guesses a text encoding (charset_normalizer) only for bytes that are
+        # neither the binary form nor plain ASCII.
+        why = "its bytes are neither the binary nor the text form of the format"
+    elif isinstance(exc, MemoryError):
+        why = "its header claims more data than fits in memory"
+    else:
+        why = "it is malformed or truncated (its header does not match its data)"
+    return FiberfillError(f"cannot read {what} {str(path)!r}: not a valid {fmt} file: {why}")
 
 
 def load_point_cloud(path: str | os.PathLike, *, scale_to: float | None = None) -> PointCloud:
@@ -560,7 +632,7 @@ def load_point_cloud(path: str | os.PathLike, *, scale_to: float | None = None) 
     try:
         loaded = trimesh.load(path, process=False)
     except Exception as exc:  # trimesh raises many types on a broken file
-        raise FiberfillError(f"cannot read point cloud {str(path)!r}: {exc}") from None
+        raise _unreadable("point cloud", path, exc) from None
     normals = _ply_normals(loaded)
     points = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), float)
     if normals is None or len(normals) != len(points):
@@ -603,7 +675,7 @@ def load_mesh(path: str | os.PathLike, *, scale_to: float | None = None) -> Mesh
     except FiberfillError:
         raise
     except Exception as exc:  # trimesh raises many types on a broken file
-        raise FiberfillError(f"cannot read mesh {str(path)!r}: {exc}") from None
+        raise _unreadable("mesh", path, exc) from None
     faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))))
     if faces.size == 0:
         if _ply_normals(loaded) is not None:
