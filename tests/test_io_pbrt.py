@@ -15,6 +15,7 @@ from fiberfill.io.pbrt import bezier_control_points
 _TOKEN = re.compile(r'\s+|#[^\n]*|"[^"\n]*"|\[|\]|[^\s\[\]"#]+')
 _DIRECTIVES = {
     "LookAt": 9,
+    "Scale": 3,
     "Camera": 1,
     "Sampler": 1,
     "Integrator": 1,
@@ -139,14 +140,15 @@ def test_pbrt_shapes_only_and_camera_sees_the_aggregate(tmp_path):
     assert names.count("Shape") == agg.n_fibers
 
     full = tmp_path / "full.pbrt"
-    ff.write(agg, full, fov=30)
+    ff.write(agg, full, fov=30, resolution=(640, 640))
     look = next(s for s in parse(full.read_text()) if s[0] == "LookAt")[1]
-    eye, target = np.array(look[:3]), np.array(look[3:6])
-    # The whole bounding sphere lies inside the view cone.
-    lo, hi = agg.bounds()
-    radius = np.linalg.norm(hi - lo) / 2
-    assert np.linalg.norm(eye - target) * np.sin(np.radians(15)) >= radius
-    np.testing.assert_allclose(target, (lo + hi) / 2, atol=1e-4)
+    eye, target, up = np.array(look[:3]), np.array(look[3:6]), np.array(look[6:9])
+    # Every vertex lands inside the image of that camera.
+    from fiberfill.camera import Camera
+
+    cam = Camera(tuple(eye), tuple(target), tuple(up), 30.0, 640, 640)
+    uv, depth = cam.project(agg.points)
+    assert (depth > 0).all() and (uv >= 0).all() and (uv <= 640).all()
 
 
 def test_pbrt_parser_rejects_bad_syntax():
@@ -174,3 +176,26 @@ def test_pbrt_many_colours_get_a_material_per_fiber(tmp_path):
         start = np.reshape(params["P"][1], (-1, 3))[0]
         fiber = int(np.argmin(np.linalg.norm(pts[::4] - start, axis=1)))
         np.testing.assert_allclose(material, agg.colors[fiber], atol=1e-4)
+
+
+def test_pbrt_camera_is_the_preview_and_mitsuba_framing(tmp_path):
+    # One camera for every renderer (fiberfill.camera, below io and render): the pbrt
+    # scene's LookAt is the framing camera's eye and target, its fov pbrt's shorter side,
+    # after the Scale -1 1 1 that turns pbrt's left-handed camera into the others' view.
+    from fiberfill.camera import framing_camera
+
+    agg = ff.fill(ff.builtin("sphere"), 32, rng=1, resolution=24, measures="none")
+    for res in ((640, 480), (300, 600)):
+        path = tmp_path / "s.pbrt"
+        ff.io.pbrt.write(agg, path, resolution=res, fov=30.0)
+        items = parse(path.read_text())
+        names = [d for d, _, _ in items]
+        assert names.index("Scale") < names.index("LookAt") < names.index("Camera")
+        look = next(a for d, a, _ in items if d == "LookAt")
+        cam = framing_camera(agg.points, view="front", up="y", width=res[0], height=res[1],
+                             fov=30.0)  # fmt: skip
+        np.testing.assert_allclose(look[:3], cam.origin, rtol=1e-5, atol=1e-4)
+        np.testing.assert_allclose(look[3:6], cam.target, rtol=1e-5, atol=1e-4)
+        fov = next(p for d, _, p in items if d == "Camera")["fov"][1][0]
+        want = 30.0 if res[0] >= res[1] else np.degrees(2 * np.arctan(np.tan(np.radians(15)) / 2))
+        assert fov == pytest.approx(want, rel=1e-5)

@@ -516,7 +516,7 @@ def cmd_fill(args) -> int:
         args.output, args, images=[args.preview], inputs=[_input_file(args.shape), args.recipe]
     )
     if args.preview:
-        from .render.camera import view_direction
+        from .camera import view_direction
 
         _check_image_path(args.preview)
         view_direction(args.preview_view)

@@ -79,7 +79,7 @@ class SceneOptions:
     max_depth: int = 8
 
     def __post_init__(self):
-        from ..render.camera import check_image_size, view_direction
+        from ..camera import check_image_size, view_direction
 
         check_image_size(self.width, self.height)
         view_direction(self.view)
@@ -279,7 +279,7 @@ def scene_xml(
 
 def scene_camera(aggregate: Aggregate, options: SceneOptions, ghost=None):
     """The camera framing the fibers (and the ghost mesh, when shown)."""
-    from ..render.camera import framing_camera
+    from ..camera import framing_camera
 
     pts = aggregate.points
     if ghost is not None:

@@ -17,6 +17,8 @@ only the shapes, to ``Include`` from a scene of one's own.
 
 from __future__ import annotations
 
+import math
+
 import logging
 
 import numpy as np
@@ -100,13 +102,18 @@ def _write_curves(raw, aggregate, fibers_in, widths, rgb, smooth, p_dec, w_dec) 
             raw.write(format_rows(np.concatenate(cols, axis=1), literals, dec))
 
 
-def _camera(aggregate: Aggregate, fov: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    lo, hi = aggregate.bounds() if len(aggregate.points) else (np.zeros(3), np.ones(3))
-    center = (lo + hi) / 2
-    radius = max(float(np.linalg.norm(hi - lo)) / 2, 1e-6)
-    distance = radius / np.sin(np.radians(fov) / 2) * 1.05
-    eye = center + distance * np.array([0.35, 0.3, 1.0]) / np.linalg.norm([0.35, 0.3, 1.0])
-    return eye, center, np.array([0.0, 1.0, 0.0])
+def _camera(aggregate: Aggregate, fov: float, resolution):
+    """The preview's and Mitsuba's framing camera (front view, y up), as pbrt's ``LookAt``
+    and its ``fov``, which pbrt gives for the image's shorter side."""
+    from ..camera import framing_camera
+
+    points = aggregate.points if len(aggregate.points) else np.array([[0.0, 0, 0], [1, 1, 1]])
+    width, height = int(resolution[0]), int(resolution[1])
+    cam = framing_camera(points, view="front", up="y", width=width, height=height, fov=fov)
+    short_fov = fov
+    if width < height:  # pbrt's fov spans the width then
+        short_fov = math.degrees(2 * math.atan(math.tan(math.radians(fov) / 2) * width / height))
+    return np.asarray(cam.origin), np.asarray(cam.target), np.asarray(cam.up), short_fov
 
 
 def write(
@@ -154,13 +161,16 @@ def write(
     with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii", newline="\n") as fh:
         fh.write(f"# fiberfill aggregate: {len(counts)} fibers, pbrt-v4 curves\n")
         if scene:
-            eye, look, up = _camera(aggregate, fov)
+            eye, look, up, pbrt_fov = _camera(aggregate, fov, resolution)
+            # pbrt looks along +z with x to the left (a left-handed frame): the image's
+            # x axis is flipped against the other renderers'; Scale -1 1 1 mirrors it back.
+            fh.write("Scale -1 1 1\n")
             fh.write(
                 "LookAt {} {} {}\n       {} {} {}\n       {} {} {}\n".format(
                     *(f"{x:.6g}" for x in (*eye, *look, *up))
                 )
             )
-            fh.write(f'Camera "perspective" "float fov" [ {fov:g} ]\n')
+            fh.write(f'Camera "perspective" "float fov" [ {pbrt_fov:.7g} ]\n')
             fh.write(f'Sampler "zsobol" "integer pixelsamples" [ {int(spp)} ]\n')
             fh.write('Integrator "volpath" "integer maxdepth" [ 8 ]\n')
             fh.write(

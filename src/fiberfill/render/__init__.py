@@ -4,7 +4,7 @@ render reads an Aggregate and never imports the pipeline. Mitsuba and matplotlib
 imported only by the functions that need them.
 """
 
-from .camera import VIEWS, Camera, framing_camera, view_direction
+from ..camera import VIEWS, Camera, framing_camera, view_direction
 from .mitsuba import choose_variant, render, render_image
 from .plots import plot_convergence, plot_fibers
 from .preview import preview, preview_image, save_png

@@ -15,7 +15,7 @@ import numpy as np
 
 from .._util import FiberfillError, atomic_path
 from ..aggregate import Aggregate
-from .camera import Camera, framing_camera
+from ..camera import Camera, framing_camera
 
 __all__ = ["preview", "preview_image", "save_png"]
 
