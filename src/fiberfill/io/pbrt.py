@@ -17,9 +17,8 @@ only the shapes, to ``Include`` from a scene of one's own.
 
 from __future__ import annotations
 
-import math
-
 import logging
+import math
 
 import numpy as np
 

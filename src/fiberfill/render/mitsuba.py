@@ -24,8 +24,8 @@ import numpy as np
 
 from .._util import FiberfillError, outside_write_group
 from ..aggregate import Aggregate
-from ..io import mitsuba as mitsuba_io
 from ..camera import Camera
+from ..io import mitsuba as mitsuba_io
 from .preview import _to_srgb8, check_image_path, save_png
 
 __all__ = ["RenderResult", "choose_variant", "render", "render_image"]
