@@ -15,6 +15,7 @@ True
 
 from ._util import FiberfillError
 from .aggregate import Aggregate
+from .batch import batch
 from .contact import ContactParams, resolve_contacts
 from .crimp import PRESETS, Crimp, FiberKind, Lengths, crimped_fibers, preset
 from .fit import FitParams
@@ -61,6 +62,7 @@ __all__ = [
     "Shape",
     "Sphere",
     "Torus",
+    "batch",
     "builtin",
     "count_for",
     "crimped_fibers",

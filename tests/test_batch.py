@@ -1,0 +1,362 @@
+"""fiberfill batch on Dask: a real scheduler and two real workers on 127.0.0.1 (separate
+processes), and the LocalCluster default. Every job's aggregate must equal a
+single-process ``fiberfill fill`` of the same settings, bit for bit."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import MESHES, mesh_path
+
+import fiberfill as ff
+from fiberfill.batch import RECORD, TMP, expand_jobs, load_jobs
+from fiberfill.cli import main
+
+pytest.importorskip("distributed", reason="fiberfill batch needs dask and distributed")
+pq = pytest.importorskip("pyarrow.parquet", reason="the index is parquet where pyarrow is")
+
+DASK = Path(sys.executable).with_name("dask")
+SMALL = """
+[defaults]
+count = 64
+resolution = 24
+length = 4.0
+"""
+
+
+def _env():
+    # One numba thread per worker process: two workers share this machine's cores.
+    return os.environ | {"NUMBA_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+
+
+def _stop(procs):
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """``dask scheduler`` and two ``dask worker`` processes; yields (address, workers)."""
+    from distributed import Client
+
+    folder = tmp_path_factory.mktemp("dask")
+    sfile = folder / "scheduler.json"
+    procs = []
+    try:
+        procs.append(
+            subprocess.Popen(
+                [DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                 "--scheduler-file", sfile],  # fmt: skip
+                env=_env(),
+                stdout=subprocess.DEVNULL,
+                stderr=open(folder / "scheduler.log", "w"),
+            )
+        )
+        deadline = time.monotonic() + 60
+        while not sfile.is_file() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(sfile.read_text())["address"]
+        workers = []
+        for i in range(2):
+            workers.append(
+                subprocess.Popen(
+                    [DASK, "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
+                     "--no-nanny", "--no-dashboard", "--name", f"w{i}"],  # fmt: skip
+                    env=_env(),
+                    stdout=subprocess.DEVNULL,
+                    stderr=open(folder / f"worker{i}.log", "w"),
+                )
+            )
+        procs += workers
+        with Client(address, timeout="30s") as c:
+            c.wait_for_workers(2, timeout=90)
+        yield address, workers
+    finally:
+        _stop(procs)
+
+
+def _jobs_file(folder: Path, torus_crimp="t1h") -> Path:
+    (folder / "broken.obj").write_text("v 0 0 0\nthis is not a mesh\nf 1 2 9\n")
+    text = SMALL + f"""
+[[job]]
+name = "sphere"
+shape = "builtin:sphere"
+
+[[job]]
+name = "torus"
+shape = "builtin:torus"
+crimp = "{torus_crimp}"
+
+[[job]]
+name = "spot"
+shape = "{mesh_path("spot.obj")}"
+scale_to = 40
+outputs = ["npz", "ply"]
+
+[[job]]
+name = "broken"
+shape = "broken.obj"
+seed = 0
+
+[sweep]
+seeds = "0..11"
+"""
+    path = folder / "jobs.toml"
+    path.write_text(text)
+    return path
+
+
+def _batch_cli(jobs, out, *extra):
+    return subprocess.run(
+        [sys.executable, "-m", "fiberfill.cli", "batch", str(jobs), "-o", str(out), "-q", *extra],
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def _index(out):
+    return pq.read_table(out / "index.parquet").to_pylist()
+
+
+def _same_as_fill(job, out, tmp):
+    """The job's npz equals a single-process `fiberfill fill` of the same arguments."""
+    ref = tmp / f"ref-{job.name}.npz"
+    assert main(["fill", *job.argv(), "-o", str(ref), "-q"]) == 0
+    a, b = ff.read(out / job.name / f"{job.name}.npz"), ff.read(ref)
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.counts, b.counts)
+    np.testing.assert_array_equal(a.lengths, b.lengths)
+    assert a.params == b.params
+
+
+def test_batch_on_a_scheduler_with_two_workers(cluster, tmp_path):
+    address, workers = cluster
+    jobs_path = _jobs_file(tmp_path)
+    jobs = load_jobs(jobs_path)
+    assert len(jobs) == 37
+    out = tmp_path / "out"
+
+    # Kill one worker in the middle of the batch; Dask gives its jobs to the other.
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fiberfill.cli", "batch", str(jobs_path), "-o", str(out), "-q",
+         "--scheduler", address],  # fmt: skip
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if out.is_dir() and sum((p / RECORD).is_file() for p in out.iterdir()) >= 6:
+            break
+        time.sleep(0.02)
+    done_before_kill = sum((p / RECORD).is_file() for p in out.iterdir())
+    workers[1].kill()
+    workers[1].wait()
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 1, err  # the broken mesh failed
+    assert done_before_kill < len(jobs), "the batch ended before the worker was killed"
+
+    rows = {r["job"]: r for r in _index(out)}
+    assert len(rows) == 37
+    failed = [r for r in rows.values() if r["status"] != "done"]
+    assert [r["job"] for r in failed] == ["broken"]
+    assert "broken.obj" in failed[0]["error"] and "\n" not in failed[0]["error"]
+    assert "job broken failed" in err and "Traceback" not in err
+    assert not (out / "broken" / "broken.npz").exists()
+    assert len({r["worker"] for r in rows.values() if r["status"] == "done"}) == 2
+    assert not (out / TMP).exists()
+    for job in jobs:
+        row = rows[job.name]
+        assert row["seed"] == job.seed and row["settings_hash"] == job.settings_hash
+        if job.name == "broken":
+            continue
+        assert row["m_fibers"] == 64 and row["m_vertex_containment"] > 0.9
+        assert row["t_fill"] > 0 and row["t_run"] >= row["t_fill"]
+        for rel in json.loads(row["outputs"]):
+            assert (out / rel).is_file()
+        assert (out / job.name / f"{job.name}.ply").is_file() == job.name.startswith("spot")
+        _same_as_fill(job, out, tmp_path)
+
+    # A second run skips every complete job and reruns only the failed one.
+    stamps = {p.name: (p / RECORD).stat().st_mtime_ns for p in out.iterdir() if p.is_dir()}
+    run2 = _batch_cli(jobs_path, out, "--scheduler", address)
+    assert run2.returncode == 1, run2.stderr
+    rows2 = {r["job"]: r for r in _index(out)}
+    assert {k for k, r in rows2.items() if not r["reused"]} == {"broken"}
+    assert all(
+        (out / n / RECORD).stat().st_mtime_ns == t for n, t in stamps.items() if n != "broken"
+    )
+
+    # A changed setting reruns only its jobs.
+    _jobs_file(tmp_path, torus_crimp="t2b")
+    run3 = _batch_cli(jobs_path, out, "--scheduler", address)
+    assert run3.returncode == 1, run3.stderr
+    rows3 = {r["job"]: r for r in _index(out)}
+    ran = {k for k, r in rows3.items() if not r["reused"]}
+    assert ran == {f"torus.seed-{s:02d}" for s in range(12)} | {"broken"}
+    assert rows3["torus.seed-03"]["crimp"] == "t2b"
+    torus = next(j for j in load_jobs(jobs_path) if j.name == "torus.seed-03")
+    _same_as_fill(torus, out, tmp_path)
+
+
+def test_local_cluster_default(tmp_path):
+    jobs = [
+        {"name": "a", "shape": "builtin:box", "count": 48, "resolution": 20, "seed": 5},
+        {"name": "b", "shape": "builtin:capsule", "count": 32, "resolution": 20, "no_overlap": True,
+         "radius": 0.2, "outputs": ["npz", "obj"]},  # fmt: skip
+    ]
+    index = ff.batch(jobs, tmp_path / "out", workers=1, index_format="csv")
+    assert [r["status"] for r in index] == ["done", "done"]
+    assert index.path == tmp_path / "out" / "index.csv"
+    assert (tmp_path / "out" / "b" / "b.obj").is_file()
+    assert index.column("m_overlapping_fibers")[1] == 0
+    for job in expand_jobs({"job": jobs}):
+        _same_as_fill(job, tmp_path / "out", tmp_path)
+    # Unchanged: nothing runs, and no cluster is started.
+    again = ff.batch(jobs, tmp_path / "out", client="tcp://127.0.0.1:9")
+    assert all(again.column("reused"))
+
+
+def test_ctrl_c_leaves_no_partial_outputs(tmp_path):
+    jobs_path = tmp_path / "jobs.toml"
+    jobs_path.write_text(SMALL + '[[job]]\nshape = "builtin:sphere"\n[sweep]\nseeds = "0..199"\n')
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fiberfill.cli", "batch", str(jobs_path), "-o", str(out), "-q",
+         "--workers", "1"],  # fmt: skip
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if out.is_dir() and sum((p / RECORD).is_file() for p in out.iterdir()) >= 3:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert not (out / TMP).exists()
+    folders = [p for p in out.iterdir() if p.is_dir()]
+    assert 3 <= len(folders) < 200
+    for p in folders:  # every folder is a complete job
+        record = json.loads((p / RECORD).read_text())
+        assert record["status"] == "done" and (p / f"{p.name}.npz").is_file()
+    rows = _index(out)
+    assert len(rows) == 200 and {"done", "not run"} >= {r["status"] for r in rows}
+
+
+def _error(text):
+    with pytest.raises(ff.FiberfillError) as info:
+        expand_jobs(text, source="jobs.toml")
+    return str(info.value)
+
+
+@pytest.mark.parametrize(
+    "text, line, needle",
+    [
+        ("[defaults]\ncount = 64\ncout = 3\n", 3, "unknown setting 'cout'"),
+        ("[defaults]\ncount = 0\n", 2, "count = 0: argument -n/--count: 0 must be > 0"),
+        ("[[job]]\nshape = 'builtin:sphere'\n\n[[job]]\nsdf = 'fast'\n", 5, "sdf = \"fast\""),
+        ("[[job]]\nmisfit = 'explode'\n", 2, "invalid choice"),
+        ("[defaults]\nno_overlap = 1\n", 2, "no_overlap is a switch"),
+        ("[defaults]\nlength = [1, 2\n", 2, "not valid TOML"),
+        ("[defaults]\ncount = 64\nlength = = 2\n\n", 3, "not valid TOML"),
+        ("[sweep]\nseeds = '9..3'\n", 2, "is empty"),
+        ("[sweep]\ncount = []\n", 2, "non-empty list"),
+        ("[vary]\nlength = {normal = [1, 2]}\n", 2, "uniform"),
+        ("[vary]\nlength = {uniform = [5, 1]}\n", 2, "LOW <= HIGH"),
+        ("[outputs]\nx = 1\n", 1, "unknown table"),
+        ("[defaults]\noutputs = ['npz', 'docx']\n", 2, "output format 'docx'"),
+        ("[defaults]\noutput = 'a.npz'\n", 2, "unknown setting 'output'"),
+        ("[[job]]\nname = 'a'\n[[job]]\nname = 'a'\n", 3, "two jobs are named 'a'"),
+        ("[[job]]\nname = 'a/b'\n", 2, "a job name is"),
+        ("[batch]\nseed = -1\n", 2, "batch seed"),
+    ],
+)
+def test_jobs_file_errors_name_the_line(text, line, needle):
+    message = _error(text)
+    assert message.startswith(f"jobs.toml:{line}: "), message
+    assert needle in message, message
+
+
+def test_cli_error_is_one_line_and_runs_nothing(tmp_path, capsys):
+    path = tmp_path / "jobs.toml"
+    path.write_text("[defaults]\ncount = 64\n\n[[job]]\nshape = 'builtin:sphere'\nseeed = 3\n")
+    assert main(["batch", str(path), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"fiberfill: error: {path}:6: ")
+    assert not (tmp_path / "out").exists()
+
+
+def test_sweep_vary_and_seeds_are_reproducible():
+    text = """
+[batch]
+seed = 7
+[defaults]
+shape = "builtin:sphere"
+[[job]]
+name = "a"
+[[job]]
+name = "hero"
+seed = 42
+crimp = "t1a"
+[sweep]
+seeds = "0..9"
+radius = [0.05, 0.1]
+[vary]
+length = {uniform = [5.0, 15.0]}
+count = {uniform = [64, 128]}
+crimp = {choice = ["t2b", "t2c", "t2d"]}
+"""
+    jobs = expand_jobs(text)
+    assert len(jobs) == 20 + 2  # a: 10 seeds x 2 radii; hero keeps its seed: 2 radii
+    assert jobs[0].name == "a.seed-0.radius-0.05" and jobs[-1].name == "hero.radius-0.1"
+    again = expand_jobs(text)
+    assert [j.settings for j in jobs] == [j.settings for j in again]
+    assert [j.settings_hash for j in jobs] == [j.settings_hash for j in again]
+    counts = [j.settings["count"] for j in jobs]
+    assert all(isinstance(c, int) and 64 <= c <= 128 for c in counts) and len(set(counts)) > 5
+    lengths = [j.settings["length"] for j in jobs]
+    assert all(5 <= v <= 15 for v in lengths) and len(set(lengths)) == len(lengths)
+    assert {j.settings["crimp"] for j in jobs[:20]} == {"t2b", "t2c", "t2d"}
+    assert jobs[-1].settings["crimp"] == "t1a" and jobs[-1].seed == 42
+    other = expand_jobs(text.replace("seed = 7", "seed = 8"))
+    assert [j.settings["length"] for j in other] != lengths
+    # The argv is fill's: it parses, and a float goes through exactly.
+    argv = jobs[0].argv()
+    i = argv.index("--length")
+    assert argv[0] == "builtin:sphere" and argv[i + 1] == repr(jobs[0].settings["length"])
+    assert float(argv[i + 1]) == jobs[0].settings["length"]
+
+
+def test_relative_mesh_paths_are_read_from_the_jobs_folder(tmp_path):
+    if not MESHES.is_dir():
+        pytest.skip(f"test meshes absent ({MESHES})")
+    (tmp_path / "m").mkdir()
+    (tmp_path / "m" / "spot.obj").write_bytes(mesh_path("spot.obj").read_bytes())
+    path = tmp_path / "jobs.toml"
+    path.write_text("[[job]]\nshape = 'm/spot.obj'\nseed = 1\n")
+    (job,) = load_jobs(path)
+    assert job.settings["shape"] == str(tmp_path / "m" / "spot.obj")
+    first = job.settings_hash
+    (tmp_path / "m" / "spot.obj").write_bytes(b"# changed\n" + mesh_path("spot.obj").read_bytes())
+    assert load_jobs(path)[0].settings_hash != first  # the mesh's content is in the hash
