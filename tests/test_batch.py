@@ -15,6 +15,7 @@ import pytest
 from conftest import MESHES, mesh_path
 
 import fiberfill as ff
+from fiberfill import cache
 from fiberfill.batch import RECORD, TMP, expand_jobs, load_jobs
 from fiberfill.cli import main
 
@@ -26,6 +27,13 @@ SMALL = """
 [defaults]
 count = 64
 resolution = 24
+length = 4.0
+"""
+# Jobs of the cluster test: long enough that the batch is still running at the kill.
+CLUSTER = """
+[defaults]
+count = 256
+resolution = 32
 length = 4.0
 """
 
@@ -58,8 +66,17 @@ def cluster(tmp_path_factory):
     try:
         procs.append(
             subprocess.Popen(
-                [DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                 "--scheduler-file", sfile],  # fmt: skip
+                [
+                    DASK,
+                    "scheduler",
+                    "--host",
+                    "127.0.0.1",
+                    "--port",
+                    "0",
+                    "--no-dashboard",
+                    "--scheduler-file",
+                    sfile,
+                ],  # fmt: skip
                 env=_env(),
                 stdout=subprocess.DEVNULL,
                 stderr=open(folder / "scheduler.log", "w"),
@@ -73,8 +90,19 @@ def cluster(tmp_path_factory):
         for i in range(2):
             workers.append(
                 subprocess.Popen(
-                    [DASK, "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
-                     "--no-nanny", "--no-dashboard", "--name", f"w{i}"],  # fmt: skip
+                    [
+                        DASK,
+                        "worker",
+                        address,
+                        "--host",
+                        "127.0.0.1",
+                        "--nthreads",
+                        "1",
+                        "--no-nanny",
+                        "--no-dashboard",
+                        "--name",
+                        f"w{i}",
+                    ],  # fmt: skip
                     env=_env(),
                     stdout=subprocess.DEVNULL,
                     stderr=open(folder / f"worker{i}.log", "w"),
@@ -83,14 +111,19 @@ def cluster(tmp_path_factory):
         procs += workers
         with Client(address, timeout="30s") as c:
             c.wait_for_workers(2, timeout=90)
-        yield address, workers
+            # Load the numba kernels in both workers, so both take jobs from the start.
+            c.run(lambda: ff.fill(ff.builtin("sphere"), 8, resolution=16, rng=0) and None)
+            names = {a: w["name"] for a, w in c.scheduler_info()["workers"].items()}
+        yield address, workers, {names[a]: a for a in names}
     finally:
         _stop(procs)
 
 
 def _jobs_file(folder: Path, torus_crimp="t1h") -> Path:
     (folder / "broken.obj").write_text("v 0 0 0\nthis is not a mesh\nf 1 2 9\n")
-    text = SMALL + f"""
+    text = (
+        CLUSTER
+        + f"""
 [[job]]
 name = "sphere"
 shape = "builtin:sphere"
@@ -114,6 +147,7 @@ seed = 0
 [sweep]
 seeds = "0..11"
 """
+    )
     path = folder / "jobs.toml"
     path.write_text(text)
     return path
@@ -145,16 +179,27 @@ def _same_as_fill(job, out, tmp):
 
 
 def test_batch_on_a_scheduler_with_two_workers(cluster, tmp_path):
-    address, workers = cluster
+    address, workers, addresses = cluster
     jobs_path = _jobs_file(tmp_path)
     jobs = load_jobs(jobs_path)
     assert len(jobs) == 37
     out = tmp_path / "out"
+    grids_before = set(cache.entries())
 
     # Kill one worker in the middle of the batch; Dask gives its jobs to the other.
     proc = subprocess.Popen(
-        [sys.executable, "-m", "fiberfill.cli", "batch", str(jobs_path), "-o", str(out), "-q",
-         "--scheduler", address],  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "fiberfill.cli",
+            "batch",
+            str(jobs_path),
+            "-o",
+            str(out),
+            "-q",
+            "--scheduler",
+            address,
+        ],  # fmt: skip
         env=_env(),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -162,16 +207,21 @@ def test_batch_on_a_scheduler_with_two_workers(cluster, tmp_path):
     )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
-        if out.is_dir() and sum((p / RECORD).is_file() for p in out.iterdir()) >= 6:
+        records = (
+            [json.loads(p.read_text()) for p in out.glob(f"*/{RECORD}")] if out.exists() else []
+        )
+        if len(records) >= 6 and addresses["w1"] in {r["worker"] for r in records}:
             break
         time.sleep(0.02)
-    done_before_kill = sum((p / RECORD).is_file() for p in out.iterdir())
+    done_before_kill = len(records)
     workers[1].kill()
     workers[1].wait()
     _, err = proc.communicate(timeout=240)
     assert proc.returncode == 1, err  # the broken mesh failed
     assert done_before_kill < len(jobs), "the batch ended before the worker was killed"
 
+    # The 12 spot jobs share one grid: the first builds and caches it, the rest read it.
+    assert len(set(cache.entries()) - grids_before) == 1
     rows = {r["job"]: r for r in _index(out)}
     assert len(rows) == 37
     failed = [r for r in rows.values() if r["status"] != "done"]
@@ -179,14 +229,14 @@ def test_batch_on_a_scheduler_with_two_workers(cluster, tmp_path):
     assert "broken.obj" in failed[0]["error"] and "\n" not in failed[0]["error"]
     assert "job broken failed" in err and "Traceback" not in err
     assert not (out / "broken" / "broken.npz").exists()
-    assert len({r["worker"] for r in rows.values() if r["status"] == "done"}) == 2
+    assert {r["worker"] for r in rows.values() if r["status"] == "done"} == set(addresses.values())
     assert not (out / TMP).exists()
     for job in jobs:
         row = rows[job.name]
         assert row["seed"] == job.seed and row["settings_hash"] == job.settings_hash
         if job.name == "broken":
             continue
-        assert row["m_fibers"] == 64 and row["m_vertex_containment"] > 0.9
+        assert row["m_fibers"] == 256 and row["m_vertex_containment"] > 0.9
         assert row["t_fill"] > 0 and row["t_run"] >= row["t_fill"]
         for rel in json.loads(row["outputs"]):
             assert (out / rel).is_file()
@@ -218,8 +268,15 @@ def test_batch_on_a_scheduler_with_two_workers(cluster, tmp_path):
 def test_local_cluster_default(tmp_path):
     jobs = [
         {"name": "a", "shape": "builtin:box", "count": 48, "resolution": 20, "seed": 5},
-        {"name": "b", "shape": "builtin:capsule", "count": 32, "resolution": 20, "no_overlap": True,
-         "radius": 0.2, "outputs": ["npz", "obj"]},  # fmt: skip
+        {
+            "name": "b",
+            "shape": "builtin:capsule",
+            "count": 32,
+            "resolution": 20,
+            "no_overlap": True,
+            "radius": 0.2,
+            "outputs": ["npz", "obj"],
+        },  # fmt: skip
     ]
     index = ff.batch(jobs, tmp_path / "out", workers=1, index_format="csv")
     assert [r["status"] for r in index] == ["done", "done"]
@@ -238,8 +295,18 @@ def test_ctrl_c_leaves_no_partial_outputs(tmp_path):
     jobs_path.write_text(SMALL + '[[job]]\nshape = "builtin:sphere"\n[sweep]\nseeds = "0..199"\n')
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "fiberfill.cli", "batch", str(jobs_path), "-o", str(out), "-q",
-         "--workers", "1"],  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "fiberfill.cli",
+            "batch",
+            str(jobs_path),
+            "-o",
+            str(out),
+            "-q",
+            "--workers",
+            "1",
+        ],  # fmt: skip
         env=_env(),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -275,7 +342,7 @@ def _error(text):
     [
         ("[defaults]\ncount = 64\ncout = 3\n", 3, "unknown setting 'cout'"),
         ("[defaults]\ncount = 0\n", 2, "count = 0: argument -n/--count: 0 must be > 0"),
-        ("[[job]]\nshape = 'builtin:sphere'\n\n[[job]]\nsdf = 'fast'\n", 5, "sdf = \"fast\""),
+        ("[[job]]\nshape = 'builtin:sphere'\n\n[[job]]\nsdf = 'fast'\n", 5, 'sdf = "fast"'),
         ("[[job]]\nmisfit = 'explode'\n", 2, "invalid choice"),
         ("[defaults]\nno_overlap = 1\n", 2, "no_overlap is a switch"),
         ("[defaults]\nlength = [1, 2\n", 2, "not valid TOML"),

@@ -814,6 +814,7 @@ def _client(client, workers, threads_per_worker):
         processes=True,
         host="127.0.0.1",
         dashboard_address="127.0.0.1:0",  # a free port, this machine only
+        silence_logs=logging.ERROR,
         env=env,
     )
     c = Client(cluster)
@@ -935,10 +936,12 @@ def _run_on(c, todo: list[Job], outdir: Path, rows: dict, state: dict, progress)
         key = json.dumps([rest, job.digests], sort_keys=True, default=str)
         groups.setdefault(key, []).append(job)
 
+    by_key: dict[str, Job] = {}
+
     def submit(job):
-        return c.submit(
-            run_job, job, str(outdir), time.time(), key=f"fiberfill-{job.name}-{run}", pure=False
-        )
+        key = f"fiberfill-{job.name}-{run}"
+        by_key[key] = job
+        return c.submit(run_job, job, str(outdir), time.time(), key=key, pure=False)
 
     followers = {}
     futures = []
@@ -949,31 +952,65 @@ def _run_on(c, todo: list[Job], outdir: Path, rows: dict, state: dict, progress)
     pending = as_completed(futures)
     in_flight = len(futures)
     last = 0.0
+    with _interrupt_flag() as stop:
+        try:
+            while in_flight:
+                ready = pending.next_batch(block=False)
+                if stop.is_set():
+                    raise KeyboardInterrupt
+                if not ready:
+                    stop.wait(0.05)
+                    continue
+                for f in ready:
+                    in_flight -= 1
+                    job = by_key.pop(f.key)
+                    try:
+                        record = f.result()
+                    except Exception as exc:  # the task itself was lost (KilledWorker, ...)
+                        record = {"job": job.name, "status": "failed", "error": _one_line(exc),
+                                  "seed": job.seed, "settings_hash": job.settings_hash,
+                                  "settings": job.settings}  # fmt: skip
+                    rows[job.name] = _row(record, reused=False)
+                    state["done" if record["status"] == "done" else "failed"] += 1
+                    for follower in followers.pop(f.key, []):
+                        pending.add(submit(follower))
+                        in_flight += 1
+                    f.release()
+                now = time.monotonic()
+                if progress and (now - last > 0.2 or in_flight == 0):
+                    last = now
+                    try:
+                        state["running"] = sum(len(v) for v in c.processing().values())
+                    except Exception:  # the scheduler is busy or gone: show what is queued
+                        state["running"] = in_flight
+                    progress(dict(state))
+        except KeyboardInterrupt:
+            c.cancel(list(pending.futures))
+            raise
+
+
+@contextlib.contextmanager
+def _interrupt_flag():
+    """An Event set by Ctrl-C (SIGINT) while the batch waits; a second Ctrl-C is a
+    KeyboardInterrupt at once. Dask's threads would otherwise swallow the first one."""
+    import signal
+    import threading
+
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum, frame):
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = signal.signal(signal.SIGINT, handler)
     try:
-        for f in pending:
-            in_flight -= 1
-            try:
-                record = f.result()
-            except Exception as exc:  # the task itself was lost (KilledWorker, ...)
-                name = f.key.rsplit("-", 1)[0].removeprefix("fiberfill-")
-                record = {"job": name, "status": "failed", "error": _one_line(exc)}
-            rows[record["job"]] = _row(record, reused=False)
-            state["done" if record["status"] == "done" else "failed"] += 1
-            for job in followers.pop(f.key, []):
-                pending.add(submit(job))
-                in_flight += 1
-            now = time.monotonic()
-            if progress and (now - last > 0.2 or in_flight == 0):
-                last = now
-                try:
-                    state["running"] = sum(len(v) for v in c.processing().values())
-                except Exception:  # the scheduler is busy or gone: show what is queued
-                    state["running"] = in_flight
-                progress(dict(state))
-            f.release()
-    except KeyboardInterrupt:
-        c.cancel(list(pending.futures))
-        raise
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 # --- the command ----------------------------------------------------------------------
