@@ -427,3 +427,19 @@ def test_relative_mesh_paths_are_read_from_the_jobs_folder(tmp_path):
     first = job.settings_hash
     (tmp_path / "m" / "spot.obj").write_bytes(b"# changed\n" + mesh_path("spot.obj").read_bytes())
     assert load_jobs(path)[0].settings_hash != first  # the mesh's content is in the hash
+
+
+def test_analytic_grids_are_built_once_per_process():
+    """A batch worker fills one built-in shape many times: its grid is sampled once."""
+    blob = ff.builtin("blob")
+    a = ff.sdf_grid(blob, resolution=20, max_fiber_length=3.0)
+    b = ff.sdf_grid(ff.builtin("blob"), resolution=20, max_fiber_length=3.0)
+    assert b.values is a.values
+    c = ff.sdf_grid(blob, resolution=20, max_fiber_length=4.0)  # other padding: other grid
+    assert c.values is not a.values and c.values.shape != a.values.shape
+    small = ff.sdf_grid(ff.Sphere(radius=20.0), resolution=20)
+    assert small.values is not ff.sdf_grid(ff.Sphere(radius=21.0), resolution=20).values
+    np.testing.assert_array_equal(
+        ff.fill(blob, 32, resolution=20, length=3.0, rng=2).points,
+        ff.fill(blob, 32, resolution=20, length=3.0, rng=2, grid=a).points,
+    )

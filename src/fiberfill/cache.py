@@ -18,13 +18,24 @@ import json
 import logging
 import os
 import struct
+import threading
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
 
 from ._util import FiberfillError, atomic_path
 
-__all__ = ["cache_dir", "grid_key", "load_grid", "store_grid", "clear", "entries"]
+__all__ = [
+    "cache_dir",
+    "grid_key",
+    "load_grid",
+    "store_grid",
+    "clear",
+    "entries",
+    "recall",
+    "remember",
+]
 
 log = logging.getLogger(__name__)
 
@@ -172,3 +183,32 @@ def clear() -> tuple[int, int]:
         files += 1
         nbytes += size
     return files, nbytes
+
+
+#: Analytic shapes' grids are kept in memory (not on disk: they are exact and cheap to
+#: store, but some, like the blob's union of spheres, take seconds to sample), so the
+#: fills of one process (a batch worker, a notebook) build each grid once.
+MEMORY_BYTES = 256 * 2**20
+_memory: OrderedDict[str, np.ndarray] = OrderedDict()
+_memory_lock = threading.Lock()
+
+
+def recall(key: str) -> np.ndarray | None:
+    """The grid values remembered under ``key`` in this process, or None."""
+    with _memory_lock:
+        values = _memory.get(key)
+        if values is not None:
+            _memory.move_to_end(key)
+        return values
+
+
+def remember(key: str, values: np.ndarray) -> None:
+    """Keep ``values`` under ``key``, dropping the least recently used beyond
+    :data:`MEMORY_BYTES` (a grid larger than that is not kept)."""
+    if values.nbytes > MEMORY_BYTES:
+        return
+    with _memory_lock:
+        _memory[key] = values
+        _memory.move_to_end(key)
+        while sum(v.nbytes for v in _memory.values()) > MEMORY_BYTES:
+            _memory.popitem(last=False)

@@ -234,7 +234,14 @@ def sdf_grid(
         else:
             values = _exact_values(shape, origin, h, dims, info, progress)
     else:
-        values = _analytic_values(shape, origin, h, dims, progress)
+        key = _analytic_key(shape, resolution, max_fiber_length, origin, h, dims)
+        values = None if key is None else _cache.recall(key)
+        if values is None:
+            values = _analytic_values(shape, origin, h, dims, progress)
+            if key is not None:
+                _cache.remember(key, values)
+        elif progress is not None:
+            progress(1.0)
     if not np.isfinite(values).all():
         raise FiberfillError(f"signed distance of {shape.name!r} has NaN values on the grid")
     if not (values < 0).any():
@@ -256,6 +263,19 @@ def sdf_grid(
 
 def _method_name(method):
     return {"exact": "mesh-exact-winding", "nearest-vertex": "nearest-vertex"}[method]
+
+
+def _analytic_key(shape, resolution, max_fiber_length, origin, h, dims):
+    """The in-memory cache key of an analytic shape's grid (its fields), or None."""
+    import dataclasses
+
+    if not dataclasses.is_dataclass(shape):
+        return None
+    fields = [getattr(shape, f.name) for f in dataclasses.fields(shape)]
+    return _cache.grid_key(
+        "fiberfill-sdf-analytic", BUILD_VERSION, type(shape).__name__, *fields,
+        int(resolution), float(max_fiber_length), origin, float(h), dims,
+    )  # fmt: skip
 
 
 def _analytic_values(shape, origin, h, dims, progress):
