@@ -25,6 +25,7 @@ jobs whose record says done with the same settings hash and whose outputs exist.
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import hashlib
 import importlib.util
@@ -943,23 +944,32 @@ def _run_on(c, todo: list[Job], outdir: Path, rows: dict, state: dict, progress)
         by_key[key] = job
         return c.submit(run_job, job, str(outdir), time.time(), key=key, pure=False)
 
-    followers = {}
-    futures = []
+    # Leaders first; a group's other jobs are queued when its leader is done. At most a
+    # few tasks per worker thread are in flight: the scheduler never holds a million.
+    followers: dict[str, list[Job]] = {}
+    ready_jobs = collections.deque()
     for members in groups.values():
-        f = submit(members[0])
-        followers[f.key] = members[1:]
-        futures.append(f)
-    pending = as_completed(futures)
-    in_flight = len(futures)
+        ready_jobs.append(members[0])
+        followers[members[0].name] = members[1:]
+    pending = as_completed()
+    in_flight = 0
+    window, sized = 16, 0.0
     last = 0.0
     with _interrupt_flag() as stop:
         try:
-            while in_flight:
+            while in_flight or ready_jobs:
+                if time.monotonic() - sized > 2.0:
+                    with contextlib.suppress(Exception):
+                        window = max(16, 4 * sum(c.nthreads().values()))
+                    sized = time.monotonic()
+                while ready_jobs and in_flight < window:
+                    pending.add(submit(ready_jobs.popleft()))
+                    in_flight += 1
                 ready = pending.next_batch(block=False)
                 if stop.is_set():
                     raise KeyboardInterrupt
                 if not ready:
-                    stop.wait(0.05)
+                    stop.wait(0.02)
                     continue
                 for f in ready:
                     in_flight -= 1
@@ -972,9 +982,7 @@ def _run_on(c, todo: list[Job], outdir: Path, rows: dict, state: dict, progress)
                                   "settings": job.settings}  # fmt: skip
                     rows[job.name] = _row(record, reused=False)
                     state["done" if record["status"] == "done" else "failed"] += 1
-                    for follower in followers.pop(f.key, []):
-                        pending.add(submit(follower))
-                        in_flight += 1
+                    ready_jobs.extend(followers.pop(job.name, []))
                     f.release()
                 now = time.monotonic()
                 if progress and (now - last > 0.2 or in_flight == 0):
