@@ -443,3 +443,16 @@ def test_analytic_grids_are_built_once_per_process():
         ff.fill(blob, 32, resolution=20, length=3.0, rng=2).points,
         ff.fill(blob, 32, resolution=20, length=3.0, rng=2, grid=a).points,
     )
+
+
+def test_docs_example_expands_and_every_job_parses(tmp_path):
+    import re
+
+    from fiberfill.batch import _parser
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "batch.md").read_text()
+    toml = re.search(r"```toml\n(.*?)```", text, re.S).group(1)
+    jobs = expand_jobs(toml, base=tmp_path)
+    assert len(jobs) == 401 and jobs[-1].name == "reference"
+    for job in jobs:
+        _parser().parse_args(job.argv(tmp_path))

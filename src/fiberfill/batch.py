@@ -622,8 +622,9 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
         record["t_write"] = t_cmd - m["total_seconds"] if "total_seconds" in m else None
         record["t_run"] = t_cmd
         record["finished"] = time.time()
+        record = _jsonable(record)  # the same values as a later run reads from job.json
         with atomic_path(tmp / RECORD) as p:
-            p.write_text(json.dumps(_jsonable(record), allow_nan=False))
+            p.write_text(json.dumps(record, allow_nan=False))
         _commit(tmp, final)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
