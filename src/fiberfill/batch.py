@@ -787,6 +787,7 @@ def _machine_cores() -> int:
 def _client(client, workers, threads_per_worker):
     """A distributed Client: the one given, one to a scheduler address, or a LocalCluster."""
     try:
+        import dask
         from distributed import Client, LocalCluster
     except ImportError:
         raise FiberfillError(
@@ -810,7 +811,20 @@ def _client(client, workers, threads_per_worker):
     n = workers or max(1, cores // threads)
     # Each fill runs numba kernels on all cores; share them between the worker threads.
     env = {"NUMBA_NUM_THREADS": str(max(1, cores // (n * threads)))}
-    cluster = LocalCluster(
+    # Dask's statistical profiler samples every worker's stack each 10 ms; against a
+    # numpy-heavy job on a busy machine it cost up to a third of the job time here.
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = _local_cluster(LocalCluster, n, threads, env)
+    c = Client(cluster)
+    try:
+        yield c, cluster
+    finally:
+        c.close()
+        cluster.close()
+
+
+def _local_cluster(LocalCluster, n, threads, env):
+    return LocalCluster(
         n_workers=n,
         threads_per_worker=threads,
         processes=True,
@@ -819,12 +833,6 @@ def _client(client, workers, threads_per_worker):
         silence_logs=logging.ERROR,
         env=env,
     )
-    c = Client(cluster)
-    try:
-        yield c, cluster
-    finally:
-        c.close()
-        cluster.close()
 
 
 def _as_jobs(jobs) -> list[Job]:
