@@ -75,6 +75,13 @@ def _serial(jobs, folder: Path) -> tuple[float, list[dict]]:
     return time.perf_counter() - t0, parts
 
 
+def _autogroup() -> str:
+    try:
+        return Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip()
+    except OSError:
+        return "unknown"
+
+
 def _noop(i):
     return i
 
@@ -169,7 +176,7 @@ def main(argv=None) -> int:
     per_min_run = 60 * n / t_batch_run
     busy = sum(r["t_run"] for r in index)
     idle = (t_batch_run * workers - busy) / n
-    t_job = mean(index, "t_run")
+    t_job = mean(serial_parts, "t_run")  # a job on a core of its own (see the text)
     lines = [
         f"{n} jobs: `{args.shape}`, {args.count} fibers, t2d, length 10, grid resolution "
         f"{args.resolution}, seeds 0..{n - 1}, one npz each ({npz_bytes / 1e6:.1f} MB). "
@@ -186,6 +193,15 @@ def main(argv=None) -> int:
         f"| {per_min_batch / per_min_serial:.2f} |",
         f"| `ff.batch`, from the cluster's start | {t_batch_run:.1f} | {per_min_run:.1f} | "
         f"{per_min_run / per_min_serial:.2f} |",
+        "",
+        f"Why the batch is the slower one here: this machine's 2 cores are shared by about "
+        "seven sessions, and Linux's autogroup scheduler (`sched_autogroup_enabled` = "
+        f"{_autogroup()}) gives a session one share of the CPU however many processes it "
+        "runs. The batch's workers split the CPU time the serial loop had to itself, and "
+        "Dask's scheduler, nannies and client take their part of it too: a job's parts take "
+        f"{mean(index, 't_run') / mean(serial_parts, 't_run'):.1f} times as long in a "
+        "worker as in the loop (below). The batch gains where each worker has a core of "
+        "its own: a machine of its own, or a cluster.",
         "",
         "Where a job's time goes (seconds; median and mean over the jobs; the serial loop's "
         "columns for comparison):",
@@ -222,27 +238,39 @@ def main(argv=None) -> int:
     sched_rate = 1 / bulk
     demand = w / t_job
     client = jobs_1m * (t_row + t_expand + t_index)
-    fs_workers = 5e8 / npz_bytes * t_job  # workers a 500 MB/s shared file system keeps up with
-    lines += [
-        f"**What 100 workers would do with 1M such jobs** (from the per-job costs above). "
-        f"At the mean job time measured here ({t_job:.2f} s on one core), 100 single-threaded "
-        f"workers need {compute / 3600:.1f} h and finish {demand:.0f} jobs/s. The limits, "
-        "in the order they are reached as workers are added:",
-        "",
+    fs_workers = 5e8 / npz_bytes * t_job  # workers a 500 MB/s file system keeps up with
+    fs = (
+        fs_workers,
         f"- the shared file system: each job writes {npz_bytes / 1e6:.1f} MB, so 100 workers "
         f"write {demand * npz_bytes / 1e6:.0f} MB/s ({jobs_1m * npz_bytes / 1e12:.2f} TB in "
         f"all); a 500 MB/s NFS server is saturated at about {fs_workers:.0f} workers;",
-        f"- the scheduler: {sched_rate:.0f} no-op tasks/s here (it does the same work per "
-        f"task whatever the task), so it keeps up until about {sched_rate * t_job:.0f} busy "
-        "workers; beyond that, jobs wait on the scheduler, not on the workers;",
+    )
+    sched = (
+        1000 * t_job,
+        f"- the scheduler: it does the same work per task whatever the task; Dask's "
+        "documentation puts it near 1 ms a task (1000 tasks/s) on a core of its own, so it "
+        f"keeps up until about {1000 * t_job:.0f} busy workers (at the {sched_rate:.0f} "
+        f"no-op tasks/s measured here, starved like the workers: {sched_rate * t_job:.0f}); "
+        "beyond that, jobs wait on the scheduler, not on the workers;",
+    )
+    lines += [
+        f"**What 100 workers would do with 1M such jobs** (from the per-job costs above). "
+        f"A job costs {t_job:.2f} s where it has the CPU to itself (the serial loop's mean; "
+        "the workers' here are slowed by sharing), so 100 single-threaded workers need "
+        f"{compute / 3600:.1f} h and finish {demand:.0f} jobs/s. The limits, in the order "
+        "they are reached as workers are added:",
+        "",
+        *(text for _, text in sorted([fs, sched])),
         f"- the client: building 1M jobs, one index row per result and the index itself take "
         f"{client / 60:.1f} min in all, spread over the run, far below either;",
         f"- a resume check reads 1M job.json files before anything is submitted: "
         f"{jobs_1m * t_resume / 60:.1f} min at the rate measured here on a local disk, more "
         "on a network file system.",
         "",
-        "Larger jobs (more fibers, finer grids) move the first two limits out in proportion "
-        "to the job time; smaller ones bring them in.",
+        f"So 100 workers are within every limit for these jobs; the cluster stops scaling near "
+        f"{min(fs_workers, 1000 * t_job):.0f} workers. Larger jobs (more fibers, finer grids) "
+        "move both limits out in proportion to the job time; smaller ones bring them in, and "
+        "so does writing more formats per job.",
         "",
     ]
     command = "python benchmarks/bench_batch.py " + " ".join(argv or sys.argv[1:])

@@ -919,9 +919,11 @@ def batch(
                 _run_on(c, todo, outdir, rows, state, progress)
         except KeyboardInterrupt:
             interrupted = True
-        finally:
-            if client is None or isinstance(client, str):
-                _sweep_tmp(outdir)
+        # Left by workers that died mid-job. After Ctrl-C on a remote cluster, jobs that
+        # had started still run there: their folders are left to them (the next run
+        # removes what is left).
+        if not interrupted or client is None:
+            _sweep_tmp(outdir)
     ordered = BatchIndex()
     for job in jobs:
         row = rows.get(job.name)
