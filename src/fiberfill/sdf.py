@@ -260,7 +260,14 @@ def sdf_grid(
         else:
             values = _exact_values(shape, origin, h, dims, info, progress)
     else:
-        values = _analytic_values(shape, origin, h, dims, progress)
+        # Also kept in memory: a batch worker fills one built-in shape many times, with or
+        # without the disk cache.
+        values = _cache.recall(key)
+        if values is None:
+            values = _analytic_values(shape, origin, h, dims, progress)
+            _cache.remember(key, values)
+        elif progress is not None:
+            progress(1.0)
     if not np.isfinite(values).all():
         raise FiberfillError(f"signed distance of {shape.name!r} has NaN values on the grid")
     if not (values < 0).any():
