@@ -11,6 +11,7 @@ default and saves the fibers, so that an older commit can be run
 
 from __future__ import annotations
 
+import os
 import statistics
 import sys
 
@@ -139,10 +140,12 @@ def main(argv):
         "distance, 20,000 surface and reference points). Coverage: the share of surface "
         "points with a fiber vertex within 2 % of the box's largest side (1 unit). Depth "
         "KS: Kolmogorov–Smirnov distance between the depths of the vertices and of uniform "
-        "interior points. The default's coarse level now hands the move that would make a "
-        "fiber fit to the fine level (`_kernels._fit_one`), so fibers stop within a fine "
-        "step of the surface, as in the paper's search, and keep the outline; rejection "
-        "sampling keeps fibers away from the surface."
+        "interior points. When a coarse move of the default brings a fiber inside, the "
+        "fiber now backs out the way it came a fine step at a time while it still fits "
+        "(`_kernels._fit_one`), so it stops within a fine step of the surface, as in the "
+        "paper's search. Rejection sampling keeps fibers away from the surface. Times are "
+        f"medians on this machine at load average {os.getloadavg()[0]:.0f} on "
+        f"{os.cpu_count()} cores."
     )
     write_section("outline", "Keeping the outline: the default fit, the paper's search and "
                   "rejection sampling", "\n".join(body),
