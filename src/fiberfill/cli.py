@@ -288,22 +288,22 @@ def build_parser() -> argparse.ArgumentParser:
     render = sub.add_parser(
         "render",
         help="path-trace a saved aggregate with Mitsuba 3",
-        description="Render the fibers as curves with their radius (hair or dark diffuse "
-        "material, soft light, white background) from a camera that frames them.",
+        description="Render the fibers as curves with their radius (hair BSDF per fiber "
+        "kind) in a look: studio, floor, macro or flat (white, as before), from a camera "
+        "that frames them; or a turntable of N frames (.gif/.mp4).",
     )
     render.add_argument("file", help="aggregate (.npz)")
-    render.add_argument("-o", "--output", required=True, help="image to write (.png or .jpg)")
+    render.add_argument("-o", "--output", required=True, help="image (.png/.jpg) or video")
     render.add_argument(
         "--view",
-        default="front",
         help="front, back, left, right, top, "
         "bottom, iso, or a direction x,y,z from the object to the camera",
     )
     render.add_argument("--up", default="y", choices=("x", "y", "z"), help="up axis (y)")
     render.add_argument("--width", type=_positive_int, default=800, help="pixels (800)")
     render.add_argument("--height", type=_positive_int, default=600, help="pixels (600)")
-    render.add_argument("--samples", type=_positive_int, default=64, help="per pixel (64)")
-    render.add_argument("--material", choices=("hair", "diffuse"), default="hair")
+    render.add_argument("--samples", type=_positive_int, help="per pixel (the look's)")
+    render.add_argument("--material", choices=("hair", "diffuse"))
     render.add_argument(
         "--color",
         type=_number,
@@ -313,7 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     render.add_argument("--radius", type=_number, help="fiber radius (default: the aggregate's)")
     render.add_argument("--ghost", action="store_true", help="show the shape as a faint ghost")
-    render.add_argument("--fov", type=_number, default=30.0, help="vertical field of view, deg")
+    render.add_argument("--fov", type=_number, help="vertical field of view, deg (the look's)")
     render.add_argument(
         "--variant",
         default="auto",
@@ -321,7 +321,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="Mitsuba variant (auto: LLVM where it works, else scalar)",
     )
     render.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
-    render.set_defaults(func=cmd_render)
+    from . import _cli_render
+
+    _cli_render.add_look_options(render, _number, _positive_int)
+    render.set_defaults(func=_cli_render.cmd_render)
 
     cache = sub.add_parser(
         "cache",
@@ -569,35 +572,6 @@ def _plot_presets(path):
     names = [n for n in PRESETS if n.startswith("t1")]
     fibers = [crimped_fibers(1, n, 10.0, rng=1)[0] for n in names]
     plot_fibers(fibers, path, titles=[f"{n}: {PRESETS[n].look}" for n in names])
-
-
-def cmd_render(args) -> int:
-    from . import io
-    from .render.mitsuba import render
-
-    _check_image_path(args.output)
-    agg = io.read(args.file)
-    result = render(
-        agg,
-        args.output,
-        view=args.view,
-        up=args.up,
-        width=args.width,
-        height=args.height,
-        samples=args.samples,
-        material=args.material,
-        color=tuple(args.color) if args.color else None,
-        radius=args.radius,
-        ghost=args.ghost,
-        fov=args.fov,
-        variant=args.variant,
-    )
-    if not args.quiet:
-        print(
-            f"wrote {args.output} ({args.width}x{args.height}, {args.samples} spp, "
-            f"Mitsuba {result.variant}, {result.seconds:.2f} s)"
-        )
-    return 0
 
 
 def cmd_presets(args) -> int:

@@ -1,0 +1,145 @@
+"""``fiberfill render``: looks, camera and light overrides, turntables (parsing and printing).
+
+The looks, their defaults and every check live in ``render.looks``; this module only
+turns the command line into its arguments and prints what was written.
+"""
+
+from __future__ import annotations
+
+import sys
+
+
+def add_look_options(render, number, positive_int) -> None:
+    """The look options of the ``render`` subcommand (``render`` is its parser)."""
+    g = render.add_argument_group(
+        "looks (defaults come from the look; see docs/render.md)",
+    )
+    g.add_argument(
+        "--look",
+        default="studio",
+        help="studio (default: key, fill and rim light, dark backdrop), floor (resting on a "
+        "floor, contact shadows), macro (close-up, depth of field) or flat (white, the plain "
+        "geometry render)",
+    )
+    g.add_argument("--camera", type=number, nargs=3, metavar=("X", "Y", "Z"), help="eye position")
+    g.add_argument("--target", type=number, nargs=3, metavar=("X", "Y", "Z"), help="look-at point")
+    g.add_argument("--light-strength", type=number, metavar="K", help="scale all lights by K")
+    g.add_argument(
+        "--light-color", type=number, nargs=3, metavar=("R", "G", "B"), help="key light colour"
+    )
+    g.add_argument(
+        "--background", type=number, nargs=3, metavar=("R", "G", "B"), help="backdrop, linear RGB"
+    )
+    g.add_argument(
+        "--floor-color", type=number, nargs=3, metavar=("R", "G", "B"), help="floor albedo"
+    )
+    g.add_argument("--aperture", type=number, help="lens radius / focus distance (0: all sharp)")
+    g.add_argument("--focus", type=number, metavar="D", help="focus distance from the camera")
+    g.add_argument("--exposure", type=number, help="image brightness factor (1)")
+    g.add_argument(
+        "--preview",
+        metavar="PNG",
+        help="first draw the fast line preview with the same camera (seconds, not minutes)",
+    )
+    g.add_argument(
+        "--turntable",
+        type=positive_int,
+        metavar="N",
+        help="render N frames around the aggregate; -o must then end in .gif or .mp4",
+    )
+    g.add_argument("--fps", type=number, default=12.0, help="turntable frames per second (12)")
+
+
+def _light_overrides(args, settings_of):
+    """Look fields from --light-strength and --light-color, on top of the look's own."""
+    out = {}
+    if args.light_strength is not None or args.light_color is not None:
+        base = settings_of()
+        k = 1.0 if args.light_strength is None else args.light_strength
+        if k < 0:
+            from ._util import FiberfillError
+
+            raise FiberfillError(f"--light-strength is {k:g}; it must be >= 0")
+        out.update(key=base.key * k, fill=base.fill * k, rim=base.rim * k)
+        if args.light_color is not None:
+            out["key_color"] = tuple(args.light_color)
+    return out
+
+
+def cmd_render(args) -> int:
+    from . import io
+    from .render import looks
+
+    turntable = args.turntable is not None
+    looks.check_output_path(args.output, turntable=turntable)
+    if args.preview:
+        looks.check_output_path(args.preview)
+    overrides = dict(
+        view=args.view,
+        samples=args.samples,
+        material=args.material,
+        fov=args.fov,
+        background=args.background,
+        floor_color=args.floor_color,
+        aperture=args.aperture,
+        focus_distance=args.focus,
+        exposure=args.exposure,
+    )
+    settings = looks.look(args.look, **overrides)
+    overrides |= _light_overrides(args, lambda: settings)
+    settings = looks.look(args.look, **overrides)
+    agg = io.read(args.file)
+    common = dict(
+        width=args.width,
+        height=args.height,
+        up=args.up,
+        origin=args.camera,
+        target=args.target,
+        color=tuple(args.color) if args.color else None,
+        radius=args.radius,
+        ghost=args.ghost,
+        variant=args.variant,
+    )
+    if args.preview:
+        camera = looks.look_camera(
+            agg, settings, width=args.width, height=args.height, up=args.up,
+            origin=args.camera, target=args.target,
+        )  # fmt: skip
+        from .render.preview import save_png
+
+        save_png(looks.look_preview(agg, camera, common["color"]), args.preview)
+        if not args.quiet:
+            print(f"wrote {args.preview} (preview of the same framing)")
+    if turntable:
+        bar = None
+        if sys.stderr.isatty() and not args.quiet:
+            from tqdm import tqdm
+
+            bar = tqdm(total=args.turntable, desc="turntable", unit="frame", leave=False)
+        try:
+            result = looks.render_turntable(
+                agg,
+                args.output,
+                args.turntable,
+                settings,
+                fps=args.fps,
+                progress=(lambda done, total: bar.update(done - bar.n)) if bar else None,
+                **common,
+            )
+        finally:
+            if bar is not None:
+                bar.close()
+        if not args.quiet:
+            print(
+                f"wrote {args.output} ({args.turntable} frames, {args.width}x{args.height}, "
+                f"{settings.samples} spp, look {settings.name}, Mitsuba {result.variant}, "
+                f"{result.seconds:.1f} s)"
+            )
+        return 0
+    result = looks.render_look_file(agg, args.output, look_name=settings, **common)
+    if not args.quiet:
+        print(
+            f"wrote {args.output} ({args.width}x{args.height}, {settings.samples} spp, "
+            f"look {settings.name}, Mitsuba {result.variant}, {result.seconds:.2f} s)"
+        )
+    return 0

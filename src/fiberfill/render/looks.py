@@ -1,0 +1,1027 @@
+"""Looks: lit Mitsuba scenes that read as photographs of fibers.
+
+A look is a small frozen bundle of settings (``Look``): where the camera sits, how wide it
+sees, which lights shine from where, what is behind the fibers and whether they rest on a
+floor. Four ship:
+
+``studio``
+    A soft key light above and left of the camera, a weaker cool fill from the right,
+    a rim light from behind that makes the fiber edges glow, a dim environment, a grey
+    backdrop.
+``floor``
+    The aggregate resting on a floor at its lowest point, seen from a little above; a
+    large soft light overhead casts contact shadows under it.
+``macro``
+    A close-up of the aggregate's front with a thin lens: the fibers at the focus are
+    sharp, the ones behind blur (depth of field); raking key light, dark backdrop.
+``flat``
+    The scene of ``render.mitsuba`` (white environment, one soft key light): the
+    geometry, unlit by art.
+
+Fibers are Mitsuba ``linearcurve`` tubes with their own radius and a hair BSDF (Chiang et
+al. 2016) per fiber kind: its absorption comes from the kind's colour, or from its
+melanin where the recipe gives one. The backdrop is composited behind the render's alpha,
+so its colour does not light the scene; the environment light is set apart.
+
+Every setting of a look can be overridden (``look("studio", samples=64, fov=20)``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from .._util import FiberfillError, atomic_path
+from ..aggregate import Aggregate
+from ..io import mitsuba as mitsuba_io
+from .camera import _UP, Camera, check_image_size, framing_camera, view_direction
+from .mitsuba import RenderResult, _import_mitsuba, choose_variant
+from .preview import _to_srgb8, check_image_path, preview_image, save_png
+
+__all__ = [
+    "LOOKS",
+    "VIDEO_SUFFIXES",
+    "Look",
+    "check_video_path",
+    "look",
+    "look_camera",
+    "look_scene_xml",
+    "render_look",
+    "render_turntable",
+    "turntable_cameras",
+]
+
+log = logging.getLogger(__name__)
+
+RGB = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Look:
+    """The settings of one look; ``look(name, **overrides)`` builds a checked one.
+
+    Parameters
+    ----------
+    name : str
+        ``"studio"``, ``"floor"``, ``"macro"`` or ``"flat"``.
+    view : str or (3,) float
+        A named view (``render.VIEWS``) or a direction from the aggregate to the camera.
+    fov : float
+        Vertical field of view, degrees.
+    zoom : float
+        1 frames the whole aggregate; ``k`` moves the camera ``k`` times closer (macro).
+    lift : float
+        Shift of the default target up the image, as a fraction of the framed half-height:
+        the macro look aims at the aggregate's upper edge, where fibers stand out
+        against the backdrop.
+    margin : float
+        Empty border around the framed aggregate, a fraction of the image half-size.
+    samples : int
+        Samples per pixel.
+    background : (3,) float
+        Linear RGB seen behind the fibers (not a light).
+    environment : (3,) float
+        Linear RGB radiance of the uniform environment light (the fill from all around).
+    key, fill, rim : float
+        Strength of each light: the radiance a white matte card facing it would reflect.
+        0 turns a light off.
+    key_color, fill_color, rim_color : (3,) float
+        Light colours, linear RGB.
+    key_size : float
+        Side of the (square) key light, in units of the aggregate's size: larger is softer.
+    floor : bool
+        Put a floor under the aggregate at its lowest point.
+    floor_color : (3,) float
+        Linear RGB albedo of the floor.
+    aperture : float
+        Lens radius as a fraction of the focus distance; 0 is a pinhole (all sharp).
+    focus_distance : float or None
+        Distance from the camera to the sharp plane; None: the fibers nearest the image
+        centre (the macro look's focus).
+    exposure : float
+        Linear scale of the image before the sRGB conversion.
+    min_pixel_width : float
+        Fibers are drawn at least this many pixels wide; 0: their real radius.
+    max_depth : int
+        Path length cap (light fibers scatter light through many bounces).
+    material : str
+        ``"hair"`` (the hair BSDF) or ``"diffuse"``.
+    matte : float
+        In [0, 1]: the share of the hair BSDF replaced by diffuse reflection in the
+        fiber's colour (textile fibers are rough; 0 is pure hair).
+    """
+
+    name: str
+    view: str | tuple[float, float, float] = "front"
+    fov: float = 30.0
+    zoom: float = 1.0
+    lift: float = 0.0
+    margin: float = 0.06
+    samples: int = 64
+    background: RGB = (1.0, 1.0, 1.0)
+    environment: RGB = (0.25, 0.25, 0.25)
+    key: float = 1.0
+    key_color: RGB = (1.0, 0.97, 0.92)
+    fill: float = 0.3
+    fill_color: RGB = (0.85, 0.92, 1.0)
+    rim: float = 0.0
+    rim_color: RGB = (1.0, 1.0, 1.0)
+    key_size: float = 0.8
+    floor: bool = False
+    floor_color: RGB = (0.3, 0.3, 0.3)
+    aperture: float = 0.0
+    focus_distance: float | None = None
+    exposure: float = 1.0
+    min_pixel_width: float = 0.5
+    max_depth: int = 12
+    material: str = "hair"
+    matte: float = 0.5
+
+    def __post_init__(self):
+        if self.name not in LOOKS:
+            raise FiberfillError(f"look is {self.name!r}; use one of {', '.join(LOOKS)}")
+        view_direction(self.view)
+        if not 1.0 <= self.fov <= 150.0:
+            raise FiberfillError(f"field of view is {self.fov} degrees; it must be in [1, 150]")
+        s = self.samples
+        if isinstance(s, bool) or not isinstance(s, int | np.integer) or not 1 <= s <= 1 << 16:
+            raise FiberfillError(f"samples per pixel is {s!r}; it must be a whole number >= 1")
+        for key in ("zoom", "key_size", "exposure"):
+            v = getattr(self, key)
+            if not (math.isfinite(v) and v > 0):
+                raise FiberfillError(f"{key.replace('_', ' ')} is {v!r}; it must be > 0")
+        for key in ("key", "fill", "rim", "aperture", "min_pixel_width"):
+            v = getattr(self, key)
+            if not (math.isfinite(v) and v >= 0):
+                raise FiberfillError(f"{key.replace('_', ' ')} is {v!r}; it must be >= 0")
+        if not 0 <= self.matte <= 1:
+            raise FiberfillError(f"matte is {self.matte!r}; it must be in [0, 1]")
+        if not 0 <= self.margin < 0.9:
+            raise FiberfillError(f"margin is {self.margin!r}; it must be in [0, 0.9)")
+        for key in ("background", "environment", "key_color", "fill_color", "rim_color",
+                    "floor_color"):  # fmt: skip
+            c = np.asarray(getattr(self, key), float)
+            if c.shape != (3,) or not np.all(np.isfinite(c) & (c >= 0)):
+                raise FiberfillError(
+                    f"{key.replace('_', ' ')} is {getattr(self, key)!r}; give three numbers "
+                    ">= 0 (linear RGB)"
+                )
+        if max(self.floor_color) > 1:
+            raise FiberfillError(f"floor colour is {self.floor_color!r}; albedo must be <= 1")
+        if self.focus_distance is not None and not (
+            math.isfinite(self.focus_distance) and self.focus_distance > 0
+        ):
+            raise FiberfillError(f"focus distance is {self.focus_distance!r}; it must be > 0")
+        if not 1 <= self.max_depth <= 64:
+            raise FiberfillError(f"max depth is {self.max_depth!r}; it must be in [1, 64]")
+        if self.material not in mitsuba_io.MATERIALS:
+            raise FiberfillError(
+                f"material is {self.material!r}; choose one of {', '.join(mitsuba_io.MATERIALS)}"
+            )
+
+
+#: The shipped looks, by name; ``flat`` is ``render.mitsuba``'s scene.
+LOOKS = ("studio", "floor", "macro", "flat")
+
+_LOOKS: dict[str, dict] = {
+    "studio": dict(
+        view=(0.35, 0.25, 1.0),
+        samples=128,
+        background=(0.05, 0.05, 0.055),
+        environment=(0.14, 0.14, 0.15),
+        key=1.3,
+        fill=0.35,
+        rim=1.2,
+    ),
+    "floor": dict(
+        view=(0.3, 0.55, 1.0),
+        margin=0.22,
+        samples=128,
+        background=(0.5, 0.5, 0.5),
+        environment=(0.16, 0.17, 0.19),
+        key=1.4,
+        key_size=1.6,
+        fill=0.25,
+        rim=0.5,
+        floor=True,
+        floor_color=(0.30, 0.19, 0.11),
+    ),
+    "macro": dict(
+        view=(0.25, 0.15, 1.0),
+        fov=25.0,
+        zoom=2.2,
+        lift=0.62,
+        samples=128,
+        background=(0.02, 0.02, 0.025),
+        environment=(0.05, 0.05, 0.055),
+        key=1.5,
+        key_size=0.5,
+        fill=0.2,
+        rim=1.5,
+        aperture=0.025,
+    ),
+    "flat": dict(samples=64, max_depth=8, min_pixel_width=0.8),
+}
+
+
+def look(name: str = "studio", **overrides) -> Look:
+    """The look ``name`` with some of its settings replaced.
+
+    Parameters
+    ----------
+    name : str
+        One of ``LOOKS``.
+    **overrides
+        Fields of ``Look``; None values are ignored (not given).
+
+    Returns
+    -------
+    Look
+
+    Examples
+    --------
+    >>> look("macro", samples=16).samples
+    16
+    """
+    if name not in _LOOKS:
+        raise FiberfillError(f"look is {name!r}; use one of {', '.join(LOOKS)}")
+    known = {f.name for f in fields(Look)} - {"name"}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise FiberfillError(f"unknown look settings {unknown}; known: {', '.join(sorted(known))}")
+    given = {k: v for k, v in overrides.items() if v is not None}
+    for k, v in given.items():
+        if isinstance(v, list | np.ndarray):
+            given[k] = tuple(float(x) for x in v)
+    return Look(name=name, **(_LOOKS[name] | given))
+
+
+def _up_vector(up) -> np.ndarray:
+    if isinstance(up, str):
+        if up.lower() not in _UP:
+            raise FiberfillError(f"up axis is {up!r}; use x, y or z")
+        return np.array(_UP[up.lower()])
+    v = np.asarray(up, float)
+    return v / np.linalg.norm(v)
+
+
+def floor_height(aggregate: Aggregate, up="y") -> float:
+    """Height along ``up`` of the floor the aggregate rests on: its lowest point.
+
+    The lowest of the fibers' vertices (less their radius) and of the shape's recorded
+    bounds, so that no fiber pokes through the floor.
+    """
+    u = _up_vector(up)
+    pts = np.asarray(aggregate.points, float)
+    h = float(np.min(pts @ u)) - float(np.max(aggregate.radii, initial=0.0))
+    bounds = (aggregate.params or {}).get("shape", {}).get("bounds")
+    if bounds is not None:
+        lo, hi = np.asarray(bounds[0], float), np.asarray(bounds[1], float)
+        corners = np.array([[(lo, hi)[(i >> k) & 1][k] for k in range(3)] for i in range(8)])
+        h = min(h, float(np.min(corners @ u)))
+    return h
+
+
+def look_camera(
+    aggregate: Aggregate,
+    settings: Look,
+    *,
+    width: int = 800,
+    height: int = 600,
+    up="y",
+    origin=None,
+    target=None,
+) -> Camera:
+    """The camera of a look: framing the aggregate from the look's view, or where told.
+
+    Parameters
+    ----------
+    aggregate : Aggregate
+    settings : Look
+    width, height : int
+        Image size in pixels.
+    up : str or (3,) float
+        The world axis shown upwards.
+    origin, target : (3,) float, optional
+        Camera position and the point it looks at; default: the look's framing (target:
+        the centre of the aggregate's framing).
+
+    Returns
+    -------
+    Camera
+    """
+    check_image_size(width, height)
+    base = framing_camera(
+        aggregate.points,
+        view=settings.view,
+        up=up,
+        width=width,
+        height=height,
+        fov=settings.fov,
+        margin=settings.margin,
+    )
+    if target is None:
+        half = base.height / (2.0 * base.pixels_per_unit_at_target)
+        tgt = np.asarray(base.target, float) + settings.lift * half * np.asarray(base.up, float)
+    else:
+        tgt = np.asarray(target, float)
+    if origin is None:
+        back = np.subtract(base.origin, base.target)
+        eye = tgt + back / settings.zoom
+    else:
+        eye = np.asarray(origin, float)
+    for what, v in (("camera position", eye), ("camera target", tgt)):
+        if v.shape != (3,) or not np.isfinite(v).all():
+            raise FiberfillError(f"{what} is {v.tolist()!r}; give three finite numbers")
+    d = tgt - eye
+    if not np.linalg.norm(d) > 1e-9:
+        raise FiberfillError("camera position and target are the same point; move one")
+    up_v = _up_vector(up)
+    if abs(float(np.dot(up_v, d))) > 0.99 * np.linalg.norm(d):
+        up_v = np.asarray(base.up, float)
+        if abs(float(np.dot(up_v, d))) > 0.99 * np.linalg.norm(d):
+            up_v = np.roll(up_v, 1)
+    return Camera(
+        origin=tuple(float(x) for x in eye),
+        target=tuple(float(x) for x in tgt),
+        up=tuple(float(x) for x in up_v),
+        fov=settings.fov,
+        width=int(width),
+        height=int(height),
+    )
+
+
+def focus_distance(aggregate: Aggregate, camera: Camera) -> float:
+    """Distance to the fibers nearest the camera around the image centre.
+
+    The 10th percentile of the depth of the vertices that project into the central fifth
+    of the image; the target's distance where none does.
+    """
+    uv, depth = camera.project(aggregate.points)
+    cx, cy = 0.5 * camera.width, 0.5 * camera.height
+    r = 0.1 * min(camera.width, camera.height)
+    near = (np.abs(uv[:, 0] - cx) < 2 * r) & (np.abs(uv[:, 1] - cy) < r) & (depth > 0)
+    if near.sum() < 8:
+        return float(np.linalg.norm(np.subtract(camera.target, camera.origin)))
+    return float(np.percentile(depth[near], 10))
+
+
+def _vec(v) -> str:
+    return ", ".join(f"{float(x):.7g}" for x in v)
+
+
+def _hair_xml(color=None, melanin=None, matte: float = 0.0) -> str:
+    """A hair BSDF coloured by linear RGB ``color`` or by ``melanin`` (eu, pheo), blended
+    with a share ``matte`` of diffuse reflection in ``color``."""
+    if melanin is not None:
+        eu, pheo = melanin
+        absorb = (
+            f'<float name="eumelanin" value="{eu:.6g}"/>'
+            f'<float name="pheomelanin" value="{pheo:.6g}"/>'
+        )
+    else:
+        s = _vec(mitsuba_io._hair_sigma_a(color))
+        absorb = f'<rgb name="sigma_a" value="{s}"/>'
+    hair = (
+        f'<bsdf type="hair">{absorb}'
+        '<float name="longitudinal_roughness" value="0.3"/>'
+        '<float name="azimuthal_roughness" value="0.35"/></bsdf>'
+    )
+    if matte <= 0 or color is None:
+        return hair
+    # Textile fibers are rough ribbons, not glossy hair: part of the light comes back
+    # diffusely from the surface, in the fiber's colour.
+    return (
+        f'<bsdf type="blendbsdf"><float name="weight" value="{matte:.4g}"/>{hair}'
+        f'<bsdf type="diffuse"><rgb name="reflectance" value="{_vec(color)}"/></bsdf></bsdf>'
+    )
+
+
+def _kind_melanin(kind: dict):
+    """``(eumelanin, pheomelanin)`` from a recipe kind's dict, or None when it has none."""
+    m = kind.get("melanin")
+    if m is None and ("eumelanin" in kind or "pheomelanin" in kind):
+        m = (kind.get("eumelanin", 0.0), kind.get("pheomelanin", 0.0))
+    if m is None:
+        return None
+    m = np.atleast_1d(np.asarray(m, float))
+    return (float(m[0]), float(m[1]) if len(m) > 1 else 0.0)
+
+
+def fiber_materials(
+    aggregate: Aggregate, color=None, material="hair", matte: float = 0.0
+) -> list[tuple]:
+    """Fibers split by material: ``[(fiber indices (k,), bsdf xml), ...]``.
+
+    One group per recipe kind (its colour, or its melanin), else per colour; ``color``
+    overrides all of them.
+    """
+    kinds = (aggregate.params or {}).get("kinds") or []
+    if color is None and aggregate.kinds is not None and len(kinds) > 1:
+        groups = []
+        for k, kind in enumerate(kinds):
+            idx = np.flatnonzero(aggregate.kinds == k)
+            if len(idx) == 0:
+                continue
+            rgb = kind.get("color")
+            if rgb is None and aggregate.colors is not None:
+                rgb = aggregate.colors[idx[0]]
+            rgb = tuple(float(x) for x in (rgb if rgb is not None else (0.3, 0.3, 0.3)))
+            groups.append((idx, rgb, _kind_melanin(kind)))
+    else:
+        opts = mitsuba_io.SceneOptions(material=material, color=color, width=8, height=8)
+        groups = [(idx, rgb, None) for idx, rgb in mitsuba_io.fiber_groups(aggregate, opts)]
+        if len(kinds) == 1 and color is None:
+            groups = [(g[0], g[1], _kind_melanin(kinds[0])) for g in groups]
+    out = []
+    for idx, rgb, mel in groups:
+        if material == "diffuse":
+            xml = f'<bsdf type="diffuse"><rgb name="reflectance" value="{_vec(rgb)}"/></bsdf>'
+        else:
+            xml = _hair_xml(rgb, mel, matte)
+        out.append((idx, xml))
+    return out
+
+
+def _frame(camera: Camera, up) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(right, up, back)`` around the target: world up, the camera's horizontal right,
+    and the horizontal direction towards the camera."""
+    u = _up_vector(up)
+    right, _, forward = camera.basis()
+    back = -forward - np.dot(-forward, u) * u
+    if np.linalg.norm(back) < 1e-6:  # looking straight down or up
+        back = np.cross(right, u)
+    back /= np.linalg.norm(back)
+    return np.cross(u, back), u, back
+
+
+def _light_xml(center, target, size, radiance, up_hint) -> str:
+    up_hint = np.asarray(up_hint, float)
+    if abs(np.dot(up_hint, np.subtract(target, center))) > 0.99 * np.linalg.norm(
+        np.subtract(target, center)
+    ):
+        up_hint = np.roll(up_hint, 1)
+    h = 0.5 * size
+    return (
+        '  <shape type="rectangle">\n'
+        f'    <transform name="to_world"><scale x="{h:.7g}" y="{h:.7g}"/>'
+        f'<lookat origin="{_vec(center)}" target="{_vec(target)}" up="{_vec(up_hint)}"/>'
+        "</transform>\n"
+        f'    <emitter type="area"><rgb name="radiance" value="{_vec(radiance)}"/></emitter>\n'
+        "  </shape>"
+    )
+
+
+def look_scene_xml(
+    aggregate: Aggregate,
+    camera: Camera,
+    settings: Look,
+    curve_files: list[tuple[str, str]],
+    *,
+    up="y",
+    focus: float | None = None,
+    ghost: str | None = None,
+) -> str:
+    """The Mitsuba 3 scene of a look (not ``flat``).
+
+    Parameters
+    ----------
+    aggregate : Aggregate
+        Only its bounds are used (light placement, the floor).
+    camera : Camera
+    settings : Look
+    curve_files : list of (filename, bsdf xml)
+        ``linearcurve`` files and the material of their fibers.
+    up : str or (3,) float
+    focus : float, optional
+        Focus distance of the thin lens (used when ``settings.aperture > 0``).
+    ghost : str, optional
+        A PLY mesh of the shape, drawn as a faint ghost.
+    """
+    pts = np.asarray(aggregate.points, float)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    center = 0.5 * (lo + hi)
+    size = max(float(np.linalg.norm(hi - lo)), 1e-6)
+    dist = float(np.linalg.norm(np.subtract(camera.target, camera.origin)))
+    r, u, b = _frame(camera, up)
+    lens = settings.aperture > 0
+    parts = [
+        '<?xml version="1.0" encoding="utf-8"?>',
+        f"<!-- written by fiberfill: look {settings.name} -->",
+        '<scene version="3.0.0">',
+        '  <integrator type="path">'
+        f'<integer name="max_depth" value="{settings.max_depth}"/>'
+        '<boolean name="hide_emitters" value="true"/></integrator>',
+        f'  <sensor type="{"thinlens" if lens else "perspective"}">',
+        f'    <float name="fov" value="{camera.fov:.7g}"/>',
+        '    <string name="fov_axis" value="y"/>',
+        f'    <float name="near_clip" value="{max(1e-4, 1e-3 * dist):.7g}"/>',
+        f'    <float name="far_clip" value="{100 * (dist + size):.7g}"/>',
+    ]
+    if lens:
+        f = focus if focus is not None else dist
+        parts += [
+            f'    <float name="aperture_radius" value="{settings.aperture * f:.7g}"/>',
+            f'    <float name="focus_distance" value="{f:.7g}"/>',
+        ]
+    parts += [
+        '    <transform name="to_world">',
+        f'      <lookat origin="{_vec(camera.origin)}" target="{_vec(camera.target)}" '
+        f'up="{_vec(camera.up)}"/>',
+        "    </transform>",
+        f'    <sampler type="independent"><integer name="sample_count" '
+        f'value="{settings.samples}"/></sampler>',
+        '    <film type="hdrfilm">',
+        f'      <integer name="width" value="{camera.width}"/>',
+        f'      <integer name="height" value="{camera.height}"/>',
+        '      <rfilter type="gaussian"/>',
+        '      <string name="pixel_format" value="rgba"/>',
+        "    </film>",
+        "  </sensor>",
+        f'  <emitter type="constant"><rgb name="radiance" value="{_vec(settings.environment)}"/>'
+        "</emitter>",
+    ]
+    # Lights relative to the camera: key above-left-front, fill right-front, rim behind.
+    # A square light of side s at distance d facing the target gives irradiance
+    # ~ L s^2 / d^2; a white matte card facing it reflects E / pi = strength.
+    lights = [
+        (settings.key, settings.key_color, -0.6 * r + 1.3 * u + 0.7 * b, settings.key_size),
+        (settings.fill, settings.fill_color, 1.0 * r + 0.25 * u + 0.8 * b, 1.2),
+        (settings.rim, settings.rim_color, 0.35 * r + 0.9 * u - 1.0 * b, 0.6),
+    ]
+    for strength, color, direction, side in lights:
+        if strength <= 0:
+            continue
+        d = 2.2 * size
+        c = center + d * direction / np.linalg.norm(direction)
+        s = side * size
+        radiance = np.asarray(color, float) * strength * math.pi * d**2 / s**2
+        parts.append(_light_xml(c, center, s, radiance, u))
+    if settings.floor:
+        h = floor_height(aggregate, up)
+        fc = center - (float(center @ u) - h) * u
+        half = 60.0 * (dist + size)
+        parts += [
+            '  <shape type="rectangle" id="floor">',
+            f'    <transform name="to_world"><scale x="{half:.7g}" y="{half:.7g}"/>'
+            f'<lookat origin="{_vec(fc)}" target="{_vec(fc + u)}" up="{_vec(b)}"/></transform>',
+            f'    <bsdf type="diffuse"><rgb name="reflectance" '
+            f'value="{_vec(settings.floor_color)}"/></bsdf>',
+            "  </shape>",
+        ]
+    for i, (name, bsdf) in enumerate(curve_files):
+        parts += [
+            f'  <shape type="linearcurve" id="fibers{i}">',
+            f'    <string name="filename" value={quoteattr(name)}/>',
+            f"    {bsdf}",
+            "  </shape>",
+        ]
+    if ghost is not None:
+        parts += [
+            '  <shape type="ply" id="ghost">',
+            f'    <string name="filename" value={quoteattr(ghost)}/>',
+            '    <bsdf type="mask"><float name="opacity" value="0.08"/>',
+            '      <bsdf type="diffuse"><rgb name="reflectance" value="0.5, 0.5, 0.5"/></bsdf>',
+            "    </bsdf>",
+            "  </shape>",
+        ]
+    parts.append("</scene>")
+    return "\n".join(parts) + "\n"
+
+
+def _write_curves(aggregate, folder: Path, settings: Look, camera: Camera, color, radius):
+    """Curve files for the fibers, one per material: ``[(filename, bsdf xml), ...]``."""
+    radii = aggregate.radii if radius is None else np.full(aggregate.n_fibers, float(radius))
+    if settings.min_pixel_width > 0:
+        radii = np.maximum(radii, 0.5 * settings.min_pixel_width / camera.pixels_per_unit_at_target)
+    groups = fiber_materials(aggregate, color, settings.material, settings.matte)
+    fiber_of_vertex = np.repeat(np.arange(aggregate.n_fibers), aggregate.counts)
+    out = []
+    for i, (idx, bsdf) in enumerate(groups):
+        keep = np.isin(fiber_of_vertex, idx)
+        name = f"curves_{i}.txt"
+        text = mitsuba_io.curves_text(aggregate.points[keep], aggregate.counts[idx], radii[idx])
+        (folder / name).write_text(text)
+        out.append((name, bsdf))
+    return out
+
+
+def _check_common(aggregate: Aggregate, color, radius) -> None:
+    if aggregate.n_fibers == 0:
+        raise FiberfillError("the aggregate has no fibers; there is nothing to render")
+    if color is not None:
+        c = np.asarray(color, float)
+        if c.shape != (3,) or not np.all((c >= 0) & (c <= 1)):
+            raise FiberfillError(
+                f"fiber colour is {color!r}; give three numbers in [0, 1] (linear RGB)"
+            )
+    if radius is not None and not (math.isfinite(radius) and radius > 0):
+        raise FiberfillError(f"fiber radius is {radius!r}; it must be a number > 0")
+
+
+class _Scene:
+    """A look's scene, written to a temporary folder; ``render(camera)`` path-traces it.
+
+    The curve files are written once; each camera gets its own scene file (the lights
+    follow the camera), so a turntable keeps the light on the aggregate's front.
+    """
+
+    def __init__(self, aggregate, settings, *, up, color, radius, ghost, variant, camera):
+        self.aggregate, self.settings, self.up = aggregate, settings, up
+        self.mi = _import_mitsuba()
+        self.variant = choose_variant(variant)
+        self._tmp = tempfile.TemporaryDirectory(prefix="fiberfill-look-")
+        self.folder = Path(self._tmp.name)
+        if settings.name == "flat":
+            self.flat = mitsuba_io.SceneOptions(
+                view=settings.view,
+                up=up if isinstance(up, str) else "y",
+                width=camera.width,
+                height=camera.height,
+                samples=settings.samples,
+                material=settings.material,
+                color=color,
+                radius=radius,
+                min_pixel_width=settings.min_pixel_width,
+                ghost=ghost,
+                fov=settings.fov,
+                max_depth=settings.max_depth,
+            )
+            if ghost and mitsuba_io.ghost_mesh(aggregate) is None:
+                raise FiberfillError(
+                    "a ghost needs the filled shape's mesh, and this aggregate records none "
+                    "(built-in shape, or the mesh file moved); render without the ghost"
+                )
+        else:
+            self.curves = _write_curves(aggregate, self.folder, settings, camera, color, radius)
+            self.ghost = None
+            if ghost:
+                mesh = mitsuba_io.ghost_mesh(aggregate)
+                if mesh is None:
+                    raise FiberfillError(
+                        "a ghost needs the filled shape's mesh, and this aggregate records "
+                        "none (built-in shape, or the mesh file moved); render without the ghost"
+                    )
+                import trimesh
+
+                self.ghost = "ghost.ply"
+                data = trimesh.Trimesh(mesh[0], mesh[1], process=False).export(file_type="ply")
+                (self.folder / self.ghost).write_bytes(data)
+
+    def close(self):
+        self._tmp.cleanup()
+
+    def render(self, camera: Camera, seed: int = 0) -> tuple[np.ndarray, float]:
+        """Linear RGB ``(H, W, 3)`` float32 of the scene seen by ``camera``, and seconds."""
+        mi, s = self.mi, self.settings
+        path = self.folder / "scene.xml"
+        t0 = time.perf_counter()
+        if s.name == "flat":
+            mitsuba_io.write_scene(self.aggregate, path, self.flat, camera=camera)
+        else:
+            focus = s.focus_distance
+            if s.aperture > 0 and focus is None:
+                focus = focus_distance(self.aggregate, camera)
+            xml = look_scene_xml(
+                self.aggregate, camera, s, self.curves, up=self.up, focus=focus, ghost=self.ghost
+            )
+            path.write_text(xml)
+        scene = mi.load_file(str(path))
+        raw = np.array(mi.render(scene, spp=s.samples, seed=seed), dtype=np.float32)
+        seconds = time.perf_counter() - t0
+        rgb = raw[..., :3]
+        if raw.shape[-1] >= 4 and s.name != "flat":
+            alpha = np.clip(raw[..., 3:4], 0.0, 1.0)
+            rgb = rgb + (1.0 - alpha) * np.asarray(s.background, np.float32)
+        return rgb * np.float32(s.exposure), seconds
+
+
+def _settings_and_camera(aggregate, look_name, overrides, width, height, up, origin, target):
+    settings = look_name if isinstance(look_name, Look) else look(look_name, **overrides)
+    camera = look_camera(
+        aggregate, settings, width=width, height=height, up=up, origin=origin, target=target
+    )
+    return settings, camera
+
+
+def render_look(
+    aggregate: Aggregate,
+    look_name: str | Look = "studio",
+    *,
+    width: int = 800,
+    height: int = 600,
+    up="y",
+    origin=None,
+    target=None,
+    camera: Camera | None = None,
+    color=None,
+    radius: float | None = None,
+    ghost: bool = False,
+    variant: str = "auto",
+    seed: int = 0,
+    **overrides,
+) -> RenderResult:
+    """Path-trace ``aggregate`` in a look.
+
+    Parameters
+    ----------
+    aggregate : Aggregate
+    look_name : str or Look
+        One of ``LOOKS``, or settings from ``look()``.
+    width, height : int
+        Image size in pixels (up to 8192; 1920 x 1080 is a full-HD frame).
+    up : str or (3,) float
+        World axis shown upwards (and the floor's normal).
+    origin, target : (3,) float, optional
+        Camera position and the point it looks at (default: the look's framing).
+    camera : Camera, optional
+        Use this camera as is (overrides width, height, origin, target).
+    color : (3,) float, optional
+        Linear RGB of every fiber; default: each kind's colour.
+    radius : float, optional
+        Every fiber's radius; default: the aggregate's.
+    ghost : bool
+        The filled shape as a faint ghost (needs its mesh file).
+    variant : str
+        Mitsuba variant (``render.choose_variant``).
+    seed : int
+        Sampler seed.
+    **overrides
+        Fields of ``Look`` (samples, fov, view, key, key_color, background, ...).
+
+    Returns
+    -------
+    RenderResult
+    """
+    _check_common(aggregate, color, radius)
+    settings, cam = _settings_and_camera(
+        aggregate, look_name, overrides, width, height, up, origin, target
+    )
+    camera = camera or cam
+    scene = _Scene(
+        aggregate,
+        settings,
+        up=up,
+        color=color,
+        radius=radius,
+        ghost=ghost,
+        variant=variant,
+        camera=camera,
+    )
+    try:
+        linear, seconds = scene.render(camera, seed)
+    finally:
+        scene.close()
+    log.info(
+        "rendered look %s %dx%d at %d spp with %s in %.2f s",
+        settings.name,
+        camera.width,
+        camera.height,
+        settings.samples,
+        scene.variant,
+        seconds,
+    )
+    return RenderResult(_to_srgb8(linear), linear, scene.variant, seconds, camera)
+
+
+def look_preview(aggregate: Aggregate, camera: Camera, color=None) -> np.ndarray:
+    """The fast depth-cued line preview (``preview_image``) with a look's camera.
+
+    Returns
+    -------
+    (H, W, 3) uint8
+    """
+    return preview_image(aggregate, camera=camera, color=color)
+
+
+VIDEO_SUFFIXES = ("gif", "mp4")
+
+
+def check_video_path(path: str | os.PathLike, what: str = "turntable output") -> str:
+    """Refuse a video path before any work: a suffix other than .gif or .mp4, a folder
+    that does not exist or cannot be written. Returns the suffix without the dot."""
+    p = os.fspath(path)
+    suffix = os.path.splitext(p)[1].lower().lstrip(".")
+    if suffix not in VIDEO_SUFFIXES:
+        raise FiberfillError(f"{what} {p!r} must end in .gif or .mp4")
+    _check_writable(p)
+    return suffix
+
+
+def _check_writable(path: str) -> None:
+    folder = os.path.dirname(path) or "."
+    if not os.path.isdir(folder):
+        raise FiberfillError(f"output folder {folder!r} does not exist; create it first")
+    if os.path.isdir(path):
+        raise FiberfillError(f"output {path!r} is a folder; give a file name")
+    # Probe with a real file: os.access says yes to root even where writes fail (/proc).
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".fiberfill-probe-"):
+            pass
+    except OSError as exc:
+        raise FiberfillError(
+            f"output folder {folder!r} is not writable ({exc.strerror or exc})"
+        ) from None
+
+
+def check_output_path(path: str | os.PathLike, *, turntable: bool = False) -> str:
+    """Refuse an output path (image, or video for a turntable) before any rendering."""
+    if turntable:
+        return check_video_path(path)
+    suffix = check_image_path(path, "render output")
+    _check_writable(os.fspath(path))
+    return suffix
+
+
+def turntable_cameras(camera: Camera, frames: int, up="y") -> list[Camera]:
+    """``frames`` cameras around the vertical axis through ``camera.target``.
+
+    Parameters
+    ----------
+    camera : Camera
+        The first frame's camera.
+    frames : int
+        Number of views, evenly spaced over one full turn.
+    up : str or (3,) float
+        The axis of the turn.
+
+    Returns
+    -------
+    list of Camera
+    """
+    if isinstance(frames, bool) or not isinstance(frames, int | np.integer) or frames < 1:
+        raise FiberfillError(f"turntable frames is {frames!r}; it must be a whole number >= 1")
+    u = _up_vector(up)
+    t = np.asarray(camera.target, float)
+    q = np.asarray(camera.origin, float) - t
+    cams = []
+    for i in range(frames):
+        a = 2.0 * math.pi * i / frames
+        # Rodrigues' rotation of the camera offset about u.
+        rq = q * math.cos(a) + np.cross(u, q) * math.sin(a) + u * np.dot(u, q) * (1 - math.cos(a))
+        cup = np.asarray(camera.up, float)
+        rup = (
+            cup * math.cos(a)
+            + np.cross(u, cup) * math.sin(a)
+            + u * np.dot(u, cup) * (1 - math.cos(a))
+        )
+        cams.append(replace(camera, origin=tuple(t + rq), up=tuple(float(x) for x in rup)))
+    return cams
+
+
+@dataclass
+class TurntableResult:
+    """A turntable: the frames and how they were made.
+
+    Attributes
+    ----------
+    frames : (N, H, W, 3) uint8
+    variant : str
+    seconds : float
+        Total render time.
+    cameras : list of Camera
+    """
+
+    frames: np.ndarray
+    variant: str
+    seconds: float
+    cameras: list
+
+
+def render_turntable(
+    aggregate: Aggregate,
+    path: str | os.PathLike,
+    frames: int = 24,
+    look_name: str | Look = "studio",
+    *,
+    fps: float = 12.0,
+    width: int = 480,
+    height: int = 360,
+    up="y",
+    origin=None,
+    target=None,
+    color=None,
+    radius: float | None = None,
+    ghost: bool = False,
+    variant: str = "auto",
+    seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+    **overrides,
+) -> TurntableResult:
+    """Render ``frames`` views around the aggregate and write them as a GIF or MP4.
+
+    The camera (and its lights) turn about the up axis through the target; the floor
+    stays. Options as ``render_look``.
+
+    Parameters
+    ----------
+    aggregate : Aggregate
+    path : path-like
+        ``.gif`` (looping) or ``.mp4`` (H.264, through imageio's ffmpeg plugin).
+    frames : int
+        Number of frames over one full turn.
+    fps : float
+        Frames per second of the video.
+    progress : callable, optional
+        ``progress(done, total)`` after each frame.
+
+    Returns
+    -------
+    TurntableResult
+    """
+    suffix = check_video_path(path)
+    if not (math.isfinite(fps) and 0 < fps <= 120):
+        raise FiberfillError(f"frames per second is {fps!r}; it must be in (0, 120]")
+    _check_common(aggregate, color, radius)
+    settings, camera = _settings_and_camera(
+        aggregate, look_name, overrides, width, height, up, origin, target
+    )
+    cameras = turntable_cameras(camera, frames, up)
+    iio = _import_imageio(suffix)
+    scene = _Scene(
+        aggregate,
+        settings,
+        up=up,
+        color=color,
+        radius=radius,
+        ghost=ghost,
+        variant=variant,
+        camera=camera,
+    )
+    images, total = [], 0.0
+    try:
+        for i, cam in enumerate(cameras):
+            linear, seconds = scene.render(cam, seed + i)
+            images.append(_to_srgb8(linear))
+            total += seconds
+            if progress is not None:
+                progress(i + 1, len(cameras))
+    finally:
+        scene.close()
+    stack = np.stack(images)
+    write_video(stack, path, fps=fps, _iio=iio)
+    log.info(
+        "rendered %d turntable frames of look %s in %.1f s with %s",
+        len(cameras),
+        settings.name,
+        total,
+        scene.variant,
+    )
+    return TurntableResult(stack, scene.variant, total, cameras)
+
+
+def _import_imageio(suffix: str):
+    try:
+        import imageio.v3 as iio
+    except ImportError:
+        raise FiberfillError(
+            "turntables need imageio: pip install imageio imageio-ffmpeg (or fiberfill[render])"
+        ) from None
+    if suffix == "mp4":
+        try:
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError:
+            raise FiberfillError(
+                "MP4 turntables need imageio-ffmpeg: pip install imageio-ffmpeg (or write .gif)"
+            ) from None
+    return iio
+
+
+def write_video(frames: np.ndarray, path: str | os.PathLike, *, fps: float = 12.0, _iio=None):
+    """Write ``frames (N, H, W, 3) uint8`` as a looping GIF or an H.264 MP4, atomically."""
+    suffix = check_video_path(path, "video")
+    iio = _iio or _import_imageio(suffix)
+    frames = np.ascontiguousarray(frames, np.uint8)
+    with atomic_path(path) as tmp:
+        if suffix == "gif":
+            iio.imwrite(tmp, frames, extension=".gif", duration=1000.0 / fps, loop=0)
+        else:
+            # H.264 in yuv420p needs even sides: drop an odd last row or column.
+            h, w = frames.shape[1] // 2 * 2, frames.shape[2] // 2 * 2
+            iio.imwrite(
+                tmp,
+                frames[:, :h, :w],
+                extension=".mp4",
+                plugin="FFMPEG",
+                fps=fps,
+                codec="libx264",
+                quality=8,
+                macro_block_size=1,
+            )
+
+
+def render_look_file(aggregate: Aggregate, path: str | os.PathLike, **options) -> RenderResult:
+    """``render_look(**options)`` and write the PNG/JPEG ``path``."""
+    check_output_path(path)
+    result = render_look(aggregate, **options)
+    save_png(result.image, path)
+    return result
