@@ -26,10 +26,10 @@ from fiberfill.render.looks import (  # noqa: E402
 def ball():
     """A dense ball of thick fibers, two kinds (so two materials), resting nowhere."""
     kinds = [
-        ff.FiberKind(ff.preset("t2d"), ff.Lengths.of(10.0), 16, 0.3, (0.8, 0.75, 0.7), 0.7,
-                     "light"),
-        ff.FiberKind(ff.preset("t2c"), ff.Lengths.of(8.0), 16, 0.3, (0.2, 0.2, 0.25), 0.3,
-                     "dark"),
+        ff.FiberKind(
+            ff.preset("t2d"), ff.Lengths.of(10.0), 16, 0.3, (0.8, 0.75, 0.7), 0.7, "light"
+        ),
+        ff.FiberKind(ff.preset("t2c"), ff.Lengths.of(8.0), 16, 0.3, (0.2, 0.2, 0.25), 0.3, "dark"),
     ]
     return ff.fill(ff.builtin("sphere"), 500, kinds=kinds, rng=2)
 
