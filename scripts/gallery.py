@@ -12,6 +12,7 @@ Usage::
     python scripts/gallery.py                 # everything (several minutes on 2 cores)
     python scripts/gallery.py --only fig7     # one figure
     python scripts/gallery.py --samples 16    # quicker, noisier renders
+    python scripts/gallery.py --only looks    # the looks row: floor, studio, macro, turntable
 
 Aggregates are cached in out/gallery-cache/ so that re-rendering does not refill.
 """
@@ -303,6 +304,105 @@ def dust(args):
     }
 
 
+#: The looks row (issue 13): (file, title, fill command, render command). The fills are
+#: the library calls these commands make; the renders use the same settings.
+LOOK_SHOTS = {
+    "dust": (
+        "../shared/meshes/stanford-bunny.ply --scale-to 50 --recipe house-dust -n 4000 "
+        "--no-overlap --resolution 96 --seed 1",
+        dict(shape="bunny", recipe="house-dust", count=4000, no_overlap=True),
+    ),
+    "cotton": (
+        "builtin:sphere --recipe cotton-ball -n 8000 --seed 1",
+        dict(shape="builtin:sphere", recipe="cotton-ball", count=8000, no_overlap=False),
+    ),
+    "wool": (
+        "builtin:ellipsoid --recipe wool-tuft -n 5000 --seed 1",
+        dict(shape="builtin:ellipsoid", recipe="wool-tuft", count=5000, no_overlap=False),
+    ),
+}
+LOOK_SIZE = (720, 480)  # pixels of a looks still
+LOOK_SAMPLES = 64  # samples per pixel of a looks still (BENCHMARKS.md: converged)
+TURNTABLE = dict(frames=24, width=320, height=240, samples=32, fps=12)
+
+
+def look_aggregate(key):
+    """The aggregate of a looks shot, cached in out/gallery-cache/."""
+    _, spec = LOOK_SHOTS[key]
+    path = CACHE / f"looks-{key}-n{spec['count']}-s{SEED}-r{RESOLUTION}.npz"
+    if path.is_file():
+        return ff.read(path)
+    if spec["shape"] == "bunny":
+        shape = ff.load_mesh(MESHES / SHAPES["bunny"], scale_to=SCALE)
+    else:
+        shape = ff.shape_from_spec(spec["shape"])
+    t = time.perf_counter()
+    agg = ff.fill(
+        shape,
+        spec["count"],
+        kinds=ff.load_recipe(spec["recipe"]).kinds,
+        resolution=RESOLUTION,
+        no_overlap=spec["no_overlap"],
+        rng=SEED,
+    )
+    log.info("looks %s: filled in %.1f s", key, time.perf_counter() - t)
+    CACHE.mkdir(parents=True, exist_ok=True)
+    ff.write(agg, path)
+    return agg
+
+
+def looks(args):
+    """Beyond the paper: photographic looks (studio, floor, macro) and a turntable."""
+    from PIL import Image
+
+    from fiberfill.render.looks import render_look, render_turntable
+
+    samples = args.look_samples
+    w, h = LOOK_SIZE
+    shots = [
+        ("looks_dust_floor.jpg", "dust", "floor", "a house-dust bunny on a wooden floor"),
+        ("looks_cotton_ball.jpg", "cotton", "studio", "a cotton ball in the studio look"),
+        ("looks_wool_macro.jpg", "wool", "macro", "a wool tuft close up, depth of field"),
+    ]
+    for name, key, look_name, what in shots:
+        agg = look_aggregate(key)
+        result = render_look(agg, look_name, width=w, height=h, samples=samples)
+        path = OUT / name
+        Image.fromarray(result.image).save(path, quality=90, optimize=True)
+        log.info("wrote %s in %.1f s (%d kB)", name, result.seconds, path.stat().st_size // 1024)
+        fill_cmd, _ = LOOK_SHOTS[key]
+        CAPTIONS[name] = {
+            "title": f"Looks: {what} (`--look {look_name}`)",
+            "note": f"`fiberfill fill {fill_cmd} -o {key}.npz` then `fiberfill render "
+            f"{key}.npz -o {name} --look {look_name} --width {w} --height {h} --samples "
+            f"{samples}`: {agg.n_fibers} fibers, real radii, hair BSDF per kind in its "
+            f"recipe colour. Mitsuba `{result.variant}`, {result.seconds:.0f} s on the "
+            "shared 2-core machine.",
+        }
+    t = TURNTABLE
+    agg = look_aggregate("dust")
+    name = "looks_dust_turntable.gif"
+    res = render_turntable(
+        agg,
+        OUT / name,
+        t["frames"],
+        "floor",
+        fps=t["fps"],
+        width=t["width"],
+        height=t["height"],
+        samples=t["samples"],
+    )
+    size = (OUT / name).stat().st_size
+    log.info("wrote %s in %.1f s (%d kB)", name, res.seconds, size // 1024)
+    CAPTIONS[name] = {
+        "title": "Looks: a turntable of the house-dust bunny (`--turntable 24`)",
+        "note": f"`fiberfill render dust.npz -o {name} --look floor --turntable {t['frames']} "
+        f"--fps {t['fps']} --width {t['width']} --height {t['height']} --samples "
+        f"{t['samples']}` (the dust bunny above): the camera and its lights turn about the "
+        f"vertical axis, the floor stays. {res.seconds:.0f} s for {t['frames']} frames.",
+    }
+
+
 def render_note(result, ghost=False):
     return {
         "mitsuba_variant": result.variant,
@@ -322,6 +422,7 @@ FIGURES = {
     "fig8": fig8,
     "fig9": fig9,
     "dust": dust,
+    "looks": looks,
 }
 ARGS = None
 
@@ -358,6 +459,10 @@ def write_readme():
         "fig8_length_bunny.jpg",
         "fig9_count_bunny.jpg",
         "dust_bunny.jpg",
+        "looks_dust_floor.jpg",
+        "looks_cotton_ball.jpg",
+        "looks_wool_macro.jpg",
+        "looks_dust_turntable.gif",
     ]
     for name in sorted(old, key=lambda n: order.index(n) if n in order else len(order)):
         c = old[name]
@@ -394,6 +499,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--only", choices=list(FIGURES), action="append")
     parser.add_argument("--samples", type=int, default=64)
+    parser.add_argument("--look-samples", type=int, default=LOOK_SAMPLES)
     ARGS = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     OUT.mkdir(parents=True, exist_ok=True)
