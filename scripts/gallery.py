@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -375,9 +376,10 @@ def looks(args):
             "title": f"Looks: {what} (`--look {look_name}`)",
             "note": f"`fiberfill fill {fill_cmd} -o {key}.npz` then `fiberfill render "
             f"{key}.npz -o {name} --look {look_name} --width {w} --height {h} --samples "
-            f"{samples}`: {agg.n_fibers} fibers, real radii, hair BSDF per kind in its "
-            f"recipe colour. Mitsuba `{result.variant}`, {result.seconds:.0f} s on the "
-            "shared 2-core machine.",
+            f"{samples}`: {agg.n_fibers} fibers with the recipe's radii (drawn at least half a "
+            f"pixel wide), hair BSDF per kind in its recipe colour. Mitsuba "
+            f"`{result.variant}`, {result.seconds:.0f} s on the shared 2-core machine "
+            f"(load average {os.getloadavg()[0]:.0f} when it finished).",
         }
     t = TURNTABLE
     agg = look_aggregate("dust")
@@ -399,7 +401,8 @@ def looks(args):
         "note": f"`fiberfill render dust.npz -o {name} --look floor --turntable {t['frames']} "
         f"--fps {t['fps']} --width {t['width']} --height {t['height']} --samples "
         f"{t['samples']}` (the dust bunny above): the camera and its lights turn about the "
-        f"vertical axis, the floor stays. {res.seconds:.0f} s for {t['frames']} frames.",
+        f"vertical axis, the floor stays. {res.seconds:.0f} s for {t['frames']} frames "
+        f"(load average {os.getloadavg()[0]:.0f}).",
     }
 
 
