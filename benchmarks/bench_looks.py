@@ -19,6 +19,7 @@ gallery cache (out/gallery-cache/) when present, else are filled (about a minute
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -53,6 +54,70 @@ def convergence(agg, look_name, size):
     return rows, ref.seconds, ref.variant
 
 
+def needed(rows, level=3.0):
+    """Samples per pixel where the RMS error reaches ``level``, from the 1/sqrt(N) law.
+
+    The measured error e(N) holds the reference's own noise too:
+    e(N)^2 = a^2 / N + a^2 / REFERENCE. ``a`` is fitted to every row (least squares in
+    e^2); returns (a, the noise of the render alone at each N, N for ``level``).
+    """
+    n = np.array([r[0] for r in rows], float)
+    e2 = np.array([r[1] for r in rows], float) ** 2
+    x = 1.0 / n + 1.0 / REFERENCE
+    a2 = float(np.sum(x * e2) / np.sum(x * x))
+    alone = np.sqrt(a2 / n)
+    return math.sqrt(a2), alone, a2 / level**2
+
+
+def report(conv_dust, ref_dust, conv_cotton, ref_cotton, times, preview_s, variant,
+           n_dust, n_cotton, small, default) -> str:  # fmt: skip
+    """The markdown body of the section from the measured rows."""
+    header = [
+        "samples per pixel",
+        "RMS error (8-bit levels)",
+        "99th pct of abs. error",
+        "noise alone (fit)",
+        "render (s)",
+    ]
+    parts = []
+    for what, rows, ref in (
+        (f"House-dust bunny ({n_dust} fibers), floor look", conv_dust, ref_dust),
+        (f"Cotton ball ({n_cotton} fibers), studio look", conv_cotton, ref_cotton),
+    ):
+        a, alone, n3 = needed(rows)
+        table_rows = [[r[0], r[1], r[2], float(al), r[3]] for r, al in zip(rows, alone)]
+        parts.append(
+            f"{what} (reference: {ref:.1f} s); the noise falls as {a:.1f} / sqrt(N) levels, "
+            f"so it reaches 3 levels RMS (converged: grain at the limit of 8-bit output) "
+            f"at about **{n3:.0f} samples per pixel**:\n\n{table(header, table_rows)}\n"
+        )
+    return f"""
+Mitsuba variant `{variant}`. Error: RMS difference of the sRGB image (0..255) from a
+{REFERENCE}-sample render with another seed, at {small[0]}x{small[1]} px to keep the run
+short; "noise alone" removes the reference's own noise by fitting e(N)^2 = a^2 (1/N +
+1/{REFERENCE}). At larger sizes a pixel covers fewer fibers; the noise per pixel was not
+measured there and is assumed about the same.
+
+{parts[0]}
+{parts[1]}
+The looks' default is {default} samples per pixel, the point where the pictures look right
+(the gallery's looks row: fine grain only on close inspection; 4 to 8 levels RMS here);
+for converged frames take 128 for the floor look and 256 to 512 for the bright studio
+cotton (white fibers scatter light through many bounces, so their paths are long and
+noisy).
+
+Frame time of the floor look on the dust bunny at {default} samples per pixel (scene load
+and render, one run each, while the 2 cores were shared with other jobs at a load
+average of about 13, so an idle machine is faster; the time grows with the
+pixel count and with the samples):
+
+{table(["size", "samples", "seconds", "us per pixel"], times)}
+
+The line preview of the same framing (`fiberfill render --preview`) at 1920x1080:
+{1000 * preview_s:.0f} ms.
+"""
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="skip the 1920x1080 frame")
@@ -73,31 +138,8 @@ def main(argv=None):
     t = time.perf_counter()
     look_preview(dust, cam)
     preview_s = time.perf_counter() - t
-    header = ["samples per pixel", "RMS error (8-bit levels)", "99th pct |error|", "render (s)"]
-    body = f"""
-Mitsuba variant `{variant}`. Error: RMS difference of the sRGB image (0..255) from a
-{REFERENCE}-sample render with another seed ({small[0]}x{small[1]} px; the reference itself
-carries noise of about RMS(N=512), so the error floor is not 0). The default of the
-studio, floor and macro looks is **{default} samples per pixel**: past it the error falls
-only as 1/sqrt(N) while the time doubles, and the remaining grain is below what JPEG
-compression keeps.
-
-House-dust bunny ({dust.n_fibers} fibers), floor look (reference: {ref_dust:.1f} s):
-
-{table(header, conv_dust)}
-
-Cotton ball ({cotton.n_fibers} fibers), studio look (reference: {ref_cotton:.1f} s):
-
-{table(header, conv_cotton)}
-
-Frame time of the floor look on the dust bunny at {default} samples per pixel (scene load
-and render, one run each; the machine is shared, so take them as a guide):
-
-{table(["size", "samples", "seconds", "us per pixel"], times)}
-
-The line preview of the same framing (`fiberfill render --preview`) at 1920x1080:
-{1000 * preview_s:.0f} ms.
-"""
+    body = report(conv_dust, ref_dust, conv_cotton, ref_cotton, times, preview_s, variant,
+                  dust.n_fibers, cotton.n_fibers, small, default)  # fmt: skip
     write_section(
         "looks",
         "Render looks: converged sample count and frame time (issue 13)",
