@@ -42,8 +42,8 @@ import numpy as np
 
 from .._util import FiberfillError, atomic_path
 from ..aggregate import Aggregate
-from ..io import mitsuba as mitsuba_io
 from ..camera import _UP, Camera, check_image_size, framing_camera, view_direction
+from ..io import mitsuba as mitsuba_io
 from .mitsuba import RenderResult, _import_mitsuba, choose_variant
 from .preview import _to_srgb8, check_image_path, preview_image, save_png
 
