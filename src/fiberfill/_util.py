@@ -110,15 +110,26 @@ def check_writable_target(path: Path) -> None:
 
 @contextlib.contextmanager
 def _signals_held() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM back in the block (main thread only); they arrive after it."""
+    """Hold SIGINT and SIGTERM back in the block; they take effect when it ends.
+
+    The handlers are swapped for a recorder rather than masking the signals, because a
+    mask covers one thread only and the kernel hands a process signal to any thread
+    that leaves it open (numba's, USD's). Main thread only: elsewhere Python runs no
+    signal handlers anyway.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    caught = []
+    held = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum)) for s in held}
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for s, handler in previous.items():
+            signal.signal(s, signal.SIG_DFL if handler is None else handler)
+        for s in caught[:1]:
+            signal.raise_signal(s)
 
 
 class WriteGroup:
@@ -231,13 +242,14 @@ def atomic_path(path: str | os.PathLike, *, alone: bool = False) -> Iterator[Pat
     if group is not None:
         group.check(path)
     # Keep the suffix: some writers (USD, trimesh) choose the format from it. Signals are
-    # held while the file is made, so an interrupt cannot fall between its creation and
-    # the block that removes it.
-    with _signals_held():
-        fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path), suffix=path.suffix, dir=folder)
-        os.close(fd)
-        tmp = Path(tmp)
+    # held while the file is made and named, so an interrupt (delivered when they are let
+    # through) always finds ``tmp`` set and the handlers below remove the file.
+    tmp = None
     try:
+        with _signals_held():
+            fd, name = tempfile.mkstemp(prefix=temp_prefix(path), suffix=path.suffix, dir=folder)
+            os.close(fd)
+            tmp = Path(name)
         yield tmp
         # mkstemp makes the file private (0600); give it the mode a plain open() would.
         umask = os.umask(0)
@@ -248,14 +260,18 @@ def atomic_path(path: str | os.PathLike, *, alone: bool = False) -> Iterator[Pat
         else:
             group.pending.append((tmp, path))
     except OSError as exc:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+        _remove(tmp)
         if isinstance(exc, FileNotFoundError | IsADirectoryError | PermissionError) and (
             exc.filename not in (None, str(tmp))
         ):
             raise  # about another file; the caller's message names it
         raise FiberfillError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
     except BaseException:
+        _remove(tmp)
+        raise
+
+
+def _remove(tmp: Path | None) -> None:
+    if tmp is not None:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
-        raise

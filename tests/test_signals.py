@@ -1,0 +1,128 @@
+"""Ctrl-C (SIGINT) and SIGTERM in the middle of writes: of several outputs, and of a grid
+cache file. Afterwards every output is either all old or all new, the cache holds a whole
+grid or none, and no temporary file is left (docs/reliability.md)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fiberfill as ff
+from fiberfill import cache
+
+VICTIM = Path(__file__).with_name("_signal_victim.py")
+OUTPUTS = ["o.obj", "o.ply", "o.usda", "o.pbrt"]
+CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
+def _big_aggregate(path: Path) -> None:
+    """20 000 fibers of 16 vertices: each text output takes a good fraction of a second."""
+    rng = np.random.default_rng(0)
+    f, n = 20_000, 16
+    pts = rng.normal(size=(f * n, 3)) * 10
+    ff.write(ff.Aggregate(pts, np.full(f, n), np.full(f, 0.05), np.full(f, 5.0)), path)
+
+
+def _interrupt(args, folder: Path, watch: Path, sig, after: int, delay: float, env=None):
+    """Run the CLI; send ``sig`` ``delay`` s after the ``after``-th temporary file appears in
+    ``watch``. Returns (exit code, stderr, whether the signal was sent)."""
+    r, w = os.pipe()
+    proc = subprocess.Popen(
+        [sys.executable, str(VICTIM), str(w), str(watch), *args],
+        cwd=folder,
+        pass_fds=(w,),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env=os.environ | (env or {}),
+    )
+    os.close(w)
+    seen, sent = 0, False
+    with os.fdopen(r) as notes:
+        for _line in notes:
+            seen += 1
+            if seen == after:
+                time.sleep(delay)
+                if proc.poll() is None:
+                    proc.send_signal(sig)
+                    sent = True
+                break
+    _, err = proc.communicate(timeout=300)
+    return proc.returncode, err.decode(), sent
+
+
+def _temporaries(folder: Path) -> list[str]:
+    return [p.name for p in folder.iterdir() if ".tmp-" in p.name]
+
+
+@pytest.fixture(scope="module")
+def big(tmp_path_factory):
+    path = tmp_path_factory.mktemp("signals") / "big.npz"
+    _big_aggregate(path)
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("after, delay", [(1, 0.05), (4, 0.0)])
+def test_outputs_are_all_old_or_all_new(tmp_path, big, sig, after, delay):
+    (tmp_path / "big.npz").symlink_to(big)
+    for name in OUTPUTS:
+        (tmp_path / name).write_bytes(b"old")
+    code, err, sent = _interrupt(["convert", "big.npz", *OUTPUTS, "-q"], tmp_path, tmp_path,
+                                 sig, after, delay)  # fmt: skip
+    assert "Traceback" not in err
+    old = {name: (tmp_path / name).read_bytes() == b"old" for name in OUTPUTS}
+    assert len(set(old.values())) == 1, old  # all old, or all new
+    assert _temporaries(tmp_path) == [], (code, err)
+    if code != 0:
+        assert sent and code == CODES[sig], (code, err)
+        assert len(err.strip().splitlines()) == 1
+    if not all(old.values()):
+        assert ff.read(big).n_fibers == 20_000  # the input is intact too
+        assert (tmp_path / "o.obj").read_bytes().count(b"\nl ") > 0
+
+
+def test_at_least_one_run_is_really_interrupted(tmp_path, big):
+    """The signal lands while the second of four outputs is written: all stay old."""
+    (tmp_path / "big.npz").symlink_to(big)
+    for name in OUTPUTS:
+        (tmp_path / name).write_bytes(b"old")
+    code, err, sent = _interrupt(["convert", "big.npz", *OUTPUTS], tmp_path, tmp_path,
+                                 signal.SIGTERM, 2, 0.0)  # fmt: skip
+    assert sent and code == 143, err
+    assert err.strip() == "fiberfill: terminated"
+    assert all((tmp_path / n).read_bytes() == b"old" for n in OUTPUTS)
+    assert _temporaries(tmp_path) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_cache_write_leaves_a_whole_grid_or_none(tmp_path, sig, monkeypatch):
+    import trimesh
+
+    folder = tmp_path / "cache"
+    trimesh.creation.icosphere(subdivisions=3, radius=20.0).export(tmp_path / "s.obj")
+    (tmp_path / "out.npz").write_bytes(b"old")
+    args = ["fill", "s.obj", "-n", "4", "--resolution", "200", "--vertices", "8", "--seed",
+            "1", "-o", "out.npz"]  # fmt: skip
+    folder.mkdir()
+    code, err, sent = _interrupt(args, tmp_path, folder, sig, 1, 0.0,
+                                 env={cache.ENV: str(folder)})  # fmt: skip
+    print("cache write interrupted:", sent, code)
+    assert "Traceback" not in err
+    assert _temporaries(folder) == []
+    monkeypatch.setenv(cache.ENV, str(folder))
+    entries = cache.entries()
+    assert len(entries) <= 1
+    if code != 0:
+        assert sent and code == CODES[sig], err
+        assert (tmp_path / "out.npz").read_bytes() == b"old"
+    for entry in entries:  # a whole grid: its checksum holds
+        assert cache.load_grid(entry.name.removesuffix(".sdfgrid")) is not None
