@@ -287,6 +287,14 @@ def argv_cases(rng: random.Random) -> list[Case]:
     for argv in ([], ["nosuch"], ["fill", "a", "b"], ["info"], ["convert", "x.npz"],
                  ["cache", "nuke"], ["render"], ["presets", "--plot", "p.gif"]):  # fmt: skip
         cases.append(Case(f"argv-cmd{'_'.join(argv) or 'none'}", argv))
+    # render: every option checked before Mitsuba starts.
+    small_image = ["--width", "16", "--height", "16", "--samples", "1"]
+    for opt in (["--radius=-1"], ["--radius=1e300"], ["--radius", "0"], ["--fov=-5"],
+                ["--width", "100000"], ["--color", "2", "0", "0"], ["--view", "nowhere"],
+                ["-o", "r.gif"], ["-o", "no/such/r.png"]):  # fmt: skip
+        cases.append(Case(f"argv-render{'_'.join(opt)}",
+                          ["render", "a.npz", "-o", "r.png", *small_image, *opt],
+                          {"a.npz": NPZ}))  # fmt: skip
     # Random vectors: several hostile values at once; any may be the one refused.
     pool = [(o, v) for o, vs in BAD_OPTIONS.items() for v in vs if o != "--preview-view"]
     for k in range(40):
@@ -717,30 +725,34 @@ def test_unicode_output_name_on_an_ascii_terminal(tmp_path):
     assert _temporaries(tmp_path) == []
 
 
-def test_disk_full_is_one_line_for_every_format(tmp_path):
-    """A file size limit (RLIMIT_FSIZE) stands in for a full disk: every writer fails with
-    one line, and the earlier outputs survive."""
+def test_disk_full_is_one_line_for_every_format(tmp_path, capsys, monkeypatch):
+    """A file size limit (RLIMIT_FSIZE, in-process) stands in for a full disk: every
+    writer fails with one line naming the output, and the earlier outputs survive."""
+    import resource
+    import signal
+
     src = tmp_path / "a.npz"
     src.write_bytes(_npz_with())
-    big = ff.read(src)
-    big = ff.Aggregate(np.tile(big.points, (40, 1)), np.tile(big.counts, 40),
-                       np.tile(big.radii, 40), np.tile(big.lengths, 40))  # fmt: skip
+    small = ff.read(src)
+    big = ff.Aggregate(np.tile(small.points, (40, 1)), np.tile(small.counts, 40),
+                       np.tile(small.radii, 40), np.tile(small.lengths, 40))  # fmt: skip
     ff.write(big, src)
     outs = ["o.npz", "o.obj", "o.ply", "o.hair", "o.pbrt", "o.glb", "o.gltf", "o.usda", "o.xml"]
     for o in outs:
         (tmp_path / o).write_bytes(b"old")
-    script = (
-        "import resource, signal, sys\n"
-        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
-        "resource.setrlimit(resource.RLIMIT_FSIZE, (4096, resource.RLIM_INFINITY))\n"
-        "from fiberfill.cli import main\n"
-        "sys.exit(main(sys.argv[1:]))\n"
-    )
-    for o in outs:
-        run = subprocess.run([sys.executable, "-c", script, "convert", "a.npz", o],
-                             cwd=tmp_path, capture_output=True, text=True, timeout=120)  # fmt: skip
-        assert run.returncode == 2, (o, run.stderr)
-        lines = run.stderr.strip().splitlines()
-        assert len(lines) == 1 and "cannot write" in lines[0], (o, run.stderr)
+    monkeypatch.chdir(tmp_path)
+    limit = resource.getrlimit(resource.RLIMIT_FSIZE)
+    previous = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    codes = {}
+    try:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, limit[1]))
+        for o in outs:
+            codes[o] = cli.main(["convert", "a.npz", o]), capsys.readouterr().err
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, limit)
+        signal.signal(signal.SIGXFSZ, previous)
+    for o, (code, err) in codes.items():
+        lines = err.strip().splitlines()
+        assert code == 2 and len(lines) == 1 and "cannot write 'o" in lines[0], (o, err)
     assert all((tmp_path / o).read_bytes() == b"old" for o in outs)
     assert _temporaries(tmp_path) == []

@@ -14,6 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
+#: The largest coordinate accepted anywhere (a mesh, saved fibers): beyond it float
+#: precision is gone and squared distances approach overflow.
+MAX_COORDINATE = 1e12
+#: The largest fiber radius (the largest shape fiberfill takes; its square stays finite).
+MAX_RADIUS = 1e9
+
 
 class FiberfillError(ValueError):
     """Bad input: the message says what came in and what is required.

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _kernels
-from ._util import FiberfillError, as_rng
+from ._util import MAX_RADIUS, FiberfillError, as_rng
 
 __all__ = ["Crimp", "Lengths", "FiberKind", "PRESETS", "preset", "crimped_fibers", "split_count"]
 
@@ -121,8 +121,6 @@ def preset(name: str) -> Crimp:
 
 #: The widest log-normal length spread: beyond it exp(sigma^2 / 2) overflows for nothing.
 MAX_SIGMA = 10.0
-#: The largest fiber radius (the largest shape fiberfill takes; its square stays finite).
-MAX_RADIUS = 1e9
 #: The largest relative share of a kind; keeps the sum over kinds finite.
 MAX_PROPORTION = 1e9
 

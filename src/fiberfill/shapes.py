@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._util import FiberfillError, check_finite
+from ._util import MAX_COORDINATE, FiberfillError, check_finite
 
 log = logging.getLogger(__name__)
 
@@ -288,8 +288,6 @@ def builtin(name: str) -> Shape:
 #: Outside it the grid's float32 distances, the volume (side**3) and the winding number's
 #: squared distances lose their meaning or overflow, so it is refused before any kernel.
 SIZE_RANGE = (1e-6, 1e9)
-#: The largest coordinate accepted: a shape far from the origin loses its float precision.
-MAX_COORDINATE = 1e12
 
 
 def check_extent(what: str, lo: np.ndarray, hi: np.ndarray) -> None:

@@ -21,7 +21,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from .._util import FiberfillError, atomic_path
+from .._util import MAX_RADIUS, FiberfillError, atomic_path
 from ..aggregate import Aggregate
 
 __all__ = ["MATERIALS", "SceneOptions", "curves_text", "ghost_mesh", "scene_xml", "write"]
@@ -96,8 +96,10 @@ class SceneOptions:
                 raise FiberfillError(
                     f"fiber colour is {self.color!r}; give three numbers in [0, 1] (linear RGB)"
                 )
-        if self.radius is not None and not (math.isfinite(self.radius) and self.radius > 0):
-            raise FiberfillError(f"fiber radius is {self.radius!r}; it must be a number > 0")
+        if self.radius is not None and not (0 < self.radius <= MAX_RADIUS):
+            raise FiberfillError(
+                f"fiber radius is {self.radius!r}; it must be a number > 0 and <= {MAX_RADIUS:g}"
+            )
         if not (math.isfinite(self.min_pixel_width) and self.min_pixel_width >= 0):
             raise FiberfillError(f"minimum pixel width is {self.min_pixel_width!r}; need >= 0")
         if not 1 <= self.max_depth <= 64:

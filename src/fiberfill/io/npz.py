@@ -13,7 +13,7 @@ import zipfile
 
 import numpy as np
 
-from .._util import FiberfillError, atomic_path
+from .._util import MAX_COORDINATE, MAX_RADIUS, FiberfillError, atomic_path
 from ..aggregate import Aggregate
 
 FORMAT_VERSION = 1
@@ -183,6 +183,10 @@ def _check_arrays(path, arrays: dict) -> None:
     for key in ("radii", "lengths"):
         if (arrays[key] < 0).any():
             raise _not_ours(path, f"{key} has negative values")
+    if (arrays["radii"] > MAX_RADIUS).any():
+        raise _not_ours(path, f"radii exceed {MAX_RADIUS:g}")
+    if len(arrays["points"]) and np.abs(arrays["points"]).max() > MAX_COORDINATE:
+        raise _not_ours(path, f"points have coordinates beyond {MAX_COORDINATE:g}")
     if "colors" in arrays and not ((arrays["colors"] >= 0) & (arrays["colors"] <= 1)).all():
         raise _not_ours(path, "colors are outside [0, 1]")
     if "kinds" in arrays and (arrays["kinds"] < 0).any():
