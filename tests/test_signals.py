@@ -84,22 +84,12 @@ def test_outputs_are_all_old_or_all_new(tmp_path, big, sig, after, delay):
     if code != 0:
         assert sent and code == CODES[sig], (code, err)
         assert len(err.strip().splitlines()) == 1
+    if after == 1:  # in the middle of the first of four outputs: really interrupted
+        assert sent and code == CODES[sig] and all(old.values()), (code, err)
+        assert err.strip() in ("fiberfill: interrupted", "fiberfill: terminated")
     if not all(old.values()):
         assert ff.read(big).n_fibers == 20_000  # the input is intact too
         assert (tmp_path / "o.obj").read_bytes().count(b"\nl ") > 0
-
-
-def test_at_least_one_run_is_really_interrupted(tmp_path, big):
-    """The signal lands while the second of four outputs is written: all stay old."""
-    (tmp_path / "big.npz").symlink_to(big)
-    for name in OUTPUTS:
-        (tmp_path / name).write_bytes(b"old")
-    code, err, sent = _interrupt(["convert", "big.npz", *OUTPUTS], tmp_path, tmp_path,
-                                 signal.SIGTERM, 2, 0.0)  # fmt: skip
-    assert sent and code == 143, err
-    assert err.strip() == "fiberfill: terminated"
-    assert all((tmp_path / n).read_bytes() == b"old" for n in OUTPUTS)
-    assert _temporaries(tmp_path) == []
 
 
 @pytest.mark.slow
@@ -110,12 +100,11 @@ def test_a_cache_write_leaves_a_whole_grid_or_none(tmp_path, sig, monkeypatch):
     folder = tmp_path / "cache"
     trimesh.creation.icosphere(subdivisions=3, radius=20.0).export(tmp_path / "s.obj")
     (tmp_path / "out.npz").write_bytes(b"old")
-    args = ["fill", "s.obj", "-n", "4", "--resolution", "200", "--vertices", "8", "--seed",
+    args = ["fill", "s.obj", "-n", "4", "--resolution", "128", "--vertices", "8", "--seed",
             "1", "-o", "out.npz"]  # fmt: skip
     folder.mkdir()
     code, err, sent = _interrupt(args, tmp_path, folder, sig, 1, 0.0,
                                  env={cache.ENV: str(folder)})  # fmt: skip
-    print("cache write interrupted:", sent, code)
     assert "Traceback" not in err
     assert _temporaries(folder) == []
     monkeypatch.setenv(cache.ENV, str(folder))

@@ -295,10 +295,10 @@ class FiberKind:
             )
         if not (isinstance(self.radius, int | float) and math.isfinite(self.radius)):
             raise FiberfillError(f"fiber radius is {self.radius!r}; it must be a finite number")
-        if not 0 <= self.radius <= MAX_RADIUS:
-            raise FiberfillError(
-                f"fiber radius is {self.radius:g}; it must be in [0, {MAX_RADIUS:g}]"
-            )
+        if self.radius < 0:
+            raise FiberfillError(f"fiber radius is {self.radius}; it must be >= 0")
+        if self.radius > MAX_RADIUS:
+            raise FiberfillError(f"fiber radius is {self.radius:g}; it must be <= {MAX_RADIUS:g}")
         if not (isinstance(self.proportion, int | float) and 0 < self.proportion <= MAX_PROPORTION):
             raise FiberfillError(
                 f"proportion of kind {self.name!r} is {self.proportion!r}; it must be > 0 and "
