@@ -178,19 +178,23 @@ def _check_arrays(path, arrays: dict) -> None:
                 raise _not_ours(path, f"convergence has shape {a.shape}")
         elif a.shape != shape:
             raise _not_ours(path, f"{key} has shape {a.shape}; {F} fibers need {shape}")
-        if a.dtype.kind == "f" and not np.isfinite(a).all():
-            raise _not_ours(path, f"{key} holds NaN or infinite values")
-    for key in ("radii", "lengths"):
-        if (arrays[key] < 0).any():
+    # Ranges from each array's min and max: two passes, no temporaries (a NaN makes both
+    # NaN, an infinity shows in one), so a large aggregate reads nearly as fast as before.
+    lo, hi = {}, {}
+    for key, a in arrays.items():
+        if a.size:
+            lo[key], hi[key] = float(a.min()), float(a.max())
+            if not (math.isfinite(lo[key]) and math.isfinite(hi[key])):
+                raise _not_ours(path, f"{key} holds NaN or infinite values")
+    for key in ("radii", "lengths", "kinds", "colors"):
+        if lo.get(key, 0.0) < 0:
             raise _not_ours(path, f"{key} has negative values")
-    if (arrays["radii"] > MAX_RADIUS).any():
+    if hi.get("radii", 0.0) > MAX_RADIUS:
         raise _not_ours(path, f"radii exceed {MAX_RADIUS:g}")
-    if len(arrays["points"]) and np.abs(arrays["points"]).max() > MAX_COORDINATE:
+    if max(-lo.get("points", 0.0), hi.get("points", 0.0)) > MAX_COORDINATE:
         raise _not_ours(path, f"points have coordinates beyond {MAX_COORDINATE:g}")
-    if "colors" in arrays and not ((arrays["colors"] >= 0) & (arrays["colors"] <= 1)).all():
+    if hi.get("colors", 0.0) > 1:
         raise _not_ours(path, "colors are outside [0, 1]")
-    if "kinds" in arrays and (arrays["kinds"] < 0).any():
-        raise _not_ours(path, "kinds has negative values")
 
 
 _MEASURE_TYPES = (int, float, str, bool, type(None))
