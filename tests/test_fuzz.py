@@ -756,3 +756,25 @@ def test_disk_full_is_one_line_for_every_format(tmp_path, capsys, monkeypatch):
         assert code == 2 and len(lines) == 1 and "cannot write 'o" in lines[0], (o, err)
     assert all((tmp_path / o).read_bytes() == b"old" for o in outs)
     assert _temporaries(tmp_path) == []
+
+
+def test_out_of_memory_names_the_stage(tmp_path):
+    """With 400 MB of address space beyond what the imports take, the grid of --resolution
+    500 (under the node cap) cannot be built: the message names the grid and what to
+    change, not the fiber count."""
+    script = (
+        "import resource, sys\n"
+        "from fiberfill.cli import main\n"
+        "import fiberfill.pipeline\n"
+        "size = next(int(ln.split()[1]) for ln in open('/proc/self/status')\n"
+        "            if ln.startswith('VmSize:')) << 10\n"
+        "resource.setrlimit(resource.RLIMIT_AS, (size + (400 << 20), resource.RLIM_INFINITY))\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
+    args = ["fill", "builtin:sphere", "-n", "20", "--resolution", "500", "-o", "x.npz"]
+    run = subprocess.run([sys.executable, "-c", script, *args], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert run.returncode == 2, run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "signed distance grid" in lines[0] and "--resolution" in lines[0]
+    assert list(tmp_path.iterdir()) == []

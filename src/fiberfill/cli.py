@@ -147,6 +147,20 @@ def _export_options(out, args, shape=None) -> dict:
     return opts
 
 
+def _write(agg, out, args, shape) -> None:
+    """Write one output; out of memory names the output and what made it large."""
+    from . import io
+
+    try:
+        io.write(agg, out, **_export_options(out, args, shape))
+    except MemoryError:
+        tubes = " (--tubes makes vertices times --tube-sides)" if args.tubes else ""
+        raise FiberfillError(
+            f"out of memory while writing {out!r}: {agg.n_fibers} fibers, "
+            f"{len(agg.points)} vertices{tubes}"
+        ) from None
+
+
 def _saved_shape(agg):
     """The shape an aggregate was filled in, rebuilt from its parameters (for --with-shape)."""
     from .shapes import builtin, load_mesh
@@ -388,8 +402,12 @@ class _Progress:
     def __init__(self, enabled):
         self.enabled = enabled
         self.bars = {}
+        # The stage running now, to name it when memory runs out: the grid comes first,
+        # then the fibers are made, then fitted (and freed of overlaps).
+        self.stage = "grid"
 
     def __call__(self, stage, fraction):
+        self.stage = "fibers" if stage == "grid" and fraction >= 1 else stage
         if not self.enabled:
             return
         from tqdm import tqdm
@@ -455,7 +473,6 @@ def _print_measures(measures: dict, out=None):
 
 
 def cmd_fill(args) -> int:
-    from . import io
     from .crimp import Crimp, Lengths, preset
     from .fit import FitParams
     from .pipeline import fill
@@ -513,7 +530,9 @@ def cmd_fill(args) -> int:
     shape = shape_from_spec(args.shape, scale_to=args.scale_to)
     progress = _Progress(sys.stderr.isatty() and not args.quiet and not args.json)
     try:
-        agg = fill(
+        agg = _fill_naming_memory(
+            progress,
+            fill,
             shape,
             args.count or 2048,
             crimp=crimp,
@@ -548,7 +567,7 @@ def cmd_fill(args) -> int:
 
     with writing(plan) as written:
         for out in args.output:
-            io.write(agg, out, **_export_options(out, args, shape))
+            _write(agg, out, args, shape)
         if args.preview:
             from .render import preview
 
@@ -563,6 +582,25 @@ def cmd_fill(args) -> int:
     if short and not args.quiet and not args.json:
         print(f"note: {msg}")
     return 0
+
+
+_OUT_OF_MEMORY = {
+    "fibers": "making the fibers: -n (or --fill/--density) times --vertices is too large",
+    "grid": "building the signed distance grid: lower --resolution, or make the fibers "
+    "shorter (--length) or the shape larger (--scale-to)",
+    "fit": "fitting the fibers: -n (or --fill/--density) times --vertices is too large",
+    "contact": "freeing overlaps: too many fibers for --no-overlap; ask for fewer or thicker",
+}
+
+
+def _fill_naming_memory(stages, fill, /, *args, **kwargs):
+    """``fill(*args, **kwargs)``, with an out-of-memory error that names the stage it hit
+    (``stages.stage``, from the progress callback)."""
+    try:
+        return fill(*args, **kwargs)
+    except MemoryError:
+        stage = stages.stage
+        raise FiberfillError(f"out of memory while {_OUT_OF_MEMORY.get(stage, stage)}") from None
 
 
 def _input_file(spec):
@@ -689,7 +727,7 @@ def cmd_convert(args) -> int:
     shape = _saved_shape(agg) if args.with_shape else None
     with writing(plan) as written:
         for out in args.outputs:
-            io.write(agg, out, **_export_options(out, args, shape))
+            _write(agg, out, args, shape)
     if not args.quiet:
         _print_written(written.targets)
     return 0
