@@ -444,6 +444,48 @@ def npz_cases(rng: random.Random) -> list[Case]:
     return cases
 
 
+def _hair(n_strands, n_points, flags, d_seg=0, body=b""):
+    from fiberfill.io.hair import HEADER
+
+    head = HEADER.pack(b"HAIR", n_strands, n_points, flags, d_seg, 0.1, 1.0, 1, 1, 1, b"")
+    return head + body
+
+
+def hair_cases(rng: random.Random) -> list[Case]:
+    from fiberfill.io.hair import POINTS_BIT, SEGMENTS_BIT, THICKNESS_BIT
+
+    cases = []
+
+    def add(id, data, says=None, expect=FAIL):
+        cases.append(Case(f"hair-{id}", ["convert", "a.hair", "out.npz"],
+                          {"a.hair": data, "out.npz": b"old"}, set(expect), says=says,
+                          outputs=("out.npz",)))  # fmt: skip
+
+    good = _hair(2, 6, SEGMENTS_BIT | POINTS_BIT, body=struct.pack("<2H", 2, 2)
+                 + np.arange(18, dtype="<f4").tobytes())  # fmt: skip
+    nan = bytearray(good)
+    nan[-4:] = np.array([np.nan], "<f4").tobytes()
+    # Issue 11, item 20: 228 bytes that claimed 4 billion strands took all the memory.
+    add("228-bytes-4e9-strands", _hair(2**32 - 1, 2**32 - 1, POINTS_BIT, 1, bytes(100)),
+        says="truncated")  # fmt: skip
+    add("claims-more-points", _hair(10, 10**9, SEGMENTS_BIT | POINTS_BIT, body=bytes(64)))
+    add("segments-disagree", _hair(2, 7, POINTS_BIT, 2, bytes(84)), says="header says")
+    add("no-points", _hair(1, 2, SEGMENTS_BIT), says="no points")
+    add("thickness-short", _hair(2, 6, SEGMENTS_BIT | POINTS_BIT | THICKNESS_BIT,
+                                 body=good[128:]), says="truncated")  # fmt: skip
+    add("nan-point", bytes(nan), says="NaN")
+    add("short-header", b"HAIR" + bytes(50), says="header")
+    add("not-hair", b"HAIX" + bytes(200), says="HAIR")
+    add("one-point-strands", _hair(2, 2, SEGMENTS_BIT | POINTS_BIT,
+                                   body=bytes(4) + bytes(24)))  # fmt: skip
+    for k in range(6):
+        b = bytearray(good)
+        b[rng.randrange(len(b))] = rng.randrange(256)
+        add(f"flip{k}", bytes(b), expect=EITHER)
+    add("good", good, expect={0})
+    return cases
+
+
 def output_cases(rng: random.Random) -> list[Case]:
     cases = []
     mesh = {"s.obj": MESH[".obj"], "s.ply": MESH[".ply"], "s.glb": MESH[".glb"]}
@@ -491,7 +533,7 @@ def output_cases(rng: random.Random) -> list[Case]:
                       ["fill", "builtin:sphere", "--resolution", "16", "--length", "40",
                        "--vertices", "8", "--radius", "1.5", "--fill", "0.3", "--no-overlap",
                        "--seed", "1", "--max-moves", "5", "--misfit", "drop", "--strict",
-                       "-o", "s.npz"], {"s.npz": b"old"}, expect={2, 3}))  # fmt: skip
+                       "-o", "s.npz"], {"s.npz": b"old"}, expect={3}))  # fmt: skip
     cases.append(Case("out-preview-bad-view", [*fill, "-o", "x.npz", "--preview", "p.png",
                                                "--preview-view", "sideways"],
                       {"x.npz": b"old"}))  # fmt: skip
@@ -528,7 +570,7 @@ def cache_cases(rng: random.Random) -> list[Case]:
 def all_cases() -> list[Case]:
     rng = random.Random(11)
     return (mesh_cases(rng) + argv_cases(rng) + recipe_cases(rng) + npz_cases(rng)
-            + output_cases(rng) + cache_cases(rng))  # fmt: skip
+            + hair_cases(rng) + output_cases(rng) + cache_cases(rng))  # fmt: skip
 
 
 CASES = all_cases()
@@ -777,4 +819,16 @@ def test_out_of_memory_names_the_stage(tmp_path):
     assert run.returncode == 2, run.stderr
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and "signed distance grid" in lines[0] and "--resolution" in lines[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_unscaled_spot_is_refused_before_any_grid(tmp_path, capsys, monkeypatch):
+    """Issue 11, item 7: spot.obj is 1.7 units across; 10-unit fibers made a 16 GB grid."""
+    from conftest import mesh_path
+
+    spot = mesh_path("spot.obj")
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["fill", str(spot), "-o", "x.npz"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "grid would have" in err[0] and "--scale-to" in err[0]
     assert list(tmp_path.iterdir()) == []
