@@ -287,6 +287,14 @@ def argv_cases(rng: random.Random) -> list[Case]:
     for argv in ([], ["nosuch"], ["fill", "a", "b"], ["info"], ["convert", "x.npz"],
                  ["cache", "nuke"], ["render"], ["presets", "--plot", "p.gif"]):  # fmt: skip
         cases.append(Case(f"argv-cmd{'_'.join(argv) or 'none'}", argv))
+    # render: every option checked before Mitsuba starts.
+    small_image = ["--width", "16", "--height", "16", "--samples", "1"]
+    for opt in (["--radius=-1"], ["--radius=1e300"], ["--radius", "0"], ["--fov=-5"],
+                ["--width", "100000"], ["--color", "2", "0", "0"], ["--view", "nowhere"],
+                ["-o", "r.gif"], ["-o", "no/such/r.png"]):  # fmt: skip
+        cases.append(Case(f"argv-render{'_'.join(opt)}",
+                          ["render", "a.npz", "-o", "r.png", *small_image, *opt],
+                          {"a.npz": NPZ}))  # fmt: skip
     # Random vectors: several hostile values at once; any may be the one refused.
     pool = [(o, v) for o, vs in BAD_OPTIONS.items() for v in vs if o != "--preview-view"]
     for k in range(40):
@@ -439,6 +447,48 @@ def npz_cases(rng: random.Random) -> list[Case]:
     return cases
 
 
+def _hair(n_strands, n_points, flags, d_seg=0, body=b""):
+    from fiberfill.io.hair import HEADER
+
+    head = HEADER.pack(b"HAIR", n_strands, n_points, flags, d_seg, 0.1, 1.0, 1, 1, 1, b"")
+    return head + body
+
+
+def hair_cases(rng: random.Random) -> list[Case]:
+    from fiberfill.io.hair import POINTS_BIT, SEGMENTS_BIT, THICKNESS_BIT
+
+    cases = []
+
+    def add(id, data, says=None, expect=FAIL):
+        cases.append(Case(f"hair-{id}", ["convert", "a.hair", "out.npz"],
+                          {"a.hair": data, "out.npz": b"old"}, set(expect), says=says,
+                          outputs=("out.npz",)))  # fmt: skip
+
+    good = _hair(2, 6, SEGMENTS_BIT | POINTS_BIT, body=struct.pack("<2H", 2, 2)
+                 + np.arange(18, dtype="<f4").tobytes())  # fmt: skip
+    nan = bytearray(good)
+    nan[-4:] = np.array([np.nan], "<f4").tobytes()
+    # Issue 11, item 20: 228 bytes that claimed 4 billion strands took all the memory.
+    add("228-bytes-4e9-strands", _hair(2**32 - 1, 2**32 - 1, POINTS_BIT, 1, bytes(100)),
+        says="truncated")  # fmt: skip
+    add("claims-more-points", _hair(10, 10**9, SEGMENTS_BIT | POINTS_BIT, body=bytes(64)))
+    add("segments-disagree", _hair(2, 7, POINTS_BIT, 2, bytes(84)), says="header says")
+    add("no-points", _hair(1, 2, SEGMENTS_BIT), says="no points")
+    add("thickness-short", _hair(2, 6, SEGMENTS_BIT | POINTS_BIT | THICKNESS_BIT,
+                                 body=good[128:]), says="truncated")  # fmt: skip
+    add("nan-point", bytes(nan), says="NaN")
+    add("short-header", b"HAIR" + bytes(50), says="header")
+    add("not-hair", b"HAIX" + bytes(200), says="HAIR")
+    add("one-point-strands", _hair(2, 2, SEGMENTS_BIT | POINTS_BIT,
+                                   body=bytes(4) + bytes(24)))  # fmt: skip
+    for k in range(6):
+        b = bytearray(good)
+        b[rng.randrange(len(b))] = rng.randrange(256)
+        add(f"flip{k}", bytes(b), expect=EITHER)
+    add("good", good, expect={0})
+    return cases
+
+
 def output_cases(rng: random.Random) -> list[Case]:
     cases = []
     mesh = {"s.obj": MESH[".obj"], "s.ply": MESH[".ply"], "s.glb": MESH[".glb"]}
@@ -486,7 +536,7 @@ def output_cases(rng: random.Random) -> list[Case]:
                       ["fill", "builtin:sphere", "--resolution", "16", "--length", "40",
                        "--vertices", "8", "--radius", "1.5", "--fill", "0.3", "--no-overlap",
                        "--seed", "1", "--max-moves", "5", "--misfit", "drop", "--strict",
-                       "-o", "s.npz"], {"s.npz": b"old"}, expect={2, 3}))  # fmt: skip
+                       "-o", "s.npz"], {"s.npz": b"old"}, expect={3}))  # fmt: skip
     cases.append(Case("out-preview-bad-view", [*fill, "-o", "x.npz", "--preview", "p.png",
                                                "--preview-view", "sideways"],
                       {"x.npz": b"old"}))  # fmt: skip
@@ -523,7 +573,7 @@ def cache_cases(rng: random.Random) -> list[Case]:
 def all_cases() -> list[Case]:
     rng = random.Random(11)
     return (mesh_cases(rng) + argv_cases(rng) + recipe_cases(rng) + npz_cases(rng)
-            + output_cases(rng) + cache_cases(rng))  # fmt: skip
+            + hair_cases(rng) + output_cases(rng) + cache_cases(rng))  # fmt: skip
 
 
 CASES = all_cases()
@@ -720,30 +770,68 @@ def test_unicode_output_name_on_an_ascii_terminal(tmp_path):
     assert _temporaries(tmp_path) == []
 
 
-def test_disk_full_is_one_line_for_every_format(tmp_path):
-    """A file size limit (RLIMIT_FSIZE) stands in for a full disk: every writer fails with
-    one line, and the earlier outputs survive."""
+def test_disk_full_is_one_line_for_every_format(tmp_path, capsys, monkeypatch):
+    """A file size limit (RLIMIT_FSIZE, in-process) stands in for a full disk: every
+    writer fails with one line naming the output, and the earlier outputs survive."""
+    import resource
+    import signal
+
     src = tmp_path / "a.npz"
     src.write_bytes(_npz_with())
-    big = ff.read(src)
-    big = ff.Aggregate(np.tile(big.points, (40, 1)), np.tile(big.counts, 40),
-                       np.tile(big.radii, 40), np.tile(big.lengths, 40))  # fmt: skip
+    small = ff.read(src)
+    big = ff.Aggregate(np.tile(small.points, (40, 1)), np.tile(small.counts, 40),
+                       np.tile(small.radii, 40), np.tile(small.lengths, 40))  # fmt: skip
     ff.write(big, src)
     outs = ["o.npz", "o.obj", "o.ply", "o.hair", "o.pbrt", "o.glb", "o.gltf", "o.usda", "o.xml"]
     for o in outs:
         (tmp_path / o).write_bytes(b"old")
-    script = (
-        "import resource, signal, sys\n"
-        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
-        "resource.setrlimit(resource.RLIMIT_FSIZE, (4096, resource.RLIM_INFINITY))\n"
-        "from fiberfill.cli import main\n"
-        "sys.exit(main(sys.argv[1:]))\n"
-    )
-    for o in outs:
-        run = subprocess.run([sys.executable, "-c", script, "convert", "a.npz", o],
-                             cwd=tmp_path, capture_output=True, text=True, timeout=120)  # fmt: skip
-        assert run.returncode == 2, (o, run.stderr)
-        lines = run.stderr.strip().splitlines()
-        assert len(lines) == 1 and "cannot write" in lines[0], (o, run.stderr)
+    monkeypatch.chdir(tmp_path)
+    limit = resource.getrlimit(resource.RLIMIT_FSIZE)
+    previous = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    codes = {}
+    try:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, limit[1]))
+        for o in outs:
+            codes[o] = cli.main(["convert", "a.npz", o]), capsys.readouterr().err
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, limit)
+        signal.signal(signal.SIGXFSZ, previous)
+    for o, (code, err) in codes.items():
+        lines = err.strip().splitlines()
+        assert code == 2 and len(lines) == 1 and "cannot write 'o" in lines[0], (o, err)
     assert all((tmp_path / o).read_bytes() == b"old" for o in outs)
     assert _temporaries(tmp_path) == []
+
+
+def test_out_of_memory_names_the_stage(tmp_path):
+    """With 400 MB of address space beyond what the imports take, the grid of --resolution
+    500 (under the node cap) cannot be built: the message names the grid and what to
+    change, not the fiber count."""
+    script = (
+        "import resource, sys\n"
+        "from fiberfill.cli import main\n"
+        "import fiberfill.pipeline\n"
+        "size = next(int(ln.split()[1]) for ln in open('/proc/self/status')\n"
+        "            if ln.startswith('VmSize:')) << 10\n"
+        "resource.setrlimit(resource.RLIMIT_AS, (size + (400 << 20), resource.RLIM_INFINITY))\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
+    args = ["fill", "builtin:sphere", "-n", "20", "--resolution", "500", "-o", "x.npz"]
+    run = subprocess.run([sys.executable, "-c", script, *args], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert run.returncode == 2, run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "signed distance grid" in lines[0] and "--resolution" in lines[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_unscaled_spot_is_refused_before_any_grid(tmp_path, capsys, monkeypatch):
+    """Issue 11, item 7: spot.obj is 1.7 units across; 10-unit fibers made a 16 GB grid."""
+    from conftest import mesh_path
+
+    spot = mesh_path("spot.obj")
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["fill", str(spot), "-o", "x.npz"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "grid would have" in err[0] and "--scale-to" in err[0]
+    assert list(tmp_path.iterdir()) == []

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _kernels
-from ._util import FiberfillError, as_rng
+from ._util import MAX_RADIUS, FiberfillError, as_rng
 
 __all__ = ["Crimp", "Lengths", "FiberKind", "PRESETS", "preset", "crimped_fibers", "split_count"]
 
@@ -121,8 +121,6 @@ def preset(name: str) -> Crimp:
 
 #: The widest log-normal length spread: beyond it exp(sigma^2 / 2) overflows for nothing.
 MAX_SIGMA = 10.0
-#: The largest fiber radius (the largest shape fiberfill takes; its square stays finite).
-MAX_RADIUS = 1e9
 #: The largest relative share of a kind; keeps the sum over kinds finite.
 MAX_PROPORTION = 1e9
 
@@ -297,10 +295,10 @@ class FiberKind:
             )
         if not (isinstance(self.radius, int | float) and math.isfinite(self.radius)):
             raise FiberfillError(f"fiber radius is {self.radius!r}; it must be a finite number")
-        if not 0 <= self.radius <= MAX_RADIUS:
-            raise FiberfillError(
-                f"fiber radius is {self.radius:g}; it must be in [0, {MAX_RADIUS:g}]"
-            )
+        if self.radius < 0:
+            raise FiberfillError(f"fiber radius is {self.radius}; it must be >= 0")
+        if self.radius > MAX_RADIUS:
+            raise FiberfillError(f"fiber radius is {self.radius:g}; it must be <= {MAX_RADIUS:g}")
         if not (isinstance(self.proportion, int | float) and 0 < self.proportion <= MAX_PROPORTION):
             raise FiberfillError(
                 f"proportion of kind {self.name!r} is {self.proportion!r}; it must be > 0 and "
