@@ -108,7 +108,7 @@ def test_convert_tubes_and_shape(tmp_path, capsys):
     "argv, message",
     [
         (["convert", "{d}/missing.npz", "{d}/x.ply"], "does not exist"),
-        (["convert", "{d}/agg.npz", "{d}/x.abc"], "known formats"),
+        (["convert", "{d}/agg.npz", "{d}/x.xyz"], "known formats"),
         (["convert", "{d}/agg.npz", "{d}/x.usdc", "--tubes"], "--tubes applies"),
         (["convert", "{d}/agg.npz", "{d}/nofolder/x.ply"], "does not exist"),
         (["convert", "{d}/agg.npz", "{d}/x.ply", "--meters-per-unit", "-1"], "must be > 0"),

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from ._util import FiberfillError
+from .units import DEFAULT_UNITS, UNITS, meters_per_unit
 
 EPILOG_FILL = """\
 examples:
@@ -56,7 +57,9 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-_FORMATS_HELP = ".npz, .obj, .ply, .usda/.usdc/.usd, .hair, .pbrt, .glb/.gltf, .xml (Mitsuba)"
+_FORMATS_HELP = (
+    ".npz, .obj, .ply, .usda/.usdc/.usd, .hair, .pbrt, .glb/.gltf, .xml (Mitsuba), .abc (Alembic)"
+)
 
 
 def _add_export_options(g) -> None:
@@ -79,11 +82,16 @@ def _add_export_options(g) -> None:
     )
     g.add_argument("--up-axis", choices=("Y", "Z"), default="Y", help="USD up axis (Y)")
     g.add_argument(
+        "--units",
+        choices=tuple(UNITS),
+        help=f"the shape's length unit, written to USD's metersPerUnit, glTF's metres and "
+        f"the Alembic transform's scale (default {DEFAULT_UNITS}: a 50-unit shape is 50 cm)",
+    )
+    g.add_argument(
         "--meters-per-unit",
         type=_number,
-        default=0.01,
         metavar="M",
-        help="USD/glTF: metres per shape unit (0.01: a 50-unit shape is 50 cm)",
+        help="the same as a number: metres per shape unit (--units cm is 0.01)",
     )
 
 
@@ -106,6 +114,10 @@ def _check_outputs(outputs, args) -> None:
         )
     if args.tube_sides < 3:
         raise FiberfillError(f"--tube-sides is {args.tube_sides}; a tube needs at least 3")
+    if args.units is not None and args.meters_per_unit is not None:
+        raise FiberfillError("give either --units or --meters-per-unit, not both")
+    if args.meters_per_unit is None:
+        args.meters_per_unit = meters_per_unit(args.units or DEFAULT_UNITS)
     if not args.meters_per_unit > 0:
         raise FiberfillError(f"--meters-per-unit is {args.meters_per_unit:g}; it must be > 0")
 
@@ -122,7 +134,7 @@ def _export_options(out, args, shape=None) -> dict:
         opts.update(up_axis=args.up_axis, meters_per_unit=args.meters_per_unit)
         if args.with_shape:
             opts["shape"] = shape
-    if suffix in (".glb", ".gltf"):
+    if suffix in (".glb", ".gltf", ".abc"):
         opts["meters_per_unit"] = args.meters_per_unit
     return opts
 
@@ -340,14 +352,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     convert = sub.add_parser(
         "convert",
-        help="write a saved aggregate (.npz, .hair) in other formats",
+        help="write a saved aggregate (.npz, .hair, .abc) in other formats",
         description="Read a saved aggregate and write it in the formats the output suffixes\n"
         "name: " + _FORMATS_HELP + ".",
         epilog="examples:\n  fiberfill convert bunny.npz bunny.usdc bunny.hair bunny.ply\n"
         "  fiberfill convert bunny.npz bunny-tubes.glb --tubes --tube-sides 8",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    convert.add_argument("input", help="aggregate file (.npz, or .hair)")
+    convert.add_argument("input", help="aggregate file (.npz, .hair or .abc)")
     convert.add_argument("outputs", nargs="+", metavar="OUTPUT", help="output file(s)")
     _add_export_options(convert.add_argument_group("export"))
     convert.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from .._util import FiberfillError
 from ..aggregate import Aggregate
-from . import gltf, hair, mitsuba, npz, obj, pbrt, ply, usd
+from . import alembic, gltf, hair, mitsuba, npz, obj, pbrt, ply, usd
 
 __all__ = ["WRITERS", "READERS", "TUBE_SUFFIXES", "FORMATS", "write", "read", "suffix_of"]
 
@@ -33,6 +33,7 @@ WRITERS: dict[str, Writer] = {
     ".pbrt": pbrt.write,
     ".glb": gltf.write,
     ".gltf": gltf.write,
+    ".abc": alembic.write,
 }
 
 #: Suffixes whose writers take ``tubes=True, sides=, caps=`` (a triangle mesh of cylinders).
@@ -51,11 +52,13 @@ FORMATS: dict[str, str] = {
     ".glb": "binary glTF 2.0 lines (or --tubes mesh)",
     ".gltf": "glTF 2.0 lines, buffer embedded (or --tubes mesh)",
     ".xml": "Mitsuba 3 scene (+ NAME_curves.txt linear curves)",
+    ".abc": "Alembic: one linear ICurves with Unreal's groom attributes",
 }
 
 READERS: dict[str, Callable[[Path], Aggregate]] = {
     ".npz": npz.read,
     ".hair": hair.read,
+    ".abc": alembic.read,
 }
 
 
@@ -90,7 +93,7 @@ def write(aggregate: Aggregate, path: str | os.PathLike, **options) -> Path:
 
 
 def read(path: str | os.PathLike) -> Aggregate:
-    """Read an aggregate saved by fiberfill (``.npz``) or a HAIR file (``.hair``)."""
+    """Read an aggregate saved by fiberfill (``.npz``), a HAIR file or an Alembic archive."""
     path = Path(path)
     reader = READERS.get(suffix_of(path))
     if reader is None:
