@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean gallery
+.PHONY: demo test lint bench clean gallery blender-venv blender-extension
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -32,6 +32,23 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
+
+# Blender as a Python module (bpy 5.0 is built for Python 3.11 and numpy < 2), in a venv of
+# its own: tests/test_blender.py runs the extension in it and skips when it is absent.
+BLENDER_PY ?= python3.11
+BLENDER_VENV := .venv-blender
+$(BLENDER_VENV)/.installed:
+	$(BLENDER_PY) -m venv $(BLENDER_VENV)
+	$(BLENDER_VENV)/bin/pip install -q 'bpy==5.0.*' 'numpy<2'
+	touch $@
+blender-venv: $(BLENDER_VENV)/.installed
+
+# dist/fiberfill-blender-VERSION.zip: the extension, with the wheels Blender does not ship.
+VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' pyproject.toml)
+BLENDER_ZIP := dist/fiberfill-blender-$(VERSION).zip
+$(BLENDER_ZIP): $(STAMP) pyproject.toml scripts/build_blender_extension.py $(shell find src -name '*.py' -o -name '*.toml')
+	$(BIN)/python scripts/build_blender_extension.py
+blender-extension: $(BLENDER_ZIP)
 
 clean:
 	rm -rf $(VENV) demo-out

@@ -40,6 +40,7 @@ def test_alembic_curves_and_groom_attributes_read_by_alembic3d(tmp_path):
     assert tuple(scale) == pytest.approx((0.01, 0.01, 0.01))  # the default, cm
     sample = curves.getSchema().getValue()
     assert str(sample.getType()).endswith("kLinear")
+    assert str(sample.getBasis()).endswith("kNoBasis")  # what Blender's importer reads
     assert np.asarray(sample.getCurvesNumVertices()).tolist() == agg.counts.tolist()
     pts = np.asarray(sample.getPositions())
     np.testing.assert_allclose(pts, agg.points, rtol=1e-6, atol=1e-5)

@@ -116,6 +116,10 @@ def write(aggregate: Aggregate, path, *, meters_per_unit: float = 0.01) -> None:
                 AbcGeom.CurveType.kLinear,
                 AbcGeom.CurvePeriodicity.kNonPeriodic,
                 width_sample,
+                AbcGeom.OV2fGeomParamSample(),
+                AbcGeom.ON3fGeomParamSample(),
+                # No basis: polylines. Blender's importer reads the basis, not the type.
+                AbcGeom.BasisType.kNoBasis,
             )
         )
         arb = schema.getArbGeomParams()

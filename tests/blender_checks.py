@@ -1,0 +1,248 @@
+"""Runs inside Blender (the bpy venv's python) for tests/test_blender.py; writes JSON facts.
+
+Usage: python blender_checks.py EXTENSION.zip MESH_FILE ALEMBIC_FILE OUT.json
+
+Installs the extension zip through Blender's extensions API (``package_install_files``)
+unless the same zip is installed already (its SHA-256 is kept beside the install, so a
+rerun keeps numba's compiled kernels), enables it, runs ``object.fiberfill_fill`` on a
+moved and stretched cube with a modifier, on Suzanne with a recipe and on a real mesh,
+calls ``fiberfill.blender.fill_object``, provokes errors, imports an Alembic file, and
+records what Blender holds. The assertions are in tests/test_blender.py.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+EXT = "bl_ext.user_default.fiberfill"
+
+
+def install(zip_path: Path) -> dict:
+    digest = hashlib.sha256(zip_path.read_bytes()).hexdigest()
+    stamp = Path(bpy.utils.user_resource("EXTENSIONS")) / "fiberfill-test-installed.sha256"
+    t = time.perf_counter()
+    if stamp.is_file() and stamp.read_text() == digest and EXT in _addon_modules():
+        result = ["REUSED"]
+    elif stamp.is_file() and stamp.read_text() == digest:
+        result = ["ENABLED"]
+        bpy.ops.preferences.addon_enable(module=EXT)
+    else:
+        result = bpy.ops.extensions.package_install_files(
+            filepath=str(zip_path), repo="user_default", enable_on_install=True
+        )
+        stamp.parent.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(digest)
+        result = sorted(result)
+    return {
+        "result": result,
+        "seconds": time.perf_counter() - t,
+        "enabled": EXT in _addon_modules(),
+    }
+
+
+def _addon_modules():
+    return list(bpy.context.preferences.addons.keys())
+
+
+def curves_facts(obj) -> dict:
+    data = obj.data
+    n_points = len(data.points)
+    pts = np.empty(3 * n_points, np.float32)
+    data.position_data.foreach_get("vector", pts)
+    radius = np.empty(n_points, np.float32)
+    data.attributes["radius"].data.foreach_get("value", radius)
+    sizes = np.array([c.points_length for c in data.curves])
+    facts = {
+        "name": obj.name,
+        "type": obj.type,
+        "curves": len(data.curves),
+        "points": n_points,
+        "sizes": sorted(set(sizes.tolist())),
+        "radius": [float(radius.min()), float(radius.max())],
+        "lo": pts.reshape(-1, 3).min(axis=0).tolist(),
+        "hi": pts.reshape(-1, 3).max(axis=0).tolist(),
+        "fibers_property": obj.get("fiberfill_fibers"),
+        "identity": [list(r) for r in obj.matrix_world] == [list(r) for r in np.eye(4)],
+    }
+    color = data.attributes.get("color")
+    if color is not None:
+        rgba = np.empty(4 * len(color.data), np.float32)
+        color.data.foreach_get("color", rgba)
+        facts["color_domain"] = color.domain
+        facts["colors"] = sorted({tuple(np.round(c[:3], 4).tolist()) for c in rgba.reshape(-1, 4)})
+    if data.materials:
+        mat = data.materials[0]
+        facts["material"] = mat.name
+        facts["material_nodes"] = sorted(n.bl_idname for n in mat.node_tree.nodes)
+        hair = [n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfHairPrincipled"]
+        facts["hair_color_linked"] = bool(hair and hair[0].inputs["Color"].is_linked)
+    facts["_points"] = pts.reshape(-1, 3)
+    return facts
+
+
+def inside(points: np.ndarray, obj) -> dict:
+    """Where ``points`` lie against ``obj``'s evaluated world-space mesh.
+
+    ``share``: the share with winding number above 1/2 (inside); ``worst``: the largest
+    exact signed distance (> 0 outside), over the mesh's largest side.
+    """
+    import igl  # bundled with the extension
+
+    import fiberfill.blender as fb
+
+    shape = fb.mesh_shape(obj)
+    p = points.astype(np.float64)
+    w = igl.fast_winding_number(shape.vertices, shape.faces, p)
+    side = float((shape.bounds[1] - shape.bounds[0]).max())
+    return {"share": float(np.mean(w > 0.5)), "worst": float(shape.sdf(p).max()) / side}
+
+
+def run_fill(obj, **settings) -> dict:
+    for o in bpy.context.view_layer.objects:
+        o.select_set(False)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    for key, value in settings.items():
+        setattr(obj.fiberfill, key, value)
+    t = time.perf_counter()
+    try:
+        result = sorted(bpy.ops.object.fiberfill_fill())
+        error = None
+    except RuntimeError as exc:  # an operator's ERROR report reaches a script as this
+        result, error = ["ERROR"], str(exc)
+    return {"result": result, "error": error, "seconds": time.perf_counter() - t}
+
+
+def fibers_of(obj):
+    return [o for o in bpy.data.objects if o.get("fiberfill_source") == obj.name]
+
+
+def main(zip_path, mesh_path, abc_path, out_path):
+    facts = {}
+    bpy.ops.wm.read_factory_settings(use_empty=False)
+    facts["install"] = install(Path(zip_path))
+    import fiberfill
+    import fiberfill.blender as fb
+
+    facts["numpy"] = np.__version__
+    facts["fiberfill_file"] = fiberfill.__file__
+    facts["registered"] = {
+        "operator": hasattr(bpy.ops.object, "fiberfill_fill")
+        and bpy.ops.object.fiberfill_fill.get_rna_type().name == "Fill with Fibers",
+        "panel": hasattr(bpy.types, "VIEW3D_PT_fiberfill")
+        and bpy.types.VIEW3D_PT_fiberfill.bl_category == "Fiberfill",
+        "menu": any(
+            getattr(f, "__module__", "").startswith("fiberfill.blender")
+            for f in bpy.types.VIEW3D_MT_object._dyn_ui_initialize()
+        ),
+    }
+
+    # A cube moved, stretched, with a modifier: the evaluated mesh in world space.
+    cube = bpy.data.objects["Cube"]
+    cube.location = (5.0, 0.0, 0.0)
+    cube.scale = (1.0, 1.0, 2.0)
+    cube.modifiers.new("bevel", "BEVEL").width = 0.2
+    run = run_fill(cube, count=200, vertices=16, resolution=40, seed=1)
+    fibers = fibers_of(cube)
+    facts["cube"] = {"run": run, "objects": len(fibers)}
+    if fibers:
+        f = curves_facts(fibers[0])
+        facts["cube"].update({k: v for k, v in f.items() if k != "_points"})
+        facts["cube"]["inside"] = inside(f["_points"], cube)
+        # The second run, other settings: the same object, refilled.
+        first = fibers[0].as_pointer()
+        n_objects = len(bpy.data.objects)
+        run2 = run_fill(cube, count=120, seed=2)
+        again = fibers_of(cube)
+        facts["cube"]["second"] = {
+            "run": run2,
+            "objects": len(again),
+            "same_object": bool(again) and again[0].as_pointer() == first,
+            "scene_objects_added": len(bpy.data.objects) - n_objects,
+            "curves": len(again[0].data.curves) if again else None,
+        }
+
+    # Suzanne: three separate parts and open eye holes; a recipe's colours.
+    bpy.ops.mesh.primitive_monkey_add(location=(0.0, 0.0, 0.0))
+    monkey = bpy.context.active_object
+    run = run_fill(monkey, count=300, recipe="house-dust", resolution=64, seed=3)
+    fibers = fibers_of(monkey)
+    facts["suzanne"] = {"run": run, "objects": len(fibers)}
+    if fibers:
+        f = curves_facts(fibers[0])
+        facts["suzanne"].update({k: v for k, v in f.items() if k != "_points"})
+        facts["suzanne"]["inside"] = inside(f["_points"], monkey)
+        facts["suzanne"]["parts"] = len(monkey.data.polygons) and _parts(monkey)
+        facts["recipe_colors"] = sorted(
+            tuple(np.round(np.array(k.color, np.float32), 4).tolist())
+            for k in fiberfill.load_recipe("house-dust").kinds
+            if k.color is not None
+        )
+
+    # A real mesh from ../shared/meshes, through fill_object (the scripting entry point).
+    bpy.ops.wm.obj_import(filepath=mesh_path)
+    mesh = bpy.context.selected_objects[0]
+    t = time.perf_counter()
+    obj = fb.fill_object(mesh, count=150, vertices=12, resolution=48, seed=4)
+    facts["mesh"] = {"seconds": time.perf_counter() - t, "objects": len(fibers_of(mesh))}
+    f = curves_facts(obj)
+    facts["mesh"].update({k: v for k, v in f.items() if k != "_points"})
+    facts["mesh"]["inside"] = inside(f["_points"], mesh)
+    facts["mesh"]["side"] = float(max(mesh.dimensions))
+
+    # Errors: a non-mesh object, a flat mesh, impossible settings.
+    errors = {}
+    camera = bpy.data.objects["Camera"]
+    errors["camera"] = run_fill(camera)
+    bpy.ops.mesh.primitive_plane_add()
+    errors["plane"] = run_fill(bpy.context.active_object)
+    errors["fraction"] = run_fill(cube, count_mode="FRACTION", fill_fraction=1.0)
+    facts["errors"] = errors
+
+    # Blender's Alembic importer on a file fiberfill wrote.
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    result = bpy.ops.wm.alembic_import(filepath=abc_path)
+    imported = [o for o in bpy.context.scene.objects if o.type == "CURVES"]
+    facts["alembic"] = {"result": sorted(result), "objects": len(imported)}
+    if imported:
+        f = curves_facts(imported[0])
+        radius = np.empty(len(imported[0].data.points), np.float32)
+        imported[0].data.attributes["radius"].data.foreach_get("value", radius)
+        facts["alembic"].update(
+            curves=f["curves"],
+            points=f["points"],
+            radius_per_point=radius.tolist(),
+            sizes_in_order=[c.points_length for c in imported[0].data.curves],
+            scale=list(imported[0].matrix_world.to_scale()),
+        )
+    Path(out_path).write_text(json.dumps(facts))
+
+
+def _parts(obj) -> int:
+    """Connected parts of a mesh object (Suzanne has three: head and two eyes)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    mesh = obj.data
+    edges = np.empty(2 * len(mesh.edges), np.int64)
+    mesh.edges.foreach_get("vertices", edges)
+    edges = edges.reshape(-1, 2)
+    n = len(mesh.vertices)
+    graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    return int(connected_components(graph, directed=False)[0])
+
+
+if __name__ == "__main__":
+    try:
+        main(*sys.argv[1:5])
+    except Exception:
+        traceback.print_exc()
+        sys.exit(1)

@@ -1,0 +1,158 @@
+"""The Blender extension in the real Blender (``bpy`` 5.0 from the package index).
+
+``make blender-extension`` builds the zip; tests/blender_checks.py runs once, in the bpy
+venv's python (``make blender-venv``), installs the zip through Blender's extensions API,
+runs the operator and records what Blender holds; each test checks one part of it. The
+extension lives in build/blender-user (Blender's user folder for these runs), so a rerun
+with the same zip keeps numba's compiled kernels. Skips with the reason when the bpy venv
+is absent; ``.ci/run`` builds it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from _io_cases import helix_aggregate
+from conftest import ROOT, mesh_path
+
+import fiberfill as ff
+from fiberfill.sizing import relative_sizes
+
+BLENDER_PY = ROOT / ".venv-blender" / "bin" / "python"
+MESH = "spot.obj"
+
+
+@pytest.fixture(scope="module")
+def facts(tmp_path_factory):
+    if not BLENDER_PY.is_file():
+        pytest.skip(f"the bpy venv {BLENDER_PY.parent.parent} is absent: run make blender-venv")
+    pytest.importorskip("alembic3d", reason="alembic3d is not installed (pip install alembic3d)")
+    mesh = mesh_path(MESH)
+    build = subprocess.run(
+        ["make", "-s", "blender-extension"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert build.returncode == 0, build.stdout + build.stderr
+    version = ff.__version__
+    zip_path = ROOT / "dist" / f"fiberfill-blender-{version}.zip"
+    tmp = tmp_path_factory.mktemp("blender")
+    abc = tmp / "helix.abc"
+    ff.write(helix_aggregate(), abc)
+    out = tmp / "facts.json"
+    env = dict(os.environ)
+    env["BLENDER_USER_RESOURCES"] = str(ROOT / "build" / "blender-user")
+    env["FIBERFILL_CACHE_DIR"] = str(tmp / "grid-cache")
+    env.pop("PYTHONPATH", None)  # Blender must find fiberfill in the extension, not here
+    run = subprocess.run(
+        [
+            str(BLENDER_PY),
+            str(ROOT / "tests" / "blender_checks.py"),
+            str(zip_path),
+            str(mesh),
+            str(abc),
+            str(out),
+        ],  # fmt: skip
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    result = json.loads(out.read_text())
+    result["stdout"], result["stderr"] = run.stdout, run.stderr
+    return result
+
+
+def test_extension_installs_through_blenders_api_and_registers(facts):
+    assert facts["install"]["enabled"], facts["install"]
+    assert facts["install"]["result"] in (["FINISHED"], ["REUSED"], ["ENABLED"])
+    assert "/extensions/.local/" in facts["fiberfill_file"]  # the bundled wheel, not ours
+    assert facts["numpy"].startswith("1.26")  # Blender's numpy, not fiberfill's venv's
+    assert facts["registered"] == {"operator": True, "panel": True, "menu": True}
+
+
+def test_cube_fill_in_world_space_with_relative_defaults(facts):
+    cube = facts["cube"]
+    assert cube["run"]["result"] == ["FINISHED"] and cube["objects"] == 1
+    assert cube["name"] == "Cube fibers" and cube["type"] == "CURVES" and cube["identity"]
+    assert cube["curves"] == 200 == cube["fibers_property"]
+    assert cube["sizes"] == [16] and cube["points"] == 200 * 16
+    # The cube is 2 x 2 x 4 in the world (scale z 2): the length is 4 / 5, the radius follows.
+    _, radius = relative_sizes(4.0)
+    assert cube["radius"] == pytest.approx([radius, radius], rel=1e-6)
+    # Moved to x = 5: every point inside the world-space box [4, 6] x [-1, 1] x [-2, 2].
+    assert np.all(np.array(cube["lo"]) >= [4, -1, -2]) and np.all(np.array(cube["hi"]) <= [6, 1, 2])
+    assert cube["inside"]["share"] == 1.0 and cube["inside"]["worst"] < 0
+    assert cube["material_nodes"] == [
+        "ShaderNodeAttribute",
+        "ShaderNodeBsdfHairPrincipled",
+        "ShaderNodeOutputMaterial",
+    ]
+    assert cube["hair_color_linked"]
+
+
+def test_second_run_updates_the_same_object(facts):
+    second = facts["cube"]["second"]
+    assert second["run"]["result"] == ["FINISHED"]
+    assert second["same_object"] and second["objects"] == 1
+    assert second["scene_objects_added"] == 0 and second["curves"] == 120
+
+
+def test_suzanne_three_parts_open_eyes_with_recipe_colours(facts):
+    s = facts["suzanne"]
+    assert s["run"]["result"] == ["FINISHED"] and s["parts"] == 3
+    assert s["curves"] == 300 == s["fibers_property"]
+    kinds = ff.load_recipe("house-dust").kinds
+    assert set(s["sizes"]) <= {k.n_vertices for k in kinds}
+    assert s["color_domain"] == "CURVE"
+    assert {tuple(c) for c in s["colors"]} <= {tuple(c) for c in facts["recipe_colors"]}
+    assert len(s["colors"]) >= 3
+    # The fit's own rule (SPEC): a grid at resolution 64 keeps the vertices inside to within
+    # a fraction of a cell near Suzanne's thin ears; no vertex further out than 1/200 of
+    # its size, and at most 0.5 % of them out at all.
+    assert s["inside"]["share"] >= 0.995 and s["inside"]["worst"] < 1 / 200, s["inside"]
+    assert s["material"] == "Suzanne fibers" and s["hair_color_linked"]
+
+
+def test_shared_mesh_through_fill_object(facts):
+    m = facts["mesh"]
+    assert m["objects"] == 1 and m["curves"] == 150 and m["sizes"] == [12]
+    _, radius = relative_sizes(m["side"])
+    assert m["radius"] == pytest.approx([radius, radius], rel=1e-5)
+    assert m["inside"]["share"] == 1.0 and m["inside"]["worst"] < 0
+
+
+def _cli_error(argv):
+    run = subprocess.run(
+        [sys.executable, "-m", "fiberfill.cli", *argv], capture_output=True, text=True
+    )
+    assert run.returncode == 2
+    return run.stderr.strip()
+
+
+def test_errors_are_the_clis_one_line_messages_with_no_traceback(facts):
+    errors = facts["errors"]
+    for case in ("camera", "plane", "fraction"):
+        assert errors[case]["result"] == ["ERROR"], (case, errors[case])
+        # A script sees an operator's ERROR report as "Error: <message>".
+        assert errors[case]["error"].startswith("Error: fiberfill: error: ")
+        assert errors[case]["error"].strip().count("\n") == 0
+    assert "needs a mesh object" in errors["camera"]["error"]
+    assert "has no inside to fill" in errors["plane"]["error"]
+    cli = _cli_error(["fill", "builtin:sphere", "--fill", "1", "-q"])
+    assert errors["fraction"]["error"].strip() == f"Error: {cli}"
+    assert "Traceback" not in facts["stdout"] + facts["stderr"]
+
+
+def test_blenders_alembic_importer_reads_fiberfills_abc(facts):
+    agg = helix_aggregate()
+    abc = facts["alembic"]
+    assert abc["result"] == ["FINISHED"] and abc["objects"] == 1
+    assert abc["curves"] == agg.n_fibers and abc["points"] == len(agg.points)
+    assert abc["sizes_in_order"] == agg.counts.tolist()
+    np.testing.assert_allclose(abc["radius_per_point"], np.repeat(agg.radii, agg.counts), rtol=1e-5)
+    assert abc["scale"] == pytest.approx([0.01] * 3)  # --units cm, the default
