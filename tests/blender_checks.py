@@ -41,6 +41,7 @@ def install(zip_path: Path) -> dict:
         stamp.parent.mkdir(parents=True, exist_ok=True)
         stamp.write_text(digest)
         result = sorted(result)
+    bpy.ops.wm.save_userpref()
     return {
         "result": result,
         "seconds": time.perf_counter() - t,
@@ -127,7 +128,9 @@ def fibers_of(obj):
 
 def main(zip_path, mesh_path, abc_path, out_path):
     facts = {}
-    bpy.ops.wm.read_factory_settings(use_empty=False)
+    # The factory scene but the user's preferences, where the extension stays enabled (saved
+    # below): resetting them would disable it, and Blender would remove its wheels.
+    bpy.ops.wm.read_homefile(use_factory_startup=True)
     facts["install"] = install(Path(zip_path))
     import fiberfill
     import fiberfill.blender as fb
@@ -208,7 +211,7 @@ def main(zip_path, mesh_path, abc_path, out_path):
     facts["errors"] = errors
 
     # Blender's Alembic importer on a file fiberfill wrote.
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.read_homefile(use_factory_startup=True, use_empty=True)
     result = bpy.ops.wm.alembic_import(filepath=abc_path)
     imported = [o for o in bpy.context.scene.objects if o.type == "CURVES"]
     facts["alembic"] = {"result": sorted(result), "objects": len(imported)}
