@@ -73,7 +73,9 @@ def curves_facts(obj) -> dict:
         "fibers_property": obj.get("fiberfill_fibers"),
         "identity": [list(r) for r in obj.matrix_world] == [list(r) for r in np.eye(4)],
     }
-    color = data.attributes.get("color")
+    from fiberfill.blender.objects import COLOR_ATTRIBUTE
+
+    color = data.attributes.get(COLOR_ATTRIBUTE)
     if color is not None:
         rgba = np.empty(4 * len(color.data), np.float32)
         color.data.foreach_get("color", rgba)
@@ -172,6 +174,22 @@ def main(zip_path, mesh_path, abc_path, out_path):
             "scene_objects_added": len(bpy.data.objects) - n_objects,
             "curves": len(again[0].data.curves) if again else None,
         }
+        # Live: a changed setting refills at once (small fills), a large one says so.
+        before = curves_facts(again[0])["_points"].copy()
+        cube.fiberfill.live = True
+        cube.fiberfill.seed = 7
+        live = fibers_of(cube)[0]
+        after = curves_facts(live)["_points"]
+        cube.fiberfill.count = 100000
+        facts["cube"]["live"] = {
+            "same_object": live.as_pointer() == first,
+            "curves": len(live.data.curves),
+            "moved": bool(before.shape != after.shape or not np.allclose(before, after)),
+            "large_status": cube.fiberfill.status,
+            "large_curves": len(fibers_of(cube)[0].data.curves),
+        }
+        cube.fiberfill.live = False
+        cube.fiberfill.count = 120
 
     # Suzanne: three separate parts and open eye holes; a recipe's colours.
     bpy.ops.mesh.primitive_monkey_add(location=(0.0, 0.0, 0.0))

@@ -102,6 +102,14 @@ def test_second_run_updates_the_same_object(facts):
     assert second["scene_objects_added"] == 0 and second["curves"] == 120
 
 
+def test_live_refill_on_a_changed_setting_for_small_fills(facts):
+    live = facts["cube"]["live"]
+    assert live["same_object"] and live["curves"] == 120 and live["moved"]
+    # 100000 fibers of 16 vertices are past the live limit: the panel says so, no refill.
+    assert live["large_status"].startswith("live refill is for up to")
+    assert live["large_curves"] == 120
+
+
 def test_suzanne_three_parts_open_eyes_with_recipe_colours(facts):
     s = facts["suzanne"]
     assert s["run"]["result"] == ["FINISHED"] and s["parts"] == 3

@@ -23,14 +23,16 @@ __all__ = [
     "fill_object",
     "FIBERS_TAG",
     "library_default",
+    "COLOR_ATTRIBUTE",
 ]
 
 log = logging.getLogger(__name__)
 
 #: Custom property on a fibers object naming the mesh object it fills.
 FIBERS_TAG = "fiberfill_source"
-#: The colour attribute (per curve) the hair material reads.
-COLOR_ATTRIBUTE = "color"
+#: The colour attribute (per curve) the hair material reads. Not "color": Cycles gives an
+#: Attribute node of that name black on hair curves (bpy 5.0.1), "fiber_color" it reads.
+COLOR_ATTRIBUTE = "fiber_color"
 
 
 def library_default(name: str):
@@ -181,9 +183,9 @@ def fibers_object(source, aggregate: ff.Aggregate, *, collection=None):
     """Make or update the hair-curves object of ``source``'s fibers from ``aggregate``.
 
     One curve per fiber, ``position`` per point (world space: the object keeps an
-    identity transform), ``radius`` per point, ``color`` per curve where the aggregate
-    has colours, and a Principled Hair BSDF material. A second call for the same source
-    replaces the curves of the same object.
+    identity transform), ``radius`` per point, ``fiber_color`` per curve where the
+    aggregate has colours, and a Principled Hair BSDF material that reads it. A second
+    call for the same source replaces the curves of the same object.
 
     Parameters
     ----------
