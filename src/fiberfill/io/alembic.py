@@ -231,7 +231,9 @@ def read(path) -> Aggregate:
             got = _geom_param(arb, "groom_width", AbcGeom, "IFloatGeomParam")
             radii = None if got is None else _per_curve(*got, counts, first)
         parts["radii"].append(np.zeros(len(counts)) if radii is None else radii / 2.0)
-        got = _geom_param(arb, "groom_color", AbcGeom, "IC3fGeomParam")
+        # Read as V3f (the same float32 triples): imath's C3fArray has no buffer interface,
+        # and going through it element by element takes seconds per 100,000 colours.
+        got = _geom_param(arb, "groom_color", AbcGeom, "IV3fGeomParam")
         colors = None if got is None else _per_curve(got[0].reshape(-1, 3), got[1], counts, first)
         parts["colors"].append(colors)
         got = _geom_param(arb, "fiberLength", AbcGeom, "IFloatGeomParam")
