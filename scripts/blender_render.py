@@ -5,7 +5,7 @@ blender-extension``); Blender's user folder is build/blender-user, as in the tes
 
     BLENDER_USER_RESOURCES=build/blender-user .venv-blender/bin/python \\
         scripts/blender_render.py dist/fiberfill-blender-0.1.0.zip docs/blender-bunny.png \
-        ../shared/meshes/stanford-bunny-watertight.obj Z
+        ../shared/meshes/stanford-bunny-watertight.obj Z [LENS_MM]
 
 It installs (or enables) the extension through Blender's extensions API, imports the mesh
 (OBJ, with its up axis, Y by default; Suzanne without a mesh), fills it through
@@ -23,7 +23,7 @@ import bpy
 from mathutils import Vector
 
 
-def main(zip_path, out, mesh=None, up="Y", count=4000, samples=32):
+def main(zip_path, out, mesh=None, up="Y", lens="50", count=4000, samples=32):
     bpy.ops.wm.read_homefile(use_factory_startup=True)
     installed = Path(bpy.utils.user_resource("EXTENSIONS")) / "user_default" / "fiberfill"
     if installed.is_dir():
@@ -57,7 +57,7 @@ def main(zip_path, out, mesh=None, up="Y", count=4000, samples=32):
     center, size = (lo + hi) / 2, max(hi - lo)
     camera.location = center + Vector((0.0, -2.6 * size, 0.25 * size))
     camera.rotation_euler = (1.5708 - 0.09, 0.0, 0.0)
-    camera.data.lens = 50
+    camera.data.lens = float(lens)
     camera.data.clip_start, camera.data.clip_end = size / 100, size * 100
     print(f"object {monkey.name}: largest side {size:.3g}")
     light = bpy.data.objects["Light"]
@@ -79,4 +79,4 @@ def main(zip_path, out, mesh=None, up="Y", count=4000, samples=32):
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:5])
+    main(*sys.argv[1:6])
