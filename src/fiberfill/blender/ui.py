@@ -9,6 +9,7 @@ from a script (``EXEC_DEFAULT``) runs it to the end at once.
 
 from __future__ import annotations
 
+import logging
 import threading
 
 import bpy
@@ -17,6 +18,8 @@ import fiberfill as ff
 
 from .objects import fibers_object, fill_arguments, library_default, mesh_shape
 
+log = logging.getLogger(__name__)
+
 #: Live refill (on every change of a setting) only up to this many fiber vertices.
 LIVE_VERTICES = 20000
 
@@ -24,9 +27,15 @@ _STAGES = {"grid": "signed distance", "fit": "fitting", "contact": "freeing over
 
 
 def _message(exc: BaseException) -> str:
-    """The one-line message the CLI prints for ``exc``."""
+    """The one-line message the CLI prints for ``exc`` (any other error: its type and text)."""
     if isinstance(exc, MemoryError):
         return "fiberfill: error: out of memory; ask for fewer fibers"
+    if isinstance(exc, OSError) and not isinstance(exc, ff.FiberfillError):
+        name = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
+        return f"fiberfill: error: cannot write or read{name}: {exc.strerror or exc}"
+    if not isinstance(exc, ff.FiberfillError):
+        log.debug("fill failed", exc_info=exc)  # the status bar gets one line, never this
+        return f"fiberfill: error: {type(exc).__name__}: {exc}"
     return f"fiberfill: error: {exc}"
 
 
@@ -53,7 +62,7 @@ def _live_update(self, context):
         shape = mesh_shape(obj)
         fibers_object(obj, ff.fill(shape, **settings_arguments(settings, shape.bounds)))
         settings.status = ""
-    except (ff.FiberfillError, MemoryError) as exc:
+    except Exception as exc:  # an update callback must not raise: the panel shows it
         settings.status = _message(exc)
 
 
@@ -220,7 +229,7 @@ class OBJECT_OT_fiberfill_fill(bpy.types.Operator):
         try:
             obj, shape, kwargs = self._prepare(context)
             self._finish(obj, ff.fill(shape, **kwargs))
-        except (ff.FiberfillError, MemoryError) as exc:
+        except Exception as exc:  # one line in the status bar, never a traceback
             return self._fail(obj, exc)
         return {"FINISHED"}
 
@@ -228,7 +237,7 @@ class OBJECT_OT_fiberfill_fill(bpy.types.Operator):
         obj = context.active_object
         try:
             obj, shape, kwargs = self._prepare(context)
-        except (ff.FiberfillError, MemoryError) as exc:
+        except Exception as exc:
             return self._fail(obj, exc)
         self._obj, self._cancel = obj, threading.Event()
         self._state = {"stage": "starting", "fraction": 0.0, "result": None, "error": None}
@@ -279,12 +288,12 @@ class OBJECT_OT_fiberfill_fill(bpy.types.Operator):
                 context.workspace.status_text_set(f"fiberfill: {label} {percent} % (Esc cancels)")
             return {"RUNNING_MODAL"}
         self._end(context)
-        error = state["error"]
-        if error is not None:
-            if not isinstance(error, ff.FiberfillError | MemoryError):
-                error = ff.FiberfillError(f"{type(error).__name__}: {error}")
-            return self._fail(self._obj, error)
-        self._finish(self._obj, state["result"])
+        if state["error"] is not None:
+            return self._fail(self._obj, state["error"])
+        try:
+            self._finish(self._obj, state["result"])
+        except Exception as exc:
+            return self._fail(self._obj, exc)
         return {"FINISHED"}
 
 
