@@ -2,20 +2,20 @@
 
 Registered by the extension (``fiberfill.blender.register``). The settings are the
 options of ``fiberfill fill``; where a size is 0 it is "auto", relative to the object
-(``fiberfill.sizing``). A fill started from the interface runs in a worker thread while
-a modal timer shows its progress; Esc cancels it. ``bpy.ops.object.fiberfill_fill()``
+(``fiberfill.sizing``). A fill started from the interface runs in a worker thread (``job.FillJob``)
+while a modal timer shows its progress; Esc cancels it. ``bpy.ops.object.fiberfill_fill()``
 from a script (``EXEC_DEFAULT``) runs it to the end at once.
 """
 
 from __future__ import annotations
 
 import logging
-import threading
 
 import bpy
 
 import fiberfill as ff
 
+from .job import FillJob
 from .objects import fibers_object, fill_arguments, library_default, mesh_shape
 
 log = logging.getLogger(__name__)
@@ -192,10 +192,6 @@ def settings_arguments(settings, bounds) -> dict:
     )
 
 
-class _Cancelled(Exception):
-    pass
-
-
 class OBJECT_OT_fiberfill_fill(bpy.types.Operator):
     """Fill the active mesh object with crimped fibers (a hair-curves object)"""
 
@@ -239,24 +235,7 @@ class OBJECT_OT_fiberfill_fill(bpy.types.Operator):
             obj, shape, kwargs = self._prepare(context)
         except Exception as exc:
             return self._fail(obj, exc)
-        self._obj, self._cancel = obj, threading.Event()
-        self._state = {"stage": "starting", "fraction": 0.0, "result": None, "error": None}
-
-        def progress(stage, fraction):
-            self._state.update(stage=stage, fraction=float(fraction))
-            if self._cancel.is_set():
-                raise _Cancelled
-
-        def work():
-            try:
-                self._state["result"] = ff.fill(shape, progress=progress, **kwargs)
-            except _Cancelled:
-                pass
-            except BaseException as exc:  # reported by modal(), on Blender's thread
-                self._state["error"] = exc
-
-        self._thread = threading.Thread(target=work, name="fiberfill", daemon=True)
-        self._thread.start()
+        self._obj, self._job = obj, FillJob(shape, kwargs).start()
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.2, window=context.window)
         wm.progress_begin(0, 100)
@@ -271,27 +250,27 @@ class OBJECT_OT_fiberfill_fill(bpy.types.Operator):
             context.workspace.status_text_set(None)
 
     def modal(self, context, event):
+        job = self._job
         if event.type == "ESC":
-            self._cancel.set()
-            self._thread.join()
+            job.cancel()
+            job.join()
             self._end(context)
             self.report({"WARNING"}, "fiberfill: cancelled")
             return {"CANCELLED"}
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        state = self._state
-        if self._thread.is_alive():
-            percent = round(100 * state["fraction"])
+        if job.running:
+            percent = round(100 * job.fraction)
             context.window_manager.progress_update(percent)
             if context.workspace is not None:
-                label = _STAGES.get(state["stage"], state["stage"])
+                label = _STAGES.get(job.stage, job.stage)
                 context.workspace.status_text_set(f"fiberfill: {label} {percent} % (Esc cancels)")
             return {"RUNNING_MODAL"}
         self._end(context)
-        if state["error"] is not None:
-            return self._fail(self._obj, state["error"])
+        if job.error is not None:
+            return self._fail(self._obj, job.error)
         try:
-            self._finish(self._obj, state["result"])
+            self._finish(self._obj, job.result)
         except Exception as exc:
             return self._fail(self._obj, exc)
         return {"FINISHED"}
