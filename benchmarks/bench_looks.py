@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -70,7 +71,7 @@ def needed(rows, level=3.0):
 
 
 def report(conv_dust, ref_dust, conv_cotton, ref_cotton, times, preview_s, variant,
-           n_dust, n_cotton, small, default) -> str:  # fmt: skip
+           n_dust, n_cotton, small, default, load) -> str:  # fmt: skip
     """The markdown body of the section from the measured rows."""
     header = [
         "samples per pixel",
@@ -107,8 +108,8 @@ cotton (white fibers scatter light through many bounces, so their paths are long
 noisy).
 
 Frame time of the floor look on the dust bunny at {default} samples per pixel (scene load
-and render, one run each, while the 2 cores were shared with other jobs at a load
-average of about 13, so an idle machine is faster; the time grows with the
+and render, one run each, while the cores were shared with other jobs: load average
+{load:.0f} when the run ended, so an idle machine is faster; the time grows with the
 pixel count and with the samples):
 
 {table(["size", "samples", "seconds", "us per pixel"], times)}
@@ -139,7 +140,7 @@ def main(argv=None):
     look_preview(dust, cam)
     preview_s = time.perf_counter() - t
     body = report(conv_dust, ref_dust, conv_cotton, ref_cotton, times, preview_s, variant,
-                  dust.n_fibers, cotton.n_fibers, small, default)  # fmt: skip
+                  dust.n_fibers, cotton.n_fibers, small, default, os.getloadavg()[0])  # fmt: skip
     write_section(
         "looks",
         "Render looks: converged sample count and frame time (issue 13)",
