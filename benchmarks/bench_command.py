@@ -89,7 +89,8 @@ def first_run(src, tmp):
 
 
 def main(argv):
-    srcs = {"now": ROOT / "src"}
+    srcs = {"now": Path(argv[argv.index("--now") + 1]).resolve() if "--now" in argv
+            else ROOT / "src"}  # fmt: skip
     if "--src" in argv:
         srcs = {"before": Path(argv[argv.index("--src") + 1]).resolve(), **srcs}
     bunny = str(mesh("stanford-bunny.ply"))
@@ -126,7 +127,7 @@ def main(argv):
         "the fill, the measures at the default level, and writing the npz."
     )
     write_section("command", "The whole command: start-up, fill, measures, write", body,
-                  "python benchmarks/bench_command.py [--src OLD/src]")  # fmt: skip
+                  "python benchmarks/bench_command.py [--src OLD/src] [--now SNAPSHOT/src]")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -65,6 +65,14 @@ def _temporaries(folder: Path) -> list[str]:
 def big(tmp_path_factory):
     path = tmp_path_factory.mktemp("signals") / "big.npz"
     _big_aggregate(path)
+    # Once without a signal: numba compiles and caches the writers' kernels now, so that a
+    # signal below lands in the writes, not in a compilation (a fresh clone has no cache).
+    warm = path.parent / "warm"
+    warm.mkdir()
+    outs = [str(warm / o) for o in OUTPUTS]
+    cmd = [sys.executable, "-m", "fiberfill.cli", "convert", str(path), *outs, "-q"]
+    run = subprocess.run(cmd, capture_output=True)
+    assert run.returncode == 0, run.stderr
     return path
 
 

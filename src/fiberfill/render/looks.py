@@ -40,7 +40,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from .._util import FiberfillError, atomic_path
+from .._util import MAX_RADIUS, FiberfillError, atomic_path
 from ..aggregate import Aggregate
 from ..camera import _UP, Camera, check_image_size, framing_camera, view_direction
 from ..io import mitsuba as mitsuba_io
@@ -632,8 +632,10 @@ def _check_common(aggregate: Aggregate, color, radius) -> None:
             raise FiberfillError(
                 f"fiber colour is {color!r}; give three numbers in [0, 1] (linear RGB)"
             )
-    if radius is not None and not (math.isfinite(radius) and radius > 0):
-        raise FiberfillError(f"fiber radius is {radius!r}; it must be a number > 0")
+    if radius is not None and not (math.isfinite(radius) and 0 < radius <= MAX_RADIUS):
+        raise FiberfillError(
+            f"fiber radius is {radius!r}; it must be a number > 0 and <= {MAX_RADIUS:g}"
+        )
 
 
 class _Scene:
