@@ -572,4 +572,5 @@ def warm_up() -> None:
         np.zeros((1, 1), np.int32),
     )
     crimp_polylines(np.zeros((1, 1)), np.zeros((1, 1)), one, 3)
+    covered(pts, pts, 1.0)  # the measures' surface coverage
     _warm = True
