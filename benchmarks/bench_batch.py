@@ -217,7 +217,7 @@ def main(argv=None) -> int:
             + ("- | - |" if key == "t_queue" else f"{s_med:.4f} | {s_mean:.4f} |")
         )
     lines += [
-        f"| whole job on the worker | {med(index, 't_run'):.4f} | {t_job:.4f} | "
+        f"| whole job on the worker | {med(index, 't_run'):.4f} | {mean(index, 't_run'):.4f} | "
         f"{med(serial_parts, 't_run'):.4f} | {mean(serial_parts, 't_run'):.4f} |",
         f"| worker time not in a job (scheduling, result transfer), per job | {idle:.4f} | | | |",
         "",
@@ -253,6 +253,7 @@ def main(argv=None) -> int:
         f"no-op tasks/s measured here, starved like the workers: {sched_rate * t_job:.0f}); "
         "beyond that, jobs wait on the scheduler, not on the workers;",
     )
+    limit = min(fs_workers, 1000 * t_job)
     lines += [
         f"**What 100 workers would do with 1M such jobs** (from the per-job costs above). "
         f"A job costs {t_job:.2f} s where it has the CPU to itself (the serial loop's mean; "
@@ -267,10 +268,10 @@ def main(argv=None) -> int:
         f"{jobs_1m * t_resume / 60:.1f} min at the rate measured here on a local disk, more "
         "on a network file system.",
         "",
-        f"So 100 workers are within every limit for these jobs; the cluster stops scaling near "
-        f"{min(fs_workers, 1000 * t_job):.0f} workers. Larger jobs (more fibers, finer grids) "
-        "move both limits out in proportion to the job time; smaller ones bring them in, and "
-        "so does writing more formats per job.",
+        ("So 100 workers are within every limit for these jobs; the" if limit > 100 else "The")
+        + f" cluster stops scaling near {limit:.0f} workers. Larger jobs (more fibers, finer "
+        "grids) move both limits out in proportion to the job time; smaller ones bring them "
+        "in, and so does writing more formats per job.",
         "",
     ]
     command = "python benchmarks/bench_batch.py " + " ".join(argv or sys.argv[1:])
