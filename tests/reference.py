@@ -106,3 +106,76 @@ def crimp(theta, phi, seg, n):
             frame = frame @ _rot(1, phi[f, j]) @ _rot(2, theta[f, j])
             out[f, j + 2] = out[f, j + 1] + seg[f] * frame[:, 1]
     return out.reshape(-1, 3)
+
+
+# --- materials (stats.py, voxel.py) -------------------------------------------------------
+
+
+def segment_distance(p0, p1, q0, q1):
+    """Distance between segments, each row a pair: ``(N, 3)`` arrays in, ``(N,)`` out.
+
+    Minimum of the convex quadratic ``|p0 + s d1 - q0 - t d2|^2`` over the unit square:
+    the interior stationary point where it lies inside, else the best of the four edges
+    (each a point-to-segment distance).
+    """
+    p0, p1, q0, q1 = (np.atleast_2d(np.asarray(x, float)) for x in (p0, p1, q0, q1))
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a = np.einsum("ij,ij->i", d1, d1)
+    b = np.einsum("ij,ij->i", d1, d2)
+    e = np.einsum("ij,ij->i", d2, d2)
+    c = np.einsum("ij,ij->i", d1, r)
+    f = np.einsum("ij,ij->i", d2, r)
+    den = a * e - b * b
+    best = np.full(len(a), np.inf)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = (b * f - c * e) / den
+        t = (a * f - b * c) / den
+        ok = (den > 1e-12 * np.maximum(a * e, 1e-300)) & (s >= 0) & (s <= 1) & (t >= 0) & (t <= 1)
+        inner = np.linalg.norm(r + s[:, None] * d1 - t[:, None] * d2, axis=1)
+    best[ok] = inner[ok]
+    for pt, a0, a1 in ((p0, q0, q1), (p1, q0, q1), (q0, p0, p1), (q1, p0, p1)):
+        best = np.minimum(best, point_segment_distance(pt, a0, a1))
+    return best
+
+
+def point_segment_distance(x, a, b):
+    """``(N,)`` distance of points ``x`` to segments ``a b`` (rows)."""
+    d = b - a
+    dd = np.einsum("ij,ij->i", d, d)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(dd > 0, np.einsum("ij,ij->i", x - a, d) / dd, 0.0)
+    t = np.clip(t, 0, 1)
+    return np.linalg.norm(x - a - t[:, None] * d, axis=1)
+
+
+def contact_pairs(points, counts, radii, gap):
+    """Every pair of fibers with two segments closer than ``r_f + r_g + gap``, by brute
+    force over all segment pairs: a set of ``(f, g)``, ``f < g``."""
+    counts = np.asarray(counts)
+    starts, fib = [], []
+    o = 0
+    for f, c in enumerate(counts):
+        starts += list(range(o, o + c - 1))
+        fib += [f] * (c - 1)
+        o += c
+    starts, fib = np.array(starts), np.array(fib)
+    i, j = np.triu_indices(len(starts), 1)
+    keep = fib[i] != fib[j]
+    i, j = i[keep], j[keep]
+    d = segment_distance(points[starts[i]], points[starts[i] + 1], points[starts[j]],
+                         points[starts[j] + 1])  # fmt: skip
+    hit = d <= radii[fib[i]] + radii[fib[j]] + gap
+    return {(min(a, b), max(a, b)) for a, b in zip(fib[i][hit], fib[j][hit])}
+
+
+def points_in_fibers(query, points, counts, radii):
+    """``(Q,)`` bool: query points within a fiber's radius of one of its segments."""
+    out = np.zeros(len(query), bool)
+    o = 0
+    for f, c in enumerate(counts):
+        for k in range(o, o + c - 1):
+            a = np.broadcast_to(points[k], query.shape)
+            b = np.broadcast_to(points[k + 1], query.shape)
+            out |= point_segment_distance(query, a, b) <= radii[f]
+        o += c
+    return out

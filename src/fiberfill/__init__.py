@@ -38,6 +38,7 @@ from .shapes import (
     load_point_cloud,
     shape_from_spec,
 )
+from .stats import stats
 
 __version__ = "0.1.0"
 
@@ -75,5 +76,6 @@ __all__ = [
     "resolve_contacts",
     "sdf_grid",
     "shape_from_spec",
+    "stats",
     "write",
 ]

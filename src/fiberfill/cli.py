@@ -352,6 +352,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_export_options(convert.add_argument_group("export"))
     convert.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     convert.set_defaults(func=cmd_convert)
+
+    from . import cli_stats  # materials (issue 14): its own module
+
+    cli_stats.add_parser(sub)
     return parser
 
 

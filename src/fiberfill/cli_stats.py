@@ -1,0 +1,116 @@
+"""``fiberfill stats AGG.npz``: the numbers of an aggregate as a fibrous material.
+
+Parsing and printing only; the numbers come from ``stats.stats``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from ._util import FiberfillError
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "stats",
+        help="orientation, crimp, lengths, contacts, local fill, depth and porosity of an "
+        "aggregate",
+        description="Describe a saved aggregate as a fibrous material: the orientation tensor "
+        "of its segments, the crimp as measured against each kind's preset, fiber lengths, "
+        "contacts per fiber (coordination number), the local fill fraction on a grid, the "
+        "depth below the surface and the porosity of the shape.",
+    )
+    p.add_argument("file", help="aggregate (.npz)")
+    p.add_argument("--json", action="store_true", help="print everything as JSON")
+    p.add_argument("--plot", metavar="PNG", help="draw the statistics (.png/.jpg/.svg/.pdf)")
+    p.add_argument(
+        "--contact-gap",
+        type=float,
+        metavar="G",
+        help="surfaces closer than G touch (default: a tenth of the mean radius + the fill's "
+        "--gap)",
+    )
+    p.add_argument("--cells", type=int, default=16, help="fill grid cells on the longest side")
+    p.add_argument("--probes", type=int, default=200_000, help="random points for the porosity")
+    p.add_argument("--seed", type=int, default=0, help="seed of the probes (0)")
+    p.set_defaults(func=run)
+
+
+def _line(label, value):
+    return f"{label:<28} {value}"
+
+
+def run(args) -> int:
+    from . import io
+    from .stats import stats
+
+    if args.plot:
+        from pathlib import Path
+
+        suffix = Path(args.plot).suffix.lower()
+        if suffix not in (".png", ".jpg", ".jpeg", ".svg", ".pdf"):
+            raise FiberfillError(f"--plot {args.plot!r} must end in .png, .jpg, .svg or .pdf")
+        if str(Path(args.plot).parent) and not Path(args.plot).parent.is_dir():
+            raise FiberfillError(
+                f"output folder {str(Path(args.plot).parent)!r} does not exist; create it first"
+            )
+    agg = io.read(args.file)
+    s = stats(agg, contact_gap=args.contact_gap, cells=args.cells, probes=args.probes,
+              rng=args.seed)  # fmt: skip
+    if args.plot:
+        from .render.material_plots import plot_stats
+
+        plot_stats(agg, s, args.plot, title=args.file)
+    if args.json:
+        print(json.dumps(s))
+        return 0
+    out = sys.stdout
+    ev = s["orientation"]["eigenvalues"]
+    print(f"{args.file}: {s['fibers']} fibers, {s['segments']} segments", file=out)
+    print(_line("orientation eigenvalues", " ".join(f"{v:.3f}" for v in ev)), file=out)
+    for e in s["crimp"]:
+        b, t = e["bend_deg"], e["twist_deg"]
+        rng_b = e.get("bend_range_deg")
+        rng_t = e.get("twist_range_deg")
+        bend = f"mean {b['mean']:.2f} in [{b['min']:.2f}, {b['max']:.2f}]"
+        if rng_b:
+            bend += f" (preset [{rng_b[0]:g}, {rng_b[1]:g}]: {100 * e['bend_in_range']:.1f} % in)"
+        print(_line(f"{e['kind']}: bend (deg)", bend), file=out)
+        if t["n"]:
+            tw = f"mean {t['mean']:.2f} in [{t['min']:.2f}, {t['max']:.2f}]"
+            if rng_t and e.get("twist_in_range") is not None:
+                tw += f" (preset [{rng_t[0]:g}, {rng_t[1]:g}]"
+                tw += " mod 180" if e["twist_period_deg"] == 180 else ""
+                tw += f": {100 * e['twist_in_range']:.1f} % in)"
+            print(_line(f"{e['kind']}: twist (deg)", tw), file=out)
+        st = e["straightness"]
+        print(_line(f"{e['kind']}: end-to-end/contour", f"{st['mean']:.3f} ± {st['std']:.3f}"),
+              file=out)  # fmt: skip
+    ln = s["length"]
+    print(_line("length", f"mean {ln['mean']:.4g}, std {ln['std']:.3g}, "
+                f"[{ln['min']:.4g}, {ln['max']:.4g}]"), file=out)  # fmt: skip
+    c = s["contacts"]
+    print(_line("coordination number", f"{c['coordination_number']:.3f} (gap {c['gap']:.3g}, "
+                f"{c['pairs']} touching pairs)"), file=out)  # fmt: skip
+    if s["fill_grid"]:
+        g = s["fill_grid"]
+        print(_line("local fill fraction", f"mean {100 * g['mean']:.3f} %, std "
+                    f"{100 * g['std']:.3f} % (CV {g['cv']:.3f}) over {g['cells_inside']} cells "
+                    f"of {g['cell']:.3g}"), file=out)  # fmt: skip
+    if s["depth"]:
+        d = s["depth"]
+        print(_line("mean depth", f"{d['vertices_mean']:.3g} (uniform fill "
+                    f"{d['uniform_mean']:.3g})"), file=out)  # fmt: skip
+        if "centres_profile_error" in d:
+            print(_line("profile: largest miss", f"{d['centres_profile_error']:.3f} (relative "
+                        "density of middle vertices)"), file=out)  # fmt: skip
+    if s["porosity"]:
+        p = s["porosity"]
+        print(_line("porosity", f"{100 * p['porosity']:.3f} % ± {100 * p['stderr']:.3f} "
+                    f"(nominal {100 * p['porosity_nominal']:.3f} %)"), file=out)  # fmt: skip
+    else:
+        print(_line("shape", f"not found: {s['shape_note']}"), file=out)
+    if args.plot:
+        print(f"wrote {args.plot}", file=out)
+    return 0

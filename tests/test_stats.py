@@ -1,0 +1,179 @@
+"""Statistics of an aggregate (stats.py): orientation, crimp, contacts, fill, porosity."""
+
+import json
+
+import numpy as np
+import pytest
+import reference
+
+import fiberfill as ff
+from fiberfill import _material_kernels as mk
+from fiberfill.cli import main
+from fiberfill.crimp import PRESETS, crimped_fibers
+from fiberfill.place import placement, random_rotations
+from fiberfill.stats import contact_pairs, joint_angles, orientation_tensor, solid_share, stats
+
+
+def _posed(preset, count, rng, length=10.0, spread=20.0):
+    """``count`` fibers of ``preset`` in random poses (no fit: the crimp is untouched)."""
+    gen = np.random.default_rng(rng)
+    local, lengths = crimped_fibers(count, preset, length, rng=gen)
+    counts = np.full(count, 32, np.int64)
+    centers = gen.uniform(-spread, spread, (count, 3))
+    pts = placement(local, counts, centers, random_rotations(count, gen))
+    kind = ff.FiberKind(preset, length, radius=0.1)
+    return ff.Aggregate(pts, counts, 0.1, lengths, kinds=np.zeros(count, np.int32),
+                        params={"kinds": [kind.as_dict()]})  # fmt: skip
+
+
+def test_orientation_tensor_along_x_and_isotropic():
+    n = 50
+    pts = np.zeros((n * 4, 3))
+    pts[:, 0] = np.tile(np.arange(4.0), n)
+    pts[:, 1] = np.repeat(np.arange(n), 4)
+    agg = ff.Aggregate(pts, np.full(n, 4), 0.1, 3.0)
+    np.testing.assert_allclose(orientation_tensor(agg.points, agg.segments()),
+                               np.diag([1.0, 0, 0]), atol=1e-12)  # fmt: skip
+    iso = _posed("t2a", 20000, 1)
+    a = orientation_tensor(iso.points, iso.segments())
+    np.testing.assert_allclose(a, np.eye(3) / 3, atol=0.01)
+    assert np.trace(a) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("name", [n for n in PRESETS if n.startswith("t")])
+def test_measured_crimp_lies_in_the_presets_ranges(name):
+    c = PRESETS[name]
+    agg = _posed(name, 300, 2)
+    (entry,) = stats(agg, shape=ff.builtin("sphere"), probes=1000)["crimp"]
+    assert entry["bend_in_range"] == 1.0
+    b = entry["bend_deg"]
+    lo, hi = entry["bend_range_deg"]
+    # The ranges are reached, not merely respected: the extremes come within a degree.
+    assert b["max"] > hi - 1.0 and b["min"] < lo + 1.0
+    if c.theta_min == c.theta_max:
+        assert b["std"] < 1e-6
+    t = entry["twist_deg"]
+    if c.theta_min == c.theta_max == 0:
+        assert t["n"] == 0  # straight joints have no bending plane
+        assert entry["straightness"]["min"] == pytest.approx(1.0)
+        return
+    assert entry["twist_in_range"] == 1.0
+    if c.phi_max - c.phi_min > 1:
+        assert t["max"] > c.phi_max - 1.0 and t["min"] < c.phi_min + 1.0
+    else:
+        assert t["mean"] == pytest.approx(c.phi_min, abs=1e-6)
+    assert 0 < entry["straightness"]["mean"] < 1
+
+
+def test_twist_sign_follows_the_right_hand_rule():
+    # A helix of constant bend and twist: phi = +10 deg measures as +10, not -10.
+    agg = _posed("t1f", 5, 3)
+    tw = joint_angles(agg.points, agg.counts)["twist"]
+    np.testing.assert_allclose(tw, 10.8, atol=1e-6)
+
+
+def test_segment_distance_matches_the_reference():
+    gen = np.random.default_rng(4)
+    p0, p1, q0, q1 = gen.normal(size=(4, 2000, 3))
+    q1[:200] = q0[:200] + (p1[:200] - p0[:200]) * 0.7  # parallel pairs
+    p1[200:300] = p0[200:300]  # a degenerate segment (a point)
+    want = reference.segment_distance(p0, p1, q0, q1)
+    got = np.array([mk.segment_distance(*x) for x in zip(p0, p1, q0, q1)])
+    np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+@pytest.mark.parametrize("gap", [0.0, 0.3])
+def test_contacts_match_brute_force(gap):
+    gen = np.random.default_rng(5)
+    f, n = 120, 6
+    steps = gen.normal(size=(f, n, 3)) * 0.6
+    pts = (np.cumsum(steps, axis=1) + gen.uniform(-4, 4, (f, 1, 3))).reshape(-1, 3)
+    counts = np.full(f, n)
+    radii = gen.uniform(0.05, 0.3, f)
+    agg = ff.Aggregate(pts, counts, radii, 3.0)
+    got = {tuple(p) for p in contact_pairs(agg, gap).tolist()}
+    want = reference.contact_pairs(pts, counts, radii, gap)
+    assert len(want) > 50
+    assert got == want
+
+
+def test_solid_points_match_brute_force():
+    gen = np.random.default_rng(6)
+    f, n = 40, 5
+    pts = (np.cumsum(gen.normal(size=(f, n, 3)) * 0.8, axis=1)).reshape(-1, 3)
+    radii = gen.uniform(0.1, 0.5, f)
+    agg = ff.Aggregate(pts, np.full(f, n), radii, 3.0)
+    q = gen.uniform(-4, 4, (5000, 3))
+    want = reference.points_in_fibers(q, pts, np.full(f, n), radii)
+    assert 100 < want.sum() < 4900
+    np.testing.assert_array_equal(solid_share(agg, q), want)
+
+
+@pytest.fixture(scope="module")
+def sphere_fill():
+    return ff.fill(ff.builtin("sphere"), 1500, radius=0.2, rng=7, measure=False)
+
+
+def test_porosity_and_fill_grid_agree_with_the_volume_fraction(sphere_fill):
+    s = stats(sphere_fill, probes=100_000, rng=1)
+    p = s["porosity"]
+    nominal = p["volume_fraction_nominal"]
+    assert p["shape_volume"] == pytest.approx(ff.builtin("sphere").exact_volume)
+    # Overlaps make the probed solid a little less than the nominal; never more than
+    # the nominal plus four standard errors (and the caps).
+    assert nominal * 0.9 - 4 * p["stderr"] < p["solid_fraction_probed"]
+    assert p["solid_fraction_probed"] < nominal + 4 * p["stderr"]
+    g = s["fill_grid"]
+    assert g["cells_inside"] > 100
+    assert 0.7 * nominal < g["mean"] < 1.6 * nominal
+    d = s["depth"]
+    assert sum(d["uniform_share"]) == pytest.approx(1.0)
+    assert d["vertices_mean"] > 0
+    json.dumps(s)
+
+
+def test_stats_cli_json_text_and_plot(tmp_path, sphere_fill, capsys):
+    path = tmp_path / "s.npz"
+    ff.write(sphere_fill, path)
+    assert main(["stats", str(path), "--json", "--probes", "2000"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["fibers"] == sphere_fill.n_fibers
+    assert s["contacts"]["coordination_number"] > 0
+    png = tmp_path / "s.png"
+    assert main(["stats", str(path), "--probes", "2000", "--plot", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "coordination number" in out and "porosity" in out
+    assert png.stat().st_size > 20_000
+
+
+def test_stats_cli_bad_input_is_one_line(tmp_path, capsys):
+    assert main(["stats", str(tmp_path / "missing.npz")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("fiberfill: error:") and "\n" not in err
+    assert main(["stats", str(tmp_path / "missing.npz"), "--plot", "x.gif"]) == 2
+    assert "--plot" in capsys.readouterr().err
+
+
+def test_stats_without_the_shape_still_counts(sphere_fill):
+    agg = ff.Aggregate(sphere_fill.points, sphere_fill.counts, sphere_fill.radii,
+                       sphere_fill.lengths, params={"shape": {"name": "gone"}})  # fmt: skip
+    s = stats(agg, probes=1000)
+    assert s["porosity"] is None and "gone" in s["shape_note"]
+    assert s["contacts"]["pairs"] > 0
+
+
+def test_stats_on_a_real_mesh(tmp_path):
+    from conftest import mesh_path
+
+    shape = ff.load_mesh(mesh_path("stanford-bunny-closed-3k.off"), scale_to=50)
+    agg = ff.fill(shape, 300, rng=8, resolution=64, measure=False)
+    s = stats(agg, probes=5000)  # the mesh is reloaded from the aggregate's parameters
+    assert s["shape_note"] is None
+    assert s["porosity"]["shape_volume"] == pytest.approx(shape_volume(shape), rel=0.05)
+    assert s["depth"]["vertices_quantiles"][0] >= 0
+
+
+def shape_volume(mesh):
+    import trimesh
+
+    return abs(trimesh.Trimesh(mesh.vertices, mesh.faces).volume)
