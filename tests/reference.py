@@ -179,3 +179,11 @@ def points_in_fibers(query, points, counts, radii):
             out |= point_segment_distance(query, a, b) <= radii[f]
         o += c
     return out
+
+
+def voxelize_capsules(dims, points, counts, radii, origin, h):
+    """``dims`` uint8 image: 1 where a voxel centre is within a fiber's radius of one of
+    its segments (every voxel against every segment)."""
+    idx = np.stack(np.meshgrid(*[np.arange(d) for d in dims], indexing="ij"), -1).reshape(-1, 3)
+    centres = np.asarray(origin, float) + (idx + 0.5) * h
+    return points_in_fibers(centres, points, counts, radii).reshape(dims).astype(np.uint8)

@@ -268,3 +268,16 @@ def voxelize_capsules(image, points, starts, radius, lo, h, label):
                 k1 = min(int(math.floor((z1 - lo[2]) / h - 0.5)), nz - 1)
                 for k in range(k0, k1 + 1):
                     image[ix, iy, k] = label
+
+
+@njit(cache=True, parallel=True)
+def relabel_boxes(image, los, size, src, dst):
+    """In each cube of ``size`` voxels from corner ``los[b]`` (clipped to the image), set
+    voxels labelled ``src`` to ``dst``."""
+    nx, ny, nz = image.shape
+    for b in prange(los.shape[0]):
+        for i in range(max(los[b, 0], 0), min(los[b, 0] + size, nx)):
+            for j in range(max(los[b, 1], 0), min(los[b, 1] + size, ny)):
+                for k in range(max(los[b, 2], 0), min(los[b, 2] + size, nz)):
+                    if image[i, j, k] == src:
+                        image[i, j, k] = dst

@@ -57,6 +57,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 _FORMATS_HELP = ".npz, .obj, .ply, .usda/.usdc/.usd, .hair, .pbrt, .glb/.gltf, .xml (Mitsuba)"
+_FORMATS_HELP += ", .npy/.tif (voxel images)"
 
 
 def _add_export_options(g) -> None:
@@ -85,6 +86,9 @@ def _add_export_options(g) -> None:
         metavar="M",
         help="USD/glTF: metres per shape unit (0.01: a 50-unit shape is 50 cm)",
     )
+    from .cli_materials import add_voxel_options
+
+    add_voxel_options(g)
 
 
 def _check_outputs(outputs, args) -> None:
@@ -124,6 +128,10 @@ def _export_options(out, args, shape=None) -> dict:
             opts["shape"] = shape
     if suffix in (".glb", ".gltf"):
         opts["meters_per_unit"] = args.meters_per_unit
+    if suffix in io.VOXEL_SUFFIXES:
+        from .cli_materials import voxel_options
+
+        opts.update(voxel_options(args, shape))
     return opts
 
 
@@ -353,9 +361,9 @@ def build_parser() -> argparse.ArgumentParser:
     convert.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     convert.set_defaults(func=cmd_convert)
 
-    from . import cli_stats  # materials (issue 14): its own module
+    from . import cli_materials  # materials (issue 14): its own module
 
-    cli_stats.add_parser(sub)
+    cli_materials.add_parser(sub)
     return parser
 
 
@@ -490,6 +498,10 @@ def cmd_fill(args) -> int:
 
         numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
     shape = shape_from_spec(args.shape, scale_to=args.scale_to)
+    from .cli_materials import check_voxel_outputs
+
+    radii = [k.radius for k in kinds] if kinds else [0.05 if args.radius is None else args.radius]
+    check_voxel_outputs(args.output, args, *shape.bounds, radii)
     progress = _Progress(sys.stderr.isatty() and not args.quiet and not args.json)
     try:
         agg = fill(
@@ -642,7 +654,10 @@ def cmd_convert(args) -> int:
 
     _check_outputs(args.outputs, args)
     agg = io.read(args.input)
-    shape = _saved_shape(agg) if args.with_shape else None
+    from .cli_materials import check_voxel_outputs
+
+    check_voxel_outputs(args.outputs, args, *agg.bounds(), agg.radii)
+    shape = _saved_shape(agg) if args.with_shape or args.voxel_shape else None
     for out in args.outputs:
         io.write(agg, out, **_export_options(out, args, shape))
         if not args.quiet:

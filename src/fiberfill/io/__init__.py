@@ -15,7 +15,7 @@ from pathlib import Path
 
 from .._util import FiberfillError
 from ..aggregate import Aggregate
-from . import gltf, hair, mitsuba, npz, obj, pbrt, ply, usd
+from . import gltf, hair, mitsuba, npz, obj, pbrt, ply, usd, voxels
 
 __all__ = ["WRITERS", "READERS", "TUBE_SUFFIXES", "FORMATS", "write", "read", "suffix_of"]
 
@@ -33,6 +33,9 @@ WRITERS: dict[str, Writer] = {
     ".pbrt": pbrt.write,
     ".glb": gltf.write,
     ".gltf": gltf.write,
+    ".npy": voxels.write_npy,
+    ".tif": voxels.write_tif,
+    ".tiff": voxels.write_tif,
 }
 
 #: Suffixes whose writers take ``tubes=True, sides=, caps=`` (a triangle mesh of cylinders).
@@ -51,7 +54,13 @@ FORMATS: dict[str, str] = {
     ".glb": "binary glTF 2.0 lines (or --tubes mesh)",
     ".gltf": "glTF 2.0 lines, buffer embedded (or --tubes mesh)",
     ".xml": "Mitsuba 3 scene (+ NAME_curves.txt linear curves)",
+    ".npy": "voxel image, numpy [x, y, z] uint8 (+ NAME.json: voxel size, origin)",
+    ".tif": "voxel image, 3D TIFF for porespy/PuMA/ImageJ (+ NAME.json)",
+    ".tiff": "voxel image, 3D TIFF (as .tif)",
 }
+
+#: Suffixes whose writers take ``voxel_size=, shape=`` (a solid voxel image).
+VOXEL_SUFFIXES = frozenset({".npy", ".tif", ".tiff"})
 
 READERS: dict[str, Callable[[Path], Aggregate]] = {
     ".npz": npz.read,

@@ -1,4 +1,4 @@
-"""``fiberfill stats AGG.npz``: the numbers of an aggregate as a fibrous material.
+"""Materials commands and options: ``fiberfill stats AGG.npz``, voxel outputs, density.
 
 Parsing and printing only; the numbers come from ``stats.stats``.
 """
@@ -114,3 +114,46 @@ def run(args) -> int:
     if args.plot:
         print(f"wrote {args.plot}", file=out)
     return 0
+
+
+# --- voxel outputs (-o NAME.tif / NAME.npy), shared by fill and convert ------------------
+
+
+def add_voxel_options(g) -> None:
+    g.add_argument(
+        "--voxel-size",
+        type=float,
+        metavar="H",
+        help=".npy/.tif voxel images: voxel edge in shape units (default: a fifth of the "
+        "smallest fiber radius)",
+    )
+    g.add_argument(
+        "--voxel-shape",
+        action="store_true",
+        help=".npy/.tif voxel images: label the shape's inside 2 (fibers 1, outside 0)",
+    )
+
+
+def voxel_options(args, shape) -> dict:
+    """Writer options of a voxel output from the command line."""
+    return {"voxel_size": args.voxel_size, "shape": shape if args.voxel_shape else None}
+
+
+def check_voxel_outputs(outputs, args, lo, hi, radii) -> None:
+    """Refuse, before any work, a voxel output that would not fit in memory.
+
+    ``lo, hi``: the box the image will cover (the shape's box for a fill: its fibers stay
+    inside); ``radii``: the fibers' radii.
+    """
+    from pathlib import Path
+
+    from . import io
+    from .voxel import voxel_plan
+
+    if not any(Path(o).suffix.lower() in io.VOXEL_SUFFIXES for o in outputs):
+        if args.voxel_size is not None or args.voxel_shape:
+            raise FiberfillError(
+                "--voxel-size and --voxel-shape apply to .npy and .tif outputs; none was given"
+            )
+        return
+    voxel_plan(lo, hi, radii, args.voxel_size, with_shape=args.voxel_shape)

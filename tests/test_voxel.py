@@ -1,0 +1,107 @@
+"""Voxel images (voxel.py, io/voxels.py): kernel against the naive reference, solid
+fraction against the aggregate's volume, files readable by tifffile and porespy."""
+
+import json
+
+import numpy as np
+import pytest
+import reference
+
+import fiberfill as ff
+from fiberfill.cli import main
+from fiberfill.stats import stats
+from fiberfill.voxel import FIBER, INSIDE, voxelize
+
+
+def test_voxelize_matches_the_naive_reference():
+    gen = np.random.default_rng(1)
+    f, n = 12, 6
+    pts = (np.cumsum(gen.normal(size=(f, n, 3)) * 0.7, axis=1)).reshape(-1, 3)
+    pts[:n] = [[0, 0, z] for z in np.linspace(-1, 1, n)]  # one fiber along z (a column)
+    pts[n : 2 * n, 2] = 0.3  # one in an xy plane
+    radii = gen.uniform(0.15, 0.5, f)
+    agg = ff.Aggregate(pts, np.full(f, n), radii, 3.0)
+    im = voxelize(agg, 0.09)
+    want = reference.voxelize_capsules(im.values.shape, pts, np.full(f, n), radii, im.origin, 0.09)
+    assert want.sum() > 1000
+    np.testing.assert_array_equal(im.values, want)
+
+
+def test_a_capsule_has_its_volume():
+    agg = ff.Aggregate([[0.1, 0.2, 0.3], [2.1, 1.2, 0.8]], [2], 0.4, 1.0)
+    length = np.linalg.norm([2, 1, 0.5])
+    want = np.pi * 0.4**2 * length + 4 / 3 * np.pi * 0.4**3
+    for h in (0.08, 0.04):  # r/5, r/10
+        im = voxelize(agg, h)
+        assert (im.values == FIBER).sum() * h**3 == pytest.approx(want, rel=0.02)
+
+
+@pytest.fixture(scope="module")
+def box_fill():
+    """Straight fibers without overlap in a box: the union of their capsules is their
+    volume plus the end caps, exactly."""
+    return ff.fill(ff.builtin("box"), crimp="t1a", length=25.0, radius=0.5, fill_fraction=0.02,
+                   no_overlap=True, rng=2, measure=False)  # fmt: skip
+
+
+def test_solid_fraction_matches_the_volume_fraction(box_fill):
+    agg = box_fill
+    assert agg.measures["overlapping_fibers"] == 0
+    shape = ff.builtin("box")
+    im = voxelize(agg, shape=shape)  # the default voxel: a fifth of the radius
+    assert im.voxel_size == pytest.approx(0.1)
+    caps = np.sum(4 / 3 * np.pi * agg.radii**3) / shape.exact_volume
+    want = agg.measures["volume_fraction"] + caps
+    # Discretisation: voxel centres sample each capsule's volume; at h = r/5 the error
+    # of one capsule is about a percent, and it averages out over many fibers.
+    assert im.solid_fraction() == pytest.approx(want, rel=0.01)
+    inside = np.count_nonzero(im.values == INSIDE) + np.count_nonzero(im.values == FIBER)
+    assert inside * im.voxel_size**3 == pytest.approx(shape.exact_volume, rel=0.01)
+    # The same union of capsules by random probes (stats): two independent estimates.
+    p = stats(agg, probes=200_000, rng=3)["porosity"]
+    assert im.solid_fraction() == pytest.approx(p["solid_fraction_probed"], abs=4 * p["stderr"])
+
+
+def test_porespy_reads_the_porosity(box_fill, tmp_path):
+    ps = pytest.importorskip("porespy", reason="porespy is an optional test dependency")
+    tifffile = pytest.importorskip("tifffile")
+    path = tmp_path / "box.tif"
+    ff.write(box_fill, path, voxel_size=0.25, shape=ff.builtin("box"))
+    zyx = tifffile.imread(path)
+    meta = json.loads((tmp_path / "box.json").read_text())
+    assert zyx.shape == tuple(meta["dims"][::-1])
+    with tifffile.TiffFile(path) as tif:
+        assert tif.imagej_metadata["spacing"] == pytest.approx(0.25)
+    # porespy's convention: 1 void, 0 solid, 2 ignored (here: outside the shape).
+    porosity = ps.metrics.porosity(np.choose(zyx, [2, 0, 1]))
+    assert porosity == pytest.approx(1 - meta["solid_fraction"], abs=1e-9)
+    assert porosity == pytest.approx(1 - box_fill.measures["volume_fraction"], abs=0.005)
+
+
+def test_npy_output_and_sidecar(tmp_path, box_fill):
+    path = tmp_path / "agg.npy"
+    ff.write(box_fill, path, voxel_size=0.5)
+    im = np.load(path)
+    meta = json.loads((tmp_path / "agg.json").read_text())
+    assert list(im.shape) == meta["dims"] and meta["axes"] == "xyz"
+    assert set(np.unique(im)) == {0, 1}
+    assert meta["voxel_size"] == 0.5
+
+
+def test_cli_refuses_a_huge_image_before_work(tmp_path, capsys):
+    out = tmp_path / "a.tif"
+    code = main(["fill", "builtin:box", "-o", str(out), "--voxel-size", "0.001", "-q"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "\n" not in err and "GiB" in err and "--voxel-size" in err
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_cli_fill_and_convert_write_voxels(tmp_path, capsys):
+    npz, tif = tmp_path / "a.npz", tmp_path / "a.tif"
+    args = ["fill", "builtin:sphere", "-n", "50", "--radius", "0.5", "--seed", "1", "-q"]
+    assert main([*args, "-o", str(npz)]) == 0
+    assert main(["convert", str(npz), str(tif), "--voxel-size", "0.3", "--voxel-shape"]) == 0
+    meta = json.loads((tmp_path / "a.json").read_text())
+    assert 0 < meta["solid_fraction"] < 0.05
+    assert main(["convert", str(npz), str(tmp_path / "b.obj"), "--voxel-size", "1"]) == 2
+    assert "apply to .npy and .tif" in capsys.readouterr().err
