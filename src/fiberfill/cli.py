@@ -283,6 +283,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--threads", type=_positive_int, help="worker threads (default: all cores)")
     g.add_argument("--json", action="store_true", help="print the measures as JSON")
     g.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    from .cli_materials import add_density_options
+
+    add_density_options(fill)
     fill.set_defaults(func=cmd_fill)
 
     presets = sub.add_parser("presets", help="list the crimp presets and their angles")
@@ -498,8 +501,10 @@ def cmd_fill(args) -> int:
 
         numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
     shape = shape_from_spec(args.shape, scale_to=args.scale_to)
-    from .cli_materials import check_voxel_outputs
+    from .cli_materials import check_density_options, check_voxel_outputs, density_field
 
+    check_density_options(args)
+    field = density_field(args, shape)
     radii = [k.radius for k in kinds] if kinds else [0.05 if args.radius is None else args.radius]
     check_voxel_outputs(args.output, args, *shape.bounds, radii)
     progress = _Progress(sys.stderr.isatty() and not args.quiet and not args.json)
@@ -523,6 +528,7 @@ def cmd_fill(args) -> int:
             fill_fraction=args.fill,
             density=args.density,
             fuzz=None if args.fuzz is None else tuple(args.fuzz),
+            density_field=field,
         )
     finally:
         progress.close()
@@ -541,6 +547,10 @@ def cmd_fill(args) -> int:
             print(f"wrote {out}")
         if args.preview:
             print(f"wrote {args.preview}")
+    if args.profile is not None:
+        from .cli_materials import report_profile
+
+        report_profile(agg, shape, args, sys.stdout)
     if agg.measures.get("fill_fraction_short"):
         msg = (
             f"fill fraction {args.fill:g} not reached without overlap; the largest reached is "

@@ -157,3 +157,78 @@ def check_voxel_outputs(outputs, args, lo, hi, radii) -> None:
             )
         return
     voxel_plan(lo, hi, radii, args.voxel_size, with_shape=args.voxel_shape)
+
+
+# --- density that varies in space (fill) -------------------------------------------------
+
+
+def add_density_options(fill) -> None:
+    g = fill.add_argument_group("density in space (beyond the paper: uniform by default)")
+    x = g.add_mutually_exclusive_group()
+    x.add_argument(
+        "--profile",
+        metavar="D:W,...",
+        help='relative density by depth below the surface, piecewise linear: "0:0.2,5:1" '
+        "is a fluffy shell over a dense core (depths in shape units)",
+    )
+    x.add_argument(
+        "--density-volume",
+        metavar="FILE",
+        help="relative density from a 3D volume: .npy with FILE.json of bounds "
+        '({"bounds": [[x0,y0,z0],[x1,y1,z1]]}), or a 3D .tif (bounds: its .json or the '
+        "shape's box)",
+    )
+    g.add_argument(
+        "--profile-plot",
+        metavar="PNG",
+        help="with --profile: plot the density by depth reached against the one asked",
+    )
+
+
+def density_field(args, shape):
+    """The density field the options ask for (None: the paper's uniform placement)."""
+    from .density import DepthProfile, load_density_volume
+
+    if args.profile is not None:
+        return DepthProfile.parse(args.profile)
+    if args.density_volume is not None:
+        return load_density_volume(args.density_volume, shape=shape)
+    return None
+
+
+def check_density_options(args) -> None:
+    """Option checks of the density group, before any work."""
+    if args.profile_plot is None:
+        return
+    if args.profile is None:
+        raise FiberfillError("--profile-plot applies to --profile; give --profile too")
+    from pathlib import Path
+
+    suffix = Path(args.profile_plot).suffix.lower()
+    if suffix not in (".png", ".jpg", ".jpeg", ".svg", ".pdf"):
+        raise FiberfillError(
+            f"--profile-plot {args.profile_plot!r} must end in .png, .jpg, .svg or .pdf"
+        )
+    folder = Path(args.profile_plot).parent
+    if str(folder) and not folder.is_dir():
+        raise FiberfillError(f"output folder {str(folder)!r} does not exist; create it first")
+
+
+def report_profile(agg, shape, args, out) -> None:
+    """After a fill with --profile: the largest miss, and the plot if asked."""
+    from .stats import depth_profile
+
+    d = depth_profile(agg, shape=shape)
+    err = d.get("centres_profile_error")
+    if not (args.quiet or args.json) and err is not None:
+        print(
+            f"profile: middle vertices within {err:.3f} of the asked relative density below "
+            f"depth {d['profile_compared_from_depth']:.3g}",
+            file=out,
+        )
+    if args.profile_plot:
+        from .render.material_plots import plot_profile
+
+        plot_profile(d, args.profile_plot, title=f"--profile {args.profile}")
+        if not (args.quiet or args.json):
+            print(f"wrote {args.profile_plot}", file=out)

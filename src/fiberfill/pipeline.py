@@ -172,6 +172,7 @@ def fill(
     fill_fraction: float | None = None,
     density: float | None = None,
     fuzz: tuple[float, float] | None = None,
+    density_field=None,
 ) -> Aggregate:
     """Fill ``shape`` with ``count`` crimped fibers.
 
@@ -222,6 +223,10 @@ def fill(
     fuzz : (share, depth), optional
         Let this share of the fibers stick out of the surface by up to ``depth`` (loose
         ends, as real dust has); off by default, as in the paper.
+    density_field : DepthProfile or VolumeDensity, optional
+        Place middle vertices with this relative density (``density.py``; beyond the
+        paper, which places uniformly). The count is unchanged, so a ``fill_fraction``
+        is the mean over the shape.
 
     Returns
     -------
@@ -241,6 +246,8 @@ def fill(
         raise FiberfillError("a mixture needs at least one fiber kind")
     if fill_fraction is not None and no_overlap:
         _check_reachable(fill_fraction, kinds, gap)
+    if density_field is not None:
+        density_field.check_shape(shape)
     if fill_fraction is not None or density is not None:
         if grid is None and shape.exact_volume is None:
             grid = sdf_grid(
@@ -315,7 +322,7 @@ def fill(
     # Initial placement (§3.2.1).
     t0 = time.perf_counter()
     lo, hi = (np.asarray(b, float) for b in shape.bounds)
-    centers = interior_points(grid, lo, hi, len(counts), gen)
+    centers = interior_points(grid, lo, hi, len(counts), gen, density=density_field)
     rotations = random_rotations(len(counts), gen)
     posed = placement(local, counts, centers, rotations)
     t1 = time.perf_counter() - t0
@@ -428,6 +435,8 @@ def fill(
         params["density"] = float(density)
     if fuzz is not None:
         params["fuzz"] = {"share": fuzz[0], "depth": fuzz[1]}
+    if density_field is not None:
+        params["density_field"] = density_field.as_dict()
     return Aggregate(
         points=result.points,
         counts=counts,

@@ -16,8 +16,15 @@ from ._util import FiberfillError
 __all__ = ["interior_points", "random_rotations", "placement"]
 
 
-def interior_points(grid, lo, hi, count: int, rng: np.random.Generator) -> np.ndarray:
-    """``count`` points ``(count, 3)`` uniform inside the shape, by rejection in its box."""
+def interior_points(grid, lo, hi, count: int, rng: np.random.Generator, density=None) -> np.ndarray:
+    """``count`` points ``(count, 3)`` uniform inside the shape, by rejection in its box.
+
+    ``density``: a field of ``density.py`` (beyond the paper); the points then follow it.
+    """
+    if density is not None:
+        from .density import weighted_interior_points
+
+        return weighted_interior_points(grid, lo, hi, count, rng, density)
     out = np.empty((count, 3))
     got = 0
     tries = 0

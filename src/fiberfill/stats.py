@@ -23,7 +23,14 @@ from ._util import FiberfillError, as_rng
 from .aggregate import Aggregate, segment_pairs
 from .shapes import Mesh, Shape
 
-__all__ = ["stats", "saved_shape", "contact_pairs", "orientation_tensor", "joint_angles"]
+__all__ = [
+    "stats",
+    "depth_profile",
+    "saved_shape",
+    "contact_pairs",
+    "orientation_tensor",
+    "joint_angles",
+]
 
 log = logging.getLogger(__name__)
 
@@ -391,10 +398,50 @@ def _depth_stats(agg, shape, rng, ref_points, max_vertices=200_000):
         norm = float(np.sum(asked * ref_h))
         asked = asked / norm if norm > 0 else asked
         out["asked_relative"] = asked.tolist()
-        # Bins holding at least 1 % of the volume: the thin deepest bins are noise.
-        big = (ref_h >= 0.01) & np.isfinite(rel_m)
-        out["centres_profile_error"] = float(np.max(np.abs(rel_m[big] - asked[big])))
+        # The fit pushes fibers whose middle vertex lies less than about half a length
+        # deep further in (a fiber cannot be centred on the surface and lie inside), so
+        # the profile is compared below half the mean length, on bins holding at least
+        # 1 % of the volume (the thin deepest bins are noise).
+        half = 0.5 * float(np.mean(agg.lengths))
+        big = (ref_h >= 0.01) & np.isfinite(rel_m) & (edges[:-1] >= half)
+        out["profile_compared_from_depth"] = half
+        out["centres_profile_error"] = (
+            float(np.max(np.abs(rel_m[big] - asked[big]))) if big.any() else None
+        )
     return out
+
+
+def depth_profile(
+    agg: Aggregate,
+    *,
+    shape: Shape | None = None,
+    probes: int = 100_000,
+    rng: np.random.Generator | int | None = 0,
+) -> dict:
+    """The fibers' density by depth against a uniform fill, and against the asked profile.
+
+    Parameters
+    ----------
+    agg : Aggregate
+        Where it was filled with a ``DepthProfile``, the result has ``asked_relative`` and
+        ``centres_profile_error`` too.
+    shape : Shape, optional
+        Default ``saved_shape(agg)``.
+    probes : int
+        Uniform points in the shape for the reference depths.
+    rng : Generator, int or None
+
+    Returns
+    -------
+    dict
+        As ``stats(agg)["depth"]``: bin ``edges (25,)``, ``uniform_share (24,)``,
+        ``vertices_relative`` and ``centres_relative (24,)`` (density over a uniform
+        fill's, mean 1 over the volume), ``asked_relative (24,)``.
+    """
+    gen = as_rng(rng)
+    shape = saved_shape(agg) if shape is None else shape
+    ref, _ = _uniform_inside(shape, probes, gen)
+    return _depth_stats(agg, shape, gen, ref)
 
 
 def stats(
@@ -515,7 +562,7 @@ def stats(
         out["fill_grid"] = _fill_grid(agg, shape, cells)
         seconds["fill_grid"] = time.perf_counter() - t
         t = time.perf_counter()
-        out["depth"] = _depth_stats(agg, shape, gen, probe_pts[:20000])
+        out["depth"] = _depth_stats(agg, shape, gen, probe_pts[:100_000])
         seconds["depth"] = time.perf_counter() - t
     seconds["total"] = time.perf_counter() - t0
     out["seconds"] = seconds

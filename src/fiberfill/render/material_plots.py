@@ -10,7 +10,7 @@ import numpy as np
 from ..aggregate import Aggregate
 from .plots import _pyplot, _save
 
-__all__ = ["plot_stats"]
+__all__ = ["plot_stats", "plot_profile"]
 
 log = logging.getLogger(__name__)
 
@@ -30,6 +30,45 @@ def _angle_panel(ax, values, fibers, kind_of, entries, key, range_key, label):
             ax.axvspan(lo - 0.15, hi + 0.15, color=f"C{k}", alpha=0.12, lw=0)
     ax.set_xlabel(label)
     ax.set_yticks([])
+
+
+def _depth_panel(ax, d):
+    edges = np.asarray(d["edges"])
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    share = np.asarray(d["uniform_share"])
+    keep = share >= 0.005  # the deepest bins hold almost no volume: noise
+    for key, label in (("vertices_relative", "all vertices"),
+                       ("centres_relative", "middle vertices")):  # fmt: skip
+        y = np.array([np.nan if v is None else v for v in d[key]])
+        ax.plot(mid[keep], y[keep], lw=1.5, label=label)
+    if "asked_relative" in d:
+        ax.plot(mid[keep], np.asarray(d["asked_relative"])[keep], "k--", lw=1.2,
+                label="asked profile")  # fmt: skip
+        if d.get("profile_compared_from_depth"):
+            ax.axvspan(0, d["profile_compared_from_depth"], color="0.9", lw=0,
+                       label="within half a fiber of the surface")  # fmt: skip
+    ax.axhline(1.0, color="0.6", lw=0.8)
+    ax.set_xlabel("depth below the surface")
+    ax.set_ylabel("density / uniform")
+    ax.legend(frameon=False, fontsize=7)
+    ax.set_title("fiber density by depth", fontsize=9)
+
+
+def plot_profile(depth: dict, path: str | os.PathLike, *, title: str | None = None) -> None:
+    """Draw the density by depth (``stats.depth_profile``) against the asked profile."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    try:
+        _depth_panel(ax, depth)
+        if depth.get("centres_profile_error") is not None:
+            ax.set_title(
+                f"{title + ': ' if title else ''}largest miss {depth['centres_profile_error']:.2f}",
+                fontsize=9,
+            )
+        _save(fig, path, 110)
+    finally:
+        plt.close(fig)
+    log.info("wrote profile plot %s", path)
 
 
 def plot_stats(
@@ -125,24 +164,8 @@ def plot_stats(
             ax.set_axis_off()
 
         ax = axes[1, 3]
-        d = summary.get("depth")
-        if d:
-            edges = np.asarray(d["edges"])
-            mid = 0.5 * (edges[1:] + edges[:-1])
-            share = np.asarray(d["uniform_share"])
-            keep = share >= 0.005  # the deepest bins hold almost no volume: noise
-            for key, label in (("vertices_relative", "all vertices"),
-                               ("centres_relative", "middle vertices")):  # fmt: skip
-                y = np.array([np.nan if v is None else v for v in d[key]])
-                ax.plot(mid[keep], y[keep], lw=1.5, label=label)
-            if "asked_relative" in d:
-                ax.plot(mid[keep], np.asarray(d["asked_relative"])[keep], "k--", lw=1.2,
-                        label="asked profile")  # fmt: skip
-            ax.axhline(1.0, color="0.6", lw=0.8)
-            ax.set_xlabel("depth below the surface")
-            ax.set_ylabel("density / uniform")
-            ax.legend(frameon=False, fontsize=7)
-            ax.set_title("fiber density by depth", fontsize=9)
+        if summary.get("depth"):
+            _depth_panel(ax, summary["depth"])
         else:
             ax.set_axis_off()
         p = summary.get("porosity")
