@@ -171,3 +171,14 @@ def test_cli_profile_with_fill_reports_and_plots(tmp_path, capsys):
     assert png.stat().st_size > 10_000
     assert main(["fill", "--profile-plot", str(png)]) == 2
     assert "--profile" in capsys.readouterr().err
+
+
+def test_re_placed_fibers_follow_the_field_too():
+    lo, hi = (np.asarray(b, float) for b in SPHERE.bounds)
+    part = VolumeDensity(np.ones((1, 1, 1)), [5.0, lo[1], lo[2]], hi)  # only x > 5
+    # Few moves allowed: many fibers cannot fit where first put and are re-placed.
+    agg = ff.fill(SPHERE, 3000, length=20.0, density_field=part, rng=10, measure=False,
+                  fit_params=ff.FitParams(max_moves=3, replace_tries=3))  # fmt: skip
+    assert agg.measures["replaced"] > 100
+    mids = agg.points[agg.offsets[:-1] + agg.counts // 2]
+    assert mids[:, 0].min() > 4.0  # uniform re-placement would put some anywhere

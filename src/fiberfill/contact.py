@@ -377,7 +377,7 @@ def _largest_free_set(points, run, over, overlapping):
 _POSES = 16
 
 
-def _re_place(points, bad, run, lengths, grid, fit_params, lo, hi, rng, must_fit):
+def _re_place(points, bad, run, lengths, grid, fit_params, lo, hi, rng, must_fit, density=None):
     """Give the fibers ``bad`` new poses (points and must_fit change in place).
 
     Each gets ``_POSES`` random poses (a random centre and orientation, rigid about the
@@ -390,7 +390,7 @@ def _re_place(points, bad, run, lengths, grid, fit_params, lo, hi, rng, must_fit
     sub = counts[who]
     qoff = _offsets(sub)
     src = _ranges(off[who], sub)  # each candidate's vertices, from its fiber's
-    posed = placement(points[src], sub, interior_points(grid, lo, hi, len(who), rng),
+    posed = placement(points[src], sub, interior_points(grid, lo, hi, len(who), rng, density),
                       random_rotations(len(who), rng))  # fmt: skip
     # fit reads its radii argument only as margins.
     again = fit_shape(posed, sub, lengths[who], run.margins[who], grid,
@@ -516,6 +516,7 @@ def resolve_contacts(
     margins: np.ndarray | None = None,
     bounds: tuple[np.ndarray, np.ndarray] | None = None,
     progress=None,
+    density=None,
 ) -> ContactResult:
     """Move fibers rigidly until no two of them overlap (see the module notes).
 
@@ -545,6 +546,8 @@ def resolve_contacts(
     progress : callable, optional
         ``progress(fraction)``: after each round, the share of the fibers active in the
         first round that are free (it can fall back after re-placements); 1 at the end.
+    density : density field, optional
+        New centres of re-placed fibers follow it (``density.py``).
 
     Returns
     -------
@@ -602,7 +605,7 @@ def resolve_contacts(
             if not len(bad):
                 break
             replaced += len(bad)
-            _re_place(points, bad, run, lengths, grid, fit_params, lo, hi, rng, must_fit)
+            _re_place(points, bad, run, lengths, grid, fit_params, lo, hi, rng, must_fit, density)
             n, over, prot, clear = run.rounds(
                 points, must_fit, params.max_rounds, params.patience, moved, rounds
             )

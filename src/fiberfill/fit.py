@@ -200,6 +200,7 @@ def fit(
     bounds: tuple[np.ndarray, np.ndarray] | None = None,
     progress: Callable[[float], None] | None = None,
     copy: bool = True,
+    density=None,
 ) -> FitResult:
     """Adjust posed fibers until they fit inside the grid's shape.
 
@@ -220,6 +221,8 @@ def fit(
         Called with the fraction of fibers done.
     copy : bool
         False lets the fit work in ``points`` itself (float64, C-contiguous), saving a copy.
+    density : density field, optional
+        New centres of the ``"replace"`` policy follow it (``density.py``).
     """
     points = np.array(points, dtype=np.float64, copy=copy, order="C")
     counts = np.asarray(counts, np.int64)
@@ -288,7 +291,7 @@ def fit(
             sub_counts = counts[bad]
             sub_off = _offsets(sub_counts)
             idx = _vertex_index(offsets, counts, bad)
-            centers = interior_points(grid, lo, hi, len(bad), rng)
+            centers = interior_points(grid, lo, hi, len(bad), rng, density=density)
             rotations = random_rotations(len(bad), rng)
             trial = _kernels.pose_fibers(points[idx], sub_off, sub_counts // 2, centers, rotations)
             sub = np.arange(len(bad))

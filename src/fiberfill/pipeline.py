@@ -345,6 +345,7 @@ def fill(
         bounds=(lo, hi),
         progress=None if progress is None else (lambda f: progress("fit", f)),
         copy=False,
+        density=density_field,
     )
     del posed
     keep = result.keep
@@ -369,6 +370,7 @@ def fill(
             margins=fit_margins,
             bounds=(lo, hi),
             progress=None if progress is None else (lambda f: progress("contact", f)),
+            density=density_field,
         )
         result.points = contact.points
         k2 = contact.keep
