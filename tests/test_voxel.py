@@ -105,3 +105,15 @@ def test_cli_fill_and_convert_write_voxels(tmp_path, capsys):
     assert 0 < meta["solid_fraction"] < 0.05
     assert main(["convert", str(npz), str(tmp_path / "b.obj"), "--voxel-size", "1"]) == 2
     assert "apply to .npy and .tif" in capsys.readouterr().err
+
+
+def test_shape_label_on_a_real_mesh():
+    import trimesh
+    from conftest import mesh_path
+
+    shape = ff.load_mesh(mesh_path("stanford-bunny-closed-3k.off"), scale_to=50)
+    agg = ff.fill(shape, 200, rng=4, resolution=64, measure=False)
+    im = voxelize(agg, 0.4, shape=shape)
+    want = abs(trimesh.Trimesh(shape.vertices, shape.faces).volume)
+    got = np.count_nonzero(im.values > 0) * 0.4**3
+    assert got == pytest.approx(want, rel=0.01)

@@ -21,7 +21,8 @@ import numpy as np
 from . import _material_kernels as _mk
 from ._util import FiberfillError, as_rng
 from .aggregate import Aggregate, segment_pairs
-from .shapes import Mesh, Shape
+from .shapes import Shape
+from .voxel import ShapeTest
 
 __all__ = [
     "stats",
@@ -289,20 +290,13 @@ def solid_share(agg: Aggregate, query: np.ndarray) -> np.ndarray:
     )  # fmt: skip
 
 
-def _inside(shape: Shape, pts: np.ndarray) -> np.ndarray:
-    """Inside test: the winding number for meshes (robust and faster than the distance)."""
-    if isinstance(shape, Mesh):
-        return shape.winding_number(pts) > 0.5
-    return shape.sdf(pts) < 0
-
-
-def _uniform_inside(shape, count, rng):
-    lo, hi = (np.asarray(b, float) for b in shape.bounds)
+def _uniform_inside(test: ShapeTest, count, rng):
+    lo, hi = (np.asarray(b, float) for b in test.shape.bounds)
     got, parts, tried = 0, [], 0
     while got < count:
         cand = rng.uniform(lo, hi, (max(1024, 2 * (count - got)), 3))
         tried += len(cand)
-        keep = cand[_inside(shape, cand)]
+        keep = cand[test.inside(cand)]
         parts.append(keep)
         got += len(keep)
         if got == 0 and tried > 1_000_000:
@@ -311,9 +305,9 @@ def _uniform_inside(shape, count, rng):
     return pts, float(np.prod(hi - lo)) * got / tried
 
 
-def _fill_grid(agg, shape, cells):
+def _fill_grid(agg, test: ShapeTest, cells):
     """Fiber volume per cell of a grid over the shape, over the cell volume."""
-    lo, hi = (np.asarray(b, float) for b in shape.bounds)
+    lo, hi = (np.asarray(b, float) for b in test.shape.bounds)
     h = float((hi - lo).max()) / cells
     dims = np.maximum(1, np.ceil((hi - lo) / h).astype(int))
     seg = segment_pairs(agg.counts, np.int64)
@@ -336,7 +330,7 @@ def _fill_grid(agg, shape, cells):
         / h**3
     )
     idx = np.stack(np.meshgrid(*[np.arange(d) for d in dims], indexing="ij"), -1).reshape(-1, 3)
-    sd = shape.sdf(lo + (idx + 0.5) * h).reshape(dims)
+    sd = test.sdf(lo + (idx + 0.5) * h).reshape(dims)
     wholly = sd < -0.5 * math.sqrt(3) * h
     inner = grid[wholly]
     z = dims[2] // 2
@@ -356,7 +350,7 @@ def _fill_grid(agg, shape, cells):
     return out
 
 
-def _depth_stats(agg, shape, rng, ref_points, max_vertices=200_000):
+def _depth_stats(agg, test: ShapeTest, rng, ref_points, max_vertices=200_000):
     """Depth ``-sdf`` of the vertices and middle vertices, against uniform interior points."""
     pts = agg.points
     if len(pts) > max_vertices:
@@ -364,9 +358,9 @@ def _depth_stats(agg, shape, rng, ref_points, max_vertices=200_000):
     mids = agg.points[agg.offsets[:-1] + agg.counts // 2]
     if len(mids) > max_vertices:
         mids = mids[rng.choice(len(mids), max_vertices, replace=False)]
-    depth = -shape.sdf(pts)
-    mid_depth = -shape.sdf(mids)
-    ref = -shape.sdf(ref_points)
+    depth = -test.sdf(pts)
+    mid_depth = -test.sdf(mids)
+    ref = -test.sdf(ref_points)
     top = float(max(ref.max(), depth.max(), 1e-12))
     bins = 24
     edges = np.linspace(0.0, top, bins + 1)
@@ -440,8 +434,9 @@ def depth_profile(
     """
     gen = as_rng(rng)
     shape = saved_shape(agg) if shape is None else shape
-    ref, _ = _uniform_inside(shape, probes, gen)
-    return _depth_stats(agg, shape, gen, ref)
+    test = ShapeTest.of(agg, shape)
+    ref, _ = _uniform_inside(test, probes, gen)
+    return _depth_stats(agg, test, gen, ref)
 
 
 def stats(
@@ -543,7 +538,8 @@ def stats(
             log.warning("stats without the shape: %s", exc)
     if shape is not None:
         t = time.perf_counter()
-        probe_pts, box_volume_est = _uniform_inside(shape, probes, gen)
+        test = ShapeTest.of(agg, shape)
+        probe_pts, box_volume_est = _uniform_inside(test, probes, gen)
         volume = shape.exact_volume or box_volume_est
         solid = solid_share(agg, probe_pts)
         p = float(solid.mean())
@@ -559,10 +555,10 @@ def stats(
         }
         seconds["porosity"] = time.perf_counter() - t
         t = time.perf_counter()
-        out["fill_grid"] = _fill_grid(agg, shape, cells)
+        out["fill_grid"] = _fill_grid(agg, test, cells)
         seconds["fill_grid"] = time.perf_counter() - t
         t = time.perf_counter()
-        out["depth"] = _depth_stats(agg, shape, gen, probe_pts[:100_000])
+        out["depth"] = _depth_stats(agg, test, gen, probe_pts[:100_000])
         seconds["depth"] = time.perf_counter() - t
     seconds["total"] = time.perf_counter() - t0
     out["seconds"] = seconds

@@ -18,7 +18,7 @@ import numpy as np
 from . import _material_kernels as _mk
 from ._util import FiberfillError
 from .aggregate import Aggregate, segment_pairs
-from .shapes import Mesh, Shape
+from .shapes import Mesh, PointCloud, Shape
 
 __all__ = [
     "VoxelImage",
@@ -135,7 +135,7 @@ def _check_voxel_size(voxel_size):
     return float(voxel_size)
 
 
-def _label_inside(image, origin, h, shape: Shape):
+def _label_inside(image, origin, h, test: ShapeTest):
     """Set void voxels inside ``shape`` to INSIDE, coarse to fine: the signed distance at
     a cube's centre decides the whole cube where the surface is further than its half
     diagonal; the other cubes are split in eight, down to single voxels, which the inside
@@ -153,14 +153,14 @@ def _label_inside(image, origin, h, shape: Shape):
             for i in range(0, len(los), step):
                 g = los[i : i + step]
                 g = g[image[g[:, 0], g[:, 1], g[:, 2]] == VOID]
-                w = g[_inside(shape, origin + (g + 0.5) * h)]
+                w = g[test.inside(origin + (g + 0.5) * h)]
                 image[w[:, 0], w[:, 1], w[:, 2]] = INSIDE
             return
         centres = origin + (los + 0.5 * size) * h
-        sd = np.concatenate(
-            [shape.sdf(centres[i : i + step]) for i in range(0, len(centres), step)]
-        )
+        sd = np.concatenate([test.sdf(centres[i : i + step]) for i in range(0, len(centres), step)])
         half_diag = 0.5 * math.sqrt(3.0) * size * h
+        if test.grid is not None:  # room for the grid's interpolation error
+            half_diag += test.NEAR * test.grid.h
         deep = np.ascontiguousarray(los[sd < -half_diag], np.int64)
         if len(deep):
             _mk.relabel_boxes(image, deep, size, np.uint8(VOID), np.uint8(INSIDE))
@@ -170,10 +170,49 @@ def _label_inside(image, origin, h, shape: Shape):
         los = los[np.all(los < dims, axis=1)]
 
 
-def _inside(shape, pts):
-    if isinstance(shape, Mesh):
-        return shape.winding_number(pts) > 0.5
-    return shape.sdf(pts) < 0
+class ShapeTest:
+    """Fast signed distance and inside tests of a shape for the materials tools.
+
+    Analytic shapes answer exactly. A mesh answers from its signed distance grid (built
+    once, or read from the cache the fill wrote): ``sdf`` is the grid's, and ``inside``
+    takes the grid's sign where the grid value is clear of the surface by more than a
+    quarter cell (``NEAR``), the exact winding number nearer. (The grid's zero level lies
+    within a small part of a cell of the mesh except at sharp features.)
+    """
+
+    NEAR = 0.25
+
+    def __init__(self, shape: Shape, *, resolution: int = 128, max_fiber_length: float = 0.0):
+        self.shape = shape
+        self.grid = None
+        if isinstance(shape, Mesh | PointCloud):
+            from .sdf import sdf_grid
+
+            self.grid = sdf_grid(shape, resolution=resolution, max_fiber_length=max_fiber_length)
+
+    @classmethod
+    def of(cls, agg: Aggregate, shape: Shape) -> ShapeTest:
+        """The test for the shape ``agg`` was filled in (its grid from the fill's cache)."""
+        res = agg.params.get("resolution") or 128
+        return cls(shape, resolution=int(res), max_fiber_length=float(agg.lengths.max()))
+
+    def sdf(self, pts: np.ndarray) -> np.ndarray:
+        if self.grid is None:
+            return self.shape.sdf(pts)
+        return self.grid.sample(pts)
+
+    def inside(self, pts: np.ndarray) -> np.ndarray:
+        if self.grid is None:
+            return self.shape.sdf(pts) < 0
+        s = self.grid.sample(pts)
+        out = s < 0
+        near = np.flatnonzero(np.abs(s) <= self.NEAR * self.grid.h)
+        if len(near):
+            if isinstance(self.shape, Mesh):
+                out[near] = self.shape.winding_number(pts[near]) > 0.5
+            else:
+                out[near] = self.shape.sdf(pts[near]) < 0
+        return out
 
 
 def voxel_plan(lo, hi, radii, voxel_size=None, *, with_shape=False, max_bytes=None):
@@ -249,5 +288,5 @@ def voxelize(
     _mk.voxelize_capsules(image, agg.points, seg[:, 0].copy(), agg.radii[fib], origin,
                           voxel_size, np.uint8(FIBER))  # fmt: skip
     if shape is not None:
-        _label_inside(image, origin, voxel_size, shape)
+        _label_inside(image, origin, voxel_size, ShapeTest.of(agg, shape))
     return VoxelImage(image, origin, voxel_size)
