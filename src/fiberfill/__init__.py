@@ -17,6 +17,7 @@ from ._util import FiberfillError
 from .aggregate import Aggregate
 from .contact import ContactParams, resolve_contacts
 from .crimp import PRESETS, Crimp, FiberKind, Lengths, crimped_fibers, preset
+from .density import DepthProfile, VolumeDensity, load_density_volume
 from .fit import FitParams
 from .io import read, write
 from .measure import fit_measures
@@ -39,6 +40,7 @@ from .shapes import (
     shape_from_spec,
 )
 from .stats import stats
+from .voxel import voxelize
 
 __version__ = "0.1.0"
 
@@ -49,6 +51,7 @@ __all__ = [
     "Capsule",
     "ContactParams",
     "Crimp",
+    "DepthProfile",
     "Ellipsoid",
     "FiberKind",
     "FiberfillError",
@@ -62,11 +65,13 @@ __all__ = [
     "Shape",
     "Sphere",
     "Torus",
+    "VolumeDensity",
     "builtin",
     "count_for",
     "crimped_fibers",
     "fill",
     "fit_measures",
+    "load_density_volume",
     "load_mesh",
     "load_recipe",
     "load_point_cloud",
@@ -77,5 +82,6 @@ __all__ = [
     "sdf_grid",
     "shape_from_spec",
     "stats",
+    "voxelize",
     "write",
 ]

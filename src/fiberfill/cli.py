@@ -474,6 +474,9 @@ def cmd_fill(args) -> int:
     if args.strict and args.fill is None:
         raise FiberfillError("--strict applies to --fill; give --fill FRACTION too")
     _check_outputs(args.output, args)
+    from .cli_materials import check_density_options
+
+    check_density_options(args)  # --profile, --density-volume, --part-recipes
     if args.preview:
         from .render.camera import view_direction
 
@@ -501,10 +504,10 @@ def cmd_fill(args) -> int:
 
         numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
     shape = shape_from_spec(args.shape, scale_to=args.scale_to)
-    from .cli_materials import check_density_options, check_voxel_outputs, density_field
+    from .cli_materials import check_voxel_outputs, density_field, parts_fill
 
-    check_density_options(args)
     field = density_field(args, shape)
+    fill = parts_fill(args, shape, fill)  # --part-recipes: a recipe per closed part
     radii = [k.radius for k in kinds] if kinds else [0.05 if args.radius is None else args.radius]
     check_voxel_outputs(args.output, args, *shape.bounds, radii)
     progress = _Progress(sys.stderr.isatty() and not args.quiet and not args.json)

@@ -179,6 +179,12 @@ def add_density_options(fill) -> None:
         "shape's box)",
     )
     g.add_argument(
+        "--part-recipes",
+        metavar="R1,R2,...",
+        help="a mesh of several closed parts: fill each with its own recipe (names or TOML "
+        "files), largest part first",
+    )
+    g.add_argument(
         "--profile-plot",
         metavar="PNG",
         help="with --profile: plot the density by depth reached against the one asked",
@@ -198,6 +204,15 @@ def density_field(args, shape):
 
 def check_density_options(args) -> None:
     """Option checks of the density group, before any work."""
+    if args.part_recipes:
+        given = [o for o, v in (("--recipe", args.recipe), ("--crimp", args.crimp),
+                                ("--phi", args.phi), ("--theta", args.theta),
+                                ("--length", args.length), ("--radius", args.radius))
+                 if v is not None]  # fmt: skip
+        if given:
+            raise FiberfillError(
+                f"--part-recipes sets the fiber kinds of every part; drop {', '.join(given)}"
+            )
     if args.profile_plot is None:
         return
     if args.profile is None:
@@ -232,3 +247,31 @@ def report_profile(agg, shape, args, out) -> None:
         plot_profile(d, args.profile_plot, title=f"--profile {args.profile}")
         if not (args.quiet or args.json):
             print(f"wrote {args.profile_plot}", file=out)
+
+
+def parts_fill(args, shape, fill):
+    """``fill``, or with --part-recipes a function of the same call that fills each closed
+    part of the mesh with its own recipe (``parts.fill_parts``)."""
+    if not args.part_recipes:
+        return fill
+    from .mixture import load_recipe
+    from .parts import fill_parts, mesh_parts
+    from .shapes import Mesh
+
+    if not isinstance(shape, Mesh):
+        raise FiberfillError("--part-recipes needs a mesh of several closed parts")
+    recipes = [load_recipe(r.strip()) for r in args.part_recipes.split(",") if r.strip()]
+    parts = mesh_parts(shape)
+    if len(recipes) != len(parts):
+        raise FiberfillError(
+            f"the mesh has {len(parts)} closed parts; --part-recipes gives {len(recipes)} "
+            "recipes (one per part, largest first)"
+        )
+
+    def run(shape, count, *, fill_fraction=None, density=None, rng=None, kinds=None,
+            crimp=None, length=None, n_vertices=None, radius=None, **options):  # fmt: skip
+        whole = count if fill_fraction is None and density is None else None
+        return fill_parts(shape, recipes, count=whole, fill_fraction=fill_fraction,
+                          density=density, rng=rng, **options)  # fmt: skip
+
+    return run
