@@ -23,8 +23,12 @@ def _angle_panel(ax, values, fibers, kind_of, entries, key, range_key, label):
             lo, hi = e["twist_range_deg"]
             c, p = 0.5 * (lo + hi), e["twist_period_deg"]
             v = c + np.mod(v - c + 0.5 * p, p) - 0.5 * p
-        if len(v):
-            ax.hist(v, bins=48, histtype="step", lw=1.4, label=e["kind"], density=True)
+        if len(v) and np.ptp(v) < 1e-6:  # one value (a constant preset): a line, not a spike
+            x = round(float(v[0]), 2) + 0.0  # + 0.0: no "-0"
+            ax.axvline(x, color=f"C{k}", lw=1.4, label=f"{e['kind']} (all {x:g})")
+        elif len(v):
+            ax.hist(v, bins=48, histtype="step", lw=1.4, label=e["kind"], density=True,
+                    color=f"C{k}")  # fmt: skip
         if e.get(range_key):
             lo, hi = e[range_key]
             ax.axvspan(lo - 0.15, hi + 0.15, color=f"C{k}", alpha=0.12, lw=0)
@@ -121,12 +125,13 @@ def plot_stats(
         _angle_panel(ax, angles["twist"], angles["twist_fiber"], kind_pos, entries, "twist",
                      "twist_range_deg", "twist φ (deg)")  # fmt: skip
         ax.set_title("twist (shaded: preset range)", fontsize=9)
+        ax.legend(frameon=False, fontsize=7)
 
         ax = axes[0, 3]
         for k, e in enumerate(entries):
             sel = kind_pos == k
             ax.hist(angles["straightness"][sel], bins=40, histtype="step", lw=1.4,
-                    label=e["kind"], density=True)  # fmt: skip
+                    label=e["kind"], density=True, color=f"C{k}")  # fmt: skip
         ax.set_xlabel("end-to-end / contour length")
         ax.set_yticks([])
         ax.set_title("straightness", fontsize=9)
