@@ -1,10 +1,17 @@
-"""Gallery image of a density profile: a dense core and a fluffy shell in the bunny.
+"""Gallery images of materials features: a density profile, and a recipe per part.
+
+``density_profile.png``: a dense core and a fluffy shell in the bunny.
 
 Fills the holed bunny scaled to 50 with short fibers whose middle vertices follow
 ``--profile 0:0.15,3:0.15,8:1``, and draws a slab through the middle (fibers whose middle
 vertex lies within 2 units of the bunny's mid-plane) beside the density by depth reached
-against the one asked. Writes ``docs/gallery/density_profile.png`` and its caption in
-``docs/gallery/captions.json`` / ``README.md`` (the format of ``scripts/gallery.py``).
+against the one asked.
+
+``two_part_mixture.png``: the closed bunny and spot the cow joined into one mesh of two
+closed parts, filled with ``--part-recipes house-dust,wool-tuft``.
+
+Writes the images and their captions in ``docs/gallery/captions.json`` / ``README.md``
+(the format of ``scripts/gallery.py``).
 
 Usage: ``python scripts/gallery_materials.py`` (about a minute on 2 cores).
 """
@@ -88,6 +95,11 @@ def main():
         "of the surface (grey band) the fit pushes fibers a little deeper; below it the "
         "profile is followed. Made by `scripts/gallery_materials.py`.",
     }
+    _caption(name, caption)
+    print(f"wrote {OUT / name} ({agg.n_fibers} fibers, {seconds:.1f} s)")
+
+
+def _caption(name, caption):
     index = OUT / "captions.json"
     captions = json.loads(index.read_text())
     captions[name] = caption
@@ -95,8 +107,10 @@ def main():
     readme = OUT / "README.md"
     text = readme.read_text()
     head = f"## {caption['title']}"
-    lines = [head, "", f"![{name}]({name})", "", "| panel | what |", "|---|---|"]
-    lines += [f"| {p['panel']} | {p['what']} |" for p in caption["panels"]]
+    keys = list(caption["panels"][0])
+    lines = [head, "", f"![{name}]({name})", "", "| " + " | ".join(keys) + " |"]
+    lines += ["|" + "---|" * len(keys)]
+    lines += ["| " + " | ".join(str(p[k]) for k in keys) + " |" for p in caption["panels"]]
     lines += ["", caption["note"], ""]
     block = "\n".join(lines)
     if head in text:
@@ -108,8 +122,69 @@ def main():
         tail = text.index("Paper I:")
         text = text[:tail] + block + "\n" + text[tail:]
     readme.write_text(text)
-    print(f"wrote {OUT / name} ({agg.n_fibers} fibers, {seconds:.1f} s)")
+
+
+def two_parts():
+    import tempfile
+
+    import trimesh
+
+    from fiberfill.parts import fill_parts
+
+    a = ff.load_mesh(MESH.parent / "stanford-bunny-closed-3k.off", scale_to=50)
+    b = ff.load_mesh(MESH.parent / "spot.obj", scale_to=45)
+    va = a.vertices - a.vertices.mean(axis=0)
+    vb = b.vertices - b.vertices.mean(axis=0)
+    vb = np.c_[vb[:, 2], vb[:, 1], -vb[:, 0]] + [58.0, -6.0, 0]  # side on: head along +x
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bunny-and-spot.obj"
+        faces = np.vstack([a.faces, b.faces + len(va)])
+        trimesh.Trimesh(np.vstack([va, vb]), faces, process=False).export(path)
+        mesh = ff.load_mesh(path)
+        t = time.perf_counter()
+        agg = fill_parts(mesh, ["house-dust", "wool-tuft"], fill_fraction=0.004, rng=SEED,
+                         measure=False)  # fmt: skip
+        seconds = time.perf_counter() - t
+    img = preview_image(agg, view="front", width=1400, height=620, ink=1.4, depth_cue=0.5)
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(12, 5.8))
+    try:
+        ax.imshow(img)
+        ax.set_axis_off()
+        parts = agg.params["parts"]
+        ax.set_title(
+            f"one mesh, two closed parts: {parts[0]['recipe']} in the bunny, "
+            f"{parts[1]['recipe']} in the cow ({agg.n_fibers} fibers, fill 0.4 % in each)",
+            fontsize=11,
+        )
+        fig.tight_layout()
+        _save(fig, OUT / "two_part_mixture.png", 100)
+    finally:
+        plt.close(fig)
+    _caption(
+        "two_part_mixture.png",
+        {
+            "title": "A recipe per closed part: house dust in the bunny, wool in the cow "
+            "(beyond the paper)",
+            "panels": [
+                {
+                    "part": p["recipe"],
+                    "volume": f"{p['volume']:.0f}",
+                    "fibers": p["params"]["count"],
+                }
+                for p in agg.params["parts"]
+            ],  # fmt: skip
+            "note": "The closed bunny (stanford-bunny-closed-3k.off, 50 units) and spot "
+            "(spot.obj, 45 units, turned side on) joined into one OBJ of two closed parts; "
+            "`fiberfill fill "
+            "bunny-and-spot.obj --part-recipes house-dust,wool-tuft --fill 0.004 --seed 1`, "
+            f"{seconds:.0f} s with the grids built; line preview in each kind's recipe "
+            "colour. Made by `scripts/gallery_materials.py`.",
+        },
+    )
+    print(f"wrote {OUT / 'two_part_mixture.png'} ({agg.n_fibers} fibers, {seconds:.1f} s)")
 
 
 if __name__ == "__main__":
     main()
+    two_parts()
