@@ -45,7 +45,7 @@ class DepthProfile:
     Examples
     --------
     >>> p = DepthProfile.parse("0:0.2,1:1,5:1")
-    >>> p.weights(np.array([0.0, 0.5, 3.0])).tolist()
+    >>> p.weights(np.array([0.0, 0.5, 3.0])).round(6).tolist()
     [0.2, 0.6, 1.0]
     """
 

@@ -268,10 +268,10 @@ def voxelize(
     Examples
     --------
     >>> import fiberfill as ff
-    >>> agg = ff.Aggregate([[0, 0, 0], [0, 0, 2]], [2], 0.5, 2.0)
-    >>> im = voxelize(agg, 0.1)
-    >>> round(float((im.values == 1).sum()) * 0.1**3, 2)  # pi r^2 l + 4/3 pi r^3 = 2.09
-    2.09
+    >>> agg = ff.Aggregate([[0, 0, 0], [1.2, 0.9, 1.3]], [2], 0.5, 2.0)  # l = 1.99
+    >>> im = voxelize(agg, 0.05)
+    >>> round(float((im.values == 1).sum()) * 0.05**3, 3)  # pi r^2 l + 4/3 pi r^3 = 2.083
+    2.086
     """
     if agg.n_fibers == 0:
         raise FiberfillError("the aggregate has no fibers; there is nothing to voxelise")
