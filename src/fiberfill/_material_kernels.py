@@ -102,58 +102,88 @@ def _cell_of(x, lo, cell, n):
 
 
 @njit(cache=True, parallel=True)
-def _contacts_pass(points, starts, fiber, radius, gap, lo, cell, dims, order, first, out, offs):
-    """Count (``out`` None-like empty) or write fiber pairs ``(f, g)``, ``f < g``, of
-    segments closer than ``r_f + r_g + gap``; one entry per touching segment pair."""
-    s = starts.shape[0]
+def _contacts_pass(points, starts, seg_off, fiber, radius, gap, lo, cell, dims, order, first,
+                   out, offs):  # fmt: skip
+    """Per fiber ``f``, the fibers ``g > f`` it touches (some segment pair closer than
+    ``r_f + r_g + gap``), each once: counted, or written to ``out`` from ``offs[f]``
+    when ``out`` has rows."""
+    nf = seg_off.shape[0] - 1
     nx, ny, nz = dims[0], dims[1], dims[2]
-    counts = np.zeros(s, np.int64)
+    counts = np.zeros(nf, np.int64)
     write = out.shape[0] > 0
-    for i in prange(s):
-        a = starts[i]
-        fi = fiber[i]
-        mx = 0.5 * (points[a, 0] + points[a + 1, 0])
-        my = 0.5 * (points[a, 1] + points[a + 1, 1])
-        mz = 0.5 * (points[a, 2] + points[a + 1, 2])
-        cx = _cell_of(mx, lo[0], cell, nx)
-        cy = _cell_of(my, lo[1], cell, ny)
-        cz = _cell_of(mz, lo[2], cell, nz)
-        k = offs[i] if write else 0
+    for f in prange(nf):
+        buf = np.empty(64, np.int64)
         n = 0
-        for ix in range(max(cx - 1, 0), min(cx + 2, nx)):
-            for iy in range(max(cy - 1, 0), min(cy + 2, ny)):
-                for iz in range(max(cz - 1, 0), min(cz + 2, nz)):
-                    c = (ix * ny + iy) * nz + iz
-                    for q in range(first[c], first[c + 1]):
-                        j = order[q]
-                        fj = fiber[j]
-                        if fj <= fi:
-                            continue  # each pair once, from the lower fiber; no self-pairs
-                        b = starts[j]
-                        d = segment_distance(points[a], points[a + 1], points[b], points[b + 1])
-                        if d <= radius[i] + radius[j] + gap:
-                            if write:
-                                out[k + n, 0] = fi
-                                out[k + n, 1] = fj
-                            n += 1
-        counts[i] = n
+        for i in range(seg_off[f], seg_off[f + 1]):
+            a = starts[i]
+            mx = 0.5 * (points[a, 0] + points[a + 1, 0])
+            my = 0.5 * (points[a, 1] + points[a + 1, 1])
+            mz = 0.5 * (points[a, 2] + points[a + 1, 2])
+            hi_ = 0.5 * math.sqrt(
+                (points[a + 1, 0] - points[a, 0]) ** 2
+                + (points[a + 1, 1] - points[a, 1]) ** 2
+                + (points[a + 1, 2] - points[a, 2]) ** 2
+            )
+            cx = _cell_of(mx, lo[0], cell, nx)
+            cy = _cell_of(my, lo[1], cell, ny)
+            cz = _cell_of(mz, lo[2], cell, nz)
+            for ix in range(max(cx - 1, 0), min(cx + 2, nx)):
+                for iy in range(max(cy - 1, 0), min(cy + 2, ny)):
+                    for iz in range(max(cz - 1, 0), min(cz + 2, nz)):
+                        c = (ix * ny + iy) * nz + iz
+                        for q in range(first[c], first[c + 1]):
+                            j = order[q]
+                            fj = fiber[j]
+                            if fj <= f or (n > 0 and buf[n - 1] == fj):
+                                continue  # each pair once, from the lower fiber
+                            b = starts[j]
+                            reach = radius[i] + radius[j] + gap + hi_
+                            # Midpoints further apart than both half lengths and the reach
+                            # cannot touch: a cheap test before the exact distance.
+                            ex = 0.5 * (points[b, 0] + points[b + 1, 0]) - mx
+                            ey = 0.5 * (points[b, 1] + points[b + 1, 1]) - my
+                            ez = 0.5 * (points[b, 2] + points[b + 1, 2]) - mz
+                            hj = 0.5 * math.sqrt(
+                                (points[b + 1, 0] - points[b, 0]) ** 2
+                                + (points[b + 1, 1] - points[b, 1]) ** 2
+                                + (points[b + 1, 2] - points[b, 2]) ** 2
+                            )
+                            if ex * ex + ey * ey + ez * ez > (reach + hj) ** 2:
+                                continue
+                            d = segment_distance(points[a], points[a + 1], points[b],
+                                                 points[b + 1])  # fmt: skip
+                            if d <= radius[i] + radius[j] + gap:
+                                if n == buf.shape[0]:
+                                    grown = np.empty(2 * n, np.int64)
+                                    grown[:n] = buf
+                                    buf = grown
+                                buf[n] = fj
+                                n += 1
+        m = 0
+        if n > 0:
+            u = np.unique(buf[:n])
+            m = u.shape[0]
+            if write:
+                for k in range(m):
+                    out[offs[f] + k, 0] = f
+                    out[offs[f] + k, 1] = u[k]
+        counts[f] = m
     return counts
 
 
-def contact_pairs(points, starts, fiber, radius, gap, lo, cell, dims):
-    """``(P, 2)`` int64 fiber pairs ``f < g`` with segments closer than ``r_f + r_g + gap``,
-    one row per touching segment pair (repeats kept)."""
+def contact_pairs(points, starts, seg_off, fiber, radius, gap, lo, cell, dims):
+    """``(P, 2)`` int64 fiber pairs ``f < g``, each once, whose segments come closer than
+    ``r_f + r_g + gap``; ``seg_off (F + 1,)`` slices each fiber's segments."""
     order, first = segment_hash(points, starts, lo, cell, dims)
     empty = np.empty((0, 2), np.int64)
-    zero = np.zeros(len(starts), np.int64)
-    counts = _contacts_pass(
-        points, starts, fiber, radius, gap, lo, cell, dims, order, first, empty, zero
-    )
-    offs = np.zeros(len(starts), np.int64)
+    zero = np.zeros(len(seg_off) - 1, np.int64)
+    args = (points, starts, seg_off, fiber, radius, gap, lo, cell, dims, order, first)
+    counts = _contacts_pass(*args, empty, zero)
+    offs = np.zeros(len(counts), np.int64)
     np.cumsum(counts[:-1], out=offs[1:])
     out = np.empty((int(counts.sum()), 2), np.int64)
     if len(out):
-        _contacts_pass(points, starts, fiber, radius, gap, lo, cell, dims, order, first, out, offs)
+        _contacts_pass(*args, out, offs)
     return out
 
 

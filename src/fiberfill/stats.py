@@ -269,11 +269,10 @@ def contact_pairs(agg: Aggregate, gap: float) -> np.ndarray:
     fib = np.repeat(np.arange(agg.n_fibers, dtype=np.int64), agg.counts - 1)
     rs = agg.radii[fib]
     lo, cell, dims = _segment_hash_params(agg.points, seg, rs, gap)
-    raw = _mk.contact_pairs(agg.points, seg[:, 0].copy(), fib, rs, float(gap), lo, cell, dims)
-    if len(raw) == 0:
-        return raw
-    key = np.unique(raw[:, 0] * agg.n_fibers + raw[:, 1])
-    return np.stack([key // agg.n_fibers, key % agg.n_fibers], axis=1)
+    seg_off = np.zeros(agg.n_fibers + 1, np.int64)
+    np.cumsum(agg.counts - 1, out=seg_off[1:])
+    return _mk.contact_pairs(agg.points, seg[:, 0].copy(), seg_off, fib, rs, float(gap), lo,
+                             cell, dims)  # fmt: skip
 
 
 def solid_share(agg: Aggregate, query: np.ndarray) -> np.ndarray:
