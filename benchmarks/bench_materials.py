@@ -73,8 +73,11 @@ def main():
             "orientation, crimp, lengths, contacts (segment hash), fill grid (16 cells), "
             "depth, porosity by 200k probes; the breakdown in seconds. Voxelising: the numba "
             "capsule kernel; with the shape label, coarse-to-fine cubes (exact winding "
-            "number for the mesh near the surface). Medians of "
-            f"{a.repeats} runs after a warm-up.",
+            "number for the mesh near the surface). "
+            + (f"Medians of {a.repeats} runs" if a.repeats > 1 else "One run")
+            + " after a warm-up. 100k fibers of l = 10 and r = 0.05 are a 31 % "
+            "nominal fill of the bunny (they overlap: the voxel solid fraction counts overlaps "
+            "once), so each fiber touches dozens of others: the contact count's worst case.",
             "",
             "| what | fibers | median (s) | notes |",
             "|---|---|---|---|",

@@ -177,3 +177,15 @@ def shape_volume(mesh):
     import trimesh
 
     return abs(trimesh.Trimesh(mesh.vertices, mesh.faces).volume)
+
+
+def test_a_fiber_touching_many():
+    # One long fiber along x crossed by 150 short ones: past any fixed per-fiber buffer.
+    n = 150
+    long = np.c_[np.linspace(0, 150, 301), np.zeros(301), np.zeros(301)]
+    x = np.repeat(np.arange(n) + 0.5, 2)
+    short = np.c_[x, np.tile([-1.0, 1.0], n), np.tile([0.05, 0.05], n)]
+    agg = ff.Aggregate(np.vstack([long, short]), [301] + [2] * n, 0.03, 1.0)
+    pairs = contact_pairs(agg, 0.0)
+    assert len(pairs) == n and set(pairs[:, 0]) == {0}
+    assert sorted(pairs[:, 1]) == list(range(1, n + 1))

@@ -108,67 +108,73 @@ def _contacts_pass(points, starts, seg_off, fiber, radius, gap, lo, cell, dims, 
     ``r_f + r_g + gap``), each once: counted, or written to ``out`` from ``offs[f]``
     when ``out`` has rows."""
     nf = seg_off.shape[0] - 1
-    nx, ny, nz = dims[0], dims[1], dims[2]
     counts = np.zeros(nf, np.int64)
     write = out.shape[0] > 0
     for f in prange(nf):
-        buf = np.empty(64, np.int64)
-        n = 0
-        for i in range(seg_off[f], seg_off[f + 1]):
-            a = starts[i]
-            mx = 0.5 * (points[a, 0] + points[a + 1, 0])
-            my = 0.5 * (points[a, 1] + points[a + 1, 1])
-            mz = 0.5 * (points[a, 2] + points[a + 1, 2])
-            hi_ = 0.5 * math.sqrt(
-                (points[a + 1, 0] - points[a, 0]) ** 2
-                + (points[a + 1, 1] - points[a, 1]) ** 2
-                + (points[a + 1, 2] - points[a, 2]) ** 2
-            )
-            cx = _cell_of(mx, lo[0], cell, nx)
-            cy = _cell_of(my, lo[1], cell, ny)
-            cz = _cell_of(mz, lo[2], cell, nz)
-            for ix in range(max(cx - 1, 0), min(cx + 2, nx)):
-                for iy in range(max(cy - 1, 0), min(cy + 2, ny)):
-                    for iz in range(max(cz - 1, 0), min(cz + 2, nz)):
-                        c = (ix * ny + iy) * nz + iz
-                        for q in range(first[c], first[c + 1]):
-                            j = order[q]
-                            fj = fiber[j]
-                            if fj <= f or (n > 0 and buf[n - 1] == fj):
-                                continue  # each pair once, from the lower fiber
-                            b = starts[j]
-                            reach = radius[i] + radius[j] + gap + hi_
-                            # Midpoints further apart than both half lengths and the reach
-                            # cannot touch: a cheap test before the exact distance.
-                            ex = 0.5 * (points[b, 0] + points[b + 1, 0]) - mx
-                            ey = 0.5 * (points[b, 1] + points[b + 1, 1]) - my
-                            ez = 0.5 * (points[b, 2] + points[b + 1, 2]) - mz
-                            hj = 0.5 * math.sqrt(
-                                (points[b + 1, 0] - points[b, 0]) ** 2
-                                + (points[b + 1, 1] - points[b, 1]) ** 2
-                                + (points[b + 1, 2] - points[b, 2]) ** 2
-                            )
-                            if ex * ex + ey * ey + ez * ez > (reach + hj) ** 2:
-                                continue
-                            d = segment_distance(points[a], points[a + 1], points[b],
-                                                 points[b + 1])  # fmt: skip
-                            if d <= radius[i] + radius[j] + gap:
-                                if n == buf.shape[0]:
-                                    grown = np.empty(2 * n, np.int64)
-                                    grown[:n] = buf
-                                    buf = grown
-                                buf[n] = fj
-                                n += 1
-        m = 0
-        if n > 0:
-            u = np.unique(buf[:n])
-            m = u.shape[0]
-            if write:
-                for k in range(m):
-                    out[offs[f] + k, 0] = f
-                    out[offs[f] + k, 1] = u[k]
+        u = _touching(f, points, starts, seg_off, fiber, radius, gap, lo, cell, dims, order,
+                      first)  # fmt: skip
+        m = u.shape[0]
+        if write:
+            for k in range(m):
+                out[offs[f] + k, 0] = f
+                out[offs[f] + k, 1] = u[k]
         counts[f] = m
     return counts
+
+
+@njit(cache=True)
+def _touching(f, points, starts, seg_off, fiber, radius, gap, lo, cell, dims, order, first):
+    """The fibers ``g > f`` that fiber ``f`` touches, sorted, each once. (Its own function:
+    the growing buffer would confuse a parallel loop's array analysis.)"""
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    buf = np.empty(64, np.int64)
+    n = 0
+    for i in range(seg_off[f], seg_off[f + 1]):
+        a = starts[i]
+        mx = 0.5 * (points[a, 0] + points[a + 1, 0])
+        my = 0.5 * (points[a, 1] + points[a + 1, 1])
+        mz = 0.5 * (points[a, 2] + points[a + 1, 2])
+        hi_ = 0.5 * math.sqrt(
+            (points[a + 1, 0] - points[a, 0]) ** 2
+            + (points[a + 1, 1] - points[a, 1]) ** 2
+            + (points[a + 1, 2] - points[a, 2]) ** 2
+        )
+        cx = _cell_of(mx, lo[0], cell, nx)
+        cy = _cell_of(my, lo[1], cell, ny)
+        cz = _cell_of(mz, lo[2], cell, nz)
+        for ix in range(max(cx - 1, 0), min(cx + 2, nx)):
+            for iy in range(max(cy - 1, 0), min(cy + 2, ny)):
+                for iz in range(max(cz - 1, 0), min(cz + 2, nz)):
+                    c = (ix * ny + iy) * nz + iz
+                    for q in range(first[c], first[c + 1]):
+                        j = order[q]
+                        fj = fiber[j]
+                        if fj <= f or (n > 0 and buf[n - 1] == fj):
+                            continue  # each pair once, from the lower fiber
+                        b = starts[j]
+                        reach = radius[i] + radius[j] + gap + hi_
+                        # Midpoints further apart than both half lengths and the reach
+                        # cannot touch: a cheap test before the exact distance.
+                        ex = 0.5 * (points[b, 0] + points[b + 1, 0]) - mx
+                        ey = 0.5 * (points[b, 1] + points[b + 1, 1]) - my
+                        ez = 0.5 * (points[b, 2] + points[b + 1, 2]) - mz
+                        hj = 0.5 * math.sqrt(
+                            (points[b + 1, 0] - points[b, 0]) ** 2
+                            + (points[b + 1, 1] - points[b, 1]) ** 2
+                            + (points[b + 1, 2] - points[b, 2]) ** 2
+                        )
+                        if ex * ex + ey * ey + ez * ez > (reach + hj) ** 2:
+                            continue
+                        d = segment_distance(points[a], points[a + 1], points[b],
+                                             points[b + 1])  # fmt: skip
+                        if d <= radius[i] + radius[j] + gap:
+                            if n == buf.shape[0]:
+                                grown = np.empty(2 * n, np.int64)
+                                grown[:n] = buf
+                                buf = grown
+                            buf[n] = fj
+                            n += 1
+    return np.unique(buf[:n])
 
 
 def contact_pairs(points, starts, seg_off, fiber, radius, gap, lo, cell, dims):
