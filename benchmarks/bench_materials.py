@@ -82,6 +82,12 @@ def main():
             "| what | fibers | median (s) | notes |",
             "|---|---|---|---|",
             *rows,
+            "",
+            "Pictures (`scripts/gallery_materials.py`): a density profile with a dense core "
+            "and a fluffy shell, and a recipe per closed part of a mesh.",
+            "",
+            "![density profile](docs/gallery/density_profile.png)",
+            "![two-part mixture](docs/gallery/two_part_mixture.png)",
         ]
     )
     write_section(
