@@ -18,6 +18,7 @@ from .aggregate import Aggregate
 from .batch import batch
 from .contact import ContactParams, resolve_contacts
 from .crimp import PRESETS, Crimp, FiberKind, Lengths, crimped_fibers, preset
+from .density import DepthProfile, VolumeDensity, load_density_volume
 from .fit import FitParams
 from .io import read, write
 from .measure import fit_measures
@@ -39,6 +40,8 @@ from .shapes import (
     load_point_cloud,
     shape_from_spec,
 )
+from .stats import stats
+from .voxel import voxelize
 
 __version__ = "0.1.0"
 
@@ -49,6 +52,7 @@ __all__ = [
     "Capsule",
     "ContactParams",
     "Crimp",
+    "DepthProfile",
     "Ellipsoid",
     "FiberKind",
     "FiberfillError",
@@ -63,11 +67,13 @@ __all__ = [
     "Sphere",
     "Torus",
     "batch",
+    "VolumeDensity",
     "builtin",
     "count_for",
     "crimped_fibers",
     "fill",
     "fit_measures",
+    "load_density_volume",
     "load_mesh",
     "load_recipe",
     "load_point_cloud",
@@ -77,5 +83,7 @@ __all__ = [
     "resolve_contacts",
     "sdf_grid",
     "shape_from_spec",
+    "stats",
+    "voxelize",
     "write",
 ]

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import io as io_text
 import json
 import math
 import os
@@ -79,7 +80,9 @@ def _formats_help() -> str:
     """The output formats, from the io registry (the one place they are listed)."""
     from . import io
 
-    return ", ".join(sorted(io.WRITERS)) + " (.xml: Mitsuba; also writes NAME_curves.txt)"
+    return ", ".join(sorted(io.WRITERS)) + (
+        " (.xml: Mitsuba, also writes NAME_curves.txt; .npy/.tif: voxel images, also NAME.json)"
+    )
 
 
 def _default(cls, name):
@@ -118,6 +121,9 @@ def _add_export_options(g) -> None:
         metavar="M",
         help="the same as a number: metres per shape unit (--units cm is 0.01)",
     )
+    from .cli_materials import add_voxel_options
+
+    add_voxel_options(g)
 
 
 def _check_outputs(outputs, args, *, inputs=(), images=()):
@@ -160,6 +166,10 @@ def _export_options(out, args, shape=None) -> dict:
             opts["shape"] = shape
     if suffix in (".glb", ".gltf", ".abc"):
         opts["meters_per_unit"] = args.meters_per_unit
+    if suffix in io.VOXEL_SUFFIXES:
+        from .cli_materials import voxel_options
+
+        opts.update(voxel_options(args, shape))
     return opts
 
 
@@ -347,6 +357,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     g.add_argument("--json", action="store_true", help="print the measures as JSON")
     g.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    from .cli_materials import add_density_options
+
+    add_density_options(fill)
     fill.set_defaults(func=cmd_fill)
 
     presets = sub.add_parser("presets", help="list the crimp presets and their angles")
@@ -428,9 +441,11 @@ def build_parser() -> argparse.ArgumentParser:
     convert.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     convert.set_defaults(func=cmd_convert)
 
+    from . import cli_materials  # materials (issue 14): its own module
     from .batch import add_parser as add_batch_parser
 
     add_batch_parser(sub)
+    cli_materials.add_parser(sub)
     return parser
 
 
@@ -546,8 +561,14 @@ def cmd_fill(args) -> int:
         raise FiberfillError(f"give one of -n, --fill, --density; got {' and '.join(counts_given)}")
     if args.strict and args.fill is None:
         raise FiberfillError("--strict applies to --fill; give --fill FRACTION too")
+    from .cli_materials import check_density_options
+
+    check_density_options(args)  # --profile, --density-volume, --part-recipes
     plan = _check_outputs(
-        args.output, args, images=[args.preview], inputs=[_input_file(args.shape), args.recipe]
+        args.output,
+        args,
+        images=[args.preview, args.profile_plot],
+        inputs=[_input_file(args.shape), args.recipe, args.density_volume],
     )
     if args.preview:
         from .camera import view_direction
@@ -580,6 +601,12 @@ def cmd_fill(args) -> int:
 
         numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
     shape = shape_from_spec(args.shape, scale_to=args.scale_to)
+    from .cli_materials import check_voxel_outputs, density_field, parts_fill
+
+    field = density_field(args, shape)
+    fill = parts_fill(args, shape, fill)  # --part-recipes: a recipe per closed part
+    radii = [k.radius for k in kinds] if kinds else [0.05 if args.radius is None else args.radius]
+    check_voxel_outputs(args.output, args, *shape.bounds, radii)
     progress = _Progress(sys.stderr.isatty() and not args.quiet and not args.json)
     try:
         agg = _fill_naming_memory(
@@ -604,6 +631,7 @@ def cmd_fill(args) -> int:
             density=args.density,
             fuzz=None if args.fuzz is None else tuple(args.fuzz),
             measures=args.measures,
+            density_field=field,
         )
     finally:
         progress.close()
@@ -625,6 +653,11 @@ def cmd_fill(args) -> int:
             from .render import preview
 
             preview(agg, args.preview, view=args.preview_view)
+        profile_report = io_text.StringIO()
+        if args.profile is not None:
+            from .cli_materials import report_profile
+
+            report_profile(agg, shape, args, profile_report)
     targets = [str(t) for t in written.targets]
     if args.json:
         print(json.dumps({"measures": agg.measures, "params": agg.params, "outputs": targets}))
@@ -632,6 +665,7 @@ def cmd_fill(args) -> int:
         print(f"filled {shape.name} with {agg.n_fibers} fibers (seed {agg.params['seed']})")
         _print_measures(agg.measures)
         _print_written(targets)
+    print(profile_report.getvalue(), end="")
     if short and not args.quiet and not args.json:
         print(f"note: {msg}")
     return 0
@@ -745,7 +779,10 @@ def cmd_convert(args) -> int:
 
     plan = _check_outputs(args.outputs, args, inputs=[args.input])
     agg = io.read(args.input)
-    shape = _saved_shape(agg) if args.with_shape else None
+    from .cli_materials import check_voxel_outputs
+
+    check_voxel_outputs(args.outputs, args, *agg.bounds(), agg.radii)
+    shape = _saved_shape(agg) if args.with_shape or args.voxel_shape else None
     with writing(plan) as written:
         for out in args.outputs:
             _write(agg, out, args, shape)

@@ -234,6 +234,7 @@ def fit(
     bounds: tuple[np.ndarray, np.ndarray] | None = None,
     progress: Callable[[float], None] | None = None,
     copy: bool = True,
+    density=None,
 ) -> FitResult:
     """Adjust posed fibers until they fit inside the grid's shape.
 
@@ -261,6 +262,8 @@ def fit(
         Called with the fraction of fibers done.
     copy : bool
         False lets the fit work in ``points`` itself (float64, C-contiguous), saving a copy.
+    density : density field, optional
+        New centres of the ``"replace"`` policy follow it (``density.py``).
     """
     params = FitParams() if params is None else params
     points = np.array(points, dtype=np.float64, copy=copy, order="C")
@@ -332,7 +335,7 @@ def fit(
             sub_counts = counts[bad]
             sub_off = fiber_offsets(sub_counts)
             idx = vertex_index(offsets, counts, bad)
-            centers = interior_points(grid, lo, hi, len(bad), rng)
+            centers = interior_points(grid, lo, hi, len(bad), rng, density=density)
             rotations = random_rotations(len(bad), rng)
             trial = _kernels.pose_fibers(points[idx], sub_off, sub_counts // 2, centers, rotations)
             sub = np.arange(len(bad))

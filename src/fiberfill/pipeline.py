@@ -335,12 +335,13 @@ def make_fibers(
 
 
 def place_fibers(
-    fibers: Fibers, grid: SDFGrid, bounds: tuple[np.ndarray, np.ndarray], rng
+    fibers: Fibers, grid: SDFGrid, bounds: tuple[np.ndarray, np.ndarray], rng, density=None
 ) -> np.ndarray:
     """Initial placement (§3.2.1): ``(V, 3)`` posed vertices, each fiber's middle vertex at
-    a uniform random point inside, in a uniform random orientation."""
+    a uniform random point inside (or following a ``density`` field of ``density.py``), in
+    a uniform random orientation."""
     lo, hi = (np.asarray(b, float) for b in bounds)
-    centers = interior_points(grid, lo, hi, len(fibers.counts), rng)
+    centers = interior_points(grid, lo, hi, len(fibers.counts), rng, density=density)
     rotations = random_rotations(len(fibers.counts), rng)
     return placement(fibers.points, fibers.counts, centers, rotations)
 
@@ -408,6 +409,7 @@ def fill(
     fill_fraction: float | None = None,
     density: float | None = None,
     fuzz: tuple[float, float] | None = None,
+    density_field=None,
 ) -> Aggregate:
     """Fill ``shape`` with crimped fibers.
 
@@ -462,6 +464,10 @@ def fill(
         Choose the count as this many fibers per unit volume (instead of ``count``).
     fuzz : (share, depth), optional
         Let this share of the fibers stick out of the surface by up to ``depth``.
+    density_field : DepthProfile or VolumeDensity, optional
+        Place middle vertices with this relative density (``density.py``; beyond the
+        paper, which places uniformly). The count is unchanged, so a ``fill_fraction``
+        is the mean over the shape.
 
     Returns
     -------
@@ -485,6 +491,8 @@ def fill(
         raise FiberfillError(f"fit_params is {fit_params!r}; need a FitParams")
     fuzz = _check_fuzz(fuzz)
     cp = _contact_params(contact_params, gap)
+    if density_field is not None:
+        density_field.check_shape(shape)
     t_start = time.perf_counter()
     _kernels.warm_up()
     kernel_seconds = time.perf_counter() - t_start
@@ -503,13 +511,13 @@ def fill(
     # Fibers in their local frames (§3.1), then the initial placement (§3.2.1).
     fibers = make_fibers(kinds, per_kind, gen)
     t0 = time.perf_counter()
-    fibers.points = place_fibers(fibers, grid, shape.bounds, gen)
+    fibers.points = place_fibers(fibers, grid, shape.bounds, gen, density_field)
     t1 = time.perf_counter() - t0
 
     # Adjustment (§3.2.2).
     margins = _fit_margins(fibers, fit_params, fuzz, gen)
     result = fit(fibers.points, fibers.counts, fibers.lengths, grid, fit_params, rng=gen,
-                 margins=margins, bounds=shape.bounds, copy=False,
+                 margins=margins, bounds=shape.bounds, copy=False, density=density_field,
                  progress=None if progress is None else (lambda f: progress("fit", f)))  # fmt: skip
     fibers = fibers.subset(result.keep, result.points)
 
@@ -519,7 +527,7 @@ def fill(
         contact = resolve_contacts(
             fibers.points, fibers.counts, fibers.lengths, fibers.radii, grid, cp, fit_params,
             rng=gen, must_fit=result.fits[result.keep], margins=margins[result.keep],
-            bounds=shape.bounds,
+            bounds=shape.bounds, density=density_field,
             progress=None if progress is None else (lambda f: progress("contact", f)),
         )  # fmt: skip
         fibers = fibers.subset(contact.keep, contact.points)
@@ -578,6 +586,8 @@ def fill(
         params["density"] = float(density)
     if fuzz is not None:
         params["fuzz"] = {"share": fuzz[0], "depth": fuzz[1]}
+    if density_field is not None:
+        params["density_field"] = density_field.as_dict()
     return Aggregate(
         points=fibers.points,
         counts=fibers.counts,

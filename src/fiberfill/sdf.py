@@ -309,11 +309,7 @@ def _coarse_index(n, s):
 
 
 def _winding(mesh, points):
-    import igl
-
-    if len(points) == 0:
-        return np.empty(0)
-    return igl.fast_winding_number(mesh.vertices, mesh.faces, np.ascontiguousarray(points))
+    return mesh.winding_number(points)
 
 
 def _open_sheet_error(mesh, wmax, wmin=0.0):

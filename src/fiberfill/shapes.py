@@ -426,6 +426,14 @@ class Mesh(Shape):
             out[s : s + chunk] = np.where(w > 0.5, -d, d)
         return out
 
+    def winding_number(self, points: np.ndarray) -> np.ndarray:
+        """Generalised winding number of ``points (N, 3)``: about 1 inside, 0 outside
+        (libigl's fast winding number, its hierarchy built once per mesh)."""
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        if len(points) == 0:
+            return np.empty(0)
+        return self._trees()[1].winding_number(points)
+
     def __getstate__(self):
         # libigl's trees do not pickle (Dask ships shapes to workers); they are rebuilt.
         return {k: v for k, v in self.__dict__.items() if k != "_tree_cache"}

@@ -200,9 +200,12 @@ def _check_arrays(path, arrays: dict) -> None:
 _MEASURE_TYPES = (int, float, str, bool, type(None))
 
 
-def _is_measure(value) -> bool:
-    """A measure is a JSON scalar or a list of numbers (``grid_shape``)."""
+def _is_measure(value, nested: bool = True) -> bool:
+    """A measure is a JSON scalar, a list of numbers (``grid_shape``), or a list of flat
+    measure tables (``parts``: the measures of each part of a ``--part-recipes`` fill)."""
     if isinstance(value, list):
+        if nested and value and all(isinstance(v, dict) for v in value):
+            return all(_is_measure(x, False) for v in value for x in v.values())
         return all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
     return isinstance(value, _MEASURE_TYPES)
 
@@ -225,7 +228,8 @@ def read(path) -> Aggregate:
     The zip directory and each array's header are checked against the fiber counts before
     any array is read (so a crafted file cannot make the read large); then the arrays'
     shapes, dtypes and values (finite points, radii and lengths >= 0, colours in [0, 1]),
-    and ``params`` and ``measures`` (JSON objects; measures flat numbers or strings).
+    and ``params`` and ``measures`` (JSON objects; measures numbers or strings, or tables
+    of them per part).
     Nothing is ever unpickled. Any failure is one :class:`FiberfillError`.
     """
     try:
