@@ -352,6 +352,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_export_options(convert.add_argument_group("export"))
     convert.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     convert.set_defaults(func=cmd_convert)
+
+    from .studio import add_parser as add_studio_parser
+
+    add_studio_parser(sub)
     return parser
 
 

@@ -1,0 +1,521 @@
+// fiberfill studio: the page. Every setting comes from /api/schema (fill's own parser);
+// a change sends the settings over the websocket, the newest fill wins, and its fibers are
+// drawn as camera-facing ribbons with their radius (at least one pixel wide).
+import * as THREE from 'three';
+import { OrbitControls } from 'three/addons/OrbitControls.js';
+
+const $ = (id) => document.getElementById(id);
+const state = {
+  schema: null, settings: { shape: 'start', args: {}, mixture: null },
+  fillId: 0, sentAt: new Map(), geometry: null, measures: null, ghostKey: null, framed: null,
+};
+// What tests and benchmarks read: the latest drawn fill and its latency.
+window.studio = { drawn: null, latencies: [], measures: null, errors: [] };
+
+// ---------- the view ----------
+const canvas = $('canvas');
+const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
+const scene = new THREE.Scene();
+scene.background = new THREE.Color(0xffffff);
+const camera = new THREE.PerspectiveCamera(30, 1, 0.1, 10000);
+const controls = new OrbitControls(camera, canvas);
+controls.addEventListener('change', () => draw());
+scene.add(new THREE.HemisphereLight(0xffffff, 0x888888, 2.0));
+const sun = new THREE.DirectionalLight(0xffffff, 1.5);
+sun.position.set(1, 2, 3);
+scene.add(sun);
+
+const ribbonMaterial = new THREE.ShaderMaterial({
+  uniforms: { pixelWidth: { value: 1.0 }, viewportHeight: { value: 600 } },
+  vertexShader: `
+    attribute vec3 instanceStart; attribute vec3 instanceEnd;
+    attribute vec3 instanceColor; attribute float instanceRadius;
+    uniform float pixelWidth; uniform float viewportHeight;
+    varying vec3 vColor; varying float vSide;
+    void main() {
+      vec4 a = modelViewMatrix * vec4(instanceStart, 1.0);
+      vec4 b = modelViewMatrix * vec4(instanceEnd, 1.0);
+      vec4 p = mix(a, b, position.x);
+      vec3 side = cross(b.xyz - a.xyz, p.xyz);
+      float len = length(side);
+      side = len > 0.0 ? side / len : vec3(1.0, 0.0, 0.0);
+      float pix = -p.z * 2.0 / (projectionMatrix[1][1] * viewportHeight);
+      float r = instanceRadius > 0.0 ? max(instanceRadius, 0.5 * pixelWidth * pix) : 0.0;
+      p.xyz += side * r * position.y;
+      vColor = instanceColor; vSide = position.y;
+      gl_Position = projectionMatrix * p;
+    }`,
+  fragmentShader: `
+    varying vec3 vColor; varying float vSide;
+    void main() {
+      float s = sqrt(max(0.0, 1.0 - vSide * vSide));
+      gl_FragColor = vec4(vColor * (0.55 + 0.45 * s), 1.0);
+    }`,
+});
+let fibers = null;
+let ghost = null;
+
+function resize() {
+  const w = canvas.clientWidth, h = canvas.clientHeight;
+  if (canvas.width !== Math.floor(w * renderer.getPixelRatio()) || canvas.height !== Math.floor(h * renderer.getPixelRatio())) {
+    renderer.setSize(w, h, false);
+    camera.aspect = w / Math.max(h, 1);
+    camera.updateProjectionMatrix();
+  }
+  ribbonMaterial.uniforms.viewportHeight.value = canvas.height;
+}
+let drawQueued = false;
+function draw() {
+  if (drawQueued) return;
+  drawQueued = true;
+  requestAnimationFrame(() => { drawQueued = false; resize(); renderer.render(scene, camera); });
+}
+window.addEventListener('resize', draw);
+
+function frame(bounds) {
+  const lo = new THREE.Vector3(...bounds[0]), hi = new THREE.Vector3(...bounds[1]);
+  const centre = lo.clone().add(hi).multiplyScalar(0.5);
+  const radius = hi.clone().sub(lo).length() / 2;
+  const dist = radius / Math.sin(THREE.MathUtils.degToRad(camera.fov) / 2) * 1.05;
+  controls.target.copy(centre);
+  camera.position.copy(centre).add(new THREE.Vector3(0, 0, dist));
+  camera.near = dist / 100; camera.far = dist * 10;
+  camera.up.set(0, 1, 0);
+  camera.updateProjectionMatrix();
+  controls.update();
+}
+$('reset').onclick = () => { if (state.geometry) frame(state.geometry.header.bounds); draw(); };
+$('ghost').onchange = () => { if (ghost) ghost.visible = $('ghost').checked; draw(); };
+$('colour').onchange = () => { if (state.geometry) { recolour(); draw(); } };
+
+function srgb(c) { return c <= 0.0031308 ? 12.92 * c : 1.055 * Math.pow(c, 1 / 2.4) - 0.055; }
+const PALETTE = [[0.55, 0.42, 0.3], [0.2, 0.4, 0.75], [0.8, 0.3, 0.25], [0.3, 0.6, 0.3], [0.6, 0.4, 0.7], [0.85, 0.65, 0.2]];
+function ramp(t) {  // dark blue (deep) .. yellow (surface), viridis-like
+  const stops = [[0.27, 0.0, 0.33], [0.23, 0.32, 0.55], [0.13, 0.57, 0.55], [0.37, 0.79, 0.38], [0.99, 0.91, 0.14]];
+  const x = Math.min(Math.max(t, 0), 1) * (stops.length - 1), i = Math.min(Math.floor(x), stops.length - 2), f = x - i;
+  return stops[i].map((v, k) => v + f * (stops[i + 1][k] - v));
+}
+
+function recolour() {
+  const g = state.geometry, mode = $('colour').value;
+  const col = g.colour, V = g.header.vertices;
+  let off = 0;
+  const kindRGB = g.header.kinds.map((k, i) => (k.color ? k.color.map(srgb) : PALETTE[i % PALETTE.length]));
+  let deepest = 1e-9;
+  if (mode === 'depth') for (let v = 0; v < V; v++) deepest = Math.max(deepest, -g.depth[v]);
+  for (let f = 0; f < g.counts.length; f++) {
+    const n = g.counts[f], rgb = kindRGB[g.kinds[f]] || PALETTE[0];
+    let outside = false;
+    if (mode === 'misfit') for (let v = off; v < off + n; v++) if (g.depth[v] > 0) { outside = true; break; }
+    for (let v = off; v < off + n; v++) {
+      let c = rgb;
+      if (mode === 'depth') c = ramp(1 - Math.max(-g.depth[v], 0) / deepest);
+      else if (mode === 'misfit') c = g.depth[v] > 0 ? [0.85, 0.1, 0.1] : (outside ? [0.95, 0.6, 0.2] : [0.75, 0.75, 0.75]);
+      col[3 * v] = c[0] * 255; col[3 * v + 1] = c[1] * 255; col[3 * v + 2] = c[2] * 255;
+    }
+    off += n;
+  }
+  if (fibers) fibers.geometry.attributes.instanceColor.needsUpdate = true;
+}
+
+function showGeometry(buffer, t0) {
+  const view = new DataView(buffer);
+  const hlen = view.getUint32(0, true);
+  const header = JSON.parse(new TextDecoder().decode(new Uint8Array(buffer, 4, hlen)));
+  let at = 4 + hlen;
+  const V = header.vertices, F = header.fibers;
+  const take = (Type, n) => { const a = new Type(buffer, at, n); at += n * 4; return a; };
+  const points = take(Float32Array, 3 * V), counts = take(Int32Array, F), kinds = take(Int32Array, F);
+  const radii = take(Float32Array, F), depth = take(Float32Array, V);
+  const radius = new Float32Array(V), colour = new Uint8Array(3 * V);
+  let off = 0;
+  for (let f = 0; f < F; f++) { radius.fill(radii[f], off, off + counts[f] - 1); off += counts[f]; }
+  state.geometry = { header, points, counts, kinds, radii, depth, radius, colour };
+  recolour();
+  if (fibers) { scene.remove(fibers); fibers.geometry.dispose(); }
+  const geo = new THREE.InstancedBufferGeometry();
+  geo.setAttribute('position', new THREE.Float32BufferAttribute([0, -1, 0, 0, 1, 0, 1, -1, 0, 1, 1, 0], 3));
+  geo.setIndex([0, 2, 1, 2, 3, 1]);
+  const buf = new THREE.InstancedInterleavedBuffer(points, 3, 1);
+  geo.setAttribute('instanceStart', new THREE.InterleavedBufferAttribute(buf, 3, 0));
+  geo.setAttribute('instanceEnd', new THREE.InterleavedBufferAttribute(buf, 3, 3));
+  geo.setAttribute('instanceColor', new THREE.InstancedBufferAttribute(colour, 3, true));
+  geo.setAttribute('instanceRadius', new THREE.InstancedBufferAttribute(radius, 1));
+  geo.instanceCount = Math.max(V - 1, 0);
+  fibers = new THREE.Mesh(geo, ribbonMaterial);
+  fibers.frustumCulled = false;
+  scene.add(fibers);
+  const shapeKey = JSON.stringify([state.settings.shape, state.settings.args.scale_to || '']);
+  if (state.framed !== shapeKey) { state.framed = shapeKey; frame(header.bounds); }
+  loadGhost();
+  $('command').value = header.command + (header.recipe_file ? `\n# ${header.recipe_file}: the "recipe .toml" download` : '');
+  const id = header.id;
+  requestAnimationFrame(() => {
+    resize();
+    renderer.render(scene, camera);
+    // The frame is on screen by the next animation frame: take the time there.
+    requestAnimationFrame(() => {
+      const ms = performance.now() - t0;
+      window.studio.latencies.push({ id, ms, fibers: F, vertices: V });
+      if (window.studio.latencies.length > 500) window.studio.latencies.shift();
+      window.studio.drawn = { id, fibers: F, vertices: V, seed: header.seed, checksum: checksum(points), command: header.command };
+      $('latency').textContent = `${F} fibers drawn ${ms.toFixed(0)} ms after the change`;
+    });
+  });
+}
+
+function checksum(a) {  // order-sensitive sum over the float32 coordinates
+  let s = 0;
+  for (let i = 0; i < a.length; i++) s = (s + a[i] * ((i % 7) + 1)) % 1e9;
+  return s;
+}
+
+async function loadGhost() {
+  const key = JSON.stringify([state.settings.shape, state.settings.args.scale_to || '']);
+  if (state.ghostKey === key) return;
+  state.ghostKey = key;
+  const q = new URLSearchParams({ shape: state.settings.shape, scale_to: state.settings.args.scale_to || '' });
+  const r = await fetch('/api/ghost?' + q);
+  if (!r.ok || state.ghostKey !== key) return;
+  const b = await r.arrayBuffer();
+  const v = new DataView(b), nv = v.getUint32(0, true), nf = v.getUint32(4, true);
+  if (ghost) { scene.remove(ghost); ghost.geometry.dispose(); ghost = null; }
+  if (!nf) return;
+  const geo = new THREE.BufferGeometry();
+  geo.setAttribute('position', new THREE.BufferAttribute(new Float32Array(b, 8, 3 * nv), 3));
+  geo.setIndex(new THREE.BufferAttribute(new Uint32Array(b, 8 + 12 * nv, 3 * nf), 1));
+  geo.computeVertexNormals();
+  ghost = new THREE.Mesh(geo, new THREE.MeshStandardMaterial({
+    color: 0x8aa6c8, transparent: true, opacity: 0.13, depthWrite: false, side: THREE.DoubleSide, roughness: 0.6,
+  }));
+  ghost.renderOrder = 1;
+  ghost.visible = $('ghost').checked;
+  scene.add(ghost);
+  draw();
+}
+
+// ---------- the connection ----------
+let ws = null;
+function connect() {
+  ws = new WebSocket(`ws://${location.host}/ws`);
+  ws.binaryType = 'arraybuffer';
+  ws.onopen = () => refill();
+  ws.onmessage = (ev) => {
+    if (ev.data instanceof ArrayBuffer) {
+      const id = new DataView(ev.data).getUint32(0, true) && JSON.parse(new TextDecoder().decode(new Uint8Array(ev.data, 4, new DataView(ev.data).getUint32(0, true)))).id;
+      if (id !== state.fillId) return;  // superseded: never shown late
+      busy(false);
+      showError(null);
+      showGeometry(ev.data, state.sentAt.get(id));
+      return;
+    }
+    const msg = JSON.parse(ev.data);
+    if (msg.id !== null && msg.id !== state.fillId) return;
+    if (msg.type === 'progress') {
+      $('progress').hidden = false; $('progress').value = msg.fraction;
+      $('status').textContent = `${msg.stage} ${Math.round(100 * msg.fraction)} %`;
+    } else if (msg.type === 'measures') {
+      state.measures = msg.measures; window.studio.measures = msg.measures; showMeasures();
+    } else if (msg.type === 'error') {
+      busy(false); showError(msg.message);
+    }
+  };
+  ws.onclose = () => { $('status').textContent = 'disconnected: is the studio still running?'; };
+}
+
+function busy(on) {
+  $('progress').hidden = !on;
+  $('status').textContent = on ? 'filling…' : '';
+  if (on) $('progress').removeAttribute('value');
+}
+function showError(text) {
+  $('error').hidden = !text;
+  $('error').textContent = text || '';
+  if (text) window.studio.errors.push(text);
+}
+
+function refill(t0 = performance.now()) {
+  writeURL();
+  if (!ws || ws.readyState !== 1) return;
+  state.fillId += 1;
+  state.sentAt.set(state.fillId, t0);
+  if (state.sentAt.size > 200) state.sentAt.delete(state.sentAt.keys().next().value);
+  busy(true);
+  ws.send(JSON.stringify({ type: 'fill', id: state.fillId, settings: payload() }));
+}
+
+function payload() {
+  const s = state.settings, args = {};
+  for (const [k, v] of Object.entries(s.args)) if (v !== '' && v !== false && v != null && !(usesKinds() && FIBER_ONLY.includes(k))) args[k] = v;
+  return { shape: s.shape, args, mixture: s.mixture };
+}
+const FIBER_ONLY = ['crimp', 'phi', 'theta', 'length', 'radius'];
+function usesKinds() { return Boolean(state.settings.args.recipe || state.settings.mixture); }
+
+// ---------- settings in the URL ----------
+function writeURL() {
+  const q = new URLSearchParams();
+  q.set('shape', state.settings.shape);
+  for (const [k, v] of Object.entries(payload().args)) q.set(k, v === true ? '1' : String(v));
+  if (state.settings.mixture) q.set('mixture', JSON.stringify(state.settings.mixture));
+  history.replaceState(null, '', '?' + q.toString());
+}
+function readURL() {
+  const q = new URLSearchParams(location.search), fields = new Map(state.schema.fields.map((f) => [f.dest, f]));
+  if (q.get('shape')) state.settings.shape = q.get('shape');
+  for (const [k, v] of q) {
+    const f = fields.get(k);
+    if (f) state.settings.args[k] = f.kind === 'flag' ? v === '1' : v;
+  }
+  if (q.get('mixture')) try { state.settings.mixture = JSON.parse(q.get('mixture')); } catch { /* left out */ }
+  if (!state.settings.args.seed) state.settings.args.seed = String(newSeed());
+}
+function newSeed() { return Math.floor(Math.random() * 2 ** 31); }
+
+// ---------- the panel ----------
+function buildPanel() {
+  const form = $('settings'), groups = new Map();
+  for (const f of state.schema.fields) {
+    if (!groups.has(f.group)) {
+      const fs = document.createElement('fieldset');
+      fs.innerHTML = `<legend>${f.group}</legend>`;
+      form.appendChild(fs); groups.set(f.group, fs);
+    }
+    groups.get(f.group).appendChild(fieldElement(f));
+  }
+}
+
+function fieldElement(f) {
+  const div = document.createElement('div');
+  div.className = 'field'; div.dataset.dest = f.dest; div.title = f.help;
+  const label = document.createElement('label');
+  label.textContent = f.label + (f.metavar ? ' ' + [].concat(f.metavar).join(' ') : '');
+  div.appendChild(label);
+  let input;
+  const value = state.settings.args[f.dest];
+  if (f.kind === 'flag') {
+    input = document.createElement('input'); input.type = 'checkbox'; input.checked = Boolean(value);
+    label.prepend(input);
+  } else if (f.kind === 'choice' || f.dest === 'crimp' || f.dest === 'recipe') {
+    input = document.createElement('select');
+    const opts = f.dest === 'crimp' ? Object.entries(state.schema.presets).map(([k, p]) => [k, `${k}: ${p.look}`])
+      : f.dest === 'recipe' ? Object.entries(state.schema.recipes).map(([k, r]) => [k, k])
+        : f.choices.map((c) => [c, c]);
+    const dflt = f.dest === 'crimp' ? '(default)' : f.dest === 'recipe' ? '(none: one kind)' : null;
+    if (dflt) input.appendChild(new Option(dflt, ''));
+    for (const [k, text] of opts) input.appendChild(new Option(text, k));
+    input.value = value ?? (f.default ?? '');
+    div.appendChild(input);
+  } else {
+    input = document.createElement('input'); input.type = 'text';
+    input.placeholder = f.default == null ? '(default)' : [].concat(f.default).join(' ');
+    input.value = value ?? '';
+    div.appendChild(input);
+    if (f.dest === 'seed') {
+      const b = document.createElement('button'); b.type = 'button'; b.textContent = 'new seed'; b.id = 'new-seed';
+      b.onclick = (ev) => { input.value = String(newSeed()); changed(f, input, ev); };
+      div.appendChild(b);
+    }
+    if (f.dest === 'count') {
+      const r = document.createElement('input'); r.type = 'range'; r.min = 0; r.max = Math.log10(state.schema.limits.fibers); r.step = 0.01;
+      r.value = Math.log10(Number(value) || 2048); r.id = 'count-slider';
+      r.oninput = (ev) => { input.value = String(Math.round(10 ** Number(r.value))); changed(f, input, ev); };
+      div.appendChild(r);
+    }
+  }
+  input.name = f.dest; input.id = 'opt-' + f.dest;
+  input.addEventListener(f.kind === 'flag' || input.tagName === 'SELECT' ? 'change' : 'input', (ev) => changed(f, input, ev));
+  const help = document.createElement('small'); help.textContent = f.help; div.appendChild(help);
+  return div;
+}
+
+function changed(f, input, ev) {
+  const t0 = ev && ev.timeStamp ? ev.timeStamp : performance.now();
+  state.settings.args[f.dest] = f.kind === 'flag' ? input.checked : input.value;
+  if (f.dest === 'recipe') { state.settings.mixture = null; buildMixture(); }
+  if (f.dest === 'scale_to') state.ghostKey = null;
+  markFiberFields();
+  refill(t0);
+}
+
+function markFiberFields() {
+  for (const d of FIBER_ONLY) {
+    const el = document.querySelector(`.field[data-dest="${d}"]`);
+    if (el) el.classList.toggle('off', usesKinds());
+  }
+}
+
+// ---------- the mixture editor ----------
+function currentMixture() {
+  if (state.settings.mixture) return state.settings.mixture;
+  const r = state.settings.args.recipe;
+  return r ? state.schema.recipes[r] : null;
+}
+function toHex(rgb) { return '#' + rgb.map((c) => Math.round(srgb(c) * 255).toString(16).padStart(2, '0')).join(''); }
+function fromHex(hex) {
+  return [1, 3, 5].map((i) => { const c = parseInt(hex.slice(i, i + 2), 16) / 255; return +(c <= 0.04045 ? c / 12.92 : ((c + 0.055) / 1.055) ** 2.4).toFixed(4); });
+}
+function lengthText(l) {
+  if (l == null) return '';
+  if (typeof l === 'number') return String(l);
+  if (Array.isArray(l)) return l.join(' ');
+  return Object.entries(l).map(([k, v]) => `${k}=${v}`).join(' ');
+}
+function parseLength(text) {
+  const t = text.trim();
+  if (t.includes('=')) return Object.fromEntries(t.split(/\s+/).map((p) => { const [k, v] = p.split('='); return [k, Number(v)]; }));
+  const parts = t.split(/\s+/).map(Number);
+  return parts.length === 1 ? parts[0] : parts;
+}
+function buildMixture() {
+  const box = $('mixture'); box.innerHTML = '';
+  const m = currentMixture();
+  if (!m) { box.textContent = 'one kind (the fibers options); pick a recipe or add kinds'; return; }
+  m.kind.forEach((k, i) => {
+    const row = document.createElement('div'); row.className = 'kind';
+    const add = (name, el) => { const l = document.createElement('label'); l.textContent = name; l.appendChild(el); row.appendChild(l); return el; };
+    const text = (name, v, set) => { const e = document.createElement('input'); e.value = v ?? ''; e.dataset.key = name; e.oninput = (ev) => edit(i, set(e.value), ev); return add(name, e); };
+    text('name', k.name, (v) => ({ name: v }));
+    text('proportion', k.proportion, (v) => ({ proportion: Number(v) }));
+    const c = document.createElement('input'); c.type = 'color'; c.value = toHex(k.color || [0.5, 0.45, 0.4]); c.dataset.key = 'color';
+    c.oninput = (ev) => edit(i, { color: fromHex(c.value) }, ev); add('colour', c);
+    const crimp = document.createElement('select'); crimp.dataset.key = 'crimp';
+    for (const p of Object.keys(state.schema.presets)) crimp.appendChild(new Option(p, p));
+    if (typeof k.crimp !== 'string') crimp.appendChild(new Option('custom φ/θ', '__custom'));
+    crimp.value = typeof k.crimp === 'string' ? k.crimp : '__custom';
+    crimp.onchange = (ev) => { if (crimp.value !== '__custom') edit(i, { crimp: crimp.value }, ev); }; add('crimp', crimp);
+    text('length', lengthText(k.length), (v) => ({ length: parseLength(v) }));
+    text('vertices', k.vertices, (v) => ({ vertices: v === '' ? undefined : Number(v) }));
+    text('radius', k.radius, (v) => ({ radius: v === '' ? undefined : Number(v) }));
+    const del = document.createElement('button'); del.type = 'button'; del.textContent = 'remove';
+    del.onclick = (ev) => { const mm = ownMixture(); mm.kind.splice(i, 1); if (!mm.kind.length) state.settings.mixture = null; buildMixture(); markFiberFields(); refill(ev.timeStamp); };
+    row.appendChild(del);
+    box.appendChild(row);
+  });
+}
+function ownMixture() {  // editing a shipped recipe makes it the page's own mixture
+  if (!state.settings.mixture) {
+    const base = currentMixture();
+    state.settings.mixture = base ? structuredClone(base) : { name: 'studio-mixture', kind: [] };
+    state.settings.args.recipe = '';
+    $('opt-recipe').value = '';
+  }
+  return state.settings.mixture;
+}
+function edit(i, change, ev) {
+  const m = ownMixture();
+  for (const [k, v] of Object.entries(change)) if (v === undefined || (typeof v === 'number' && Number.isNaN(v) && k !== 'proportion')) delete m.kind[i][k]; else m.kind[i][k] = v;
+  markFiberFields();
+  refill(ev && ev.timeStamp);
+}
+$('add-kind').onclick = (ev) => {
+  const m = ownMixture();
+  m.kind.push({ name: `kind${m.kind.length + 1}`, proportion: 1.0, crimp: 't2d', length: 10.0, radius: 0.05, color: [0.5, 0.45, 0.4] });
+  buildMixture(); markFiberFields(); refill(ev.timeStamp);
+};
+$('load-recipe').onchange = async (ev) => {
+  const file = ev.target.files[0];
+  if (!file) return;
+  const r = await fetch('/api/recipe-table', { method: 'POST', body: JSON.stringify({ text: await file.text() }) });
+  const out = await r.json();
+  if (!r.ok) { showError(out.error); return; }
+  state.settings.mixture = out.recipe; state.settings.args.recipe = ''; $('opt-recipe').value = '';
+  buildMixture(); markFiberFields(); refill();
+  ev.target.value = '';
+};
+
+// ---------- measures ----------
+const MEASURES = [
+  ['fibers', 'fibers'], ['vertex containment', 'vertex_containment', '%'], ['fiber containment', 'fiber_containment', '%'],
+  ['worst protrusion', 'worst_protrusion'], ['  relative to length', 'worst_protrusion_rel'],
+  ['uniformity CV', 'uniformity_cv'], ['  (uniform points)', 'uniformity_cv_poisson'], ['depth KS distance', 'depth_ks'],
+  ['volume fraction', 'volume_fraction'], ['overlapping fibers', 'overlapping_fibers'],
+  ['t1 placement (s)', 't1'], ['t2 per round (s)', 't2'], ['I rounds', 'I'], ['re-placements', 'replaced'],
+  ['dropped', 'dropped'], ['fill (s)', 'fill_seconds'], ['measures (s)', 'measure_seconds'],
+];
+function showMeasures() {
+  const m = state.measures || {}, t = $('measures');
+  t.innerHTML = '';
+  for (const [label, key, unit] of MEASURES) {
+    if (!(key in m)) continue;
+    const v = m[key];
+    const text = v == null ? '-' : unit === '%' ? (100 * v).toFixed(3) + ' %' : typeof v === 'number' && !Number.isInteger(v) ? v.toPrecision(4) : String(v);
+    const tr = t.insertRow(); tr.insertCell().textContent = label; const td = tr.insertCell(); td.textContent = text; td.dataset.key = key;
+  }
+}
+
+// ---------- export, recipe, command, render ----------
+async function download(url, body, fallback) {
+  showError(null);
+  const r = await fetch(url, { method: 'POST', body: JSON.stringify(body) });
+  if (!r.ok) { showError((await r.json()).error); return; }
+  const name = (r.headers.get('content-disposition') || '').match(/filename="?([^";]+)"?/);
+  const a = document.createElement('a');
+  a.href = URL.createObjectURL(await r.blob());
+  a.download = name ? name[1] : fallback;
+  document.body.appendChild(a); a.click(); a.remove();
+  setTimeout(() => URL.revokeObjectURL(a.href), 60000);
+}
+$('export').onclick = () => download('/api/export', { settings: payload(), format: $('format').value }, 'fiberfill' + $('format').value);
+$('recipe').onclick = () => download('/api/recipe', { settings: payload() }, 'studio-recipe.toml');
+$('copy').onclick = () => { navigator.clipboard?.writeText($('command').value.split('\n')[0]); };
+$('render').onclick = async () => {
+  const w = 640, h = Math.round(640 * canvas.clientHeight / Math.max(canvas.clientWidth, 1));
+  const t0 = performance.now();
+  const tick = setInterval(() => { $('render-status').textContent = `rendering… ${((performance.now() - t0) / 1000).toFixed(0)} s`; }, 250);
+  $('render-status').textContent = 'rendering…';
+  try {
+    const r = await fetch('/api/render', {
+      method: 'POST', body: JSON.stringify({
+        settings: payload(), width: w, height: h, samples: $('samples').value, ghost: $('ghost').checked,
+        camera: { origin: camera.position.toArray(), target: controls.target.toArray(), up: camera.up.toArray(), fov: camera.fov },
+      }),
+    });
+    if (!r.ok) { $('render-status').textContent = (await r.json()).error; return; }
+    const url = URL.createObjectURL(await r.blob());
+    $('render-img').src = url; $('render-link').href = url; $('render-link').hidden = false;
+    $('render-status').textContent = `rendered in ${((performance.now() - t0) / 1000).toFixed(1)} s (click to download)`;
+  } finally { clearInterval(tick); }
+};
+
+// ---------- shapes and uploads ----------
+function buildShapes() {
+  const sel = $('shape');
+  sel.appendChild(new Option(`start: ${state.schema.start_shape}`, 'start'));
+  for (const b of state.schema.builtins) sel.appendChild(new Option(b, 'builtin:' + b));
+  sel.value = [...sel.options].some((o) => o.value === state.settings.shape) ? state.settings.shape : 'start';
+  sel.onchange = (ev) => setShape(sel.value, ev);
+}
+function setShape(key, ev) {
+  state.settings.shape = key;
+  if (!key.startsWith('upload:') && state.settings.shape !== 'start') { state.settings.args.scale_to = ''; $('opt-scale_to').value = ''; }
+  refill(ev && ev.timeStamp);
+}
+async function upload(file) {
+  showError(null);
+  $('status').textContent = `uploading ${file.name}…`;
+  const r = await fetch('/api/upload?name=' + encodeURIComponent(file.name), { method: 'POST', body: file });
+  const out = await r.json();
+  $('status').textContent = '';
+  if (!r.ok) { showError(out.error); return; }
+  $('shape').appendChild(new Option(`uploaded: ${out.name}`, out.shape));
+  $('shape').value = out.shape;
+  if (!state.settings.args.scale_to) { state.settings.args.scale_to = '50'; $('opt-scale_to').value = '50'; }
+  setShape(out.shape);
+}
+$('upload').onchange = (ev) => { if (ev.target.files[0]) upload(ev.target.files[0]); ev.target.value = ''; };
+const viewEl = $('view');
+viewEl.addEventListener('dragover', (ev) => { ev.preventDefault(); $('drop').hidden = false; });
+viewEl.addEventListener('dragleave', () => { $('drop').hidden = true; });
+viewEl.addEventListener('drop', (ev) => { ev.preventDefault(); $('drop').hidden = true; const f = ev.dataTransfer.files[0]; if (f) upload(f); });
+
+// ---------- start ----------
+(async () => {
+  state.schema = await (await fetch('/api/schema')).json();
+  readURL();
+  for (const [suffix, what] of Object.entries(state.schema.formats)) $('format').appendChild(new Option(`${suffix}  ${what}`, suffix));
+  buildShapes(); buildPanel(); buildMixture(); markFiberFields();
+  resize();
+  connect();
+})();
