@@ -148,11 +148,13 @@ def settings_argv(values: dict) -> list[str]:
     if not isinstance(values, dict):
         raise FiberfillError("settings must be an object of {option: value}")
     actions = _actions(fill_parser())
-    shown = {d for dests in PANEL.values() for d in dests}
-    argv: list[str] = []
-    for dest, value in values.items():
+    shown = [d for dests in PANEL.values() for d in dests]
+    for dest in values:
         if dest not in shown:
             raise FiberfillError(f"setting {dest!r} is not a fill option the studio shows")
+    argv: list[str] = []
+    for dest in (d for d in shown if d in values):  # the panel's order: a stable command
+        value = values[dest]
         action = actions[dest]
         flag = action.option_strings[-1]
         if isinstance(action, argparse._StoreTrueAction):
@@ -215,7 +217,7 @@ def mixture_toml(mixture: dict) -> str:
             return repr(v)
         if isinstance(v, str):
             return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ") + '"'
-        if isinstance(v, list) and depth == 0 and len(v) <= 4:
+        if isinstance(v, list) and depth <= 1 and len(v) <= 4:
             return "[" + ", ".join(value(x, 1) for x in v) + "]"
         if isinstance(v, dict) and depth == 0 and len(v) <= 4:
             return "{ " + ", ".join(f"{_key(k)} = {value(x, 1)}" for k, x in v.items()) + " }"

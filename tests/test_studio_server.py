@@ -1,0 +1,376 @@
+"""fiberfill studio's server without a browser: safety, settings, exports, the command line."""
+
+import asyncio
+import io
+import json
+import os
+import re
+import shlex
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("starlette", reason="the studio extra (starlette) is not installed")
+pytest.importorskip("httpx", reason="starlette's TestClient needs httpx")
+from starlette.testclient import TestClient  # noqa: E402
+from starlette.websockets import WebSocketDisconnect  # noqa: E402
+
+import fiberfill as ff  # noqa: E402
+from fiberfill import cli  # noqa: E402
+from fiberfill.studio import _library as lib  # noqa: E402
+from fiberfill.studio.server import Studio  # noqa: E402
+
+from conftest import mesh_path  # noqa: E402
+
+ORIGIN = {"origin": "http://testserver"}
+
+
+@pytest.fixture(scope="module")
+def studio():
+    s = Studio("builtin:sphere", hosts={"testserver"})
+    yield s
+    s.close()
+    assert not s.folder.exists()
+
+
+@pytest.fixture(scope="module")
+def client(studio):
+    with TestClient(studio.app) as c:
+        yield c
+
+
+def settings(**args):
+    shape = args.pop("shape", "start")
+    mixture = args.pop("mixture", None)
+    return {"shape": shape, "args": {"seed": 7, "count": 128} | args, "mixture": mixture}
+
+
+def receive(ws):
+    """The next geometry header or error, skipping progress messages."""
+    while True:
+        msg = ws.receive()
+        if msg.get("bytes"):
+            data = msg["bytes"]
+            return json.loads(data[4 : 4 + int.from_bytes(data[:4], "little")])
+        if "text" not in msg:
+            raise AssertionError(f"websocket closed: {msg}")
+        out = json.loads(msg["text"])
+        if out["type"] != "progress":
+            return out
+
+
+def post(client, url, body, **kw):
+    return client.post(url, content=json.dumps(body), headers=ORIGIN | kw.pop("headers", {}))
+
+
+# ---- Host and Origin ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("url", ["/", "/api/schema", "/static/studio.js"])
+def test_own_host_is_served_and_a_foreign_host_gets_403(client, url):
+    assert client.get(url).status_code == 200
+    assert client.get(url, headers={"host": "evil.example:8765"}).status_code == 403
+    # DNS rebinding: a foreign name resolving to 127.0.0.1 still carries its own Host.
+    assert client.get(url, headers={"host": "127.0.0.1.evil.example"}).status_code == 403
+
+
+def test_foreign_origin_gets_403_on_http(client):
+    r = post(client, "/api/command", {"settings": settings()},
+             headers={"origin": "http://evil.example"})  # fmt: skip
+    assert r.status_code == 403
+    assert post(client, "/api/command", {"settings": settings()}).status_code == 200
+
+
+def test_foreign_origin_or_host_cannot_open_the_websocket(client):
+    for headers in ({"origin": "http://evil.example"}, {"host": "evil.example"}):
+        with pytest.raises(WebSocketDisconnect) as err:
+            with client.websocket_connect("/ws", headers=headers) as ws:
+                ws.receive_text()
+        assert err.value.code == 1008
+    with client.websocket_connect("/ws", headers=ORIGIN) as ws:
+        ws.send_text(json.dumps({"type": "fill", "id": 1, "settings": settings()}))
+        header = receive(ws)
+        assert header["type"] == "geometry" and header["id"] == 1 and header["fibers"] == 128
+
+
+# ---- bounded cost and one-line messages --------------------------------------------
+
+
+def test_upload_over_the_limit_gets_413_and_the_server_keeps_serving(client, monkeypatch):
+    monkeypatch.setitem(lib.LIMITS, "upload_bytes", 1000)
+    r = client.post("/api/upload?name=big.obj", content=b"v 0 0 0\n" * 200, headers=ORIGIN)
+    assert r.status_code == 413 and "limit" in r.json()["error"]
+    assert client.get("/api/schema").status_code == 200
+
+
+def test_upload_is_stored_under_a_name_the_server_chooses(client, studio):
+    data = mesh_path("stanford-bunny-closed-3k.off").read_bytes()
+    r = client.post("/api/upload?name=../../etc/x.off", content=data, headers=ORIGIN)
+    assert r.status_code == 200, r.text
+    token = r.json()["shape"]
+    path, _ = studio.uploads.get(token.split(":", 1)[1])
+    assert path.parent == studio.folder and re.fullmatch(r"upload-[0-9a-f]{16}\.off", path.name)
+    assert not Path("/etc/x.off").exists()
+    r = post(client, "/api/command", {"settings": settings(shape=token, scale_to=50)})
+    assert r.json()["command"].startswith("fiberfill fill x.off --count 128 --seed 7 --scale-to 50")
+    r = client.post("/api/upload?name=notes.txt", content=b"hello", headers=ORIGIN)
+    assert r.status_code == 400 and "suffix" in r.json()["error"]
+    r = client.post("/api/upload?name=broken.obj", content=b"not a mesh", headers=ORIGIN)
+    assert r.status_code == 400 and r.json()["error"].startswith("fiberfill: error:")
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ({"count": "many"}, "'many' is not a whole number"),
+        ({"gap": "nan"}, "'nan' is not a finite number"),
+        ({"count": 10**7}, "the studio takes at most 200000"),
+        ({"resolution": 4096}, "the studio takes at most 256"),
+        ({"crimp": "t2d", "phi": "0 10"}, "give either --crimp PRESET or --phi/--theta"),
+        ({"length": "1 2 3"}, "--length takes 1 or 2 values"),
+        ({"fill": 0.01, "density": 0.1, "count": ""}, "give one of -n, --fill, --density"),
+        ({"misfit": "explode"}, "invalid choice: 'explode'"),
+        ({"output": "/tmp/x.npz"}, "'output' is not a fill option the studio shows"),
+        ({"recipe": "/etc/passwd"}, "is not a shipped recipe"),
+        ({"fill": 0.9, "count": ""}, "fibers; the studio takes at most 200000"),
+    ],
+)
+def test_bad_values_get_the_command_lines_one_line_message(client, args, message):
+    with client.websocket_connect("/ws", headers=ORIGIN) as ws:
+        ws.send_text(json.dumps({"type": "fill", "id": 5, "settings": settings(**args)}))
+        msg = receive(ws)
+    assert msg["type"] == "error" and msg["id"] == 5
+    assert msg["message"].startswith("fiberfill: error: ") and "\n" not in msg["message"]
+    assert message in msg["message"]
+
+
+def test_min_greater_than_max_is_the_librarys_message(client):
+    with client.websocket_connect("/ws", headers=ORIGIN) as ws:
+        ws.send_text(json.dumps({"type": "fill", "id": 1, "settings": settings(length="15 5")}))
+        msg = receive(ws)
+    assert msg["type"] == "error"
+    with pytest.raises(ff.FiberfillError) as err:
+        ff.Lengths.of((15.0, 5.0))
+    assert str(err.value) in msg["message"]
+
+
+def test_a_client_named_shape_path_is_refused(client):
+    r = post(client, "/api/command", {"settings": settings(shape="/etc/passwd")})
+    assert r.status_code == 400 and "neither a built-in shape" in r.json()["error"]
+
+
+def test_render_size_beyond_the_limit_is_refused(client):
+    cam = {"origin": [0, 0, 100], "target": [0, 0, 0], "up": [0, 1, 0], "fov": 30}
+    r = post(client, "/api/render", {"settings": settings(), "camera": cam, "width": 8000,
+                                     "height": 8000})  # fmt: skip
+    assert r.status_code == 400 and "at most" in r.json()["error"]
+
+
+# ---- the panel comes from the parser ------------------------------------------------
+
+
+def test_schema_is_the_fill_parsers_options():
+    schema = lib.schema()
+    fill = lib.fill_parser()
+    by_dest = {a.dest: a for a in fill._actions}
+    for f in schema["fields"]:
+        action = by_dest[f["dest"]]
+        assert f["flags"] == action.option_strings and f["help"] == action.help
+        assert f["default"] == action.default
+    assert {f["dest"] for f in schema["fields"]} >= {"count", "crimp", "phi", "theta", "seed",
+                                                      "schedule", "misfit", "fuzz", "gap"}  # fmt: skip
+    assert schema["formats"] == dict(ff.io.FORMATS)
+    assert set(schema["presets"]) == set(ff.PRESETS)
+    assert set(schema["recipes"]) == set(ff.recipe_names())
+
+
+# ---- the command line writes the same aggregate -------------------------------------
+
+
+def _same(a, b):
+    for name in ("points", "counts", "radii", "lengths", "kinds"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None) == (y is None), name
+        if x is not None:
+            assert x.dtype == y.dtype and np.array_equal(x, y), name
+    assert a.params["seed"] == b.params["seed"]
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        settings(),
+        settings(crimp="", phi="0 36", theta="0 10.8", length="5 15", vertices=24,
+                 schedule="2 1", misfit="drop", fuzz="0.1 2", radius=0.1),  # fmt: skip
+        settings(recipe="house-dust", count=200),
+        settings(shape="builtin:torus", fill="0.001", count="", no_overlap=True, radius=0.2),
+        settings(mixture={"name": "mine", "kind": [
+            {"name": "a", "proportion": 2, "crimp": "t1g", "length": [4.0, 9.0], "radius": 0.05,
+             "color": [0.2, 0.3, 0.4]},
+            {"name": "b", "proportion": 1, "crimp": {"phi": [0, 20], "theta": [0, 5]},
+             "length": {"median": 6.0, "sigma": 0.3, "min": 2.0, "max": 12.0}, "vertices": 16},
+        ]}),  # fmt: skip
+    ],
+    ids=["default", "ranges", "recipe", "fraction-no-overlap", "mixture"],
+)
+def test_command_line_gives_the_same_aggregate_bit_for_bit(client, tmp_path, case):
+    r = post(client, "/api/export", {"settings": case, "format": ".npz"})
+    assert r.status_code == 200, r.text
+    (tmp_path / "studio.npz").write_bytes(r.content)
+    studio_agg = ff.read(tmp_path / "studio.npz")
+    cmd = post(client, "/api/command", {"settings": case}).json()
+    argv = shlex.split(cmd["command"])
+    assert argv[:2] == ["fiberfill", "fill"]
+    if cmd["recipe_file"]:
+        toml = post(client, "/api/recipe", {"settings": case})
+        (tmp_path / cmd["recipe_file"]).write_bytes(toml.content)
+        argv = [str(tmp_path / a) if a == cmd["recipe_file"] else a for a in argv]
+    assert cli.main([*argv[1:], "-q", "-o", str(tmp_path / "cli.npz")]) == 0
+    _same(studio_agg, ff.read(tmp_path / "cli.npz"))
+
+
+def test_recipe_toml_loads_back_to_the_same_aggregate(client, tmp_path):
+    case = settings(crimp="t1g", length="4 12", radius=0.08)
+    toml = post(client, "/api/recipe", {"settings": case})
+    assert toml.status_code == 200
+    (tmp_path / "r.toml").write_bytes(toml.content)
+    recipe = ff.load_recipe(tmp_path / "r.toml")
+    assert recipe.kinds[0].crimp.name == "t1g" and recipe.kinds[0].radius == 0.08
+    a = ff.fill(ff.builtin("sphere"), 128, kinds=recipe.kinds, rng=7, measure=False)
+    r = post(client, "/api/export", {"settings": case, "format": ".npz"})
+    (tmp_path / "s.npz").write_bytes(r.content)
+    b = ff.read(tmp_path / "s.npz")
+    assert np.array_equal(a.points, b.points)
+    table = post(client, "/api/recipe-table", {"text": toml.text}).json()["recipe"]
+    assert table["kind"][0]["crimp"] == "t1g"
+    bad = post(client, "/api/recipe-table", {"text": "[[kind]]\nproportion = -1\n"})
+    assert bad.status_code == 400 and "proportion" in bad.json()["error"]
+
+
+# ---- exports: every fill -o format, from a private folder -------------------------------
+
+
+def test_every_fill_output_format_downloads(client, studio):
+    for suffix in sorted(ff.io.WRITERS):
+        r = post(client, "/api/export", {"settings": settings(), "format": suffix})
+        assert r.status_code == 200, (suffix, r.text)
+        name = re.search(r'filename="?([^";]+)', r.headers["content-disposition"]).group(1)
+        assert len(r.content) > 100, suffix
+        if suffix == ".xml":  # the scene and its curves file, zipped
+            assert name.endswith(".zip")
+            names = zipfile.ZipFile(io.BytesIO(r.content)).namelist()
+            assert any(n.endswith(".xml") for n in names) and len(names) == 2
+        else:
+            assert name.endswith(suffix)
+    leftovers = [p for p in studio.folder.iterdir() if not p.name.startswith("upload-")]
+    assert leftovers == []
+    r = post(client, "/api/export", {"settings": settings(), "format": "../../x.npz"})
+    assert r.status_code == 400 and "known formats" in r.json()["error"]
+
+
+def test_tubes_option_reaches_the_writer(client):
+    plain = post(client, "/api/export", {"settings": settings(), "format": ".obj"}).content
+    tubes = post(client, "/api/export", {"settings": settings(tubes=True), "format": ".obj"})
+    assert b"\nf " in tubes.content and b"\nf " not in plain
+
+
+def test_ghost_of_a_builtin_shape_is_a_closed_surface(client):
+    r = client.get("/api/ghost?shape=builtin:sphere", headers=ORIGIN)
+    nv, nf = np.frombuffer(r.content[:8], np.uint32)
+    v = np.frombuffer(r.content, np.float32, 3 * nv, 8).reshape(-1, 3)
+    radius = np.linalg.norm(v - v.mean(axis=0), axis=1)
+    assert nf > 1000 and np.allclose(radius, radius.mean(), rtol=0.03)
+
+
+# ---- superseding and many clients ------------------------------------------------------
+
+
+def test_a_newer_change_supersedes_the_running_fill(client):
+    with client.websocket_connect("/ws", headers=ORIGIN) as ws:
+        ws.send_text(json.dumps({"type": "fill", "id": 1, "settings": settings(count=20000)}))
+        ws.send_text(json.dumps({"type": "fill", "id": 2, "settings": settings(count=64)}))
+        header = receive(ws)
+    assert header["type"] == "geometry" and header["id"] == 2 and header["fibers"] == 64
+
+
+def _serve(tmp_path):
+    env = os.environ | {"TMPDIR": str(tmp_path)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fiberfill.cli", "studio", "builtin:sphere", "--port", "0",
+         "--no-browser"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )  # fmt: skip
+    line = proc.stdout.readline()
+    m = re.fullmatch(r"studio at (http://127\.0\.0\.1:(\d+)/)\n", line)
+    assert m, line + proc.stderr.read()
+    return proc, m.group(1), int(m.group(2))
+
+
+def _rss_mib(pid):
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def test_twenty_clients_changing_settings_at_once(tmp_path):
+    websockets = pytest.importorskip("websockets")
+    proc, url, port = _serve(tmp_path)
+    try:
+
+        async def one(i):
+            async with websockets.connect(
+                f"ws://127.0.0.1:{port}/ws", origin=f"http://127.0.0.1:{port}", max_size=None
+            ) as ws:
+                for k in range(5):
+                    s = settings(count=64 + 16 * k + i, seed=i)
+                    await ws.send(json.dumps({"type": "fill", "id": k, "settings": s}))
+                while True:
+                    msg = await asyncio.wait_for(ws.recv(), 120)
+                    if isinstance(msg, bytes):
+                        header = json.loads(msg[4 : 4 + int.from_bytes(msg[:4], "little")])
+                        if header["id"] == 4:
+                            return header["fibers"] == 64 + 64 + i
+                        assert header["id"] < 4
+                    elif json.loads(msg)["type"] == "error":
+                        return "refused"
+
+        async def all_clients():
+            return await asyncio.gather(*(one(i) for i in range(20)))
+
+        t0 = time.perf_counter()
+        results = asyncio.run(all_clients())
+        assert all(r is True for r in results), results
+        assert time.perf_counter() - t0 < 120
+        assert proc.poll() is None  # still up
+        assert _rss_mib(proc.pid) < 1500
+        import httpx
+
+        assert httpx.get(url + "api/schema").status_code == 200
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    assert not list(tmp_path.glob("fiberfill-studio-*"))  # its private folder is gone
+
+
+def test_other_host_prints_a_warning(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fiberfill.cli", "studio", "--host", "0.0.0.0", "--port", "0",
+         "--no-browser"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("studio at http://0.0.0.0:")
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    assert err.startswith("warning: --host 0.0.0.0 lets other machines reach the studio")
