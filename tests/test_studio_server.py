@@ -206,16 +206,41 @@ def _same(a, b):
     "case",
     [
         settings(),
-        settings(crimp="", phi="0 36", theta="0 10.8", length="5 15", vertices=24,
-                 schedule="2 1", misfit="drop", fuzz="0.1 2", radius=0.1),  # fmt: skip
+        settings(
+            crimp="",
+            phi="0 36",
+            theta="0 10.8",
+            length="5 15",
+            vertices=24,
+            schedule="2 1",
+            misfit="drop",
+            fuzz="0.1 2",
+            radius=0.1,
+        ),  # fmt: skip
         settings(recipe="house-dust", count=200),
         settings(shape="builtin:torus", fill="0.001", count="", no_overlap=True, radius=0.2),
-        settings(mixture={"name": "mine", "kind": [
-            {"name": "a", "proportion": 2, "crimp": "t1g", "length": [4.0, 9.0], "radius": 0.05,
-             "color": [0.2, 0.3, 0.4]},
-            {"name": "b", "proportion": 1, "crimp": {"phi": [0, 20], "theta": [0, 5]},
-             "length": {"median": 6.0, "sigma": 0.3, "min": 2.0, "max": 12.0}, "vertices": 16},
-        ]}),  # fmt: skip
+        settings(
+            mixture={
+                "name": "mine",
+                "kind": [
+                    {
+                        "name": "a",
+                        "proportion": 2,
+                        "crimp": "t1g",
+                        "length": [4.0, 9.0],
+                        "radius": 0.05,
+                        "color": [0.2, 0.3, 0.4],
+                    },
+                    {
+                        "name": "b",
+                        "proportion": 1,
+                        "crimp": {"phi": [0, 20], "theta": [0, 5]},
+                        "length": {"median": 6.0, "sigma": 0.3, "min": 2.0, "max": 12.0},
+                        "vertices": 16,
+                    },
+                ],
+            }
+        ),  # fmt: skip
     ],
     ids=["default", "ranges", "recipe", "fraction-no-overlap", "mixture"],
 )

@@ -657,8 +657,10 @@ def _whole(value, what) -> int:
 def _render_png(agg, camera, samples, ghost) -> bytes:
     from PIL import Image
 
+    from ..io.mitsuba import ghost_mesh
     from ..render.mitsuba import render_image
 
+    ghost = ghost and ghost_mesh(agg) is not None  # built-in shapes have no mesh to show
     result = render_image(agg, camera=camera, width=camera.width, height=camera.height,
                           samples=samples, ghost=ghost)  # fmt: skip
     buf = _bytesio.BytesIO()

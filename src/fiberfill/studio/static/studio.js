@@ -10,7 +10,7 @@ const state = {
   fillId: 0, sentAt: new Map(), geometry: null, measures: null, ghostKey: null, framed: null,
 };
 // What tests and benchmarks read: the latest drawn fill and its latency.
-window.studio = { drawn: null, latencies: [], measures: null, errors: [] };
+window.studio = { ghost: null, drawn: null, latencies: [], measures: null, errors: [] };
 
 // ---------- the view ----------
 const canvas = $('canvas');
@@ -187,11 +187,12 @@ async function loadGhost() {
   geo.setIndex(new THREE.BufferAttribute(new Uint32Array(b, 8 + 12 * nv, 3 * nf), 1));
   geo.computeVertexNormals();
   ghost = new THREE.Mesh(geo, new THREE.MeshStandardMaterial({
-    color: 0x8aa6c8, transparent: true, opacity: 0.13, depthWrite: false, side: THREE.DoubleSide, roughness: 0.6,
+    color: 0x8aa6c8, transparent: true, opacity: 0.18, depthWrite: false, side: THREE.DoubleSide, roughness: 0.6,
   }));
   ghost.renderOrder = 1;
   ghost.visible = $('ghost').checked;
   scene.add(ghost);
+  window.studio.ghost = { key, triangles: nf };
   draw();
 }
 

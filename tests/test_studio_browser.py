@@ -1,0 +1,237 @@
+"""fiberfill studio in a real browser: Playwright driving Debian's chromium."""
+
+import io
+import json
+import re
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+CHROMIUM = Path("/usr/bin/chromium")
+if not CHROMIUM.exists():
+    pytest.skip(
+        "Debian's chromium is absent (apt-get install chromium; .ci/run installs it)",
+        allow_module_level=True,
+    )
+pytest.importorskip("playwright", reason="the playwright package is not installed")
+pytest.importorskip("starlette", reason="the studio extra (starlette) is not installed")
+from playwright.sync_api import sync_playwright  # noqa: E402
+
+import fiberfill as ff  # noqa: E402
+
+ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+
+@pytest.fixture(scope="module")
+def server():
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fiberfill.cli", "studio", "--port", "0", "--no-browser"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    line = proc.stdout.readline()
+    m = re.fullmatch(r"studio at (http://127\.0\.0\.1:\d+/)\n", line)
+    assert m, line + proc.stderr.read()
+    yield m.group(1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser, server):
+    context = browser.new_context(viewport={"width": 1200, "height": 760}, accept_downloads=True)
+    pg = context.new_page()
+    errors = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto(server + "?count=2048&seed=11")
+    drawn(pg, lambda d: d["fibers"] == 2048)
+    yield pg
+    context.close()
+    assert errors == []
+
+
+def drawn(pg, ok, timeout=90_000):
+    """Wait until the drawn fill (window.studio.drawn) satisfies ``ok``; return it."""
+    pg.wait_for_function("window.studio && window.studio.drawn !== null", timeout=timeout)
+    pg.wait_for_timeout(50)
+    for _ in range(timeout // 100):
+        d = pg.evaluate("window.studio.drawn")
+        if d and ok(d):
+            return d
+        pg.wait_for_timeout(100)
+    raise AssertionError(f"never drawn as expected; last {d}")
+
+
+def measures(pg, ok, timeout=90_000):
+    for _ in range(timeout // 100):
+        m = pg.evaluate("window.studio.measures")
+        if m and ok(m):
+            return m
+        pg.wait_for_timeout(100)
+    raise AssertionError(f"measures never came as expected; last {m}")
+
+
+def canvas_pixels(pg) -> np.ndarray:
+    from PIL import Image
+
+    png = pg.locator("#canvas").screenshot()
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), np.int16)
+
+
+def test_canvas_shows_fibers_and_ghost(page):
+    page.wait_for_function("window.studio.ghost && window.studio.ghost.triangles > 1000")
+    page.wait_for_timeout(200)
+    img = canvas_pixels(page)
+    dark = (img.sum(axis=2) < 450).mean()  # fiber pixels (grey-brown), not white or ghost
+    assert 0.02 < dark < 0.6, dark
+    page.uncheck("#ghost")
+    page.wait_for_timeout(300)
+    no_ghost = canvas_pixels(page)
+
+    def tinted(a):  # light blue-grey pixels: the ghost over the white background
+        return (((a[..., 2] - a[..., 0]) >= 4) & (a.sum(axis=2) > 600)).mean()
+
+    assert tinted(img) > tinted(no_ghost) + 0.02
+
+
+def test_changing_count_and_crimp_redraws_and_remeasures(page):
+    first = page.evaluate("window.studio.drawn")
+    m0 = measures(page, lambda m: m["fibers"] == 2048)
+    before = canvas_pixels(page)
+    page.fill("#opt-count", "400")
+    d = drawn(page, lambda d: d["fibers"] == 400)
+    assert d["checksum"] != first["checksum"] and "--count 400" in d["command"]
+    m1 = measures(page, lambda m: m["fibers"] == 400)
+    assert m1["volume_fraction"] < m0["volume_fraction"] / 4
+    after = canvas_pixels(page)
+    assert (before.sum(axis=2) < 450).mean() > 2 * (after.sum(axis=2) < 450).mean()
+    page.select_option("#opt-crimp", "t1a")  # straight fibers
+    d2 = drawn(page, lambda x: "--crimp t1a" in x["command"])
+    assert d2["fibers"] == 400 and d2["checksum"] != d["checksum"]
+    m2 = measures(page, lambda m: m["fibers"] == 400 and m != m1)
+    assert m2["uniformity_cv"] != m1["uniformity_cv"]
+    assert re.search(r"400 fibers drawn \d+ ms after the change", page.inner_text("#latency"))
+
+
+def test_export_obj_and_npz(page, tmp_path):
+    d = page.evaluate("window.studio.drawn")
+    for suffix in (".npz", ".obj"):
+        page.select_option("#format", suffix)
+        with page.expect_download() as dl:
+            page.click("#export")
+        path = tmp_path / dl.value.suggested_filename
+        dl.value.save_as(path)
+        assert path.suffix == suffix
+        if suffix == ".npz":
+            agg = ff.read(path)
+            assert agg.n_fibers == 2048 and agg.params["seed"] == 11
+            assert len(agg.points) == d["vertices"]
+        else:
+            text = path.read_text()
+            assert text.count("\nv ") == d["vertices"] and text.count("\nl ") == 2048
+
+
+def test_load_a_recipe_file(page, tmp_path):
+    recipe = tmp_path / "two.toml"
+    recipe.write_text(
+        'name = "two"\n\n[[kind]]\nname = "red"\nproportion = 3\ncrimp = "t2d"\n'
+        'length = 8.0\ncolor = [0.8, 0.1, 0.1]\n\n[[kind]]\nname = "blue"\nproportion = 1\n'
+        'crimp = "t1a"\nlength = [4.0, 12.0]\ncolor = [0.1, 0.1, 0.8]\n'
+    )
+    page.set_input_files("#load-recipe", str(recipe))
+    d = drawn(page, lambda x: "--recipe studio-mixture-" in x["command"])
+    assert d["fibers"] == 2048
+    assert page.locator("#mixture .kind").count() == 2
+    assert page.locator('#mixture input[data-key="name"]').nth(1).input_value() == "blue"
+    img = canvas_pixels(page)
+    red = ((img[..., 0] - img[..., 2]) > 80).mean()
+    assert red > 0.01, red
+
+
+def test_reloading_the_shared_url_gives_the_same_aggregate(page, browser):
+    page.fill("#opt-count", "777")
+    page.fill("#opt-length", "6 14")
+    page.click("#new-seed")
+    d = drawn(page, lambda x: x["fibers"] == 777 and "--length 6 14" in x["command"])
+    url = page.url
+    assert "count=777" in url
+    other = browser.new_page()
+    other.goto(url)
+    d2 = drawn(other, lambda x: x["fibers"] == 777)
+    assert (d2["seed"], d2["checksum"], d2["command"]) == (d["seed"], d["checksum"], d["command"])
+    other.close()
+
+
+def test_bad_value_shows_the_one_line_message(page):
+    page.fill("#opt-count", "12abc")
+    page.wait_for_selector("#error:not([hidden])")
+    text = page.inner_text("#error")
+    assert text == "fiberfill: error: argument -n/--count: '12abc' is not a whole number"
+    page.fill("#opt-count", "300000")
+    page.wait_for_function("document.getElementById('error').textContent.includes('at most')")
+    page.fill("#opt-count", "100")
+    drawn(page, lambda x: x["fibers"] == 100)
+    assert page.locator("#error").is_hidden()
+
+
+def test_a_foreign_page_cannot_use_the_studio(browser, server):
+    pg = browser.new_page()
+    pg.route("http://evil.example/", lambda r: r.fulfill(body="<html>evil</html>",
+                                                         content_type="text/html"))  # fmt: skip
+    pg.goto("http://evil.example/")
+    ws_url = server.replace("http", "ws") + "ws"
+    outcome = pg.evaluate(
+        """(url) => new Promise((done) => {
+            const ws = new WebSocket(url);
+            ws.onopen = () => done('open');
+            ws.onerror = () => done('refused');
+        })""",
+        ws_url,
+    )
+    assert outcome == "refused"
+    status = pg.evaluate(
+        """(url) => fetch(url, {method: 'POST', body: '{}', mode: 'no-cors'})
+            .then((r) => r.type, (e) => 'failed')""",
+        server + "api/export",
+    )
+    assert status in ("opaque", "failed")  # no readable answer; the server said 403
+    pg.close()
+
+
+def test_render_button_shows_a_mitsuba_image(page):
+    pytest.importorskip("mitsuba", reason="mitsuba is not installed")
+    page.fill("#opt-count", "300")
+    drawn(page, lambda x: x["fibers"] == 300)
+    page.fill("#samples", "4")
+    page.click("#render")
+    page.wait_for_function(
+        "document.getElementById('render-status').textContent.startsWith('rendered') || document.getElementById('render-status').textContent.includes('error')",
+        timeout=60_000,
+    )
+    assert "rendered in" in page.inner_text("#render-status")
+    size = page.evaluate("[document.getElementById('render-img').naturalWidth, "
+                         "document.getElementById('render-img').naturalHeight]")  # fmt: skip
+    assert size[0] == 640 and size[1] > 100
+    json.dumps(size)
