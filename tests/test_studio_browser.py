@@ -226,10 +226,9 @@ def test_render_button_shows_a_mitsuba_image(page):
     drawn(page, lambda x: x["fibers"] == 300)
     page.fill("#samples", "4")
     page.click("#render")
-    page.wait_for_function(
-        "document.getElementById('render-status').textContent.startsWith('rendered') || document.getElementById('render-status').textContent.includes('error')",
-        timeout=60_000,
-    )
+    done = "document.getElementById('render-status').textContent"
+    page.wait_for_function(f"{done}.startsWith('rendered') || {done}.includes('error')",
+                           timeout=60_000)  # fmt: skip
     assert "rendered in" in page.inner_text("#render-status")
     size = page.evaluate("[document.getElementById('render-img').naturalWidth, "
                          "document.getElementById('render-img').naturalHeight]")  # fmt: skip

@@ -18,6 +18,7 @@ import pytest
 
 pytest.importorskip("starlette", reason="the studio extra (starlette) is not installed")
 pytest.importorskip("httpx", reason="starlette's TestClient needs httpx")
+from conftest import mesh_path  # noqa: E402
 from starlette.testclient import TestClient  # noqa: E402
 from starlette.websockets import WebSocketDisconnect  # noqa: E402
 
@@ -25,8 +26,6 @@ import fiberfill as ff  # noqa: E402
 from fiberfill import cli  # noqa: E402
 from fiberfill.studio import _library as lib  # noqa: E402
 from fiberfill.studio.server import Studio  # noqa: E402
-
-from conftest import mesh_path  # noqa: E402
 
 ORIGIN = {"origin": "http://testserver"}
 
@@ -183,8 +182,8 @@ def test_schema_is_the_fill_parsers_options():
         action = by_dest[f["dest"]]
         assert f["flags"] == action.option_strings and f["help"] == action.help
         assert f["default"] == action.default
-    assert {f["dest"] for f in schema["fields"]} >= {"count", "crimp", "phi", "theta", "seed",
-                                                      "schedule", "misfit", "fuzz", "gap"}  # fmt: skip
+    wanted = {"count", "crimp", "phi", "theta", "seed", "schedule", "misfit", "fuzz", "gap"}
+    assert {f["dest"] for f in schema["fields"]} >= wanted
     assert schema["formats"] == dict(ff.io.FORMATS)
     assert set(schema["presets"]) == set(ff.PRESETS)
     assert set(schema["recipes"]) == set(ff.recipe_names())

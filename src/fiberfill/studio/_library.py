@@ -11,6 +11,7 @@ the one ``fiberfill fill`` writes from the studio's command line are the same bi
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import shlex
 import tomllib
@@ -57,8 +58,12 @@ PANEL = {
 }
 
 
+@functools.cache
 def fill_parser() -> argparse.ArgumentParser:
-    """``fiberfill fill``'s parser, whose errors raise FiberfillError instead of exiting."""
+    """``fiberfill fill``'s parser, whose errors raise FiberfillError instead of exiting.
+
+    Built once: parsing does not change a parser, so every request shares it.
+    """
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     fill = sub.choices["fill"]

@@ -134,6 +134,9 @@ class Studio:
         self.lock = threading.Lock()  # numba's parallel kernels: one fill at a time
         self.fills = ThreadPoolExecutor(1, thread_name_prefix="studio-fill")
         self.renders = ThreadPoolExecutor(1, thread_name_prefix="studio-render")
+        # The measures read the shape's exact distance (numpy, igl: no numba), beside the
+        # fills, so that a page's next fill never waits for the last one's measures.
+        self.measurer = ThreadPoolExecutor(1, thread_name_prefix="studio-measure")
         self.rendering = False
         self.clients = 0
         self.app = self._make_app()
@@ -144,6 +147,7 @@ class Studio:
     def close(self) -> None:
         self.fills.shutdown(wait=False, cancel_futures=True)
         self.renders.shutdown(wait=False, cancel_futures=True)
+        self.measurer.shutdown(wait=False, cancel_futures=True)
         shutil.rmtree(self.folder, ignore_errors=True)
 
     # ---- settings -> aggregate -------------------------------------------------------
@@ -259,11 +263,10 @@ class Studio:
         from ..measure import fit_measures
 
         if "vertex_containment" not in agg.measures:
-            with self.lock:
-                t0 = time.perf_counter()
-                extra = fit_measures(shape, agg.points, agg.counts, agg.lengths,
-                                     rng=np.random.default_rng(agg.params["seed"]))  # fmt: skip
-                extra["measure_seconds"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            extra = fit_measures(shape, agg.points, agg.counts, agg.lengths,
+                                 rng=np.random.default_rng(agg.params["seed"]))  # fmt: skip
+            extra["measure_seconds"] = time.perf_counter() - t0
             agg.measures.update(extra)
         return agg.measures
 
@@ -431,7 +434,7 @@ class Studio:
                 )
             req = self.request(data.get("settings"))
             agg, shape, _ = await self._run(self.fills, self.aggregate, req)
-            await self._run(self.fills, self.measures, req, agg, shape)
+            await self._run(self.measurer, self.measures, req, agg, shape)
             opts = lib.export_options(suffix, req["args"], shape)
             folder = Path(tempfile.mkdtemp(prefix="export-", dir=self.folder))
             stem = f"fiberfill-{Path(req['spec']).stem.replace('builtin:', '')}"
@@ -573,6 +576,18 @@ class Studio:
         def job(fill_id, req, progress):
             return self.aggregate(req, progress)
 
+        measuring = [None]
+
+        async def measure(fill_id, req, agg, shape):
+            """Measures after the redraw, in their own worker; a newer fill drops them."""
+            await asyncio.sleep(0)
+            if state["latest"] != fill_id:
+                return
+            measures = await loop.run_in_executor(self.measurer, self.measures, req, agg, shape)
+            if state["latest"] == fill_id:
+                await ws.send_json({"type": "measures", "id": fill_id,
+                                    "measures": _jsonable(measures)})  # fmt: skip
+
         async def work():
             while True:
                 await wake.wait()
@@ -606,14 +621,7 @@ class Studio:
                     if state["latest"] != fill_id:
                         continue
                     await ws.send_bytes(data)
-                    if state["pending"] is not None:
-                        continue  # the next fill first; these measures are already stale
-                    measures = await loop.run_in_executor(
-                        self.fills, self.measures, req, agg, shape
-                    )
-                    if state["latest"] == fill_id:
-                        await ws.send_json({"type": "measures", "id": fill_id,
-                                            "measures": _jsonable(measures)})  # fmt: skip
+                    measuring[0] = asyncio.ensure_future(measure(fill_id, req, agg, shape))
                 except _Superseded:
                     continue
                 except FiberfillError as exc:
@@ -637,8 +645,9 @@ class Studio:
                     log.exception("studio websocket ended", exc_info=exc)
         finally:
             state["latest"] = object()  # cancels a running fill at its next progress call
-            for t in tasks:
-                t.cancel()
+            for t in [*tasks, measuring[0]]:
+                if t is not None:
+                    t.cancel()
             self.clients -= 1
             with contextlib.suppress(Exception):
                 await ws.close()

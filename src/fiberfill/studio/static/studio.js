@@ -14,7 +14,17 @@ window.studio = { ghost: null, drawn: null, latencies: [], measures: null, error
 
 // ---------- the view ----------
 const canvas = $('canvas');
-const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+// Multisampling costs a software rasteriser (headless chromium's SwiftShader) several
+// times the draw; use it only on a real GPU.
+function softwareGL() {
+  const gl = document.createElement('canvas').getContext('webgl2');
+  const info = gl && gl.getExtension('WEBGL_debug_renderer_info');
+  const name = info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : '';
+  gl?.getExtension('WEBGL_lose_context')?.loseContext();
+  return /swiftshader|llvmpipe|software/i.test(name);
+}
+const AA = !softwareGL();
+const renderer = new THREE.WebGLRenderer({ canvas, antialias: AA, preserveDrawingBuffer: true });
 renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0xffffff);
@@ -53,8 +63,62 @@ const ribbonMaterial = new THREE.ShaderMaterial({
       gl_FragColor = vec4(vColor * (0.55 + 0.45 * s), 1.0);
     }`,
 });
-let fibers = null;
+// Thin fibers (under 1.5 pixels wide at the target) are drawn as plain lines: one draw of
+// the shared points with an index of segment pairs, fast even in a software rasteriser.
+// Zoomed in, or for thick fibers, they become ribbons of their true width.
+const lineMaterial = new THREE.ShaderMaterial({
+  vertexShader: `
+    attribute vec3 color; varying vec3 vColor;
+    void main() { vColor = color; gl_Position = projectionMatrix * modelViewMatrix * vec4(position, 1.0); }`,
+  fragmentShader: `varying vec3 vColor; void main() { gl_FragColor = vec4(vColor, 1.0); }`,
+});
+let fibers = null;  // the drawn object: lines or ribbons
+let lines = null, ribbons = null;
 let ghost = null;
+
+function pixelsPerUnit() {
+  const dist = camera.position.distanceTo(controls.target);
+  return canvas.height / (2 * dist * Math.tan(THREE.MathUtils.degToRad(camera.fov) / 2));
+}
+function chooseFibers() {
+  const g = state.geometry;
+  if (!g) return;
+  const wide = 2 * g.maxRadius * pixelsPerUnit() >= 1.5;
+  if (wide && !ribbons) ribbons = makeRibbons(g);
+  const want = wide ? ribbons : lines;
+  if (fibers !== want) { if (fibers) scene.remove(fibers); fibers = want; scene.add(fibers); }
+}
+function makeLines(g) {
+  const V = g.header.vertices, F = g.counts.length;
+  const index = new Uint32Array(2 * Math.max(V - F, 0));
+  let k = 0, off = 0;
+  for (let f = 0; f < F; f++) {
+    for (let v = off; v < off + g.counts[f] - 1; v++) { index[k++] = v; index[k++] = v + 1; }
+    off += g.counts[f];
+  }
+  const geo = new THREE.BufferGeometry();
+  geo.setAttribute('position', new THREE.BufferAttribute(g.points, 3));
+  geo.setAttribute('color', new THREE.BufferAttribute(g.colour, 3, true));
+  geo.setIndex(new THREE.BufferAttribute(index, 1));
+  const obj = new THREE.LineSegments(geo, lineMaterial);
+  obj.frustumCulled = false;
+  return obj;
+}
+function makeRibbons(g) {
+  const V = g.header.vertices;
+  const geo = new THREE.InstancedBufferGeometry();
+  geo.setAttribute('position', new THREE.Float32BufferAttribute([0, -1, 0, 0, 1, 0, 1, -1, 0, 1, 1, 0], 3));
+  geo.setIndex([0, 2, 1, 2, 3, 1]);
+  const buf = new THREE.InstancedInterleavedBuffer(g.points, 3, 1);
+  geo.setAttribute('instanceStart', new THREE.InterleavedBufferAttribute(buf, 3, 0));
+  geo.setAttribute('instanceEnd', new THREE.InterleavedBufferAttribute(buf, 3, 3));
+  geo.setAttribute('instanceColor', new THREE.InstancedBufferAttribute(g.colour, 3, true));
+  geo.setAttribute('instanceRadius', new THREE.InstancedBufferAttribute(g.radius, 1));
+  geo.instanceCount = Math.max(V - 1, 0);
+  const obj = new THREE.Mesh(geo, ribbonMaterial);
+  obj.frustumCulled = false;
+  return obj;
+}
 
 function resize() {
   const w = canvas.clientWidth, h = canvas.clientHeight;
@@ -69,9 +133,17 @@ let drawQueued = false;
 function draw() {
   if (drawQueued) return;
   drawQueued = true;
-  requestAnimationFrame(() => { drawQueued = false; resize(); renderer.render(scene, camera); });
+  requestAnimationFrame(() => { drawQueued = false; resize(); chooseFibers(); renderer.render(scene, camera); });
 }
 window.addEventListener('resize', draw);
+// For benchmarks: the time of one draw of the current scene, read back to be sure it ran.
+window.studio.timeDraw = () => {
+  const t = performance.now(), px = new Uint8Array(4), gl = renderer.getContext();
+  chooseFibers();
+  renderer.render(scene, camera);
+  gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);
+  return performance.now() - t;
+};
 
 function frame(bounds) {
   const lo = new THREE.Vector3(...bounds[0]), hi = new THREE.Vector3(...bounds[1]);
@@ -116,10 +188,11 @@ function recolour() {
     }
     off += n;
   }
-  if (fibers) fibers.geometry.attributes.instanceColor.needsUpdate = true;
+  if (lines) lines.geometry.attributes.color.needsUpdate = true;
+  if (ribbons) ribbons.geometry.attributes.instanceColor.needsUpdate = true;
 }
 
-function showGeometry(buffer, t0) {
+function showGeometry(buffer, t0, tRecv) {
   const view = new DataView(buffer);
   const hlen = view.getUint32(0, true);
   const header = JSON.parse(new TextDecoder().decode(new Uint8Array(buffer, 4, hlen)));
@@ -133,31 +206,30 @@ function showGeometry(buffer, t0) {
   for (let f = 0; f < F; f++) { radius.fill(radii[f], off, off + counts[f] - 1); off += counts[f]; }
   state.geometry = { header, points, counts, kinds, radii, depth, radius, colour };
   recolour();
-  if (fibers) { scene.remove(fibers); fibers.geometry.dispose(); }
-  const geo = new THREE.InstancedBufferGeometry();
-  geo.setAttribute('position', new THREE.Float32BufferAttribute([0, -1, 0, 0, 1, 0, 1, -1, 0, 1, 1, 0], 3));
-  geo.setIndex([0, 2, 1, 2, 3, 1]);
-  const buf = new THREE.InstancedInterleavedBuffer(points, 3, 1);
-  geo.setAttribute('instanceStart', new THREE.InterleavedBufferAttribute(buf, 3, 0));
-  geo.setAttribute('instanceEnd', new THREE.InterleavedBufferAttribute(buf, 3, 3));
-  geo.setAttribute('instanceColor', new THREE.InstancedBufferAttribute(colour, 3, true));
-  geo.setAttribute('instanceRadius', new THREE.InstancedBufferAttribute(radius, 1));
-  geo.instanceCount = Math.max(V - 1, 0);
-  fibers = new THREE.Mesh(geo, ribbonMaterial);
-  fibers.frustumCulled = false;
-  scene.add(fibers);
+  state.geometry.maxRadius = radii.reduce((a, b) => Math.max(a, b), 0);
+  if (fibers) scene.remove(fibers);
+  for (const old of [lines, ribbons]) if (old) old.geometry.dispose();
+  fibers = null; ribbons = null;
+  lines = makeLines(state.geometry);
   const shapeKey = JSON.stringify([state.settings.shape, state.settings.args.scale_to || '']);
   if (state.framed !== shapeKey) { state.framed = shapeKey; frame(header.bounds); }
   loadGhost();
   $('command').value = header.command + (header.recipe_file ? `\n# ${header.recipe_file}: the "recipe .toml" download` : '');
-  const id = header.id;
+  const id = header.id, tBuilt = performance.now();
   requestAnimationFrame(() => {
     resize();
+    const tRender = performance.now();
+    chooseFibers();
     renderer.render(scene, camera);
     // The frame is on screen by the next animation frame: take the time there.
     requestAnimationFrame(() => {
       const ms = performance.now() - t0;
-      window.studio.latencies.push({ id, ms, fibers: F, vertices: V });
+      // ms: input event to frame; answer: until the fibers arrived; build: arrays to
+      // buffers; wait: until the animation frame; draw: the draw call to the next frame.
+      window.studio.latencies.push({
+        id, ms, fibers: F, vertices: V, answer: tRecv - t0, build: tBuilt - tRecv,
+        wait: tRender - tBuilt, draw: performance.now() - tRender,
+      });
       if (window.studio.latencies.length > 500) window.studio.latencies.shift();
       window.studio.drawn = { id, fibers: F, vertices: V, seed: header.seed, checksum: checksum(points), command: header.command };
       $('latency').textContent = `${F} fibers drawn ${ms.toFixed(0)} ms after the change`;
@@ -187,7 +259,7 @@ async function loadGhost() {
   geo.setIndex(new THREE.BufferAttribute(new Uint32Array(b, 8 + 12 * nv, 3 * nf), 1));
   geo.computeVertexNormals();
   ghost = new THREE.Mesh(geo, new THREE.MeshStandardMaterial({
-    color: 0x8aa6c8, transparent: true, opacity: 0.18, depthWrite: false, side: THREE.DoubleSide, roughness: 0.6,
+    color: 0x8aa6c8, transparent: true, opacity: 0.18, depthWrite: false, side: THREE.FrontSide, roughness: 0.6,
   }));
   ghost.renderOrder = 1;
   ghost.visible = $('ghost').checked;
@@ -208,7 +280,7 @@ function connect() {
       if (id !== state.fillId) return;  // superseded: never shown late
       busy(false);
       showError(null);
-      showGeometry(ev.data, state.sentAt.get(id));
+      showGeometry(ev.data, state.sentAt.get(id), performance.now());
       return;
     }
     const msg = JSON.parse(ev.data);
@@ -217,7 +289,7 @@ function connect() {
       $('progress').hidden = false; $('progress').value = msg.fraction;
       $('status').textContent = `${msg.stage} ${Math.round(100 * msg.fraction)} %`;
     } else if (msg.type === 'measures') {
-      state.measures = msg.measures; window.studio.measures = msg.measures; showMeasures();
+      state.measures = msg.measures; window.studio.measures = msg.measures; window.studio.measuresId = msg.id; showMeasures();
     } else if (msg.type === 'error') {
       busy(false); showError(msg.message);
     }
