@@ -111,6 +111,7 @@ def main():
     try:
         rows = latencies(url)
         before, after, seconds = memory(port, proc.pid)
+        small = rows[0]
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(30)
@@ -130,8 +131,13 @@ def main():
             ],  # fmt: skip
             rows,
         )
-        + f"\n\nLoad average at the start: {load:.1f} (the machine was shared). "
-        "Medians; fill is the library's t1 + fit time.\n\n"
+        + f"\n\nLoad average at the start: {load:.1f} on 2 cores (the machine was shared). "
+        "Medians. *fill*: the library's t1 + fit time; *fibers arrive*: input event to the "
+        "binary message in the page (the server's whole fill, its grid sample and the "
+        "send); *draw to next frame*: the draw call until the next animation frame. "
+        f"For 2048 fibers the change is on screen {small[2]:.0f} ms after the input "
+        f"({'within' if small[2] <= 100 else 'over'} the issue's 100 ms), of which the "
+        f"fill itself is {small[4]:.0f} ms and the software draw {small[7]:.0f} ms.\n\n"
         f"Server memory: {before:.0f} MiB resident after the page's fills, "
         f"{after:.0f} MiB after 200 more changes over one websocket ({seconds:.0f} s, "
         "500 to 2313 fibers each, measures included): the studio keeps the last four "

@@ -82,7 +82,15 @@ def run(args) -> int:
         import webbrowser
 
         webbrowser.open(url)
-    config = uvicorn.Config(studio.app, log_level="warning", ws_max_size=1 << 20, lifespan="off")
+    # No permessage-deflate: compressing the fibers' float32 arrays cost more time (about
+    # 150 ms for 2048 fibers) than sending them uncompressed over the loopback.
+    config = uvicorn.Config(
+        studio.app,
+        log_level="warning",
+        ws_max_size=1 << 20,
+        ws_per_message_deflate=False,
+        lifespan="off",
+    )
     server = uvicorn.Server(config)
     try:
         server.run(sockets=[sock])

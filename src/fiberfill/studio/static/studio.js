@@ -151,7 +151,7 @@ function frame(bounds) {
   const radius = hi.clone().sub(lo).length() / 2;
   const dist = radius / Math.sin(THREE.MathUtils.degToRad(camera.fov) / 2) * 1.05;
   controls.target.copy(centre);
-  camera.position.copy(centre).add(new THREE.Vector3(0, 0, dist));
+  camera.position.copy(centre).add(new THREE.Vector3(0.75, 0.35, 1).normalize().multiplyScalar(dist));
   camera.near = dist / 100; camera.far = dist * 10;
   camera.up.set(0, 1, 0);
   camera.updateProjectionMatrix();
