@@ -234,3 +234,27 @@ def test_render_button_shows_a_mitsuba_image(page):
                          "document.getElementById('render-img').naturalHeight]")  # fmt: skip
     assert size[0] == 640 and size[1] > 100
     json.dumps(size)
+
+
+def test_colour_by_depth_and_misfit(page):
+    page.select_option("#colour", "depth")
+    page.wait_for_timeout(300)
+    img = canvas_pixels(page)
+    green = ((img[..., 1] - img[..., 2] > 40) & (img[..., 1] > 120)).mean()  # the ramp's greens
+    assert green > 0.01, green
+    page.select_option("#colour", "misfit")  # every fiber fits: all light grey, no red
+    page.wait_for_timeout(300)
+    img = canvas_pixels(page)
+    assert ((img[..., 0] - img[..., 1]) > 80).mean() < 0.001
+
+
+def test_upload_a_mesh_and_fill_it(page):
+    from conftest import mesh_path
+
+    mesh = mesh_path("stanford-bunny-closed-3k.off")
+    page.fill("#opt-resolution", "64")
+    drawn(page, lambda x: "--resolution 64" in x["command"])
+    page.set_input_files("#upload", str(mesh))
+    d = drawn(page, lambda x: x["command"].startswith("fiberfill fill stanford-bunny-closed-3k.off"))
+    assert "--scale-to 50" in d["command"] and d["fibers"] == 2048
+    page.wait_for_function("window.studio.ghost && window.studio.ghost.triangles === 6966")
