@@ -255,6 +255,6 @@ def test_upload_a_mesh_and_fill_it(page):
     page.fill("#opt-resolution", "64")
     drawn(page, lambda x: "--resolution 64" in x["command"])
     page.set_input_files("#upload", str(mesh))
-    d = drawn(page, lambda x: x["command"].startswith("fiberfill fill stanford-bunny-closed-3k.off"))
+    d = drawn(page, lambda x: x["command"].startswith(f"fiberfill fill {mesh.name}"))
     assert "--scale-to 50" in d["command"] and d["fibers"] == 2048
     page.wait_for_function("window.studio.ghost && window.studio.ghost.triangles === 6966")

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -19,7 +20,10 @@ import pytest
 pytest.importorskip("starlette", reason="the studio extra (starlette) is not installed")
 pytest.importorskip("httpx", reason="starlette's TestClient needs httpx")
 from conftest import mesh_path  # noqa: E402
-from starlette.testclient import TestClient  # noqa: E402
+
+with warnings.catch_warnings():  # Starlette 1.x would rather have httpx2; httpx works
+    warnings.simplefilter("ignore")
+    from starlette.testclient import TestClient  # noqa: E402
 from starlette.websockets import WebSocketDisconnect  # noqa: E402
 
 import fiberfill as ff  # noqa: E402
@@ -157,6 +161,12 @@ def test_min_greater_than_max_is_the_librarys_message(client):
     with pytest.raises(ff.FiberfillError) as err:
         ff.Lengths.of((15.0, 5.0))
     assert str(err.value) in msg["message"]
+
+
+def test_queued_exports_are_bounded(client, monkeypatch):
+    monkeypatch.setitem(lib.LIMITS, "http_jobs", 0)
+    r = post(client, "/api/export", {"settings": settings(), "format": ".npz"})
+    assert r.status_code == 400 and "queues at most 0" in r.json()["error"]
 
 
 def test_a_client_named_shape_path_is_refused(client):

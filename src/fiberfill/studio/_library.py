@@ -44,6 +44,7 @@ LIMITS = {
     "render_pixels": 1280 * 960,
     "render_samples": 256,
     "clients": 32,
+    "http_jobs": 8,
     "kinds": 16,
 }
 

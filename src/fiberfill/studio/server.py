@@ -139,6 +139,7 @@ class Studio:
         self.measurer = ThreadPoolExecutor(1, thread_name_prefix="studio-measure")
         self.rendering = False
         self.clients = 0
+        self.http_jobs = 0
         self.app = self._make_app()
 
     def set_address(self, host: str, port: int) -> None:
@@ -366,12 +367,13 @@ class Studio:
 
     async def api_ghost(self, request: Request):
         try:
-            data = await asyncio.get_running_loop().run_in_executor(
-                self.fills,
-                self.ghost,
-                request.query_params.get("shape", "start"),
-                request.query_params.get("scale_to", ""),
-            )
+            async with self._http_job():
+                data = await self._run(
+                    self.fills,
+                    self.ghost,
+                    request.query_params.get("shape", "start"),
+                    request.query_params.get("scale_to", ""),
+                )
         except FiberfillError as exc:
             return _error_json(str(exc))
         return Response(data, media_type="application/octet-stream")
@@ -390,6 +392,20 @@ class Studio:
 
     async def _run(self, pool, fn, *a):
         return await asyncio.get_running_loop().run_in_executor(pool, fn, *a)
+
+    @contextlib.asynccontextmanager
+    async def _http_job(self):
+        """At most ``LIMITS["http_jobs"]`` exports, uploads and ghosts wait for the worker."""
+        if self.http_jobs >= lib.LIMITS["http_jobs"]:
+            raise FiberfillError(
+                f"{self.http_jobs} exports and uploads are waiting; the studio queues at most "
+                f"{lib.LIMITS['http_jobs']}: try again in a moment"
+            )
+        self.http_jobs += 1
+        try:
+            yield
+        finally:
+            self.http_jobs -= 1
 
     async def api_command(self, request: Request):
         try:
@@ -433,17 +449,18 @@ class Studio:
                     f"known formats: {', '.join(sorted(ff_io.WRITERS))}"
                 )
             req = self.request(data.get("settings"))
-            agg, shape, _ = await self._run(self.fills, self.aggregate, req)
-            await self._run(self.measurer, self.measures, req, agg, shape)
-            opts = lib.export_options(suffix, req["args"], shape)
-            folder = Path(tempfile.mkdtemp(prefix="export-", dir=self.folder))
-            stem = f"fiberfill-{Path(req['spec']).stem.replace('builtin:', '')}"
-            path = folder / f"{stem}-{agg.params['seed']}{suffix}"
-            try:
-                await self._run(self.fills, lambda: ff_io.write(agg, path, **opts))
-            except BaseException:
-                shutil.rmtree(folder, ignore_errors=True)
-                raise
+            async with self._http_job():
+                agg, shape, _ = await self._run(self.fills, self.aggregate, req)
+                await self._run(self.measurer, self.measures, req, agg, shape)
+                opts = lib.export_options(suffix, req["args"], shape)
+                folder = Path(tempfile.mkdtemp(prefix="export-", dir=self.folder))
+                stem = f"fiberfill-{Path(req['spec']).stem.replace('builtin:', '')}"
+                path = folder / f"{stem}-{agg.params['seed']}{suffix}"
+                try:
+                    await self._run(self.fills, lambda: ff_io.write(agg, path, **opts))
+                except BaseException:
+                    shutil.rmtree(folder, ignore_errors=True)
+                    raise
         except FiberfillError as exc:
             return _error_json(str(exc))
         files = [p for p in folder.iterdir() if p.is_file()]
@@ -489,7 +506,8 @@ class Studio:
         try:
             from ..shapes import load_mesh
 
-            await self._run(self.fills, load_mesh, path)
+            async with self._http_job():
+                await self._run(self.fills, load_mesh, path)
         except FiberfillError as exc:
             path.unlink(missing_ok=True)
             return _error_json(str(exc))
@@ -599,7 +617,8 @@ class Studio:
                 last = [0.0]
 
                 def progress(stage, fraction, fill_id=fill_id, last=last):
-                    if state["latest"] != fill_id:
+                    # A grid is built once and serves the next settings too: let it finish.
+                    if state["latest"] != fill_id and stage != "grid":
                         raise _Superseded
                     now = time.monotonic()
                     if now - last[0] > 0.1 or fraction >= 1:
