@@ -87,11 +87,11 @@ def latencies(url):
 def memory(port, pid, changes=200):
     import websockets
 
-    async def run():
+    async def run(n):
         async with websockets.connect(
             f"ws://127.0.0.1:{port}/ws", origin=f"http://127.0.0.1:{port}", max_size=None
         ) as ws:
-            for i in range(changes):
+            for i in range(n):
                 args = {"count": 500 + 37 * (i % 50), "seed": i}
                 await ws.send(json.dumps({"type": "fill", "id": i, "settings": {"args": args}}))
                 while True:
@@ -99,10 +99,11 @@ def memory(port, pid, changes=200):
                     if not isinstance(msg, bytes) and json.loads(msg)["type"] == "measures":
                         break
 
-    before = rss_mib(pid)
     t0 = time.perf_counter()
-    asyncio.run(run())
-    return before, rss_mib(pid), time.perf_counter() - t0
+    asyncio.run(run(20))
+    early = rss_mib(pid)
+    asyncio.run(run(changes - 20))
+    return early, rss_mib(pid), time.perf_counter() - t0
 
 
 def main():
@@ -138,10 +139,10 @@ def main():
         f"For 2048 fibers the change is on screen {small[2]:.0f} ms after the input "
         f"({'within' if small[2] <= 100 else 'over'} the issue's 100 ms), of which the "
         f"fill itself is {small[4]:.0f} ms and the software draw {small[7]:.0f} ms.\n\n"
-        f"Server memory: {before:.0f} MiB resident after the page's fills, "
-        f"{after:.0f} MiB after 200 more changes over one websocket ({seconds:.0f} s, "
-        "500 to 2313 fibers each, measures included): the studio keeps the last four "
-        "aggregates and four grids, so it does not grow with the number of changes.\n"
+        f"Server memory, after the page's fills above: {before:.0f} MiB resident after 20 "
+        f"changes over one websocket, {after:.0f} MiB after 200 ({seconds:.0f} s, 500 to "
+        "2313 fibers each, measures included): the studio keeps the last four aggregates "
+        "and four grids, so it does not grow with the number of changes.\n"
     )
     write_section(
         "studio", "Studio: change to frame in the browser (issue 16)", body,
