@@ -168,6 +168,12 @@ def test_load_a_recipe_file(page, tmp_path):
     img = canvas_pixels(page)
     red = ((img[..., 0] - img[..., 2]) > 80).mean()
     assert red > 0.01, red
+    # The editor: more of the blue kind is a new mixture, a new recipe file, bluer fibers.
+    page.locator('#mixture input[data-key="proportion"]').nth(1).fill("9")
+    d2 = drawn(page, lambda x: "--recipe studio-mixture-" in x["command"] and x != d)
+    assert d2["command"] != d["command"] and d2["checksum"] != d["checksum"]
+    img2 = canvas_pixels(page)
+    assert ((img2[..., 0] - img2[..., 2]) > 80).mean() < red / 2
 
 
 def test_reloading_the_shared_url_gives_the_same_aggregate(page, browser):
