@@ -90,6 +90,29 @@ def _default(cls, name):
     return cls.__dataclass_fields__[name].default
 
 
+def option_defaults() -> dict:
+    """What ``fill``'s options default to, read from the library (the parser's own
+    defaults are None, so that "not given" reaches the library): for front-ends that show
+    the value, such as the studio's panel."""
+    from .contact import ContactParams
+    from .crimp import FiberKind
+    from .fit import FitParams
+    from .pipeline import DEFAULT_COUNT
+    from .sdf import DEFAULT_RESOLUTION
+
+    kind = FiberKind()
+    return {
+        "count": DEFAULT_COUNT,
+        "vertices": kind.n_vertices,
+        "radius": kind.radius,
+        "gap": _default(ContactParams, "gap"),
+        "resolution": DEFAULT_RESOLUTION,
+        "schedule": list(_default(FitParams, "schedule")),
+        "max_moves": _default(FitParams, "max_moves"),
+        "misfit": _default(FitParams, "misfit"),
+    }
+
+
 def _add_export_options(g) -> None:
     """Options of the writers (``io``), shared by ``fill`` and ``convert``."""
     g.add_argument(
@@ -446,6 +469,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_batch_parser(sub)
     cli_materials.add_parser(sub)
+    from .studio import add_parser as add_studio_parser
+
+    add_studio_parser(sub)
     return parser
 
 
@@ -534,18 +560,19 @@ def _print_measures(measures: dict, out=None):
         print(f"{label:<{width}}  {value}", file=out)
 
 
-def cmd_fill(args) -> int:
+def fill_kwargs(args, kinds=None) -> dict:
+    """``pipeline.fill``'s keywords (all but the shape and progress) from parsed ``fill``
+    options, checked: the one translation, shared by the CLI and the studio. Options not
+    given stay None, so the library's defaults apply.
+
+    ``kinds``: the recipe's fiber kinds, when one was given (loaded by the caller).
+    """
     from .crimp import Crimp, Lengths, preset
     from .fit import FitParams
-    from .pipeline import fill
-    from .shapes import shape_from_spec
 
     if args.crimp and (args.phi or args.theta):
         raise FiberfillError("give either --crimp PRESET or --phi/--theta ranges, not both")
-    kinds = None
-    if args.recipe:
-        from .mixture import load_recipe
-
+    if kinds is not None:
         given = [o for o, v in (("--crimp", args.crimp), ("--phi", args.phi),
                                 ("--theta", args.theta), ("--length", args.length),
                                 ("--radius", args.radius), ("--vertices", args.vertices))
@@ -554,27 +581,10 @@ def cmd_fill(args) -> int:
             raise FiberfillError(
                 f"--recipe sets the fiber kinds; drop {', '.join(given)} or the recipe"
             )
-        kinds = load_recipe(args.recipe).kinds
     counts_given = [o for o, v in (("-n", args.count), ("--fill", args.fill),
                                    ("--density", args.density)) if v is not None]  # fmt: skip
     if len(counts_given) > 1:
         raise FiberfillError(f"give one of -n, --fill, --density; got {' and '.join(counts_given)}")
-    if args.strict and args.fill is None:
-        raise FiberfillError("--strict applies to --fill; give --fill FRACTION too")
-    from .cli_materials import check_density_options
-
-    check_density_options(args)  # --profile, --density-volume, --part-recipes
-    plan = _check_outputs(
-        args.output,
-        args,
-        images=[args.preview, args.profile_plot],
-        inputs=[_input_file(args.shape), args.recipe, args.density_volume],
-    )
-    if args.preview:
-        from .camera import view_direction
-
-        _check_image_path(args.preview)
-        view_direction(args.preview_view)
     crimp = length = None
     if args.phi or args.theta:
         phi, theta = args.phi or (0.0, 0.0), args.theta or (0.0, 0.0)
@@ -595,7 +605,56 @@ def cmd_fill(args) -> int:
         "misfit": args.misfit,
         "schedule": None if args.schedule is None else tuple(args.schedule),
     }
-    fit_params = FitParams(**{k: v for k, v in given.items() if v is not None})
+    return dict(
+        count=args.count,
+        crimp=crimp,
+        length=length,
+        n_vertices=args.vertices,
+        radius=args.radius,
+        kinds=kinds,
+        fit_params=FitParams(**{k: v for k, v in given.items() if v is not None}),
+        resolution=args.resolution,
+        sdf_method=args.sdf,
+        sdf_cache=not args.no_cache,
+        rng=args.seed,
+        no_overlap=args.no_overlap,
+        gap=args.gap,
+        fill_fraction=args.fill,
+        density=args.density,
+        fuzz=None if args.fuzz is None else tuple(args.fuzz),
+        measures=args.measures,
+    )
+
+
+def cmd_fill(args) -> int:
+    from .crimp import FiberKind
+    from .pipeline import fill
+    from .shapes import shape_from_spec
+
+    kinds = None
+    if args.recipe:
+        from .mixture import load_recipe
+
+        if args.crimp and (args.phi or args.theta):
+            raise FiberfillError("give either --crimp PRESET or --phi/--theta ranges, not both")
+        kinds = load_recipe(args.recipe).kinds
+    options = fill_kwargs(args, kinds)
+    if args.strict and args.fill is None:
+        raise FiberfillError("--strict applies to --fill; give --fill FRACTION too")
+    from .cli_materials import check_density_options
+
+    check_density_options(args)  # --profile, --density-volume, --part-recipes
+    plan = _check_outputs(
+        args.output,
+        args,
+        images=[args.preview, args.profile_plot],
+        inputs=[_input_file(args.shape), args.recipe, args.density_volume],
+    )
+    if args.preview:
+        from .camera import view_direction
+
+        _check_image_path(args.preview)
+        view_direction(args.preview_view)
     if args.threads:
         import numba
 
@@ -605,33 +664,13 @@ def cmd_fill(args) -> int:
 
     field = density_field(args, shape)
     fill = parts_fill(args, shape, fill)  # --part-recipes: a recipe per closed part
-    radii = [k.radius for k in kinds] if kinds else [0.05 if args.radius is None else args.radius]
+    radius = FiberKind().radius if args.radius is None else args.radius
+    radii = [k.radius for k in kinds] if kinds else [radius]
     check_voxel_outputs(args.output, args, *shape.bounds, radii)
     progress = _Progress(sys.stderr.isatty() and not args.quiet and not args.json)
     try:
         agg = _fill_naming_memory(
-            progress,
-            fill,
-            shape,
-            args.count,
-            crimp=crimp,
-            length=length,
-            n_vertices=args.vertices,
-            radius=args.radius,
-            kinds=kinds,
-            fit_params=fit_params,
-            resolution=args.resolution,
-            sdf_method=args.sdf,
-            sdf_cache=not args.no_cache,
-            rng=args.seed,
-            progress=progress,
-            no_overlap=args.no_overlap,
-            gap=args.gap,
-            fill_fraction=args.fill,
-            density=args.density,
-            fuzz=None if args.fuzz is None else tuple(args.fuzz),
-            measures=args.measures,
-            density_field=field,
+            progress, fill, shape, progress=progress, density_field=field, **options
         )
     finally:
         progress.close()
