@@ -156,6 +156,11 @@ def check_voxel_outputs(outputs, args, lo, hi, radii) -> None:
                 "--voxel-size and --voxel-shape apply to .npy and .tif outputs; none was given"
             )
         return
+    if getattr(args, "part_recipes", None):  # fill: the parts' recipes set the radii
+        from .mixture import load_recipe
+
+        names = [r.strip() for r in args.part_recipes.split(",") if r.strip()]
+        radii = [k.radius for n in names for k in load_recipe(n).kinds]
     voxel_plan(lo, hi, radii, args.voxel_size, with_shape=args.voxel_shape)
 
 
