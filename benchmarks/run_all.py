@@ -12,7 +12,10 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ORDER = ["fit", "paper", "baselines", "scaling", "fit_params", "sdf", "io", "render", "contact"]
+ORDER = [
+    "fit", "outline", "command", "paper", "baselines", "scaling", "fit_params", "sdf", "io",
+    "render", "contact", "batch", "looks", "alembic", "materials", "studio",
+]
 
 INTRO = """# fiberfill benchmarks
 
