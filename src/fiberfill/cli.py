@@ -21,14 +21,15 @@ from .units import DEFAULT_UNITS, UNITS, meters_per_unit
 EPILOG_FILL = """\
 examples:
   fiberfill fill                                   # 2048 swirl fibers in the built-in blob
-  fiberfill fill ../shared/meshes/stanford-bunny.ply --scale-to 50 -n 2048 \\
-      --crimp t2d --length 10 -o bunny.npz -o bunny.obj
+  fiberfill fill builtin:spot -n 2048 --crimp t2d --length 8 -o spot.npz -o spot.obj
+  fiberfill fill my-mesh.ply --scale-to 50 -o my-mesh.npz              # any triangle mesh
   fiberfill fill builtin:torus --phi 0 36 --theta 0 10.8 --length 5 15 -o torus.npz
   fiberfill fill builtin:sphere --no-overlap --radius 0.1 --fill 0.02   # touch, never cross
   fiberfill fill --recipe house-dust --fill 0.01 -o dust.npz             # a mixture
 
 shapes: a mesh file (OBJ, PLY, STL, OFF, GLB) or builtin:NAME with NAME one of
-blob (default), sphere, ellipsoid, box, torus, capsule (each about 50 units across).
+blob (default), sphere, ellipsoid, box, torus, capsule, spot (Keenan Crane's cow, a
+shipped public-domain mesh); each about 50 units across.
 crimp: theta bends each joint (curvature), phi twists the bending plane (torsion);
 `fiberfill presets` lists the paper's presets.
 """
