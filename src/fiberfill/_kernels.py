@@ -537,14 +537,19 @@ def covered(points, queries, distance):
     return out
 
 
-_warm = False
+_warm: set[str] = set()
 
 
-def warm_up() -> None:
-    """Compile (or load from numba's cache) every kernel on tiny inputs, once per process,
-    so that the timings of a fill measure the method, not the first call's compilation."""
-    global _warm
-    if _warm:
+def warm_up(n_vertices: int | None = None) -> None:
+    """Compile (or load from numba's cache) the kernels a fill uses, on tiny inputs, once
+    per process, so that the timings of a fill measure the method, not the first call's
+    compilation. ``n_vertices``: the fill's vertex count; the parallel variants of the
+    sampling and posing kernels (``SERIAL_BELOW`` points and more) load only when a fill
+    that large asks for them (None: all)."""
+    groups = {"serial"}
+    if n_vertices is None or n_vertices >= SERIAL_BELOW:
+        groups.add("parallel")
+    if groups <= _warm:
         return
     values = np.zeros((2, 2, 2), np.float32) - 1.0
     origin = np.zeros(3)
@@ -552,25 +557,28 @@ def warm_up() -> None:
     pts[:, 1] = (0.0, 0.5, 1.0)
     offsets = np.array([0, 3], np.int64)
     one = np.ones(1)
-    for sample in (_sample_grid_serial, _sample_grid_parallel):
-        sample(values, origin, 1.0, pts)
-    for pose in (_pose_fibers_serial, _pose_fibers_parallel):
-        pose(pts, offsets, np.ones(1, np.int64), np.zeros((1, 3)), np.eye(3)[None])
-    _fit_fibers_parallel(
-        pts.copy(),
-        offsets,
-        np.zeros(1, np.int64),
-        np.ones(1, np.int64),
-        one,
-        one,
-        one * 0.0,
-        values,
-        origin,
-        1.0,
-        1,
-        one,
-        np.zeros((1, 1), np.int32),
-    )
-    crimp_polylines(np.zeros((1, 1)), np.zeros((1, 1)), one, 3)
-    covered(pts, pts, 1.0)  # the measures' surface coverage
-    _warm = True
+    pose_args = (pts, offsets, np.ones(1, np.int64), np.zeros((1, 3)), np.eye(3)[None])
+    if "serial" not in _warm:
+        _sample_grid_serial(values, origin, 1.0, pts)
+        _pose_fibers_serial(*pose_args)
+        _fit_fibers_parallel(
+            pts.copy(),
+            offsets,
+            np.zeros(1, np.int64),
+            np.ones(1, np.int64),
+            one,
+            one,
+            one * 0.0,
+            values,
+            origin,
+            1.0,
+            1,
+            one,
+            np.zeros((1, 1), np.int32),
+        )
+        crimp_polylines(np.zeros((1, 1)), np.zeros((1, 1)), one, 3)
+        covered(pts, pts, 1.0)  # the measures' surface coverage
+    if "parallel" in groups and "parallel" not in _warm:
+        _sample_grid_parallel(values, origin, 1.0, pts)
+        _pose_fibers_parallel(*pose_args)
+    _warm.update(groups)

@@ -10,9 +10,10 @@ Levels (``MEASURE_LEVELS``): ``"full"`` reads up to ``MAX_EXACT_VERTICES`` verti
 ``FULL_SAMPLES`` reference and surface points; ``"fast"`` (the default of a fill) reads
 every vertex by the exact distance where that is cheap (analytic shapes) and by the
 fill's grid where it is not (meshes: the exact distance of 65k points costs some hundred
-times the fill), the reference depths by the grid, and ``FAST_SAMPLES`` surface points, so
-that measuring costs about what the fill does; it records the error of each figure it
-estimates (``grid_error``, ``depth_ks_noise``, ``surface_coverage_se``).
+times the fill), the reference depths by the grid, ``FAST_VERTICES`` vertices for the
+uniformity and the depths, and ``FAST_SAMPLES`` surface points, so that measuring costs
+about what the fill does; it records the error of each figure it estimates
+(``grid_error``, ``depth_ks_noise``, ``surface_coverage_se``).
 """
 
 from __future__ import annotations
@@ -49,7 +50,12 @@ COVERAGE_DISTANCE = 0.02
 #: diagonal (the distance is 1-Lipschitz): the error the fast measures state for meshes.
 GRID_ERROR_CELLS = 0.87
 #: Points in each coverage ball that read how much of it lies inside (the reference).
-BALL_SAMPLES = 64
+BALL_SAMPLES = 32
+#: Vertices the fast level's uniformity and depth distribution read (a random subset),
+#: and uniform reference points of its depths: the depth KS distance is then within about
+#: ±0.017 (``depth_ks_noise``).
+FAST_VERTICES = 32_768
+FAST_REFERENCE = 8_192
 #: Cells of the coarse grid of the uniformity CV along the longest side.
 UNIFORMITY_CELLS = 12
 
@@ -91,8 +97,11 @@ def surface_points(shape: Shape, count: int, rng: np.random.Generator, grid=None
     ``grid``)."""
     if isinstance(shape, Mesh):
         tri = shape.vertices[shape.faces]
-        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        face = rng.choice(len(area), count, p=area / area.sum())
+        cdf = getattr(shape, "_area_cdf", None)
+        if cdf is None:  # once per mesh: the triangles' cumulative area
+            area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+            cdf = shape._area_cdf = np.cumsum(area) / area.sum()
+        face = np.minimum(np.searchsorted(cdf, rng.random(count), side="right"), len(cdf) - 1)
         u, v = rng.random(count), rng.random(count)
         flip = u + v > 1
         u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
@@ -343,9 +352,9 @@ def fit_measures(
         # The uniformity and the depth distribution from a random subset of the vertices
         # (their noise, depth_ks_noise and the Poisson CV, follows the subset's size).
         sub = slice(None)
-        if len(points) > MAX_EXACT_VERTICES:
-            sub = np.sort(rng.choice(len(points), MAX_EXACT_VERTICES, replace=False))
-        out.update(uniformity(shape, points[sub], rng, samples=FULL_SAMPLES, depth=-d[sub],
+        if len(points) > FAST_VERTICES:
+            sub = np.sort(rng.choice(len(points), FAST_VERTICES, replace=False))
+        out.update(uniformity(shape, points[sub], rng, samples=FAST_REFERENCE, depth=-d[sub],
                               grid=grid))  # fmt: skip
     out["worst_protrusion_rel"] = out["worst_protrusion"] / float(np.mean(lengths))
     out["measured_fibers"] = int(len(sub_counts))

@@ -494,8 +494,6 @@ def fill(
     if density_field is not None:
         density_field.check_shape(shape)
     t_start = time.perf_counter()
-    _kernels.warm_up()
-    kernel_seconds = time.perf_counter() - t_start
 
     # The signed distance grid (§3.2), built once; the volume, read once.
     grid = shape_grid(shape, kinds, grid=grid, resolution=resolution, sdf_method=sdf_method,
@@ -506,6 +504,9 @@ def fill(
     per_kind = split_count(count, [k.proportion for k in kinds])
     total_vertices = int(sum(int(c) * k.n_vertices for c, k in zip(per_kind, kinds, strict=True)))
     check_memory(count, total_vertices)
+    t_kernels = time.perf_counter()
+    _kernels.warm_up(total_vertices)
+    kernel_seconds = time.perf_counter() - t_kernels
     seed, gen = _seed(rng)
 
     # Fibers in their local frames (§3.1), then the initial placement (§3.2.1).
