@@ -155,6 +155,10 @@ def describe(agg, label):
         "paper I": "-" if paper is None else str(paper),
         "vertices inside": f"{100 * m['vertex_containment']:.3f} %",
         "fibers inside": f"{100 * m['fiber_containment']:.2f} %",
+        # Whether the fill draws the outline (SPEC §7 and beyond: measure.surface_coverage).
+        "surface coverage": "-"
+        if m.get("surface_coverage") is None
+        else f"{m['surface_coverage']:.3f} (uniform {m['surface_coverage_uniform']:.3f})",
     }
 
 
