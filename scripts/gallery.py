@@ -74,6 +74,7 @@ def aggregate(name, *, count=2048, crimp="t2d", length=10.0, max_moves=2000, mis
         fit_params=ff.FitParams(max_moves=max_moves, misfit=misfit, schedule=(1.0,)),
         grid=grid,
         rng=SEED,
+        measures="full",  # the captions' containment is by the exact distance
     )
     log.info("%s: filled in %.1f s, I = %s", key, time.perf_counter() - t, agg.measures["I"])
     CACHE.mkdir(parents=True, exist_ok=True)
