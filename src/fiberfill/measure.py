@@ -96,16 +96,16 @@ def surface_points(shape: Shape, count: int, rng: np.random.Generator, grid=None
     a point cloud's own points, an analytic shape's zero set, found faster with its
     ``grid``)."""
     if isinstance(shape, Mesh):
-        tri = shape.vertices[shape.faces]
         cdf = getattr(shape, "_area_cdf", None)
         if cdf is None:  # once per mesh: the triangles' cumulative area
+            tri = shape.vertices[shape.faces]
             area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
             cdf = shape._area_cdf = np.cumsum(area) / area.sum()
         face = np.minimum(np.searchsorted(cdf, rng.random(count), side="right"), len(cdf) - 1)
         u, v = rng.random(count), rng.random(count)
         flip = u + v > 1
         u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-        t = tri[face]
+        t = shape.vertices[shape.faces[face]]
         return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
     if isinstance(shape, PointCloud):
         return shape.points[rng.choice(len(shape.points), count, replace=count > len(shape.points))]
@@ -139,13 +139,26 @@ def surface_coverage(
     return float(np.mean(_kernels.covered(points, surface, float(distance))))
 
 
+def _ball_points(n: int) -> np.ndarray:
+    """``(n, 3)`` points spread evenly through the unit ball (a Fibonacci spiral of
+    directions at radii by the cube root of evenly spaced volume shares): fixed, so the
+    reference coverage costs one grid read a point."""
+    k = np.arange(n) + 0.5
+    z = 1 - 2 * k / n
+    phi = math.pi * (3 - math.sqrt(5)) * np.arange(n)
+    ring = np.sqrt(1 - z**2)
+    dirs = np.stack([ring * np.cos(phi), ring * np.sin(phi), z], axis=1)
+    radii = ((np.arange(n) * 0.618034 + 0.5 / n) % 1.0) ** (1 / 3)
+    return dirs * radii[:, None]
+
+
 def _uniform_coverage(shape, count, surface, rng, grid=None):
     """The expected coverage of ``count`` uniformly random interior points: the reference.
 
     A surface point ``s`` is missed by all of them with probability ``(1 - a(s) / V)^count``,
     ``a(s)`` the volume of the ball of the coverage distance about ``s`` that lies inside
-    and ``V`` the shape's volume; ``a(s)`` is read with ``BALL_SAMPLES`` points in the ball
-    (by the grid, cheap). Without a grid, ``count`` (at most ``MAX_EXACT_VERTICES``)
+    and ``V`` the shape's volume; ``a(s)`` is read at ``BALL_SAMPLES`` fixed points in the
+    ball (by the grid, cheap). Without a grid, ``count`` (at most ``MAX_EXACT_VERTICES``)
     uniform points are drawn and counted.
     """
     lo, hi = (np.asarray(b, float) for b in shape.bounds)
@@ -154,10 +167,8 @@ def _uniform_coverage(shape, count, surface, rng, grid=None):
         uniform, _ = _uniform_interior(shape, min(count, MAX_EXACT_VERTICES), rng)
         return surface_coverage(shape, uniform, surface, distance=distance)
     n = BALL_SAMPLES
-    dirs = rng.standard_normal((len(surface), n, 3))  # uniform in the ball
-    dirs /= np.linalg.norm(dirs, axis=2, keepdims=True).clip(1e-300)
-    offsets = dirs * (distance * rng.random((len(surface), n, 1)) ** (1 / 3))
-    inside = grid.sample((surface[:, None, :] + offsets).reshape(-1, 3)) < 0
+    offsets = distance * _ball_points(n)  # the same points in every ball: a quadrature
+    inside = grid.sample((surface[:, None, :] + offsets[None]).reshape(-1, 3)) < 0
     ball = inside.reshape(len(surface), n).mean(axis=1) * (4 / 3) * math.pi * distance**3
     volume = shape.exact_volume or grid.inside_volume()
     return float(np.mean(1.0 - (1.0 - np.minimum(ball / volume, 1.0)) ** count))

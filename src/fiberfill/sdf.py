@@ -119,8 +119,14 @@ class SDFGrid:
         return _kernels.sample_grid(self.values, self.origin, float(self.h), points)
 
     def inside_volume(self) -> float:
-        """Volume of the inside, estimated from the nodes with a negative value."""
-        return float(np.count_nonzero(self.values < 0)) * self.h**3
+        """Volume of the inside, estimated from the nodes with a negative value (counted
+        once per grid: its values do not change)."""
+        cached = self.__dict__.get("_inside_volume")
+        if cached is None:
+            cached = self.__dict__["_inside_volume"] = (
+                float(np.count_nonzero(self.values < 0)) * self.h**3
+            )
+        return cached
 
 
 def grid_padding(max_fiber_length: float, h: float) -> float:
