@@ -212,17 +212,14 @@ def _write(agg, out, args, shape) -> None:
 
 
 def _saved_shape(agg):
-    """The shape an aggregate was filled in, rebuilt from its parameters (for --with-shape)."""
-    from .shapes import shape_from_description
+    """The shape an aggregate was filled in, rebuilt from its parameters (for --with-shape
+    and --voxel-shape): ``stats.saved_shape``, the one rebuild."""
+    from .stats import saved_shape
 
-    desc = agg.params.get("shape") or {}
-    shape = shape_from_description(desc)
-    if shape is None:
-        raise FiberfillError(
-            f"--with-shape: the aggregate's shape {desc.get('name')!r} is neither a built-in "
-            "shape nor a mesh file it can find again"
-        )
-    return shape
+    try:
+        return saved_shape(agg)
+    except FiberfillError as exc:
+        raise FiberfillError(f"--with-shape: {exc}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -636,10 +633,8 @@ def cmd_fill(args) -> int:
     if args.recipe:
         from .mixture import load_recipe
 
-        if args.crimp and (args.phi or args.theta):
-            raise FiberfillError("give either --crimp PRESET or --phi/--theta ranges, not both")
         kinds = load_recipe(args.recipe).kinds
-    options = fill_kwargs(args, kinds)
+    options = fill_kwargs(args, kinds)  # checks the options against each other
     if args.strict and args.fill is None:
         raise FiberfillError("--strict applies to --fill; give --fill FRACTION too")
     from .cli_materials import check_density_options

@@ -42,33 +42,25 @@ MIN_BEND_FOR_TWIST = 0.05
 
 
 def saved_shape(agg: Aggregate) -> Shape:
-    """The shape ``agg`` was filled in, rebuilt from ``agg.params["shape"]``.
-
-    A mesh is reloaded from its recorded path and scaled to its recorded bounds; a
-    built-in shape by name. Raises FiberfillError when neither works.
+    """The shape ``agg`` was filled in, rebuilt from ``agg.params["shape"]``
+    (``shapes.shape_from_description``: a built-in shape by name, or the recorded mesh
+    mapped onto its recorded bounds). Raises FiberfillError when neither works.
     """
-    from .shapes import builtin, load_mesh
+    from .shapes import shape_from_description
 
     desc = agg.params.get("shape") or {}
-    name = desc.get("name")
-    if desc.get("source"):
-        try:
-            mesh = load_mesh(desc["source"])
-        except (FiberfillError, OSError) as exc:
-            raise FiberfillError(
-                f"the aggregate's mesh {desc['source']!r} cannot be loaded again: {exc}"
-            ) from None
-        if desc.get("bounds"):
-            lo, hi = (list(map(float, b)) for b in desc["bounds"])
-            mesh = mesh.scaled_to(max(h - l for l, h in zip(lo, hi, strict=True)))
-        return mesh
     try:
-        return builtin(name)
-    except FiberfillError:
+        shape = shape_from_description(desc)
+    except (FiberfillError, OSError) as exc:
         raise FiberfillError(
-            f"the aggregate's shape {name!r} is neither a built-in shape nor a mesh file "
-            "it can find again"
+            f"the aggregate's mesh {desc.get('source')!r} cannot be loaded again: {exc}"
         ) from None
+    if shape is None:
+        raise FiberfillError(
+            f"the aggregate's shape {desc.get('name')!r} is neither a built-in shape nor a "
+            "mesh file it can find again"
+        )
+    return shape
 
 
 def orientation_tensor(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
