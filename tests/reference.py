@@ -67,6 +67,9 @@ def fit_one(points, sdf, step, rot_step, margin, max_moves, levels=(1.0,)):
 def _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, fine=None):
     status = 2
     while moves < max_moves:
+        # A coarse level hands over to the fine one within a fine step of fitting.
+        if fine is not None and sdf(c + q @ R.T).max() + margin < fine[0]:
+            break
         cands = []
         for m in range(6):
             axis, sign = m // 2, (1 if m % 2 == 0 else -1)

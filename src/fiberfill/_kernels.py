@@ -162,8 +162,9 @@ def _fit_one(
     The search runs once per entry of ``levels``, with the steps multiplied by it (a
     coarse-to-fine schedule; ``levels = [1.0]`` is the paper's search). Each level stops
     when the fiber fits, or its best move would return it to a pose already had at that
-    level (the paper's rule). When a coarse level's move makes the fiber fit, the fiber
-    backs out the way it came, a finest step at a time, while it still fits. Returns
+    level (the paper's rule); a coarse level also stops once the fiber is within a finest
+    step of fitting. When a coarse level's move makes the fiber fit, the fiber backs out
+    the way it came, a finest step at a time, while it still fits. Returns
     ``(moves, status)``: status 0 fits, 1 stopped on a repeated pose, 2 hit the cap.
     """
     n = e - s
@@ -194,6 +195,8 @@ def _fit_one(
     moves = 0
     status = 2
     last = levels.shape[0] - 1
+    fstep = step * levels[last]
+    frot = rot_step * levels[last]
     for level in range(levels.shape[0]):
         lstep = step * levels[level]
         lrot = rot_step * levels[level]
@@ -210,6 +213,11 @@ def _fit_one(
         n_seen = 1
         status = 2
         while moves < max_moves:
+            # Within a finest step of fitting, a coarse level hands over: the last approach
+            # to the surface is the paper's fine search, so fibers reach into thin parts
+            # that a coarse move would jump past (the outline of the dragon's claws).
+            if level < last and worst + margin < fstep:
+                break
             best = -1e300
             best_move = -1
             best_worst = 0.0
@@ -277,6 +285,7 @@ def _fit_one(
                 seen_R[n_seen, a] = flat[a]
             n_seen += 1
             inside = best_inside
+            worst = best_worst
             if best_worst <= -margin:
                 status = 0
                 if level < last:
@@ -285,8 +294,6 @@ def _fit_one(
                     # so it stops within a fine step of the surface as the paper's search
                     # does (the aggregate keeps the shape's outline). One pose is read a
                     # step, not twelve.
-                    fstep = step * levels[last]
-                    frot = rot_step * levels[last]
                     if best_move < 6:
                         axis = best_move // 2
                         back = -fstep if best_move % 2 == 0 else fstep
