@@ -211,8 +211,9 @@ def test_fit_takes_margins_by_name(sphere_grid):
 
 
 def test_coarse_steps_keep_the_outline():
-    # The default (4, 1) schedule hands the last move to the fine step, so fibers stop as
-    # close to the surface as the paper's single-step search: the same surface coverage
+    # The default (4, 1) schedule hands over to the fine step within a step of fitting and
+    # backs a fiber out after a coarse fitting move, so fibers stop as close to the
+    # surface as the paper's single-step search: the same surface coverage
     # within its sampling error, and the same depth distribution within its noise.
     shape = ff.builtin("blob")
     grid = ff.sdf_grid(shape, max_fiber_length=10.0)
@@ -229,3 +230,31 @@ def test_coarse_steps_keep_the_outline():
     (c4, k4, se), (c1, k1, _) = got[(4.0, 1.0)], got[(1.0,)]
     assert abs(c4 - c1) < 4 * se, got
     assert abs(k4 - k1) < 0.03, got
+
+
+def test_kernels_give_the_same_result_on_any_number_of_threads():
+    # fit_fibers, crimp_polylines and covered stride their items over threads (in_threads):
+    # every item is computed alone, so one thread and two give the same bytes.
+    import numba
+
+    shape = ff.builtin("blob")
+    grid = ff.sdf_grid(shape, max_fiber_length=10.0)
+    queries = np.random.default_rng(5).uniform(-20, 20, (1 << 15, 3))
+    got = []
+    for threads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+        numba.set_num_threads(threads)
+        try:
+            agg = ff.fill(shape, 3000, grid=grid, rng=7, measures="none")
+            hits = _kernels.covered(agg.points, queries, 1.0)
+        finally:
+            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        got.append((agg.points, hits))
+    np.testing.assert_array_equal(got[0][0], got[1][0])
+    np.testing.assert_array_equal(got[0][1], got[1][1])
+    assert 0 < got[0][1].mean() < 1
+
+
+def test_threaded_kernels_release_the_gil():
+    # A caller's other threads (Blender's UI, a batch worker) run while a fill works.
+    for kernel in (_kernels._fit_strided, _kernels._crimp_strided, _kernels._covered_strided):
+        assert kernel.targetoptions.get("nogil") is True, kernel

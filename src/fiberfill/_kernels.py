@@ -7,6 +7,7 @@ call these. ``tests/reference.py`` holds a plain numpy version of each for the t
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -127,6 +128,16 @@ def _rotate_into(r, out, n, axis, c, s):
 
 
 @njit(cache=True)
+def _copy_rows(src, dst, n):
+    """``dst[:n] = src[:n]`` for ``(., 3)`` arrays, written out: numba's slice assignment
+    compiles a formatted shape-mismatch error, seconds of a first run's compilation."""
+    for i in range(n):
+        dst[i, 0] = src[i, 0]
+        dst[i, 1] = src[i, 1]
+        dst[i, 2] = src[i, 2]
+
+
+@njit(cache=True)
 def _rotate_matrix(R, axis, c, s):
     """``Rot_axis(angle) @ R`` as a new 3x3 matrix."""
     out = np.empty((3, 3))
@@ -184,8 +195,10 @@ def _fit_one(
         for k in range(1, H):
             hist[f, k] = inside
         return 0, 0
-    R = np.eye(3)
-    r = q.copy()
+    R = np.zeros((3, 3))
+    R[0, 0] = R[1, 1] = R[2, 2] = 1.0
+    r = np.empty((n, 3))
+    _copy_rows(q, r, n)
     rc = np.empty((n, 3))
     cand = np.empty((n, 3))
     best_r = np.empty((n, 3))
@@ -236,7 +249,7 @@ def _fit_one(
                 t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, cx, cy, cz, cand, n, margin)
                 if t_ > best:
                     best, best_move, best_worst, best_inside = t_, m, w_, in_
-                    best_r[:, :] = cand
+                    _copy_rows(cand, best_r, n)
             # The pose the best move leads to.
             ncx, ncy, ncz = cx, cy, cz
             if best_move < 6:
@@ -269,15 +282,18 @@ def _fit_one(
             cx, cy, cz = ncx, ncy, ncz
             if best_move >= 6:
                 R = nR
-                rc[:, :] = best_r
+                _copy_rows(best_r, rc, n)
                 r, rc = rc, r
             moves += 1
             if n_seen == cap:
                 cap *= 2
                 grown_c = np.empty((cap, 3))
                 grown_R = np.empty((cap, 9))
-                grown_c[:n_seen] = seen_c[:n_seen]
-                grown_R[:n_seen] = seen_R[:n_seen]
+                for k in range(n_seen):
+                    for a in range(3):
+                        grown_c[k, a] = seen_c[k, a]
+                    for a in range(9):
+                        grown_R[k, a] = seen_R[k, a]
                 seen_c, seen_R = grown_c, grown_R
             seen_c[n_seen, 0], seen_c[n_seen, 1], seen_c[n_seen, 2] = cx, cy, cz
             flat = R.ravel()
@@ -316,7 +332,7 @@ def _fit_one(
                                                  cand, n, margin)  # fmt: skip
                             if w_ > -margin:
                                 break
-                            r[:, :] = cand
+                            _copy_rows(cand, r, n)
                             R = _rotate_matrix(R, axis, fc, fs)
                             inside = in_
             if moves < H:
@@ -339,27 +355,25 @@ SERIAL_FIBERS_BELOW = 256
 
 
 def fit_fibers(points, offsets, which, *rest):
-    """Fit the fibers listed in ``which`` in parallel; each one independently.
+    """Fit the fibers listed in ``which``, each one independently, on ``threads()``
+    threads.
 
     ``rest`` is ``mids, steps, rot_steps, margins, values, origin, h, max_moves, levels,
     hist`` (see ``_fit_one``). ``points (V, 3)`` is updated in place. Returns
     ``moves (len(which),)`` and ``status (len(which),)``; ``hist (len(which), H)`` receives
     the inside count after each move (H may be 0).
     """
-    args = (points, offsets, which, *rest)
-    if which.shape[0] >= SERIAL_FIBERS_BELOW:
-        return _fit_fibers_parallel(*args)
-    # Few fibers: one thread, without compiling a second, serial copy of the kernel.
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        return _fit_fibers_parallel(*args)
-    finally:
-        numba.set_num_threads(threads)
+    m = which.shape[0]
+    moves = np.zeros(m, np.int64)
+    status = np.zeros(m, np.int8)
+    in_threads(_fit_strided, m, SERIAL_FIBERS_BELOW, points, offsets, which, *rest, moves, status)
+    return moves, status
 
 
-@njit(cache=True, parallel=True)
-def _fit_fibers_parallel(
+@njit(cache=True, nogil=True)
+def _fit_strided(
+    first,
+    stride,
     points,
     offsets,
     which,
@@ -373,11 +387,10 @@ def _fit_fibers_parallel(
     max_moves,
     levels,
     hist,
+    moves,
+    status,
 ):
-    m = which.shape[0]
-    moves = np.zeros(m, np.int64)
-    status = np.zeros(m, np.int8)
-    for t in prange(m):
+    for t in range(first, which.shape[0], stride):
         f = which[t]
         mv, st = _fit_one(
             points,
@@ -397,7 +410,37 @@ def _fit_fibers_parallel(
         )
         moves[t] = mv
         status[t] = st
-    return moves, status
+
+
+_pool: ThreadPoolExecutor | None = None
+_pool_size = 0
+
+
+def threads() -> int:
+    """The threads a kernel run by ``in_threads`` uses: numba's setting
+    (``NUMBA_NUM_THREADS``, ``numba.set_num_threads``)."""
+    return numba.get_num_threads()
+
+
+def in_threads(kernel, count, serial_below, *args):
+    """Run ``kernel(first, stride, *args)`` on ``threads()`` threads, thread k taking items
+    k, k + stride, ... of ``count``; one thread when ``count < serial_below``.
+
+    The kernels are serial and release the GIL (``nogil``): one compilation each, not the
+    two a ``parallel=True`` kernel costs a first run, and callers' threads (a UI, a batch
+    worker) keep running while they work. Items are independent, so the result does not
+    depend on the thread count. The items of a fill come in random order, so striding
+    shares the work evenly."""
+    global _pool, _pool_size
+    n = min(threads(), count)
+    if count < serial_below or n <= 1:
+        kernel(0, 1, *args)
+        return
+    if _pool_size < n:
+        _pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="fiberfill")
+        _pool_size = n
+    for job in [_pool.submit(kernel, k, n, *args) for k in range(n)]:
+        job.result()
 
 
 def pose_fibers(local, offsets, mids, centers, rotations):
@@ -437,14 +480,18 @@ def _pose_one(local, offsets, mids, centers, rotations, out, f):
         out[v, 2] = centers[f, 2] + R[2, 0] * x + R[2, 1] * y + R[2, 2] * z
 
 
-@njit(cache=True, parallel=True)
 def crimp_polylines(theta, phi, seg, n):
     """Fibers in their local frames, ``(F * n, 3)``: vertex 0 at the origin, first segment
     on +y, then at joint j the frame turns by ``R_y(phi[f, j]) R_z(theta[f, j])`` (radians)
     and the next vertex is one segment ``seg[f]`` along the frame's y axis."""
-    count = theta.shape[0]
-    out = np.zeros((count * n, 3))
-    for f in prange(count):
+    out = np.zeros((theta.shape[0] * n, 3))
+    in_threads(_crimp_strided, theta.shape[0], SERIAL_FIBERS_BELOW, theta, phi, seg, n, out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _crimp_strided(first, stride, theta, phi, seg, n, out):
+    for f in range(first, theta.shape[0], stride):
         # The frame's columns: x, y (the segment direction), z.
         a0, a1, a2 = 1.0, 0.0, 0.0
         b0, b1, b2 = 0.0, 1.0, 0.0
@@ -473,7 +520,6 @@ def crimp_polylines(theta, phi, seg, n):
             out[v, 0] = out[v - 1, 0] + s * b0
             out[v, 1] = out[v - 1, 1] + s * b1
             out[v, 2] = out[v - 1, 2] + s * b2
-    return out
 
 
 @njit(cache=True)
@@ -499,7 +545,6 @@ def _cell_sort(points, lo, inv_cell, dims):
     return start, order
 
 
-@njit(cache=True, parallel=True)
 def covered(points, queries, distance):
     """``(Q,) bool``: whether some row of ``points (N, 3)`` lies within ``distance`` of each
     row of ``queries (Q, 3)``, through a uniform hash of the points in cells of that size
@@ -508,18 +553,41 @@ def covered(points, queries, distance):
     out = np.zeros(q, np.bool_)
     if points.shape[0] == 0 or q == 0:
         return out
+    lo, dims, start, order = _hash_points(points, queries, distance)
+    in_threads(_covered_strided, q, 1 << 14, points, queries, distance, lo, dims, start, order,
+               out)  # fmt: skip
+    return out
+
+
+@njit(cache=True)
+def _hash_points(points, queries, distance):
+    """The cell hash ``covered`` reads: ``lo, dims`` of cells of side ``distance`` over
+    both point sets' box, and ``_cell_sort``'s ``start, order`` of ``points``."""
     lo = np.empty(3)
     hi = np.empty(3)
     for a in range(3):
-        lo[a] = min(points[:, a].min(), queries[:, a].min()) - distance
-        hi[a] = max(points[:, a].max(), queries[:, a].max()) + distance
+        lo[a] = hi[a] = points[0, a]
+    for rows in (points, queries):
+        for p in range(rows.shape[0]):
+            for a in range(3):
+                lo[a] = min(lo[a], rows[p, a])
+                hi[a] = max(hi[a], rows[p, a])
+    for a in range(3):
+        lo[a] -= distance
+        hi[a] += distance
     inv = 1.0 / distance
     dims = np.empty(3, np.int64)
     for a in range(3):
         dims[a] = max(1, int((hi[a] - lo[a]) * inv) + 1)
     start, order = _cell_sort(points, lo, inv, dims)
+    return lo, dims, start, order
+
+
+@njit(cache=True, nogil=True)
+def _covered_strided(first, stride, points, queries, distance, lo, dims, start, order, out):
+    inv = 1.0 / distance
     d2 = distance * distance
-    for t in prange(q):
+    for t in range(first, queries.shape[0], stride):
         ci = int((queries[t, 0] - lo[0]) * inv)
         cj = int((queries[t, 1] - lo[1]) * inv)
         ck = int((queries[t, 2] - lo[2]) * inv)
@@ -541,7 +609,6 @@ def covered(points, queries, distance):
                 if hit:
                     break
         out[t] = hit
-    return out
 
 
 _warm: set[str] = set()
@@ -568,7 +635,7 @@ def warm_up(n_vertices: int | None = None) -> None:
     if "serial" not in _warm:
         _sample_grid_serial(values, origin, 1.0, pts)
         _pose_fibers_serial(*pose_args)
-        _fit_fibers_parallel(
+        fit_fibers(
             pts.copy(),
             offsets,
             np.zeros(1, np.int64),
