@@ -127,7 +127,8 @@ def main(argv):
         "the fill, the measures at the default level, and writing the npz."
     )
     write_section("command", "The whole command: start-up, fill, measures, write", body,
-                  "python benchmarks/bench_command.py [--src OLD/src] [--now SNAPSHOT/src]")  # fmt: skip
+                  "python benchmarks/bench_command.py [--src OLD/src] "
+                  "[--now SNAPSHOT/src]")  # fmt: skip
 
 
 if __name__ == "__main__":

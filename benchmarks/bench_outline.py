@@ -6,7 +6,7 @@ uniformly on the surface that have a fiber vertex within 2 % of the box's larges
 All measures at the full level (exact distance). ``--dump DIR`` only fills with the
 default and saves the fibers, so that an older commit can be run
 (``PYTHONPATH=OLD/src python benchmarks/bench_outline.py --dump DIR``) and measured here
-(``--before DIR``) for a before/after.
+(``--before DIR COMMIT``, repeatable, oldest first) for a before/after.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from fiberfill.crimp import crimped_fibers
 from fiberfill.measure import fit_measures
 
 N = 2048
-SEEDS = (1, 2, 3, 4, 5)
+SEEDS = (1, 2, 3, 4, 5, 6, 7, 8)
 MESHES = {"bunny": "stanford-bunny.ply", "dragon": "stanford-dragon-res3.obj"}
 KEYS = ("surface_coverage", "depth_ks", "vertex_containment", "fiber_containment")
 
@@ -109,18 +109,18 @@ def main(argv):
     if "--dump" in argv:
         dump(argv[argv.index("--dump") + 1])
         return
-    before = None
-    if "--before" in argv:  # fills of an older commit, from its --dump
-        before = measured_dump(argv[argv.index("--before") + 1])
+    before = []  # fills of older commits, from their --dump
+    for i, arg in enumerate(argv):
+        if arg == "--before":
+            before.append((argv[i + 2], measured_dump(argv[i + 1])))
     data = collect()
     body = []
     for name, by_label in data.items():
         rows = []
         items = list(by_label.items())
-        if before is not None:
-            items.insert(
-                0, ("previous default (commit 720c9d8), 4 1", before[name]["default, schedule 4 1"])
-            )
+        for k, (commit, runs) in enumerate(before):
+            label = f"default of commit {commit}, 4 1"
+            items.insert(k, (label, runs[name]["default, schedule 4 1"]))
         for label, runs in items:
             cov, cov_sd = summary(runs, "surface_coverage")
             ks, ks_sd = summary(runs, "depth_ks")
@@ -140,16 +140,19 @@ def main(argv):
         "distance, 20,000 surface and reference points). Coverage: the share of surface "
         "points with a fiber vertex within 2 % of the box's largest side (1 unit). Depth "
         "KS: Kolmogorov–Smirnov distance between the depths of the vertices and of uniform "
-        "interior points. When a coarse move of the default brings a fiber inside, the "
-        "fiber now backs out the way it came a fine step at a time while it still fits "
-        "(`_kernels._fit_one`), so it stops within a fine step of the surface, as in the "
-        "paper's search. Rejection sampling keeps fibers away from the surface. Times are "
+        "interior points. The default's two rules (`_kernels._fit_one`): when a coarse "
+        "move brings a fiber inside, the fiber backs out the way it came a fine step at a "
+        "time while it still fits (since commit a7637df); and a coarse level hands over to "
+        "the fine one once the fiber is within a fine step of fitting, so the last approach "
+        "is the paper's search (since commit 18e7bb1; it is what brings the dragon's thin "
+        "parts back). Rejection sampling keeps fibers away from the surface. Times are "
         f"medians on this machine at load average {os.getloadavg()[0]:.0f} on "
-        f"{os.cpu_count()} cores."
+        f"{os.cpu_count()} cores: they show order, not speed (the fit's speed is in "
+        '"Headline").'
     )
     write_section("outline", "Keeping the outline: the default fit, the paper's search and "
                   "rejection sampling", "\n".join(body),
-                  "python benchmarks/bench_outline.py [--before DIR]")  # fmt: skip
+                  "python benchmarks/bench_outline.py [--before DIR COMMIT ...]")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -12,10 +12,12 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+# fmt: off
 ORDER = [
     "fit", "outline", "command", "paper", "baselines", "scaling", "fit_params", "sdf", "io",
     "render", "contact", "batch", "looks", "alembic", "materials", "studio",
 ]
+# fmt: on
 
 INTRO = """# fiberfill benchmarks
 
