@@ -233,7 +233,7 @@ def test_coarse_steps_keep_the_outline():
 
 
 def test_kernels_give_the_same_result_on_any_number_of_threads():
-    # fit_fibers, crimp_polylines and covered stride their items over threads (in_threads):
+    # fit_fibers, crimp_polylines and covered cut their items into chunks on threads:
     # every item is computed alone, so one thread and two give the same bytes.
     import numba
 
@@ -256,5 +256,5 @@ def test_kernels_give_the_same_result_on_any_number_of_threads():
 
 def test_threaded_kernels_release_the_gil():
     # A caller's other threads (Blender's UI, a batch worker) run while a fill works.
-    for kernel in (_kernels._fit_strided, _kernels._crimp_strided, _kernels._covered_strided):
+    for kernel in (_kernels._fit_range, _kernels._crimp_range, _kernels._covered_range):
         assert kernel.targetoptions.get("nogil") is True, kernel

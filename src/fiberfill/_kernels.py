@@ -366,14 +366,14 @@ def fit_fibers(points, offsets, which, *rest):
     m = which.shape[0]
     moves = np.zeros(m, np.int64)
     status = np.zeros(m, np.int8)
-    in_threads(_fit_strided, m, SERIAL_FIBERS_BELOW, points, offsets, which, *rest, moves, status)
+    in_threads(_fit_range, m, SERIAL_FIBERS_BELOW, points, offsets, which, *rest, moves, status)
     return moves, status
 
 
 @njit(cache=True, nogil=True)
-def _fit_strided(
-    first,
-    stride,
+def _fit_range(
+    lo,
+    hi,
     points,
     offsets,
     which,
@@ -390,7 +390,7 @@ def _fit_strided(
     moves,
     status,
 ):
-    for t in range(first, which.shape[0], stride):
+    for t in range(lo, hi):
         f = which[t]
         mv, st = _fit_one(
             points,
@@ -414,6 +414,9 @@ def _fit_strided(
 
 _pool: ThreadPoolExecutor | None = None
 _pool_size = 0
+#: ``in_threads`` cuts the items into this many chunks a thread, so that a thread that
+#: drew easy fibers takes more of them.
+CHUNKS_PER_THREAD = 8
 
 
 def threads() -> int:
@@ -423,23 +426,26 @@ def threads() -> int:
 
 
 def in_threads(kernel, count, serial_below, *args):
-    """Run ``kernel(first, stride, *args)`` on ``threads()`` threads, thread k taking items
-    k, k + stride, ... of ``count``; one thread when ``count < serial_below``.
+    """Run ``kernel(lo, hi, *args)`` over the items ``0 .. count`` in contiguous chunks on
+    ``threads()`` threads (``CHUNKS_PER_THREAD`` chunks each, taken as threads come free);
+    on the calling thread alone when ``count < serial_below``.
 
     The kernels are serial and release the GIL (``nogil``): one compilation each, not the
     two a ``parallel=True`` kernel costs a first run, and callers' threads (a UI, a batch
     worker) keep running while they work. Items are independent, so the result does not
-    depend on the thread count. The items of a fill come in random order, so striding
-    shares the work evenly."""
+    depend on the thread count. Contiguous chunks keep each thread on its own memory
+    pages (interleaved items made two threads fault on the same fresh pages)."""
     global _pool, _pool_size
     n = min(threads(), count)
     if count < serial_below or n <= 1:
-        kernel(0, 1, *args)
+        kernel(0, count, *args)
         return
     if _pool_size < n:
         _pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="fiberfill")
         _pool_size = n
-    for job in [_pool.submit(kernel, k, n, *args) for k in range(n)]:
+    edges = np.linspace(0, count, n * CHUNKS_PER_THREAD + 1).astype(np.int64)
+    jobs = [_pool.submit(kernel, int(a), int(b), *args) for a, b in zip(edges[:-1], edges[1:])]
+    for job in jobs:
         job.result()
 
 
@@ -485,13 +491,13 @@ def crimp_polylines(theta, phi, seg, n):
     on +y, then at joint j the frame turns by ``R_y(phi[f, j]) R_z(theta[f, j])`` (radians)
     and the next vertex is one segment ``seg[f]`` along the frame's y axis."""
     out = np.zeros((theta.shape[0] * n, 3))
-    in_threads(_crimp_strided, theta.shape[0], SERIAL_FIBERS_BELOW, theta, phi, seg, n, out)
+    in_threads(_crimp_range, theta.shape[0], SERIAL_FIBERS_BELOW, theta, phi, seg, n, out)
     return out
 
 
 @njit(cache=True, nogil=True)
-def _crimp_strided(first, stride, theta, phi, seg, n, out):
-    for f in range(first, theta.shape[0], stride):
+def _crimp_range(lo, hi, theta, phi, seg, n, out):
+    for f in range(lo, hi):
         # The frame's columns: x, y (the segment direction), z.
         a0, a1, a2 = 1.0, 0.0, 0.0
         b0, b1, b2 = 0.0, 1.0, 0.0
@@ -554,7 +560,7 @@ def covered(points, queries, distance):
     if points.shape[0] == 0 or q == 0:
         return out
     lo, dims, start, order = _hash_points(points, queries, distance)
-    in_threads(_covered_strided, q, 1 << 14, points, queries, distance, lo, dims, start, order,
+    in_threads(_covered_range, q, 1 << 14, points, queries, distance, lo, dims, start, order,
                out)  # fmt: skip
     return out
 
@@ -584,10 +590,10 @@ def _hash_points(points, queries, distance):
 
 
 @njit(cache=True, nogil=True)
-def _covered_strided(first, stride, points, queries, distance, lo, dims, start, order, out):
+def _covered_range(a, b, points, queries, distance, lo, dims, start, order, out):
     inv = 1.0 / distance
     d2 = distance * distance
-    for t in range(first, queries.shape[0], stride):
+    for t in range(a, b):
         ci = int((queries[t, 0] - lo[0]) * inv)
         cj = int((queries[t, 1] - lo[1]) * inv)
         ck = int((queries[t, 2] - lo[2]) * inv)
