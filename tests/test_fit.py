@@ -246,15 +246,20 @@ def test_kernels_give_the_same_result_on_any_number_of_threads():
         try:
             agg = ff.fill(shape, 3000, grid=grid, rng=7, measures="none")
             hits = _kernels.covered(agg.points, queries, 1.0)
+            many = np.repeat(agg.points, 3, axis=0)  # above SERIAL_BELOW points
+            depth = _kernels.sample_grid(grid.values, grid.origin, grid.h, many)
         finally:
             numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-        got.append((agg.points, hits))
-    np.testing.assert_array_equal(got[0][0], got[1][0])
-    np.testing.assert_array_equal(got[0][1], got[1][1])
+        got.append((agg.points, hits, depth))
+    assert len(many) >= _kernels.SERIAL_BELOW
+    for one, two in zip(*got, strict=True):
+        np.testing.assert_array_equal(one, two)
     assert 0 < got[0][1].mean() < 1
 
 
 def test_threaded_kernels_release_the_gil():
     # A caller's other threads (Blender's UI, a batch worker) run while a fill works.
-    for kernel in (_kernels._fit_range, _kernels._crimp_range, _kernels._covered_range):
+    ranges = (_kernels._fit_range, _kernels._crimp_range, _kernels._covered_range,
+              _kernels._sample_range, _kernels._pose_range)  # fmt: skip
+    for kernel in ranges:
         assert kernel.targetoptions.get("nogil") is True, kernel

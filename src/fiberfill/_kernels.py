@@ -11,7 +11,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 
 @njit(cache=True)
@@ -48,37 +48,23 @@ def _trilinear(values, ox, oy, oz, inv_h, h, x, y, z):
 
 
 #: Below this many points a kernel runs on one thread: waking the pool costs more than it
-#: saves, and on a busy machine a parallel region waits for its slowest thread.
+#: saves, and on a busy machine a parallel run waits for its slowest thread.
 SERIAL_BELOW = 1 << 18
 
 
 def sample_grid(values, origin, h, points):
     """Trilinear samples ``(N,)`` of ``values (nx, ny, nz)`` at ``points (N, 3)``."""
-    if points.shape[0] < SERIAL_BELOW:
-        return _sample_grid_serial(values, origin, h, points)
-    return _sample_grid_parallel(values, origin, h, points)
-
-
-@njit(cache=True)
-def _sample_grid_serial(values, origin, h, points):
-    n = points.shape[0]
-    out = np.empty(n)
-    ox, oy, oz = origin[0], origin[1], origin[2]
-    inv_h = 1.0 / h
-    for p in range(n):
-        out[p] = _trilinear(values, ox, oy, oz, inv_h, h, points[p, 0], points[p, 1], points[p, 2])
+    out = np.empty(points.shape[0])
+    in_threads(_sample_range, points.shape[0], SERIAL_BELOW, values, origin, h, points, out)
     return out
 
 
-@njit(cache=True, parallel=True)
-def _sample_grid_parallel(values, origin, h, points):
-    n = points.shape[0]
-    out = np.empty(n)
+@njit(cache=True, nogil=True)
+def _sample_range(lo, hi, values, origin, h, points, out):
     ox, oy, oz = origin[0], origin[1], origin[2]
     inv_h = 1.0 / h
-    for p in prange(n):
+    for p in range(lo, hi):
         out[p] = _trilinear(values, ox, oy, oz, inv_h, h, points[p, 0], points[p, 1], points[p, 2])
-    return out
 
 
 @njit(cache=True)
@@ -452,25 +438,17 @@ def in_threads(kernel, count, serial_below, *args):
 def pose_fibers(local, offsets, mids, centers, rotations):
     """``points (V, 3)``: each fiber's local vertices rotated about its middle vertex by
     ``rotations[f]`` and moved so that the middle vertex lands on ``centers[f]``."""
-    if local.shape[0] < SERIAL_BELOW:
-        return _pose_fibers_serial(local, offsets, mids, centers, rotations)
-    return _pose_fibers_parallel(local, offsets, mids, centers, rotations)
-
-
-@njit(cache=True)
-def _pose_fibers_serial(local, offsets, mids, centers, rotations):
     out = np.empty_like(local)
-    for f in range(offsets.shape[0] - 1):
-        _pose_one(local, offsets, mids, centers, rotations, out, f)
+    count = offsets.shape[0] - 1
+    serial_below = SERIAL_BELOW * count // max(local.shape[0], 1)  # fibers of that many points
+    in_threads(_pose_range, count, serial_below, local, offsets, mids, centers, rotations, out)
     return out
 
 
-@njit(cache=True, parallel=True)
-def _pose_fibers_parallel(local, offsets, mids, centers, rotations):
-    out = np.empty_like(local)
-    for f in prange(offsets.shape[0] - 1):
+@njit(cache=True, nogil=True)
+def _pose_range(lo, hi, local, offsets, mids, centers, rotations, out):
+    for f in range(lo, hi):
         _pose_one(local, offsets, mids, centers, rotations, out, f)
-    return out
 
 
 @njit(cache=True)
@@ -617,19 +595,15 @@ def _covered_range(a, b, points, queries, distance, lo, dims, start, order, out)
         out[t] = hit
 
 
-_warm: set[str] = set()
+_warm = False
 
 
-def warm_up(n_vertices: int | None = None) -> None:
+def warm_up() -> None:
     """Compile (or load from numba's cache) the kernels a fill uses, on tiny inputs, once
     per process, so that the timings of a fill measure the method, not the first call's
-    compilation. ``n_vertices``: the fill's vertex count; the parallel variants of the
-    sampling and posing kernels (``SERIAL_BELOW`` points and more) load only when a fill
-    that large asks for them (None: all)."""
-    groups = {"serial"}
-    if n_vertices is None or n_vertices >= SERIAL_BELOW:
-        groups.add("parallel")
-    if groups <= _warm:
+    compilation."""
+    global _warm
+    if _warm:
         return
     values = np.zeros((2, 2, 2), np.float32) - 1.0
     origin = np.zeros(3)
@@ -637,28 +611,23 @@ def warm_up(n_vertices: int | None = None) -> None:
     pts[:, 1] = (0.0, 0.5, 1.0)
     offsets = np.array([0, 3], np.int64)
     one = np.ones(1)
-    pose_args = (pts, offsets, np.ones(1, np.int64), np.zeros((1, 3)), np.eye(3)[None])
-    if "serial" not in _warm:
-        _sample_grid_serial(values, origin, 1.0, pts)
-        _pose_fibers_serial(*pose_args)
-        fit_fibers(
-            pts.copy(),
-            offsets,
-            np.zeros(1, np.int64),
-            np.ones(1, np.int64),
-            one,
-            one,
-            one * 0.0,
-            values,
-            origin,
-            1.0,
-            1,
-            one,
-            np.zeros((1, 1), np.int32),
-        )
-        crimp_polylines(np.zeros((1, 1)), np.zeros((1, 1)), one, 3)
-        covered(pts, pts, 1.0)  # the measures' surface coverage
-    if "parallel" in groups and "parallel" not in _warm:
-        _sample_grid_parallel(values, origin, 1.0, pts)
-        _pose_fibers_parallel(*pose_args)
-    _warm.update(groups)
+    sample_grid(values, origin, 1.0, pts)
+    pose_fibers(pts, offsets, np.ones(1, np.int64), np.zeros((1, 3)), np.eye(3)[None])
+    fit_fibers(
+        pts.copy(),
+        offsets,
+        np.zeros(1, np.int64),
+        np.ones(1, np.int64),
+        one,
+        one,
+        one * 0.0,
+        values,
+        origin,
+        1.0,
+        1,
+        one,
+        np.zeros((1, 1), np.int32),
+    )
+    crimp_polylines(np.zeros((1, 1)), np.zeros((1, 1)), one, 3)
+    covered(pts, pts, 1.0)  # the measures' surface coverage
+    _warm = True

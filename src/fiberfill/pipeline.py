@@ -505,7 +505,7 @@ def fill(
     total_vertices = int(sum(int(c) * k.n_vertices for c, k in zip(per_kind, kinds, strict=True)))
     check_memory(count, total_vertices)
     t_kernels = time.perf_counter()
-    _kernels.warm_up(total_vertices)
+    _kernels.warm_up()
     kernel_seconds = time.perf_counter() - t_kernels
     seed, gen = _seed(rng)
 
