@@ -98,8 +98,12 @@ def surface_points(shape: Shape, count: int, rng: np.random.Generator, grid=None
     if isinstance(shape, Mesh):
         cdf = getattr(shape, "_area_cdf", None)
         if cdf is None:  # once per mesh: the triangles' cumulative area
-            tri = shape.vertices[shape.faces]
-            area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+            v = shape.vertices
+            a = v[shape.faces[:, 1]] - v[shape.faces[:, 0]]
+            b = v[shape.faces[:, 2]] - v[shape.faces[:, 0]]
+            area = np.sqrt((a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]) ** 2
+                           + (a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]) ** 2
+                           + (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]) ** 2)  # fmt: skip
             cdf = shape._area_cdf = np.cumsum(area) / area.sum()
         face = np.minimum(np.searchsorted(cdf, rng.random(count), side="right"), len(cdf) - 1)
         u, v = rng.random(count), rng.random(count)
