@@ -288,9 +288,9 @@ def dust(args):
     count = 3000
     agg = ff.fill(shape, count, kinds=recipe.kinds, grid=grid, rng=SEED, no_overlap=True)
     m = agg.measures
-    label = (
-        f"house dust: {agg.n_fibers} fibers of {len(recipe.kinds)} kinds, no overlap, "
-        f"{100 * m['vertex_containment']:.2f} % of vertices inside"
+    label = (  # short enough for the panel's width; the caption has the rest
+        f"{agg.n_fibers} fibers, {len(recipe.kinds)} kinds, no overlap: "
+        f"{100 * m['vertex_containment']:.2f} % inside, coverage {m['surface_coverage']:.2f}"
     )
     result = panel(agg, label, args.samples, material="diffuse")
     montage([result.image], [label], "dust_bunny.jpg", 1)
@@ -305,7 +305,9 @@ def dust(args):
         "note": f"`ff.fill(bunny, {count}, kinds=ff.load_recipe('house-dust').kinds, "
         f"no_overlap=True, rng={SEED})`, default fit (coarse-to-fine, replace). Kinds: "
         f"{kinds}. No two segments of different fibers closer than the sum of their radii; "
-        f"volume fraction {100 * m['volume_fraction']:.3f} %.",
+        f"volume fraction {100 * m['volume_fraction']:.3f} %; surface coverage "
+        f"{m['surface_coverage']:.3f} (uniform random vertices "
+        f"{m['surface_coverage_uniform']:.3f}; fast measures).",
         "render": note,
     }
 
