@@ -105,3 +105,24 @@ def test_a_broken_mesh_is_an_error_not_a_missing_ghost(tmp_path):
         ghost_mesh(agg)
     mesh.unlink()
     assert ghost_mesh(agg) is None
+
+
+def test_small_pages_turns_numpy_huge_pages_off_and_back(monkeypatch):
+    # fill() allocates without numpy's huge-page advice (slow first touch where
+    # the kernel compacts memory for it), then restore numpy's setting; a person's own
+    # NUMPY_MADVISE_HUGEPAGE is left alone.
+    from numpy._core.multiarray import _set_madvise_hugepage as setting
+
+    from fiberfill._util import HUGEPAGE_ENV, small_pages
+
+    monkeypatch.delenv(HUGEPAGE_ENV, raising=False)
+    before = setting(True)
+    try:
+        with small_pages():
+            assert setting(False) is False  # off inside (and reading it leaves it off)
+        assert setting(True) is True  # restored
+        monkeypatch.setenv(HUGEPAGE_ENV, "1")
+        with small_pages():
+            assert setting(True) is True  # the person's choice stands
+    finally:
+        setting(before)

@@ -28,6 +28,36 @@ class FiberfillError(ValueError):
     """
 
 
+#: The environment variable by which a person chooses numpy's use of huge pages; when it
+#: is set, ``small_pages`` leaves numpy's choice alone.
+HUGEPAGE_ENV = "NUMPY_MADVISE_HUGEPAGE"
+
+
+@contextlib.contextmanager
+def small_pages() -> Iterator[None]:
+    """Allocate numpy arrays without asking the kernel for transparent huge pages, for the
+    duration (then restore numpy's setting).
+
+    numpy marks large arrays for huge pages (``madvise``). Where the kernel then compacts
+    memory to find them on first touch (THP ``defrag`` set to ``madvise``, a common
+    default), a fill's fresh arrays cost far more to touch than huge pages save: the
+    million-fiber command on the project's 2-core machine (load about 3) took 33-35 s with
+    them (18-21 s of it in the kernel) and 24-29 s without (9-10 s). ``fill`` runs under
+    it. Setting ``NUMPY_MADVISE_HUGEPAGE`` yourself keeps numpy's choice."""
+    try:
+        from numpy._core.multiarray import _set_madvise_hugepage
+    except ImportError:  # another numpy layout: leave it be
+        _set_madvise_hugepage = None
+    if _set_madvise_hugepage is None or HUGEPAGE_ENV in os.environ:
+        yield
+        return
+    previous = _set_madvise_hugepage(False)
+    try:
+        yield
+    finally:
+        _set_madvise_hugepage(previous)
+
+
 def numba_env_problem() -> str | None:
     """Check ``NUMBA_NUM_THREADS`` before numba is imported; drop it if it is unusable.
 

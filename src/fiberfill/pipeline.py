@@ -20,7 +20,7 @@ import numpy as np
 
 from . import _kernels
 from . import crimp as _crimp
-from ._util import FiberfillError, as_rng
+from ._util import FiberfillError, as_rng, small_pages
 from .aggregate import Aggregate
 from .contact import ContactParams, resolve_contacts
 from .crimp import FiberKind, crimped_fibers, split_count
@@ -384,6 +384,7 @@ def _contact_params(contact_params, gap):
     return dataclasses.replace(cp, gap=gap)
 
 
+@small_pages()
 def fill(
     shape: Shape,
     count: int | None = None,
