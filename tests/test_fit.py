@@ -263,3 +263,20 @@ def test_threaded_kernels_release_the_gil():
               _kernels._sample_range, _kernels._pose_range)  # fmt: skip
     for kernel in ranges:
         assert kernel.targetoptions.get("nogil") is True, kernel
+
+
+def test_a_forked_child_fills_on_its_own_threads():
+    # The thread pool does not survive fork(); a child (multiprocessing's default start on
+    # Linux) must not wait on its parent's threads.
+    import multiprocessing
+
+    shape = ff.builtin("blob")
+    ff.fill(shape, 600, rng=1, measures="none")  # the parent's pool exists
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(1) as pool:
+        got = pool.apply_async(_fill_count, (600,)).get(timeout=120)
+    assert got == 600
+
+
+def _fill_count(n):
+    return ff.fill(ff.builtin("blob"), n, rng=2, measures="none").n_fibers

@@ -7,6 +7,7 @@ call these. ``tests/reference.py`` holds a plain numpy version of each for the t
 from __future__ import annotations
 
 import math
+import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
@@ -403,6 +404,15 @@ _pool_size = 0
 #: ``in_threads`` cuts the items into this many chunks a thread, so that a thread that
 #: drew easy fibers takes more of them.
 CHUNKS_PER_THREAD = 8
+
+
+def _forget_pool() -> None:
+    """A forked child has none of its parent's pool threads: it starts its own."""
+    global _pool, _pool_size
+    _pool, _pool_size = None, 0
+
+
+os.register_at_fork(after_in_child=_forget_pool)
 
 
 def threads() -> int:
