@@ -20,6 +20,7 @@ from pathlib import Path
 from _common import ROOT, mesh, table, write_section
 
 REPEATS = 5
+BIG_REPEATS = 3
 
 #: Run in a fresh process: times each part of the command as the CLI does it.
 PARTS = r"""
@@ -79,8 +80,10 @@ def parts(src, shape, scale, n, out):
 
 
 def first_run(src, tmp):
-    """The command with an empty numba cache (as right after install)."""
-    env = _env(src) | {"NUMBA_CACHE_DIR": tempfile.mkdtemp(dir=tmp)}
+    """The command with an empty numba cache and an empty grid cache (as right after
+    install)."""
+    env = _env(src) | {"NUMBA_CACHE_DIR": tempfile.mkdtemp(dir=tmp),
+                       "FIBERFILL_CACHE_DIR": tempfile.mkdtemp(dir=tmp)}  # fmt: skip
     cmd = [sys.executable, "-m", "fiberfill.cli", "fill", "builtin:blob", "-n", "2048", "-o",
            f"{tmp}/first.npz", "-q"]  # fmt: skip
     t = time.perf_counter()
@@ -105,22 +108,28 @@ def main(argv):
             for k, src in srcs.items():
                 walls[k].append(whole(src, ["builtin:blob", "-n", "2048"], out)[0])
                 split[k].append(parts(src, bunny, "50", 2048, out))
-        big = {k: whole(src, [bunny, "--scale-to", "50", "-n", "1048576"], out)
-               for k, src in srcs.items()}  # fmt: skip
-        first = {k: first_run(src, tmp) for k, src in srcs.items()}
+        big = {k: [] for k in srcs}
+        first = {k: [] for k in srcs}
+        for _ in range(BIG_REPEATS):
+            for k, src in srcs.items():
+                big[k].append(whole(src, [bunny, "--scale-to", "50", "-n", "1048576"], out))
+                first[k].append(first_run(src, tmp))
     names = list(srcs)
     rows = [["`fill builtin:blob -n 2048 -o x.npz` (s, whole command)"]
             + [statistics.median(walls[k]) for k in names]]  # fmt: skip
     for part in split[names[0]][0]:
         rows.append([f"bunny 2048: {part} (s)"] + [
             statistics.median(r[part] for r in split[k]) for k in names])  # fmt: skip
-    rows.append(["bunny 1M fibers, whole command (s)"] + [big[k][0] for k in names])
-    rows.append(["bunny 1M fibers, peak memory (GB)"] + [big[k][1] / 1024 for k in names])
-    rows.append(["first run, empty numba cache (s)"] + [first[k] for k in names])
+    rows.append(["bunny 1M fibers, whole command (s)"]
+                + [statistics.median(w for w, _ in big[k]) for k in names])  # fmt: skip
+    rows.append(["bunny 1M fibers, peak memory (GB)"]
+                + [max(m for _, m in big[k]) / 1024 for k in names])  # fmt: skip
+    rows.append(["first run, empty numba and grid caches (s)"]
+                + [statistics.median(first[k]) for k in names])  # fmt: skip
     load = os.getloadavg()[0]
     body = table(["", *names], rows) + (
-        f"\n\nMedians of {REPEATS} fresh processes each, the commits alternating; the 1M-fiber "
-        f"and first-run rows are one run each. Load average at the end: {load:.1f} (other "
+        f"\n\nMedians of {REPEATS} fresh processes each ({BIG_REPEATS} for the 1M-fiber and "
+        f"first-run rows), the commits alternating. Load average at the end: {load:.1f} (other "
         "work shared the machine: compare the columns, not the absolute figures). The split "
         "times the CLI's own steps in one fresh process: importing fiberfill and its CLI, "
         "loading the compiled kernels from numba's cache, the shape and its cached grid, "
