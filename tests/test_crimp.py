@@ -135,3 +135,15 @@ def test_crimp_kernel_matches_reference():
     np.testing.assert_allclose(
         _kernels.crimp_polylines(theta, phi, seg, 12), crimp(theta, phi, seg, 12), atol=1e-12
     )
+
+
+def test_crimp_kernel_serial_and_parallel_agree():
+    from fiberfill import _kernels
+
+    rng = np.random.default_rng(3)
+    theta, phi = rng.uniform(-0.5, 0.5, (300, 14)), rng.uniform(-1, 1, (300, 14))
+    seg = rng.uniform(0.1, 2, 300)
+    np.testing.assert_array_equal(
+        _kernels._crimp_polylines_serial(theta, phi, seg, 16),
+        _kernels._crimp_polylines_parallel(theta, phi, seg, 16),
+    )

@@ -430,43 +430,64 @@ def _pose_one(local, offsets, mids, centers, rotations, out, f):
         out[v, 2] = centers[f, 2] + R[2, 0] * x + R[2, 1] * y + R[2, 2] * z
 
 
-@njit(cache=True, parallel=True)
 def crimp_polylines(theta, phi, seg, n):
     """Fibers in their local frames, ``(F * n, 3)``: vertex 0 at the origin, first segment
     on +y, then at joint j the frame turns by ``R_y(phi[f, j]) R_z(theta[f, j])`` (radians)
     and the next vertex is one segment ``seg[f]`` along the frame's y axis."""
-    count = theta.shape[0]
-    out = np.zeros((count * n, 3))
-    for f in prange(count):
-        # The frame's columns: x, y (the segment direction), z.
-        a0, a1, a2 = 1.0, 0.0, 0.0
-        b0, b1, b2 = 0.0, 1.0, 0.0
-        c0, c1, c2 = 0.0, 0.0, 1.0
-        base = f * n
-        s = seg[f]
-        out[base + 1, 1] = s
-        for j in range(n - 2):
-            ct, st = math.cos(theta[f, j]), math.sin(theta[f, j])
-            cp, sp = math.cos(phi[f, j]), math.sin(phi[f, j])
-            # M = R_y(phi) R_z(theta); new columns = F @ M[:, k].
-            m00, m01, m02 = cp * ct, -cp * st, sp
-            m10, m11, m12 = st, ct, 0.0
-            m20, m21, m22 = -sp * ct, sp * st, cp
-            na0 = a0 * m00 + b0 * m10 + c0 * m20
-            na1 = a1 * m00 + b1 * m10 + c1 * m20
-            na2 = a2 * m00 + b2 * m10 + c2 * m20
-            nb0 = a0 * m01 + b0 * m11 + c0 * m21
-            nb1 = a1 * m01 + b1 * m11 + c1 * m21
-            nb2 = a2 * m01 + b2 * m11 + c2 * m21
-            nc0 = a0 * m02 + b0 * m12 + c0 * m22
-            nc1 = a1 * m02 + b1 * m12 + c1 * m22
-            nc2 = a2 * m02 + b2 * m12 + c2 * m22
-            a0, a1, a2, b0, b1, b2, c0, c1, c2 = na0, na1, na2, nb0, nb1, nb2, nc0, nc1, nc2
-            v = base + j + 2
-            out[v, 0] = out[v - 1, 0] + s * b0
-            out[v, 1] = out[v - 1, 1] + s * b1
-            out[v, 2] = out[v - 1, 2] + s * b2
+    if theta.shape[0] * n < SERIAL_BELOW:
+        # 2048 fibers of 31 vertices: 1.4 ms on one thread, 16 ms in a parallel region
+        # on a busy 2-core machine (it waits for the descheduled thread).
+        return _crimp_polylines_serial(theta, phi, seg, n)
+    return _crimp_polylines_parallel(theta, phi, seg, n)
+
+
+@njit(cache=True)
+def _crimp_polylines_serial(theta, phi, seg, n):
+    out = np.zeros((theta.shape[0] * n, 3))
+    for f in range(theta.shape[0]):
+        _crimp_one(theta, phi, seg, n, out, f)
     return out
+
+
+@njit(cache=True, parallel=True)
+def _crimp_polylines_parallel(theta, phi, seg, n):
+    out = np.zeros((theta.shape[0] * n, 3))
+    for f in prange(theta.shape[0]):
+        _crimp_one(theta, phi, seg, n, out, f)
+    return out
+
+
+@njit(cache=True)
+def _crimp_one(theta, phi, seg, n, out, f):
+    """Fiber ``f`` of ``crimp_polylines`` into rows ``f * n ... f * n + n - 1`` of ``out``."""
+    # The frame's columns: x, y (the segment direction), z.
+    a0, a1, a2 = 1.0, 0.0, 0.0
+    b0, b1, b2 = 0.0, 1.0, 0.0
+    c0, c1, c2 = 0.0, 0.0, 1.0
+    base = f * n
+    s = seg[f]
+    out[base + 1, 1] = s
+    for j in range(n - 2):
+        ct, st = math.cos(theta[f, j]), math.sin(theta[f, j])
+        cp, sp = math.cos(phi[f, j]), math.sin(phi[f, j])
+        # M = R_y(phi) R_z(theta); new columns = F @ M[:, k].
+        m00, m01, m02 = cp * ct, -cp * st, sp
+        m10, m11, m12 = st, ct, 0.0
+        m20, m21, m22 = -sp * ct, sp * st, cp
+        na0 = a0 * m00 + b0 * m10 + c0 * m20
+        na1 = a1 * m00 + b1 * m10 + c1 * m20
+        na2 = a2 * m00 + b2 * m10 + c2 * m20
+        nb0 = a0 * m01 + b0 * m11 + c0 * m21
+        nb1 = a1 * m01 + b1 * m11 + c1 * m21
+        nb2 = a2 * m01 + b2 * m11 + c2 * m21
+        nc0 = a0 * m02 + b0 * m12 + c0 * m22
+        nc1 = a1 * m02 + b1 * m12 + c1 * m22
+        nc2 = a2 * m02 + b2 * m12 + c2 * m22
+        a0, a1, a2, b0, b1, b2, c0, c1, c2 = na0, na1, na2, nb0, nb1, nb2, nc0, nc1, nc2
+        v = base + j + 2
+        out[v, 0] = out[v - 1, 0] + s * b0
+        out[v, 1] = out[v - 1, 1] + s * b1
+        out[v, 2] = out[v - 1, 2] + s * b2
 
 
 @njit(cache=True)
@@ -576,9 +597,10 @@ def warm_up(n_vertices: int | None = None) -> None:
             one,
             np.zeros((1, 1), np.int32),
         )
-        crimp_polylines(np.zeros((1, 1)), np.zeros((1, 1)), one, 3)
+        _crimp_polylines_serial(np.zeros((1, 1)), np.zeros((1, 1)), one, 3)
         covered(pts, pts, 1.0)  # the measures' surface coverage
     if "parallel" in groups and "parallel" not in _warm:
         _sample_grid_parallel(values, origin, 1.0, pts)
         _pose_fibers_parallel(*pose_args)
+        _crimp_polylines_parallel(np.zeros((1, 1)), np.zeros((1, 1)), one, 3)
     _warm.update(groups)
