@@ -126,8 +126,8 @@ def main(argv):
         "loading the compiled kernels from numba's cache, the shape and its cached grid, "
         "the fill, the measures at the default level, and writing the npz."
     )
-    write_section("command", "The whole command: start-up, fill, measures, write", body,
-                  "python benchmarks/bench_command.py [--src OLD/src] [--now SNAPSHOT/src]")  # fmt: skip
+    how = "python benchmarks/bench_command.py [--src OLD/src] [--now SNAPSHOT/src]"
+    write_section("command", "The whole command: start-up, fill, measures, write", body, how)
 
 
 if __name__ == "__main__":

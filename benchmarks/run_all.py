@@ -12,10 +12,10 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ORDER = [
-    "fit", "outline", "command", "paper", "baselines", "scaling", "fit_params", "sdf", "io",
-    "render", "contact", "batch", "looks", "alembic", "materials", "studio",
-]
+ORDER = (
+    "fit outline command paper baselines scaling fit_params sdf io render contact batch looks "
+    "alembic materials studio"
+).split()
 
 INTRO = """# fiberfill benchmarks
 
