@@ -135,6 +135,53 @@ def test_changing_count_and_crimp_redraws_and_remeasures(page):
     assert re.search(r"400 fibers drawn \d+ ms after the change", page.inner_text("#latency"))
 
 
+def test_a_new_fill_redraws_only_the_fibers_layer(page):
+    """With software WebGL the page draws thin fibers itself; a new seed leaves WebGL
+    (the ghost) alone and reuses the raster's buffers."""
+    assert page.evaluate("window.studio.thin") == "cpu"  # headless chromium: SwiftShader
+    page.wait_for_function("window.studio.ghost !== null")
+    page.wait_for_timeout(300)
+    before = page.evaluate("[window.studio.draws, window.studio.allocations]")
+    page.fill("#opt-seed", "12")
+    drawn(page, lambda d: d["seed"] == 12)
+    draws, allocations = page.evaluate("[window.studio.draws, window.studio.allocations]")
+    assert draws["flat"] == before[0]["flat"] + 1 and draws["gl"] == before[0]["gl"]
+    assert allocations == before[1]
+    assert page.evaluate("window.studio.latencies.at(-1).mode") == "cpu"
+
+
+def test_webgl_lines_and_the_pages_own_lines_agree(page, browser, server):
+    """The same fill drawn by WebGL (as with a GPU) and by the page's rasteriser: the same
+    pixels within one; WebGL's line buffers are updated in place for a new seed."""
+    page.wait_for_function("window.studio.ghost !== null")
+    page.wait_for_timeout(300)
+    own = canvas_pixels(page).sum(axis=2) < 450
+    context = browser.new_context(viewport={"width": 1200, "height": 760})
+    context.add_init_script("window.studioDraw = 'webgl'")
+    pg = context.new_page()
+    pg.goto(page.url)
+    drawn(pg, lambda d: d["fibers"] == 2048)
+    pg.wait_for_function("window.studio.ghost !== null")
+    pg.wait_for_timeout(300)
+    assert pg.evaluate("window.studio.thin") == "webgl"
+    gl = canvas_pixels(pg).sum(axis=2) < 450
+    assert 0.8 < gl.mean() / own.mean() < 1.25, (gl.mean(), own.mean())
+
+    def near(a, b):  # the fraction of a's pixels with one of b's within one pixel
+        grown = b.copy()
+        for dy, dx in ((0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1)):
+            grown |= np.roll(np.roll(b, dy, 0), dx, 1)
+        return (a & grown).sum() / a.sum()
+
+    assert near(own, gl) > 0.9 and near(gl, own) > 0.9, (near(own, gl), near(gl, own))
+    allocations = pg.evaluate("window.studio.allocations.lines")
+    pg.fill("#opt-seed", "12")
+    drawn(pg, lambda d: d["seed"] == 12)
+    assert pg.evaluate("window.studio.allocations.lines") == allocations
+    assert pg.evaluate("window.studio.latencies.at(-1).mode") == "webgl"
+    context.close()
+
+
 def test_export_obj_and_npz(page, tmp_path):
     d = page.evaluate("window.studio.drawn")
     for suffix in (".npz", ".obj"):

@@ -340,6 +340,28 @@ def test_a_newer_change_supersedes_the_running_fill(client):
     assert header["type"] == "geometry" and header["id"] == 2 and header["fibers"] == 64
 
 
+def test_the_fibers_come_first_then_the_measures(client):
+    """One binary message with the fibers, then the measures: they never delay the redraw."""
+
+    def messages(ws, until_id):
+        seen = []
+        while not seen or seen[-1] != ("measures", until_id):
+            msg = ws.receive()
+            if msg.get("bytes"):
+                data = msg["bytes"]
+                head = json.loads(data[4 : 4 + int.from_bytes(data[:4], "little")])
+                seen.append(("geometry", head["id"]))
+            elif (out := json.loads(msg["text"]))["type"] != "progress":
+                seen.append((out["type"], out["id"]))
+        return seen
+
+    with client.websocket_connect("/ws", headers=ORIGIN) as ws:
+        ws.send_text(json.dumps({"type": "fill", "id": 5, "settings": settings(count=64)}))
+        assert messages(ws, 5) == [("geometry", 5), ("measures", 5)]
+        ws.send_text(json.dumps({"type": "fill", "id": 6, "settings": settings(seed=8)}))
+        assert messages(ws, 6) == [("geometry", 6), ("measures", 6)]
+
+
 def _serve(tmp_path):
     env = os.environ | {"TMPDIR": str(tmp_path)}
     proc = subprocess.Popen(

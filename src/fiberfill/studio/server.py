@@ -212,7 +212,8 @@ class Studio:
         from ..sdf import sdf_grid
 
         longest = max(k.length.max for k in _kinds(kwargs))
-        key = (spec, repr(shape.bounds), kwargs["resolution"], kwargs["sdf_method"], longest)
+        bounds = tuple(np.asarray(shape.bounds, float).ravel().tolist())  # repr: 2 ms a fill
+        key = (spec, bounds, kwargs["resolution"], kwargs["sdf_method"], longest)
         return self.grids.get(
             key,
             lambda: sdf_grid(
@@ -588,7 +589,10 @@ class Studio:
                     wake.set()
 
         def job(fill_id, req, progress):
-            return self.aggregate(req, progress)
+            agg, shape, grid = self.aggregate(req, progress)
+            if state["latest"] != fill_id:
+                return None
+            return agg, shape, self.geometry(fill_id, req, agg, shape, grid)
 
         measuring = [None]
 
@@ -610,31 +614,27 @@ class Studio:
                 if msg is None:
                     continue
                 fill_id = msg.get("id")
-                last = [0.0]
+                # A fill that ends within 0.1 s sends no progress: its fibers come next.
+                last = [time.monotonic(), False]
 
                 def progress(stage, fraction, fill_id=fill_id, last=last):
                     # A grid is built once and serves the next settings too: let it finish.
                     if state["latest"] != fill_id and stage != "grid":
                         raise _Superseded
                     now = time.monotonic()
-                    if now - last[0] > 0.1 or fraction >= 1:
-                        last[0] = now
+                    if now - last[0] > 0.1 or (fraction >= 1 and last[1]):
+                        last[0], last[1] = now, True
                         asyncio.run_coroutine_threadsafe(
                             ws.send_json({"type": "progress", "id": fill_id, "stage": stage,
                                           "fraction": float(fraction)}), loop)  # fmt: skip
 
                 try:
                     req = self.request(msg.get("settings"))
-                    agg, shape, grid = await loop.run_in_executor(
-                        self.fills, job, fill_id, req, progress
-                    )
-                    if state["latest"] != fill_id:
+                    # The fibers first, in one binary message; the measures follow.
+                    done = await loop.run_in_executor(self.fills, job, fill_id, req, progress)
+                    if done is None or state["latest"] != fill_id:
                         continue  # superseded while it ran: never shown late
-                    data = await loop.run_in_executor(
-                        self.fills, self.geometry, fill_id, req, agg, shape, grid
-                    )
-                    if state["latest"] != fill_id:
-                        continue
+                    agg, shape, data = done
                     await ws.send_bytes(data)
                     measuring[0] = asyncio.ensure_future(measure(fill_id, req, agg, shape))
                 except _Superseded:
