@@ -294,16 +294,22 @@ class Studio:
             "recipe_file": req["recipe_file"],
             "timings": {k: agg.measures.get(k) for k in ("t1", "t2", "I", "fill_seconds")},
         }
-        parts = [
-            np.ascontiguousarray(agg.points, np.float32),
-            np.ascontiguousarray(agg.counts, np.int32),
-            np.ascontiguousarray(agg.kinds if agg.kinds is not None else 0, np.int32).reshape(-1),
-            np.ascontiguousarray(agg.radii, np.float32),
-            np.ascontiguousarray(sd, np.float32),
-        ]
         text = json.dumps(header).encode()
         text += b" " * (-(len(text) + 4) % 4)
-        return struct.pack("<I", len(text)) + text + b"".join(p.tobytes() for p in parts)
+        V, F = len(agg.points), agg.n_fibers
+        kinds = agg.kinds if agg.kinds is not None else np.zeros(F, np.int32)
+        # One buffer, each array converted straight into its place, then one copy into the
+        # bytes ASGI asks for (100k fibers are 52 MB).
+        out = np.empty(4 + len(text) + 4 * (3 * V + 3 * F + V), np.uint8)
+        out[:4] = np.frombuffer(struct.pack("<I", len(text)), np.uint8)
+        out[4 : 4 + len(text)] = np.frombuffer(text, np.uint8)
+        at = 4 + len(text)
+        for arr, dtype in ((agg.points, np.float32), (agg.counts, np.int32), (kinds, np.int32),
+                           (agg.radii, np.float32), (sd, np.float32)):  # fmt: skip
+            n = np.size(arr)
+            out[at : at + 4 * n].view(dtype)[:] = np.ravel(arr)
+            at += 4 * n
+        return out.tobytes()
 
     def ghost(self, key: str, scale_to: str = "") -> bytes:
         """The shape as triangles: ``[nv u32][nf u32] vertices f32 (V,3) faces u32 (F,3)``."""

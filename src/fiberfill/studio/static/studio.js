@@ -446,13 +446,13 @@ function showError(text) {
 }
 
 function refill(t0 = performance.now()) {
-  writeURL();
-  if (!ws || ws.readyState !== 1) return;
+  if (!ws || ws.readyState !== 1) { writeURL(); return; }
   state.fillId += 1;
   state.sentAt.set(state.fillId, t0);
   if (state.sentAt.size > 200) state.sentAt.delete(state.sentAt.keys().next().value);
-  busy(true);
   ws.send(JSON.stringify({ type: 'fill', id: state.fillId, settings: payload() }));
+  writeURL();  // after the send: the fill need not wait for it
+  busy(true);
 }
 
 function payload() {
