@@ -5,8 +5,8 @@ animation frame after the one that shows the new fibers, for a change of the see
 refill on the cached grid: new fibers, new placement, new fit). Headless Debian chromium
 draws with software WebGL (SwiftShader), the hard case: there the page rasterises thin
 fibers itself (``window.studio.thin`` is ``cpu``); with a GPU WebGL draws them.
-``--src DIR`` measures another checkout's ``src`` (an older commit) too, in alternating
-rounds of the same run, so that both see the same machine load.
+``--src DIR`` measures another checkout's ``src`` (an older commit; ``--src-name`` says
+which) too, in alternating rounds of the same run, so that both see the same load.
 Memory: the studio process's resident set before and after 200 changes of the count and
 seed over one websocket, each waited for.
 """
@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import ROOT, table, write_section  # noqa: E402
+from _common import table, write_section  # noqa: E402
 
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
         "--disable-component-update", "--disable-sync", "--no-first-run"]  # fmt: skip
@@ -142,6 +142,8 @@ def main(argv):
     trees = {"now": None}
     if "--src" in argv:
         trees = {"before": Path(argv[argv.index("--src") + 1]).resolve(), "now": None}
+    # What the older src is, for the note (a commit, say): --src-name TEXT.
+    name = argv[argv.index("--src-name") + 1] if "--src-name" in argv else str(trees.get("before"))
     load = os.getloadavg()[0]
     rows = latencies(trees)
     load_end = os.getloadavg()[0]
@@ -155,8 +157,7 @@ def main(argv):
             "fill (ms)", "fibers arrive (ms)", "build (ms)", "draw to 2nd frame (ms)"]  # fmt: skip
     note = ""
     if "before" in trees:
-        note = (f"*before*: `{trees['before']}` (an older checkout's src), *now*: "
-                f"`{ROOT / 'src'}`, in alternating rounds. ")  # fmt: skip
+        note = f"*before*: {name}; *now*: this commit; in alternating rounds. "
     body = (
         __doc__.split("\n\n", 1)[1]
         + "\n"
@@ -181,7 +182,7 @@ def main(argv):
     )
     write_section(
         "studio", "Studio: change to frame in the browser (issue 16)", body,
-        "python benchmarks/bench_studio.py [--src OLD/src]",
+        "python benchmarks/bench_studio.py [--src OLD/src [--src-name TEXT]]",
     )  # fmt: skip
 
 
