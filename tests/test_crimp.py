@@ -135,3 +135,22 @@ def test_crimp_kernel_matches_reference():
     np.testing.assert_allclose(
         _kernels.crimp_polylines(theta, phi, seg, 12), crimp(theta, phi, seg, 12), atol=1e-12
     )
+
+
+def test_crimp_kernel_on_one_thread_and_two_agree():
+    # Above SERIAL_BELOW vertices the kernel runs on in_threads' chunks.
+    import numba
+
+    from fiberfill import _kernels
+
+    rng = np.random.default_rng(3)
+    count = _kernels.SERIAL_BELOW // 16 + 300
+    theta, phi = rng.uniform(-0.5, 0.5, (count, 14)), rng.uniform(-1, 1, (count, 14))
+    seg = rng.uniform(0.1, 2, count)
+    alone = np.zeros((count * 16, 3))
+    _kernels._crimp_range(0, count, theta, phi, seg, 16, alone)
+    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+    try:
+        np.testing.assert_array_equal(_kernels.crimp_polylines(theta, phi, seg, 16), alone)
+    finally:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)

@@ -479,7 +479,10 @@ def crimp_polylines(theta, phi, seg, n):
     on +y, then at joint j the frame turns by ``R_y(phi[f, j]) R_z(theta[f, j])`` (radians)
     and the next vertex is one segment ``seg[f]`` along the frame's y axis."""
     out = np.zeros((theta.shape[0] * n, 3))
-    in_threads(_crimp_range, theta.shape[0], SERIAL_FIBERS_BELOW, theta, phi, seg, n, out)
+    # On one thread below SERIAL_BELOW vertices: 2048 fibers of 31 vertices take 1.4 ms
+    # alone and up to 16 ms on two threads of a busy 2-core machine (waiting for the
+    # descheduled one).
+    in_threads(_crimp_range, theta.shape[0], SERIAL_BELOW // max(n, 1), theta, phi, seg, n, out)
     return out
 
 

@@ -212,7 +212,8 @@ class Studio:
         from ..sdf import sdf_grid
 
         longest = max(k.length.max for k in _kinds(kwargs))
-        key = (spec, repr(shape.bounds), kwargs["resolution"], kwargs["sdf_method"], longest)
+        bounds = tuple(np.asarray(shape.bounds, float).ravel().tolist())  # repr: 2 ms a fill
+        key = (spec, bounds, kwargs["resolution"], kwargs["sdf_method"], longest)
         return self.grids.get(
             key,
             lambda: sdf_grid(
@@ -293,16 +294,22 @@ class Studio:
             "recipe_file": req["recipe_file"],
             "timings": {k: agg.measures.get(k) for k in ("t1", "t2", "I", "fill_seconds")},
         }
-        parts = [
-            np.ascontiguousarray(agg.points, np.float32),
-            np.ascontiguousarray(agg.counts, np.int32),
-            np.ascontiguousarray(agg.kinds if agg.kinds is not None else 0, np.int32).reshape(-1),
-            np.ascontiguousarray(agg.radii, np.float32),
-            np.ascontiguousarray(sd, np.float32),
-        ]
         text = json.dumps(header).encode()
         text += b" " * (-(len(text) + 4) % 4)
-        return struct.pack("<I", len(text)) + text + b"".join(p.tobytes() for p in parts)
+        V, F = len(agg.points), agg.n_fibers
+        kinds = agg.kinds if agg.kinds is not None else np.zeros(F, np.int32)
+        # One buffer, each array converted straight into its place, then one copy into the
+        # bytes ASGI asks for (100k fibers are 52 MB).
+        out = np.empty(4 + len(text) + 4 * (3 * V + 3 * F + V), np.uint8)
+        out[:4] = np.frombuffer(struct.pack("<I", len(text)), np.uint8)
+        out[4 : 4 + len(text)] = np.frombuffer(text, np.uint8)
+        at = 4 + len(text)
+        for arr, dtype in ((agg.points, np.float32), (agg.counts, np.int32), (kinds, np.int32),
+                           (agg.radii, np.float32), (sd, np.float32)):  # fmt: skip
+            n = np.size(arr)
+            out[at : at + 4 * n].view(dtype)[:] = np.ravel(arr)
+            at += 4 * n
+        return out.tobytes()
 
     def ghost(self, key: str, scale_to: str = "") -> bytes:
         """The shape as triangles: ``[nv u32][nf u32] vertices f32 (V,3) faces u32 (F,3)``."""
@@ -588,7 +595,10 @@ class Studio:
                     wake.set()
 
         def job(fill_id, req, progress):
-            return self.aggregate(req, progress)
+            agg, shape, grid = self.aggregate(req, progress)
+            if state["latest"] != fill_id:
+                return None
+            return agg, shape, self.geometry(fill_id, req, agg, shape, grid)
 
         measuring = [None]
 
@@ -610,31 +620,27 @@ class Studio:
                 if msg is None:
                     continue
                 fill_id = msg.get("id")
-                last = [0.0]
+                # A fill that ends within 0.1 s sends no progress: its fibers come next.
+                last = [time.monotonic(), False]
 
                 def progress(stage, fraction, fill_id=fill_id, last=last):
                     # A grid is built once and serves the next settings too: let it finish.
                     if state["latest"] != fill_id and stage != "grid":
                         raise _Superseded
                     now = time.monotonic()
-                    if now - last[0] > 0.1 or fraction >= 1:
-                        last[0] = now
+                    if now - last[0] > 0.1 or (fraction >= 1 and last[1]):
+                        last[0], last[1] = now, True
                         asyncio.run_coroutine_threadsafe(
                             ws.send_json({"type": "progress", "id": fill_id, "stage": stage,
                                           "fraction": float(fraction)}), loop)  # fmt: skip
 
                 try:
                     req = self.request(msg.get("settings"))
-                    agg, shape, grid = await loop.run_in_executor(
-                        self.fills, job, fill_id, req, progress
-                    )
-                    if state["latest"] != fill_id:
+                    # The fibers first, in one binary message; the measures follow.
+                    done = await loop.run_in_executor(self.fills, job, fill_id, req, progress)
+                    if done is None or state["latest"] != fill_id:
                         continue  # superseded while it ran: never shown late
-                    data = await loop.run_in_executor(
-                        self.fills, self.geometry, fill_id, req, agg, shape, grid
-                    )
-                    if state["latest"] != fill_id:
-                        continue
+                    agg, shape, data = done
                     await ws.send_bytes(data)
                     measuring[0] = asyncio.ensure_future(measure(fill_id, req, agg, shape))
                 except _Superseded:
