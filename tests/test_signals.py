@@ -123,3 +123,22 @@ def test_a_cache_write_leaves_a_whole_grid_or_none(tmp_path, sig, monkeypatch):
         assert (tmp_path / "out.npz").read_bytes() == b"old"
     for entry in entries:  # a whole grid: its checksum holds
         assert cache.load_grid(entry.name.removesuffix(".sdfgrid")) is not None
+
+
+def test_an_interrupt_inside_numba_waits_until_numba_returns():
+    # numba and llvmlite load kernels through ctypes callbacks, where an exception is
+    # swallowed with a traceback; a signal that lands there is delivered when they return.
+    from fiberfill.io._atomic import Terminated, sigterm_raises
+
+    inside = compile(
+        "import os, signal\nos.kill(os.getpid(), signal.SIGTERM)\nstate['finished'] = True\n",
+        os.path.join(os.sep, "site-packages", "numba", "core", "fake.py"),
+        "exec",
+    )
+    state = {"finished": False}
+    with pytest.raises(Terminated):
+        with sigterm_raises():
+            exec(inside, {"state": state})
+            assert state["finished"]  # not interrupted inside "numba"
+            time.sleep(5)  # the retry timer delivers it here
+    assert state["finished"]
