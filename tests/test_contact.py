@@ -195,7 +195,7 @@ def test_gap_is_kept(crowded):
 def test_keep_policy_keeps_every_fiber_and_counts_overlaps(crowded):
     shape, grid, agg = crowded
     res = resolve_contacts(agg.points, agg.counts, agg.lengths, agg.radii, grid,
-                           ContactParams(max_rounds=2), FitParams(misfit="keep"),
+                           ContactParams(max_rounds=2, relax_steps=0), FitParams(misfit="keep"),
                            rng=np.random.default_rng(0))  # fmt: skip
     assert res.keep.all()
     _, overlap = min_distance_between_fibers(res.points, agg.counts, agg.radii)
@@ -206,7 +206,7 @@ def test_keep_policy_keeps_every_fiber_and_counts_overlaps(crowded):
 def test_drop_policy_leaves_no_overlap(crowded):
     shape, grid, agg = crowded
     res = resolve_contacts(agg.points, agg.counts, agg.lengths, agg.radii, grid,
-                           ContactParams(max_rounds=2), FitParams(misfit="drop"),
+                           ContactParams(max_rounds=2, relax_steps=0), FitParams(misfit="drop"),
                            rng=np.random.default_rng(0))  # fmt: skip
     assert not res.keep.all()
     worst, _ = min_distance_between_fibers(res.points, agg.counts[res.keep], agg.radii[res.keep])
@@ -254,6 +254,13 @@ SCRIPT = textwrap.dedent(
     m = agg.measures
     print(hashlib.sha256(agg.points.tobytes()).hexdigest(), agg.n_fibers,
           m["contact_rounds"], m["contact_moved"], m["overlapping_fibers"])
+    # Two rounds, then the collective relaxation (issue 14).
+    from fiberfill.contact import ContactParams
+    agg = ff.fill(ff.Sphere(radius=6.0), 80, length=6.0, n_vertices=16, radius=0.15,
+                  no_overlap=True, resolution=32, rng=5, measures="none",
+                  contact_params=ContactParams(max_rounds=2))
+    print(hashlib.sha256(agg.points.tobytes()).hexdigest(), agg.n_fibers,
+          agg.measures["contact_replaced"])
     """
 )
 
@@ -272,10 +279,114 @@ def test_same_result_on_one_and_two_threads():
 def test_replace_policy_re_places_rigidly_and_leaves_no_overlap(crowded):
     shape, grid, agg = crowded
     res = resolve_contacts(agg.points, agg.counts, agg.lengths, agg.radii, grid,
-                           ContactParams(max_rounds=2), FitParams(replace_tries=3),
+                           ContactParams(max_rounds=2, relax_steps=0), FitParams(replace_tries=3),
                            rng=np.random.default_rng(0))  # fmt: skip
     assert res.replaced > 0
     kept = np.repeat(res.keep, agg.counts)
     worst, _ = min_distance_between_fibers(res.points, agg.counts[res.keep], agg.radii[res.keep])
     assert worst >= -TOL
     assert rigid(agg.points[kept], res.points, agg.counts[res.keep]) < 1e-9
+
+
+# --- the collective relaxation (issue 14) ------------------------------------------------
+
+
+def test_segment_closest_points_match_reference():
+    rng = np.random.default_rng(4)
+    p0, p1, q0, q1 = (rng.normal(size=(400, 3)) for _ in range(4))
+    q1[:40] = q0[:40]  # a point against a segment
+    p1[40:60] = p0[40:60] + 1e-3 * (q1[40:60] - q0[40:60])  # nearly parallel, short
+    want = segment_segment(p0, p1, q0, q1)
+    got = np.empty(len(p0))
+    for i in range(len(p0)):
+        s, t = ck._seg_closest(*p0[i], *p1[i], *q0[i], *q1[i])
+        assert 0.0 <= s <= 1.0 and 0.0 <= t <= 1.0
+        got[i] = np.linalg.norm(p0[i] + s * (p1[i] - p0[i]) - q0[i] - t * (q1[i] - q0[i]))
+    np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_relax_step_opens_a_crossing_rigidly():
+    """Two straight fibers crossing at their middles, deep in a sphere: one step moves
+    both apart along the common normal, rigidly, and reports the depth."""
+    grid = ff.sdf_grid(ff.Sphere(radius=10.0), resolution=24)
+    x = np.linspace(-2, 2, 9)
+    a = np.stack([x, np.zeros(9), np.zeros(9)], axis=1)
+    b = np.stack([np.zeros(9), x, np.full(9, 0.1)], axis=1)
+    points = np.concatenate([a, b])
+    counts = np.array([9, 9])
+    offsets = np.array([0, 9, 18])
+    radii = np.full(2, 0.1)
+    mids = ck.midpoints(points, offsets)
+    pad = radii + 0.25
+    lo = points.min(axis=0) - 1e-9
+    start, seg, fib, dat = ck.segment_hash(mids, offsets, pad, lo, 1.0, np.array([5, 5, 1]))
+    out = points.copy()
+    depth, touched, hit = np.zeros(2), np.zeros(2, bool), np.zeros(2, bool)
+    ck.relax_step(points, out, offsets, counts // 2, np.arange(2), mids, start, seg, fib, dat,
+                  lo, 1.0, np.array([5, 5, 1]), pad, radii, 1.0, 0.0, 0.0, radii,
+                  np.ones(2, bool), grid.values, grid.origin, float(grid.h), np.full(2, 1.0),
+                  1.0, depth, touched, hit)  # fmt: skip
+    assert touched.all() and hit.all()
+    assert depth[0] == pytest.approx(depth[1]) and depth[0] > 0
+    moved = out - points
+    assert (moved[:9, 2] < 0).all() and (moved[9:, 2] > 0).all()  # apart along z
+    assert rigid(points, out, counts) < 1e-12
+    worst_before, _ = min_distance_between_fibers(points, counts, radii)
+    worst_after, _ = min_distance_between_fibers(out, counts, radii)
+    assert worst_after > worst_before
+
+
+def test_relaxation_frees_the_crowd_without_re_placements(crowded):
+    shape, grid, agg = crowded
+    # Two rounds of moves leave fibers overlapping (test_keep_policy_...); the
+    # relaxation frees them all without re-placing or dropping any.
+    res = resolve_contacts(agg.points, agg.counts, agg.lengths, agg.radii, grid,
+                           ContactParams(max_rounds=2), rng=np.random.default_rng(0))  # fmt: skip
+    assert res.keep.all() and res.replaced == 0
+    worst, _ = min_distance_between_fibers(res.points, agg.counts, agg.radii)
+    assert worst >= -TOL
+    assert rigid(agg.points, res.points, agg.counts) < 1e-9
+    assert (np.maximum.reduceat(grid.sample(res.points), np.r_[0, np.cumsum(agg.counts)[:-1]])
+            <= -agg.radii + 1e-9)[res.fits].all()  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def dense_box():
+    """Straight fibers (l = 6, r = 0.15, aspect 20) at 12 % of a 12 x 10 x 8 box: more
+    than the pass without relaxation holds (it keeps about 6 %)."""
+    shape = ff.Box(half=(6.0, 5.0, 4.0))
+    grid = ff.sdf_grid(shape, resolution=32, max_fiber_length=6.0)
+    kw = dict(length=6.0, n_vertices=16, radius=0.15, crimp="t1a", grid=grid, rng=3,
+              no_overlap=True, fill_fraction=0.12, measures="none")  # fmt: skip
+    return shape, grid, kw
+
+
+def test_dense_fill_has_no_overlap_and_stays_inside(dense_box):
+    shape, grid, kw = dense_box
+    agg = ff.fill(shape, **kw)
+    m = agg.measures
+    assert not m["fill_fraction_short"] and m["contact_dropped"] == 0
+    assert m["volume_fraction"] == pytest.approx(0.12, abs=0.002)
+    worst, _ = min_distance_between_fibers(agg.points, agg.counts, agg.radii)
+    assert worst >= -TOL
+    # Inside as the fit measures it (every vertex r inside by the grid), and truly inside.
+    off = np.r_[0, np.cumsum(agg.counts)[:-1]]
+    assert (np.maximum.reduceat(grid.sample(agg.points), off) <= -agg.radii + 1e-9).all()
+    assert (shape.sdf(agg.points) < 0).all()
+    # Rigid: every fiber is still a straight fiber of its length.
+    ends = agg.points[np.r_[off, np.cumsum(agg.counts) - 1].reshape(2, -1)]
+    np.testing.assert_allclose(np.linalg.norm(ends[1] - ends[0], axis=1), agg.lengths)
+
+
+def test_dense_fill_needs_the_relaxation(dense_box):
+    shape, grid, kw = dense_box
+    agg = ff.fill(shape, contact_params=ContactParams(relax_steps=0), **kw)
+    assert agg.measures["fill_fraction_short"]
+    assert agg.measures["volume_fraction"] < 0.09
+
+
+def test_relax_steps_must_be_a_whole_number():
+    with pytest.raises(ff.FiberfillError, match="relax_steps"):
+        ContactParams(relax_steps=-1)
+    with pytest.raises(ff.FiberfillError, match="relax_patience"):
+        ContactParams(relax_patience=0)

@@ -605,3 +605,258 @@ def protrusion(points, offsets, which, margins, values, origin, h):
                 acc += d + margins[f]
         out[t] = acc
     return out
+
+
+@njit(cache=True, inline="always")
+def _seg_closest(p0x, p0y, p0z, p1x, p1y, p1z, q0x, q0y, q0z, q1x, q1y, q1z):
+    """Parameters ``(s, t)`` of the closest points ``p0 + s (p1 - p0)`` and
+    ``q0 + t (q1 - q0)`` of two segments (as ``_seg_dist``, Ericson 5.1.9)."""
+    d1x, d1y, d1z = p1x - p0x, p1y - p0y, p1z - p0z
+    d2x, d2y, d2z = q1x - q0x, q1y - q0y, q1z - q0z
+    rx, ry, rz = p0x - q0x, p0y - q0y, p0z - q0z
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    eps = 1e-300
+    if a <= eps and e <= eps:
+        return 0.0, 0.0
+    if a <= eps:
+        return 0.0, min(max(f / e, 0.0), 1.0)
+    c = d1x * rx + d1y * ry + d1z * rz
+    if e <= eps:
+        return min(max(-c / a, 0.0), 1.0), 0.0
+    b = d1x * d2x + d1y * d2y + d1z * d2z
+    denom = a * e - b * b
+    s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 0.0 else 0.0
+    t = (b * s + f) / e
+    if t < 0.0:
+        t = 0.0
+        s = min(max(-c / a, 0.0), 1.0)
+    elif t > 1.0:
+        t = 1.0
+        s = min(max((b - c) / a, 0.0), 1.0)
+    return s, t
+
+
+@njit(cache=True, inline="always")
+def _add_row(A, b, nx, ny, nz, ax, ay, az, inv_len, want, w):
+    """Add one contact to the normal equations of a rigid step: the point at arm
+    ``a`` from the middle vertex should move ``want`` along ``n``; the unknowns are the
+    translation and the rotation vector times the fiber's extent (``inv_len`` is 1 over
+    it), so that both have units of length."""
+    j0, j1, j2 = nx, ny, nz
+    j3 = (ay * nz - az * ny) * inv_len
+    j4 = (az * nx - ax * nz) * inv_len
+    j5 = (ax * ny - ay * nx) * inv_len
+    J = (j0, j1, j2, j3, j4, j5)
+    for i in range(6):
+        ji = J[i] * w
+        b[i] += ji * want
+        for k in range(6):
+            A[i, k] += ji * J[k]
+
+
+@njit(cache=True)
+def _solve6(A, b):
+    """``A x = b`` for a symmetric positive definite 6 x 6 ``A`` (Cholesky, in place)."""
+    L = np.zeros((6, 6))
+    for i in range(6):
+        for k in range(i + 1):
+            acc = A[i, k]
+            for m in range(k):
+                acc -= L[i, m] * L[k, m]
+            if i == k:
+                L[i, i] = math.sqrt(max(acc, 1e-300))
+            else:
+                L[i, k] = acc / L[k, k]
+    y = np.empty(6)
+    for i in range(6):
+        acc = b[i]
+        for m in range(i):
+            acc -= L[i, m] * y[m]
+        y[i] = acc / L[i, i]
+    x = np.empty(6)
+    for i in range(5, -1, -1):
+        acc = y[i]
+        for m in range(i + 1, 6):
+            acc -= L[m, i] * x[m]
+        x[i] = acc / L[i, i]
+    return x
+
+
+@njit(cache=True, parallel=True)
+def relax_step(points, out, offsets, mid_index, which, mids, start, seg, fib, dat, lo, cell,
+               dims, pad, radii, scale, gap, extra, margins, must_fit, values, origin, h, cap,
+               damping, depth, touched, hit):  # fmt: skip
+    """One collective rigid step of the fibers ``which`` (Jacobi: all against the same
+    positions ``points``; each writes only its own vertices of ``out``).
+
+    Every pair of segments closer than the clearance ``scale (r_f + r_g) + gap + extra``
+    is a contact that should open by half its depth (the other fiber moves the other
+    half); every vertex of a fiber that must fit whose ``sdf + margin + extra`` is above
+    0 should move in by that much along the grid's gradient. The fiber takes the rigid
+    step (a translation and a small rotation about its middle vertex) that does this in
+    the least-squares sense (the 6 x 6 normal equations, damped), times ``damping``, and
+    at most ``cap[f]`` at any vertex. ``depth[t]`` gets the sum of the squared depths
+    of ``which[t]`` before the step, ``touched[t]`` whether a contact or protrusion
+    counted without ``extra``, i.e. whether it really overlaps or sticks out. ``hit``
+    flags every fiber in a contact (both of its fibers; only ever set to True, so that
+    threads that set one flag agree): the fibers the next step needs to look at.
+    """
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    inv = 1.0 / cell
+    pad_max = pad.max()
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    inv_h = 1.0 / h
+    eh = 0.5 * h
+    for t in prange(which.shape[0]):
+        f = which[t]
+        s, e = offsets[f], offsets[f + 1]
+        cm = s + mid_index[f]
+        cx, cy, cz = points[cm, 0], points[cm, 1], points[cm, 2]
+        ext = 0.0
+        for i in range(s, e):
+            ext = max(ext, (points[i, 0] - cx) ** 2 + (points[i, 1] - cy) ** 2
+                      + (points[i, 2] - cz) ** 2)  # fmt: skip
+        ext = max(math.sqrt(ext), 1e-12)
+        inv_len = 1.0 / ext
+        A = np.zeros((6, 6))
+        b = np.zeros(6)
+        en = 0.0
+        real = False
+        pf = pad[f] + gap + extra
+        q = pf + pad_max
+        for v in range(s, e - 1):
+            mx, my, mz = mids[v, 0], mids[v, 1], mids[v, 2]
+            x0, x1 = _span(mx, q, lo[0], inv, nx)
+            y0, y1 = _span(my, q, lo[1], inv, ny)
+            z0, z1 = _span(mz, q, lo[2], inv, nz)
+            for axx in range(x0, x1):
+                for ayy in range(y0, y1):
+                    row = (axx * ny + ayy) * nz
+                    for k in range(start[row + z0], start[row + z1]):
+                        g = fib[k]
+                        if g == f:
+                            continue
+                        lim = pf + dat[k, 3]
+                        dx = mx - dat[k, 0]
+                        dy = my - dat[k, 1]
+                        dz = mz - dat[k, 2]
+                        if dx * dx + dy * dy + dz * dz >= lim * lim:
+                            continue
+                        u = seg[k]
+                        sp, tq = _seg_closest(
+                            points[v, 0], points[v, 1], points[v, 2],
+                            points[v + 1, 0], points[v + 1, 1], points[v + 1, 2],
+                            points[u, 0], points[u, 1], points[u, 2],
+                            points[u + 1, 0], points[u + 1, 1], points[u + 1, 2],
+                        )  # fmt: skip
+                        px = points[v, 0] + sp * (points[v + 1, 0] - points[v, 0])
+                        py = points[v, 1] + sp * (points[v + 1, 1] - points[v, 1])
+                        pz = points[v, 2] + sp * (points[v + 1, 2] - points[v, 2])
+                        qx = points[u, 0] + tq * (points[u + 1, 0] - points[u, 0])
+                        qy = points[u, 1] + tq * (points[u + 1, 1] - points[u, 1])
+                        qz = points[u, 2] + tq * (points[u + 1, 2] - points[u, 2])
+                        nxx, nyy, nzz = px - qx, py - qy, pz - qz
+                        d = math.sqrt(nxx * nxx + nyy * nyy + nzz * nzz)
+                        base = radii[f] + radii[g] + gap
+                        dmin = scale * (radii[f] + radii[g]) + gap + extra
+                        if d >= dmin:
+                            continue
+                        if d < base:
+                            real = True
+                        hit[f] = True
+                        hit[g] = True
+                        if d > 1e-12:
+                            nxx, nyy, nzz = nxx / d, nyy / d, nzz / d
+                        else:
+                            # Axes that meet: push apart across both directions.
+                            ux = points[v + 1, 0] - points[v, 0]
+                            uy = points[v + 1, 1] - points[v, 1]
+                            uz = points[v + 1, 2] - points[v, 2]
+                            wx = points[u + 1, 0] - points[u, 0]
+                            wy = points[u + 1, 1] - points[u, 1]
+                            wz = points[u + 1, 2] - points[u, 2]
+                            nxx, nyy, nzz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+                            nn = math.sqrt(nxx * nxx + nyy * nyy + nzz * nzz)
+                            if nn < 1e-12:
+                                nxx, nyy, nzz, nn = -uy, ux, 0.0, math.sqrt(ux * ux + uy * uy)
+                            if nn < 1e-12:
+                                nxx, nyy, nzz, nn = 1.0, 0.0, 0.0, 1.0
+                            if f > g:
+                                nn = -nn
+                            nxx, nyy, nzz = nxx / nn, nyy / nn, nzz / nn
+                        over = dmin - d
+                        en += over * over
+                        _add_row(A, b, nxx, nyy, nzz, px - cx, py - cy, pz - cz, inv_len,
+                                 0.5 * over, 1.0)  # fmt: skip
+        if must_fit[f]:
+            mg = margins[f]
+            for i in range(s, e):
+                x, y, z = points[i, 0], points[i, 1], points[i, 2]
+                dv = _trilinear(values, ox, oy, oz, inv_h, h, x, y, z)
+                over = dv + mg + extra
+                if over <= 0.0:
+                    continue
+                if dv + mg > 0.0:
+                    real = True
+                hit[f] = True
+                gx = _trilinear(values, ox, oy, oz, inv_h, h, x + eh, y, z) - _trilinear(
+                    values, ox, oy, oz, inv_h, h, x - eh, y, z
+                )
+                gy = _trilinear(values, ox, oy, oz, inv_h, h, x, y + eh, z) - _trilinear(
+                    values, ox, oy, oz, inv_h, h, x, y - eh, z
+                )
+                gz = _trilinear(values, ox, oy, oz, inv_h, h, x, y, z + eh) - _trilinear(
+                    values, ox, oy, oz, inv_h, h, x, y, z - eh
+                )
+                gn = math.sqrt(gx * gx + gy * gy + gz * gz)
+                if gn < 1e-12:
+                    continue
+                en += over * over
+                # The wall does not move: the whole depth, and weighed up.
+                _add_row(A, b, -gx / gn, -gy / gn, -gz / gn, x - cx, y - cy, z - cz, inv_len,
+                         over, 4.0)  # fmt: skip
+        depth[t] = en
+        touched[t] = real
+        if en == 0.0:
+            for i in range(s, e):
+                out[i, 0] = points[i, 0]
+                out[i, 1] = points[i, 1]
+                out[i, 2] = points[i, 2]
+            continue
+        # Levenberg-Marquardt damping: a straight fiber cannot turn about its own axis.
+        tr = 0.0
+        for i in range(6):
+            tr += A[i, i]
+        for i in range(6):
+            A[i, i] += 0.1 * A[i, i] + 1e-3 * tr / 6 + 1e-12
+        x6 = _solve6(A, b)
+        tx, ty, tz = damping * x6[0], damping * x6[1], damping * x6[2]
+        wx, wy, wz = damping * x6[3] * inv_len, damping * x6[4] * inv_len, damping * x6[5] * inv_len
+        ang = math.sqrt(wx * wx + wy * wy + wz * wz)
+        most = math.sqrt(tx * tx + ty * ty + tz * tz) + ang * ext
+        if most > cap[f]:
+            k_ = cap[f] / most
+            tx, ty, tz, wx, wy, wz, ang = (
+                k_ * tx,
+                k_ * ty,
+                k_ * tz,
+                k_ * wx,
+                k_ * wy,
+                k_ * wz,
+                k_ * ang,
+            )
+        # Rodrigues' rotation about the middle vertex, then the translation.
+        if ang > 0.0:
+            kx, ky, kz = wx / ang, wy / ang, wz / ang
+            ca, sa = math.cos(ang), math.sin(ang)
+        else:
+            kx, ky, kz, ca, sa = 1.0, 0.0, 0.0, 1.0, 0.0
+        for i in range(s, e):
+            rx, ry, rz = points[i, 0] - cx, points[i, 1] - cy, points[i, 2] - cz
+            kd = kx * rx + ky * ry + kz * rz
+            crx, cry, crz = ky * rz - kz * ry, kz * rx - kx * rz, kx * ry - ky * rx
+            out[i, 0] = cx + tx + rx * ca + crx * sa + kx * kd * (1.0 - ca)
+            out[i, 1] = cy + ty + ry * ca + cry * sa + ky * kd * (1.0 - ca)
+            out[i, 2] = cz + tz + rz * ca + crz * sa + kz * kd * (1.0 - ca)

@@ -48,9 +48,11 @@ import math
 import time
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from . import _contact_kernels as _ck
+from ._kernels import SERIAL_BELOW
 from ._util import FiberfillError, check_finite
 from .aggregate import fiber_offsets, vertex_ranges
 from .fit import FitParams
@@ -88,6 +90,14 @@ class ContactParams:
     patience : int
         Stop a pass when the count of overlapping fibers has not reached a new low for
         this many rounds, or has fallen by less than a quarter over them.
+    relax_steps : int
+        Where the first pass leaves fibers overlapping: at most this many steps of the
+        collective relaxation (every fiber at once takes the rigid step that opens its
+        contacts), before and between re-placements. 0: none (the pass of issue 7 alone,
+        with its re-placement passes).
+    relax_patience : int
+        Stop a relaxation when the count of overlapping fibers has not reached a new low
+        for this many steps.
     """
 
     gap: float = 0.0
@@ -96,6 +106,8 @@ class ContactParams:
     moves_per_round: int = 1
     max_rounds: int = 300
     patience: int = 10
+    relax_steps: int = 400
+    relax_patience: int = 40
 
     def __post_init__(self):
         for key in ("gap", "step", "rot_step"):
@@ -108,7 +120,15 @@ class ContactParams:
             raise FiberfillError(f"contact step is {self.step}; it must be > 0")
         if self.rot_step is not None and not 0 < self.rot_step < math.pi:
             raise FiberfillError(f"contact rotation step is {self.rot_step} rad; need (0, pi)")
-        for key in ("moves_per_round", "max_rounds", "patience"):
+        if (
+            not isinstance(self.relax_steps, int)
+            or isinstance(self.relax_steps, bool)
+            or (self.relax_steps < 0)
+        ):
+            raise FiberfillError(
+                f"contact relax_steps is {self.relax_steps!r}; it must be a whole number >= 0"
+            )
+        for key in ("moves_per_round", "max_rounds", "patience", "relax_patience"):
             v = getattr(self, key)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise FiberfillError(f"contact {key} is {v!r}; it must be a whole number >= 1")
@@ -121,6 +141,8 @@ class ContactParams:
             "moves_per_round": self.moves_per_round,
             "max_rounds": self.max_rounds,
             "patience": self.patience,
+            "relax_steps": self.relax_steps,
+            "relax_patience": self.relax_patience,
         }
 
 
@@ -356,6 +378,74 @@ class _Pass:
         return n, over, prot, clear
 
 
+#: The relaxation aims at this much more clearance than needed, in fiber radii, so that
+#: contacts open for good (a step only shrinks a depth, never to exactly 0).
+_RELAX_EXTRA = 0.1
+#: Over-relaxation of the relaxation's step: 1 would open each contact by half its depth
+#: from each side; 1.2 converged in fewer steps than 0.9 or 1.0 and 1.5 oscillated
+#: (bunny, r = 0.2, 12 %).
+_RELAX_DAMPING = 1.2
+
+
+def _relax(points, run, must_fit, steps, patience):
+    """``_relax_steps`` on one thread where the fibers are few (as ``_kernels``'s
+    ``SERIAL_BELOW``): a step is short, and waking the pool for each of its kernels, on a
+    busy machine, costs more than the step (seen: 109 fibers, 600 steps, 69 s on 2 threads
+    against 9 s on 1). The result is the same on any number of threads."""
+    if len(points) >= SERIAL_BELOW:
+        return _relax_steps(points, run, must_fit, steps, patience)
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        return _relax_steps(points, run, must_fit, steps, patience)
+    finally:
+        numba.set_num_threads(threads)
+
+
+def _relax_steps(points, run, must_fit, steps, patience):
+    """Collective rigid relaxation (points change in place); see ``_ck.relax_step``.
+
+    Every fiber at once takes the rigid step (translation and small rotation) that opens
+    its contacts, each by half its depth, and pushes its protruding vertices back in,
+    in the least-squares sense; the clearance aimed at is a little more than needed so
+    that the contacts open for good. Repeats until nothing overlaps or sticks out, for at
+    most ``steps`` steps, or until the count of overlapping fibers has not reached a new
+    low for ``patience`` steps. Returns the steps made."""
+    g = run.grid
+    nf = len(run.counts)
+    which = np.arange(nf, dtype=np.int64)
+    extra = _RELAX_EXTRA * float(np.mean(run.radii)) + 1e-9
+    cap = np.maximum(run.radii, 1e-9)
+    best, stall, n = None, 0, 0
+    out = points.copy()
+    while n < steps and len(which):
+        mids, hsh = _snapshot(points, run.offsets, run.pad + extra, run.fine + 2 * extra)
+        depth = np.zeros(len(which))
+        touched = np.zeros(len(which), bool)
+        hit = np.zeros(nf, bool)
+        _ck.relax_step(points, out, run.offsets, run.mids, which, mids, *hsh.args(),
+                       run.radii, 1.0, run.gap, extra, run.margins, must_fit, g.values,
+                       g.origin, float(g.h), cap, _RELAX_DAMPING, depth, touched, hit)  # fmt: skip
+        left = int(touched.sum())
+        if not left:
+            break
+        # Only fibers in a contact move; the others keep their vertices (out = points).
+        moving = which[depth > 0]
+        rows = vertex_ranges(run.offsets[moving], run.counts[moving])
+        points[rows] = out[rows]
+        which = np.flatnonzero(hit)
+        n += 1
+        if best is None or left < best:
+            best, stall = left, 0
+        else:
+            stall += 1
+            if stall >= patience:
+                break
+        log.debug("relax step %d: %d overlap or stick out, %d in contact, depth %.3g", n, left,
+                  len(which), depth.sum())  # fmt: skip
+    return n
+
+
 def _largest_free_set(points, run, over, overlapping):
     """``(F,)`` bool: a maximal set of the overlapping fibers of which no two overlap,
     chosen greedily from the least overlap up; dropping the rest leaves no overlap and
@@ -589,8 +679,27 @@ def resolve_contacts(
     stuck = (over > 0) | (prot > 0)
     replaced = 0
     policy = fit_params.misfit
-    if policy == "replace":
-        lo, hi = grid.bounds if bounds is None else bounds
+    lo, hi = grid.bounds if bounds is None else bounds
+    everyone = np.arange(nf, dtype=np.int64)
+    if stuck.any() and params.relax_steps:
+        tries = fit_params.replace_tries if policy == "replace" else 0
+        for attempt in range(tries + 1):
+            before = points.copy()
+            # After re-placements only the re-placed fibers and their neighbours are far
+            # from settled: a quarter of the steps.
+            steps = params.relax_steps if attempt == 0 else max(1, params.relax_steps // 4)
+            _relax(points, run, must_fit, steps, params.relax_patience)
+            moved |= np.logical_or.reduceat((points != before).any(axis=1), offsets[:-1])
+            over, clear = run.overlap(points, everyone)
+            prot = run.protrusion(points, must_fit, everyone)
+            stuck = (over > 0) | (prot > 0)
+            log.info("contact: after relaxation %d, %d stuck", attempt, int(stuck.sum()))
+            if not stuck.any() or attempt == tries:
+                break
+            bad = np.flatnonzero(stuck)
+            replaced += len(bad)
+            _re_place(points, bad, run, lengths, grid, fit_params, lo, hi, rng, must_fit, density)
+    elif policy == "replace":
         for _ in range(fit_params.replace_tries):
             bad = np.flatnonzero(stuck)
             if not len(bad):
