@@ -78,6 +78,20 @@ def test_porespy_reads_the_porosity(box_fill, tmp_path):
     assert porosity == pytest.approx(1 - box_fill.measures["volume_fraction"], abs=0.005)
 
 
+def test_porespy_tortuosity_of_a_fiberfill_tif(box_fill, tmp_path):
+    """docs/materials.md: ``ps.simulations.tortuosity_fd`` on the void of the TIFF (it
+    needs openpnm, which is not in the test extra: docs/materials.md says why)."""
+    pytest.importorskip("openpnm", reason="openpnm is not installed (pip install openpnm)")
+    ps = pytest.importorskip("porespy", reason="porespy is an optional test dependency")
+    tifffile = pytest.importorskip("tifffile")
+    path = tmp_path / "box.tif"
+    ff.write(box_fill, path, voxel_size=0.5)
+    void = tifffile.imread(path) == 0  # [z, y, x]
+    res = ps.simulations.tortuosity_fd(void, axis=2)
+    # 98 % void with thin straight fibers: the paths through it are nearly straight.
+    assert 1.0 <= res.tortuosity < 1.2
+
+
 def test_npy_output_and_sidecar(tmp_path, box_fill):
     path = tmp_path / "agg.npy"
     ff.write(box_fill, path, voxel_size=0.5)

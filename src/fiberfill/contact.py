@@ -38,6 +38,14 @@ the shape, least overlap with the fibers that stay) and runs another pass, up to
 then it drops as few of the ones never freed as a greedy choice can (a maximal set of
 them that do not overlap each other stays). ``"drop"`` does that at once; ``"keep"``
 keeps them all (and the measures count them).
+
+Where the first pass leaves fibers overlapping, a collective relaxation (issue 14) comes
+before the policy, and after each re-placement in place of another pass: every fiber at
+once takes the rigid step (a translation and a small rotation about its middle vertex)
+that opens each of its contacts by half the depth and brings its protruding vertices
+back in, in the least-squares sense (``_ck.relax_step``), until nothing overlaps or the
+count of overlapping fibers stops falling. Fills that the first pass frees never reach
+it. ``docs/contact.md`` gives the details and the fractions it reaches.
 """
 
 from __future__ import annotations
