@@ -127,7 +127,7 @@ def main(argv):
         "the fill, the measures at the default level, and writing the npz."
     )
     write_section("command", "The whole command: start-up, fill, measures, write", body,
-                  "python benchmarks/bench_command.py [--src OLD/src] [--now SNAPSHOT/src]")  # fmt: skip
+                  "python benchmarks/bench_command.py [--src OLD/src] [--now SNAPSHOT/src]")  # fmt: skip # noqa: E501
 
 
 if __name__ == "__main__":

@@ -61,6 +61,10 @@ NOTES = [
     "- In the fill-fraction ladder, the fraction after the last rung is a lower bound on",
     "  what this method can reach. The failed rung usually keeps almost all of its target,",
     "  so a finer ladder would find more.",
+    "- The ladder above is the pass of issue 7 alone. Since issue 14 a collective",
+    "  relaxation follows where that pass leaves fibers overlapping; the section",
+    '  "Denser packing without overlap" (bench_packing.py) gives the ladder before and',
+    "  after it on one machine.",
     "",
 ]
 

@@ -14,8 +14,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ORDER = [
     "fit", "outline", "command", "paper", "baselines", "scaling", "fit_params", "sdf", "io",
-    "render", "contact", "batch", "looks", "alembic", "materials", "studio",
-]
+    "render", "contact", "packing", "batch", "looks", "alembic", "materials", "studio",
+]  # fmt: skip
 
 INTRO = """# fiberfill benchmarks
 
