@@ -390,3 +390,18 @@ def test_relax_steps_must_be_a_whole_number():
         ContactParams(relax_steps=-1)
     with pytest.raises(ff.FiberfillError, match="relax_patience"):
         ContactParams(relax_patience=0)
+
+
+def test_a_fraction_too_high_sheds_to_about_what_relaxation_holds(dense_box):
+    """20 % asked: not held; shedding the most overlapping fibers and relaxing the rest
+    keeps more than the 12 % held whole (dropping every leftover at once kept 6 %)."""
+    shape, grid, kw = dense_box
+    agg = ff.fill(shape, **(kw | {"fill_fraction": 0.2}))
+    m = agg.measures
+    assert m["fill_fraction_short"]
+    assert m["volume_fraction"] > 0.12
+    worst, _ = min_distance_between_fibers(agg.points, agg.counts, agg.radii)
+    assert worst >= -TOL
+    off = np.r_[0, np.cumsum(agg.counts)[:-1]]
+    assert (shape.sdf(agg.points) < 0).all()
+    assert (np.maximum.reduceat(grid.sample(agg.points), off) <= -agg.radii + 1e-9).mean() > 0.95

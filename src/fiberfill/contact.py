@@ -393,6 +393,9 @@ _RELAX_EXTRA = 0.1
 #: from each side; 1.2 converged in fewer steps than 0.9 or 1.0 and 1.5 oscillated
 #: (bunny, r = 0.2, 12 %).
 _RELAX_DAMPING = 1.2
+#: Rounds of shedding (drop the most overlapping eighth, relax the rest) before the
+#: fibers still overlapping are dropped at once.
+_SHED_ROUNDS = 16
 
 
 def _relax(points, run, must_fit, steps, patience):
@@ -727,8 +730,38 @@ def resolve_contacts(
     # nothing is the shape fit's misfit, already handled there.
     overlapping = over > 0
     keep = np.ones(nf, bool)
+    if policy in ("replace", "drop") and overlapping.any() and params.relax_steps:
+        # Shed and relax: drop the eighth of the overlapping fibers that overlap most and
+        # relax the others, again and again, so that a fraction too high to hold keeps
+        # about what the relaxation can hold, not the far fewer that one maximal free
+        # set of the overlapping fibers keeps.
+        for _ in range(_SHED_ROUNDS):
+            bad = np.flatnonzero(overlapping)
+            if not len(bad):
+                break
+            worst = bad[np.argsort(-over[bad], kind="stable")][: -(-len(bad) // 8)]
+            keep[worst] = False
+            sub = np.flatnonzero(keep)
+            rows = np.repeat(keep, counts)
+            part = _Pass(points[rows], counts[sub], radii[sub], run.margins[sub],
+                         run.full_steps[sub], run.full_rots[sub], params.gap,
+                         params.moves_per_round, grid)  # fmt: skip
+            kept_points = np.ascontiguousarray(points[rows])
+            _relax(kept_points, part, must_fit[sub], max(1, params.relax_steps // 4),
+                   params.relax_patience)  # fmt: skip
+            changed = (kept_points != points[rows]).any(axis=1)
+            moved[sub] |= np.logical_or.reduceat(changed, part.offsets[:-1])
+            points[rows] = kept_points
+            everyone_kept = np.arange(len(sub), dtype=np.int64)
+            over = np.zeros(nf)
+            over[sub], clear[sub] = part.overlap(kept_points, everyone_kept)
+            prot[sub] = part.protrusion(kept_points, must_fit[sub], everyone_kept)
+            overlapping = np.zeros(nf, bool)
+            overlapping[sub] = over[sub] > 0
+            log.info("contact: shed %d, %d overlap", len(worst), int(overlapping.sum()))
     if policy in ("replace", "drop") and overlapping.any():
-        keep = ~overlapping | _largest_free_set(points, run, over, overlapping)
+        keep &= ~overlapping | _largest_free_set(points, run, over, overlapping)
+    if not keep.all():
         points = points[np.repeat(keep, counts)]
         # Dropping fibers cannot create overlap, only remove it; the clearance is read
         # again without the dropped ones.
