@@ -42,10 +42,15 @@ NOTES = [
     "  re-placements) leaves fibers overlapping, a collective rigid relaxation follows:",
     "  every fiber at once takes the least-squares rigid step that opens its contacts",
     "  (docs/contact.md). Fibers stay rigid (rotations applied exactly) and inside (the",
-    "  fit's margin by the grid, with the same measure as before).",
+    "  fit's margin by the grid, with the same measure as before). Fibers it cannot free",
+    "  are shed: the most overlapping eighth dropped, the rest relaxed, again.",
     "- Ladder: every rung asked was reached, up to 59 % of the rod packing bound at all",
     "  three radii (3.2 %, 6.4 %, 12.8 %), so those are lower bounds; at r = 0.2 the",
-    "  next rung (16 %) kept 11.2 %. The older pass reached 2.67 %, 3.99 % and 7.40 %",
+    "  next rung (16 %) kept 11.2 %. That ladder ran before shedding was added (it only",
+    "  acts on rungs not reached); the 16 % rung alone, after, with it: 2713 fibers,",
+    "  13.64 % (63 % of the bound), 468 dropped, none overlapping, all inside, 142 s at",
+    "  load 3.6 (16:12 UTC, the worker of this script). The older pass reached 2.67 %,",
+    "  3.99 % and 7.40 %",
     "  (its best rung at r = 0.05 is 2.7 % asked, 103 fibers dropped). The dense rungs",
     "  take minutes: a relaxation step costs about a round of moves and they need a few",
     "  hundred (r = 0.05 at 3.2 %: 10,180 fibers, about 5 minutes on this busy machine).",
@@ -55,13 +60,12 @@ NOTES = [
     "  re-placing them at random: the same count, none dropped, all inside, a different",
     "  aggregate.",
     "- Box: straight fibers of length 25 in a box whose shortest side is 28. At r = 0.2",
-    "  the relaxation holds 4 % (the older pass 3 %); the issue's 5 % is not reached: it",
-    "  keeps 2.5 % (older 2.3 %), since a fill that cannot be freed drops a maximal set of",
-    "  the overlapping fibers, which keeps less than the fraction one rung lower holds.",
-    "  At r = 0.5 it holds 10 % (older 5 %); at 15 % both fall to about 4 % (4.13 %,",
-    "  older 4.52 %). An incremental drop-and-relax would keep more; not done.",
-    "  Orientations stay near isotropic",
-    "  (eigenvalues about 0.37, 0.33, 0.30); nothing aligns the fibers.",
+    "  the relaxation holds 4 % (the older pass 3 %); the issue's 5 % is not reached:",
+    "  shedding (drop the most overlapping eighth, relax, again) keeps about 3.9 %",
+    "  (older 2.3 %; 2.5 % in the first version of this change, which dropped the",
+    "  leftovers at once). At r = 0.5 it holds 10 % (older 5 %), and of 15 % keeps",
+    "  10.5 % (older 4.5 %). Orientations stay near",
+    "  isotropic (eigenvalues about 0.37, 0.33, 0.30); nothing aligns the fibers.",
     "- porespy's cylinders overlap freely, so they reach any solid fraction at once; they",
     "  are voxels, not fibers, and their length is set by the image.",
     "",
@@ -222,13 +226,11 @@ def main(argv=None):
         text = args.out.read_text()
         a, b = text.find("### The packing ladder"), text.find("### Straight fibers")
         if a >= 0:
-            old_head = next(ln for ln in text.splitlines() if ln.startswith("Machine:"))
-            lines += [
-                text[a : b if b > a else len(text)].rstrip(),
-                "",
-                f"(The ladder above is from the earlier run: {old_head})",
-                "",
-            ]
+            ladder = text[a : b if b > a else len(text)].rstrip()
+            lines += [ladder, ""]
+            if "(The ladder above is from" not in ladder:
+                old_head = next(ln for ln in text.splitlines() if ln.startswith("Machine:"))
+                lines += [f"(The ladder above is from the earlier run: {old_head})", ""]
     if not args.skip_box:
         lines += [
             "### Straight fibers in a box: `fill builtin:box --crimp t1a --length 25 --fill "
