@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
@@ -423,8 +424,8 @@ def threads() -> int:
 
 def in_threads(kernel, count, serial_below, *args):
     """Run ``kernel(lo, hi, *args)`` over the items ``0 .. count`` in contiguous chunks on
-    ``threads()`` threads (``CHUNKS_PER_THREAD`` chunks each, taken as threads come free);
-    on the calling thread alone when ``count < serial_below``.
+    ``threads()`` threads, the calling one among them (``CHUNKS_PER_THREAD`` chunks each,
+    taken as threads come free); on the calling thread alone when ``count < serial_below``.
 
     The kernels are serial and release the GIL (``nogil``): one compilation each, not the
     two a ``parallel=True`` kernel costs a first run, and callers' threads (a UI, a batch
@@ -436,13 +437,27 @@ def in_threads(kernel, count, serial_below, *args):
     if count < serial_below or n <= 1:
         kernel(0, count, *args)
         return
-    if _pool_size < n:
-        _pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="fiberfill")
-        _pool_size = n
-    edges = np.linspace(0, count, n * CHUNKS_PER_THREAD + 1).astype(np.int64)
-    jobs = [_pool.submit(kernel, int(a), int(b), *args) for a, b in zip(edges[:-1], edges[1:])]
-    for job in jobs:
-        job.result()
+    if _pool_size < n - 1:
+        _pool = ThreadPoolExecutor(max_workers=n - 1, thread_name_prefix="fiberfill")
+        _pool_size = n - 1
+    edges = np.linspace(0, count, n * CHUNKS_PER_THREAD + 1).astype(np.int64).tolist()
+    chunks = iter(zip(edges[:-1], edges[1:], strict=True))
+    lock = threading.Lock()
+
+    def work():
+        while True:
+            with lock:
+                span = next(chunks, None)
+            if span is None:
+                return
+            kernel(span[0], span[1], *args)
+
+    helpers = [_pool.submit(work) for _ in range(n - 1)]
+    try:
+        work()
+    finally:
+        for job in helpers:
+            job.result()
 
 
 def pose_fibers(local, offsets, mids, centers, rotations):
