@@ -280,3 +280,26 @@ def test_a_forked_child_fills_on_its_own_threads():
 
 def _fill_count(n):
     return ff.fill(ff.builtin("blob"), n, rng=2, measures="none").n_fibers
+
+
+def test_fills_on_several_threads_at_once_share_the_pool():
+    # The studio and batch workers fill from their own threads; each call takes chunks
+    # itself and shares the pool, and every result is the one a lone fill gives.
+    import threading
+
+    shape = ff.builtin("blob")
+    grid = ff.sdf_grid(shape, max_fiber_length=10.0)
+    alone = ff.fill(shape, 3000, grid=grid, rng=5, measures="none").points
+    got = {}
+
+    def one(k):
+        got[k] = ff.fill(shape, 3000, grid=grid, rng=5, measures="none").points
+
+    workers = [threading.Thread(target=one, args=(k,)) for k in range(4)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join(timeout=120)
+    assert len(got) == 4
+    for points in got.values():
+        np.testing.assert_array_equal(points, alone)

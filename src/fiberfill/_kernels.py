@@ -402,6 +402,7 @@ def _fit_range(
 
 _pool: ThreadPoolExecutor | None = None
 _pool_size = 0
+_pool_lock = threading.Lock()
 #: ``in_threads`` cuts the items into this many chunks a thread, so that a thread that
 #: drew easy fibers takes more of them.
 CHUNKS_PER_THREAD = 8
@@ -437,9 +438,11 @@ def in_threads(kernel, count, serial_below, *args):
     if count < serial_below or n <= 1:
         kernel(0, count, *args)
         return
-    if _pool_size < n - 1:
-        _pool = ThreadPoolExecutor(max_workers=n - 1, thread_name_prefix="fiberfill")
-        _pool_size = n - 1
+    with _pool_lock:  # fills may start on several threads at once (the studio, a batch)
+        if _pool_size < n - 1:
+            _pool = ThreadPoolExecutor(max_workers=n - 1, thread_name_prefix="fiberfill")
+            _pool_size = n - 1
+        pool = _pool
     edges = np.linspace(0, count, n * CHUNKS_PER_THREAD + 1).astype(np.int64).tolist()
     chunks = iter(zip(edges[:-1], edges[1:], strict=True))
     lock = threading.Lock()
@@ -452,7 +455,7 @@ def in_threads(kernel, count, serial_below, *args):
                 return
             kernel(span[0], span[1], *args)
 
-    helpers = [_pool.submit(work) for _ in range(n - 1)]
+    helpers = [pool.submit(work) for _ in range(n - 1)]
     try:
         work()
     finally:
