@@ -256,14 +256,16 @@ class Studio:
             agg = fill(shape, **kwargs, grid=grid, progress=progress)
         return self.results.get(req["key"], lambda: (agg, shape, grid))
 
-    def measures(self, req, agg, shape) -> dict:
-        """The exact-distance measures (SPEC §7), added to the aggregate's own."""
+    def measures(self, req, agg, shape, grid) -> dict:
+        """The measures of SPEC §7 at the command line's default level (``fast``: exact
+        where cheap, by the fill's ``grid`` where not), added to the aggregate's own."""
         from ..measure import fit_measures
 
         if "vertex_containment" not in agg.measures:
             t0 = time.perf_counter()
-            extra = fit_measures(shape, agg.points, agg.counts, agg.lengths,
-                                 rng=np.random.default_rng(agg.params["seed"]))  # fmt: skip
+            rng = np.random.default_rng(agg.params["seed"])
+            extra = fit_measures(shape, agg.points, agg.counts, agg.lengths, level="fast",
+                                 grid=grid, rng=rng)  # fmt: skip
             extra["measure_seconds"] = time.perf_counter() - t0
             agg.measures.update(extra)
         return agg.measures
@@ -453,8 +455,8 @@ class Studio:
                 )
             req = self.request(data.get("settings"))
             async with self._http_job():
-                agg, shape, _ = await self._run(self.fills, self.aggregate, req)
-                await self._run(self.measurer, self.measures, req, agg, shape)
+                agg, shape, grid = await self._run(self.fills, self.aggregate, req)
+                await self._run(self.measurer, self.measures, req, agg, shape, grid)
                 opts = lib.export_options(suffix, req["args"], shape)
                 folder = Path(tempfile.mkdtemp(prefix="export-", dir=self.folder))
                 stem = f"fiberfill-{Path(req['spec']).stem.replace('builtin:', '')}"
@@ -598,16 +600,17 @@ class Studio:
             agg, shape, grid = self.aggregate(req, progress)
             if state["latest"] != fill_id:
                 return None
-            return agg, shape, self.geometry(fill_id, req, agg, shape, grid)
+            return agg, shape, grid, self.geometry(fill_id, req, agg, shape, grid)
 
         measuring = [None]
 
-        async def measure(fill_id, req, agg, shape):
+        async def measure(fill_id, req, agg, shape, grid):
             """Measures after the redraw, in their own worker; a newer fill drops them."""
             await asyncio.sleep(0)
             if state["latest"] != fill_id:
                 return
-            measures = await loop.run_in_executor(self.measurer, self.measures, req, agg, shape)
+            measures = await loop.run_in_executor(self.measurer, self.measures, req, agg, shape,
+                                                  grid)  # fmt: skip
             if state["latest"] == fill_id:
                 await ws.send_json({"type": "measures", "id": fill_id,
                                     "measures": _jsonable(measures)})  # fmt: skip
@@ -640,9 +643,9 @@ class Studio:
                     done = await loop.run_in_executor(self.fills, job, fill_id, req, progress)
                     if done is None or state["latest"] != fill_id:
                         continue  # superseded while it ran: never shown late
-                    agg, shape, data = done
+                    agg, shape, grid, data = done
                     await ws.send_bytes(data)
-                    measuring[0] = asyncio.ensure_future(measure(fill_id, req, agg, shape))
+                    measuring[0] = asyncio.ensure_future(measure(fill_id, req, agg, shape, grid))
                 except _Superseded:
                     continue
                 except FiberfillError as exc:
