@@ -409,9 +409,10 @@ CHUNKS_PER_THREAD = 8
 
 
 def _forget_pool() -> None:
-    """A forked child has none of its parent's pool threads: it starts its own."""
-    global _pool, _pool_size
-    _pool, _pool_size = None, 0
+    """A forked child has none of its parent's pool threads (nor their lock's holder): it
+    starts its own."""
+    global _pool, _pool_size, _pool_lock
+    _pool, _pool_size, _pool_lock = None, 0, threading.Lock()
 
 
 os.register_at_fork(after_in_child=_forget_pool)
