@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean gallery blender-venv blender-extension
+.PHONY: demo test lint bench clean gallery blender-venv openpnm-venv blender-extension
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -42,6 +42,16 @@ $(BLENDER_VENV)/.installed:
 	$(BLENDER_VENV)/bin/pip install -q 'bpy==5.0.*' 'numpy<2'
 	touch $@
 blender-venv: $(BLENDER_VENV)/.installed
+
+# porespy's tortuosity needs openpnm, which brings mkl, tbb and Intel OpenMP (numba would
+# take up tbb): a venv of its own, without fiberfill; tests/test_voxel.py runs porespy in
+# it on a TIFF that fiberfill wrote, and skips when it is absent.
+OPENPNM_VENV := .venv-openpnm
+$(OPENPNM_VENV)/.installed:
+	$(PY) -m venv $(OPENPNM_VENV)
+	$(OPENPNM_VENV)/bin/pip install -q 'porespy>=2.4' openpnm 'tifffile>=2023.1'
+	touch $@
+openpnm-venv: $(OPENPNM_VENV)/.installed
 
 # dist/fiberfill-blender-VERSION.zip: the extension, with the wheels Blender does not ship.
 VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' pyproject.toml)

@@ -2,6 +2,8 @@
 fraction against the aggregate's volume, files readable by tifffile and porespy."""
 
 import json
+import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +13,8 @@ import fiberfill as ff
 from fiberfill.cli import main
 from fiberfill.stats import stats
 from fiberfill.voxel import FIBER, INSIDE, voxelize
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_voxelize_matches_the_naive_reference():
@@ -79,17 +83,24 @@ def test_porespy_reads_the_porosity(box_fill, tmp_path):
 
 
 def test_porespy_tortuosity_of_a_fiberfill_tif(box_fill, tmp_path):
-    """docs/materials.md: ``ps.simulations.tortuosity_fd`` on the void of the TIFF (it
-    needs openpnm, which is not in the test extra: docs/materials.md says why)."""
-    pytest.importorskip("openpnm", reason="openpnm is not installed (pip install openpnm)")
-    ps = pytest.importorskip("porespy", reason="porespy is an optional test dependency")
-    tifffile = pytest.importorskip("tifffile")
+    """docs/materials.md: ``ps.simulations.tortuosity_fd`` on the void of the TIFF, in the
+    venv that has openpnm (``make openpnm-venv``; docs/materials.md says why apart)."""
+    python = ROOT / ".venv-openpnm" / "bin" / "python"
+    if not python.is_file():
+        pytest.skip(f"the openpnm venv {python.parent.parent} is absent: run make openpnm-venv")
     path = tmp_path / "box.tif"
     ff.write(box_fill, path, voxel_size=0.5)
-    void = tifffile.imread(path) == 0  # [z, y, x]
-    res = ps.simulations.tortuosity_fd(void, axis=2)
+    script = (
+        "import sys, porespy as ps, tifffile\n"
+        "void = tifffile.imread(sys.argv[1]) == 0  # [z, y, x]\n"
+        "print(ps.simulations.tortuosity_fd(void, axis=2).tortuosity)\n"
+    )
+    run = subprocess.run([str(python), "-c", script, str(path)], capture_output=True,
+                         text=True, timeout=600)  # fmt: skip
+    assert run.returncode == 0, run.stderr[-2000:]
+    tortuosity = float(run.stdout.strip().splitlines()[-1])
     # 98 % void with thin straight fibers: the paths through it are nearly straight.
-    assert 1.0 <= res.tortuosity < 1.2
+    assert 1.0 <= tortuosity < 1.2
 
 
 def test_npy_output_and_sidecar(tmp_path, box_fill):
