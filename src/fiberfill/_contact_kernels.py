@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ._kernels import _rotate_into, _translated, _trilinear
+from ._kernels import _copy_rows, _rotate_into, _translated, _trilinear
 
 
 @njit(cache=True, inline="always")
@@ -540,11 +540,11 @@ def _free_one(points, mids, s, e, f, mid, step, rot_step, margin, must_fit, reac
             if p_ < best_p or (p_ == best_p and c_ > best_c):
                 best_p, best_c, best_m = p_, c_, m
                 if m >= 6:
-                    best_r[:, :] = cand
+                    _copy_rows(cand, best_r, n)
         if best_m < 6:
             cx, cy, cz = _translated(cx, cy, cz, best_m, step)
         else:
-            r[:, :] = best_r
+            _copy_rows(best_r, r, n)
         P = best_p
         moves += 1
     if moves:
