@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ._kernels import _copy_rows, _rotate_into, _translated, _trilinear
+from ._kernels import _copy_rows, _grid, _rotate_into, _translated, _trilinear
 
 
 @njit(cache=True, inline="always")
@@ -380,8 +380,8 @@ def independent_set(which, head, nb, rank, nf):
 
 
 @njit(cache=True, inline="always")
-def _penalty(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin, must_fit, pa, pu, pd,
-             pc, n_pairs, points, rho, prior, step, rot, kind):  # fmt: skip
+def _penalty(sdf, cx, cy, cz, r, n, margin, must_fit, pa, pu, pd, pc, n_pairs, points, rho,
+             prior, step, rot, kind):  # fmt: skip
     """``(P, C)`` of one pose: P the overlap with the listed pairs plus, for a fiber that
     must fit, how far its vertices are outside by ``margin``; C the paper's ``-sum sdf``.
 
@@ -393,7 +393,7 @@ def _penalty(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin, must_fit, p
     total = 0.0
     outside = 0.0
     for i in range(n):
-        d = _trilinear(values, ox, oy, oz, inv_h, h, cx + r[i, 0], cy + r[i, 1], cz + r[i, 2])
+        d = _trilinear(sdf, cx + r[i, 0], cy + r[i, 1], cz + r[i, 2])
         total -= d
         if must_fit and d > -margin:
             outside += d + margin
@@ -501,8 +501,7 @@ def _free_one(points, mids, s, e, f, mid, step, rot_step, margin, must_fit, reac
         if n_pairs <= cap:
             break
         cap = n_pairs
-    ox, oy, oz = origin[0], origin[1], origin[2]
-    inv_h = 1.0 / h
+    sdf = _grid(values, origin, h)
     cx, cy, cz = points[s + mid, 0], points[s + mid, 1], points[s + mid, 2]
     r = np.empty((n, 3))
     for i in range(n):
@@ -518,8 +517,8 @@ def _free_one(points, mids, s, e, f, mid, step, rot_step, margin, must_fit, reac
     cand = np.empty((n, 3))
     best_r = np.empty((n, 3))
     cs, sn = math.cos(rot_step), math.sin(rot_step)
-    P, C = _penalty(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin, must_fit,
-                    pa, pu, pd, pc, n_pairs, points, rho, 0, step, rot_step, 0)  # fmt: skip
+    P, C = _penalty(sdf, cx, cy, cz, r, n, margin, must_fit, pa, pu, pd, pc, n_pairs, points,
+                    rho, 0, step, rot_step, 0)  # fmt: skip
     moves = 0
     while moves < k_moves and P > 0.0:
         best_p = np.inf
@@ -528,15 +527,13 @@ def _free_one(points, mids, s, e, f, mid, step, rot_step, margin, must_fit, reac
         for m in range(12):
             if m < 6:
                 tx, ty, tz = _translated(cx, cy, cz, m, step)
-                p_, c_ = _penalty(values, ox, oy, oz, inv_h, h, tx, ty, tz, r, n, margin,
-                                  must_fit, pa, pu, pd, pc, n_pairs, points, rho, moves,
-                                  step, rot_step, 1)  # fmt: skip
+                p_, c_ = _penalty(sdf, tx, ty, tz, r, n, margin, must_fit, pa, pu, pd, pc,
+                                  n_pairs, points, rho, moves, step, rot_step, 1)  # fmt: skip
             else:
                 sign = 1.0 if m % 2 == 0 else -1.0
                 _rotate_into(r, cand, n, (m - 6) // 2, cs, sign * sn)
-                p_, c_ = _penalty(values, ox, oy, oz, inv_h, h, cx, cy, cz, cand, n, margin,
-                                  must_fit, pa, pu, pd, pc, n_pairs, points, rho, moves,
-                                  step, rot_step, 2)  # fmt: skip
+                p_, c_ = _penalty(sdf, cx, cy, cz, cand, n, margin, must_fit, pa, pu, pd, pc,
+                                  n_pairs, points, rho, moves, step, rot_step, 2)  # fmt: skip
             if p_ < best_p or (p_ == best_p and c_ > best_c):
                 best_p, best_c, best_m = p_, c_, m
                 if m >= 6:
@@ -592,15 +589,14 @@ def sweep(points, mids, offsets, fibers, block_start, colour_start, mid_index, s
 @njit(cache=True, parallel=True)
 def protrusion(points, offsets, which, margins, values, origin, h):
     """``(len(which),)``: sum over each fiber's vertices of ``max(0, sdf + margin)``."""
-    ox, oy, oz = origin[0], origin[1], origin[2]
-    inv_h = 1.0 / h
+    sdf = _grid(values, origin, h)
     m = which.shape[0]
     out = np.zeros(m)
     for t in prange(m):
         f = which[t]
         acc = 0.0
         for v in range(offsets[f], offsets[f + 1]):
-            d = _trilinear(values, ox, oy, oz, inv_h, h, points[v, 0], points[v, 1], points[v, 2])
+            d = _trilinear(sdf, points[v, 0], points[v, 1], points[v, 2])
             if d > -margins[f]:
                 acc += d + margins[f]
         out[t] = acc
@@ -706,8 +702,7 @@ def relax_step(points, out, offsets, mid_index, which, mids, start, seg, fib, da
     nx, ny, nz = dims[0], dims[1], dims[2]
     inv = 1.0 / cell
     pad_max = pad.max()
-    ox, oy, oz = origin[0], origin[1], origin[2]
-    inv_h = 1.0 / h
+    sdf = _grid(values, origin, h)
     eh = 0.5 * h
     for t in prange(which.shape[0]):
         f = which[t]
@@ -794,22 +789,16 @@ def relax_step(points, out, offsets, mid_index, which, mids, start, seg, fib, da
             mg = margins[f]
             for i in range(s, e):
                 x, y, z = points[i, 0], points[i, 1], points[i, 2]
-                dv = _trilinear(values, ox, oy, oz, inv_h, h, x, y, z)
+                dv = _trilinear(sdf, x, y, z)
                 over = dv + mg + extra
                 if over <= 0.0:
                     continue
                 if dv + mg > 0.0:
                     real = True
                 hit[f] = True
-                gx = _trilinear(values, ox, oy, oz, inv_h, h, x + eh, y, z) - _trilinear(
-                    values, ox, oy, oz, inv_h, h, x - eh, y, z
-                )
-                gy = _trilinear(values, ox, oy, oz, inv_h, h, x, y + eh, z) - _trilinear(
-                    values, ox, oy, oz, inv_h, h, x, y - eh, z
-                )
-                gz = _trilinear(values, ox, oy, oz, inv_h, h, x, y, z + eh) - _trilinear(
-                    values, ox, oy, oz, inv_h, h, x, y, z - eh
-                )
+                gx = _trilinear(sdf, x + eh, y, z) - _trilinear(sdf, x - eh, y, z)
+                gy = _trilinear(sdf, x, y + eh, z) - _trilinear(sdf, x, y - eh, z)
+                gz = _trilinear(sdf, x, y, z + eh) - _trilinear(sdf, x, y, z - eh)
                 gn = math.sqrt(gx * gx + gy * gy + gz * gz)
                 if gn < 1e-12:
                     continue

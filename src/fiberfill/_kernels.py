@@ -16,11 +16,22 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
-def _trilinear(values, ox, oy, oz, inv_h, h, x, y, z):
-    """Trilinear sample of a node grid; outside it, the boundary value plus the distance
-    to the grid box, so the value keeps growing away from the shape (SPEC §3)."""
+@njit(cache=True, inline="always")
+def _grid(values, origin, h):
+    """The grid as ``_trilinear`` reads it: ``values (nx, ny, nz)`` C-ordered, flattened,
+    with its shape, origin, ``1 / h`` and ``h``. Made once a kernel (or a pose), not once a
+    sample."""
     nx, ny, nz = values.shape
+    return (values.reshape(values.size), nx, ny, nz, origin[0], origin[1], origin[2],
+            1.0 / h, h)  # fmt: skip
+
+
+@njit(cache=True)
+def _trilinear(sdf, x, y, z):
+    """Trilinear sample of a node grid ``sdf = _grid(...)``; outside it, the boundary value
+    plus the distance to the grid box, so the value keeps growing away from the shape
+    (SPEC §3)."""
+    v, nx, ny, nz, ox, oy, oz, inv_h, h = sdf
     gx = (x - ox) * inv_h
     gy = (y - oy) * inv_h
     gz = (z - oz) * inv_h
@@ -40,10 +51,13 @@ def _trilinear(values, ox, oy, oz, inv_h, h, x, y, z):
     fx = gx - i
     fy = gy - j
     fz = gz - k
-    c00 = values[i, j, k] * (1.0 - fx) + values[i + 1, j, k] * fx
-    c10 = values[i, j + 1, k] * (1.0 - fx) + values[i + 1, j + 1, k] * fx
-    c01 = values[i, j, k + 1] * (1.0 - fx) + values[i + 1, j, k + 1] * fx
-    c11 = values[i, j + 1, k + 1] * (1.0 - fx) + values[i + 1, j + 1, k + 1] * fx
+    # The eight corners by their offsets from one flat index (the fit's inner loop).
+    sx = ny * nz
+    b = (i * ny + j) * nz + k
+    c00 = v[b] * (1.0 - fx) + v[b + sx] * fx
+    c10 = v[b + nz] * (1.0 - fx) + v[b + sx + nz] * fx
+    c01 = v[b + 1] * (1.0 - fx) + v[b + sx + 1] * fx
+    c11 = v[b + nz + 1] * (1.0 - fx) + v[b + sx + nz + 1] * fx
     c0 = c00 * (1.0 - fy) + c10 * fy
     c1 = c01 * (1.0 - fy) + c11 * fy
     return c0 * (1.0 - fz) + c1 * fz + ext
@@ -63,21 +77,20 @@ def sample_grid(values, origin, h, points):
 
 @njit(cache=True, nogil=True)
 def _sample_range(lo, hi, values, origin, h, points, out):
-    ox, oy, oz = origin[0], origin[1], origin[2]
-    inv_h = 1.0 / h
+    sdf = _grid(values, origin, h)
     for p in range(lo, hi):
-        out[p] = _trilinear(values, ox, oy, oz, inv_h, h, points[p, 0], points[p, 1], points[p, 2])
+        out[p] = _trilinear(sdf, points[p, 0], points[p, 1], points[p, 2])
 
 
 @njit(cache=True)
-def _score(values, ox, oy, oz, inv_h, h, cx, cy, cz, r, n, margin):
+def _score(sdf, cx, cy, cz, r, n, margin):
     """Objective of one pose: ``C = -sum sdf``, the largest sdf, and how many vertices
     are inside by ``margin``."""
     total = 0.0
     worst = -1e300
     inside = 0
     for i in range(n):
-        d = _trilinear(values, ox, oy, oz, inv_h, h, cx + r[i, 0], cy + r[i, 1], cz + r[i, 2])
+        d = _trilinear(sdf, cx + r[i, 0], cy + r[i, 1], cz + r[i, 2])
         total -= d
         if d > worst:
             worst = d
@@ -167,15 +180,14 @@ def _fit_one(
     ``(moves, status)``: status 0 fits, 1 stopped on a repeated pose, 2 hit the cap.
     """
     n = e - s
-    ox, oy, oz = origin[0], origin[1], origin[2]
-    inv_h = 1.0 / h
+    sdf = _grid(values, origin, h)
     cx, cy, cz = points[s + mid, 0], points[s + mid, 1], points[s + mid, 2]
     q = np.empty((n, 3))
     for i in range(n):
         q[i, 0] = points[s + i, 0] - cx
         q[i, 1] = points[s + i, 1] - cy
         q[i, 2] = points[s + i, 2] - cz
-    total, worst, inside = _score(values, ox, oy, oz, inv_h, h, cx, cy, cz, q, n, margin)
+    total, worst, inside = _score(sdf, cx, cy, cz, q, n, margin)
     H = hist.shape[1]
     if H > 0:
         hist[f, 0] = inside
@@ -226,7 +238,7 @@ def _fit_one(
             # Six translations: +-step along x, y, z.
             for m in range(6):
                 tx, ty, tz = _translated(cx, cy, cz, m, lstep)
-                t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, tx, ty, tz, r, n, margin)
+                t_, w_, in_ = _score(sdf, tx, ty, tz, r, n, margin)
                 if t_ > best:
                     best, best_move, best_worst, best_inside = t_, m, w_, in_
             # Six rotations: +-rot_step about x, y, z through the middle vertex.
@@ -234,7 +246,7 @@ def _fit_one(
                 axis = (m - 6) // 2
                 sign = 1.0 if m % 2 == 0 else -1.0
                 _rotate_into(r, cand, n, axis, cs, sign * sn)
-                t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, cx, cy, cz, cand, n, margin)
+                t_, w_, in_ = _score(sdf, cx, cy, cz, cand, n, margin)
                 if t_ > best:
                     best, best_move, best_worst, best_inside = t_, m, w_, in_
                     _copy_rows(cand, best_r, n)
@@ -305,7 +317,7 @@ def _fit_one(
                             tx = cx + back if axis == 0 else cx
                             ty = cy + back if axis == 1 else cy
                             tz = cz + back if axis == 2 else cz
-                            t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, tx, ty, tz, r,
+                            t_, w_, in_ = _score(sdf, tx, ty, tz, r,
                                                  n, margin)  # fmt: skip
                             if w_ > -margin:
                                 break
@@ -316,7 +328,7 @@ def _fit_one(
                         fc, fs = math.cos(frot), -sign * math.sin(frot)
                         for _ in range(int(lrot / frot + 0.5) - 1):
                             _rotate_into(r, cand, n, axis, fc, fs)
-                            t_, w_, in_ = _score(values, ox, oy, oz, inv_h, h, cx, cy, cz,
+                            t_, w_, in_ = _score(sdf, cx, cy, cz,
                                                  cand, n, margin)  # fmt: skip
                             if w_ > -margin:
                                 break

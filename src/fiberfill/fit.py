@@ -38,6 +38,9 @@ DEFAULT_ROT_STEP_MAX = 0.5
 #: Convergence histories are kept only up to this many moves, for this many fibers.
 _HISTORY_MOVES = 256
 _HISTORY_FIBERS = 200_000
+#: The fibers to adjust are taken along a Z-order curve of cubes of this many grid cells
+#: (``spatial_order``): at a million fibers the fit runs about a third faster.
+SPATIAL_CELLS = 2.0
 
 
 @dataclass(frozen=True)
@@ -201,6 +204,25 @@ def _worst(points, counts, margins, grid):
     return np.maximum.reduceat(d, fiber_offsets(counts)[:-1])
 
 
+def _spread3(v):
+    """The bits of ``v (N,) uint64`` (below 2**21) spread to every third bit."""
+    v = v & np.uint64(0x1FFFFF)
+    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
+                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):  # fmt: skip
+        v = (v | (v << np.uint64(shift))) & np.uint64(mask)
+    return v
+
+
+def spatial_order(centres: np.ndarray, lo: np.ndarray, cell: float) -> np.ndarray:
+    """The order ``(N,)`` that walks ``centres (N, 3)`` along a Z-order (Morton) curve of
+    cubes of side ``cell``: fibers taken in it sample the same grid cells one after
+    another, from the processor's cache."""
+    ijk = np.clip((centres - lo) * (1.0 / cell), 0, 2**21 - 1).astype(np.uint64)
+    code = (_spread3(ijk[:, 0]) << np.uint64(2)) | (_spread3(ijk[:, 1]) << np.uint64(1))
+    code |= _spread3(ijk[:, 2])
+    return np.argsort(code, kind="stable")
+
+
 def _adjust(points, offsets, which, mids, steps, rots, margins, grid, params, history):
     hist = np.zeros((len(which), history), np.int32)
     moves, status = _kernels.fit_fibers(
@@ -287,6 +309,10 @@ def fit(
     worst = np.maximum.reduceat(d, offsets[:-1]) if nf else d
     del d
     active = np.flatnonzero(worst > 0)
+    # Taken in space order, fiber after fiber reads the grid from the cache (the same
+    # result: each fiber is fitted on its own).
+    active = active[spatial_order(points[offsets[active] + mids[active]], grid.origin,
+                                  SPATIAL_CELLS * grid.h)]  # fmt: skip
     history = _HISTORY_MOVES + 1 if 0 < len(active) <= _HISTORY_FIBERS else 0
 
     t0 = time.perf_counter()
@@ -295,6 +321,7 @@ def fit(
     hist_all = []
     # Chunks only to report progress; every fiber is independent.
     n_chunks = 1 if progress is None else min(20, max(1, len(active) // 2048))
+    done = 0
     for part in np.array_split(active, n_chunks) if len(active) else []:
         mv, st, hist = _adjust(
             points, offsets, part, mids, steps, rots, margins, grid, params, history
@@ -302,8 +329,9 @@ def fit(
         moves[part] = mv
         fits[part] = st == 0
         hist_all.append(hist)
+        done += len(part)
         if progress is not None:
-            progress(0.0 if not len(active) else (part[-1] + 1) / (active[-1] + 1))
+            progress(done / len(active))
     seconds = time.perf_counter() - t0
     rounds = int(moves.max()) if nf else 0
 

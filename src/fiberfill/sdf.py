@@ -105,6 +105,10 @@ class SDFGrid:
     build_seconds: float = 0.0
     info: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        # The kernels read the values flattened in C order (``_kernels._grid``).
+        self.values = np.ascontiguousarray(self.values)
+
     @property
     def shape(self) -> tuple[int, int, int]:
         return self.values.shape
