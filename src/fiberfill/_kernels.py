@@ -82,6 +82,40 @@ def _sample_range(lo, hi, values, origin, h, points, out):
         out[p] = _trilinear(sdf, points[p, 0], points[p, 1], points[p, 2])
 
 
+def fiber_worst(values, origin, h, points, offsets, margins, near=-1.0):
+    """Each fiber's largest ``sdf + margins[f]`` over its vertices ``(F,)`` and how many of
+    its vertices have ``sdf <= 0`` ``(F,) int64``, from one read of the grid a vertex and no
+    ``(V,)`` temporaries; with ``near >= 0`` also which vertices have ``|sdf| <= near``
+    ``(V,) bool`` (else an empty array)."""
+    nf = offsets.shape[0] - 1
+    worst = np.empty(nf)
+    inside = np.empty(nf, np.int64)
+    mask = np.empty(points.shape[0] if near >= 0 else 0, np.bool_)
+    serial_below = SERIAL_BELOW * nf // max(points.shape[0], 1)  # fibers of that many points
+    in_threads(_worst_range, nf, serial_below, values, origin, h, points, offsets, margins,
+               float(near), worst, inside, mask)  # fmt: skip
+    return worst, inside, mask
+
+
+@njit(cache=True, nogil=True)
+def _worst_range(lo, hi, values, origin, h, points, offsets, margins, near, worst, inside, mask):
+    sdf = _grid(values, origin, h)
+    keep = mask.shape[0] > 0
+    for f in range(lo, hi):
+        w = -np.inf
+        c = 0
+        for p in range(offsets[f], offsets[f + 1]):
+            d = _trilinear(sdf, points[p, 0], points[p, 1], points[p, 2])
+            if d <= 0.0:
+                c += 1
+            if d + margins[f] > w:
+                w = d + margins[f]
+            if keep:
+                mask[p] = abs(d) <= near
+        worst[f] = w
+        inside[f] = c
+
+
 @njit(cache=True)
 def _score(sdf, cx, cy, cz, r, n, margin):
     """Objective of one pose: ``C = -sum sdf``, the largest sdf, and how many vertices
@@ -476,10 +510,11 @@ def in_threads(kernel, count, serial_below, *args):
             job.result()
 
 
-def pose_fibers(local, offsets, mids, centers, rotations):
+def pose_fibers(local, offsets, mids, centers, rotations, out=None):
     """``points (V, 3)``: each fiber's local vertices rotated about its middle vertex by
-    ``rotations[f]`` and moved so that the middle vertex lands on ``centers[f]``."""
-    out = np.empty_like(local)
+    ``rotations[f]`` and moved so that the middle vertex lands on ``centers[f]``; into
+    ``out`` where given, which may be ``local``."""
+    out = np.empty_like(local) if out is None else out
     count = offsets.shape[0] - 1
     serial_below = SERIAL_BELOW * count // max(local.shape[0], 1)  # fibers of that many points
     in_threads(_pose_range, count, serial_below, local, offsets, mids, centers, rotations, out)
@@ -656,6 +691,7 @@ def warm_up() -> None:
     offsets = np.array([0, 3], np.int64)
     one = np.ones(1)
     sample_grid(values, origin, 1.0, pts)
+    fiber_worst(values, origin, 1.0, pts, offsets, one, 0.0)
     pose_fibers(pts, offsets, np.ones(1, np.int64), np.zeros((1, 3)), np.eye(3)[None])
     fit_fibers(
         pts.copy(),

@@ -200,8 +200,7 @@ class FitResult:
 
 def _worst(points, counts, margins, grid):
     """Largest ``sdf + margin`` of each fiber of ``points`` (by the grid)."""
-    d = grid.sample(points) + np.repeat(margins, counts)
-    return np.maximum.reduceat(d, fiber_offsets(counts)[:-1])
+    return grid.fiber_worst(points, fiber_offsets(counts), margins)[0]
 
 
 def _spread3(v):
@@ -303,11 +302,8 @@ def fit(
         raise FiberfillError("fit margins must be finite numbers")
 
     # Which fibers have a vertex outside: only those are adjusted.
-    d = grid.sample(points)
-    inside_before = float(np.mean(d <= 0)) if len(d) else 1.0
-    d += np.repeat(margins, counts)
-    worst = np.maximum.reduceat(d, offsets[:-1]) if nf else d
-    del d
+    worst, inside = grid.fiber_worst(points, offsets, margins)
+    inside_before = float(inside.sum() / len(points)) if len(points) else 1.0
     active = np.flatnonzero(worst > 0)
     # Taken in space order, fiber after fiber reads the grid from the cache (the same
     # result: each fiber is fitted on its own).

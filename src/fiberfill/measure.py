@@ -123,19 +123,19 @@ def surface_coverage(
     *,
     distance: float | None = None,
     grid=None,
-    values: np.ndarray | None = None,
+    near: np.ndarray | None = None,
 ) -> float:
     """Share of ``surface (S, 3)`` points with a vertex of ``points (V, 3)`` within
-    ``distance`` (default ``COVERAGE_DISTANCE`` times the box's largest side): how much of
-    the shape's outline the aggregate draws. A ``grid`` drops the vertices farther than
-    ``distance`` from the surface first (their ``|sdf|`` says so, to within a cell;
-    ``values (V,)``: the grid's ``sdf`` of the points, when already read)."""
+    ``distance`` (default ``coverage_distance(shape)``): how much of the shape's outline
+    the aggregate draws. A ``grid`` drops the vertices farther than ``distance`` from the
+    surface first (their ``|sdf|`` says so, to within a cell; ``near (V,) bool``: those
+    with ``|sdf| <= distance + grid.h``, when already read)."""
     if distance is None:
-        lo, hi = (np.asarray(b, float) for b in shape.bounds)
-        distance = COVERAGE_DISTANCE * float((hi - lo).max())
+        distance = coverage_distance(shape)
     if grid is not None and len(points):
-        values = grid.sample(points) if values is None else values
-        points = points[np.abs(values) <= distance + grid.h]
+        if near is None:
+            near = np.abs(grid.sample(points)) <= distance + grid.h
+        points = points[near]
     if not len(points) or not len(surface):
         return 0.0
     points = np.ascontiguousarray(points, np.float64)
@@ -156,6 +156,13 @@ def _ball_points(n: int) -> np.ndarray:
     return dirs * radii[:, None]
 
 
+def coverage_distance(shape: Shape) -> float:
+    """The surface coverage's distance: ``COVERAGE_DISTANCE`` times the largest side of the
+    shape's box."""
+    lo, hi = (np.asarray(b, float) for b in shape.bounds)
+    return COVERAGE_DISTANCE * float((hi - lo).max())
+
+
 def _uniform_coverage(shape, count, surface, rng, grid=None):
     """The expected coverage of ``count`` uniformly random interior points: the reference.
 
@@ -165,8 +172,7 @@ def _uniform_coverage(shape, count, surface, rng, grid=None):
     ball (by the grid, cheap). Without a grid, ``count`` (at most ``MAX_EXACT_VERTICES``)
     uniform points are drawn and counted.
     """
-    lo, hi = (np.asarray(b, float) for b in shape.bounds)
-    distance = COVERAGE_DISTANCE * float((hi - lo).max())
+    distance = coverage_distance(shape)
     if grid is None:
         uniform, _ = _uniform_interior(shape, min(count, MAX_EXACT_VERTICES), rng)
         return surface_coverage(shape, uniform, surface, distance=distance)
@@ -272,25 +278,37 @@ def uniformity(
     return out
 
 
-def _fast_containment(shape, points, counts, grid):
+def _fast_containment(shape, points, counts, grid, sub):
     """Containment and protrusion at the fast level: by the exact distance where it is
     cheap (``Shape.cheap_sdf``: the simple analytic shapes), else by the fill's grid, whose
     nodes hold the exact distance near the surface (trilinear reads between them are off
-    by less than ``grid_error``, recorded)."""
+    by less than ``grid_error``, recorded).
+
+    Returns ``(depth, near, out)``: the depth ``-sdf`` of the vertices ``sub``, and for the
+    grid the vertices within the coverage distance of the surface (``surface_coverage``'s
+    ``near``; None for the exact distance). The grid is read once a vertex, without a
+    ``(V,)`` array of distances (``SDFGrid.fiber_worst``)."""
+    offsets = fiber_offsets(counts)
     if not shape.cheap_sdf:
-        d, source = grid.sample(points), "grid"
+        near_distance = coverage_distance(shape) + grid.h
+        worst, inside, near = grid.fiber_worst(points, offsets, np.zeros(len(counts)),
+                                               near_distance)  # fmt: skip
+        vertex_containment = inside.sum() / len(points)
+        depth, source = -grid.sample(points[sub]), "grid"
     else:
         d, source = shape.sdf(points), "exact"
-    worst_per_fiber = np.maximum.reduceat(d, fiber_offsets(counts)[:-1])
+        worst = np.maximum.reduceat(d, offsets[:-1])
+        vertex_containment = np.mean(d <= 0)
+        depth, near = -d[sub], None
     out = {
-        "vertex_containment": float(np.mean(d <= 0)),
-        "fiber_containment": float(np.mean(worst_per_fiber <= 0)),
-        "worst_protrusion": max(0.0, float(d.max())),
+        "vertex_containment": float(vertex_containment),
+        "fiber_containment": float(np.mean(worst <= 0)),
+        "worst_protrusion": max(0.0, float(worst.max())),
         "distance_source": source,
     }
     if source == "grid":
         out["grid_error"] = float(GRID_ERROR_CELLS * grid.h)
-    return d, out
+    return depth, near, out
 
 
 def fit_measures(
@@ -363,20 +381,19 @@ def fit_measures(
         out.update(uniformity(shape, pts, rng, samples=samples, depth=-d))
     else:
         pts, sub_counts = points, counts
-        d, out = _fast_containment(shape, points, counts, grid)
         # The uniformity and the depth distribution from a random subset of the vertices
         # (their noise, depth_ks_noise and the Poisson CV, follows the subset's size).
         sub = slice(None)
         if len(points) > FAST_VERTICES:
             sub = np.sort(rng.choice(len(points), FAST_VERTICES, replace=False))
-        out.update(uniformity(shape, points[sub], rng, samples=FAST_REFERENCE, depth=-d[sub],
+        depth, near, out = _fast_containment(shape, points, counts, grid, sub)
+        out.update(uniformity(shape, points[sub], rng, samples=FAST_REFERENCE, depth=depth,
                               grid=grid))  # fmt: skip
     out["worst_protrusion_rel"] = out["worst_protrusion"] / float(np.mean(lengths))
     out["measured_fibers"] = int(len(sub_counts))
     out["measures_level"] = level
     surface = surface_points(shape, samples, rng, None if full else grid)
-    grid_d = None if full or out.get("distance_source") != "grid" else d
-    cov = surface_coverage(shape, points, surface, grid=grid, values=grid_d)
+    cov = surface_coverage(shape, points, surface, grid=grid, near=None if full else near)
     out["surface_coverage"] = cov
     out["surface_coverage_uniform"] = _uniform_coverage(shape, len(points), surface, rng, grid)
     out["surface_coverage_se"] = float(math.sqrt(max(cov * (1 - cov), 1e-12) / len(surface)))

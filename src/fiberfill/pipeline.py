@@ -323,27 +323,43 @@ def make_fibers(
         lengths.append(lens)
         counts.append(np.full(c, k.n_vertices, np.int64))
         radii.append(np.full(c, k.radius))
-        colors.append(np.tile(k.color if k.color else (np.nan,) * 3, (c, 1)))
+        colors.append((k.color, c))
         kind_ids.append(np.full(c, i, np.int32))
-    colors = np.concatenate(colors).astype(np.float32)
-    if np.isnan(colors).all():
-        colors = None
+    if any(color and c for color, c in colors):  # uncoloured kinds are grey beside them
+        colors = _joined(
+            [
+                np.tile(np.asarray(color if color else (UNCOLORED_GREY,) * 3, np.float32), (c, 1))
+                for color, c in colors
+            ]
+        )
     else:
-        colors = np.where(np.isnan(colors), np.float32(UNCOLORED_GREY), colors)
-    return Fibers(np.concatenate(parts), np.concatenate(counts), np.concatenate(lengths),
-                  np.concatenate(radii), colors, np.concatenate(kind_ids))  # fmt: skip
+        colors = None
+    return Fibers(_joined(parts), _joined(counts), _joined(lengths), _joined(radii), colors,
+                  _joined(kind_ids))  # fmt: skip
+
+
+def _joined(arrays):
+    """The arrays end to end; one kind's own array, not a copy of it (a million fibers'
+    vertices are 800 MB)."""
+    return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
 
 
 def place_fibers(
-    fibers: Fibers, grid: SDFGrid, bounds: tuple[np.ndarray, np.ndarray], rng, density=None
+    fibers: Fibers,
+    grid: SDFGrid,
+    bounds: tuple[np.ndarray, np.ndarray],
+    rng,
+    density=None,
+    out=None,
 ) -> np.ndarray:
     """Initial placement (§3.2.1): ``(V, 3)`` posed vertices, each fiber's middle vertex at
     a uniform random point inside (or following a ``density`` field of ``density.py``), in
-    a uniform random orientation."""
+    a uniform random orientation; written into ``out`` where given (``fibers.points``
+    itself may be it)."""
     lo, hi = (np.asarray(b, float) for b in bounds)
     centers = interior_points(grid, lo, hi, len(fibers.counts), rng, density=density)
     rotations = random_rotations(len(fibers.counts), rng)
-    return placement(fibers.points, fibers.counts, centers, rotations)
+    return placement(fibers.points, fibers.counts, centers, rotations, out=out)
 
 
 def _seed(rng):
@@ -513,7 +529,8 @@ def fill(
     # Fibers in their local frames (§3.1), then the initial placement (§3.2.1).
     fibers = make_fibers(kinds, per_kind, gen)
     t0 = time.perf_counter()
-    fibers.points = place_fibers(fibers, grid, shape.bounds, gen, density_field)
+    fibers.points = place_fibers(fibers, grid, shape.bounds, gen, density_field,
+                                 out=fibers.points)  # fmt: skip
     t1 = time.perf_counter() - t0
 
     # Adjustment (§3.2.2).

@@ -64,7 +64,12 @@ def random_rotations(count: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def placement(
-    local: np.ndarray, counts: np.ndarray, centers: np.ndarray, rotations: np.ndarray
+    local: np.ndarray,
+    counts: np.ndarray,
+    centers: np.ndarray,
+    rotations: np.ndarray,
+    *,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Pose fibers given in their local frames.
 
@@ -78,6 +83,9 @@ def placement(
         Where each fiber's middle vertex goes.
     rotations : (F, 3, 3) float64
         Each fiber's orientation.
+    out : (V, 3) float64 C-contiguous, optional
+        Where to write the posed vertices; it may be ``local`` itself (each fiber reads its
+        middle vertex before it writes), saving a ``(V, 3)`` array.
 
     Returns
     -------
@@ -85,10 +93,16 @@ def placement(
     """
     offsets = fiber_offsets(counts)
     mids = np.asarray(counts, np.int64) // 2
+    local = np.ascontiguousarray(local, np.float64)
+    if out is not None and (out.shape != local.shape or out.dtype != np.float64
+                            or not out.flags.c_contiguous):  # fmt: skip
+        raise FiberfillError(f"placement out is {out.dtype} {out.shape}; need float64 "
+                             f"{local.shape}, C-contiguous")  # fmt: skip
     return _kernels.pose_fibers(
-        np.ascontiguousarray(local, np.float64),
+        local,
         offsets,
         mids,
         np.ascontiguousarray(centers, np.float64),
         np.ascontiguousarray(rotations, np.float64),
+        out,
     )
