@@ -1,4 +1,5 @@
-"""The on-disk grid cache: hit, miss on every key part, corrupt files rebuilt, clear, CLI."""
+"""The on-disk grid cache: hit, miss on every key part, corrupt files rebuilt, clear, CLI;
+and the parsed-mesh cache beside it."""
 
 from __future__ import annotations
 
@@ -125,3 +126,90 @@ def test_clear_and_cli(cache_dir, mesh, capsys):
     assert "removed 2 cached grids" in capsys.readouterr().out
     assert cache.entries() == []
     assert cache.clear() == (0, 0)
+
+
+def _icosphere_file(folder, name="ball.ply"):
+    path = folder / name
+    trimesh.creation.icosphere(subdivisions=2, radius=5.0).export(path)
+    return path
+
+
+def test_mesh_file_is_parsed_once(cache_dir, tmp_path):
+    path = _icosphere_file(tmp_path)
+    first = ff.load_mesh(path, scale_to=20.0)
+    (entry,) = [p for p in cache.entries() if p.suffix == cache.MESH_SUFFIX]
+    again = ff.load_mesh(path, scale_to=20.0)
+    np.testing.assert_array_equal(first.vertices, again.vertices)
+    np.testing.assert_array_equal(first.faces, again.faces)
+    assert again.name == first.name and again.source == first.source
+    # A fresh process reads it from the cache without importing trimesh at all.
+    import subprocess
+    import sys
+
+    code = (f"import sys, fiberfill as ff; m = ff.load_mesh({str(path)!r}, scale_to=20.0); "
+            "print(len(m.vertices), 'trimesh' in sys.modules)")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()  # fmt: skip
+    assert out == [str(len(first.vertices)), "False"]
+    # Other bytes are another key; no cache neither reads nor writes.
+    path.write_bytes(path.read_bytes().replace(b"ply", b"ply\ncomment edited", 1))
+    ff.load_mesh(path)
+    assert sum(p.suffix == cache.MESH_SUFFIX for p in cache.entries()) == 2
+    entry.unlink()
+    other = path.with_name("other.ply")
+    other.write_bytes(path.read_bytes().replace(b"ply", b"ply\ncomment other", 1))
+    ff.load_mesh(other, cache=False)
+    assert sum(p.suffix == cache.MESH_SUFFIX for p in cache.entries()) == 1
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "header", "indices"])
+def test_corrupt_mesh_entry_is_parsed_again(cache_dir, tmp_path, damage):
+    path = _icosphere_file(tmp_path)
+    good = ff.load_mesh(path)
+    (entry,) = [p for p in cache.entries() if p.suffix == cache.MESH_SUFFIX]
+    blob = bytearray(entry.read_bytes())
+    if damage == "truncate":
+        blob = blob[:-50]
+    elif damage == "flip":
+        blob[-3] ^= 0x10
+    elif damage == "header":
+        blob[20:40] = b"x" * 20
+    else:  # a well-formed entry whose faces point past the vertices
+        header_len = int.from_bytes(blob[7:15], "little")
+        header = __import__("json").loads(blob[15 : 15 + header_len])
+        body = bytearray(blob[15 + header_len :])
+        body[-8:] = (10**6).to_bytes(8, "little")
+        cache._write(entry, {k: header[k] for k in ("key", "vertices", "faces", "meta")},
+                     [bytes(body)])  # fmt: skip
+        blob = bytearray(entry.read_bytes())
+    entry.write_bytes(bytes(blob))
+    again = ff.load_mesh(path)
+    np.testing.assert_array_equal(again.vertices, good.vertices)
+    np.testing.assert_array_equal(again.faces, good.faces)
+    assert cache.load_mesh(entry.name[: -len(cache.MESH_SUFFIX)]) is not None  # whole again
+
+
+def test_point_clouds_and_gltf_are_not_kept_parsed(cache_dir, tmp_path):
+    s = trimesh.creation.icosphere(subdivisions=2, radius=5.0)
+    cloud = tmp_path / "cloud.ply"
+    with open(cloud, "w") as f:
+        f.write(f"ply\nformat ascii 1.0\nelement vertex {len(s.vertices)}\n")
+        f.write("".join(f"property float {n}\n" for n in ("x", "y", "z", "nx", "ny", "nz")))
+        f.write("end_header\n")
+        for p, n in zip(s.vertices, s.vertex_normals, strict=True):
+            f.write(" ".join(f"{v:.7g}" for v in (*p, *n)) + "\n")
+    assert isinstance(ff.load_mesh(cloud), ff.PointCloud)
+    glb = tmp_path / "ball.glb"
+    s.export(glb)  # a glTF may read other files: parsed every time
+    assert isinstance(ff.load_mesh(glb), ff.Mesh)
+    assert cache.entries() == []
+
+
+def test_cache_cli_counts_meshes(cache_dir, tmp_path, capsys):
+    from fiberfill.cli import main
+
+    ff.sdf_grid(ff.load_mesh(_icosphere_file(tmp_path)), resolution=16)
+    assert main(["cache", "info"]) == 0
+    assert "1 cached grids, 1 parsed meshes" in capsys.readouterr().out
+    assert main(["cache", "clear"]) == 0
+    assert "removed 2 cached grids and meshes" in capsys.readouterr().out

@@ -13,6 +13,7 @@ from reference import fit_one, pose, trilinear
 import fiberfill as ff
 from fiberfill import _kernels
 from fiberfill.crimp import crimped_fibers
+from fiberfill.fit import fit, spatial_order
 from fiberfill.place import random_rotations
 
 
@@ -72,6 +73,56 @@ def test_pose_kernel_matches_reference():
     want = np.concatenate([pose(f, c, r) for f, c, r in zip(local.reshape(5, 7, 3), centers, rots)])
     np.testing.assert_allclose(got, want, atol=1e-12)
     np.testing.assert_allclose(got.reshape(5, 7, 3)[:, 3], centers, atol=1e-12)
+
+
+def test_pose_in_place_is_the_same_pose():
+    rng = np.random.default_rng(1)
+    local, _ = crimped_fibers(40, "t2d", 6.0, n_vertices=11, rng=rng)
+    centers, rots = rng.standard_normal((40, 3)), random_rotations(40, rng)
+    want = ff.place.placement(local, np.full(40, 11), centers, rots)
+    got = ff.place.placement(local, np.full(40, 11), centers, rots, out=local)
+    assert got is local
+    np.testing.assert_array_equal(got, want)
+    with pytest.raises(ff.FiberfillError, match="placement out"):
+        ff.place.placement(local, np.full(40, 11), centers, rots, out=local[:, :2])
+
+
+def test_fiber_worst_is_the_sampled_maximum(sphere_grid):
+    shape, grid = sphere_grid
+    rng = np.random.default_rng(2)
+    counts = rng.integers(2, 12, 300)
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    points = rng.uniform(-11.0, 11.0, (offsets[-1], 3))  # some beyond the grid's box
+    margins = rng.uniform(-0.5, 0.5, 300)
+    d = trilinear(grid.values, grid.origin, grid.h, points)
+    worst, inside, near = grid.fiber_worst(points, offsets, margins, near=1.5)
+    want = [np.max(d[a:b] + m) for a, b, m in zip(offsets[:-1], offsets[1:], margins)]
+    np.testing.assert_allclose(worst, want, atol=1e-9)
+    np.testing.assert_array_equal(inside, [np.sum(d[a:b] <= 0) for a, b in
+                                           zip(offsets[:-1], offsets[1:])])  # fmt: skip
+    np.testing.assert_array_equal(near, np.abs(grid.sample(points)) <= 1.5)
+    assert grid.fiber_worst(points, offsets, margins)[0].tolist() == worst.tolist()
+
+
+def test_fit_does_not_depend_on_the_order_of_the_fibers(sphere_grid):
+    # The fit takes fibers in space order (fit.spatial_order); each is fitted on its own,
+    # so shuffling the input shuffles the output and changes nothing else.
+    shape, grid = sphere_grid
+    rng = np.random.default_rng(3)
+    local, lengths = crimped_fibers(500, "t2d", 6.0, n_vertices=9, rng=rng)
+    counts = np.full(500, 9)
+    posed = ff.place.placement(local, counts, rng.uniform(-7.5, 7.5, (500, 3)),
+                               random_rotations(500, rng))  # fmt: skip
+    params = ff.FitParams(misfit="keep")
+    a = fit(posed, counts, lengths, grid, params, rng=rng, margins=np.zeros(500))
+    perm = rng.permutation(500)
+    rows = (perm[:, None] * 9 + np.arange(9)).ravel()
+    b = fit(posed[rows], counts, lengths[perm], grid, params, rng=rng, margins=np.zeros(500))
+    assert a.moves.sum() > 500
+    np.testing.assert_array_equal(b.points, a.points[rows])
+    np.testing.assert_array_equal(b.moves, a.moves[perm])
+    order = spatial_order(rng.uniform(-5, 5, (1000, 3)), np.full(3, -5.0), 0.5)
+    np.testing.assert_array_equal(np.sort(order), np.arange(1000))
 
 
 def test_rotations_are_uniform_and_proper():

@@ -1,4 +1,5 @@
-"""On-disk cache of signed distance grids, so a second fill of the same mesh skips the build.
+"""On-disk cache of signed distance grids, so a second fill of the same mesh skips the build,
+and of parsed mesh files, so a second read of the same file skips the parser.
 
 A grid is stored in one file named by its key: the SHA-256 of everything the values depend
 on (the mesh's vertices after any transform, its faces or normals, the method, the
@@ -31,6 +32,9 @@ __all__ = [
     "grid_key",
     "load_grid",
     "store_grid",
+    "mesh_key",
+    "load_mesh",
+    "store_mesh",
     "clear",
     "entries",
     "recall",
@@ -44,6 +48,9 @@ log = logging.getLogger(__name__)
 ENV = "FIBERFILL_CACHE_DIR"
 _MAGIC = b"FFSDF1\n"
 _SUFFIX = ".sdfgrid"
+#: Parsed mesh files (``store_mesh``): a mesh read again skips trimesh, its import and its
+#: parser (a second of a command's start-up for the bunny).
+MESH_SUFFIX = ".mesh"
 #: A temporary grid whose writer is still alive is left alone unless it is this old (s).
 _STALE_SECONDS = 24 * 3600
 
@@ -75,6 +82,81 @@ def _path(key: str) -> Path:
     return cache_dir() / f"{key}{_SUFFIX}"
 
 
+def _write(path: Path, header: dict, payloads) -> Path | None:
+    """One cache file: magic, the JSON header (with the payload's size and SHA-256), then
+    the ``payloads`` (buffers) end to end, written atomically; None where the folder is
+    not writable."""
+    digest = hashlib.sha256()
+    for part in payloads:
+        digest.update(part)
+    header = header | {
+        "payload_bytes": sum(memoryview(part).nbytes for part in payloads),
+        "payload_sha256": digest.hexdigest(),
+    }
+    head = json.dumps(header).encode()
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        sweep()
+        with atomic_path(path, alone=True) as tmp, open(tmp, "wb") as f:
+            f.write(_MAGIC)
+            f.write(struct.pack("<Q", len(head)))
+            f.write(head)
+            for part in payloads:
+                f.write(part)
+    except (OSError, FiberfillError) as exc:
+        log.warning("cannot write the cache in %s: %s", folder, exc)
+        return None
+    return path
+
+
+def _read(path: Path, key: str, what: str) -> tuple[dict, memoryview] | None:
+    """``(header, payload)`` of a cache file written by ``_write`` under ``key``, or None.
+
+    A missing file is a miss. A file that does not check out (wrong magic, short, header
+    unreadable, key or size mismatch, payload hash mismatch) is logged, deleted and
+    reported as a miss, so the caller rebuilds it.
+    """
+    try:
+        blob = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        log.warning("cannot read cached %s %s: %s", what, path, exc)
+        return None
+    try:
+        if not blob.startswith(_MAGIC):
+            raise ValueError("not a fiberfill cache file")
+        p = len(_MAGIC)
+        (n,) = struct.unpack_from("<Q", blob, p)
+        p += 8
+        header = json.loads(blob[p : p + n].decode())
+        p += n
+        if not isinstance(header, dict) or not isinstance(header.get("meta", {}), dict):
+            raise ValueError("header is not a JSON object with a meta object")
+        if header["key"] != key:
+            raise ValueError("header does not match the key")
+        if not isinstance(header["payload_sha256"], str):
+            raise ValueError("header has no payload checksum")
+        if header["payload_bytes"] != len(blob) - p:
+            raise ValueError(
+                f"payload is {len(blob) - p} bytes, expected {header['payload_bytes']} (truncated?)"
+            )
+        payload = memoryview(blob)[p:]
+        if hashlib.sha256(payload).hexdigest() != header["payload_sha256"]:
+            raise ValueError("payload checksum mismatch")
+    except (ValueError, KeyError, TypeError, struct.error, UnicodeDecodeError) as exc:
+        _corrupt(path, what, exc)
+        return None
+    return header, payload
+
+
+def _corrupt(path: Path, what: str, exc: Exception) -> None:
+    log.warning("cached %s %s is corrupt (%s); rebuilding it", what, path, exc)
+    with contextlib.suppress(OSError):
+        path.unlink()
+
+
 def store_grid(
     key: str, values: np.ndarray, origin: np.ndarray, h: float, meta: dict
 ) -> Path | None:
@@ -91,7 +173,6 @@ def store_grid(
         JSON-serialisable details stored beside the values (method, build info).
     """
     values = np.ascontiguousarray(values, dtype=np.float32)
-    payload = values.data
     header = {
         "key": key,
         "shape": list(values.shape),
@@ -99,84 +180,82 @@ def store_grid(
         "origin": [float(x) for x in origin],
         "h": float(h),
         "meta": meta,
-        "payload_bytes": values.nbytes,
-        "payload_sha256": hashlib.sha256(payload).hexdigest(),
     }
-    head = json.dumps(header).encode()
-    folder = cache_dir()
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        path = _path(key)
-        sweep()
-        with atomic_path(path, alone=True) as tmp, open(tmp, "wb") as f:
-            f.write(_MAGIC)
-            f.write(struct.pack("<Q", len(head)))
-            f.write(head)
-            f.write(payload)
-    except (OSError, FiberfillError) as exc:
-        log.warning("cannot write the grid cache in %s: %s", folder, exc)
-        return None
-    log.info("cached grid %s in %s", values.shape, path)
+    path = _write(_path(key), header, [values.data])
+    if path is not None:
+        log.info("cached grid %s in %s", values.shape, path)
     return path
 
 
 def load_grid(key: str) -> tuple[np.ndarray, np.ndarray, float, dict] | None:
-    """The grid stored under ``key`` as ``(values, origin, h, meta)``, or None.
-
-    A missing file is a miss. A file that does not check out (wrong magic, short, header
-    unreadable, key or size mismatch, payload hash mismatch) is logged, deleted and
-    reported as a miss, so the caller rebuilds it.
-    """
+    """The grid stored under ``key`` as ``(values, origin, h, meta)``, or None (a miss,
+    or a file that does not check out: deleted, see ``_read``)."""
     path = _path(key)
-    try:
-        blob = path.read_bytes()
-    except FileNotFoundError:
+    read = _read(path, key, "grid")
+    if read is None:
         return None
-    except OSError as exc:
-        log.warning("cannot read cached grid %s: %s", path, exc)
-        return None
+    header, payload = read
     try:
-        if not blob.startswith(_MAGIC):
-            raise ValueError("not a fiberfill grid file")
-        p = len(_MAGIC)
-        (n,) = struct.unpack_from("<Q", blob, p)
-        p += 8
-        header = json.loads(blob[p : p + n].decode())
-        p += n
-        if not isinstance(header, dict) or not isinstance(header.get("meta", {}), dict):
-            raise ValueError("header is not a JSON object with a meta object")
         shape = tuple(int(x) for x in header["shape"])
         dtype = np.dtype(header["dtype"])
-        nbytes = int(np.prod(shape)) * dtype.itemsize
-        if header["key"] != key or dtype != np.float32 or len(shape) != 3:
-            raise ValueError("header does not match the key")
-        if not isinstance(header["payload_sha256"], str):
-            raise ValueError("header has no payload checksum")
-        if header["payload_bytes"] != nbytes or len(blob) - p != nbytes:
-            raise ValueError(f"payload is {len(blob) - p} bytes, expected {nbytes} (truncated?)")
-        payload = memoryview(blob)[p:]
-        if hashlib.sha256(payload).hexdigest() != header["payload_sha256"]:
-            raise ValueError("payload checksum mismatch")
+        if dtype != np.float32 or len(shape) != 3 or int(np.prod(shape)) * 4 != len(payload):
+            raise ValueError("header does not describe the payload")
         values = np.frombuffer(payload, dtype=dtype).reshape(shape).copy()
         origin = np.asarray(header["origin"], dtype=np.float64)
         h = float(header["h"])
         if origin.shape != (3,) or not np.isfinite(values).all() or not h > 0:
             raise ValueError("grid values, origin or spacing are invalid")
-    except (ValueError, KeyError, TypeError, struct.error, UnicodeDecodeError) as exc:
-        log.warning("cached grid %s is corrupt (%s); rebuilding it", path, exc)
-        with contextlib.suppress(OSError):
-            path.unlink()
+    except (ValueError, KeyError, TypeError) as exc:
+        _corrupt(path, "grid", exc)
         return None
     return values, origin, h, dict(header.get("meta") or {})
 
 
+def mesh_key(path: Path, data: bytes, reader: str) -> str:
+    """The key of a mesh file's parsed arrays: its bytes, its suffix and the ``reader``
+    that parsed them (trimesh's version and options)."""
+    return grid_key("mesh", path.suffix.lower(), reader, np.frombuffer(data, np.uint8))
+
+
+def store_mesh(key: str, vertices: np.ndarray, faces: np.ndarray) -> Path | None:
+    """Keep a parsed mesh's ``vertices (V, 3) float64`` and ``faces (F, 3) int64`` under
+    ``key`` (from :func:`mesh_key`), so the next read of the same file skips the parser."""
+    vertices = np.ascontiguousarray(vertices, np.float64)
+    faces = np.ascontiguousarray(faces, np.int64)
+    header = {"key": key, "vertices": len(vertices), "faces": len(faces), "meta": {}}
+    return _write(cache_dir() / f"{key}{MESH_SUFFIX}", header, [vertices.data, faces.data])
+
+
+def load_mesh(key: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(vertices, faces)`` stored under ``key``, or None (a miss, or a file that does not
+    check out: deleted)."""
+    path = cache_dir() / f"{key}{MESH_SUFFIX}"
+    read = _read(path, key, "mesh")
+    if read is None:
+        return None
+    header, payload = read
+    try:
+        nv, nf = int(header["vertices"]), int(header["faces"])
+        if nv < 0 or nf < 0 or 24 * (nv + nf) != len(payload):
+            raise ValueError("header does not describe the payload")
+        vertices = np.frombuffer(payload[: 24 * nv], np.float64).reshape(nv, 3).copy()
+        faces = np.frombuffer(payload[24 * nv :], np.int64).reshape(nf, 3).copy()
+        if not np.isfinite(vertices).all() or (nf and (faces.min() < 0 or faces.max() >= nv)):
+            raise ValueError("vertices or faces are invalid")
+    except (ValueError, KeyError, TypeError) as exc:
+        _corrupt(path, "mesh", exc)
+        return None
+    return vertices, faces
+
+
 def entries() -> list[Path]:
-    """The cached grid files (temporary files being written, or left by a killed run, are
-    not cached grids)."""
+    """The cached grid and mesh files (temporary files being written, or left by a killed
+    run, are not cached files)."""
     folder = cache_dir()
     if not folder.is_dir():
         return []
-    return sorted(p for p in folder.glob(f"*{_SUFFIX}") if not p.name.startswith("."))
+    return sorted(p for suffix in (_SUFFIX, MESH_SUFFIX) for p in folder.glob(f"*{suffix}")
+                  if not p.name.startswith("."))  # fmt: skip
 
 
 def _alive(pid: int) -> bool:
@@ -222,7 +301,7 @@ def sweep() -> tuple[int, int]:
 
 
 def clear() -> tuple[int, int]:
-    """Delete every cached grid; returns ``(files, bytes)`` removed."""
+    """Delete every cached grid and mesh; returns ``(files, bytes)`` removed."""
     files, nbytes = sweep()
     for path in entries():
         try:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import io as io_text
 import json
 import math
@@ -327,7 +328,9 @@ def build_parser() -> argparse.ArgumentParser:
         "formula (always used for point clouds)",
     )
     g.add_argument(
-        "--no-cache", action="store_true", help="build the mesh's grid afresh; do not cache it"
+        "--no-cache",
+        action="store_true",
+        help="parse the mesh file and build its grid afresh; cache neither",
     )
     g = fill.add_argument_group("adjustment")
     g.add_argument("--step", type=_number, help="translation step (default: one fiber segment)")
@@ -655,7 +658,7 @@ def cmd_fill(args) -> int:
         import numba
 
         numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
-    shape = shape_from_spec(args.shape, scale_to=args.scale_to)
+    shape = shape_from_spec(args.shape, scale_to=args.scale_to, cache=not args.no_cache)
     from .cli_materials import check_voxel_outputs, density_field, parts_fill
 
     field = density_field(args, shape)
@@ -831,13 +834,20 @@ def cmd_cache(args) -> int:
 
     if args.action == "clear":
         files, nbytes = cache.clear()
-        print(f"removed {files} cached grids ({nbytes / 2**20:.1f} MiB) from {cache.cache_dir()}")
+        print(
+            f"removed {files} cached grids and meshes ({nbytes / 2**20:.1f} MiB) from "
+            f"{cache.cache_dir()}"
+        )
         return 0
     stale, _ = cache.sweep()
     paths = cache.entries()
     size = sum(p.stat().st_size for p in paths)
+    meshes = sum(p.suffix == cache.MESH_SUFFIX for p in paths)
     swept = f" (removed {stale} stale temporary files)" if stale else ""
-    print(f"{cache.cache_dir()}: {len(paths)} cached grids, {size / 2**20:.1f} MiB{swept}")
+    print(
+        f"{cache.cache_dir()}: {len(paths) - meshes} cached grids, {meshes} parsed meshes, "
+        f"{size / 2**20:.1f} MiB{swept}"
+    )
     return 0
 
 
@@ -857,6 +867,17 @@ def _first_line(exc) -> str:
 
 
 def main(argv=None) -> int:
+    """The ``fiberfill`` command; ``argv`` None reads ``sys.argv`` (the command itself)."""
+    try:
+        return _main(argv)
+    finally:
+        if argv is None:
+            # The process ends next: its last garbage collections would walk every object
+            # numba and numpy made (a third of a second here); none of them is garbage.
+            gc.freeze()
+
+
+def _main(argv) -> int:
     from ._util import ENV_PROBLEM
     from .io._atomic import Terminated, sigterm_raises
 

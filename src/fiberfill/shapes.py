@@ -650,7 +650,16 @@ def load_point_cloud(path: str | os.PathLike, *, scale_to: float | None = None) 
     return cloud.scaled_to(scale_to) if scale_to is not None else cloud
 
 
-def load_mesh(path: str | os.PathLike, *, scale_to: float | None = None) -> Mesh | PointCloud:
+#: Formats whose parsed arrays are cached by the file's bytes alone (a glTF may read other
+#: files, so it is parsed every time).
+CACHED_MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
+#: Bumped when ``load_mesh`` turns trimesh's output into arrays differently (the cache key).
+_MESH_READER = 1
+
+
+def load_mesh(
+    path: str | os.PathLike, *, scale_to: float | None = None, cache: bool = True
+) -> Mesh | PointCloud:
     """Read a triangle mesh (OBJ, PLY, STL, OFF, GLB/glTF) as a solid.
 
     A PLY file with vertices and normals (``nx ny nz``) but no faces is read as a
@@ -661,11 +670,46 @@ def load_mesh(path: str | os.PathLike, *, scale_to: float | None = None) -> Mesh
     path : path-like
     scale_to : float, optional
         Rescale about the bounding-box centre so the largest side is this long.
+    cache : bool
+        Keep the parsed vertices and faces in the on-disk cache (``cache.store_mesh``),
+        keyed by the file's bytes, and read them from there the next time: no trimesh
+        import and no parsing, about a second for the bunny.
     """
-    import trimesh
-
     path = Path(path)
     _check_path(path)
+    key = None
+    if cache and path.suffix.lower() in CACHED_MESH_SUFFIXES:
+        key, hit = _cached_mesh(path)
+        if hit is not None:
+            mesh = Mesh(*hit, name=path.stem, source=path)
+            return mesh.scaled_to(scale_to) if scale_to is not None else mesh
+    shape = _parsed_mesh(path)
+    if key is not None and isinstance(shape, Mesh):
+        from . import cache as _cache
+
+        _cache.store_mesh(key, shape.vertices, shape.faces)
+    return shape.scaled_to(scale_to) if scale_to is not None else shape
+
+
+def _cached_mesh(path: Path):
+    """``(key, (vertices, faces) or None)`` of a mesh file in the cache."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from . import cache as _cache
+
+    try:
+        data = path.read_bytes()
+        reader = f"trimesh {version('trimesh')}, fiberfill reader {_MESH_READER}"
+    except (OSError, PackageNotFoundError):
+        return None, None
+    key = _cache.mesh_key(path, data, reader)
+    return key, _cache.load_mesh(key)
+
+
+def _parsed_mesh(path: Path) -> Mesh | PointCloud:
+    """``load_mesh`` by trimesh, unscaled."""
+    import trimesh
+
     # Geometry only: textures would need Pillow and say nothing about the solid.
     opts = (
         {"process": False, "skip_materials": True}
@@ -675,7 +719,7 @@ def load_mesh(path: str | os.PathLike, *, scale_to: float | None = None) -> Mesh
     try:
         loaded = trimesh.load(path, **opts)
         if isinstance(loaded, trimesh.PointCloud):
-            return load_point_cloud(path, scale_to=scale_to)
+            return load_point_cloud(path)
         if not isinstance(loaded, trimesh.Trimesh):
             loaded = trimesh.load(path, force="mesh", **opts)
     except FiberfillError:
@@ -685,17 +729,19 @@ def load_mesh(path: str | os.PathLike, *, scale_to: float | None = None) -> Mesh
     faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))))
     if faces.size == 0:
         if _ply_normals(loaded) is not None:
-            return load_point_cloud(path, scale_to=scale_to)
+            return load_point_cloud(path)
         raise FiberfillError(
             f"mesh file {str(path)!r} has no triangles; fiberfill needs a triangle mesh "
             "or a point cloud with normals (PLY with nx ny nz)"
         )
-    mesh = Mesh(np.asarray(loaded.vertices), faces, name=path.stem, source=path)
-    return mesh.scaled_to(scale_to) if scale_to is not None else mesh
+    return Mesh(np.asarray(loaded.vertices), faces, name=path.stem, source=path)
 
 
-def shape_from_spec(spec: str | None, *, scale_to: float | None = None) -> Shape:
-    """``builtin:NAME``, a bare built-in name, or a mesh path; None is the blob."""
+def shape_from_spec(
+    spec: str | None, *, scale_to: float | None = None, cache: bool = True
+) -> Shape:
+    """``builtin:NAME``, a bare built-in name, or a mesh path; None is the blob. ``cache``
+    as for :func:`load_mesh`."""
     if spec is None:
         return builtin("blob")
     if spec.startswith("builtin:"):
@@ -705,7 +751,7 @@ def shape_from_spec(spec: str | None, *, scale_to: float | None = None) -> Shape
         return shape
     if spec.lower() in BUILTINS and not Path(spec).exists():
         return builtin(spec)
-    return load_mesh(spec, scale_to=scale_to)
+    return load_mesh(spec, scale_to=scale_to, cache=cache)
 
 
 def shape_from_description(desc: dict) -> Shape | None:
