@@ -54,6 +54,9 @@ print(json.dumps({"import": t1 - t0, "kernel load": t2 - t1, "shape + grid": t3 
 def _env(src):
     env = dict(os.environ)
     env["PYTHONPATH"] = str(src)
+    # Bytecode cached as after `pip install` (this machine's shell sets
+    # PYTHONDONTWRITEBYTECODE, which would recompile every module at every start).
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     return env
 
 
@@ -109,10 +112,12 @@ def main(argv):
                 walls[k].append(whole(src, ["builtin:blob", "-n", "2048"], out)[0])
                 split[k].append(parts(src, bunny, "50", 2048, out))
         big = {k: [] for k in srcs}
+        big_split = {k: [] for k in srcs}
         first = {k: [] for k in srcs}
         for _ in range(BIG_REPEATS):
             for k, src in srcs.items():
                 big[k].append(whole(src, [bunny, "--scale-to", "50", "-n", "1048576"], out))
+                big_split[k].append(parts(src, bunny, "50", 1048576, out))
                 first[k].append(first_run(src, tmp))
     names = list(srcs)
     rows = [["`fill builtin:blob -n 2048 -o x.npz` (s, whole command)"]
@@ -124,6 +129,9 @@ def main(argv):
                 + [statistics.median(w for w, _ in big[k]) for k in names])  # fmt: skip
     rows.append(["bunny 1M fibers, peak memory (GB)"]
                 + [max(m for _, m in big[k]) / 1024 for k in names])  # fmt: skip
+    for part in big_split[names[0]][0]:
+        rows.append([f"bunny 1M: {part} (s)"] + [
+            statistics.median(r[part] for r in big_split[k]) for k in names])  # fmt: skip
     rows.append(["first run, empty numba and grid caches (s)"]
                 + [statistics.median(first[k]) for k in names])  # fmt: skip
     load = os.getloadavg()[0]
@@ -133,7 +141,8 @@ def main(argv):
         "work shared the machine: compare the columns, not the absolute figures). The split "
         "times the CLI's own steps in one fresh process: importing fiberfill and its CLI, "
         "loading the compiled kernels from numba's cache, the shape and its cached grid, "
-        "the fill, the measures at the default level, and writing the npz."
+        "the fill, the measures at the default level, and writing the npz (for 2048 fibers "
+        "and for a million)."
     )
     how = "python benchmarks/bench_command.py [--src OLD/src] [--now SNAPSHOT/src]"
     write_section("command", "The whole command: start-up, fill, measures, write", body, how)

@@ -117,12 +117,14 @@ def test_a_cache_write_leaves_a_whole_grid_or_none(tmp_path, sig, monkeypatch):
     assert _temporaries(folder) == []
     monkeypatch.setenv(cache.ENV, str(folder))
     entries = cache.entries()
-    assert len(entries) <= 1
+    meshes = [e for e in entries if e.suffix == cache.MESH_SUFFIX]
+    assert len(meshes) <= 1 and len(entries) - len(meshes) <= 1
     if code != 0:
         assert sent and code == CODES[sig], err
         assert (tmp_path / "out.npz").read_bytes() == b"old"
-    for entry in entries:  # a whole grid: its checksum holds
-        assert cache.load_grid(entry.name.removesuffix(".sdfgrid")) is not None
+    for entry in entries:  # a whole grid or parsed mesh: its checksum holds
+        load = cache.load_mesh if entry in meshes else cache.load_grid
+        assert load(entry.name.removesuffix(entry.suffix)) is not None
 
 
 def test_an_interrupt_inside_numba_waits_until_numba_returns():
