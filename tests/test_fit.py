@@ -95,12 +95,14 @@ def test_fiber_worst_is_the_sampled_maximum(sphere_grid):
     points = rng.uniform(-11.0, 11.0, (offsets[-1], 3))  # some beyond the grid's box
     margins = rng.uniform(-0.5, 0.5, 300)
     d = trilinear(grid.values, grid.origin, grid.h, points)
-    worst, inside, near = grid.fiber_worst(points, offsets, margins, near=1.5)
+    pick = np.sort(rng.choice(len(points), 100, replace=False))
+    worst, inside, near, picked = grid.fiber_worst(points, offsets, margins, 1.5, pick)
     want = [np.max(d[a:b] + m) for a, b, m in zip(offsets[:-1], offsets[1:], margins)]
     np.testing.assert_allclose(worst, want, atol=1e-9)
     np.testing.assert_array_equal(inside, [np.sum(d[a:b] <= 0) for a, b in
                                            zip(offsets[:-1], offsets[1:])])  # fmt: skip
     np.testing.assert_array_equal(near, np.abs(grid.sample(points)) <= 1.5)
+    np.testing.assert_array_equal(picked, grid.sample(points[pick]))
     assert grid.fiber_worst(points, offsets, margins)[0].tolist() == worst.tolist()
 
 

@@ -82,25 +82,30 @@ def _sample_range(lo, hi, values, origin, h, points, out):
         out[p] = _trilinear(sdf, points[p, 0], points[p, 1], points[p, 2])
 
 
-def fiber_worst(values, origin, h, points, offsets, margins, near=-1.0):
+def fiber_worst(values, origin, h, points, offsets, margins, near=-1.0, pick=None):
     """Each fiber's largest ``sdf + margins[f]`` over its vertices ``(F,)`` and how many of
     its vertices have ``sdf <= 0`` ``(F,) int64``, from one read of the grid a vertex and no
     ``(V,)`` temporaries; with ``near >= 0`` also which vertices have ``|sdf| <= near``
-    ``(V,) bool`` (else an empty array)."""
+    ``(V,) bool`` (else an empty array), and the ``sdf`` of the vertices ``pick (K,)``
+    (sorted indices; else an empty array)."""
     nf = offsets.shape[0] - 1
     worst = np.empty(nf)
     inside = np.empty(nf, np.int64)
     mask = np.empty(points.shape[0] if near >= 0 else 0, np.bool_)
+    pick = np.zeros(0, np.int64) if pick is None else pick
+    picked = np.empty(pick.shape[0])
     serial_below = SERIAL_BELOW * nf // max(points.shape[0], 1)  # fibers of that many points
     in_threads(_worst_range, nf, serial_below, values, origin, h, points, offsets, margins,
-               float(near), worst, inside, mask)  # fmt: skip
-    return worst, inside, mask
+               float(near), pick, worst, inside, mask, picked)  # fmt: skip
+    return worst, inside, mask, picked
 
 
 @njit(cache=True, nogil=True)
-def _worst_range(lo, hi, values, origin, h, points, offsets, margins, near, worst, inside, mask):
+def _worst_range(lo, hi, values, origin, h, points, offsets, margins, near, pick, worst, inside,
+                 mask, picked):  # fmt: skip
     sdf = _grid(values, origin, h)
     keep = mask.shape[0] > 0
+    j = np.searchsorted(pick, offsets[lo])  # the first picked vertex of these fibers
     for f in range(lo, hi):
         w = -np.inf
         c = 0
@@ -112,6 +117,9 @@ def _worst_range(lo, hi, values, origin, h, points, offsets, margins, near, wors
                 w = d + margins[f]
             if keep:
                 mask[p] = abs(d) <= near
+            if j < pick.shape[0] and pick[j] == p:
+                picked[j] = d
+                j += 1
         worst[f] = w
         inside[f] = c
 

@@ -291,10 +291,11 @@ def _fast_containment(shape, points, counts, grid, sub):
     offsets = fiber_offsets(counts)
     if not shape.cheap_sdf:
         near_distance = coverage_distance(shape) + grid.h
-        worst, inside, near = grid.fiber_worst(points, offsets, np.zeros(len(counts)),
-                                               near_distance)  # fmt: skip
+        pick = np.arange(len(points)) if isinstance(sub, slice) else sub
+        worst, inside, near, d = grid.fiber_worst(points, offsets, np.zeros(len(counts)),
+                                                  near_distance, pick)  # fmt: skip
         vertex_containment = inside.sum() / len(points)
-        depth, source = -grid.sample(points[sub]), "grid"
+        depth, source = -d, "grid"
     else:
         d, source = shape.sdf(points), "exact"
         worst = np.maximum.reduceat(d, offsets[:-1])
