@@ -17,7 +17,6 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -215,6 +214,8 @@ def scene_xml(
     extent : float
         Size of the scene, to place the key light.
     """
+    from xml.sax.saxutils import quoteattr  # here: it imports urllib and http (20 ms)
+
     right, up, forward = camera.basis()
     eye = np.asarray(camera.origin)
     target = np.asarray(camera.target)
