@@ -677,33 +677,44 @@ def load_mesh(
     """
     path = Path(path)
     _check_path(path)
-    key = None
+    key = stamp = None
     if cache and path.suffix.lower() in CACHED_MESH_SUFFIXES:
-        key, hit = _cached_mesh(path)
+        key, stamp, hit = _cached_mesh(path)
         if hit is not None:
             mesh = Mesh(*hit, name=path.stem, source=path)
             return mesh.scaled_to(scale_to) if scale_to is not None else mesh
     shape = _parsed_mesh(path)
-    if key is not None and isinstance(shape, Mesh):
+    if key is not None and isinstance(shape, Mesh) and _stamp(path) == stamp:
+        # (Kept only if the file did not change between the hash and the parse.)
         from . import cache as _cache
 
         _cache.store_mesh(key, shape.vertices, shape.faces)
     return shape.scaled_to(scale_to) if scale_to is not None else shape
 
 
+def _stamp(path: Path):
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_size, st.st_mtime_ns, st.st_ino
+
+
 def _cached_mesh(path: Path):
-    """``(key, (vertices, faces) or None)`` of a mesh file in the cache."""
+    """``(key, stamp, (vertices, faces) or None)`` of a mesh file in the cache; ``stamp``
+    is the file's size, time and inode when it was hashed."""
     from importlib.metadata import PackageNotFoundError, version
 
     from . import cache as _cache
 
+    stamp = _stamp(path)
     try:
         data = path.read_bytes()
         reader = f"trimesh {version('trimesh')}, fiberfill reader {_MESH_READER}"
     except (OSError, PackageNotFoundError):
-        return None, None
+        return None, None, None
     key = _cache.mesh_key(path, data, reader)
-    return key, _cache.load_mesh(key)
+    return key, stamp, _cache.load_mesh(key)
 
 
 def _parsed_mesh(path: Path) -> Mesh | PointCloud:
