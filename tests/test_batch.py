@@ -178,18 +178,13 @@ def _same_as_fill(job, out, tmp):
     assert a.params == b.params
 
 
-def _grids():
-    """The cached grids (not the parsed meshes beside them)."""
-    return {p for p in cache.entries() if p.suffix != cache.MESH_SUFFIX}
-
-
 def test_batch_on_a_scheduler_with_two_workers(cluster, tmp_path):
     address, workers, addresses = cluster
     jobs_path = _jobs_file(tmp_path)
     jobs = load_jobs(jobs_path)
     assert len(jobs) == 37
     out = tmp_path / "out"
-    grids_before = _grids()
+    grids_before = set(cache.entries("grid"))
 
     # Kill one worker in the middle of the batch; Dask gives its jobs to the other.
     proc = subprocess.Popen(
@@ -227,7 +222,7 @@ def test_batch_on_a_scheduler_with_two_workers(cluster, tmp_path):
 
     # One grid a shape (sphere, torus, spot), shared by its jobs: the first builds and
     # caches it, the rest read it (analytic grids are cached too).
-    assert len(_grids() - grids_before) == 3
+    assert len(set(cache.entries("grid")) - grids_before) == 3
     rows = {r["job"]: r for r in _index(out)}
     assert len(rows) == 37
     failed = [r for r in rows.values() if r["status"] != "done"]

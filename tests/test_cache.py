@@ -137,7 +137,7 @@ def _icosphere_file(folder, name="ball.ply"):
 def test_mesh_file_is_parsed_once(cache_dir, tmp_path):
     path = _icosphere_file(tmp_path)
     first = ff.load_mesh(path, scale_to=20.0)
-    (entry,) = [p for p in cache.entries() if p.suffix == cache.MESH_SUFFIX]
+    (entry,) = cache.entries("mesh")
     again = ff.load_mesh(path, scale_to=20.0)
     np.testing.assert_array_equal(first.vertices, again.vertices)
     np.testing.assert_array_equal(first.faces, again.faces)
@@ -154,19 +154,19 @@ def test_mesh_file_is_parsed_once(cache_dir, tmp_path):
     # Other bytes are another key; no cache neither reads nor writes.
     path.write_bytes(path.read_bytes().replace(b"ply", b"ply\ncomment edited", 1))
     ff.load_mesh(path)
-    assert sum(p.suffix == cache.MESH_SUFFIX for p in cache.entries()) == 2
+    assert len(cache.entries("mesh")) == 2
     entry.unlink()
     other = path.with_name("other.ply")
     other.write_bytes(path.read_bytes().replace(b"ply", b"ply\ncomment other", 1))
     ff.load_mesh(other, cache=False)
-    assert sum(p.suffix == cache.MESH_SUFFIX for p in cache.entries()) == 1
+    assert len(cache.entries("mesh")) == 1
 
 
 @pytest.mark.parametrize("damage", ["truncate", "flip", "header", "indices"])
 def test_corrupt_mesh_entry_is_parsed_again(cache_dir, tmp_path, damage):
     path = _icosphere_file(tmp_path)
     good = ff.load_mesh(path)
-    (entry,) = [p for p in cache.entries() if p.suffix == cache.MESH_SUFFIX]
+    (entry,) = cache.entries("mesh")
     blob = bytearray(entry.read_bytes())
     if damage == "truncate":
         blob = blob[:-50]

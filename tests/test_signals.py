@@ -117,7 +117,7 @@ def test_a_cache_write_leaves_a_whole_grid_or_none(tmp_path, sig, monkeypatch):
     assert _temporaries(folder) == []
     monkeypatch.setenv(cache.ENV, str(folder))
     entries = cache.entries()
-    meshes = [e for e in entries if e.suffix == cache.MESH_SUFFIX]
+    meshes = cache.entries("mesh")
     assert len(meshes) <= 1 and len(entries) - len(meshes) <= 1
     if code != 0:
         assert sent and code == CODES[sig], err

@@ -78,8 +78,8 @@ def grid_key(*parts: object) -> str:
     return digest.hexdigest()
 
 
-def _path(key: str) -> Path:
-    return cache_dir() / f"{key}{_SUFFIX}"
+def _path(key: str, suffix: str = _SUFFIX) -> Path:
+    return cache_dir() / f"{key}{suffix}"
 
 
 def _write(path: Path, header: dict, payloads) -> Path | None:
@@ -223,13 +223,13 @@ def store_mesh(key: str, vertices: np.ndarray, faces: np.ndarray) -> Path | None
     vertices = np.ascontiguousarray(vertices, np.float64)
     faces = np.ascontiguousarray(faces, np.int64)
     header = {"key": key, "vertices": len(vertices), "faces": len(faces), "meta": {}}
-    return _write(cache_dir() / f"{key}{MESH_SUFFIX}", header, [vertices.data, faces.data])
+    return _write(_path(key, MESH_SUFFIX), header, [vertices.data, faces.data])
 
 
 def load_mesh(key: str) -> tuple[np.ndarray, np.ndarray] | None:
     """``(vertices, faces)`` stored under ``key``, or None (a miss, or a file that does not
     check out: deleted)."""
-    path = cache_dir() / f"{key}{MESH_SUFFIX}"
+    path = _path(key, MESH_SUFFIX)
     read = _read(path, key, "mesh")
     if read is None:
         return None
@@ -248,13 +248,14 @@ def load_mesh(key: str) -> tuple[np.ndarray, np.ndarray] | None:
     return vertices, faces
 
 
-def entries() -> list[Path]:
-    """The cached grid and mesh files (temporary files being written, or left by a killed
-    run, are not cached files)."""
+def entries(kind: str | None = None) -> list[Path]:
+    """The cached files, ``kind`` ``"grid"`` or ``"mesh"`` for one kind, None for both
+    (temporary files being written, or left by a killed run, are not cached files)."""
     folder = cache_dir()
     if not folder.is_dir():
         return []
-    return sorted(p for suffix in (_SUFFIX, MESH_SUFFIX) for p in folder.glob(f"*{suffix}")
+    suffixes = {"grid": (_SUFFIX,), "mesh": (MESH_SUFFIX,), None: (_SUFFIX, MESH_SUFFIX)}[kind]
+    return sorted(p for suffix in suffixes for p in folder.glob(f"*{suffix}")
                   if not p.name.startswith("."))  # fmt: skip
 
 

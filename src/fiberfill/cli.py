@@ -842,7 +842,7 @@ def cmd_cache(args) -> int:
     stale, _ = cache.sweep()
     paths = cache.entries()
     size = sum(p.stat().st_size for p in paths)
-    meshes = sum(p.suffix == cache.MESH_SUFFIX for p in paths)
+    meshes = len(cache.entries("mesh"))
     swept = f" (removed {stale} stale temporary files)" if stale else ""
     print(
         f"{cache.cache_dir()}: {len(paths) - meshes} cached grids, {meshes} parsed meshes, "

@@ -302,7 +302,7 @@ def fit(
         raise FiberfillError("fit margins must be finite numbers")
 
     # Which fibers have a vertex outside: only those are adjusted.
-    worst, inside = grid.fiber_worst(points, offsets, margins)
+    worst, inside, _, _ = grid.fiber_worst(points, offsets, margins)
     inside_before = float(inside.sum() / len(points)) if len(points) else 1.0
     active = np.flatnonzero(worst > 0)
     # Taken in space order, fiber after fiber reads the grid from the cache (the same
