@@ -5,13 +5,39 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean gallery blender-venv openpnm-venv blender-extension
+.PHONY: demo test lint bench clean gallery blender-venv openpnm-venv blender-extension toolchain inplace
 
-$(STAMP): pyproject.toml
+# The compiled core's sources: a change to any of them (or to a Python file) reinstalls the
+# package, and scikit-build-core recompiles only what changed (build/<wheel tag>).
+NATIVE := CMakeLists.txt $(wildcard src/native/*.cpp src/native/*.hpp)
+SOURCES := $(shell find src/fiberfill -name '*.py' -o -name '*.toml' -o -name '*.js' -o -name '*.html' -o -name '*.css' -o -name '*.obj' -o -name '*.md')
+
+# A C++17 compiler, CMake and Ninja build the core; on Debian they come from apt-get where
+# they are missing (as root), else the build says what is missing.
+toolchain:
+	@if ! command -v g++ >/dev/null || ! command -v cmake >/dev/null || ! command -v ninja >/dev/null; then \
+		if command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
+			apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq g++ cmake ninja-build; \
+		else echo "fiberfill needs g++, cmake and ninja to build its compiled core" >&2; fi; \
+	fi
+
+$(VENV)/.created:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[dev]'
+	touch $@
+
+$(STAMP): $(VENV)/.created pyproject.toml $(NATIVE) $(SOURCES) | toolchain
+	$(BIN)/pip install -q 'scikit-build-core>=0.10' 'nanobind>=2.4'
+	$(BIN)/pip install -q --no-build-isolation '.[dev]'
 	touch $(STAMP)
+
+# The compiled core built beside the sources (src/fiberfill/_core*.so), for quick runs with
+# PYTHONPATH=src while working on it; the installed package never uses it.
+inplace: $(VENV)/.created | toolchain
+	$(BIN)/pip install -q 'scikit-build-core>=0.10' 'nanobind>=2.4'
+	cmake -S . -B build/inplace -G Ninja -DPython_EXECUTABLE=$(abspath $(BIN))/python >/dev/null
+	cmake --build build/inplace
+	cp build/inplace/_core.*.so src/fiberfill/
 
 demo: $(STAMP)
 	mkdir -p demo-out
@@ -61,4 +87,4 @@ $(BLENDER_ZIP): $(STAMP) pyproject.toml scripts/build_blender_extension.py $(she
 blender-extension: $(BLENDER_ZIP)
 
 clean:
-	rm -rf $(VENV) demo-out
+	rm -rf $(VENV) demo-out build src/fiberfill/_core.*.so

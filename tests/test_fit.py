@@ -313,7 +313,7 @@ def test_kernels_give_the_same_result_on_any_number_of_threads():
 def test_threaded_kernels_release_the_gil():
     # A caller's other threads (Blender's UI, a batch worker) run while a fill works.
     ranges = (_kernels._fit_range, _kernels._crimp_range, _kernels._covered_range,
-              _kernels._sample_range, _kernels._pose_range)  # fmt: skip
+              _kernels._pose_range)  # fmt: skip
     for kernel in ranges:
         assert kernel.targetoptions.get("nogil") is True, kernel
 

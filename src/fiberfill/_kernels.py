@@ -11,9 +11,10 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
-import numba
 import numpy as np
 from numba import njit
+
+from . import _core, _threads
 
 
 @njit(cache=True, inline="always")
@@ -68,18 +69,33 @@ def _trilinear(sdf, x, y, z):
 SERIAL_BELOW = 1 << 18
 
 
+def _grid_args(values, origin, h):
+    """The grid as the compiled kernels read it: ``values`` C-contiguous float32 or float64,
+    ``origin (3,)`` float64, ``h`` a float."""
+    if values.dtype not in (np.float32, np.float64):
+        values = values.astype(np.float64)
+    values = np.ascontiguousarray(values)
+    origin = np.ascontiguousarray(origin, np.float64).reshape(3)
+    if values.ndim != 3 or min(values.shape) < 2:
+        raise ValueError(f"grid values have shape {values.shape}; (nx, ny, nz), each >= 2, is required")
+    return values, origin, float(h)
+
+
+def _rows3(points):
+    """``points`` as C-contiguous float64 ``(N, 3)``."""
+    points = np.ascontiguousarray(points, np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points have shape {points.shape}; (N, 3) is required")
+    return points
+
+
 def sample_grid(values, origin, h, points):
     """Trilinear samples ``(N,)`` of ``values (nx, ny, nz)`` at ``points (N, 3)``."""
+    values, origin, h = _grid_args(values, origin, h)
+    points = _rows3(points)
     out = np.empty(points.shape[0])
-    in_threads(_sample_range, points.shape[0], SERIAL_BELOW, values, origin, h, points, out)
+    _core.sample_grid(values, origin, h, points, out, threads())
     return out
-
-
-@njit(cache=True, nogil=True)
-def _sample_range(lo, hi, values, origin, h, points, out):
-    sdf = _grid(values, origin, h)
-    for p in range(lo, hi):
-        out[p] = _trilinear(sdf, points[p, 0], points[p, 1], points[p, 2])
 
 
 def fiber_worst(values, origin, h, points, offsets, margins, near=-1.0, pick=None):
@@ -473,9 +489,9 @@ os.register_at_fork(after_in_child=_forget_pool)
 
 
 def threads() -> int:
-    """The threads a kernel run by ``in_threads`` uses: numba's setting
-    (``NUMBA_NUM_THREADS``, ``numba.set_num_threads``)."""
-    return numba.get_num_threads()
+    """The threads a kernel uses (``_threads.threads``: ``fill(threads=)``, ``--threads``,
+    ``FIBERFILL_THREADS``)."""
+    return _threads.threads()
 
 
 def in_threads(kernel, count, serial_below, *args):

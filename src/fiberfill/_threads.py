@@ -1,0 +1,85 @@
+"""How many threads the compiled kernels use.
+
+Three settings, the first that is set wins: ``using_threads(n)`` for the calling thread
+(``fill(..., threads=n)``), ``set_threads(n)`` for the process (the CLI's ``--threads``), and
+the ``FIBERFILL_THREADS`` environment variable; else every core this process may run on.
+The kernels split independent items between threads, so the result is the same on any
+count; only the time changes.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+#: The environment variable that sets the kernels' threads.
+THREADS_ENV = "FIBERFILL_THREADS"
+
+_local = threading.local()
+_process: int | None = None
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its affinity mask, where the system has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def env_problem() -> str | None:
+    """``FIBERFILL_THREADS`` checked: the problem in one line, or None where it is unset or
+    a whole number >= 1. A bad value is removed from the environment (and ignored)."""
+    text = os.environ.get(THREADS_ENV)
+    if text is None or (text.strip().isdigit() and int(text) >= 1):
+        return None
+    del os.environ[THREADS_ENV]
+    return (
+        f"{THREADS_ENV} is {text!r}; it must be a whole number >= 1, or unset "
+        "(use --threads N to limit the threads)"
+    )
+
+
+def check_threads(n: object, what: str = "threads") -> int:
+    """``n`` as a thread count, or ValueError saying what is required."""
+    if isinstance(n, bool) or not isinstance(n, int | float) or n != int(n) or int(n) < 1:
+        raise ValueError(f"{what} is {n!r}; it must be a whole number >= 1")
+    return int(n)
+
+
+def threads() -> int:
+    """The worker threads a kernel called from this thread uses."""
+    n = getattr(_local, "n", None)
+    if n is not None:
+        return n
+    if _process is not None:
+        return _process
+    text = os.environ.get(THREADS_ENV, "").strip()
+    if text.isdigit() and int(text) >= 1:
+        return int(text)
+    return available_cores()
+
+
+def set_threads(n: int | None) -> None:
+    """The kernels' threads for the whole process (None: back to the environment or every
+    core)."""
+    global _process
+    _process = None if n is None else check_threads(n)
+
+
+@contextmanager
+def using_threads(n: int | None) -> Iterator[None]:
+    """Within the block, kernels called from this thread use ``n`` threads (None: no
+    change)."""
+    if n is None:
+        yield
+        return
+    n = check_threads(n)
+    previous = getattr(_local, "n", None)
+    _local.n = n
+    try:
+        yield
+    finally:
+        _local.n = previous

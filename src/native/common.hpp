@@ -1,0 +1,137 @@
+// Shared pieces of fiberfill's compiled core: array views, the thread loop, the grid's
+// trilinear sample. Kernels are plain loops over C-contiguous arrays; every check is done by
+// the Python wrapper before it calls in (the kernels trust shapes, dtypes and bounds).
+//
+// Results must be bit-identical to the numba kernels they replace: the core is built
+// without fast-math and with -ffp-contract=off (no fused multiply-add), and each kernel
+// keeps the numba code's order of operations.
+#pragma once
+
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstdint>
+#include <thread>
+#include <utility>
+#include <vector>
+
+namespace nb = nanobind;
+
+namespace ff {
+
+// A C-contiguous CPU array of any shape; the wrapper has checked its shape and dtype.
+template <class T>
+using Arr = nb::ndarray<T, nb::c_contig, nb::device::cpu>;
+using F64 = Arr<double>;
+using F32 = Arr<float>;
+using I64 = Arr<int64_t>;
+using I32 = Arr<int32_t>;
+using I8 = Arr<int8_t>;
+using U8 = Arr<uint8_t>;
+using Bool = Arr<bool>;
+
+// How many chunks a thread takes in parallel_for, so that a thread that drew easy items
+// takes more of them (the Python in_threads did the same).
+constexpr int64_t CHUNKS_PER_THREAD = 8;
+
+// Run fn(lo, hi) over the items 0 .. count in contiguous chunks on `threads` threads, the
+// calling one among them; on the calling thread alone when count < serial_below or
+// threads <= 1. Items must be independent, so the result never depends on the thread
+// count. Threads are started for the call and joined before it returns: no pool lives on
+// (nothing to forget in a forked child), and starting two threads costs about 0.1 ms.
+// The caller has released the GIL.
+template <class F>
+void parallel_for(int64_t count, int64_t serial_below, int threads, F&& fn) {
+    int64_t n = std::min<int64_t>(threads, count);
+    if (count <= 0) return;
+    if (count < serial_below || n <= 1) {
+        fn(int64_t(0), count);
+        return;
+    }
+    const int64_t chunks = n * CHUNKS_PER_THREAD;
+    std::atomic<int64_t> next{0};
+    auto work = [&]() {
+        for (;;) {
+            int64_t c = next.fetch_add(1);
+            if (c >= chunks) return;
+            int64_t lo = count * c / chunks, hi = count * (c + 1) / chunks;
+            if (lo < hi) fn(lo, hi);
+        }
+    };
+    std::vector<std::thread> pool;
+    pool.reserve(size_t(n - 1));
+    for (int64_t t = 0; t < n - 1; ++t) pool.emplace_back(work);
+    work();
+    for (auto& t : pool) t.join();
+}
+
+// A node grid as the trilinear sample reads it: values (nx, ny, nz) C-ordered, its origin,
+// 1 / h and h (numba's _kernels._grid).
+template <class T>
+struct Grid {
+    const T* v;
+    int64_t nx, ny, nz;
+    double ox, oy, oz, inv_h, h;
+};
+
+template <class T>
+inline Grid<T> make_grid(const Arr<const T>& values, const F64& origin, double h) {
+    const double* o = origin.data();
+    return Grid<T>{values.data(), int64_t(values.shape(0)), int64_t(values.shape(1)),
+                   int64_t(values.shape(2)), o[0], o[1], o[2], 1.0 / h, h};
+}
+
+// Trilinear sample of the grid; outside it, the boundary value plus the distance to the
+// grid box, so the value keeps growing away from the shape (SPEC §3). The same operations
+// in the same order as numba's _kernels._trilinear.
+template <class T>
+inline double trilinear(const Grid<T>& g, double x, double y, double z) {
+    double gx = (x - g.ox) * g.inv_h;
+    double gy = (y - g.oy) * g.inv_h;
+    double gz = (z - g.oz) * g.inv_h;
+    double ext = 0.0;
+    const double hx = double(g.nx) - 1.0, hy = double(g.ny) - 1.0, hz = double(g.nz) - 1.0;
+    if (gx < 0.0 || gx > hx || gy < 0.0 || gy > hy || gz < 0.0 || gz > hz) {
+        double cx = std::min(std::max(gx, 0.0), hx);
+        double cy = std::min(std::max(gy, 0.0), hy);
+        double cz = std::min(std::max(gz, 0.0), hz);
+        double dx = gx - cx, dy = gy - cy, dz = gz - cz;
+        ext = g.h * std::sqrt(dx * dx + dy * dy + dz * dz);
+        gx = cx;
+        gy = cy;
+        gz = cz;
+    }
+    int64_t i = std::min<int64_t>(int64_t(gx), g.nx - 2);
+    int64_t j = std::min<int64_t>(int64_t(gy), g.ny - 2);
+    int64_t k = std::min<int64_t>(int64_t(gz), g.nz - 2);
+    double fx = gx - double(i), fy = gy - double(j), fz = gz - double(k);
+    const int64_t sx = g.ny * g.nz, nz = g.nz;
+    const int64_t b = (i * g.ny + j) * nz + k;
+    const T* v = g.v;
+    double c00 = double(v[b]) * (1.0 - fx) + double(v[b + sx]) * fx;
+    double c10 = double(v[b + nz]) * (1.0 - fx) + double(v[b + sx + nz]) * fx;
+    double c01 = double(v[b + 1]) * (1.0 - fx) + double(v[b + sx + 1]) * fx;
+    double c11 = double(v[b + nz + 1]) * (1.0 - fx) + double(v[b + sx + nz + 1]) * fx;
+    double c0 = c00 * (1.0 - fy) + c10 * fy;
+    double c1 = c01 * (1.0 - fy) + c11 * fy;
+    return c0 * (1.0 - fz) + c1 * fz + ext;
+}
+
+// A numpy array that owns a std::vector's storage (call with the GIL held).
+template <class T>
+nb::ndarray<nb::numpy, T> to_numpy(std::vector<T>&& data, std::initializer_list<size_t> shape) {
+    auto* heap = new std::vector<T>(std::move(data));
+    nb::capsule owner(heap, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
+    return nb::ndarray<nb::numpy, T>(heap->data(), shape, owner);
+}
+
+template <class T>
+nb::ndarray<nb::numpy, T> to_numpy(std::vector<T>&& data) {
+    size_t n = data.size();
+    return to_numpy(std::move(data), {n});
+}
+
+}  // namespace ff
