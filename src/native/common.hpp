@@ -120,6 +120,56 @@ inline double trilinear(const Grid<T>& g, double x, double y, double z) {
     return c0 * (1.0 - fz) + c1 * fz + ext;
 }
 
+// The centre after translation move m (0 to 5: +x, -x, +y, -y, +z, -z) by step.
+inline void translated(double cx, double cy, double cz, int m, double step, double& tx,
+                       double& ty, double& tz) {
+    const double d = (m % 2 == 0) ? step : -step;
+    const int axis = m / 2;
+    tx = axis == 0 ? cx + d : cx;
+    ty = axis == 1 ? cy + d : cy;
+    tz = axis == 2 ? cz + d : cz;
+}
+
+// out = Rot_axis(angle) @ r for the n rows of r (n, 3), with c, s the angle's cos and sin.
+inline void rotate_into(const double* r, double* out, int64_t n, int axis, double c, double s) {
+    for (int64_t i = 0; i < n; ++i) {
+        const double x = r[3 * i], y = r[3 * i + 1], z = r[3 * i + 2];
+        if (axis == 0) {
+            out[3 * i] = x;
+            out[3 * i + 1] = c * y - s * z;
+            out[3 * i + 2] = s * y + c * z;
+        } else if (axis == 1) {
+            out[3 * i] = c * x + s * z;
+            out[3 * i + 1] = y;
+            out[3 * i + 2] = -s * x + c * z;
+        } else {
+            out[3 * i] = c * x - s * y;
+            out[3 * i + 1] = s * x + c * y;
+            out[3 * i + 2] = z;
+        }
+    }
+}
+
+// out (3, 3, row-major) = Rot_axis(angle) @ R; out must not alias R.
+inline void rotate_matrix(const double* R, double* out, int axis, double c, double s) {
+    for (int col = 0; col < 3; ++col) {
+        const double x = R[col], y = R[3 + col], z = R[6 + col];
+        if (axis == 0) {
+            out[col] = x;
+            out[3 + col] = c * y - s * z;
+            out[6 + col] = s * y + c * z;
+        } else if (axis == 1) {
+            out[col] = c * x + s * z;
+            out[3 + col] = y;
+            out[6 + col] = -s * x + c * z;
+        } else {
+            out[col] = c * x - s * y;
+            out[3 + col] = s * x + c * y;
+            out[6 + col] = z;
+        }
+    }
+}
+
 // A numpy array that owns a std::vector's storage (call with the GIL held).
 template <class T>
 nb::ndarray<nb::numpy, T> to_numpy(std::vector<T>&& data, std::initializer_list<size_t> shape) {
