@@ -32,7 +32,6 @@ from fiberfill.cli import main as cli_main
 
 PARTS = [
     ("t_queue", "waiting for a worker (from submit to start)"),
-    ("t_kernel_load", "numba kernel load (first job of a process)"),
     ("t_grid", "signed distance grid (build, or read from the cache)"),
     ("t_fill", "fill: placement + fit"),
     ("t_measures", "measures"),
@@ -64,7 +63,6 @@ def _serial(jobs, folder: Path) -> tuple[float, list[dict]]:
         m = ff.read(folder / f"{job.name}.npz").measures
         parts.append(
             {
-                "t_kernel_load": m["kernel_load_seconds"],
                 "t_grid": m["grid_seconds"],
                 "t_fill": m["fill_seconds"],
                 "t_measures": m["measure_seconds"],

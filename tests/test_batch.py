@@ -39,8 +39,8 @@ length = 4.0
 
 
 def _env():
-    # One numba thread per worker process: two workers share this machine's cores.
-    return os.environ | {"NUMBA_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+    # One kernel thread per worker process: two workers share this machine's cores.
+    return os.environ | {"FIBERFILL_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 
 
 def _stop(procs):

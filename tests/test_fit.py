@@ -356,3 +356,27 @@ def test_fills_on_several_threads_at_once_share_the_pool():
     assert len(got) == 4
     for points in got.values():
         np.testing.assert_array_equal(points, alone)
+
+
+def test_threads_setting_reaches_the_kernels(monkeypatch):
+    # fill(threads=), set_threads (the CLI's --threads) and FIBERFILL_THREADS, in that order.
+    from fiberfill import _threads
+
+    seen = []
+    real = _threads.threads
+    monkeypatch.setattr(_kernels, "threads", lambda: seen.append(real()) or seen[-1])
+    monkeypatch.setenv("FIBERFILL_THREADS", "3")
+    assert _threads.threads() == 3
+    _threads.set_threads(2)
+    try:
+        assert _threads.threads() == 2
+        with _threads.using_threads(1):
+            assert _threads.threads() == 1
+        ff.fill(ff.builtin("sphere"), 8, rng=1, measures="none", threads=1)
+        assert seen and set(seen) == {1}
+        assert _threads.threads() == 2
+    finally:
+        _threads.set_threads(None)
+    for bad in (0, -1, 1.5, "2", True, float("nan")):
+        with pytest.raises(ff.FiberfillError, match="threads"):
+            ff.fill(ff.builtin("sphere"), 8, rng=1, threads=bad)

@@ -745,13 +745,13 @@ def _cli(args, cwd, env=None, timeout=120):
 @pytest.mark.parametrize(
     "env, args, says",
     [
-        ({"NUMBA_NUM_THREADS": "0"}, ["fill", *SMALL], "NUMBA_NUM_THREADS"),
-        ({"NUMBA_NUM_THREADS": "abc"}, ["fill", *SMALL], "NUMBA_NUM_THREADS"),
+        ({"FIBERFILL_THREADS": "0"}, ["fill", *SMALL], "FIBERFILL_THREADS"),
+        ({"FIBERFILL_THREADS": "abc"}, ["fill", *SMALL], "FIBERFILL_THREADS"),
         ({}, ["fill", "big.obj", *SMALL], "coordinates"),  # segfaulted in igl before
         ({}, ["fill", "m.obj", *SMALL, "--scale-to", "1e100"], "--scale-to"),
         ({}, ["fill", *SMALL, "--seed", "-5"], "--seed"),
     ],
-    ids=["numba-threads-0", "numba-threads-abc", "coords-1e306", "scale-1e100", "seed-neg"],
+    ids=["threads-0", "threads-abc", "coords-1e306", "scale-1e100", "seed-neg"],
 )
 def test_fuzz_subprocess(tmp_path, env, args, says):
     (tmp_path / "big.obj").write_bytes(_tet(1e306))

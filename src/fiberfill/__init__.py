@@ -13,7 +13,7 @@ Examples
 True
 """
 
-from ._util import FiberfillError  # first: it checks NUMBA_NUM_THREADS before numba loads
+from ._util import FiberfillError  # first: it checks FIBERFILL_THREADS
 from .aggregate import Aggregate
 from .batch import batch
 from .contact import ContactParams, resolve_contacts

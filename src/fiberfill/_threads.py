@@ -9,6 +9,8 @@ count; only the time changes.
 
 from __future__ import annotations
 
+import functools
+import math
 import os
 import threading
 from collections.abc import Iterator
@@ -43,9 +45,12 @@ def env_problem() -> str | None:
 
 
 def check_threads(n: object, what: str = "threads") -> int:
-    """``n`` as a thread count, or ValueError saying what is required."""
-    if isinstance(n, bool) or not isinstance(n, int | float) or n != int(n) or int(n) < 1:
-        raise ValueError(f"{what} is {n!r}; it must be a whole number >= 1")
+    """``n`` as a thread count, or FiberfillError saying what is required."""
+    ok = isinstance(n, int | float) and not isinstance(n, bool) and math.isfinite(n)
+    if not ok or n != int(n) or int(n) < 1:
+        from ._util import FiberfillError
+
+        raise FiberfillError(f"{what} is {n!r}; it must be a whole number >= 1")
     return int(n)
 
 
@@ -83,3 +88,15 @@ def using_threads(n: int | None) -> Iterator[None]:
         yield
     finally:
         _local.n = previous
+
+
+def with_threads(func):
+    """Decorate a library function whose ``threads=`` keyword sets the kernels' threads for
+    the call (``using_threads``)."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        with using_threads(kwargs.get("threads")):
+            return func(*args, **kwargs)
+
+    return wrapper

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _threads
+
 #: The largest coordinate accepted anywhere (a mesh, saved fibers): beyond it float
 #: precision is gone and squared distances approach overflow.
 MAX_COORDINATE = 1e12
@@ -58,29 +60,9 @@ def small_pages() -> Iterator[None]:
         _set_madvise_hugepage(previous)
 
 
-def numba_env_problem() -> str | None:
-    """Check ``NUMBA_NUM_THREADS`` before numba is imported; drop it if it is unusable.
-
-    Returns the problem in one line, or None. numba itself fails at import on ``0`` and
-    prints a traceback on a non-number, so the value is removed from the environment and
-    the caller reports it.
-    """
-    text = os.environ.get("NUMBA_NUM_THREADS")
-    if text is None:
-        return None
-    if text.strip().isdigit() and int(text) >= 1:
-        return None
-    del os.environ["NUMBA_NUM_THREADS"]
-    return (
-        f"NUMBA_NUM_THREADS is {text!r}; it must be a whole number >= 1, or unset "
-        "(use --threads N to limit the threads)"
-    )
-
-
-# A bad NUMBA_NUM_THREADS makes numba fail at import (0) or print a traceback (abc); it is
-# dropped before numba is imported (this module is the package's first import) and the
-# CLI reports it as one line.
-ENV_PROBLEM = numba_env_problem()
+# A bad FIBERFILL_THREADS is dropped when the package loads (this module is its first
+# import) and the CLI reports it as one line.
+ENV_PROBLEM = _threads.env_problem()
 
 
 def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:

@@ -46,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _threads
 from ._util import FiberfillError, atomic_path
 
 __all__ = ["Job", "BatchIndex", "load_jobs", "expand_jobs", "batch", "run_job"]
@@ -617,7 +618,6 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
         record["t_grid"] = m.get("grid_seconds")
         record["t_fill"] = m.get("fill_seconds")
         record["t_measures"] = m.get("measure_seconds")
-        record["t_kernel_load"] = m.get("kernel_load_seconds")
         # Reading the shape, writing the outputs and reading the npz back for the record.
         record["t_write"] = t_cmd - m["total_seconds"] if "total_seconds" in m else None
         record["t_run"] = t_cmd
@@ -681,7 +681,7 @@ class BatchIndex(list):
     Columns: ``job``, ``status`` (done, failed, not run), ``reused`` (done by an earlier
     run), ``error``, ``seed``, ``settings_hash``, every setting by its key, every measure
     as ``m_<key>``, the timings ``t_*`` in seconds (``t_queue`` waiting for a worker,
-    ``t_grid``, ``t_fill``, ``t_measures``, ``t_kernel_load``, ``t_write`` reading the
+    ``t_grid``, ``t_fill``, ``t_measures``, ``t_write`` reading the
     shape and writing, ``t_run`` the whole job), ``worker``, ``outputs`` (paths relative
     to OUTDIR) and ``path``, where the index was written.
     """
@@ -715,7 +715,7 @@ def _row(record: dict, reused: bool) -> dict:
             row[k] = v
     for k, v in (record.get("measures") or {}).items():
         row[f"m_{k}"] = v
-    for k in ("t_queue", "t_grid", "t_fill", "t_measures", "t_kernel_load", "t_write", "t_run"):
+    for k in ("t_queue", "t_grid", "t_fill", "t_measures", "t_write", "t_run"):
         row[k] = record.get(k)
     row["worker"] = record.get("worker")
     row["started"] = record.get("started")
@@ -776,13 +776,6 @@ def write_index(rows: list[dict], outdir: Path, fmt: str | None = None) -> Path:
 # --- the batch ------------------------------------------------------------------------
 
 
-def _machine_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
-
-
 @contextlib.contextmanager
 def _client(client, workers, threads_per_worker):
     """A distributed Client: the one given, one to a scheduler address, or a LocalCluster."""
@@ -806,11 +799,11 @@ def _client(client, workers, threads_per_worker):
         finally:
             c.close()
         return
-    cores = _machine_cores()
+    cores = _threads.available_cores()
     threads = threads_per_worker or 1
     n = workers or max(1, cores // threads)
-    # Each fill runs numba kernels on all cores; share them between the worker threads.
-    env = {"NUMBA_NUM_THREADS": str(max(1, cores // (n * threads)))}
+    # Each fill's kernels use every core; share the cores between the worker threads.
+    env = {"FIBERFILL_THREADS": str(max(1, cores // (n * threads)))}
     # Dask's statistical profiler samples every worker's stack each 10 ms; against a
     # numpy-heavy job on a busy machine it cost up to a third of the job time here.
     with dask.config.set({"distributed.worker.profile.enabled": False}):

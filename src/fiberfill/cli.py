@@ -536,12 +536,16 @@ def _print_measures(measures: dict, out=None):
         ("contact (s)", "contact_seconds"),
         ("grid build (s)", "grid_seconds"),
         ("t1 placement (s)", "t1"),
+        ("fit (s)", "fit_seconds"),
+        ("re-placement time (s)", "replace_seconds"),
         ("t2 per round (s)", "t2"),
         ("I rounds", "I"),
         ("fibers adjusted", "adjusted"),
         ("re-placements", "replaced"),
         ("dropped", "dropped"),
         ("fill (s)", "fill_seconds"),
+        ("measures (s)", "measure_seconds"),
+        ("total (s)", "total_seconds"),
     ]
     width = max(len(r[0]) for r in rows)
     for label, key in rows:
@@ -552,6 +556,8 @@ def _print_measures(measures: dict, out=None):
             value = f"{_fmt(measures[key])} ({_fmt(measures.get('surface_coverage_uniform'))})"
         elif key not in measures:
             continue
+        elif key == "grid_seconds" and measures.get("grid_cached"):
+            label, value = "grid load (s)", f"{_fmt(measures[key])} (from the cache)"
         else:
             value = _fmt(measures[key])
             if key.endswith("containment") and isinstance(measures[key], int | float):
@@ -655,9 +661,9 @@ def cmd_fill(args) -> int:
         _check_image_path(args.preview)
         view_direction(args.preview_view)
     if args.threads:
-        import numba
+        from . import _threads
 
-        numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
+        _threads.set_threads(args.threads)
     shape = shape_from_spec(args.shape, scale_to=args.scale_to, cache=not args.no_cache)
     from .cli_materials import check_voxel_outputs, density_field, parts_fill
 

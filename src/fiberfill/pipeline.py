@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from . import _kernels
+from ._threads import with_threads
 from . import crimp as _crimp
 from ._util import FiberfillError, as_rng, small_pages
 from .aggregate import Aggregate
@@ -401,6 +401,7 @@ def _contact_params(contact_params, gap):
 
 
 @small_pages()
+@with_threads
 def fill(
     shape: Shape,
     count: int | None = None,
@@ -427,6 +428,7 @@ def fill(
     density: float | None = None,
     fuzz: tuple[float, float] | None = None,
     density_field=None,
+    threads: int | None = None,
 ) -> Aggregate:
     """Fill ``shape`` with crimped fibers.
 
@@ -485,6 +487,9 @@ def fill(
         Place middle vertices with this relative density (``density.py``; beyond the
         paper, which places uniformly). The count is unchanged, so a ``fill_fraction``
         is the mean over the shape.
+    threads : int, optional
+        Worker threads of the kernels for this call (default: ``FIBERFILL_THREADS``, else
+        every core). The result is the same on any count.
 
     Returns
     -------
@@ -521,9 +526,6 @@ def fill(
     per_kind = split_count(count, [k.proportion for k in kinds])
     total_vertices = int(sum(int(c) * k.n_vertices for c, k in zip(per_kind, kinds, strict=True)))
     check_memory(count, total_vertices)
-    t_kernels = time.perf_counter()
-    _kernels.warm_up()
-    kernel_seconds = time.perf_counter() - t_kernels
     seed, gen = _seed(rng)
 
     # Fibers in their local frames (§3.1), then the initial placement (§3.2.1).
@@ -554,8 +556,8 @@ def fill(
     out = {
         "fibers": int(len(fibers.counts)),
         "vertices": int(fibers.counts.sum()),
-        "kernel_load_seconds": kernel_seconds,
         "grid_seconds": float(grid.build_seconds),
+        "grid_cached": bool(grid.info.get("cached", False)),
         "grid_shape": list(grid.values.shape),
         "t1": t1,
         "t2": result.seconds / max(1, result.rounds),
