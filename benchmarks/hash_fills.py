@@ -34,8 +34,15 @@ def _digest(*arrays) -> str:
     return h.hexdigest()[:16]
 
 
+#: Measures that are timings or say where the grid came from: not part of the result.
+_NOT_RESULTS = ("t1", "t2", "grid_cached")
+
+
 def _measures(agg) -> str:
-    items = sorted((k, v) for k, v in agg.measures.items() if not k.endswith("seconds") and k not in ("t1", "t2"))
+    m = agg.measures
+    items = sorted(
+        (k, v) for k, v in m.items() if not k.endswith("seconds") and k not in _NOT_RESULTS
+    )
     return repr([(k, v if not isinstance(v, float) else float.hex(v)) for k, v in items])
 
 
@@ -52,32 +59,52 @@ def cases(quick: bool):
 
     yield "blob-2048", lambda: ff.fill(ff.builtin("blob"), 2048, crimp="t2d", length=10, rng=1)
     yield "sphere-fuzz", lambda: ff.fill(ff.Sphere(radius=8), 500, rng=3, fuzz=(0.5, 0.2))
-    yield "mixture", lambda: ff.fill(
-        ff.builtin("blob"),
-        600,
-        kinds=[
-            ff.FiberKind(crimp=ff.preset("t1a"), color=(0.8, 0.2, 0.1)),
-            ff.FiberKind(crimp=ff.preset("t2d"), length=ff.Lengths("uniform", 6, 12), proportion=2.0),
-        ],
-        rng=5,
+    yield (
+        "mixture",
+        lambda: ff.fill(
+            ff.builtin("blob"),
+            600,
+            kinds=[
+                ff.FiberKind(crimp=ff.preset("t1a"), color=(0.8, 0.2, 0.1)),
+                ff.FiberKind(
+                    crimp=ff.preset("t2d"), length=ff.Lengths("uniform", 6, 12), proportion=2.0
+                ),
+            ],
+            rng=5,
+        ),
     )
-    yield "box-no-overlap", lambda: ff.fill(
-        ff.Box(half=(10.0, 10.0, 10.0)), None, radius=0.2, fill_fraction=0.02, no_overlap=True, rng=2
+    yield (
+        "box-no-overlap",
+        lambda: ff.fill(
+            ff.Box(half=(10.0, 10.0, 10.0)),
+            None,
+            radius=0.2,
+            fill_fraction=0.02,
+            no_overlap=True,
+            rng=2,
+        ),
     )
     b = mesh(bunny, 50)
     if b is not None:
         yield "bunny-100", lambda: ff.fill(b, 100, rng=7, sdf_cache=False)
         yield "bunny-2048", lambda: ff.fill(b, 2048, rng=7, sdf_cache=False)
-        yield "bunny-paper", lambda: ff.fill(
-            b, 2048, rng=7, fit_params=ff.FitParams(schedule=(1.0,)), sdf_cache=False
+        yield (
+            "bunny-paper",
+            lambda: ff.fill(
+                b, 2048, rng=7, fit_params=ff.FitParams(schedule=(1.0,)), sdf_cache=False
+            ),
         )
-        yield "bunny-no-overlap", lambda: ff.fill(
-            b, None, radius=0.1, fill_fraction=0.01, no_overlap=True, rng=4, sdf_cache=False
+        yield (
+            "bunny-no-overlap",
+            lambda: ff.fill(
+                b, None, radius=0.1, fill_fraction=0.01, no_overlap=True, rng=4, sdf_cache=False
+            ),
         )
         if not quick:
             yield "bunny-50k", lambda: ff.fill(b, 50_000, rng=7, sdf_cache=False)
-            yield "bunny-full-measures", lambda: ff.fill(
-                b, 512, rng=8, measures="full", sdf_cache=False
+            yield (
+                "bunny-full-measures",
+                lambda: ff.fill(b, 512, rng=8, measures="full", sdf_cache=False),
             )
     if b is not None:
         yield "bunny-grid", lambda: ff.sdf_grid(b, resolution=128, max_fiber_length=10.0)

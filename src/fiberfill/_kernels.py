@@ -77,7 +77,9 @@ def _grid_args(values, origin, h):
     values = np.ascontiguousarray(values)
     origin = np.ascontiguousarray(origin, np.float64).reshape(3)
     if values.ndim != 3 or min(values.shape) < 2:
-        raise ValueError(f"grid values have shape {values.shape}; (nx, ny, nz), each >= 2, is required")
+        raise ValueError(
+            f"grid values have shape {values.shape}; (nx, ny, nz), each >= 2, is required"
+        )
     return values, origin, float(h)
 
 
