@@ -18,8 +18,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from ._threads import with_threads
 from . import crimp as _crimp
+from ._threads import with_threads
 from ._util import FiberfillError, as_rng, small_pages
 from .aggregate import Aggregate
 from .contact import ContactParams, resolve_contacts
