@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean gallery blender-venv openpnm-venv blender-extension toolchain inplace
+.PHONY: demo test lint bench clean gallery blender-venv openpnm-venv blender-extension blender13-venv toolchain inplace
 
 # The compiled core's sources: a change to any of them (or to a Python file) reinstalls the
 # package, and scikit-build-core recompiles only what changed (build/<wheel tag>).
@@ -69,6 +69,17 @@ $(BLENDER_VENV)/.installed:
 	touch $@
 blender-venv: $(BLENDER_VENV)/.installed
 
+# Blender 5.1+ runs Python 3.13: bpy 5.2 in a venv of its own, for the -py313 zip's test.
+BLENDER13_PY ?= $(shell for p in python3.13 $$HOME/.pyenv/versions/3.13*/bin/python3.13; do \
+	$$p -c 'import sys; print(sys.executable)' 2>/dev/null && break; done)
+BLENDER13_VENV := .venv-blender13
+$(BLENDER13_VENV)/.installed:
+	@test -n "$(BLENDER13_PY)" || { echo "no Python 3.13 for bpy 5.2" >&2; exit 1; }
+	$(BLENDER13_PY) -m venv $(BLENDER13_VENV)
+	$(BLENDER13_VENV)/bin/pip install -q 'bpy==5.2.*'
+	touch $@
+blender13-venv: $(BLENDER13_VENV)/.installed
+
 # porespy's tortuosity needs openpnm, which brings mkl, tbb and Intel OpenMP (numba would
 # take up tbb): a venv of its own, without fiberfill; tests/test_voxel.py runs porespy in
 # it on a TIFF that fiberfill wrote, and skips when it is absent.
@@ -79,12 +90,15 @@ $(OPENPNM_VENV)/.installed:
 	touch $@
 openpnm-venv: $(OPENPNM_VENV)/.installed
 
-# dist/fiberfill-blender-VERSION.zip: the extension, with the wheels Blender does not ship.
+# dist/fiberfill-blender-VERSION-linux-x64-py311.zip (Blender 4.2 to 5.0) and -py313.zip
+# (Blender 5.1+, where a Python 3.13 is here): the extension, with fiberfill's compiled wheel
+# and the wheels Blender does not ship.
 VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' pyproject.toml)
-BLENDER_ZIP := dist/fiberfill-blender-$(VERSION).zip
-$(BLENDER_ZIP): $(STAMP) pyproject.toml scripts/build_blender_extension.py $(shell find src -name '*.py' -o -name '*.toml')
+BLENDER_STAMP := dist/.blender-extension-$(VERSION)
+$(BLENDER_STAMP): $(STAMP) scripts/build_blender_extension.py
 	$(BIN)/python scripts/build_blender_extension.py
-blender-extension: $(BLENDER_ZIP)
+	touch $@
+blender-extension: $(BLENDER_STAMP)
 
 clean:
 	rm -rf $(VENV) demo-out build src/fiberfill/_core.*.so

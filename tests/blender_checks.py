@@ -219,6 +219,11 @@ def main(zip_path, mesh_path, abc_path, out_path):
     facts["mesh"]["inside"] = inside(f["_points"], mesh)
     facts["mesh"]["side"] = float(max(mesh.dimensions))
 
+    # The UI thread while a fill works in its worker thread (job.FillJob, as the modal
+    # operator runs it): the main thread ticks every 5 ms; a kernel that held the GIL would
+    # stall it for the kernel's whole run. Then a cancelled fill, as Esc does it.
+    facts["ui"] = ui_ticks(mesh)
+
     # Errors: a non-mesh object, a flat mesh, impossible settings.
     errors = {}
     camera = bpy.data.objects["Camera"]
@@ -245,6 +250,35 @@ def main(zip_path, mesh_path, abc_path, out_path):
             scale=list(imported[0].matrix_world.to_scale()),
         )
     Path(out_path).write_text(json.dumps(facts))
+
+
+def ui_ticks(obj) -> dict:
+    """The longest gap between 5 ms ticks of this thread while a 20000-fiber fill of ``obj``
+    runs in a FillJob, and how a cancelled job ends."""
+    import fiberfill.blender as fb
+    from fiberfill.blender.job import FillJob
+
+    shape = fb.mesh_shape(obj)
+    kwargs = {"resolution": 64, "rng": 3, "measures": "fast", "no_overlap": False}
+    job = FillJob(shape, dict(kwargs, count=20000)).start()
+    last = t0 = time.perf_counter()
+    gap = 0.0
+    ticks = 0
+    while job.running:
+        time.sleep(0.005)
+        now = time.perf_counter()
+        gap, last, ticks = max(gap, now - last), now, ticks + 1
+    done = {"max_gap_s": gap, "ticks": ticks, "seconds": last - t0,
+            "fibers": job.result.n_fibers if job.result is not None else None,
+            "error": repr(job.error) if job.error else None}  # fmt: skip
+    job = FillJob(shape, dict(kwargs, count=200000)).start()
+    time.sleep(0.05)
+    t = time.perf_counter()
+    job.cancel()
+    job.join(60)
+    done["cancel"] = {"cancelled": job.cancelled, "running": job.running,
+                      "seconds": time.perf_counter() - t}  # fmt: skip
+    return done
 
 
 def _parts(obj) -> int:

@@ -1,11 +1,13 @@
-"""The Blender extension in the real Blender (``bpy`` 5.0 from the package index).
+"""The Blender extension in the real Blender (``bpy`` from the package index).
 
-``make blender-extension`` builds the zip; tests/blender_checks.py runs once, in the bpy
-venv's python (``make blender-venv``), installs the zip through Blender's extensions API,
-runs the operator and records what Blender holds; each test checks one part of it. The
-extension lives in build/blender-user (Blender's user folder for these runs), so a rerun
-with the same zip keeps numba's compiled kernels. Skips with the reason when the bpy venv
-is absent; ``.ci/run`` builds it.
+``make blender-extension`` builds the zips: ``-py311`` for Blender 4.2 to 5.0 and ``-py313``
+for Blender 5.1 and later. tests/blender_checks.py runs once a Blender, in a bpy venv's python
+(bpy 5.0 on Python 3.11, ``make blender-venv``; bpy 5.2 on Python 3.13, ``make
+blender13-venv``), installs that zip through Blender's extensions API, runs the operator and
+records what Blender holds; each test checks one part of it. The extension lives in
+build/blender-user-pyXY (Blender's user folder for these runs). Each Blender skips with the
+reason when its venv is absent; ``.ci/run`` builds both where it can. The zips' manifests
+and wheel tags are checked without Blender.
 """
 
 from __future__ import annotations
@@ -23,33 +25,49 @@ from conftest import ROOT, mesh_path
 import fiberfill as ff
 from fiberfill.sizing import relative_sizes
 
-BLENDER_PY = ROOT / ".venv-blender" / "bin" / "python"
 MESH = "spot.obj"
+#: Blender's Python: the bpy venv that runs it, its make target, the numpy Blender ships.
+BLENDERS = {
+    "py311": (ROOT / ".venv-blender" / "bin" / "python", "blender-venv", "1.26"),
+    "py313": (ROOT / ".venv-blender13" / "bin" / "python", "blender13-venv", "2."),
+}
 
 
-@pytest.fixture(scope="module")
-def facts(tmp_path_factory):
-    if not BLENDER_PY.is_file():
-        pytest.skip(f"the bpy venv {BLENDER_PY.parent.parent} is absent: run make blender-venv")
-    pytest.importorskip("alembic3d", reason="alembic3d is not installed (pip install alembic3d)")
-    mesh = mesh_path(MESH)
+def _zip(tag: str):
+    return ROOT / "dist" / f"fiberfill-blender-{ff.__version__}-linux-x64-{tag}.zip"
+
+
+@pytest.fixture(scope="session")
+def zips():
+    """``make blender-extension``, once: the zips that were made."""
     build = subprocess.run(
         ["make", "-s", "blender-extension"], cwd=ROOT, capture_output=True, text=True
     )
     assert build.returncode == 0, build.stdout + build.stderr
-    version = ff.__version__
-    zip_path = ROOT / "dist" / f"fiberfill-blender-{version}.zip"
+    return {tag: _zip(tag) for tag in BLENDERS if _zip(tag).is_file()}
+
+
+@pytest.fixture(scope="module", params=list(BLENDERS))
+def facts(request, tmp_path_factory, zips):
+    tag = request.param
+    python, target, numpy = BLENDERS[tag]
+    if not python.is_file():
+        pytest.skip(f"the bpy venv {python.parent.parent} is absent: run make {target}")
+    pytest.importorskip("alembic3d", reason="alembic3d is not installed (pip install alembic3d)")
+    mesh = mesh_path(MESH)
+    assert tag in zips, f"make blender-extension made no {tag} zip"
+    zip_path = zips[tag]
     tmp = tmp_path_factory.mktemp("blender")
     abc = tmp / "helix.abc"
     ff.write(helix_aggregate(), abc)
     out = tmp / "facts.json"
     env = dict(os.environ)
-    env["BLENDER_USER_RESOURCES"] = str(ROOT / "build" / "blender-user")
+    env["BLENDER_USER_RESOURCES"] = str(ROOT / "build" / f"blender-user-{tag}")
     env["FIBERFILL_CACHE_DIR"] = str(tmp / "grid-cache")
     env.pop("PYTHONPATH", None)  # Blender must find fiberfill in the extension, not here
     run = subprocess.run(
         [
-            str(BLENDER_PY),
+            str(python),
             str(ROOT / "tests" / "blender_checks.py"),
             str(zip_path),
             str(mesh),
@@ -64,6 +82,7 @@ def facts(tmp_path_factory):
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     result = json.loads(out.read_text())
     result["stdout"], result["stderr"] = run.stdout, run.stderr
+    result["blender_numpy"] = numpy
     return result
 
 
@@ -71,7 +90,7 @@ def test_extension_installs_through_blenders_api_and_registers(facts):
     assert facts["install"]["enabled"], facts["install"]
     assert facts["install"]["result"] in (["FINISHED"], ["REUSED"], ["ENABLED"])
     assert "/extensions/.local/" in facts["fiberfill_file"]  # the bundled wheel, not ours
-    assert facts["numpy"].startswith("1.26")  # Blender's numpy, not fiberfill's venv's
+    assert facts["numpy"].startswith(facts["blender_numpy"])  # Blender's, not the venv's
     assert facts["registered"] == {"operator": True, "panel": True, "menu": True}
 
 
@@ -164,3 +183,41 @@ def test_blenders_alembic_importer_reads_fiberfills_abc(facts):
     assert abc["sizes_in_order"] == agg.counts.tolist()
     np.testing.assert_allclose(abc["radius_per_point"], np.repeat(agg.radii, agg.counts), rtol=1e-5)
     assert abc["scale"] == pytest.approx([0.01] * 3)  # --units cm, the default
+
+
+def test_ui_thread_runs_while_a_fill_works_and_a_cancel_stops_it(facts):
+    # The fill's kernels release the GIL: Blender's thread keeps ticking every 5 ms.
+    ui = facts["ui"]
+    assert ui["error"] is None and ui["fibers"] == 20000, ui
+    assert ui["max_gap_s"] < 0.1 and ui["ticks"] > 10, ui
+    assert ui["cancel"]["cancelled"] and not ui["cancel"]["running"], ui
+
+
+def test_each_zip_names_its_blender_python_and_platform(zips):
+    import tomllib
+    import zipfile
+
+    assert "py311" in zips, "the Blender 4.2-5.0 zip is always made"
+    for tag, path in zips.items():
+        py = tag[2:]  # "311"
+        with zipfile.ZipFile(path) as zf:
+            manifest = tomllib.loads(zf.read("blender_manifest.toml").decode())
+            names = [n for n in zf.namelist() if n.startswith("wheels/")]
+        assert path.stat().st_size < 100 * 2**20
+        assert manifest["platforms"] == ["linux-x64"]
+        assert sorted(f"./{n}" for n in names) == sorted(manifest["wheels"])
+        if py == "311":
+            assert (manifest["blender_version_min"], manifest["blender_version_max"]) == (
+                "4.2.0",
+                "5.1.0",
+            )
+        else:
+            assert manifest["blender_version_min"] == "5.1.0"
+            assert "blender_version_max" not in manifest
+        own = [n for n in names if n.split("/")[1].startswith("fiberfill-")]
+        assert len(own) == 1 and f"-cp{py}-cp{py}-" in own[0] and "x86_64" in own[0], own
+        for n in names:  # every compiled wheel is for this Python (or for any: abi3, none)
+            tags = n.rsplit("-", 3)[1:]
+            assert tags[0] in (f"cp{py}", "py3", "py2.py3") or tags[1] == "abi3", n
+        assert not any(n.split("/")[1].lower().startswith(("numba", "llvmlite", "numpy"))
+                       for n in names)  # fmt: skip
