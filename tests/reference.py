@@ -136,6 +136,15 @@ def crimp(theta, phi, seg, n):
     return out.reshape(-1, 3)
 
 
+
+def covered(points, queries, distance):
+    """Whether some point lies within ``distance`` of each query, by brute force."""
+    out = np.zeros(len(queries), bool)
+    for i, q in enumerate(queries):
+        d = points - q
+        out[i] = bool((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2] <= distance * distance).any())
+    return out
+
 # --- materials (stats.py, voxel.py) -------------------------------------------------------
 
 

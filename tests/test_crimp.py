@@ -137,20 +137,40 @@ def test_crimp_kernel_matches_reference():
     )
 
 
-def test_crimp_kernel_on_one_thread_and_two_agree():
-    # Above SERIAL_BELOW vertices the kernel runs on in_threads' chunks.
-    import numba
-
+def test_crimp_kernel_on_one_two_and_three_threads_agree():
+    # Above SERIAL_BELOW vertices the kernel cuts its fibers into chunks on threads.
     from fiberfill import _kernels
+    from fiberfill._threads import using_threads
 
     rng = np.random.default_rng(3)
     count = _kernels.SERIAL_BELOW // 16 + 300
     theta, phi = rng.uniform(-0.5, 0.5, (count, 14)), rng.uniform(-1, 1, (count, 14))
     seg = rng.uniform(0.1, 2, count)
-    alone = np.zeros((count * 16, 3))
-    _kernels._crimp_range(0, count, theta, phi, seg, 16, alone)
-    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
-    try:
-        np.testing.assert_array_equal(_kernels.crimp_polylines(theta, phi, seg, 16), alone)
-    finally:
-        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    with using_threads(1):
+        alone = _kernels.crimp_polylines(theta, phi, seg, 16)
+    for threads in (2, 3):
+        with using_threads(threads):
+            np.testing.assert_array_equal(_kernels.crimp_polylines(theta, phi, seg, 16), alone)
+
+
+def test_crimp_kernel_refuses_bad_input():
+    from fiberfill import _kernels
+
+    theta = np.zeros((3, 4))
+    bad = [
+        (theta, theta, np.ones(3), 1),
+        (theta, theta, np.ones(3), 7),  # 5 joints, 4 angles a fiber
+        (theta, theta[:, :3], np.ones(3), 5),
+        (theta, theta, np.ones(2), 5),
+        (theta[0], theta[0], np.ones(3), 5),
+        (theta, theta, np.ones(3), 2.5),
+    ]
+    for args in bad:
+        with pytest.raises(ValueError):
+            _kernels.crimp_polylines(*args)
+    # Wider angle arrays than the joints are read by row, as before.
+    wide = np.random.default_rng(1).uniform(-1, 1, (3, 9))
+    np.testing.assert_array_equal(_kernels.crimp_polylines(wide, wide, np.ones(3), 5),
+                                  _kernels.crimp_polylines(wide[:, :3], wide[:, :3],
+                                                           np.ones(3), 5))  # fmt: skip
+    assert _kernels.crimp_polylines(theta[:0], theta[:0], np.ones(0), 5).shape == (0, 3)

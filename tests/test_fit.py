@@ -8,7 +8,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from reference import fit_one, pose, trilinear
+from reference import covered, fit_one, pose, trilinear
 
 import fiberfill as ff
 from fiberfill import _kernels
@@ -189,16 +189,16 @@ SCRIPT = textwrap.dedent(
 )
 
 
-def test_same_seed_same_aggregate_on_1_and_2_threads():
+def test_same_seed_same_aggregate_on_1_2_and_3_threads():
     outs = []
-    for threads in ("1", "2"):
-        env = dict(os.environ, NUMBA_NUM_THREADS=threads)
+    for threads in ("1", "2", "3"):
+        env = dict(os.environ, FIBERFILL_THREADS=threads)
         run = subprocess.run(
             [sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True
         )
         assert run.returncode == 0, run.stderr
         outs.append(run.stdout.strip())
-    assert outs[0] == outs[1]
+    assert outs[0] == outs[1] == outs[2]
 
 
 def test_explicit_rotation_step_is_honoured_by_kernel_and_reference(sphere_grid):
@@ -286,45 +286,156 @@ def test_coarse_steps_keep_the_outline():
 
 
 def test_kernels_give_the_same_result_on_any_number_of_threads():
-    # fit_fibers, crimp_polylines and covered cut their items into chunks on threads:
-    # every item is computed alone, so one thread and two give the same bytes.
-    import numba
+    # Every kernel of _kernels cuts its items into chunks on threads: each item is computed
+    # alone, so one thread, two and three give the same bytes. The inputs are above each
+    # kernel's serial threshold.
+    from fiberfill._threads import using_threads
 
     shape = ff.builtin("blob")
     grid = ff.sdf_grid(shape, max_fiber_length=10.0)
     queries = np.random.default_rng(5).uniform(-20, 20, (1 << 15, 3))
     got = []
-    for threads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
-        numba.set_num_threads(threads)
-        try:
+    for threads in (1, 2, 3):
+        with using_threads(threads):
             agg = ff.fill(shape, 3000, grid=grid, rng=7, measures="none")
             hits = _kernels.covered(agg.points, queries, 1.0)
             many = np.repeat(agg.points, 3, axis=0)  # above SERIAL_BELOW points
             depth = _kernels.sample_grid(grid.values, grid.origin, grid.h, many)
-        finally:
-            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-        got.append((agg.points, hits, depth))
+            offsets = np.arange(0, len(many) + 1, 32)
+            worst = grid.fiber_worst(many, offsets, np.full(len(offsets) - 1, 0.1), 1.0,
+                                     np.arange(0, len(many), 5))  # fmt: skip
+            posed = ff.place.placement(many, np.full(len(offsets) - 1, 32),
+                                       queries[:9000],
+                                       random_rotations(9000, np.random.default_rng(1)))  # fmt: skip
+        got.append((agg.points, agg.counts, hits, depth, *worst, posed))
     assert len(many) >= _kernels.SERIAL_BELOW
-    for one, two in zip(*got, strict=True):
-        np.testing.assert_array_equal(one, two)
-    assert 0 < got[0][1].mean() < 1
+    for one, other in zip(got[0], got[1], strict=True):
+        np.testing.assert_array_equal(one, other)
+    for one, other in zip(got[0], got[2], strict=True):
+        np.testing.assert_array_equal(one, other)
+    assert 0 < got[0][2].mean() < 1
 
 
-def test_threaded_kernels_release_the_gil():
-    # A caller's other threads (Blender's UI, a batch worker) run while a fill works.
-    ranges = (_kernels._fit_range, _kernels._crimp_range, _kernels._covered_range,
-              _kernels._pose_range)  # fmt: skip
-    for kernel in ranges:
-        assert kernel.targetoptions.get("nogil") is True, kernel
+def _share_of_time_counted(call):
+    """``call()`` on this thread while another Python thread counts: how much the counting
+    thread counted during the call, against what it counts in the same time while this
+    thread sleeps (about 1 where the call releases the GIL; where it held the GIL, the
+    counting thread ran only between its Python parts), and how long the call took."""
+    import threading
+    import time
+
+    stop = threading.Event()
+    count = [0]
+
+    def counting():
+        while not stop.is_set():
+            count[0] += 1
+
+    counter = threading.Thread(target=counting)
+    counter.start()
+    try:
+        time.sleep(0.02)
+        c0, t0 = count[0], time.perf_counter()
+        time.sleep(0.1)
+        c1, t1 = count[0], time.perf_counter()
+        call()
+        c2, t2 = count[0], time.perf_counter()
+    finally:
+        stop.set()
+        counter.join()
+    rate = (c1 - c0) / (t1 - t0)
+    return (c2 - c1) / (rate * (t2 - t1)), t2 - t1
+
+
+@pytest.fixture(scope="module")
+def long_calls(sphere_grid):
+    """Makers of a call of each kernel of _kernels on an input ``k`` times a base size."""
+    _, grid = sphere_grid
+    rng = np.random.default_rng(6)
+    local, lengths = crimped_fibers(500, "t2d", 6.0, n_vertices=32, rng=rng)
+    counts = np.full(500, 32)
+    posed = ff.place.placement(local, counts, rng.uniform(-9, 9, (500, 3)),
+                               random_rotations(500, rng))  # fmt: skip
+    steps, rots, margins = ff.FitParams(schedule=(1.0,)).per_fiber(lengths, counts,
+                                                                   np.zeros(500))  # fmt: skip
+
+    def fit(k):
+        f = 500 * k
+        pts = np.tile(posed, (k, 1))
+        args = (np.arange(f + 1) * 32, np.arange(f), np.full(f, 16), np.tile(steps, k),
+                np.tile(rots, k), np.tile(margins, k), grid.values, grid.origin, grid.h, 500,
+                np.array([1.0]), np.zeros((f, 0), np.int32))  # fmt: skip
+        return lambda: _kernels.fit_fibers(pts.copy(), *args)  # a copy: the fit moves them
+
+    def worst(k):
+        pts = np.tile(posed, (20 * k, 1))
+        off = np.arange(len(pts) // 32 + 1) * 32
+        margins = np.zeros(len(off) - 1)
+        return lambda: grid.fiber_worst(pts, off, margins, 1.0)
+
+    def pose(k):
+        f = 10000 * k
+        pts, off, mids = np.tile(posed, (20 * k, 1)), np.arange(f + 1) * 32, np.full(f, 16)
+        centers, rotations = np.zeros((f, 3)), np.tile(np.eye(3), (f, 1, 1))
+        return lambda: _kernels.pose_fibers(pts, off, mids, centers, rotations, out=pts)
+
+    def crimp(k):
+        theta = rng.uniform(-0.5, 0.5, (10000 * k, 30))
+        seg = np.ones(len(theta))
+        return lambda: _kernels.crimp_polylines(theta, theta, seg, 32)
+
+    def covered(k):
+        pts = rng.uniform(-10, 10, (100000, 3))
+        queries = rng.uniform(-10, 10, (50000 * k, 3))
+        return lambda: _kernels.covered(pts, queries, 0.5)
+
+    def sample(k):
+        pts = np.tile(posed, (20 * k, 1))
+        return lambda: grid.sample(pts)
+
+    return {"fit_fibers": fit, "fiber_worst": worst, "pose_fibers": pose,
+            "crimp_polylines": crimp, "covered": covered, "sample_grid": sample}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "kernel",
+    ["fit_fibers", "fiber_worst", "pose_fibers", "crimp_polylines", "covered", "sample_grid"],
+)
+def test_kernels_release_the_gil(long_calls, kernel):
+    # A caller's other threads (Blender's UI, a batch worker, the studio's server) keep
+    # running while a kernel works: a Python thread counting beside a long kernel call
+    # counts about as much as beside a sleep. Were the GIL held, it would count only
+    # while the wrapper's Python code runs.
+    import time
+
+    from fiberfill._threads import using_threads
+
+    make = long_calls[kernel]
+    k = 1
+    with using_threads(1):
+        while True:
+            base = make(min(k, 8))  # beyond 8, the same call k / 8 times
+            call = base if k <= 8 else (lambda base=base, r=k // 8: [base() for _ in range(r)])
+            t0 = time.perf_counter()
+            call()
+            if time.perf_counter() - t0 >= 0.15 or k >= 64:
+                break
+            k *= 2
+        for _ in range(3):  # a busy machine may deschedule the counting thread a while
+            share, took = _share_of_time_counted(call)
+            if share > 0.3:
+                break
+    assert share > 0.3, (kernel, share, took)
 
 
 def test_a_forked_child_fills_on_its_own_threads():
-    # The thread pool does not survive fork(); a child (multiprocessing's default start on
-    # Linux) must not wait on its parent's threads.
+    # No pool lives on after a kernel returns (the compiled kernels start and join their
+    # threads within the call), so a forked child (multiprocessing's default start on
+    # Linux) fills on threads of its own and never waits on its parent's.
     import multiprocessing
 
     shape = ff.builtin("blob")
-    ff.fill(shape, 600, rng=1, measures="none")  # the parent's pool exists
+    ff.fill(shape, 600, rng=1, measures="none")  # the parent has filled on its threads
     ctx = multiprocessing.get_context("fork")
     with ctx.Pool(1) as pool:
         got = pool.apply_async(_fill_count, (600,)).get(timeout=120)
@@ -335,9 +446,9 @@ def _fill_count(n):
     return ff.fill(ff.builtin("blob"), n, rng=2, measures="none").n_fibers
 
 
-def test_fills_on_several_threads_at_once_share_the_pool():
-    # The studio and batch workers fill from their own threads; each call takes chunks
-    # itself and shares the pool, and every result is the one a lone fill gives.
+def test_fills_on_several_threads_at_once_agree():
+    # The studio and batch workers fill from their own threads; each kernel call starts
+    # its own threads, and every result is the one a lone fill gives.
     import threading
 
     shape = ff.builtin("blob")
@@ -356,3 +467,133 @@ def test_fills_on_several_threads_at_once_share_the_pool():
     assert len(got) == 4
     for points in got.values():
         np.testing.assert_array_equal(points, alone)
+
+
+def test_covered_matches_reference():
+    rng = np.random.default_rng(12)
+    points = rng.uniform(-5, 5, (3000, 3))
+    for distance in (0.3, 1.0, 7.0):
+        queries = rng.uniform(-7, 7, (2000, 3))
+        queries[:50] = points[:50] + distance * 0.999 * _unit(rng, 50)  # just within
+        queries[50:100] = points[50:100] + distance * 1.001 * _unit(rng, 50)  # nearly
+        got = _kernels.covered(points, queries, distance)
+        np.testing.assert_array_equal(got, covered(points, queries, distance))
+        assert got[:50].all()
+    assert not _kernels.covered(points[:0], queries, 1.0).any()
+    assert _kernels.covered(points, queries[:0], 1.0).shape == (0,)
+
+
+def _unit(rng, n):
+    v = rng.standard_normal((n, 3))
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def _fit_args(sphere_grid, **change):
+    """fit_fibers' arguments for 3 fibers of 5 vertices, with ``change`` replacing some."""
+    _, grid = sphere_grid
+    args = dict(
+        points=np.random.default_rng(0).uniform(-3, 3, (15, 3)), offsets=np.arange(4) * 5,
+        which=np.arange(3), mids=np.full(3, 2), steps=np.full(3, 0.3), rot_steps=np.full(3, 0.1),
+        margins=np.zeros(3), values=grid.values, origin=grid.origin, h=grid.h, max_moves=50,
+        levels=np.array([4.0, 1.0]), hist=np.zeros((3, 4), np.int32),
+    )  # fmt: skip
+    args.update(change)
+    return args
+
+
+BAD_FITS = {
+    "points float32": dict(points=np.zeros((15, 3), np.float32)),
+    "points not contiguous": dict(points=np.zeros((15, 6))[:, ::2]),
+    "points (15, 2)": dict(points=np.zeros((15, 2))),
+    "points a list": dict(points=[[0.0, 0.0, 0.0]] * 15),
+    "offsets past the points": dict(offsets=np.array([0, 5, 10, 16])),
+    "offsets below 0": dict(offsets=np.array([-1, 5, 10, 15])),
+    "offsets falling": dict(offsets=np.array([0, 10, 5, 15])),
+    "offsets empty": dict(offsets=np.zeros(0, np.int64), which=np.zeros(0, np.int64)),
+    "offsets float": dict(offsets=np.arange(4) * 5.0),
+    "which past the fibers": dict(which=np.array([0, 3])),
+    "which negative": dict(which=np.array([-1])),
+    "mid past its fiber": dict(mids=np.array([2, 5, 2])),
+    "mid negative": dict(mids=np.array([2, -1, 2])),
+    "mids short": dict(mids=np.full(2, 2)),
+    "steps short": dict(steps=np.full(2, 0.3)),
+    "margins long": dict(margins=np.zeros(4)),
+    "levels empty": dict(levels=np.zeros(0)),
+    "hist int64": dict(hist=np.zeros((3, 4), np.int64)),
+    "hist rows": dict(hist=np.zeros((2, 4), np.int32)),
+    "hist 1-d": dict(hist=np.zeros(3, np.int32)),
+    "grid spacing 0": dict(h=0.0),
+    "grid origin nan": dict(origin=np.array([np.nan, 0.0, 0.0])),
+    "grid values 2-d": dict(values=np.zeros((4, 4))),
+}
+
+
+@pytest.mark.parametrize("bad", list(BAD_FITS))
+def test_fit_kernel_refuses_bad_input(sphere_grid, bad):
+    # Every index the kernel reads with is checked before the compiled code runs.
+    args = _fit_args(sphere_grid, **BAD_FITS[bad])
+    with pytest.raises(ValueError):
+        _kernels.fit_fibers(*args.values())
+
+
+def test_fit_kernel_with_odd_but_valid_input(sphere_grid):
+    # A read-only input, NaN vertices and an empty fiber outside ``which``: no crash, and
+    # the fibers beside them are fitted as they are alone.
+    args = _fit_args(sphere_grid)
+    alone = args["points"].copy()
+    _kernels.fit_fibers(alone, *list(args.values())[1:])
+    args = _fit_args(sphere_grid)
+    args["points"][5:10] = np.nan  # fiber 1
+    steps = args["steps"]
+    steps.setflags(write=False)
+    moves, status = _kernels.fit_fibers(*args.values())
+    np.testing.assert_array_equal(args["points"][:5], alone[:5])
+    np.testing.assert_array_equal(args["points"][10:], alone[10:])
+    args = _fit_args(sphere_grid, offsets=np.array([0, 5, 5, 15]), mids=np.array([2, 0, 5]),
+                     which=np.array([0, 2]), hist=np.zeros((2, 3), np.int32))  # fmt: skip
+    _kernels.fit_fibers(*args.values())
+    args = _fit_args(sphere_grid, which=np.zeros(0, np.int64), hist=np.zeros((0, 3), np.int32))
+    assert _kernels.fit_fibers(*args.values())[0].shape == (0,)
+
+
+def test_other_kernels_refuse_bad_input(sphere_grid):
+    _, grid = sphere_grid
+    pts = np.zeros((10, 3))
+    off = np.array([0, 4, 10])
+    rot = np.broadcast_to(np.eye(3), (2, 3, 3))
+    bad_calls = [
+        lambda: grid.fiber_worst(pts, np.array([0, 4, 11]), np.zeros(2)),
+        lambda: grid.fiber_worst(pts, np.array([0, 6, 4]), np.zeros(2)),
+        lambda: grid.fiber_worst(pts, off, np.zeros(3)),
+        lambda: grid.fiber_worst(pts[:, :2], off, np.zeros(2)),
+        lambda: _kernels.fiber_worst(grid.values, grid.origin, grid.h, pts, off, np.zeros(2),
+                                     1.0, np.array([0.5])),  # fmt: skip
+        lambda: _kernels.pose_fibers(pts, off, np.array([2, 6]), np.zeros((2, 3)), rot),
+        lambda: _kernels.pose_fibers(pts, off, np.array([-1, 2]), np.zeros((2, 3)), rot),
+        lambda: _kernels.pose_fibers(pts, np.array([0, 4, 12]), np.array([2, 2]),
+                                     np.zeros((2, 3)), rot),  # fmt: skip
+        lambda: _kernels.pose_fibers(pts, off, np.array([2, 2]), np.zeros((1, 3)), rot),
+        lambda: _kernels.pose_fibers(pts, off, np.array([2, 2]), np.zeros((2, 3)), rot[:, :2]),
+        lambda: _kernels.pose_fibers(pts, off, np.array([2, 2]), np.zeros((2, 3)), rot,
+                                     out=np.zeros((10, 3), np.float32)),  # fmt: skip
+        lambda: _kernels.pose_fibers(pts, off, np.array([2, 2]), np.zeros((2, 3)), rot,
+                                     out=np.zeros((9, 3))),  # fmt: skip
+        lambda: _kernels.covered(pts, pts, 0.0),
+        lambda: _kernels.covered(pts, pts, np.nan),
+        lambda: _kernels.covered(pts, pts[:, :2], 1.0),
+        lambda: _kernels.covered(np.array([[0.0, 0, 0], [1e6, 1e6, 1e6]]), pts, 1e-3),
+        lambda: _kernels.sample_grid(grid.values, grid.origin, -1.0, pts),
+    ]
+    for call in bad_calls:
+        with pytest.raises(ValueError):
+            call()
+    # An empty fiber needs no middle vertex; NaN vertices are sampled as NaN.
+    out = _kernels.pose_fibers(pts, np.array([0, 0, 10]), np.array([0, 5]), np.ones((2, 3)), rot)
+    np.testing.assert_array_equal(out[5], [1.0, 1.0, 1.0])
+    nan = np.full((4, 3), np.nan)
+    assert np.isnan(grid.sample(nan)).all()
+    worst, inside, near, picked = grid.fiber_worst(nan, np.array([0, 4]), np.zeros(1), 1.0,
+                                                   np.array([1]))  # fmt: skip
+    assert inside[0] == 0 and not near.any() and np.isnan(picked).all()
+    assert not _kernels.covered(pts, nan, 1.0).any()
+    assert not _kernels.covered(nan, pts, 1.0).any()
