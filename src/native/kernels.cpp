@@ -35,12 +35,43 @@ inline int64_t wadd(int64_t a, int64_t b) { return int64_t(uint64_t(a) + uint64_
 inline int64_t py_div2(int64_t m) { return m >= 0 ? m / 2 : -((1 - m) / 2); }
 inline int64_t py_mod2(int64_t m) { return m & 1; }
 
-// The trilinear sample, NaN at a NaN point: numba read outside the grid there (its int()
-// of NaN is INT64_MIN); finite and infinite points give exactly ff::trilinear's value.
+// ff::trilinear with a NaN point's sample NaN: numba read outside the grid there (its int()
+// of NaN is INT64_MIN). Every other point gives exactly ff::trilinear's value, from the
+// same operations; the box test is written so that a NaN coordinate fails it and takes
+// the outside branch, which alone tests for NaN (a test on every sample cost the fit 17%
+// of its instructions).
 template <class T>
 inline double sample(const Grid<T>& g, double x, double y, double z) {
-    if (x != x || y != y || z != z) return std::numeric_limits<double>::quiet_NaN();
-    return trilinear(g, x, y, z);
+    double gx = (x - g.ox) * g.inv_h;
+    double gy = (y - g.oy) * g.inv_h;
+    double gz = (z - g.oz) * g.inv_h;
+    double ext = 0.0;
+    const double hx = double(g.nx) - 1.0, hy = double(g.ny) - 1.0, hz = double(g.nz) - 1.0;
+    if (!(gx >= 0.0 && gx <= hx && gy >= 0.0 && gy <= hy && gz >= 0.0 && gz <= hz)) {
+        if (gx != gx || gy != gy || gz != gz) return std::numeric_limits<double>::quiet_NaN();
+        double cx = std::min(std::max(gx, 0.0), hx);
+        double cy = std::min(std::max(gy, 0.0), hy);
+        double cz = std::min(std::max(gz, 0.0), hz);
+        double dx = gx - cx, dy = gy - cy, dz = gz - cz;
+        ext = g.h * std::sqrt(dx * dx + dy * dy + dz * dz);
+        gx = cx;
+        gy = cy;
+        gz = cz;
+    }
+    int64_t i = std::min<int64_t>(int64_t(gx), g.nx - 2);
+    int64_t j = std::min<int64_t>(int64_t(gy), g.ny - 2);
+    int64_t k = std::min<int64_t>(int64_t(gz), g.nz - 2);
+    double fx = gx - double(i), fy = gy - double(j), fz = gz - double(k);
+    const int64_t sx = g.ny * g.nz, nz = g.nz;
+    const int64_t b = (i * g.ny + j) * nz + k;
+    const T* v = g.v;
+    double c00 = double(v[b]) * (1.0 - fx) + double(v[b + sx]) * fx;
+    double c10 = double(v[b + nz]) * (1.0 - fx) + double(v[b + sx + nz]) * fx;
+    double c01 = double(v[b + 1]) * (1.0 - fx) + double(v[b + sx + 1]) * fx;
+    double c11 = double(v[b + nz + 1]) * (1.0 - fx) + double(v[b + sx + nz + 1]) * fx;
+    double c0 = c00 * (1.0 - fy) + c10 * fy;
+    double c1 = c01 * (1.0 - fy) + c11 * fy;
+    return c0 * (1.0 - fz) + c1 * fz + ext;
 }
 
 // _kernels._translated with Python's // and % (for m = -1: the centre unchanged).
