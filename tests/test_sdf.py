@@ -144,6 +144,266 @@ def test_nearest_vertex_grid_matches_brute_force():
     np.testing.assert_allclose(cloud.sdf(nodes[:500]), want.reshape(-1)[:500], atol=1e-9)
 
 
+def _random_udf(shape, seed):
+    return (np.random.default_rng(seed).random(shape) * 3).astype(np.float32)
+
+
+@pytest.mark.parametrize("shape", [(21, 17, 19), (24, 2, 9), (1, 5, 6)])
+@pytest.mark.parametrize("s", [1, 2, 4])
+def test_cell_kernels_match_reference(shape, s):
+    rng = np.random.default_rng(sum(shape) + s)
+    udf = _random_udf(shape, s)
+    surf = _sdf_kernels.surface_cells(udf, s, 0.4)
+    np.testing.assert_array_equal(surf, ref.surface_cells(udf, s, 0.4))
+    np.testing.assert_array_equal(
+        _sdf_kernels.cell_nodes(surf, s, *shape), ref.cell_nodes(surf, s, *shape)
+    )
+    # Corners inside, outside, between, and not evaluated (NaN): two decided cells may then
+    # disagree on a shared node, where the serial order's later cell wins.
+    wc = rng.choice([0.0, 0.05, 0.5, 0.95, 1.0, np.nan], size=tuple(n + 1 for n in surf.shape))
+    for dtype in (np.float32, np.float64):
+        got = _sdf_kernels.classify_cells(wc.astype(dtype), surf, s, *shape, 0.4, 0.6)
+        assert got.dtype == np.int8
+        np.testing.assert_array_equal(got, ref.classify_cells(wc, surf, s, *shape, 0.4, 0.6))
+
+
+@pytest.mark.parametrize("shape", [(21, 17, 19), (24, 2, 9), (6, 7, 8)])
+def test_sign_kernels_match_reference(shape):
+    rng = np.random.default_rng(sum(shape))
+    h = 0.7
+    udf = _random_udf(shape, 1)
+    surf2 = _sdf_kernels.surface_cells(udf, 2, 0.5)
+    np.testing.assert_array_equal(
+        _sdf_kernels.fine_needs(udf, surf2, h), ref.fine_needs(udf, surf2, h)
+    )
+    sign = rng.integers(-1, 2, size=shape).astype(np.int8)
+    sign[rng.random(shape) < 0.6] = 0
+    want = ref.sign_from_corner(udf, sign, h)
+    got = sign.copy()
+    assert _sdf_kernels.sign_from_corner(udf, got, h) is got
+    np.testing.assert_array_equal(got, want)
+    wgrid = rng.choice([0.0, 0.2, 0.52, 0.9, 1.0, np.nan], size=shape).astype(np.float32)
+    A = rng.random((40, 3)) * np.array(shape) * h
+    B = A + rng.normal(size=A.shape)
+    B[:2] = A[:2]  # zero-length edges
+    want = ref.sign_from_corner_open(udf, sign, wgrid, h, A, B, 0.02)
+    got = sign.copy()
+    assert _sdf_kernels.sign_from_corner_open(udf, got, wgrid, h, A, B, 0.02) is got
+    np.testing.assert_array_equal(got, want)
+    assert (got != sign).any()
+    for values in (udf.copy(), udf.astype(np.float64)):
+        want = np.where(sign < 0, -values, values)
+        assert _sdf_kernels.apply_sign(values, sign) is values
+        np.testing.assert_array_equal(values, want)
+
+
+def test_band_nearest_point_matches_brute_force():
+    rng = np.random.default_rng(4)
+    P = rng.normal(size=(60, 3)) * 2
+    P[1] = P[0]  # a tie: the first point wins
+    origin, h, dims, radius = np.array([-4.0, -3.0, -5.0]), 0.5, (17, 13, 21), 1.2
+    dist2, idx = _sdf_kernels.band_nearest_point(P, origin, h, np.asarray(dims), radius)
+    want_d, want_i = ref.band_nearest_point(P, origin, h, dims, radius)
+    np.testing.assert_allclose(dist2, want_d, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(idx, want_i)
+    assert idx.dtype == np.int32 and not (idx == 1).any()
+
+
+# --- threads and the GIL --------------------------------------------------------------------
+
+
+def _grids_on(threads, build):
+    from fiberfill import _threads
+
+    out = []
+    for n in threads:
+        with _threads.using_threads(n):
+            out.append(build())
+    return out
+
+
+@pytest.mark.parametrize("which", ["teapot", "sphere", "cloud"])
+def test_grid_independent_of_thread_count(which):
+    # The teapot is open (sign_from_corner_open), the sphere closed (sign_from_corner), the
+    # cloud takes the nearest-vertex kernels; each grid has > 2**15 nodes, so runs threaded.
+    if which == "teapot":
+        shape = ff.load_mesh(mesh_path("teapot.obj"), scale_to=50)
+    elif which == "sphere":
+        shape = _sphere_mesh(subdivisions=3)
+    else:
+        s = trimesh.creation.icosphere(subdivisions=4, radius=20.0)
+        shape = ff.PointCloud(s.vertices, s.vertex_normals, "cloud")
+    grids = _grids_on([1, 2, 3], lambda: ff.sdf_grid(shape, resolution=40, cache=False))
+    assert grids[0].values.size > 2**15
+    for g in grids[1:]:
+        assert g.values.tobytes() == grids[0].values.tobytes()
+
+
+def _arrays(result):
+    return list(result) if isinstance(result, tuple) else [result]
+
+
+def test_kernels_independent_of_thread_count():
+    rng = np.random.default_rng(8)
+    shape = (41, 37, 45)
+    udf = _random_udf(shape, 2)
+    surf4 = _sdf_kernels.surface_cells(udf, 4, 0.3)
+    wc = rng.choice([0.0, 0.5, 1.0, np.nan], size=tuple(n + 1 for n in surf4.shape))
+    sign = rng.integers(-1, 2, size=shape).astype(np.int8)
+    sign[rng.random(shape) < 0.6] = 0
+    wgrid = rng.random(shape).astype(np.float32)
+    A = rng.random((50, 3)) * 20
+    B = A + rng.normal(size=A.shape)
+    p = rng.normal(size=(40_000, 3))
+    V = rng.normal(size=(500, 3))
+    F = rng.integers(0, 500, size=(300, 3))
+    tri = rng.integers(0, 300, size=len(p))
+    calls = [
+        lambda: _sdf_kernels.surface_cells(udf, 2, 0.3),
+        lambda: _sdf_kernels.cell_nodes(surf4, 4, *shape),
+        lambda: _sdf_kernels.classify_cells(wc, surf4, 4, *shape, 0.4, 0.6),
+        lambda: _sdf_kernels.fine_needs(udf, surf4, 0.5),
+        lambda: _sdf_kernels.sign_from_corner(udf, sign.copy(), 0.5),
+        lambda: _sdf_kernels.sign_from_corner_open(udf, sign.copy(), wgrid, 0.5, A, B, 0.02),
+        lambda: _sdf_kernels.apply_sign(udf.copy(), sign),
+        lambda: _sdf_kernels.point_triangle_dist2(p, V, F, tri),
+        lambda: _sdf_kernels.band_distance(V, F, -np.ones(3) * 3, 0.1, np.array(shape), 0.3),
+        lambda: _sdf_kernels.band_nearest_point(V, -np.ones(3) * 3, 0.1, np.array(shape), 0.3),
+        lambda: _sdf_kernels.nearest_vertex_sdf(p, V, V, tri),
+    ]
+    for call in calls:
+        one, *more = _grids_on([1, 2, 3], call)
+        for r in more:
+            for a, b in zip(_arrays(one), _arrays(r), strict=True):
+                assert a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+def _runs_beside(call):
+    """Whether a Python thread kept counting in the middle of ``call()``'s run."""
+    import threading
+    import time
+
+    stamps = []
+    stop = threading.Event()
+
+    def count():
+        while not stop.is_set():
+            stamps.append(time.perf_counter())
+
+    t = threading.Thread(target=count)
+    t.start()
+    while not stamps:
+        time.sleep(0.001)
+    t0 = time.perf_counter()
+    call()
+    t1 = time.perf_counter()
+    stop.set()
+    t.join()
+    assert t1 - t0 > 0.05, "the call was too short to tell"
+    lo, hi = t0 + 0.25 * (t1 - t0), t0 + 0.75 * (t1 - t0)
+    return sum(lo < s < hi for s in stamps)
+
+
+def test_kernels_release_the_gil():
+    from fiberfill import _threads
+
+    rng = np.random.default_rng(0)
+    p = rng.normal(size=(3_000_000, 3))
+    V = rng.normal(size=(3, 3))
+    F = np.array([[0, 1, 2]])
+    mesh = _sphere_mesh(subdivisions=4)
+    origin, h, dims = sdf._grid_nodes(*mesh.bounds, 200, 0.0)
+    shape = (40, 40, 40)
+    udf = _random_udf(shape, 0) + 2.0
+    sign = np.zeros(shape, np.int8)
+    wgrid = np.zeros(shape, np.float32)
+    A = rng.random((4000, 3)) * 100 + 200
+    calls = [
+        lambda: _sdf_kernels.point_triangle_dist2(p, V, F, np.zeros(len(p), np.int64)),
+        lambda: _sdf_kernels.band_distance(mesh.vertices, mesh.faces, origin, h, dims, 3 * h),
+        lambda: _sdf_kernels.sign_from_corner_open(udf, sign, wgrid, 1.0, A, A + 1.0, 0.02),
+    ]
+    with _threads.using_threads(1):
+        for call in calls:
+            assert _runs_beside(call) > 100
+
+
+# --- the kernels' guards ----------------------------------------------------------------------
+
+
+def test_kernel_guards_reject_bad_input():
+    V = np.random.default_rng(0).normal(size=(4, 3))
+    F = np.array([[0, 1, 2], [1, 2, 3]])
+    p = np.zeros((5, 3))
+    origin, dims = np.zeros(3), np.array([4, 5, 6])
+    with pytest.raises(ValueError, match="F holds indices"):
+        _sdf_kernels.band_distance(V, F + 1, origin, 0.5, dims, 1.0)
+    with pytest.raises(ValueError, match="F holds indices"):
+        _sdf_kernels.band_distance(V, F - 1, origin, 0.5, dims, 1.0)
+    with pytest.raises(ValueError, match="tri holds indices"):
+        _sdf_kernels.point_triangle_dist2(p, V, F, np.full(5, 2))
+    with pytest.raises(ValueError, match="tri has shape"):
+        _sdf_kernels.point_triangle_dist2(p, V, F, np.zeros(4, np.int64))
+    with pytest.raises(ValueError, match="dims"):
+        _sdf_kernels.band_distance(V, F, origin, 0.5, np.array([4, -5, 6]), 1.0)
+    with pytest.raises(ValueError, match="spacing"):
+        _sdf_kernels.band_distance(V, F, origin, 0.0, dims, 1.0)
+    with pytest.raises(ValueError, match="idx holds indices"):
+        _sdf_kernels.nearest_vertex_sdf(p, V, V, np.full(5, 4))
+    # far_distance: a nearest band node off the grid, or one without a triangle.
+    dist2, tri = _sdf_kernels.band_distance(V, F, origin - 2.0, 0.5, dims, 0.5)
+    r2 = 0.25
+    far = dist2 > r2
+    ix, iy, iz = (np.zeros(dims, np.int32) for _ in range(3))
+    good = np.argwhere(~far)[0]
+    ix[:], iy[:], iz[:] = good
+    _sdf_kernels.far_distance(V, F, origin - 2.0, 0.5, dist2, tri, r2, ix, iy, iz)
+    bad = ix.copy()
+    bad[far] = dims[0]
+    with pytest.raises(ValueError, match="off the grid"):
+        _sdf_kernels.far_distance(V, F, origin - 2.0, 0.5, dist2, tri, r2, bad, iy, iz)
+    with pytest.raises(ValueError, match="off the grid"):
+        _sdf_kernels.far_distance(V, F, origin - 2.0, 0.5, dist2, tri, r2, ix, iy - 1, iz)
+    no_tri = np.full(dims, -1, np.int32)
+    with pytest.raises(ValueError, match="no triangle"):
+        _sdf_kernels.far_distance(V, F, origin - 2.0, 0.5, dist2, no_tri, r2, ix, iy, iz)
+    with pytest.raises(ValueError, match="integer"):
+        _sdf_kernels.far_distance(V, F, origin - 2.0, 0.5, dist2, tri, r2, ix[:2], iy, iz)
+    # nearest_vertex_grid: nodes whose nearest point is -1 (no band) or past the points.
+    d2, idx = _sdf_kernels.band_nearest_point(V, origin, 0.5, dims, 0.5)
+    for bad_idx in (np.full(dims, -1, np.int32), np.full(dims, 4, np.int32)):
+        with pytest.raises(ValueError, match="off the point set"):
+            _sdf_kernels.nearest_vertex_grid(V, V, origin, 0.5, d2, bad_idx, 0.25, ix, iy, iz)
+    # The cell kernels: a stride of 0, corners too few for the cells.
+    udf = _random_udf((6, 7, 8), 0)
+    with pytest.raises(ValueError, match="stride"):
+        _sdf_kernels.surface_cells(udf, 0, 0.5)
+    surf = _sdf_kernels.surface_cells(udf, 2, 0.5)
+    with pytest.raises(ValueError, match="corners"):
+        _sdf_kernels.classify_cells(np.zeros(surf.shape), surf, 2, 6, 7, 8, 0.4, 0.6)
+    # In-place arrays must be the kernel's own (a converted copy would take the writes).
+    with pytest.raises(ValueError, match="int8"):
+        _sdf_kernels.sign_from_corner(udf, np.zeros(udf.shape, np.int64), 1.0)
+    with pytest.raises(ValueError, match="C-contiguous"):
+        _sdf_kernels.sign_from_corner(udf, np.zeros((8, 7, 6), np.int8).T, 1.0)
+    with pytest.raises(ValueError, match="shape"):
+        _sdf_kernels.sign_from_corner(udf, np.zeros((6, 7, 9), np.int8), 1.0)
+    frozen = udf.copy()
+    frozen.flags.writeable = False
+    with pytest.raises(ValueError, match="writeable"):
+        _sdf_kernels.apply_sign(frozen, np.zeros(udf.shape, np.int8))
+    with pytest.raises(ValueError, match="wgrid"):
+        _sdf_kernels.sign_from_corner_open(
+            udf, np.zeros(udf.shape, np.int8), udf[:5], 1.0, V, V, 0.02
+        )
+
+
+def test_no_numba():
+    import fiberfill._sdf_kernels as mod
+
+    assert "numba" not in Path(mod.__file__).read_text()
+
+
 # --- accuracy against analytic shapes -----------------------------------------------------
 
 # Largest error over random points, in cells: (within two cells of the surface, farther).
