@@ -224,8 +224,7 @@ def classify_cells(wc, surface, s, nx, ny, nz, lo_w, hi_w):
     different sign (only possible through NaN corners, which the min and max skip), the
     node keeps the one the serial loop over ``(a, b, c)`` leaves, on any thread count.
     """
-    # float32 winding numbers are read as float64 by the comparisons: the copy is exact.
-    wc = _grid(wc, "wc", (np.float64,))
+    wc = _grid(wc, "wc")
     surface = _flags(surface, "surface")
     if any(w < c + 1 for w, c in zip(wc.shape, surface.shape, strict=True)):
         raise ValueError(

@@ -359,33 +359,63 @@ inline void covering(int64_t i, int64_t s, int64_t nc, int64_t& first, int64_t& 
 }
 
 // Over the node planes i of an (nx, ny, nz) int8/bool grid: zero the plane, then for every
-// coarse cell (a, b, c) covering it (in the serial loop's order) whose val(a, b, c) is not
-// zero, put(i, j, k, v) at its nodes j, k.
-template <class V, class Put>
-void over_cells(int64_t nx, int64_t ny, int64_t nz, int64_t ncx, int64_t ncy, int64_t ncz,
-                int64_t s, const int8_t* dec, V* out, int threads, Put&& put) {
+// coarse cell (a, b, c) covering it (in the serial loop's order) whose dec(a, b, c) is not
+// zero, write it (as V) at the cell's nodes (i, j, k) where keep(i, j, k) (every node when
+// keep is none_skipped).
+struct none_skipped {
+    bool operator()(int64_t, int64_t, int64_t) const { return true; }
+};
+
+// S: the stride where it is known when compiling (2, 4), else 0. A run of S + 1 nodes is
+// then written with constant-size stores: a loop of unknown length over bytes becomes a
+// memset call, one for every three nodes at stride 2.
+template <int S, class V, class Keep>
+void over_cells_s(const int64_t nx, const int64_t ny, const int64_t nz, const int64_t ncx,
+                  const int64_t ncy, const int64_t ncz, const int64_t s,
+                  const int8_t* __restrict__ dec, V* __restrict__ out, int threads, Keep keep) {
     const int64_t plane = ny * nz;
-    parallel_for(nx, plane_serial(nx, nx * plane), threads, [&](int64_t lo, int64_t hi) {
+    parallel_for(nx, plane_serial(nx, nx * plane), threads, [=](int64_t lo, int64_t hi) {
         for (int64_t i = lo; i < hi; ++i) {
-            V* P = out + i * plane;
+            V* __restrict__ P = out + i * plane;
             std::fill(P, P + plane, V(0));
             int64_t a0, a1;
             covering(i, s, ncx, a0, a1);
             for (int64_t a = a0; a <= a1; ++a) {
                 if (i < s * a || i > cell_end(a, s, nx)) continue;
+                const int8_t* __restrict__ D = dec + a * ncy * ncz;
                 for (int64_t b = 0; b < ncy; ++b) {
-                    const int64_t je = cell_end(b, s, ny);
+                    const int64_t j0 = s * b, je = cell_end(b, s, ny);
                     for (int64_t c = 0; c < ncz; ++c) {
-                        const int8_t v = dec[(a * ncy + b) * ncz + c];
+                        const int8_t v = D[b * ncz + c];
                         if (v == 0) continue;
-                        const int64_t ke = cell_end(c, s, nz);
-                        for (int64_t j = s * b; j <= je; ++j)
-                            for (int64_t k = s * c; k <= ke; ++k) put(P, i, j, k, v);
+                        const V w = V(v);
+                        const int64_t k0 = s * c, ke = cell_end(c, s, nz);
+                        for (int64_t j = j0; j <= je; ++j) {
+                            V* __restrict__ row = P + j * nz;
+                            if (S > 0 && ke - k0 == S) {
+                                for (int64_t q = 0; q <= S; ++q)
+                                    if (keep(i, j, k0 + q)) row[k0 + q] = w;
+                            } else {
+                                for (int64_t k = k0; k <= ke; ++k)
+                                    if (keep(i, j, k)) row[k] = w;
+                            }
+                        }
                     }
                 }
             }
         }
     });
+}
+
+template <class V, class Keep>
+void over_cells(int64_t nx, int64_t ny, int64_t nz, int64_t ncx, int64_t ncy, int64_t ncz,
+                int64_t s, const int8_t* dec, V* out, int threads, Keep keep) {
+    if (s == 2)
+        over_cells_s<2>(nx, ny, nz, ncx, ncy, ncz, s, dec, out, threads, keep);
+    else if (s == 4)
+        over_cells_s<4>(nx, ny, nz, ncx, ncy, ncz, s, dec, out, threads, keep);
+    else
+        over_cells_s<0>(nx, ny, nz, ncx, ncy, ncz, s, dec, out, threads, keep);
 }
 
 // cell_nodes: out (nx, ny, nz) bool, the fine nodes of the marked coarse cells.
@@ -395,46 +425,48 @@ void cell_nodes(In<bool> cells_, int64_t s, Bool out_, int threads) {
     const int64_t nx = int64_t(out_.shape(0)), ny = int64_t(out_.shape(1)),
                   nz = int64_t(out_.shape(2));
     const int8_t* dec = reinterpret_cast<const int8_t*>(cells_.data());
-    over_cells(nx, ny, nz, ncx, ncy, ncz, s, dec, out_.data(), threads,
-               [&](bool* P, int64_t, int64_t j, int64_t k, int8_t) { P[j * nz + k] = true; });
+    over_cells(nx, ny, nz, ncx, ncy, ncz, s, dec, out_.data(), threads, none_skipped{});
 }
 
 // classify_cells: sign (nx, ny, nz) int8 of the nodes of the coarse cells that their
 // corners' winding numbers wc (>= (ncx + 1, ncy + 1, ncz + 1)) decide.
-void classify_cells(In<double> wc_, In<bool> surface_, int64_t s, double lo_w, double hi_w,
-                    I8 sign_, int threads) {
+template <class W>
+void classify_cells(In<W> wc_, In<bool> surface_, int64_t s, double lo_w, double hi_w, I8 sign_,
+                    int threads) {
     const int64_t ncx = int64_t(surface_.shape(0)), ncy = int64_t(surface_.shape(1)),
                   ncz = int64_t(surface_.shape(2));
     const int64_t wy = int64_t(wc_.shape(1)), wz = int64_t(wc_.shape(2));
     const int64_t nx = int64_t(sign_.shape(0)), ny = int64_t(sign_.shape(1)),
                   nz = int64_t(sign_.shape(2));
-    const double* wc = wc_.data();
-    const bool* surface = surface_.data();
+    const W* __restrict__ wc = wc_.data();
+    const bool* __restrict__ surface = surface_.data();
     // Each cell's decision first (-1 inside, +1 outside, 0 undecided or surface).
-    std::vector<int8_t> dec(size_t(ncx * ncy * ncz));
-    parallel_for(ncx, plane_serial(ncx, nx * ny * nz), threads, [&](int64_t lo, int64_t hi) {
+    std::vector<int8_t> dec_(static_cast<size_t>(ncx * ncy * ncz));
+    int8_t* __restrict__ dec = dec_.data();
+    parallel_for(ncx, plane_serial(ncx, nx * ny * nz), threads, [=](int64_t lo, int64_t hi) {
         for (int64_t a = lo; a < hi; ++a)
             for (int64_t b = 0; b < ncy; ++b)
                 for (int64_t c = 0; c < ncz; ++c) {
                     const int64_t q = (a * ncy + b) * ncz + c;
-                    dec[size_t(q)] = 0;
-                    if (surface[q]) continue;
-                    double wmin = 1e300, wmax = -1e300;
-                    for (int da = 0; da < 2; ++da)
-                        for (int db = 0; db < 2; ++db)
-                            for (int dc = 0; dc < 2; ++dc) {
-                                const double w = wc[((a + da) * wy + (b + db)) * wz + (c + dc)];
-                                wmin = std::min(wmin, w);
-                                wmax = std::max(wmax, w);
-                            }
-                    if (wmin > hi_w)
-                        dec[size_t(q)] = -1;
-                    else if (wmax < lo_w)
-                        dec[size_t(q)] = 1;
+                    int8_t v = 0;
+                    if (!surface[q]) {
+                        double wmin = 1e300, wmax = -1e300;
+                        for (int da = 0; da < 2; ++da)
+                            for (int db = 0; db < 2; ++db)
+                                for (int dc = 0; dc < 2; ++dc) {
+                                    const double w = double(wc[((a + da) * wy + (b + db)) * wz + (c + dc)]);
+                                    wmin = std::min(wmin, w);
+                                    wmax = std::max(wmax, w);
+                                }
+                        if (wmin > hi_w)
+                            v = -1;
+                        else if (wmax < lo_w)
+                            v = 1;
+                    }
+                    dec[q] = v;
                 }
     });
-    over_cells(nx, ny, nz, ncx, ncy, ncz, s, dec.data(), sign_.data(), threads,
-               [&](int8_t* P, int64_t, int64_t j, int64_t k, int8_t v) { P[j * nz + k] = v; });
+    over_cells(nx, ny, nz, ncx, ncy, ncz, s, dec, sign_.data(), threads, none_skipped{});
 }
 
 // _odd_axes: axes on which node (i, j, k) is off the stride-2 lattice (odd and not last).
@@ -458,14 +490,16 @@ void fine_needs(In<T> udf_, In<bool> surf2_, double h, Bool out_, int threads) {
                   ncz = int64_t(surf2_.shape(2));
     const T* __restrict__ udf = udf_.data();
     const int8_t* dec = reinterpret_cast<const int8_t*>(surf2_.data());
-    const double thr[4] = {0.0, 1.000001 * h * std::sqrt(1.0), 1.000001 * h * std::sqrt(2.0),
-                           1.000001 * h * std::sqrt(3.0)};
+    const double t1 = 1.000001 * h * std::sqrt(1.0), t2 = 1.000001 * h * std::sqrt(2.0),
+                 t3 = 1.000001 * h * std::sqrt(3.0);
     const int64_t plane = ny * nz;
-    over_cells(nx, ny, nz, ncx, ncy, ncz, 2, dec, out_.data(), threads,
-               [&](bool* P, int64_t i, int64_t j, int64_t k, int8_t) {
-                   const int m = odd_axes(i, j, k, nx, ny, nz);
-                   if (m == 0 || double(udf[i * plane + j * nz + k]) <= thr[m]) P[j * nz + k] = true;
-               });
+    auto keep = [=](int64_t i, int64_t j, int64_t k) {
+        const int m = odd_axes(i, j, k, nx, ny, nz);
+        if (m == 0) return true;
+        const double thr = m == 1 ? t1 : (m == 2 ? t2 : t3);
+        return double(udf[i * plane + j * nz + k]) <= thr;
+    };
+    over_cells(nx, ny, nz, ncx, ncy, ncz, 2, dec, out_.data(), threads, keep);
 }
 
 // sign_from_corner: in place on sign (nx, ny, nz).
@@ -713,7 +747,8 @@ void register_sdf_kernels(nb::module_& m) {
     m.def("sdf_surface_cells", &surface_cells<float>, release);
     m.def("sdf_surface_cells", &surface_cells<double>, release);
     m.def("sdf_cell_nodes", &cell_nodes, release);
-    m.def("sdf_classify_cells", &classify_cells, release);
+    m.def("sdf_classify_cells", &classify_cells<float>, release);
+    m.def("sdf_classify_cells", &classify_cells<double>, release);
     m.def("sdf_fine_needs", &fine_needs<float>, release);
     m.def("sdf_fine_needs", &fine_needs<double>, release);
     m.def("sdf_sign_from_corner", &sign_from_corner<float>, release);
