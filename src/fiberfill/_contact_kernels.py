@@ -137,7 +137,8 @@ def _hash(start, seg, fib, dat, lo, cell, dims, pad, n_rows, nf):
 
 def _grid_args(values, origin, h):
     """The grid as the kernels read it: ``values (nx, ny, nz)`` C-contiguous float32 or
-    float64 (each side >= 2), ``origin (3,)`` float64, ``h`` a float."""
+    float64 (each side >= 2), ``origin (3,)`` float64 and ``h`` finite (so that only a NaN
+    point, which the kernels sample as NaN, gives a NaN grid coordinate)."""
     values = np.asarray(values)
     if values.dtype not in (np.float32, np.float64):
         values = values.astype(np.float64)
@@ -145,7 +146,10 @@ def _grid_args(values, origin, h):
     if values.ndim != 3 or min(values.shape) < 2:
         raise ValueError(f"grid values have shape {values.shape}; (nx, ny, nz), each >= 2, is required")
     origin = np.array(origin, np.float64).reshape(3)
-    return values, origin, float(h)
+    h = float(h)
+    if not (np.isfinite(origin).all() and np.isfinite(h) and h > 0 and np.isfinite(1.0 / h)):
+        raise ValueError(f"grid origin {origin.tolist()} and spacing {h!r} must be finite, h > 0")
+    return values, origin, h
 
 
 # --- the segment helpers ---------------------------------------------------------------------
