@@ -215,3 +215,74 @@ def voxelize_capsules(dims, points, counts, radii, origin, h):
     idx = np.stack(np.meshgrid(*[np.arange(d) for d in dims], indexing="ij"), -1).reshape(-1, 3)
     centres = np.asarray(origin, float) + (idx + 0.5) * h
     return points_in_fibers(centres, points, counts, radii).reshape(dims).astype(np.uint8)
+
+
+# --- the contact pass (contact.py, _contact_kernels) ---------------------------------------------
+
+
+def contact_midpoints(points, counts):
+    """``(V, 3)``: row ``v`` the midpoint of vertices ``v`` and ``v + 1`` of one fiber; a
+    fiber's last row 0."""
+    points = np.asarray(points, float)
+    out = np.zeros_like(points)
+    o = 0
+    for c in counts:
+        out[o : o + c - 1] = 0.5 * (points[o : o + c - 1] + points[o + 1 : o + c])
+        o += c
+    return out
+
+
+def contact_segment_hash(mids, counts, pad, lo, cell, dims):
+    """The segment hash by a stable sort: ``(start, seg, fib, dat)`` as
+    ``_contact_kernels.segment_hash`` documents them. A segment's cell on each axis is
+    ``int((x - lo) * (1 / cell))`` clamped to the grid (the kernel's own arithmetic, so that
+    the cells agree where a midpoint lies on a cell wall)."""
+    seg = np.concatenate([np.arange(o, o + c - 1) for o, c in zip(np.cumsum(counts) - counts, counts)])
+    fib = np.repeat(np.arange(len(counts)), np.asarray(counts) - 1)
+    dims = np.asarray(dims)
+    ijk = np.clip(np.trunc((mids[seg] - lo) * (1.0 / cell)), 0, dims - 1).astype(np.int64)
+    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    order = np.argsort(key, kind="stable")
+    start = np.concatenate([[0], np.cumsum(np.bincount(key, minlength=int(np.prod(dims))))])
+    dat = np.concatenate([mids[seg[order]], np.asarray(pad)[fib[order], None]], axis=1)
+    return start, seg[order], fib[order], dat
+
+
+def contact_neighbours(points, counts, radii, gap, active, which):
+    """For each fiber in ``which``, the set of other active fibers with a pair of segments
+    closer than ``r_f + r_g + gap`` (every segment against every segment)."""
+    counts = np.asarray(counts)
+    off = np.concatenate([[0], np.cumsum(counts)])
+    out = []
+    for f in which:
+        a = np.arange(off[f], off[f + 1] - 1)
+        found = set()
+        for g in np.flatnonzero(active):
+            if g == f:
+                continue
+            b = np.arange(off[g], off[g + 1] - 1)
+            i, j = np.repeat(a, len(b)), np.tile(b, len(a))
+            d = segment_distance(points[i], points[i + 1], points[j], points[j + 1])
+            if (d < radii[f] + radii[g] + gap).any():
+                found.add(int(g))
+        out.append(found)
+    return out
+
+
+def contact_independent_set(which, neighbours, rank, nf):
+    """Greedy: visit ``which[rank[i]]`` in order, take each fiber that no taken fiber
+    overlaps (``neighbours[t]`` the fibers that overlap ``which[t]``)."""
+    chosen = np.zeros(nf, bool)
+    blocked = np.zeros(nf, bool)
+    for t in rank:
+        if not blocked[which[t]]:
+            chosen[which[t]] = True
+            blocked[list(neighbours[t])] = True
+    return chosen
+
+
+def contact_protrusion(values, origin, h, points, counts, margins, which):
+    """Sum over each fiber's vertices of ``max(0, sdf + margin)``, for the fibers ``which``."""
+    off = np.concatenate([[0], np.cumsum(counts)])
+    d = trilinear(values, origin, h, points)
+    return np.array([np.maximum(0.0, d[off[f] : off[f + 1]] + margins[f]).sum() for f in which])

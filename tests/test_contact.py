@@ -2,6 +2,8 @@
 the minimum distance after ``no_overlap`` checked brute force, rigidity, containment, the
 misfit policies, and the same result on 1 and 2 threads."""
 
+import copy
+import inspect
 import os
 import subprocess
 import sys
@@ -9,9 +11,11 @@ import textwrap
 
 import numpy as np
 import pytest
+import reference
 
 import fiberfill as ff
 from fiberfill import _contact_kernels as ck
+from fiberfill._threads import using_threads
 from fiberfill.contact import ContactParams, contact_state, resolve_contacts
 from fiberfill.fit import FitParams
 
@@ -119,8 +123,12 @@ def test_segment_distance_matches_reference():
     p1[400:450] = p0[400:450]
     q1[450:500] = q0[450:500]
     want = segment_segment(p0, p1, q0, q1)
-    got = np.array([ck._seg_dist(*p0[i], *p1[i], *q0[i], *q1[i]) for i in range(n)])
+    got = ck._seg_dist_many(p0, p1, q0, q1)
     np.testing.assert_allclose(got, want, atol=1e-10)
+    # The scalar form gives the same bits.
+    assert [ck._seg_dist(*p0[i], *p1[i], *q0[i], *q1[i]) for i in range(0, n, 97)] == list(
+        got[::97]
+    )
 
 
 def test_contact_state_matches_brute_force():
@@ -244,6 +252,9 @@ def test_fill_no_overlap_reports_progress():
 SCRIPT = textwrap.dedent(
     """
     import hashlib, numpy as np, fiberfill as ff
+    from fiberfill import _contact_kernels as ck
+    # Every kernel splits its work between the threads, however little it has.
+    ck.SERIAL_POINTS = ck.SERIAL_VERTICES = ck.SERIAL_SAMPLES = 0
     agg = ff.fill(ff.Sphere(radius=6.0), 80, length=6.0, n_vertices=16, radius=0.15,
                   no_overlap=True, resolution=32, rng=7, measures="none")
     print(hashlib.sha256(agg.points.tobytes()).hexdigest(), agg.n_fibers,
@@ -265,15 +276,15 @@ SCRIPT = textwrap.dedent(
 )
 
 
-def test_same_result_on_one_and_two_threads():
+def test_same_result_on_one_two_and_three_threads():
     out = []
-    for threads in ("1", "2"):
-        env = dict(os.environ, NUMBA_NUM_THREADS=threads)
+    for threads in ("1", "2", "3"):
+        env = dict(os.environ, FIBERFILL_THREADS=threads)
         run = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True,
                              text=True, timeout=300)  # fmt: skip
         assert run.returncode == 0, run.stderr
         out.append(run.stdout.strip())
-    assert out[0] == out[1]
+    assert out[0] == out[1] == out[2]
 
 
 def test_replace_policy_re_places_rigidly_and_leaves_no_overlap(crowded):
@@ -297,12 +308,11 @@ def test_segment_closest_points_match_reference():
     q1[:40] = q0[:40]  # a point against a segment
     p1[40:60] = p0[40:60] + 1e-3 * (q1[40:60] - q0[40:60])  # nearly parallel, short
     want = segment_segment(p0, p1, q0, q1)
-    got = np.empty(len(p0))
-    for i in range(len(p0)):
-        s, t = ck._seg_closest(*p0[i], *p1[i], *q0[i], *q1[i])
-        assert 0.0 <= s <= 1.0 and 0.0 <= t <= 1.0
-        got[i] = np.linalg.norm(p0[i] + s * (p1[i] - p0[i]) - q0[i] - t * (q1[i] - q0[i]))
+    s, t = ck._seg_closest_many(p0, p1, q0, q1)
+    assert ((s >= 0) & (s <= 1) & (t >= 0) & (t <= 1)).all()
+    got = np.linalg.norm(p0 + s[:, None] * (p1 - p0) - q0 - t[:, None] * (q1 - q0), axis=1)
     np.testing.assert_allclose(got, want, atol=1e-12)
+    assert ck._seg_closest(*p0[7], *p1[7], *q0[7], *q1[7]) == (s[7], t[7])
 
 
 def test_relax_step_opens_a_crossing_rigidly():
@@ -405,3 +415,285 @@ def test_a_fraction_too_high_sheds_to_about_what_relaxation_holds(dense_box):
     off = np.r_[0, np.cumsum(agg.counts)[:-1]]
     assert (shape.sdf(agg.points) < 0).all()
     assert (np.maximum.reduceat(grid.sample(agg.points), off) <= -agg.radii + 1e-9).mean() > 0.95
+
+
+# --- the compiled kernels: plain references, thread counts, guards ----------------------------
+
+KERNELS = ("midpoints", "bounds", "segment_hash", "overlap_state", "pose_overlap",
+           "conflict_graph", "independent_set", "sweep", "protrusion", "relax_step")  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def kernel_calls(crowded):
+    """The arguments of the first two calls of each contact kernel in real passes over the
+    crowded sphere: a re-placement try then the largest free set, and shedding with the
+    relaxation."""
+    shape, grid, agg = crowded
+    calls = {}
+    original = {name: getattr(ck, name) for name in KERNELS}
+
+    def recorder(name):
+        def call(*args):
+            if len(calls.setdefault(name, [])) < 2:
+                calls[name].append(copy.deepcopy(args))
+            return original[name](*args)
+
+        return call
+
+    mp = pytest.MonkeyPatch()
+    for name in KERNELS:
+        mp.setattr(ck, name, recorder(name))
+    try:
+        for params, fit_params in (
+            (ContactParams(max_rounds=2, relax_steps=0), FitParams(replace_tries=1)),
+            (ContactParams(max_rounds=2), FitParams(misfit="drop")),
+        ):
+            resolve_contacts(agg.points, agg.counts, agg.lengths, agg.radii, grid, params,
+                             fit_params, rng=np.random.default_rng(0))  # fmt: skip
+    finally:
+        mp.undo()
+    assert set(calls) == set(KERNELS)
+    return calls
+
+
+def _bits(result, args):
+    """The bytes of a kernel's result and of every array argument (those it writes too)."""
+    out = []
+    for x in (result if isinstance(result, tuple) else (result,)) + tuple(args):
+        if isinstance(x, np.ndarray):
+            out.append((x.dtype.str, x.shape, x.tobytes()))
+    return out
+
+
+def test_kernels_give_the_same_bits_on_1_2_and_3_threads(kernel_calls, monkeypatch):
+    for key in ("SERIAL_POINTS", "SERIAL_VERTICES", "SERIAL_SAMPLES"):
+        monkeypatch.setattr(ck, key, 0)  # split the work however little there is
+    for name, calls in kernel_calls.items():
+        for args in calls:
+            runs = []
+            for n in (1, 2, 3):
+                a = copy.deepcopy(args)
+                with using_threads(n):
+                    runs.append(_bits(getattr(ck, name)(*a), a))
+            assert runs[0] == runs[1] == runs[2], name
+
+
+def test_midpoints_bounds_and_hash_match_the_references(kernel_calls):
+    for points, offsets in kernel_calls["midpoints"]:
+        want = reference.contact_midpoints(points, np.diff(offsets))
+        np.testing.assert_array_equal(ck.midpoints(points, offsets), want)
+    for (points,) in kernel_calls["bounds"]:
+        lo, hi = ck.bounds(points)
+        np.testing.assert_array_equal(lo, points.min(axis=0))
+        np.testing.assert_array_equal(hi, points.max(axis=0))
+    for mids, offsets, pad, lo, cell, dims in kernel_calls["segment_hash"]:
+        got = ck.segment_hash(mids, offsets, pad, lo, cell, dims)
+        want = reference.contact_segment_hash(mids, np.diff(offsets), pad, lo, cell, dims)
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_array_equal(g, w)
+
+
+def test_conflict_graph_and_independent_set_match_the_references(kernel_calls):
+    for args in kernel_calls["conflict_graph"]:
+        which, points, _, offsets = args[:4]
+        radii, gap, active = args[12:]
+        head, nb = ck.conflict_graph(*args)
+        want = reference.contact_neighbours(points, np.diff(offsets), radii, gap, active, which)
+        assert any(want)  # the case is not trivial
+        for t in range(len(which)):
+            found = nb[head[t] : head[t + 1]].tolist()
+            assert len(found) == len(set(found)) and set(found) == want[t]
+        rank = np.argsort(-np.arange(len(which)))
+        np.testing.assert_array_equal(
+            ck.independent_set(which, head, nb, rank, len(radii)),
+            reference.contact_independent_set(which, want, rank, len(radii)),
+        )
+    for which, head, nb, rank, nf in kernel_calls["independent_set"]:
+        lists = [set(nb[head[t] : head[t + 1]].tolist()) for t in range(len(which))]
+        np.testing.assert_array_equal(ck.independent_set(which, head, nb, rank, nf),
+                                      reference.contact_independent_set(which, lists, rank, nf))
+
+
+def test_protrusion_and_pose_overlap_match_the_references(crowded, kernel_calls):
+    for points, offsets, which, margins, values, origin, h in kernel_calls["protrusion"]:
+        want = reference.contact_protrusion(values, origin, h, points, np.diff(offsets),
+                                            margins, which)  # fmt: skip
+        np.testing.assert_allclose(ck.protrusion(points, offsets, which, margins, values, origin,
+                                                 h), want, rtol=1e-12, atol=1e-12)  # fmt: skip
+    # The poses of a re-placement try against every segment of the fibers that stay.
+    args = kernel_calls["pose_overlap"][0]
+    qpoints, qoffsets, qfiber, points = args[:4]
+    radii, gap, ignore = args[12:]
+    got = ck.pose_overlap(*args)
+    counts = crowded[2].counts  # the re-placement try keeps every fiber
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    keep = np.flatnonzero(~ignore)
+    segs = np.concatenate([np.arange(starts[g], starts[g + 1] - 1) for g in keep])
+    seg_fiber = np.repeat(keep, counts[keep] - 1)
+    for t in range(min(12, len(qfiber))):
+        a = np.arange(qoffsets[t], qoffsets[t + 1] - 1)
+        i, j = np.repeat(a, len(segs)), np.tile(segs, len(a))
+        d = reference.segment_distance(qpoints[i], qpoints[i + 1], points[j], points[j + 1])
+        need = radii[qfiber[t]] + radii[np.tile(seg_fiber, len(a))] + gap
+        assert got[t] == pytest.approx(np.maximum(0.0, need - d).sum(), abs=1e-9)
+    assert (got > 0).any()
+
+
+@pytest.fixture(scope="module")
+def crossing():
+    """Valid arguments of every kernel, by parameter name: two straight fibers crossing at
+    their middles in a sphere (as test_relax_step_opens_a_crossing_rigidly)."""
+    grid = ff.sdf_grid(ff.Sphere(radius=10.0), resolution=16)
+    x = np.linspace(-2, 2, 9)
+    points = np.concatenate([np.stack([x, 0 * x, 0 * x], axis=1),
+                             np.stack([0 * x, x, 0 * x + 0.1], axis=1)])  # fmt: skip
+    offsets = np.array([0, 9, 18])
+    radii = np.full(2, 0.1)
+    pad = radii + 0.25
+    mids = ck.midpoints(points, offsets)
+    lo, dims = points.min(axis=0) - 1e-9, np.array([5, 5, 1])
+    start, seg, fib, dat = ck.segment_hash(mids, offsets, pad, lo, 1.0, dims)
+    two = np.arange(2)
+    common = dict(points=points, mids=mids, offsets=offsets, start=start, seg=seg, fib=fib,
+                  dat=dat, lo=lo, cell=1.0, dims=dims, pad=pad, radii=radii, gap=0.0)  # fmt: skip
+    g = dict(values=grid.values, origin=grid.origin, h=float(grid.h))
+    per = np.full(2, 0.1)
+    args = {
+        "midpoints": dict(points=points, offsets=offsets),
+        "bounds": dict(points=points),
+        "segment_hash": dict(mids=mids, offsets=offsets, pad=pad, lo=lo, cell=1.0, dims=dims),
+        "overlap_state": common | dict(which=two),
+        "pose_overlap": dict(qpoints=points, qoffsets=offsets, qfiber=two[::-1]) | common
+        | dict(ignore=np.zeros(2, bool)),
+        "conflict_graph": dict(which=two) | common | dict(active=np.ones(2, bool)),
+        "independent_set": dict(which=two, head=np.array([0, 1, 2]), nb=np.array([1, 0]),
+                                rank=two, nf=2),
+        "sweep": dict(points=points, mids=mids, offsets=offsets, fibers=two,
+                      block_start=np.array([0, 1, 2]), colour_start=np.array([0, 1, 2]),
+                      mid_index=np.array([4, 4]), steps=per, rot_steps=per, margins=per,
+                      must_fit=np.ones(2, bool), reach=per)
+        | {k: common[k] for k in ("start", "seg", "fib", "dat", "lo", "cell", "dims", "pad",
+                                  "radii", "gap")}
+        | g | dict(k_moves=1, dirty=np.zeros(2, bool)),
+        "protrusion": dict(points=points, offsets=offsets, which=two, margins=per) | g,
+        "relax_step": dict(points=points, out=points.copy(), offsets=offsets,
+                           mid_index=np.array([4, 4]), which=two, mids=mids)
+        | {k: common[k] for k in ("start", "seg", "fib", "dat", "lo", "cell", "dims", "pad",
+                                  "radii")}
+        | dict(scale=1.0, gap=0.0, extra=0.0, margins=radii, must_fit=np.ones(2, bool))
+        | g | dict(cap=np.ones(2), damping=1.0, depth=np.zeros(2), touched=np.zeros(2, bool),
+                   hit=np.zeros(2, bool)),
+    }
+    return args
+
+
+def _call(name, args):
+    """The kernel ``name`` on ``args`` (taken in signature order)."""
+    fn = getattr(ck, name)
+    return fn(*[args[p] for p in inspect.signature(fn).parameters])
+
+
+def test_every_kernel_runs_on_the_valid_arguments(crossing):
+    assert set(crossing) == set(KERNELS)
+    for name, args in crossing.items():
+        _call(name, copy.deepcopy(args))
+    assert ck.overlap_state(*[crossing["overlap_state"][k] for k in (
+        "points", "mids", "offsets", "start", "seg", "fib", "dat", "lo", "cell", "dims", "pad",
+        "radii", "gap", "which")])[0].min() > 0  # fmt: skip
+
+
+def _bad_out(a):
+    a["out"] = a["points"]  # the same array: every fiber reads points
+
+
+BAD = [
+    # offsets: from 0, rising, within the points; integers
+    ("midpoints", lambda a: a.update(offsets=np.array([1, 9, 18])), "start at 0"),
+    ("midpoints", lambda a: a.update(offsets=np.array([0, 9, 9, 18])), "must increase"),
+    ("overlap_state", lambda a: a.update(offsets=np.array([0, 9, 19])), "must increase"),
+    ("segment_hash", lambda a: a.update(offsets=np.array([0.0, 9.0, 18.0])), "integers"),
+    ("midpoints", lambda a: a.update(points=np.zeros((18, 2))), r"\(N, 3\)"),
+    ("segment_hash", lambda a: a.update(pad=np.ones(3)), r"pad has shape"),
+    ("segment_hash", lambda a: a.update(cell=0.0), "cell"),
+    ("segment_hash", lambda a: a.update(dims=np.array([5, 0, 1])), "dims"),
+    # fibers a kernel reads through
+    ("overlap_state", lambda a: a.update(which=np.array([0, 2])), "which holds 2"),
+    ("overlap_state", lambda a: a.update(which=np.array([-1])), "which holds -1"),
+    ("protrusion", lambda a: a.update(which=np.array([5])), "which holds 5"),
+    ("conflict_graph", lambda a: a.update(which=np.array([3])), "which holds 3"),
+    ("relax_step", lambda a: a.update(which=np.array([0, 7]), depth=np.zeros(2)), "which holds"),
+    ("pose_overlap", lambda a: a.update(qfiber=np.array([0, 2])), "qfiber holds 2"),
+    ("pose_overlap", lambda a: a.update(ignore=np.zeros(3, bool)), "ignore has shape"),
+    # the hash
+    ("overlap_state", lambda a: a["seg"].__setitem__(0, 17), "seg holds 17"),
+    ("overlap_state", lambda a: a["fib"].__setitem__(3, 2), "fib holds 2"),
+    ("overlap_state", lambda a: a["start"].__setitem__(-1, 999), "start holds 999"),
+    ("overlap_state", lambda a: a["start"].__setitem__(2, -5), "start holds -5"),
+    ("overlap_state", lambda a: a.update(dims=np.array([5, 5, 2])), "start has shape"),
+    ("overlap_state", lambda a: a.update(dat=a["dat"][:, :3]), "dat has shape"),
+    ("conflict_graph", lambda a: a.update(pad=np.ones(3)), "pad has shape"),
+    ("pose_overlap", lambda a: a["seg"].__setitem__(1, -1), "seg holds -1"),
+    ("sweep", lambda a: a["fib"].__setitem__(0, 9), "fib holds 9"),
+    ("relax_step", lambda a: a["seg"].__setitem__(0, 18), "seg holds 18"),
+    ("overlap_state", lambda a: a.update(offsets=np.array([0]), which=np.zeros(0, np.int64),
+                                         pad=np.zeros(0), radii=np.zeros(0)), "fib holds"),
+    # the graph
+    ("independent_set", lambda a: a.update(rank=np.array([0, 2])), "rank holds 2"),
+    ("independent_set", lambda a: a.update(nb=np.array([1, 5])), "nb holds 5"),
+    ("independent_set", lambda a: a.update(head=np.array([0, 1, 3])), "head holds 3"),
+    ("independent_set", lambda a: a.update(head=np.array([0, 2])), "head has shape"),
+    ("independent_set", lambda a: a.update(nf=-1), "nf is -1"),
+    # the sweep's blocks and its in-place arrays
+    ("sweep", lambda a: a.update(fibers=np.array([0, 2])), "fibers holds 2"),
+    ("sweep", lambda a: a.update(block_start=np.array([0, 1, 3])), "block_start holds 3"),
+    ("sweep", lambda a: a.update(colour_start=np.array([0, 3])), "colour_start holds 3"),
+    ("sweep", lambda a: a.update(block_start=np.array([0, 2, 1])), "must not decrease"),
+    ("sweep", lambda a: a.update(mid_index=np.array([4, 9])), "mid_index"),
+    ("sweep", lambda a: a.update(points=a["points"].astype(np.float32)), "float64 array"),
+    ("sweep", lambda a: a.update(points=np.asfortranarray(a["points"])), "C-contiguous"),
+    ("sweep", lambda a: a.update(dirty=np.zeros(2, np.int8)), "dirty is int8"),
+    ("sweep", lambda a: a.update(dirty=np.zeros(3, bool)), r"dirty is bool \(3,\)"),
+    ("sweep", lambda a: a.update(values=np.zeros((4, 4))), "grid values"),
+    ("sweep", lambda a: a.update(steps=np.ones(3)), "steps has shape"),
+    # the relaxation's in-place arrays
+    ("relax_step", _bad_out, "share memory"),
+    ("relax_step", lambda a: a.update(out=np.zeros((18, 3), np.float32)), "out is float32"),
+    ("relax_step", lambda a: a.update(depth=np.zeros(3)), r"depth is float64 \(3,\)"),
+    ("relax_step", lambda a: a.update(hit=np.zeros(2, np.float64)), "hit is float64"),
+    ("relax_step", lambda a: a["touched"].setflags(write=False), "writable"),
+    ("relax_step", lambda a: a.update(mid_index=np.array([-1, 4])), "mid_index"),
+    ("protrusion", lambda a: a.update(values=np.zeros((1, 4, 4))), "grid values"),
+    ("protrusion", lambda a: a.update(h=0.0), "spacing"),
+    ("sweep", lambda a: a.update(h=1e-320), "spacing"),  # 1 / h is inf
+    ("relax_step", lambda a: a.update(origin=np.array([0.0, np.nan, 0.0])), "origin"),
+]
+
+
+@pytest.mark.parametrize("name, spoil, match", BAD, ids=[f"{b[0]}-{i}" for i, b in enumerate(BAD)])
+def test_kernels_refuse_bad_arguments(crossing, name, spoil, match):
+    args = copy.deepcopy(crossing[name])
+    spoil(args)
+    with pytest.raises(ValueError, match=match):
+        _call(name, args)
+
+
+def test_kernels_sample_a_nan_point_as_nan(crossing):
+    """A NaN vertex (or step) reads no grid node: its sample is NaN, which every comparison
+    skips, and the kernels run to the end."""
+    a = copy.deepcopy(crossing["protrusion"])
+    a["points"] = a["points"].copy()
+    a["points"][3, 1] = np.nan
+    clean = _call("protrusion", copy.deepcopy(crossing["protrusion"]))
+    np.testing.assert_array_equal(_call("protrusion", a), clean)  # NaN > -margin is False
+    for spoil in ("points", "steps", "rot_steps"):
+        a = copy.deepcopy(crossing["sweep"])
+        if spoil == "points":
+            a["points"][10, 2] = np.nan
+        else:
+            a[spoil] = np.full(2, np.nan)
+        _call("sweep", a)  # no crash; a NaN pose never wins
+    a = copy.deepcopy(crossing["relax_step"])
+    a["points"] = a["points"].copy()
+    a["points"][2, 0] = np.nan
+    _call("relax_step", a)
+    assert a["hit"].all()  # the crossing is still found
