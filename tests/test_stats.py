@@ -189,3 +189,118 @@ def test_a_fiber_touching_many():
     pairs = contact_pairs(agg, 0.0)
     assert len(pairs) == n and set(pairs[:, 0]) == {0}
     assert sorted(pairs[:, 1]) == list(range(1, n + 1))
+
+
+def test_segment_distance_takes_rows_and_single_segments():
+    gen = np.random.default_rng(9)
+    p0, p1, q0, q1 = gen.normal(size=(4, 500, 3))
+    rows = mk.segment_distance(p0, p1, q0, q1)
+    assert rows.shape == (500,)
+    one = [mk.segment_distance(*x) for x in zip(p0[:20], p1[:20], q0[:20], q1[:20])]
+    assert all(isinstance(d, float) for d in one)
+    np.testing.assert_array_equal(rows[:20], one)
+    with pytest.raises(ValueError):
+        mk.segment_distance(p0, p1, q0, q1[:3])
+    with pytest.raises(ValueError):
+        mk.segment_distance(p0[:, :2], p1[:, :2], q0[:, :2], q1[:, :2])
+
+
+def _random_fibers(seed, f=400, n=8, spread=6.0):
+    gen = np.random.default_rng(seed)
+    steps = gen.normal(size=(f, n, 3)) * 0.5
+    pts = (np.cumsum(steps, axis=1) + gen.uniform(-spread, spread, (f, 1, 3))).reshape(-1, 3)
+    return ff.Aggregate(pts, np.full(f, n), gen.uniform(0.05, 0.25, f), 3.0), gen
+
+
+def test_contacts_and_solid_points_do_not_depend_on_the_thread_count():
+    from fiberfill._threads import using_threads
+
+    agg, gen = _random_fibers(10)
+    q = gen.uniform(-8, 8, (30_000, 3))
+    with using_threads(1):
+        pairs, solid = contact_pairs(agg, 0.05), solid_share(agg, q)
+    assert len(pairs) > 300 and 1000 < solid.sum() < 29_000
+    # Sorted by the first fiber, then the second, each pair once.
+    assert np.array_equal(pairs, np.unique(pairs, axis=0)) and (pairs[:, 0] < pairs[:, 1]).all()
+    for t in (2, 3):
+        with using_threads(t):
+            assert np.array_equal(contact_pairs(agg, 0.05), pairs)
+            assert np.array_equal(solid_share(agg, q), solid)
+
+
+def test_segment_hash_is_a_stable_sort_by_cell():
+    agg, _ = _random_fibers(11, f=50)
+    seg = agg.segments()
+    starts = seg[:, 0].copy()
+    lo = agg.points.min(axis=0) - 1e-9
+    dims = np.array([4, 5, 3], np.int64)
+    cell = float((agg.points.max(axis=0) - lo).max()) / 3.0
+    order, first = mk.segment_hash(agg.points, starts, lo, cell, dims)
+    mid = 0.5 * (agg.points[starts] + agg.points[starts + 1])
+    c = np.clip(((mid - lo) / cell).astype(np.int64), 0, dims - 1)
+    key = (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
+    assert np.array_equal(order, np.argsort(key, kind="stable"))
+    assert np.array_equal(first, np.r_[0, np.cumsum(np.bincount(key, minlength=60))])
+
+
+def test_kernels_refuse_bad_indices_before_native_code():
+    agg, gen = _random_fibers(12, f=20, n=4)
+    pts, seg = agg.points, agg.segments()
+    starts = seg[:, 0].copy()
+    rs = np.full(len(starts), 0.1)
+    lo, cell, dims = pts.min(axis=0), 1.0, np.array([3, 3, 3])
+    order, first = mk.segment_hash(pts, starts, lo, cell, dims)
+    q = gen.uniform(-3, 3, (10, 3))
+    assert mk.points_in_fibers(q, pts, starts, rs, lo, cell, dims, order, first).shape == (10,)
+    seg_off = np.arange(0, len(starts) + 1, 3)
+    fib = np.repeat(np.arange(20), 3)
+    bad_starts = starts.copy()
+    bad_starts[5] = len(pts) - 1  # its segment's end vertex would be past the points
+    bad_order = order.copy()
+    bad_order[0] = len(starts)
+    bad_first = first.copy()
+    bad_first[-1] = len(starts) + 1
+    calls = [
+        lambda: mk.segment_hash(pts, bad_starts, lo, cell, dims),
+        lambda: mk.segment_hash(pts, starts - 1, lo, cell, dims),
+        lambda: mk.segment_hash(pts, starts, lo, cell, [3, 0, 3]),
+        lambda: mk.segment_hash(pts, starts, lo, 0.0, dims),
+        lambda: mk.segment_hash(pts, starts, lo, np.nan, dims),
+        lambda: mk.segment_hash(pts, starts, lo, cell, [1 << 20] * 3),
+        lambda: mk.segment_hash(pts, starts.astype(float), lo, cell, dims),
+        lambda: mk.segment_hash(pts[:, :2], starts, lo, cell, dims),
+        lambda: mk.points_in_fibers(q, pts, starts, rs, lo, cell, dims, bad_order, first),
+        lambda: mk.points_in_fibers(q, pts, starts, rs, lo, cell, dims, order, bad_first),
+        lambda: mk.points_in_fibers(q, pts, starts, rs, lo, cell, dims, order[:-1], first),
+        lambda: mk.points_in_fibers(q, pts, starts, rs, lo, cell, dims, order, first[:-1]),
+        lambda: mk.points_in_fibers(q, pts, starts, rs[:-1], lo, cell, dims, order, first),
+        lambda: mk.points_in_fibers(q, pts, bad_starts, rs, lo, cell, dims, order, first),
+        lambda: mk.contact_pairs(pts, starts, seg_off + 1, fib, rs, 0.0, lo, cell, dims),
+        lambda: mk.contact_pairs(pts, starts, seg_off, fib[:-1], rs, 0.0, lo, cell, dims),
+        lambda: mk.contact_pairs(pts, starts, seg_off, fib, rs, np.inf, lo, cell, dims),
+        lambda: mk.contact_pairs(pts, bad_starts, seg_off, fib, rs, 0.0, lo, cell, dims),
+    ]
+    for i, call in enumerate(calls):
+        with pytest.raises(ValueError):
+            call()
+            pytest.fail(f"call {i} did not raise")
+    pairs = mk.contact_pairs(pts, starts, seg_off, fib, rs, 0.0, lo, cell, dims)
+    assert pairs.dtype == np.int64 and pairs.shape[1] == 2
+
+
+def test_kernels_take_non_finite_points_without_crashing():
+    agg, gen = _random_fibers(13, f=30, n=5)
+    pts = agg.points.copy()
+    pts[[3, 17, 40]] = [[np.nan, 0, 0], [np.inf, 1, 1], [1e300, -1e300, 0]]
+    seg = agg.segments()
+    starts = seg[:, 0].copy()
+    rs = np.full(len(starts), 0.2)
+    lo, cell, dims = np.full(3, -5.0), 1.0, np.array([10, 10, 10])
+    order, first = mk.segment_hash(pts, starts, lo, cell, dims)
+    assert np.array_equal(np.sort(order), np.arange(len(starts)))
+    q = np.vstack([gen.uniform(-5, 5, (100, 3)), [[np.nan, 0, 0], [-np.inf, 0, 0]]])
+    hit = mk.points_in_fibers(q, pts, starts, rs, lo, cell, dims, order, first)
+    assert not hit[-2:].any()
+    seg_off = np.arange(0, len(starts) + 1, 4)
+    fib = np.repeat(np.arange(30), 4)
+    mk.contact_pairs(pts, starts, seg_off, fib, rs, 0.0, lo, cell, dims)

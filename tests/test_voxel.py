@@ -142,3 +142,87 @@ def test_shape_label_on_a_real_mesh():
     want = abs(trimesh.Trimesh(shape.vertices, shape.faces).volume)
     got = np.count_nonzero(im.values > 0) * 0.4**3
     assert got == pytest.approx(want, rel=0.01)
+
+
+def test_voxels_do_not_depend_on_the_thread_count():
+    from fiberfill._threads import using_threads
+
+    gen = np.random.default_rng(5)
+    f, n = 300, 8
+    pts = (np.cumsum(gen.normal(size=(f, n, 3)) * 0.6, axis=1)
+           + gen.uniform(-5, 5, (f, 1, 3))).reshape(-1, 3)  # fmt: skip
+    agg = ff.Aggregate(pts, np.full(f, n), gen.uniform(0.1, 0.4, f), 3.0)
+    shape = ff.builtin("sphere")
+    with using_threads(1):
+        want = voxelize(agg, 0.13, shape=shape).values
+    assert (want == FIBER).sum() > 10_000 and (want == INSIDE).sum() > 10_000
+    for t in (2, 3):
+        with using_threads(t):
+            assert np.array_equal(voxelize(agg, 0.13, shape=shape).values, want)
+
+
+def test_relabel_boxes_matches_the_reference_on_any_thread_count():
+    import reference_materials
+
+    from fiberfill import _material_kernels as mk
+    from fiberfill._threads import using_threads
+
+    gen = np.random.default_rng(6)
+    image = gen.integers(0, 3, (40, 33, 29)).astype(np.uint8)
+    los = gen.integers(-8, 45, (500, 3))  # overlapping, clipped and outside boxes
+    want = reference_materials.relabel_boxes(image, los, 6, 0, 2)
+    for t in (1, 2, 3):
+        got = image.copy()
+        with using_threads(t):
+            mk.relabel_boxes(got, los, 6, np.uint8(0), np.uint8(2))
+        assert np.array_equal(got, want)
+    got = image.copy()
+    mk.relabel_boxes(got, np.zeros((0, 3), np.int64), 6, 0, 2)
+    assert np.array_equal(got, image)
+
+
+def test_voxel_kernels_refuse_bad_images_and_indices():
+    from fiberfill import _material_kernels as mk
+
+    pts = np.array([[0.0, 0, 0], [1, 1, 1], [2, 0, 1]])
+    starts, rad, lo = np.array([0, 1]), np.array([0.3, 0.3]), np.full(3, -1.0)
+    image = np.zeros((20, 20, 20), np.uint8)
+    mk.voxelize_capsules(image, pts, starts, rad, lo, 0.2, 1)
+    assert image.sum() > 100
+    calls = [
+        lambda: mk.voxelize_capsules(image.astype(np.int32), pts, starts, rad, lo, 0.2, 1),
+        lambda: mk.voxelize_capsules(image[:, ::2], pts, starts, rad, lo, 0.2, 1),
+        lambda: mk.voxelize_capsules(image[0], pts, starts, rad, lo, 0.2, 1),
+        lambda: mk.voxelize_capsules(image, pts, np.array([0, 2]), rad, lo, 0.2, 1),
+        lambda: mk.voxelize_capsules(image, pts, np.array([-1, 0]), rad, lo, 0.2, 1),
+        lambda: mk.voxelize_capsules(image, pts, starts, rad[:1], lo, 0.2, 1),
+        lambda: mk.voxelize_capsules(image, pts, starts, rad, lo[:2], 0.2, 1),
+        lambda: mk.voxelize_capsules(image, pts, starts, rad, lo, 0.0, 1),
+        lambda: mk.voxelize_capsules(image, pts, starts, rad, lo, np.nan, 1),
+        lambda: mk.voxelize_capsules(image, pts, starts, rad, lo, 0.2, 256),
+        lambda: mk.relabel_boxes(image, np.zeros((3, 2), np.int64), 4, 0, 2),
+        lambda: mk.relabel_boxes(image, np.zeros((3, 3)), 4, 0, 2),
+        lambda: mk.relabel_boxes(image, np.full((3, 3), np.iinfo(np.int64).max), 4, 0, 2),
+        lambda: mk.relabel_boxes(image, np.zeros((3, 3), np.int64), -1, 0, 2),
+        lambda: mk.relabel_boxes(image, np.zeros((3, 3), np.int64), 1 << 62, 0, 2),
+        lambda: mk.relabel_boxes(image, np.zeros((3, 3), np.int64), 4, -1, 2),
+    ]
+    read_only = image.copy()
+    read_only.flags.writeable = False
+    calls.append(lambda: mk.voxelize_capsules(read_only, pts, starts, rad, lo, 0.2, 1))
+    for i, call in enumerate(calls):
+        with pytest.raises(ValueError):
+            call()
+            pytest.fail(f"call {i} did not raise")
+
+
+def test_voxelize_takes_odd_segments_without_crashing():
+    from fiberfill import _material_kernels as mk
+
+    pts = np.array([[0.0, 0, 0], [np.nan, 1, 1], [1e300, 0, 1], [2, -1e300, 1], [1, 1, 1],
+                    [1, 1, 1], [1, 1, 3]])  # fmt: skip
+    starts = np.arange(6)
+    rad = np.array([0.3, np.inf, 0.3, np.nan, 0.3, -1.0])
+    image = np.zeros((20, 20, 20), np.uint8)
+    mk.voxelize_capsules(image, pts, starts, rad, np.full(3, -1.0), 0.2, 1)
+    assert 0 < image.sum() < image.size

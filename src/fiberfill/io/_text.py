@@ -2,9 +2,13 @@
 
 Python's ``%`` formatting manages about a million numbers a second; a pbrt scene of a
 million fibers holds 280 million. ``format_rows`` writes each row as
-``lit[0] v0 lit[1] v1 ... lit[C-1] v(C-1) lit[C]`` in one compiled pass, each number in
-fixed point with ``decimals`` digits after the point and trailing zeros dropped
-(``12.5``, ``-0.03125``, ``7``).
+``lit[0] v0 lit[1] v1 ... lit[C-1] v(C-1) lit[C]`` in one compiled pass (C++,
+``src/native/text.cpp``), each number in fixed point with ``decimals`` digits after the
+point and trailing zeros dropped (``12.5``, ``-0.03125``, ``7``). A number is
+``int(|v| * 10**decimals + 0.5)`` in units of the last decimal: ties round up in
+magnitude (``0.125`` to 2 decimals is ``0.13``, where Python's ``%.2f`` gives ``0.12``),
+and a number that rounds to zero has no sign (``-0.0`` and ``-0.001`` to 2 decimals are
+``0``).
 """
 
 from __future__ import annotations
@@ -12,67 +16,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from .. import _core
 from .._util import check_finite
 
 __all__ = ["format_rows", "decimals_for"]
-
-_MAX_NUMBER = 40  # bytes of one number: sign, 19 integer digits, point, <= 15 decimals
-
-
-@njit(cache=True)
-def _format_rows(values, decimals, lit, lit_start, out):
-    cols = values.shape[1]
-    scales = np.empty(cols)
-    tens = np.empty(cols, np.int64)
-    for c in range(cols):
-        scales[c] = 10.0 ** decimals[c]
-        tens[c] = 1
-        for _ in range(decimals[c]):
-            tens[c] *= 10
-    digits = np.empty(24, np.uint8)
-    pos = 0
-    rows = values.shape[0]
-    for r in range(rows):
-        for c in range(cols + 1):
-            for k in range(lit_start[c], lit_start[c + 1]):
-                out[pos] = lit[k]
-                pos += 1
-            if c == cols:
-                break
-            x = values[r, c]
-            neg = x < 0
-            dec, ten_d = decimals[c], tens[c]
-            scaled = np.int64(abs(x) * scales[c] + 0.5)
-            if neg and scaled != 0:
-                out[pos] = 45  # "-"
-                pos += 1
-            ip = scaled // ten_d
-            fp = scaled - ip * ten_d
-            n = 0
-            while True:
-                digits[n] = 48 + ip % 10
-                ip //= 10
-                n += 1
-                if ip == 0:
-                    break
-            for k in range(n - 1, -1, -1):
-                out[pos] = digits[k]
-                pos += 1
-            if fp != 0:
-                out[pos] = 46  # "."
-                pos += 1
-                for k in range(dec - 1, -1, -1):
-                    digits[k] = 48 + fp % 10
-                    fp //= 10
-                last = dec - 1
-                while digits[last] == 48:
-                    last -= 1
-                for k in range(last + 1):
-                    out[pos] = digits[k]
-                    pos += 1
-    return pos
 
 
 def decimals_for(values: np.ndarray, significant: int = 7) -> int:
@@ -108,7 +56,4 @@ def format_rows(values: np.ndarray, literals: list[bytes], decimals) -> bytes:
     lit = np.frombuffer(b"".join(literals), np.uint8)
     lit_start = np.zeros(len(literals) + 1, np.int64)
     np.cumsum([len(x) for x in literals], out=lit_start[1:])
-    per_row = len(lit) + values.shape[1] * _MAX_NUMBER
-    out = np.empty(values.shape[0] * per_row, np.uint8)
-    n = _format_rows(values, dec, lit, lit_start, out)
-    return out[:n].tobytes()
+    return _core.format_rows(values, dec, lit, lit_start)
