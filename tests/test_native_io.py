@@ -97,7 +97,8 @@ def test_format_rows_matches_the_reference_digit_for_digit(decimals):
     assert got == want
     rows = v[: len(v) // 3 * 3].reshape(-1, 3)
     lits = [b"v ", b" ", b"   ", b"\n"]
-    assert format_rows(rows, lits, decimals) == reference_materials.format_rows(rows, lits, decimals)
+    want = reference_materials.format_rows(rows, lits, decimals)
+    assert format_rows(rows, lits, decimals) == want
 
 
 def test_format_rows_agrees_with_pythons_formatting_away_from_ties():

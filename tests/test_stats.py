@@ -279,6 +279,8 @@ def test_kernels_refuse_bad_indices_before_native_code():
         lambda: mk.contact_pairs(pts, starts, seg_off, fib[:-1], rs, 0.0, lo, cell, dims),
         lambda: mk.contact_pairs(pts, starts, seg_off, fib, rs, np.inf, lo, cell, dims),
         lambda: mk.contact_pairs(pts, bad_starts, seg_off, fib, rs, 0.0, lo, cell, dims),
+        lambda: mk.contact_pairs(pts, starts, seg_off[:0], fib, rs, 0.0, lo, cell, dims),
+        lambda: mk.contact_pairs(pts, starts[:, None], seg_off, fib, rs, 0.0, lo, cell, dims),
     ]
     for i, call in enumerate(calls):
         with pytest.raises(ValueError):
@@ -286,6 +288,8 @@ def test_kernels_refuse_bad_indices_before_native_code():
             pytest.fail(f"call {i} did not raise")
     pairs = mk.contact_pairs(pts, starts, seg_off, fib, rs, 0.0, lo, cell, dims)
     assert pairs.dtype == np.int64 and pairs.shape[1] == 2
+    none = mk.contact_pairs(pts, starts, seg_off, fib, rs * 0.0, 0.0, lo, cell, dims)
+    assert none.dtype == np.int64 and none.shape == (0, 2)
 
 
 def test_kernels_take_non_finite_points_without_crashing():

@@ -67,7 +67,8 @@ def _in_range(a, lo, hi, what):
 def _number(x, what, positive=False):
     x = float(x)
     if not math.isfinite(x) or (positive and x <= 0.0):
-        raise ValueError(f"{what} is {x!r}; a finite number{' > 0' if positive else ''} is required")
+        need = "a finite number > 0" if positive else "a finite number"
+        raise ValueError(f"{what} is {x!r}; {need} is required")
     return x
 
 
