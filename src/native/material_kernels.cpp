@@ -162,7 +162,9 @@ void segment_distances(CF64 p0, CF64 p1, CF64 q0, CF64 q1, F64 out) {
 
 // Sort segments into cells by their midpoints: order (S,) segment ids cell after cell, in
 // segment order within a cell (numba's stable argsort of the keys), and first (ncell + 1,)
-// the slice of order in each cell. first must come zeroed.
+// the slice of order in each cell. first must come zeroed. A counting sort in first
+// itself: the counts one place further on, so that placing the segments leaves in
+// first[c + 1] the end of cell c.
 void segment_hash(CF64 points, CI64 starts, CF64 lo, double cell, CI64 dims, I64 order, I64 first) {
     const int64_t s = int64_t(starts.shape(0));
     const double* P = points.data();
@@ -177,13 +179,14 @@ void segment_hash(CF64 points, CI64 starts, CF64 lo, double cell, CI64 dims, I64
         const int64_t cx = cell_of(0.5 * (a[0] + a[3]), l[0], cell, nx);
         const int64_t cy = cell_of(0.5 * (a[1] + a[4]), l[1], cell, ny);
         const int64_t cz = cell_of(0.5 * (a[2] + a[5]), l[2], cell, nz);
-        keys[size_t(i)] = (cx * ny + cy) * nz + cz;
-        fst[keys[size_t(i)] + 1] += 1;
+        const int64_t key = (cx * ny + cy) * nz + cz;
+        keys[size_t(i)] = key;
+        if (key + 2 <= ncell) fst[key + 2] += 1;  // the last cell's count is not needed
     }
-    for (int64_t c = 0; c < ncell; ++c) fst[c + 1] += fst[c];
-    std::vector<int64_t> fill(fst, fst + ncell);
+    // first[c + 1] = the segments in cells before c: where cell c starts.
+    for (int64_t c = 2; c <= ncell; ++c) fst[c] += fst[c - 1];
     int64_t* o = order.data();
-    for (int64_t i = 0; i < s; ++i) o[fill[size_t(keys[size_t(i)])]++] = i;
+    for (int64_t i = 0; i < s; ++i) o[fst[keys[size_t(i)] + 1]++] = i;
 }
 
 // Below this many fibers the contact pass runs on one thread.
