@@ -56,10 +56,10 @@ import math
 import time
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from . import _contact_kernels as _ck
+from . import _threads
 from ._kernels import SERIAL_BELOW
 from ._util import FiberfillError, check_finite
 from .aggregate import fiber_offsets, vertex_ranges
@@ -405,12 +405,8 @@ def _relax(points, run, must_fit, steps, patience):
     against 9 s on 1). The result is the same on any number of threads."""
     if len(points) >= SERIAL_BELOW:
         return _relax_steps(points, run, must_fit, steps, patience)
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
+    with _threads.using_threads(1):
         return _relax_steps(points, run, must_fit, steps, patience)
-    finally:
-        numba.set_num_threads(threads)
 
 
 def _relax_steps(points, run, must_fit, steps, patience):
