@@ -38,11 +38,11 @@ def cpu_model() -> str:
 
 
 def machine() -> str:
-    import numba
+    from fiberfill import _threads
 
     return (
-        f"{cpu_model()}, {os.cpu_count()} cores, {numba.get_num_threads()} numba threads, "
-        f"Python {platform.python_version()}, numba {numba.__version__}, "
+        f"{cpu_model()}, {os.cpu_count()} cores, {_threads.threads()} kernel threads, "
+        f"Python {platform.python_version()}, compiled core (C++17, nanobind), "
         f"{datetime.date.today().isoformat()}"
     )
 

@@ -8,7 +8,6 @@ threads.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 from _common import mesh, table, timed, write_section
 
@@ -19,7 +18,6 @@ REPEATS = 21
 
 
 def fills(shape, grid, params, threads):
-    numba.set_num_threads(threads)
     out = []
     for seed in range(REPEATS):
         agg = ff.fill(
@@ -31,9 +29,9 @@ def fills(shape, grid, params, threads):
             rng=seed,
             fit_params=params,
             measure=seed < 3,
+            threads=threads,
         )
         out.append(agg.measures)
-    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     return out
 
 

@@ -259,8 +259,8 @@ def ui_ticks(obj) -> dict:
     from fiberfill.blender.job import FillJob
 
     shape = fb.mesh_shape(obj)
-    kwargs = {"resolution": 64, "rng": 3, "measures": "fast", "no_overlap": False}
-    job = FillJob(shape, dict(kwargs, count=20000)).start()
+    kwargs = fb.fill_arguments(shape.bounds, count=20000, resolution=64, seed=3)
+    job = FillJob(shape, kwargs).start()
     last = t0 = time.perf_counter()
     gap = 0.0
     ticks = 0
@@ -271,7 +271,7 @@ def ui_ticks(obj) -> dict:
     done = {"max_gap_s": gap, "ticks": ticks, "seconds": last - t0,
             "fibers": job.result.n_fibers if job.result is not None else None,
             "error": repr(job.error) if job.error else None}  # fmt: skip
-    job = FillJob(shape, dict(kwargs, count=200000)).start()
+    job = FillJob(shape, dict(kwargs, count=400000)).start()
     time.sleep(0.05)
     t = time.perf_counter()
     job.cancel()

@@ -136,14 +136,16 @@ def crimp(theta, phi, seg, n):
     return out.reshape(-1, 3)
 
 
-
 def covered(points, queries, distance):
     """Whether some point lies within ``distance`` of each query, by brute force."""
     out = np.zeros(len(queries), bool)
     for i, q in enumerate(queries):
         d = points - q
-        out[i] = bool((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2] <= distance * distance).any())
+        out[i] = bool(
+            (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2] <= distance * distance).any()
+        )
     return out
+
 
 # --- materials (stats.py, voxel.py) -------------------------------------------------------
 
@@ -246,7 +248,9 @@ def contact_segment_hash(mids, counts, pad, lo, cell, dims):
     ``_contact_kernels.segment_hash`` documents them. A segment's cell on each axis is
     ``int((x - lo) * (1 / cell))`` clamped to the grid (the kernel's own arithmetic, so that
     the cells agree where a midpoint lies on a cell wall)."""
-    seg = np.concatenate([np.arange(o, o + c - 1) for o, c in zip(np.cumsum(counts) - counts, counts)])
+    seg = np.concatenate(
+        [np.arange(o, o + c - 1) for o, c in zip(np.cumsum(counts) - counts, counts)]
+    )
     fib = np.repeat(np.arange(len(counts)), np.asarray(counts) - 1)
     dims = np.asarray(dims)
     ijk = np.clip(np.trunc((mids[seg] - lo) * (1.0 / cell)), 0, dims - 1).astype(np.int64)

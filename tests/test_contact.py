@@ -510,8 +510,10 @@ def test_conflict_graph_and_independent_set_match_the_references(kernel_calls):
         )
     for which, head, nb, rank, nf in kernel_calls["independent_set"]:
         lists = [set(nb[head[t] : head[t + 1]].tolist()) for t in range(len(which))]
-        np.testing.assert_array_equal(ck.independent_set(which, head, nb, rank, nf),
-                                      reference.contact_independent_set(which, lists, rank, nf))
+        np.testing.assert_array_equal(
+            ck.independent_set(which, head, nb, rank, nf),
+            reference.contact_independent_set(which, lists, rank, nf),
+        )
 
 
 def test_protrusion_and_pose_overlap_match_the_references(crowded, kernel_calls):
@@ -563,26 +565,55 @@ def crossing():
         "bounds": dict(points=points),
         "segment_hash": dict(mids=mids, offsets=offsets, pad=pad, lo=lo, cell=1.0, dims=dims),
         "overlap_state": common | dict(which=two),
-        "pose_overlap": dict(qpoints=points, qoffsets=offsets, qfiber=two[::-1]) | common
+        "pose_overlap": dict(qpoints=points, qoffsets=offsets, qfiber=two[::-1])
+        | common
         | dict(ignore=np.zeros(2, bool)),
         "conflict_graph": dict(which=two) | common | dict(active=np.ones(2, bool)),
-        "independent_set": dict(which=two, head=np.array([0, 1, 2]), nb=np.array([1, 0]),
-                                rank=two, nf=2),
-        "sweep": dict(points=points, mids=mids, offsets=offsets, fibers=two,
-                      block_start=np.array([0, 1, 2]), colour_start=np.array([0, 1, 2]),
-                      mid_index=np.array([4, 4]), steps=per, rot_steps=per, margins=per,
-                      must_fit=np.ones(2, bool), reach=per)
-        | {k: common[k] for k in ("start", "seg", "fib", "dat", "lo", "cell", "dims", "pad",
-                                  "radii", "gap")}
-        | g | dict(k_moves=1, dirty=np.zeros(2, bool)),
+        "independent_set": dict(
+            which=two, head=np.array([0, 1, 2]), nb=np.array([1, 0]), rank=two, nf=2
+        ),
+        "sweep": dict(
+            points=points,
+            mids=mids,
+            offsets=offsets,
+            fibers=two,
+            block_start=np.array([0, 1, 2]),
+            colour_start=np.array([0, 1, 2]),
+            mid_index=np.array([4, 4]),
+            steps=per,
+            rot_steps=per,
+            margins=per,
+            must_fit=np.ones(2, bool),
+            reach=per,
+        )
+        | {
+            k: common[k]
+            for k in ("start", "seg", "fib", "dat", "lo", "cell", "dims", "pad", "radii", "gap")
+        }
+        | g
+        | dict(k_moves=1, dirty=np.zeros(2, bool)),
         "protrusion": dict(points=points, offsets=offsets, which=two, margins=per) | g,
-        "relax_step": dict(points=points, out=points.copy(), offsets=offsets,
-                           mid_index=np.array([4, 4]), which=two, mids=mids)
-        | {k: common[k] for k in ("start", "seg", "fib", "dat", "lo", "cell", "dims", "pad",
-                                  "radii")}
+        "relax_step": dict(
+            points=points,
+            out=points.copy(),
+            offsets=offsets,
+            mid_index=np.array([4, 4]),
+            which=two,
+            mids=mids,
+        )
+        | {
+            k: common[k]
+            for k in ("start", "seg", "fib", "dat", "lo", "cell", "dims", "pad", "radii")
+        }
         | dict(scale=1.0, gap=0.0, extra=0.0, margins=radii, must_fit=np.ones(2, bool))
-        | g | dict(cap=np.ones(2), damping=1.0, depth=np.zeros(2), touched=np.zeros(2, bool),
-                   hit=np.zeros(2, bool)),
+        | g
+        | dict(
+            cap=np.ones(2),
+            damping=1.0,
+            depth=np.zeros(2),
+            touched=np.zeros(2, bool),
+            hit=np.zeros(2, bool),
+        ),
     }
     return args
 
@@ -635,8 +666,13 @@ BAD = [
     ("pose_overlap", lambda a: a["seg"].__setitem__(1, -1), "seg holds -1"),
     ("sweep", lambda a: a["fib"].__setitem__(0, 9), "fib holds 9"),
     ("relax_step", lambda a: a["seg"].__setitem__(0, 18), "seg holds 18"),
-    ("overlap_state", lambda a: a.update(offsets=np.array([0]), which=np.zeros(0, np.int64),
-                                         pad=np.zeros(0), radii=np.zeros(0)), "fib holds"),
+    (
+        "overlap_state",
+        lambda a: a.update(
+            offsets=np.array([0]), which=np.zeros(0, np.int64), pad=np.zeros(0), radii=np.zeros(0)
+        ),
+        "fib holds",
+    ),
     # the graph
     ("independent_set", lambda a: a.update(rank=np.array([0, 2])), "rank holds 2"),
     ("independent_set", lambda a: a.update(nb=np.array([1, 5])), "nb holds 5"),

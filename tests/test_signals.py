@@ -65,8 +65,8 @@ def _temporaries(folder: Path) -> list[str]:
 def big(tmp_path_factory):
     path = tmp_path_factory.mktemp("signals") / "big.npz"
     _big_aggregate(path)
-    # Once without a signal: numba compiles and caches the writers' kernels now, so that a
-    # signal below lands in the writes, not in a compilation (a fresh clone has no cache).
+    # Once without a signal, so that the files are in the page cache and the timings of the
+    # signals below land in the writes.
     warm = path.parent / "warm"
     warm.mkdir()
     outs = [str(warm / o) for o in OUTPUTS]
@@ -125,22 +125,3 @@ def test_a_cache_write_leaves_a_whole_grid_or_none(tmp_path, sig, monkeypatch):
     for entry in entries:  # a whole grid or parsed mesh: its checksum holds
         load = cache.load_mesh if entry in meshes else cache.load_grid
         assert load(entry.name.removesuffix(entry.suffix)) is not None
-
-
-def test_an_interrupt_inside_numba_waits_until_numba_returns():
-    # numba and llvmlite load kernels through ctypes callbacks, where an exception is
-    # swallowed with a traceback; a signal that lands there is delivered when they return.
-    from fiberfill.io._atomic import Terminated, sigterm_raises
-
-    inside = compile(
-        "import os, signal\nos.kill(os.getpid(), signal.SIGTERM)\nstate['finished'] = True\n",
-        os.path.join(os.sep, "site-packages", "numba", "core", "fake.py"),
-        "exec",
-    )
-    state = {"finished": False}
-    with pytest.raises(Terminated):
-        with sigterm_raises():
-            exec(inside, {"state": state})
-            assert state["finished"]  # not interrupted inside "numba"
-            time.sleep(5)  # the retry timer delivers it here
-    assert state["finished"]

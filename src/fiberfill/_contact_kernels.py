@@ -144,7 +144,9 @@ def _grid_args(values, origin, h):
         values = values.astype(np.float64)
     values = np.ascontiguousarray(values)
     if values.ndim != 3 or min(values.shape) < 2:
-        raise ValueError(f"grid values have shape {values.shape}; (nx, ny, nz), each >= 2, is required")
+        raise ValueError(
+            f"grid values have shape {values.shape}; (nx, ny, nz), each >= 2, is required"
+        )
     origin = np.array(origin, np.float64).reshape(3)
     h = float(h)
     if not (np.isfinite(origin).all() and np.isfinite(h) and h > 0 and np.isfinite(1.0 / h)):
@@ -394,8 +396,9 @@ def protrusion(points, offsets, which, margins, values, origin, h):
     margins = _vec(margins, "margins", nf)
     values, origin, h = _grid_args(values, origin, h)
     out = np.zeros(which.shape[0])
-    _core.contact_protrusion(points, offsets, which, margins, values, origin, h, out,
-                             SERIAL_SAMPLES, threads())
+    _core.contact_protrusion(
+        points, offsets, which, margins, values, origin, h, out, SERIAL_SAMPLES, threads()
+    )
     return out
 
 

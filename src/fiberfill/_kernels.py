@@ -266,4 +266,3 @@ def covered(points, queries, distance):
         return out
     _core.covered(points, queries, distance, out, threads())
     return out
-

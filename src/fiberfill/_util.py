@@ -132,7 +132,7 @@ def _signals_held() -> Iterator[None]:
 
     The handlers are swapped for a recorder rather than masking the signals, because a
     mask covers one thread only and the kernel hands a process signal to any thread
-    that leaves it open (numba's, USD's). Main thread only: elsewhere Python runs no
+    that leaves it open (the kernels', USD's). Main thread only: elsewhere Python runs no
     signal handlers anyway.
     """
     if threading.current_thread() is not threading.main_thread():

@@ -879,7 +879,7 @@ def main(argv=None) -> int:
     finally:
         if argv is None:
             # The process ends next: its last garbage collections would walk every object
-            # numba and numpy made (a third of a second here); none of them is garbage.
+            # the imported modules made (numpy, scipy, trimesh); none of them is garbage.
             gc.freeze()
 
 

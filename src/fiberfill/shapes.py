@@ -286,6 +286,12 @@ class Blob(Shape):
         return {"name": self.name, "spheres": len(self.radii), "smoothness": self.smoothness}
 
 
+#: Points a libigl query takes at a time. libigl's bindings hold the GIL while they work, so
+#: a caller's other threads (Blender's UI, the studio's server) wait for a whole call; in
+#: chunks of this many points each wait is a few milliseconds. Each point's answer is its
+#: own, so the chunking changes no result.
+IGL_CHUNK = 4096
+
 #: The size of every built-in shape: the largest side of its box, in shape units.
 BUILTIN_SIZE = 50.0
 
@@ -408,7 +414,7 @@ class Mesh(Shape):
     def bounds(self):
         return self._bounds
 
-    def sdf(self, points: np.ndarray, chunk: int = 262144) -> np.ndarray:
+    def sdf(self, points: np.ndarray, chunk: int = IGL_CHUNK) -> np.ndarray:
         """Exact signed distance: distance to the triangles, sign from the winding number.
 
         Not ``igl.signed_distance(..., FAST_WINDING_NUMBER)``: that returns
@@ -430,9 +436,11 @@ class Mesh(Shape):
         """Generalised winding number of ``points (N, 3)``: about 1 inside, 0 outside
         (libigl's fast winding number, its hierarchy built once per mesh)."""
         points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
-        if len(points) == 0:
-            return np.empty(0)
-        return self._trees()[1].winding_number(points)
+        bvh = self._trees()[1]
+        out = np.empty(len(points))
+        for s in range(0, len(points), IGL_CHUNK):
+            out[s : s + IGL_CHUNK] = bvh.winding_number(points[s : s + IGL_CHUNK])
+        return out
 
     def __getstate__(self):
         # libigl's trees do not pickle (Dask ships shapes to workers); they are rebuilt.

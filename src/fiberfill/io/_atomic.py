@@ -161,52 +161,24 @@ class Terminated(BaseException):
     """SIGTERM, raised as an exception so that every temporary file is cleaned up."""
 
 
-#: Source folders whose Python code must not be interrupted by an exception: numba and
-#: llvmlite load compiled code through ctypes callbacks, where an exception is printed and
-#: swallowed and leaves LLVM half-linked (a traceback, then a crash at exit).
-_UNINTERRUPTIBLE = (f"{os.sep}numba{os.sep}", f"{os.sep}llvmlite{os.sep}")
-#: How long an interrupt that arrived inside numba waits before it is tried again (s).
-_RETRY_SECONDS = 0.02
-
-
-def _inside_numba(frame) -> bool:
-    while frame is not None:
-        if any(part in frame.f_code.co_filename for part in _UNINTERRUPTIBLE):
-            return True
-        frame = frame.f_back
-    return False
-
-
 @contextlib.contextmanager
 def sigterm_raises() -> Iterator[None]:
     """Turn SIGTERM into :class:`Terminated` and SIGINT into ``KeyboardInterrupt`` in the
     block (main thread only), so that every temporary file is cleaned up.
 
-    A signal that arrives while numba or llvmlite code runs (loading or compiling a kernel)
-    waits until it returns: it is tried again every ``_RETRY_SECONDS`` by a timer
-    (``SIGALRM``)."""
+    Python runs the handler between bytecodes: a signal that arrives while a compiled
+    kernel runs is raised when the kernel returns."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    pending: list[int] = []
 
     def deliver(signum, frame):
-        if signum != signal.SIGALRM:
-            pending.append(signum)
-        if not pending:
-            return
-        if _inside_numba(frame):
-            signal.setitimer(signal.ITIMER_REAL, _RETRY_SECONDS)
-            return
-        first = pending[0]
-        pending.clear()
-        raise Terminated() if first == signal.SIGTERM else KeyboardInterrupt()
+        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
-    signals = (signal.SIGTERM, signal.SIGINT, signal.SIGALRM)
+    signals = (signal.SIGTERM, signal.SIGINT)
     previous = {sig: signal.signal(sig, deliver) for sig in signals}
     try:
         yield
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -131,10 +131,10 @@ class Studio:
         self.shapes: _LRU = _LRU(4)
         self.grids: _LRU = _LRU(4)
         self.results: _LRU = _LRU(4)  # settings key -> (aggregate, shape)
-        self.lock = threading.Lock()  # numba's parallel kernels: one fill at a time
+        self.lock = threading.Lock()  # one fill at a time: each uses every core
         self.fills = ThreadPoolExecutor(1, thread_name_prefix="studio-fill")
         self.renders = ThreadPoolExecutor(1, thread_name_prefix="studio-render")
-        # The measures read the shape's exact distance (numpy, igl: no numba), beside the
+        # The measures read the shape's exact distance (numpy, igl), beside the
         # fills, so that a page's next fill never waits for the last one's measures.
         self.measurer = ThreadPoolExecutor(1, thread_name_prefix="studio-measure")
         self.rendering = False
