@@ -102,7 +102,8 @@ def frame(ws, i):
         msg = ws.receive()
         if msg.get("bytes"):
             return
-with TestClient(s.app) as c, c.websocket_connect("/ws", headers={"origin": "http://testserver"}) as ws:
+origin = {"origin": "http://testserver"}
+with TestClient(s.app) as c, c.websocket_connect("/ws", headers=origin) as ws:
     frame(ws, 1); t1 = time.perf_counter()
     frame(ws, 2); t2 = time.perf_counter()
 s.close()
@@ -227,7 +228,7 @@ def main(argv):
                             + [1000 * statistics.median(got[k]) for k in srcs])  # fmt: skip
         # The warm command.
         out = f"{tmp}/x.npz"
-        for k, src in srcs.items():  # grids cached, numba's kernels compiled
+        for src in srcs.values():  # grids cached, numba's kernels compiled
             _cli(src, ["fill", bunny, "--scale-to", "50", "-n", "2048", "-o", out, "-q"])
             _cli(src, ["fill", "builtin:blob", "-n", "2048", "-o", out, "-q"])
         for label, args in (("bunny", [bunny, "--scale-to", "50"]), ("blob", ["builtin:blob"])):

@@ -254,23 +254,29 @@ def main(zip_path, mesh_path, abc_path, out_path):
 
 def ui_ticks(obj) -> dict:
     """The longest gap between 5 ms ticks of this thread while a 20000-fiber fill of ``obj``
-    runs in a FillJob, and how a cancelled job ends."""
+    runs in a FillJob (three fills: a gap the machine's load causes comes and goes, one a
+    call that holds the GIL causes comes every time), and how a cancelled job ends."""
     import fiberfill.blender as fb
     from fiberfill.blender.job import FillJob
 
     shape = fb.mesh_shape(obj)
     kwargs = fb.fill_arguments(shape.bounds, count=20000, resolution=64, seed=3)
-    job = FillJob(shape, kwargs).start()
-    last = t0 = time.perf_counter()
-    gap = 0.0
-    ticks = 0
-    while job.running:
-        time.sleep(0.005)
-        now = time.perf_counter()
-        gap, last, ticks = max(gap, now - last), now, ticks + 1
-    done = {"max_gap_s": gap, "ticks": ticks, "seconds": last - t0,
-            "fibers": job.result.n_fibers if job.result is not None else None,
-            "error": repr(job.error) if job.error else None}  # fmt: skip
+    done = {"max_gap_s": [], "ticks": [], "seconds": [], "fibers": [], "error": []}
+    for _ in range(3):
+        kwargs["sdf_cache"] = False  # the grid built each time: the part libigl holds
+        job = FillJob(shape, kwargs).start()
+        last = t0 = time.perf_counter()
+        gap = 0.0
+        ticks = 0
+        while job.running:
+            time.sleep(0.005)
+            now = time.perf_counter()
+            gap, last, ticks = max(gap, now - last), now, ticks + 1
+        done["max_gap_s"].append(gap)
+        done["ticks"].append(ticks)
+        done["seconds"].append(last - t0)
+        done["fibers"].append(job.result.n_fibers if job.result is not None else None)
+        done["error"].append(repr(job.error) if job.error else None)
     job = FillJob(shape, dict(kwargs, count=400000)).start()
     time.sleep(0.05)
     t = time.perf_counter()
