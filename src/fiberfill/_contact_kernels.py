@@ -20,34 +20,41 @@ dtype. The GIL is released while a kernel runs.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import _core
 from ._threads import threads
 
 #: Below this many points the cheap passes (``midpoints``, ``bounds``, ``segment_hash``) run
-#: on one thread.
-SERIAL_POINTS = 1 << 18
+#: on one thread: a few nanoseconds a point, against 0.03 to 0.1 ms to start the threads.
+SERIAL_POINTS = 1 << 16
 #: Below this many vertices of the fibers they look at, the searches (``overlap_state``,
 #: ``pose_overlap``, ``conflict_graph``, ``relax_step``, each colour of ``sweep``) run on one
-#: thread: a few hundred nanoseconds a vertex against about 0.1 ms to start the threads.
-SERIAL_VERTICES = 4096
+#: thread: 0.2 to 0.5 microseconds a vertex.
+SERIAL_VERTICES = 1024
 #: ... and ``protrusion``, one grid sample a vertex.
-SERIAL_SAMPLES = 1 << 15
+SERIAL_SAMPLES = 1 << 13
 
-# --- argument checks -------------------------------------------------------------------------
+# --- argument checks (a few numpy calls each: they run on every call of a kernel) ------------
+
+_F64 = np.dtype(np.float64)
+_I64 = np.dtype(np.int64)
+_BOOL = np.dtype(np.bool_)
+_U64 = np.dtype(np.uint64)
 
 
 def _rows(x, name, n=None):
     """``x`` as C-contiguous float64 ``(N, 3)`` (``N == n`` where given)."""
-    a = np.ascontiguousarray(x, np.float64)
+    a = np.ascontiguousarray(x, _F64)
     if a.ndim != 2 or a.shape[1] != 3 or (n is not None and a.shape[0] != n):
         want = "(N, 3)" if n is None else f"({n}, 3)"
         raise ValueError(f"{name} has shape {a.shape}; {want} is required")
     return a
 
 
-def _vec(x, name, n=None, dtype=np.float64):
+def _vec(x, name, n=None, dtype=_F64):
     """``x`` as a C-contiguous 1-D array of ``dtype`` (``n`` long where given)."""
     a = np.ascontiguousarray(x, dtype)
     if a.ndim != 1 or (n is not None and a.shape[0] != n):
@@ -58,15 +65,16 @@ def _vec(x, name, n=None, dtype=np.float64):
 
 def _index(x, name, n=None):
     """``x`` as C-contiguous 1-D int64, from an integer array."""
-    a = np.asarray(x)
-    if a.dtype.kind not in "iu" and not (a.size == 0 and a.dtype.kind in "fb"):
-        raise ValueError(f"{name} has dtype {a.dtype}; integers are required")
-    return _vec(a, name, n, np.int64)
+    if not (type(x) is np.ndarray and x.dtype == _I64):
+        x = np.asarray(x)
+        if x.dtype.kind not in "iu" and not (x.size == 0 and x.dtype.kind in "fb"):
+            raise ValueError(f"{name} has dtype {x.dtype}; integers are required")
+    return _vec(x, name, n, _I64)
 
 
 def _below(a, n, name, what):
     """Every entry of the int64 array ``a`` in ``[0, n)``."""
-    if a.size and int(a.view(np.uint64).max()) >= n:  # a negative entry is a huge uint64
+    if a.shape[0] and a.view(_U64).max() >= n:  # a negative entry is a huge uint64
         bad = a[(a < 0) | (a >= n)][0]
         raise ValueError(f"{name} holds {int(bad)}; {what} in [0, {n}) are required")
 
@@ -77,51 +85,59 @@ def _inplace(x, name, dtype, shape):
     if not isinstance(x, np.ndarray) or x.dtype != dtype or x.shape != shape:
         got = f"{x.dtype} {x.shape}" if isinstance(x, np.ndarray) else type(x).__name__
         raise ValueError(f"{name} is {got}; a {np.dtype(dtype)} array {shape} is required")
-    if not x.flags.c_contiguous or not x.flags.writeable:
+    flags = x.flags
+    if not (flags.c_contiguous and flags.writeable):
         raise ValueError(f"{name} must be C-contiguous and writable (the kernel writes it)")
     return x
 
 
 def _offsets(offsets, n_rows, name="offsets"):
     """Fiber offsets ``(F + 1,)`` int64: from 0, each fiber at least one vertex, the last at
-    most ``n_rows``. Returns ``(offsets, F)``."""
+    most ``n_rows``. Returns ``(offsets, F, counts)``."""
     off = _index(offsets, name)
     if off.shape[0] < 1 or off[0] != 0:
         raise ValueError(f"{name} must start at 0 (fiber f has vertices offsets[f]:offsets[f + 1])")
-    if off.shape[0] > 1 and (np.diff(off).min() < 1 or off[-1] > n_rows):
+    counts = off[1:] - off[:-1]
+    if off.shape[0] > 1 and (counts.min() < 1 or off[-1] > n_rows):
         raise ValueError(
             f"{name} must increase (every fiber at least one vertex) up to at most the "
             f"{n_rows} vertices"
         )
-    return off, off.shape[0] - 1
+    return off, off.shape[0] - 1, counts
 
 
 def _scalar(x, name, positive=False):
     v = float(x)
-    if positive and not (np.isfinite(v) and v > 0):
+    if positive and not (math.isfinite(v) and v > 0):
         raise ValueError(f"{name} is {x!r}; a finite number > 0 is required")
     return v
 
 
-def _mid_index(mid_index, off, nf):
-    mid = _index(mid_index, "mid_index", nf)
-    if nf and ((mid < 0) | (mid >= np.diff(off))).any():
+def _mid_index(mid_index, counts):
+    """Each fiber's middle vertex, ``[0, counts[f])``."""
+    mid = _index(mid_index, "mid_index", counts.shape[0])
+    if counts.shape[0] and (mid.view(_U64) >= counts.view(_U64)).any():
         raise ValueError("mid_index holds a vertex outside its fiber")
     return mid
+
+
+def _dims(dims):
+    dims = _index(dims, "dims", 3)
+    nx, ny, nz = dims.tolist()
+    if min(nx, ny, nz) < 1:
+        raise ValueError(f"dims is {[nx, ny, nz]}; each must be >= 1")
+    return dims, nx * ny * nz
 
 
 def _hash(start, seg, fib, dat, lo, cell, dims, pad, n_rows, nf):
     """The hash ``start, seg, fib, dat, lo, cell, dims, pad`` checked against ``n_rows``
     hashed vertices and ``nf`` fibers (``pad (nf,)``)."""
-    dims = _index(dims, "dims", 3)
-    if dims.min() < 1:
-        raise ValueError(f"dims is {dims.tolist()}; each must be >= 1")
-    ncell = int(dims[0]) * int(dims[1]) * int(dims[2])
+    dims, ncell = _dims(dims)
     start = _index(start, "start", ncell + 1)
     seg = _index(seg, "seg")
     n_seg = seg.shape[0]
     fib = _index(fib, "fib", n_seg)
-    dat = np.ascontiguousarray(dat, np.float64)
+    dat = np.ascontiguousarray(dat, _F64)
     if dat.shape != (n_seg, 4):
         raise ValueError(f"dat has shape {dat.shape}; ({n_seg}, 4) is required")
     _below(start, n_seg + 1, "start", "rows")
@@ -139,17 +155,25 @@ def _grid_args(values, origin, h):
     """The grid as the kernels read it: ``values (nx, ny, nz)`` C-contiguous float32 or
     float64 (each side >= 2), ``origin (3,)`` float64 and ``h`` finite (so that only a NaN
     point, which the kernels sample as NaN, gives a NaN grid coordinate)."""
-    values = np.asarray(values)
-    if values.dtype not in (np.float32, np.float64):
-        values = values.astype(np.float64)
+    if not (type(values) is np.ndarray and values.dtype in (np.float32, np.float64)):
+        values = np.asarray(values)
+        if values.dtype not in (np.float32, np.float64):
+            values = values.astype(np.float64)
     values = np.ascontiguousarray(values)
     if values.ndim != 3 or min(values.shape) < 2:
         raise ValueError(f"grid values have shape {values.shape}; (nx, ny, nz), each >= 2, is required")
-    origin = np.array(origin, np.float64).reshape(3)
+    origin = _vec(np.asarray(origin, _F64).reshape(-1), "grid origin", 3)
     h = float(h)
-    if not (np.isfinite(origin).all() and np.isfinite(h) and h > 0 and np.isfinite(1.0 / h)):
-        raise ValueError(f"grid origin {origin.tolist()} and spacing {h!r} must be finite, h > 0")
+    o = origin.tolist()
+    if not (math.isfinite(o[0] + o[1] + o[2]) and math.isfinite(h) and h > 0
+            and math.isfinite(1.0 / h)):  # fmt: skip
+        raise ValueError(f"grid origin {o} and spacing {h!r} must be finite, h > 0")
     return values, origin, h
+
+
+def _threads_for(work, serial_below):
+    """The kernel's thread count: 1 where its work is below ``serial_below`` anyway."""
+    return threads() if work >= serial_below else 1
 
 
 # --- the segment helpers ---------------------------------------------------------------------
@@ -197,9 +221,10 @@ def midpoints(points, offsets):
     """``(V, 3)``: row ``v`` is the midpoint of segment ``v -> v + 1`` (a fiber's last row
     is unused, 0)."""
     points = _rows(points, "points")
-    offsets, _ = _offsets(offsets, points.shape[0])
+    offsets, _, _ = _offsets(offsets, points.shape[0])
     out = np.zeros_like(points)
-    _core.contact_midpoints(points, offsets, out, SERIAL_POINTS, threads())
+    _core.contact_midpoints(points, offsets, out, SERIAL_POINTS,
+                            _threads_for(points.shape[0], SERIAL_POINTS))  # fmt: skip
     return out
 
 
@@ -208,7 +233,7 @@ def bounds(points):
     axis (``inf`` and ``-inf`` where there are none)."""
     points = _rows(points, "points")
     lo, hi = np.empty(3), np.empty(3)
-    _core.contact_bounds(points, lo, hi, SERIAL_POINTS, threads())
+    _core.contact_bounds(points, lo, hi, SERIAL_POINTS, _threads_for(points.shape[0], SERIAL_POINTS))
     return lo, hi
 
 
@@ -224,21 +249,18 @@ def segment_hash(mids, offsets, pad, lo, cell, dims):
     number of threads.
     """
     mids = _rows(mids, "mids")
-    offsets, nf = _offsets(offsets, mids.shape[0])
+    offsets, nf, _ = _offsets(offsets, mids.shape[0])
     pad = _vec(pad, "pad", nf)
     lo = _vec(lo, "lo", 3)
     cell = _scalar(cell, "cell", positive=True)
-    dims = _index(dims, "dims", 3)
-    if dims.min() < 1:
-        raise ValueError(f"dims is {dims.tolist()}; each must be >= 1")
-    ncell = int(dims[0]) * int(dims[1]) * int(dims[2])
+    dims, ncell = _dims(dims)
     n_seg = int(offsets[-1]) - nf
     start = np.zeros(ncell + 1, np.int64)
     seg = np.empty(n_seg, np.int64)
     fib = np.empty(n_seg, np.int64)
     dat = np.empty((n_seg, 4))
     _core.contact_segment_hash(mids, offsets, pad, lo, cell, dims, start, seg, fib, dat,
-                               SERIAL_POINTS, threads())  # fmt: skip
+                               SERIAL_POINTS, _threads_for(n_seg, SERIAL_POINTS))  # fmt: skip
     return start, seg, fib, dat
 
 
@@ -257,15 +279,16 @@ def overlap_state(points, mids, offsets, start, seg, fib, dat, lo, cell, dims, p
     points = _rows(points, "points")
     n = points.shape[0]
     mids = _rows(mids, "mids", n)
-    offsets, nf = _offsets(offsets, n)
+    offsets, nf, _ = _offsets(offsets, n)
     hsh = _hash(start, seg, fib, dat, lo, cell, dims, pad, n, nf)
     radii = _vec(radii, "radii", nf)
     which = _index(which, "which")
     _below(which, nf, "which", "fibers")
-    overlap = np.zeros(which.shape[0])
-    clearance = np.full(which.shape[0], np.inf)
+    overlap = np.empty(which.shape[0])  # the kernel writes every entry
+    clearance = np.empty(which.shape[0])
     _core.contact_overlap_state(points, mids, offsets, *hsh, radii, float(gap), which, overlap,
-                                clearance, SERIAL_VERTICES, threads())  # fmt: skip
+                                clearance, SERIAL_VERTICES,
+                                _threads_for(n, SERIAL_VERTICES))  # fmt: skip
     return overlap, clearance
 
 
@@ -277,17 +300,18 @@ def pose_overlap(qpoints, qoffsets, qfiber, points, start, seg, fib, dat, lo, ce
     ``max(0, r + r_g + gap - distance)``. The hash is of ``points`` (``pad = r + s / 2``).
     """
     qpoints = _rows(qpoints, "qpoints")
-    qoffsets, m = _offsets(qoffsets, qpoints.shape[0], "qoffsets")
+    qoffsets, m, _ = _offsets(qoffsets, qpoints.shape[0], "qoffsets")
     points = _rows(points, "points")
     radii = _vec(radii, "radii")
     nf = radii.shape[0]
     qfiber = _index(qfiber, "qfiber", m)
     _below(qfiber, nf, "qfiber", "fibers")
     hsh = _hash(start, seg, fib, dat, lo, cell, dims, pad, points.shape[0], nf)
-    ignore = _vec(ignore, "ignore", nf, np.bool_)
-    out = np.zeros(m)
+    ignore = _vec(ignore, "ignore", nf, _BOOL)
+    out = np.empty(m)  # the kernel writes every entry
     _core.contact_pose_overlap(qpoints, qoffsets, qfiber, points, *hsh, radii, float(gap), ignore,
-                               out, SERIAL_VERTICES, threads())  # fmt: skip
+                               out, SERIAL_VERTICES,
+                               _threads_for(qpoints.shape[0], SERIAL_VERTICES))  # fmt: skip
     return out
 
 
@@ -299,14 +323,15 @@ def conflict_graph(which, points, mids, offsets, start, seg, fib, dat, lo, cell,
     points = _rows(points, "points")
     n = points.shape[0]
     mids = _rows(mids, "mids", n)
-    offsets, nf = _offsets(offsets, n)
+    offsets, nf, _ = _offsets(offsets, n)
     hsh = _hash(start, seg, fib, dat, lo, cell, dims, pad, n, nf)
     radii = _vec(radii, "radii", nf)
-    active = _vec(active, "active", nf, np.bool_)
+    active = _vec(active, "active", nf, _BOOL)
     which = _index(which, "which")
     _below(which, nf, "which", "fibers")
     return _core.contact_conflict_graph(which, points, mids, offsets, *hsh, radii, float(gap),
-                                        active, SERIAL_VERTICES, threads())  # fmt: skip
+                                        active, SERIAL_VERTICES,
+                                        _threads_for(n, SERIAL_VERTICES))  # fmt: skip
 
 
 def independent_set(which, head, nb, rank, nf):
@@ -324,7 +349,7 @@ def independent_set(which, head, nb, rank, nf):
     _below(nb, nf, "nb", "fibers")
     rank = _index(rank, "rank")
     _below(rank, m, "rank", "indices into which")
-    chosen = np.zeros(nf, np.bool_)
+    chosen = np.zeros(nf, _BOOL)
     _core.contact_independent_set(which, head, nb, rank, chosen)
     return chosen
 
@@ -354,9 +379,9 @@ def sweep(points, mids, offsets, fibers, block_start, colour_start, mid_index, s
     could have touched on the way.
     """
     n = points.shape[0] if isinstance(points, np.ndarray) and points.ndim == 2 else -1
-    _inplace(points, "points", np.float64, (n, 3))
+    _inplace(points, "points", _F64, (n, 3))
     mids = _rows(mids, "mids", n)
-    offsets, nf = _offsets(offsets, n)
+    offsets, nf, counts = _offsets(offsets, n)
     fibers = _index(fibers, "fibers")
     _below(fibers, nf, "fibers", "fibers")
     block_start = _index(block_start, "block_start")
@@ -367,35 +392,35 @@ def sweep(points, mids, offsets, fibers, block_start, colour_start, mid_index, s
         colour_start.shape[0] > 1 and np.diff(colour_start).min() < 0
     ):
         raise ValueError("block_start and colour_start must not decrease")
-    mid_index = _mid_index(mid_index, offsets, nf)
+    mid_index = _mid_index(mid_index, counts)
     steps = _vec(steps, "steps", nf)
     rot_steps = _vec(rot_steps, "rot_steps", nf)
     margins = _vec(margins, "margins", nf)
-    must_fit = _vec(must_fit, "must_fit", nf, np.bool_)
+    must_fit = _vec(must_fit, "must_fit", nf, _BOOL)
     reach = _vec(reach, "reach", nf)
     hsh = _hash(start, seg, fib, dat, lo, cell, dims, pad, n, nf)
     radii = _vec(radii, "radii", nf)
     values, origin, h = _grid_args(values, origin, h)
-    _inplace(dirty, "dirty", np.bool_, (nf,))
+    _inplace(dirty, "dirty", _BOOL, (nf,))
     moves = np.zeros(fibers.shape[0], np.int64)
     _core.contact_sweep(points, mids, offsets, fibers, block_start, colour_start, mid_index,
                         steps, rot_steps, margins, must_fit, reach, *hsh, radii, float(gap),
                         values, origin, h, int(k_moves), dirty, moves, SERIAL_VERTICES,
-                        threads())  # fmt: skip
+                        _threads_for(n, SERIAL_VERTICES))  # fmt: skip
     return moves
 
 
 def protrusion(points, offsets, which, margins, values, origin, h):
     """``(len(which),)``: sum over each fiber's vertices of ``max(0, sdf + margin)``."""
     points = _rows(points, "points")
-    offsets, nf = _offsets(offsets, points.shape[0])
+    offsets, nf, _ = _offsets(offsets, points.shape[0])
     which = _index(which, "which")
     _below(which, nf, "which", "fibers")
     margins = _vec(margins, "margins", nf)
     values, origin, h = _grid_args(values, origin, h)
-    out = np.zeros(which.shape[0])
+    out = np.empty(which.shape[0])  # the kernel writes every entry
     _core.contact_protrusion(points, offsets, which, margins, values, origin, h, out,
-                             SERIAL_SAMPLES, threads())
+                             SERIAL_SAMPLES, _threads_for(points.shape[0], SERIAL_SAMPLES))
     return out
 
 
@@ -420,11 +445,11 @@ def relax_step(points, out, offsets, mid_index, which, mids, start, seg, fib, da
     """
     points = _rows(points, "points")
     n = points.shape[0]
-    _inplace(out, "out", np.float64, (n, 3))
+    _inplace(out, "out", _F64, (n, 3))
     if np.may_share_memory(out, points):
         raise ValueError("out must not share memory with points (every fiber reads points)")
-    offsets, nf = _offsets(offsets, n)
-    mid_index = _mid_index(mid_index, offsets, nf)
+    offsets, nf, counts = _offsets(offsets, n)
+    mid_index = _mid_index(mid_index, counts)
     which = _index(which, "which")
     m = which.shape[0]
     _below(which, nf, "which", "fibers")
@@ -432,13 +457,13 @@ def relax_step(points, out, offsets, mid_index, which, mids, start, seg, fib, da
     hsh = _hash(start, seg, fib, dat, lo, cell, dims, pad, n, nf)
     radii = _vec(radii, "radii", nf)
     margins = _vec(margins, "margins", nf)
-    must_fit = _vec(must_fit, "must_fit", nf, np.bool_)
+    must_fit = _vec(must_fit, "must_fit", nf, _BOOL)
     values, origin, h = _grid_args(values, origin, h)
     cap = _vec(cap, "cap", nf)
-    _inplace(depth, "depth", np.float64, (m,))
-    _inplace(touched, "touched", np.bool_, (m,))
-    _inplace(hit, "hit", np.bool_, (nf,))
+    _inplace(depth, "depth", _F64, (m,))
+    _inplace(touched, "touched", _BOOL, (m,))
+    _inplace(hit, "hit", _BOOL, (nf,))
     _core.contact_relax_step(points, out, offsets, mid_index, which, mids, *hsh, radii,
                              float(scale), float(gap), float(extra), margins, must_fit, values,
                              origin, h, cap, float(damping), depth, touched, hit,
-                             SERIAL_VERTICES, threads())  # fmt: skip
+                             SERIAL_VERTICES, _threads_for(n, SERIAL_VERTICES))  # fmt: skip

@@ -9,7 +9,10 @@
 // dirty, the relaxation's hit) are only ever set to true, with relaxed atomic stores.
 #include "common.hpp"
 
+#include <condition_variable>
+#include <functional>
 #include <limits>
+#include <mutex>
 
 namespace ff {
 namespace {
@@ -247,7 +250,7 @@ void midpoints(CF64 points, CI64 offsets, F64 out, int64_t serial_below, int thr
     const int th = threads_for(int64_t(points.shape(0)), serial_below, threads);
     parallel_for(nf, 2, th, [&](int64_t lo, int64_t hi) {
         for (int64_t f = lo; f < hi; ++f) {
-            for (int64_t v = off[f]; v < off[f + 1] - 1; ++v) {
+            for (int64_t v = off[f], v1 = off[f + 1] - 1; v < v1; ++v) {
                 o[3 * v] = 0.5 * (p[3 * v] + p[3 * v + 3]);
                 o[3 * v + 1] = 0.5 * (p[3 * v + 1] + p[3 * v + 4]);
                 o[3 * v + 2] = 0.5 * (p[3 * v + 2] + p[3 * v + 5]);
@@ -310,7 +313,7 @@ void segment_hash(CF64 mids, CI64 offsets, CF64 pad, CF64 lo, double cell, CI64 
     const int th = threads_for(n_seg, serial_below, threads);
     parallel_for(nf, 2, th, [&](int64_t f0, int64_t f1) {
         for (int64_t f = f0; f < f1; ++f) {
-            for (int64_t v = off[f]; v < off[f + 1] - 1; ++v) {
+            for (int64_t v = off[f], v1 = off[f + 1] - 1; v < v1; ++v) {
                 const int64_t ix = cell_index((m[3 * v] - l0) * inv, nx);
                 const int64_t iy = cell_index((m[3 * v + 1] - l1) * inv, ny);
                 const int64_t iz = cell_index((m[3 * v + 2] - l2) * inv, nz);
@@ -330,7 +333,7 @@ void segment_hash(CF64 mids, CI64 offsets, CF64 pad, CF64 lo, double cell, CI64 
     double* __restrict__ dt = dat.data();
     parallel_for(nf, 2, th, [&](int64_t f0, int64_t f1) {
         for (int64_t f = f0; f < f1; ++f) {
-            for (int64_t v = off[f]; v < off[f + 1] - 1; ++v) {
+            for (int64_t v = off[f], v1 = off[f + 1] - 1; v < v1; ++v) {
                 const int64_t row = key[v - f];
                 sg[row] = v;
                 fb[row] = f;
@@ -366,7 +369,7 @@ void overlap_state(CF64 points, CF64 mids, CI64 offsets, CI64 start, CI64 seg, C
             const double q = pf + H.pad_max;
             double acc = 0.0;
             double best = INF;
-            for (int64_t v = off[f]; v < off[f + 1] - 1; ++v) {
+            for (int64_t v = off[f], v1 = off[f + 1] - 1; v < v1; ++v) {
                 const double mx = md[3 * v], my = md[3 * v + 1], mz = md[3 * v + 2];
                 for_near(H, mx, my, mz, q, [&](int64_t k) {
                     const int64_t g = H.fib[k];
@@ -408,7 +411,7 @@ void pose_overlap(CF64 qpoints, CI64 qoffsets, CI64 qfiber, CF64 points, CI64 st
             const double pf = H.pad[f] + gap;
             const double q = pf + H.pad_max;
             double acc = 0.0;
-            for (int64_t v = qoff[t]; v < qoff[t + 1] - 1; ++v) {
+            for (int64_t v = qoff[t], v1 = qoff[t + 1] - 1; v < v1; ++v) {
                 const double* a = qp + 3 * v;
                 const double mx = 0.5 * (a[0] + a[3]);
                 const double my = 0.5 * (a[1] + a[4]);
@@ -484,7 +487,7 @@ nb::tuple conflict_graph(CI64 which, CF64 points, CF64 mids, CI64 offsets, CI64 
                 found.clear();
                 const double pf = H.pad[f] + gap;
                 const double q = pf + H.pad_max;
-                for (int64_t v = off[f]; v < off[f + 1] - 1; ++v) {
+                for (int64_t v = off[f], v1 = off[f + 1] - 1; v < v1; ++v) {
                     const double mx = md[3 * v], my = md[3 * v + 1], mz = md[3 * v + 2];
                     for_near(H, mx, my, mz, q, [&](int64_t j) {
                         const int64_t g = H.fib[j];
@@ -708,6 +711,91 @@ int64_t free_one(const SweepArgs<T>& A, int64_t f, int64_t mid, double step, dou
     return moves;
 }
 
+// Threads that run one loop after another (the sweep's colours), started once for all of
+// them: fn(lo, hi, slot) over contiguous chunks of 0 .. count, as ff::parallel_for, with slot
+// the running thread's index (0: the calling thread) for its scratch space. The calling
+// thread works too; between loops the others wait on a condition variable.
+class Team {
+  public:
+    explicit Team(int threads) : size_(std::max(threads, 1)) {}
+    Team(const Team&) = delete;
+    Team& operator=(const Team&) = delete;
+    ~Team() {
+        {
+            std::lock_guard<std::mutex> lock(m_);
+            stop_ = true;
+        }
+        start_.notify_all();
+        for (auto& t : workers_) t.join();
+    }
+    int size() const { return size_; }
+
+    // On `threads` of the team's threads (1: the calling thread alone, at once).
+    template <class F>
+    void run(int64_t count, int threads, F&& fn) {
+        const int n = int(std::min<int64_t>(std::min(threads, size_), count));
+        if (count <= 0) return;
+        if (n <= 1) {
+            fn(int64_t(0), count, 0);
+            return;
+        }
+        std::function<void(int64_t, int64_t, int)> job = std::forward<F>(fn);
+        while (int(workers_.size()) < n - 1) {
+            const int slot = int(workers_.size()) + 1;
+            workers_.emplace_back([this, slot] { serve(slot); });
+        }
+        {
+            std::lock_guard<std::mutex> lock(m_);
+            job_ = &job;
+            count_ = count;
+            chunks_ = int64_t(n) * CHUNKS_PER_THREAD;
+            next_.store(0);
+            busy_ = int(workers_.size());
+            ++generation_;
+        }
+        start_.notify_all();
+        chunks(0);
+        std::unique_lock<std::mutex> lock(m_);
+        done_.wait(lock, [this] { return busy_ == 0; });
+        job_ = nullptr;
+    }
+
+  private:
+    void chunks(int slot) {
+        for (;;) {
+            const int64_t c = next_.fetch_add(1);
+            if (c >= chunks_) return;
+            const int64_t lo = count_ * c / chunks_, hi = count_ * (c + 1) / chunks_;
+            if (lo < hi) (*job_)(lo, hi, slot);
+        }
+    }
+    void serve(int slot) {
+        uint64_t seen = 0;
+        for (;;) {
+            {
+                std::unique_lock<std::mutex> lock(m_);
+                start_.wait(lock, [&] { return stop_ || generation_ != seen; });
+                if (stop_) return;
+                seen = generation_;
+            }
+            chunks(slot);
+            std::lock_guard<std::mutex> lock(m_);
+            if (--busy_ == 0) done_.notify_one();
+        }
+    }
+
+    const int size_;
+    std::vector<std::thread> workers_;
+    std::mutex m_;
+    std::condition_variable start_, done_;
+    uint64_t generation_ = 0;
+    bool stop_ = false;
+    int busy_ = 0;
+    const std::function<void(int64_t, int64_t, int)>* job_ = nullptr;
+    int64_t count_ = 0, chunks_ = 0;
+    std::atomic<int64_t> next_{0};
+};
+
 template <class T>
 void sweep(F64 points, CF64 mids, CI64 offsets, CI64 fibers, CI64 block_start, CI64 colour_start,
            CI64 mid_index, CF64 steps, CF64 rot_steps, CF64 margins, CBool must_fit, CF64 reach,
@@ -727,21 +815,23 @@ void sweep(F64 points, CF64 mids, CI64 offsets, CI64 fibers, CI64 block_start, C
     const bool* mf = must_fit.data();
     int64_t* mv = moves.data();
     const int64_t n_colours = int64_t(colour_start.shape(0)) - 1;
+    Team team(threads);  // its threads start at the first colour with enough work
+    std::vector<Scratch> scratch(size_t(team.size()));
     for (int64_t c = 0; c < n_colours; ++c) {
         const int64_t b0 = cs[c], b1 = cs[c + 1];
         if (b1 <= b0) continue;
         int64_t work = 0;
         for (int64_t j = bs[b0]; j < bs[b1]; ++j) work += A.off[fb[j] + 1] - A.off[fb[j]];
-        const int th = threads_for(work, serial_below, threads);
-        parallel_for(b1 - b0, 2, th, [&](int64_t lo_, int64_t hi_) {
-            Scratch S;
-            for (int64_t b = b0 + lo_; b < b0 + hi_; ++b) {
-                for (int64_t j = bs[b]; j < bs[b + 1]; ++j) {
-                    const int64_t f = fb[j];
-                    mv[j] = free_one(A, f, mid[f], st[f], rs[f], mg[f], mf[f], S);
-                }
-            }
-        });
+        team.run(b1 - b0, threads_for(work, serial_below, threads),
+                 [&](int64_t lo_, int64_t hi_, int slot) {
+                     Scratch& S = scratch[size_t(slot)];
+                     for (int64_t b = b0 + lo_; b < b0 + hi_; ++b) {
+                         for (int64_t j = bs[b]; j < bs[b + 1]; ++j) {
+                             const int64_t f = fb[j];
+                             mv[j] = free_one(A, f, mid[f], st[f], rs[f], mg[f], mf[f], S);
+                         }
+                     }
+                 });
     }
 }
 
@@ -762,7 +852,7 @@ void protrusion(CF64 points, CI64 offsets, CI64 which, CF64 margins, Arr<const T
         for (int64_t t = lo_; t < hi_; ++t) {
             const int64_t f = wh[t];
             double acc = 0.0;
-            for (int64_t v = off[f]; v < off[f + 1]; ++v) {
+            for (int64_t v = off[f], v1 = off[f + 1]; v < v1; ++v) {
                 const double d = sample(sdf, p[3 * v], p[3 * v + 1], p[3 * v + 2]);
                 if (d > -mg[f]) acc += d + mg[f];
             }
