@@ -304,9 +304,9 @@ def test_kernels_give_the_same_result_on_any_number_of_threads():
             offsets = np.arange(0, len(many) + 1, 32)
             worst = grid.fiber_worst(many, offsets, np.full(len(offsets) - 1, 0.1), 1.0,
                                      np.arange(0, len(many), 5))  # fmt: skip
-            posed = ff.place.placement(many, np.full(len(offsets) - 1, 32),
-                                       queries[:9000],
-                                       random_rotations(9000, np.random.default_rng(1)))  # fmt: skip
+            rotations = random_rotations(9000, np.random.default_rng(1))
+            posed = ff.place.placement(many, np.full(len(offsets) - 1, 32), queries[:9000],
+                                       rotations)  # fmt: skip
         got.append((agg.points, agg.counts, hits, depth, *worst, posed))
     assert len(many) >= _kernels.SERIAL_BELOW
     for one, other in zip(got[0], got[1], strict=True):
