@@ -1,8 +1,9 @@
 """numba before, the compiled core after (issue 26), in one run: the fill, the whole command,
 the first run after install, a million fibers, and the GIL.
 
-``--old DIR`` is the ``src`` folder of the last numba commit (``git worktree add OLD
-b9e4df9``; numba must be installed: ``pip install 'fiberfill[bench]'``); the new is this
+``--old DIR`` is the ``src`` folder of the last numba commit (default: a worktree of
+``NUMBA_COMMIT`` made in ``build/numba-tree``; numba must be installed: ``pip install
+'fiberfill[bench]'``, which ``make`` does); the new is this
 checkout's installed package (or ``--new DIR``, a ``src`` with the core built in place by
 ``make inplace``). Every figure is measured in fresh processes, old and new alternating.
 
@@ -35,7 +36,19 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import mesh, table, write_section
+from _common import ROOT, mesh, table, write_section
+
+#: The last commit whose kernels were numba's.
+NUMBA_COMMIT = "b9e4df9"
+
+
+def numba_tree() -> Path:
+    """``src`` of a worktree of ``NUMBA_COMMIT`` in build/numba-tree (made if absent)."""
+    tree = ROOT / "build" / "numba-tree"
+    if not (tree / "src").is_dir():
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree),
+                        NUMBA_COMMIT], check=True)  # fmt: skip
+    return tree / "src"
 
 #: Run in a fresh process: ff.fill medians. argv: mesh, threads, schedule ("paper"/"default").
 FILL = r"""
@@ -210,7 +223,7 @@ def first_runs(src, tmp, bunny):
 
 
 def main(argv):
-    old = Path(argv[argv.index("--old") + 1]).resolve()
+    old = Path(argv[argv.index("--old") + 1]).resolve() if "--old" in argv else numba_tree()
     new = Path(argv[argv.index("--new") + 1]).resolve() if "--new" in argv else None
     quick = "--quick" in argv
     srcs = {"numba": old, "core": new}

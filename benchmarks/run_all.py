@@ -13,7 +13,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ORDER = (
-    "fit outline command paper baselines scaling fit_params sdf io render contact packing batch "
+    "fit core outline command paper baselines scaling fit_params sdf io render contact packing batch "
     "looks alembic materials studio"
 ).split()
 
