@@ -178,8 +178,8 @@ def main(argv=None) -> int:
     lines = [
         f"{n} jobs: `{args.shape}`, {args.count} fibers, t2d, length 10, grid resolution "
         f"{args.resolution}, seeds 0..{n - 1}, one npz each ({npz_bytes / 1e6:.1f} MB). "
-        f"LocalCluster: {workers} worker processes x 1 thread, one numba thread each; the "
-        f"serial loop runs in one process with {workers} numba threads. 1-minute load "
+        f"LocalCluster: {workers} worker processes x 1 thread, one kernel thread each; the "
+        f"serial loop runs in one process with {workers} kernel threads. 1-minute load "
         f"average {load0:.1f} at the start, {load1:.1f} at the end (the machine is shared "
         "with other agents' work: read the figures as orders of magnitude).",
         "",

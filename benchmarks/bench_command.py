@@ -30,7 +30,7 @@ import fiberfill.cli  # noqa: F401  (what the command imports)
 import fiberfill as ff
 from fiberfill import _kernels, io
 t1 = time.perf_counter()
-_kernels.warm_up()
+getattr(_kernels, "warm_up", lambda: None)()  # numba's kernel load (older trees)
 t2 = time.perf_counter()
 shape = ff.shape_from_spec(sys.argv[1], scale_to=None if sys.argv[2] == "-" else float(sys.argv[2]))
 n = int(sys.argv[3])
@@ -83,8 +83,8 @@ def parts(src, shape, scale, n, out):
 
 
 def first_run(src, tmp):
-    """The command with an empty numba cache and an empty grid cache (as right after
-    install)."""
+    """The command with an empty grid cache (and, for a numba tree, an empty numba cache),
+    as right after install."""
     env = _env(src) | {"NUMBA_CACHE_DIR": tempfile.mkdtemp(dir=tmp),
                        "FIBERFILL_CACHE_DIR": tempfile.mkdtemp(dir=tmp)}  # fmt: skip
     cmd = [sys.executable, "-m", "fiberfill.cli", "fill", "builtin:blob", "-n", "2048", "-o",

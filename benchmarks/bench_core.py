@@ -50,6 +50,7 @@ def numba_tree() -> Path:
                         NUMBA_COMMIT], check=True)  # fmt: skip
     return tree / "src"
 
+
 #: Run in a fresh process: ff.fill medians. argv: mesh, threads, schedule ("paper"/"default").
 FILL = r"""
 import json, sys, statistics
@@ -211,7 +212,7 @@ def first_runs(src, tmp, bunny):
     }
     out = {}
     for name, argv in cmds.items():
-        argv = [*argv, "-q"] + (["--no-cache"] if argv[0] == "fill" else [])
+        argv = [*argv, "-q", "--no-cache"] if argv[0] == "fill" else argv
         first = _cli(src, argv, env=fresh)[0]  # numba compiles what this command needs
         out[name] = (first, _cli(src, argv, env=fresh)[0])
     out["batch: a worker's first job, its next"] = _batch_first(

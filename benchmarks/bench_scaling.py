@@ -50,7 +50,8 @@ def child(count, length, path):
 
 
 def first_run_seconds():
-    """The first fill on a fresh install: numba's cache emptied, then the CLI timed."""
+    """The first fill on a fresh install (an older numba tree's caches emptied), then the
+    CLI timed."""
     import shutil
 
     caches = list((ROOT / "src" / "fiberfill").rglob("__pycache__"))
@@ -163,9 +164,8 @@ vertices, `measured fibers`). Peak RSS is the whole process's.
 **The whole command at 1,048,576 fibers** (`fiberfill fill stanford-bunny.ply --scale-to 50
 -n 1048576`, grid build included): {cli_s:.1f} s wall, peak RSS {cli_rss:.0f} MB.
 
-**One-time costs**: first `fiberfill fill` on a fresh install (numba's on-disk cache empty:
-every kernel compiles) {cold:.1f} s; the same command again (kernels loaded from numba's
-cache, `cache=True`) {warm:.1f} s.
+**One-time costs**: first `fiberfill fill` after an install {cold:.1f} s; the same command
+again {warm:.1f} s (the kernels are compiled into the wheel: nothing compiles on first use).
 
 ![scaling](docs/scaling.png)
 """
