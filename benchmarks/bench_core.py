@@ -16,8 +16,9 @@ checkout's installed package (or ``--new DIR``, a ``src`` with the core built in
   ``--no-cache`` (the grid built both times: building it is work, not waiting), the old with
   an empty numba cache the first time: ``fill builtin:spot`` (a mesh), ``fill
   builtin:sphere`` (analytic), ``fill --no-overlap``, ``stats``, ``render --preview``, a
-  batch worker's first job against its next, and the studio's first frame against its
-  next (the server in a fresh process, one fill message over its websocket).
+  batch worker's first job against its next, and the studio's start-up to its first frame
+  (the server in a fresh process, one fill message over its websocket) against the same
+  on a second start.
 - **a million fibers**: the whole command on the bunny, wall seconds and peak RSS.
 - **the GIL**: two fills (and two ``--no-overlap`` fills, and two grid builds) on two
   Python threads, each with one kernel thread, against the same two in a row.
@@ -218,8 +219,9 @@ def first_runs(src, tmp, bunny):
     out["batch: a worker's first job, its next"] = _batch_first(
         src, tmp, {"NUMBA_CACHE_DIR": tempfile.mkdtemp(dir=tmp)}
     )
-    first = _py(src, STUDIO, env={"NUMBA_CACHE_DIR": tempfile.mkdtemp(dir=tmp)})
-    out["studio: first frame, next frame (from a fresh process)"] = tuple(first)
+    cache = {"NUMBA_CACHE_DIR": tempfile.mkdtemp(dir=tmp)}
+    first = _py(src, STUDIO, env=cache)[0]  # a fresh process: start-up to its first frame
+    out["studio: start-up to the first frame"] = (first, _py(src, STUDIO, env=cache)[0])
     return out
 
 
