@@ -14,6 +14,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <thread>
 #include <utility>
 #include <vector>
@@ -86,7 +87,11 @@ inline Grid<T> make_grid(const Arr<const T>& values, const F64& origin, double h
 
 // Trilinear sample of the grid; outside it, the boundary value plus the distance to the
 // grid box, so the value keeps growing away from the shape (SPEC §3). The same operations
-// in the same order as numba's _kernels._trilinear.
+// in the same order as numba's _kernels._trilinear. A NaN point samples as NaN (numba read
+// outside the grid there: its int() of NaN is INT64_MIN); the box test is written so that
+// a NaN coordinate fails it and takes the outside branch, which alone tests for NaN (a test
+// on every sample cost the fit 17% of its instructions). The wrappers have checked that
+// the origin and 1 / h are finite, so only a NaN coordinate makes a NaN grid coordinate.
 template <class T>
 inline double trilinear(const Grid<T>& g, double x, double y, double z) {
     double gx = (x - g.ox) * g.inv_h;
@@ -94,7 +99,8 @@ inline double trilinear(const Grid<T>& g, double x, double y, double z) {
     double gz = (z - g.oz) * g.inv_h;
     double ext = 0.0;
     const double hx = double(g.nx) - 1.0, hy = double(g.ny) - 1.0, hz = double(g.nz) - 1.0;
-    if (gx < 0.0 || gx > hx || gy < 0.0 || gy > hy || gz < 0.0 || gz > hz) {
+    if (!(gx >= 0.0 && gx <= hx && gy >= 0.0 && gy <= hy && gz >= 0.0 && gz <= hz)) {
+        if (gx != gx || gy != gy || gz != gz) return std::numeric_limits<double>::quiet_NaN();
         double cx = std::min(std::max(gx, 0.0), hx);
         double cy = std::min(std::max(gy, 0.0), hy);
         double cz = std::min(std::max(gz, 0.0), hz);

@@ -179,17 +179,6 @@ inline void seg_closest(double p0x, double p0y, double p0z, double p1x, double p
     t_out = t;
 }
 
-// The grid's trilinear sample, NaN at a NaN point: ff::trilinear would index the grid by
-// int(NaN) there (the wrapper has checked that the origin and 1 / h are finite, so only a
-// NaN coordinate makes a NaN grid coordinate).
-template <class T>
-inline double sample(const Grid<T>& g, double x, double y, double z) {
-    if (std::isnan(x) || std::isnan(y) || std::isnan(z)) {
-        return std::numeric_limits<double>::quiet_NaN();
-    }
-    return trilinear(g, x, y, z);
-}
-
 // A segment hash (segment_hash's output) as the queries read it.
 struct Hash {
     const int64_t* start;
@@ -601,7 +590,7 @@ inline void penalty(const SweepArgs<T>& A, double cx, double cy, double cz, cons
     double total = 0.0;
     double outside = 0.0;
     for (int64_t i = 0; i < n; ++i) {
-        const double d = sample(A.sdf, cx + r[3 * i], cy + r[3 * i + 1], cz + r[3 * i + 2]);
+        const double d = trilinear(A.sdf, cx + r[3 * i], cy + r[3 * i + 1], cz + r[3 * i + 2]);
         total -= d;
         if (must_fit && d > -margin) outside += d + margin;
     }
@@ -853,7 +842,7 @@ void protrusion(CF64 points, CI64 offsets, CI64 which, CF64 margins, Arr<const T
             const int64_t f = wh[t];
             double acc = 0.0;
             for (int64_t v = off[f], v1 = off[f + 1]; v < v1; ++v) {
-                const double d = sample(sdf, p[3 * v], p[3 * v + 1], p[3 * v + 2]);
+                const double d = trilinear(sdf, p[3 * v], p[3 * v + 1], p[3 * v + 2]);
                 if (d > -mg[f]) acc += d + mg[f];
             }
             o[t] = acc;
@@ -1012,14 +1001,14 @@ void relax_step(CF64 points, F64 out, CI64 offsets, CI64 mid_index, CI64 which, 
                 const double mgf = mg_[f];
                 for (int64_t i = s; i < e; ++i) {
                     const double x = P[3 * i], y = P[3 * i + 1], z = P[3 * i + 2];
-                    const double dv = sample(sdf, x, y, z);
+                    const double dv = trilinear(sdf, x, y, z);
                     const double over = dv + mgf + extra;
                     if (over <= 0.0) continue;
                     if (dv + mgf > 0.0) real = true;
                     set_flag(ht + f);
-                    const double gx = sample(sdf, x + eh, y, z) - sample(sdf, x - eh, y, z);
-                    const double gy = sample(sdf, x, y + eh, z) - sample(sdf, x, y - eh, z);
-                    const double gz = sample(sdf, x, y, z + eh) - sample(sdf, x, y, z - eh);
+                    const double gx = trilinear(sdf, x + eh, y, z) - trilinear(sdf, x - eh, y, z);
+                    const double gy = trilinear(sdf, x, y + eh, z) - trilinear(sdf, x, y - eh, z);
+                    const double gz = trilinear(sdf, x, y, z + eh) - trilinear(sdf, x, y, z - eh);
                     const double gn = std::sqrt(gx * gx + gy * gy + gz * gz);
                     if (gn < 1e-12) continue;
                     en += over * over;

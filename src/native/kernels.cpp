@@ -35,45 +35,6 @@ inline int64_t wadd(int64_t a, int64_t b) { return int64_t(uint64_t(a) + uint64_
 inline int64_t py_div2(int64_t m) { return m >= 0 ? m / 2 : -((1 - m) / 2); }
 inline int64_t py_mod2(int64_t m) { return m & 1; }
 
-// ff::trilinear with a NaN point's sample NaN: numba read outside the grid there (its int()
-// of NaN is INT64_MIN). Every other point gives exactly ff::trilinear's value, from the
-// same operations; the box test is written so that a NaN coordinate fails it and takes
-// the outside branch, which alone tests for NaN (a test on every sample cost the fit 17%
-// of its instructions).
-template <class T>
-inline double sample(const Grid<T>& g, double x, double y, double z) {
-    double gx = (x - g.ox) * g.inv_h;
-    double gy = (y - g.oy) * g.inv_h;
-    double gz = (z - g.oz) * g.inv_h;
-    double ext = 0.0;
-    const double hx = double(g.nx) - 1.0, hy = double(g.ny) - 1.0, hz = double(g.nz) - 1.0;
-    if (!(gx >= 0.0 && gx <= hx && gy >= 0.0 && gy <= hy && gz >= 0.0 && gz <= hz)) {
-        if (gx != gx || gy != gy || gz != gz) return std::numeric_limits<double>::quiet_NaN();
-        double cx = std::min(std::max(gx, 0.0), hx);
-        double cy = std::min(std::max(gy, 0.0), hy);
-        double cz = std::min(std::max(gz, 0.0), hz);
-        double dx = gx - cx, dy = gy - cy, dz = gz - cz;
-        ext = g.h * std::sqrt(dx * dx + dy * dy + dz * dz);
-        gx = cx;
-        gy = cy;
-        gz = cz;
-    }
-    int64_t i = std::min<int64_t>(int64_t(gx), g.nx - 2);
-    int64_t j = std::min<int64_t>(int64_t(gy), g.ny - 2);
-    int64_t k = std::min<int64_t>(int64_t(gz), g.nz - 2);
-    double fx = gx - double(i), fy = gy - double(j), fz = gz - double(k);
-    const int64_t sx = g.ny * g.nz, nz = g.nz;
-    const int64_t b = (i * g.ny + j) * nz + k;
-    const T* v = g.v;
-    double c00 = double(v[b]) * (1.0 - fx) + double(v[b + sx]) * fx;
-    double c10 = double(v[b + nz]) * (1.0 - fx) + double(v[b + sx + nz]) * fx;
-    double c01 = double(v[b + 1]) * (1.0 - fx) + double(v[b + sx + 1]) * fx;
-    double c11 = double(v[b + nz + 1]) * (1.0 - fx) + double(v[b + sx + nz + 1]) * fx;
-    double c0 = c00 * (1.0 - fy) + c10 * fy;
-    double c1 = c01 * (1.0 - fy) + c11 * fy;
-    return c0 * (1.0 - fz) + c1 * fz + ext;
-}
-
 // _kernels._translated with Python's // and % (for m = -1: the centre unchanged).
 inline void translated_py(double cx, double cy, double cz, int64_t m, double step, double& tx,
                           double& ty, double& tz) {
@@ -100,7 +61,7 @@ void sample_grid(Arr<const T> values, F64 origin, double h, F64 points, F64 out,
     const double* p = points.data();
     double* o = out.data();
     parallel_for(int64_t(points.shape(0)), SERIAL_BELOW, threads, [&](int64_t lo, int64_t hi) {
-        for (int64_t i = lo; i < hi; ++i) o[i] = sample(g, p[3 * i], p[3 * i + 1], p[3 * i + 2]);
+        for (int64_t i = lo; i < hi; ++i) o[i] = trilinear(g, p[3 * i], p[3 * i + 1], p[3 * i + 2]);
     });
 }
 
@@ -143,7 +104,7 @@ void fiber_worst(Arr<const T> values, F64 origin, double h, CF64 points, CI64 of
             int64_t c = 0;
             const double m = mg[f];
             for (int64_t v = off[f]; v < off[f + 1]; ++v) {
-                const double d = sample(g, p[3 * v], p[3 * v + 1], p[3 * v + 2]);
+                const double d = trilinear(g, p[3 * v], p[3 * v + 1], p[3 * v + 2]);
                 if (d <= 0.0) ++c;
                 if (d + m > w) w = d + m;
                 if (keep) mk[v] = std::fabs(d) <= near;
@@ -191,7 +152,7 @@ inline Score score(const Grid<T>& g, double cx, double cy, double cz, const doub
     double total = 0.0, worst = -1e300;
     int64_t inside = 0;
     for (int64_t i = 0; i < n; ++i) {
-        const double d = sample(g, cx + r[3 * i], cy + r[3 * i + 1], cz + r[3 * i + 2]);
+        const double d = trilinear(g, cx + r[3 * i], cy + r[3 * i + 1], cz + r[3 * i + 2]);
         total -= d;
         if (d > worst) worst = d;
         if (d <= -margin) ++inside;
