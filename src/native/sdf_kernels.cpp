@@ -117,6 +117,75 @@ inline double tri_dist2(double px, double py, double pz, double ax, double ay, d
     return s * s / nn;
 }
 
+// A triangle with tri_dist2's point-free terms computed once (the same expressions, so the
+// same values): far_distance's neighbouring nodes mostly share their triangle.
+struct Tri {
+    double ax, ay, az, bx, by, bz, cx, cy, cz;
+    double abx, aby, abz, acx, acy, acz, nx, ny, nz, nn;
+    bool flat;  // nn <= 1e-24 ll^2: the edges decide
+};
+
+inline void prepare(Tri& T, const double* a, const double* b, const double* c) {
+    T.ax = a[0], T.ay = a[1], T.az = a[2];
+    T.bx = b[0], T.by = b[1], T.bz = b[2];
+    T.cx = c[0], T.cy = c[1], T.cz = c[2];
+    T.abx = T.bx - T.ax, T.aby = T.by - T.ay, T.abz = T.bz - T.az;
+    T.acx = T.cx - T.ax, T.acy = T.cy - T.ay, T.acz = T.cz - T.az;
+    T.nx = T.aby * T.acz - T.abz * T.acy;
+    T.ny = T.abz * T.acx - T.abx * T.acz;
+    T.nz = T.abx * T.acy - T.aby * T.acx;
+    T.nn = T.nx * T.nx + T.ny * T.ny + T.nz * T.nz;
+    const double ll = T.abx * T.abx + T.aby * T.aby + T.abz * T.abz + T.acx * T.acx +
+                      T.acy * T.acy + T.acz * T.acz;
+    T.flat = T.nn <= 1e-24 * ll * ll;
+}
+
+// tri_dist2 of a prepared triangle: the same operations on the same values.
+inline double tri_dist2(const Tri& T, double px, double py, double pz) {
+    const double ax = T.ax, ay = T.ay, az = T.az, bx = T.bx, by = T.by, bz = T.bz;
+    const double cx = T.cx, cy = T.cy, cz = T.cz;
+    const double abx = T.abx, aby = T.aby, abz = T.abz, acx = T.acx, acy = T.acy, acz = T.acz;
+    if (T.flat) {
+        double d = seg_dist2(px, py, pz, ax, ay, az, bx, by, bz);
+        d = std::min(d, seg_dist2(px, py, pz, bx, by, bz, cx, cy, cz));
+        return std::min(d, seg_dist2(px, py, pz, cx, cy, cz, ax, ay, az));
+    }
+    const double apx = px - ax, apy = py - ay, apz = pz - az;
+    const double d1 = abx * apx + aby * apy + abz * apz;
+    const double d2 = acx * apx + acy * apy + acz * apz;
+    if (d1 <= 0.0 && d2 <= 0.0) return apx * apx + apy * apy + apz * apz;
+    const double bpx = px - bx, bpy = py - by, bpz = pz - bz;
+    const double d3 = abx * bpx + aby * bpy + abz * bpz;
+    const double d4 = acx * bpx + acy * bpy + acz * bpz;
+    if (d3 >= 0.0 && d4 <= d3) return bpx * bpx + bpy * bpy + bpz * bpz;
+    const double vc = d1 * d4 - d3 * d2;
+    if (vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0) {
+        const double v = d1 / (d1 - d3);
+        const double qx = apx - v * abx, qy = apy - v * aby, qz = apz - v * abz;
+        return qx * qx + qy * qy + qz * qz;
+    }
+    const double cpx = px - cx, cpy = py - cy, cpz = pz - cz;
+    const double d5 = abx * cpx + aby * cpy + abz * cpz;
+    const double d6 = acx * cpx + acy * cpy + acz * cpz;
+    if (d6 >= 0.0 && d5 <= d6) return cpx * cpx + cpy * cpy + cpz * cpz;
+    const double vb = d5 * d2 - d1 * d6;
+    if (vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0) {
+        const double w = d2 / (d2 - d6);
+        const double qx = apx - w * acx, qy = apy - w * acy, qz = apz - w * acz;
+        return qx * qx + qy * qy + qz * qz;
+    }
+    const double va = d3 * d6 - d5 * d4;
+    if (va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0) {
+        const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        const double qx = bpx - w * (cx - bx);
+        const double qy = bpy - w * (cy - by);
+        const double qz = bpz - w * (cz - bz);
+        return qx * qx + qy * qy + qz * qz;
+    }
+    const double s = T.nx * apx + T.ny * apy + T.nz * apz;
+    return s * s / T.nn;
+}
+
 // Squared distance from (px, py, pz) to triangle t of V, F.
 inline double face_dist2(const double* __restrict__ V, const int64_t* __restrict__ F, int64_t t,
                          double px, double py, double pz) {
@@ -206,16 +275,24 @@ void band_distance(In<double> V, In<int64_t> F, In<double> origin_, double h, in
     const double r2 = radius * radius;
     const int64_t plane = ny * nz;
     const double inf = std::numeric_limits<double>::infinity();
-    parallel_for(nx, plane_serial(nx, nx * plane), threads, [&](int64_t qlo, int64_t qhi) {
+    // Everything the loop reads by value, so that no store can seem to change it.
+    const double h_ = h, ox_ = origin[0], oy_ = origin[1], oz_ = origin[2], r2_ = r2;
+    const int64_t* __restrict__ LO = lo_i.data();
+    const int64_t* __restrict__ HI = hi_i.data();
+    const int64_t* __restrict__ ST = starts.data();
+    const int64_t* __restrict__ IT = items.data();
+    parallel_for(nx, plane_serial(nx, nx * plane), threads, [=](int64_t qlo, int64_t qhi) {
+        // Locals, not the closure's members: a store through a row pointer could be one.
+        const double h = h_, ox = ox_, oy = oy_, oz = oz_, r2 = r2_;
         for (int64_t q = qlo; q < qhi; ++q) {
             const int64_t i = interleaved(q, nx);
             double* __restrict__ D = dist2 + i * plane;
             int32_t* __restrict__ TR = tri + i * plane;
             std::fill(D, D + plane, inf);
             std::fill(TR, TR + plane, int32_t(-1));
-            const double px = origin[0] + h * double(i);
-            for (int64_t s = starts[size_t(i)]; s < starts[size_t(i + 1)]; ++s) {
-                const int64_t t = items[size_t(s)];
+            const double px = ox + h * double(i);
+            for (int64_t s = ST[i]; s < ST[i + 1]; ++s) {
+                const int64_t t = IT[s];
                 const double* A = Vp + 3 * Fp[3 * t];
                 const double* B = Vp + 3 * Fp[3 * t + 1];
                 const double* C = Vp + 3 * Fp[3 * t + 2];
@@ -241,13 +318,16 @@ void band_distance(In<double> V, In<int64_t> F, In<double> origin_, double h, in
                 const double rad = std::sqrt(std::max(std::max(ra, rb), rc));
                 const double ex = px - gx;
                 const int32_t t32 = int32_t(t);
-                for (int64_t j = lo_i[size_t(3 * t + 1)]; j <= hi_i[size_t(3 * t + 1)]; ++j) {
-                    const double py = origin[1] + h * double(j);
+                Tri cur{};
+                prepare(cur, A, B, C);
+                const int64_t j1 = HI[3 * t + 1], k0 = LO[3 * t + 2], k1 = HI[3 * t + 2];
+                for (int64_t j = LO[3 * t + 1]; j <= j1; ++j) {
+                    const double py = oy + h * double(j);
                     const double ey = py - gy;
                     double* __restrict__ Dj = D + j * nz;
                     int32_t* __restrict__ Tj = TR + j * nz;
-                    for (int64_t k = lo_i[size_t(3 * t + 2)]; k <= hi_i[size_t(3 * t + 2)]; ++k) {
-                        const double pz = origin[2] + h * double(k);
+                    for (int64_t k = k0; k <= k1; ++k) {
+                        const double pz = oz + h * double(k);
                         const double best = std::min(Dj[k], r2);
                         const double ez = pz - gz;
                         const double g = std::sqrt(ex * ex + ey * ey + ez * ez) - rad;
@@ -256,7 +336,7 @@ void band_distance(In<double> V, In<int64_t> F, In<double> origin_, double h, in
                             const double e = mx * (px - ax) + my * (py - ay) + mz * (pz - az);
                             if (e * e >= best) continue;
                         }
-                        const double d = tri_dist2(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz);
+                        const double d = tri_dist2(cur, px, py, pz);
                         if (d < Dj[k]) {
                             Dj[k] = d;
                             Tj[k] = t32;
@@ -285,30 +365,40 @@ bool far_distance(In<double> V, In<int64_t> F, In<double> origin_, double h, In<
     const int32_t* __restrict__ iy = iy_.data();
     const int32_t* __restrict__ iz = iz_.data();
     float* __restrict__ out = out_.data();
-    std::atomic<bool> bad{false};
+    std::atomic<bool> bad_{false};
+    std::atomic<bool>* bad = &bad_;
     const int64_t plane = ny * nz;
-    parallel_for(nx, plane_serial(nx, nx * plane), threads, [&](int64_t lo, int64_t hi) {
+    const double h_ = h, ox_ = origin[0], oy_ = origin[1], oz_ = origin[2], r2_ = r2;
+    parallel_for(nx, plane_serial(nx, nx * plane), threads, [=](int64_t lo, int64_t hi) {
+        const double h = h_, ox = ox_, oy = oy_, oz = oz_, r2 = r2_;
+        Tri cur{};
+        int64_t last = std::numeric_limits<int64_t>::min();  // no triangle yet
         for (int64_t i = lo; i < hi; ++i) {
-            const double px = origin[0] + h * double(i);
+            const double px = ox + h * double(i);
             for (int64_t j = 0; j < ny; ++j) {
-                const double py = origin[1] + h * double(j);
+                const double py = oy + h * double(j);
                 const int64_t row = i * plane + j * nz;
                 for (int64_t k = 0; k < nz; ++k) {
                     const int64_t n = row + k;
                     double d = dist2[n];
                     if (d > r2) {
-                        const double pz = origin[2] + h * double(k);
+                        const double pz = oz + h * double(k);
                         const int64_t a = ix[n], b = iy[n], c = iz[n];
                         if (a < 0 || a >= nx || b < 0 || b >= ny || c < 0 || c >= nz) {
-                            bad.store(true, std::memory_order_relaxed);
+                            bad->store(true, std::memory_order_relaxed);
                             return;
                         }
                         const int64_t t = tri[a * plane + b * nz + c];
-                        if (t < 0 || t >= T) {
-                            bad.store(true, std::memory_order_relaxed);
-                            return;
+                        if (t != last) {
+                            if (t < 0 || t >= T) {
+                                bad->store(true, std::memory_order_relaxed);
+                                return;
+                            }
+                            prepare(cur, Vp + 3 * Fp[3 * t], Vp + 3 * Fp[3 * t + 1],
+                                    Vp + 3 * Fp[3 * t + 2]);
+                            last = t;
                         }
-                        const double e = face_dist2(Vp, Fp, t, px, py, pz);
+                        const double e = tri_dist2(cur, px, py, pz);
                         d = std::min(d, e);
                     }
                     out[n] = float(std::sqrt(d));
@@ -316,7 +406,7 @@ bool far_distance(In<double> V, In<int64_t> F, In<double> origin_, double h, In<
             }
         }
     });
-    return !bad.load();
+    return !bad_.load();
 }
 
 // surface_cells: out (ncx, ncy, ncz) bool, the coarse cells with a node within clear.
@@ -601,8 +691,11 @@ void apply_sign(Arr<T> udf_, In<int8_t> sign_, int threads) {
     T* __restrict__ udf = udf_.data();
     const int8_t* __restrict__ sign = sign_.data();
     parallel_for(nx, plane_serial(nx, nx * plane), threads, [&](int64_t lo, int64_t hi) {
-        for (int64_t n = lo * plane; n < hi * plane; ++n)
-            if (sign[n] < 0) udf[n] = -udf[n];
+        // Every value stored, negated or not: a select the compiler vectorizes.
+        for (int64_t n = lo * plane; n < hi * plane; ++n) {
+            const T v = udf[n];
+            udf[n] = sign[n] < 0 ? -v : v;
+        }
     });
 }
 
@@ -621,24 +714,33 @@ void band_nearest_point(In<double> P_, In<double> origin_, double h, int64_t nx,
     int32_t* __restrict__ idx = idx_.data();
     const int64_t plane = ny * nz;
     const double inf = std::numeric_limits<double>::infinity();
-    parallel_for(nx, plane_serial(nx, nx * plane), threads, [&](int64_t qlo, int64_t qhi) {
+    const double h_ = h, ox_ = origin[0], oy_ = origin[1], oz_ = origin[2];
+    const int64_t* __restrict__ LO = lo_i.data();
+    const int64_t* __restrict__ HI = hi_i.data();
+    const int64_t* __restrict__ ST = starts.data();
+    const int64_t* __restrict__ IT = items.data();
+    parallel_for(nx, plane_serial(nx, nx * plane), threads, [=](int64_t qlo, int64_t qhi) {
+        // Locals, not the closure's members: a store through a row pointer could be one.
+        const double h = h_, ox = ox_, oy = oy_, oz = oz_;
         for (int64_t q = qlo; q < qhi; ++q) {
             const int64_t i = interleaved(q, nx);
             double* __restrict__ D = dist2 + i * plane;
             int32_t* __restrict__ I = idx + i * plane;
             std::fill(D, D + plane, inf);
             std::fill(I, I + plane, int32_t(-1));
-            const double px = origin[0] + h * double(i);
-            for (int64_t s = starts[size_t(i)]; s < starts[size_t(i + 1)]; ++s) {
-                const int64_t t = items[size_t(s)];
+            const double px = ox + h * double(i);
+            for (int64_t s = ST[i]; s < ST[i + 1]; ++s) {
+                const int64_t t = IT[s];
                 const double dx = px - P[3 * t];
+                const double Py = P[3 * t + 1], Pz = P[3 * t + 2];
                 const int32_t t32 = int32_t(t);
-                for (int64_t j = lo_i[size_t(3 * t + 1)]; j <= hi_i[size_t(3 * t + 1)]; ++j) {
-                    const double dy = origin[1] + h * double(j) - P[3 * t + 1];
+                const int64_t j1 = HI[3 * t + 1], k0 = LO[3 * t + 2], k1 = HI[3 * t + 2];
+                for (int64_t j = LO[3 * t + 1]; j <= j1; ++j) {
+                    const double dy = oy + h * double(j) - Py;
                     double* __restrict__ Dj = D + j * nz;
                     int32_t* __restrict__ Ij = I + j * nz;
-                    for (int64_t k = lo_i[size_t(3 * t + 2)]; k <= hi_i[size_t(3 * t + 2)]; ++k) {
-                        const double dz = origin[2] + h * double(k) - P[3 * t + 2];
+                    for (int64_t k = k0; k <= k1; ++k) {
+                        const double dz = oz + h * double(k) - Pz;
                         const double d = dx * dx + dy * dy + dz * dz;
                         if (d < Dj[k]) {
                             Dj[k] = d;
@@ -668,28 +770,31 @@ bool nearest_vertex_grid(In<double> P_, In<double> N_, In<double> origin_, doubl
     const int32_t* __restrict__ iy = iy_.data();
     const int32_t* __restrict__ iz = iz_.data();
     float* __restrict__ out = out_.data();
-    std::atomic<bool> bad{false};
+    std::atomic<bool> bad_{false};
+    std::atomic<bool>* bad = &bad_;
     const int64_t plane = ny * nz;
-    parallel_for(nx, plane_serial(nx, nx * plane), threads, [&](int64_t lo, int64_t hi) {
+    const double h_ = h, ox_ = origin[0], oy_ = origin[1], oz_ = origin[2], r2_ = r2;
+    parallel_for(nx, plane_serial(nx, nx * plane), threads, [=](int64_t lo, int64_t hi) {
+        const double h = h_, ox = ox_, oy = oy_, oz = oz_, r2 = r2_;
         for (int64_t i = lo; i < hi; ++i) {
-            const double px = origin[0] + h * double(i);
+            const double px = ox + h * double(i);
             for (int64_t j = 0; j < ny; ++j) {
-                const double py = origin[1] + h * double(j);
+                const double py = oy + h * double(j);
                 const int64_t row = i * plane + j * nz;
                 for (int64_t k = 0; k < nz; ++k) {
                     const int64_t n = row + k;
-                    const double pz = origin[2] + h * double(k);
+                    const double pz = oz + h * double(k);
                     int64_t v = idx[n];
                     double d = dist2[n];
                     if (d > r2) {
                         const int64_t a = ix[n], b = iy[n], c = iz[n];
                         if (a < 0 || a >= nx || b < 0 || b >= ny || c < 0 || c >= nz) {
-                            bad.store(true, std::memory_order_relaxed);
+                            bad->store(true, std::memory_order_relaxed);
                             return;
                         }
                         const int64_t u = idx[a * plane + b * nz + c];
                         if (u < 0 || u >= M) {
-                            bad.store(true, std::memory_order_relaxed);
+                            bad->store(true, std::memory_order_relaxed);
                             return;
                         }
                         const double ex = px - P[3 * u], ey = py - P[3 * u + 1],
@@ -701,7 +806,7 @@ bool nearest_vertex_grid(In<double> P_, In<double> N_, In<double> origin_, doubl
                         }
                     }
                     if (v < 0 || v >= M) {
-                        bad.store(true, std::memory_order_relaxed);
+                        bad->store(true, std::memory_order_relaxed);
                         return;
                     }
                     const double dot = (px - P[3 * v]) * N[3 * v] +
@@ -712,7 +817,7 @@ bool nearest_vertex_grid(In<double> P_, In<double> N_, In<double> origin_, doubl
             }
         }
     });
-    return !bad.load();
+    return !bad_.load();
 }
 
 // nearest_vertex_sdf: out (N,) the signed distance at points given the nearest vertex idx.
