@@ -488,7 +488,7 @@ def test_threads_setting_reaches_the_kernels(monkeypatch):
         assert _threads.threads() == 2
     finally:
         _threads.set_threads(None)
-    for bad in (0, -1, 1.5, "2", True, float("nan")):
+    for bad in (0, -1, 1.5, "2", True, float("nan"), 257):
         with pytest.raises(ff.FiberfillError, match="threads"):
             ff.fill(ff.builtin("sphere"), 8, rng=1, threads=bad)
 

@@ -747,11 +747,21 @@ def _cli(args, cwd, env=None, timeout=120):
     [
         ({"FIBERFILL_THREADS": "0"}, ["fill", *SMALL], "FIBERFILL_THREADS"),
         ({"FIBERFILL_THREADS": "abc"}, ["fill", *SMALL], "FIBERFILL_THREADS"),
+        ({"FIBERFILL_THREADS": "100000"}, ["fill", *SMALL], "FIBERFILL_THREADS"),
+        ({}, ["fill", *SMALL, "--threads", "100000"], "threads"),
         ({}, ["fill", "big.obj", *SMALL], "coordinates"),  # segfaulted in igl before
         ({}, ["fill", "m.obj", *SMALL, "--scale-to", "1e100"], "--scale-to"),
         ({}, ["fill", *SMALL, "--seed", "-5"], "--seed"),
     ],
-    ids=["threads-0", "threads-abc", "coords-1e306", "scale-1e100", "seed-neg"],
+    ids=[
+        "threads-0",
+        "threads-abc",
+        "threads-1e5",
+        "threads-flag-1e5",
+        "coords-1e306",
+        "scale-1e100",
+        "seed-neg",
+    ],
 )
 def test_fuzz_subprocess(tmp_path, env, args, says):
     (tmp_path / "big.obj").write_bytes(_tet(1e306))

@@ -18,6 +18,9 @@ from contextlib import contextmanager
 
 #: The environment variable that sets the kernels' threads.
 THREADS_ENV = "FIBERFILL_THREADS"
+#: The most threads a kernel starts (each call starts its own: a count beyond any machine's
+#: cores only costs memory and start-up).
+MAX_THREADS = 256
 
 _local = threading.local()
 _process: int | None = None
@@ -35,22 +38,22 @@ def env_problem() -> str | None:
     """``FIBERFILL_THREADS`` checked: the problem in one line, or None where it is unset or
     a whole number >= 1. A bad value is removed from the environment (and ignored)."""
     text = os.environ.get(THREADS_ENV)
-    if text is None or (text.strip().isdigit() and int(text) >= 1):
+    if text is None or (text.strip().isdigit() and 1 <= int(text) <= MAX_THREADS):
         return None
     del os.environ[THREADS_ENV]
     return (
-        f"{THREADS_ENV} is {text!r}; it must be a whole number >= 1, or unset "
-        "(use --threads N to limit the threads)"
+        f"{THREADS_ENV} is {text!r}; it must be a whole number from 1 to {MAX_THREADS}, or "
+        "unset (use --threads N to limit the threads)"
     )
 
 
 def check_threads(n: object, what: str = "threads") -> int:
     """``n`` as a thread count, or FiberfillError saying what is required."""
     ok = isinstance(n, int | float) and not isinstance(n, bool) and math.isfinite(n)
-    if not ok or n != int(n) or int(n) < 1:
+    if not ok or n != int(n) or not 1 <= int(n) <= MAX_THREADS:
         from ._util import FiberfillError
 
-        raise FiberfillError(f"{what} is {n!r}; it must be a whole number >= 1")
+        raise FiberfillError(f"{what} is {n!r}; it must be a whole number from 1 to {MAX_THREADS}")
     return int(n)
 
 
@@ -62,9 +65,9 @@ def threads() -> int:
     if _process is not None:
         return _process
     text = os.environ.get(THREADS_ENV, "").strip()
-    if text.isdigit() and int(text) >= 1:
+    if text.isdigit() and 1 <= int(text) <= MAX_THREADS:
         return int(text)
-    return available_cores()
+    return min(available_cores(), MAX_THREADS)
 
 
 def set_threads(n: int | None) -> None:

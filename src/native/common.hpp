@@ -15,6 +15,7 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <system_error>
 #include <thread>
 #include <utility>
 #include <vector>
@@ -64,7 +65,15 @@ void parallel_for(int64_t count, int64_t serial_below, int threads, F&& fn) {
     };
     std::vector<std::thread> pool;
     pool.reserve(size_t(n - 1));
-    for (int64_t t = 0; t < n - 1; ++t) pool.emplace_back(work);
+    for (int64_t t = 0; t < n - 1; ++t) {
+        // A thread the system will not start is work for the others (chunks are taken as
+        // threads come free), never a std::terminate from a half-built pool.
+        try {
+            pool.emplace_back(work);
+        } catch (const std::system_error&) {
+            break;
+        }
+    }
     work();
     for (auto& t : pool) t.join();
 }
