@@ -29,10 +29,6 @@ SERIAL_FIBERS_BELOW = 256
 #: beyond it a coarse turn swings a fiber's ends by more than its half length.
 COARSE_ROT_STEP_MAX = 0.5
 
-#: The compiled thread loop (``ff::parallel_for``) cuts the items into this many chunks a
-#: thread, so that a thread that drew easy fibers takes more of them.
-CHUNKS_PER_THREAD = 8
-
 
 def threads() -> int:
     """The threads a kernel uses (``_threads.threads``: ``fill(threads=)``, ``--threads``,

@@ -26,12 +26,17 @@ _local = threading.local()
 _process: int | None = None
 
 
+@functools.cache
 def available_cores() -> int:
-    """The cores this process may run on (its affinity mask, where the system has one)."""
+    """The cores this process may run on (its affinity mask, where the system has one),
+    read once: ``threads()`` runs before every kernel call."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):
         return max(1, os.cpu_count() or 1)
+
+
+os.register_at_fork(after_in_child=available_cores.cache_clear)  # a child may be pinned anew
 
 
 def env_problem() -> str | None:
