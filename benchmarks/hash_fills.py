@@ -35,7 +35,7 @@ def _digest(*arrays) -> str:
 
 
 #: Measures that are timings or say where the grid came from: not part of the result.
-_NOT_RESULTS = ("t1", "t2", "grid_cached")
+_NOT_RESULTS = ("t1", "t2", "grid_cached", "uniformity_cv_random_fibers")
 
 
 def _measures(agg) -> str:

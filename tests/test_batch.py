@@ -451,11 +451,11 @@ def test_analytic_grids_are_built_once_per_process():
 def test_docs_example_expands_and_every_job_parses(tmp_path):
     import re
 
-    from fiberfill.batch import _parser
+    from fiberfill import settings
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "batch.md").read_text()
     toml = re.search(r"```toml\n(.*?)```", text, re.S).group(1)
     jobs = expand_jobs(toml, base=tmp_path)
     assert len(jobs) == 401 and jobs[-1].name == "reference"
     for job in jobs:
-        _parser().parse_args(job.argv(tmp_path))
+        settings.parser("fill").parse_args(job.argv(tmp_path))

@@ -193,3 +193,28 @@ def test_real_mesh_from_cli(tmp_path, capsys):
     agg = ff.read(out)
     lo, hi = agg.bounds()
     assert np.all(hi - lo < 55)
+
+
+def test_a_fill_fraction_reached_within_the_length_noise_prints_no_note(capsys):
+    """house-dust's random lengths miss --fill by their noise alone: no note (it printed
+    "not reached without overlap" twice, with overlap allowed)."""
+    assert main(["fill", "--recipe", "house-dust", "--fill", "0.01", "--seed", "2",
+                     "--resolution", "48", "--measures", "none"]) == 0  # fmt: skip
+    captured = capsys.readouterr()
+    assert "not reached" not in captured.out + captured.err
+
+
+def test_a_fill_fraction_short_says_why_once():
+    """Straight fibers longer than the sphere is wide cannot fit and are dropped: the
+    note names that cause, once (the library's warning does not repeat it)."""
+    import subprocess
+    import sys
+
+    argv = ["fill", "builtin:sphere", "--fill", "0.001", "--length", "40", "80", "--theta",
+            "0", "0", "--misfit", "drop", "--seed", "1", "--resolution", "32", "--measures",
+            "none"]  # fmt: skip
+    run = subprocess.run([sys.executable, "-m", "fiberfill.cli", *argv], capture_output=True,
+                         text=True)  # fmt: skip
+    text = run.stdout + run.stderr
+    assert run.returncode == 0 and text.count("not reached") == 1, text
+    assert "could not fit were dropped" in text

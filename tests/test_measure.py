@@ -88,3 +88,28 @@ def test_fast_measures_of_a_mesh_read_the_grid_and_say_so(bunny50):
     assert 0 < m["grid_error"] < grid.h
     assert m["vertex_containment"] > 0.99
     assert 0 < m["surface_coverage"] < m["surface_coverage_uniform"]
+
+
+def test_the_random_fibers_reference_is_what_random_placement_gives():
+    """The uniformity CV of fibers at random positions (compound Poisson) is what the
+    unfitted random placement measures, well above the CV of independent points."""
+    import fiberfill as ff
+
+    shape = ff.shape_from_spec("builtin:spot")
+    placed = ff.fill(shape, 2048, rng=1, fit_params=ff.FitParams(max_moves=1, misfit="keep"))
+    m = placed.measures
+    assert abs(m["uniformity_cv"] / m["uniformity_cv_random_fibers"] - 1) < 0.1
+    assert m["uniformity_cv_random_fibers"] > 2 * m["uniformity_cv_poisson"]
+
+
+def test_every_printed_measure_of_fit_says_what_good_looks_like(capsys):
+    from fiberfill import cli
+    from fiberfill.measure import verdicts
+
+    assert cli.main(["fill", "builtin:sphere", "-n", "300", "--seed", "1"]) == 0
+    text = capsys.readouterr().out
+    for label in ("vertex containment", "uniformity CV", "depth KS", "surface coverage"):
+        line = next(x for x in text.splitlines() if x.startswith(label))
+        assert any(w in line for w in ("good", "lower is", "higher", "0 is")), line
+    m = {"uniformity_cv": 0.2, "uniformity_cv_random_fibers": 0.4}
+    assert "more even than random fibers" in verdicts(m)["uniformity_cv"]

@@ -145,7 +145,7 @@ def test_cli_fill_preview(tmp_path):
     )
     assert bad.returncode == 2
     assert bad.stderr.strip().splitlines() == [
-        f"fiberfill: error: image {str(tmp_path / 'p.gif')!r} has suffix '.gif'; use .png or .jpg"
+        f"fiberfill: error: --preview {str(tmp_path / 'p.gif')!r} must end in .png, .jpg or .jpeg"
     ]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.png"]
 

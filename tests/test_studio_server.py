@@ -121,7 +121,7 @@ def test_upload_is_stored_under_a_name_the_server_chooses(client, studio):
     assert path.parent == studio.folder and re.fullmatch(r"upload-[0-9a-f]{16}\.off", path.name)
     assert not Path("/etc/x.off").exists()
     r = post(client, "/api/command", {"settings": settings(shape=token, scale_to=50)})
-    assert r.json()["command"].startswith("fiberfill fill x.off --count 128 --seed 7 --scale-to 50")
+    assert r.json()["command"].startswith("fiberfill fill x.off --count 128 --scale-to 50 --seed 7")
     r = client.post("/api/upload?name=notes.txt", content=b"hello", headers=ORIGIN)
     assert r.status_code == 400 and "suffix" in r.json()["error"]
     r = client.post("/api/upload?name=broken.obj", content=b"not a mesh", headers=ORIGIN)
@@ -184,18 +184,36 @@ def test_render_size_beyond_the_limit_is_refused(client):
 # ---- the panel comes from the parser ------------------------------------------------
 
 
-def test_schema_is_the_fill_parsers_options():
+def test_schema_is_the_settings_schema_with_the_librarys_defaults():
+    from fiberfill import settings as schema_module
+    from fiberfill.contact import ContactParams
+    from fiberfill.fit import FitParams
+    from fiberfill.pipeline import DEFAULT_COUNT
+    from fiberfill.sdf import DEFAULT_RESOLUTION
+
     schema = lib.schema()
-    fill = lib.fill_parser()
-    by_dest = {a.dest: a for a in fill._actions}
+    assert schema["fields"] == schema_module.panel()
+    by = {f["dest"]: f for f in schema["fields"]}
+    kind = ff.FiberKind()
+    assert by["count"]["default"] == DEFAULT_COUNT
+    assert by["resolution"]["default"] == DEFAULT_RESOLUTION
+    assert by["vertices"]["default"] == kind.n_vertices
+    assert by["radius"]["default"] == kind.radius
+    assert by["length"]["default"] == kind.length.a
+    assert by["crimp"]["default"] == kind.crimp.name
+    assert by["gap"]["default"] == ContactParams().gap
+    assert by["schedule"]["default"] == list(FitParams().schedule)
+    assert by["misfit"]["default"] == FitParams().misfit
+    assert schema["kind_defaults"]["crimp"] == kind.crimp.name
+    # Each shown default, sent back as the page sends it, parses to itself.
     for f in schema["fields"]:
-        action = by_dest[f["dest"]]
-        assert f["flags"] == action.option_strings and f["help"] == action.help
-        # Where the parser leaves a default to the library, the panel shows the library's.
-        if action.default is not None:
-            assert f["default"] == action.default
-        else:
-            assert f["default"] in (None, cli.option_defaults().get(f["dest"]))
+        if f["default"] in (None, False) or f["dest"] == "crimp":
+            continue
+        args = lib.parse_settings(lib.settings_argv({f["dest"]: f["default"]}))
+        wanted = f["default"]
+        if f["nargs"] and not isinstance(wanted, list):
+            wanted = [wanted]  # one value of a list setting (the length)
+        assert getattr(args, f["dest"]) == wanted, f["dest"]
     wanted = {"count", "crimp", "phi", "theta", "seed", "schedule", "misfit", "fuzz", "gap"}
     assert {f["dest"] for f in schema["fields"]} >= wanted
     assert schema["formats"] == dict(ff.io.FORMATS)

@@ -13,7 +13,8 @@ Examples
 True
 """
 
-from ._util import FiberfillError  # first: it checks FIBERFILL_THREADS
+from . import _threads  # first: it checks FIBERFILL_THREADS  # noqa: F401
+from ._util import FiberfillError
 from .aggregate import Aggregate
 from .batch import batch
 from .contact import ContactParams, resolve_contacts

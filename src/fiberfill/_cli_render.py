@@ -9,47 +9,6 @@ from __future__ import annotations
 import sys
 
 
-def add_look_options(render, number, positive_int) -> None:
-    """The look options of the ``render`` subcommand (``render`` is its parser)."""
-    g = render.add_argument_group(
-        "looks (defaults come from the look; see docs/render.md)",
-    )
-    g.add_argument(
-        "--look",
-        default="studio",
-        help="studio (default: key, fill and rim light, dark backdrop), floor (resting on a "
-        "floor, contact shadows), macro (close-up, depth of field) or flat (white, the plain "
-        "geometry render)",
-    )
-    g.add_argument("--camera", type=number, nargs=3, metavar=("X", "Y", "Z"), help="eye position")
-    g.add_argument("--target", type=number, nargs=3, metavar=("X", "Y", "Z"), help="look-at point")
-    g.add_argument("--light-strength", type=number, metavar="K", help="scale all lights by K")
-    g.add_argument(
-        "--light-color", type=number, nargs=3, metavar=("R", "G", "B"), help="key light colour"
-    )
-    g.add_argument(
-        "--background", type=number, nargs=3, metavar=("R", "G", "B"), help="backdrop, linear RGB"
-    )
-    g.add_argument(
-        "--floor-color", type=number, nargs=3, metavar=("R", "G", "B"), help="floor albedo"
-    )
-    g.add_argument("--aperture", type=number, help="lens radius / focus distance (0: all sharp)")
-    g.add_argument("--focus", type=number, metavar="D", help="focus distance from the camera")
-    g.add_argument("--exposure", type=number, help="image brightness factor (1)")
-    g.add_argument(
-        "--preview",
-        metavar="PNG",
-        help="first draw the fast line preview with the same camera (seconds, not minutes)",
-    )
-    g.add_argument(
-        "--turntable",
-        type=positive_int,
-        metavar="N",
-        help="render N frames around the aggregate; -o must then end in .gif or .mp4",
-    )
-    g.add_argument("--fps", type=number, default=12.0, help="turntable frames per second (12)")
-
-
 def _light_overrides(args, settings_of):
     """Look fields from --light-strength and --light-color, on top of the look's own."""
     out = {}

@@ -108,3 +108,8 @@ def with_threads(func):
             return func(*args, **kwargs)
 
     return wrapper
+
+
+# A bad FIBERFILL_THREADS is dropped when the package loads (``fiberfill/__init__`` imports
+# this module first) and the CLI reports it as one line.
+ENV_PROBLEM = env_problem()

@@ -14,8 +14,6 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _threads
-
 #: The largest coordinate accepted anywhere (a mesh, saved fibers): beyond it float
 #: precision is gone and squared distances approach overflow.
 MAX_COORDINATE = 1e12
@@ -58,11 +56,6 @@ def small_pages() -> Iterator[None]:
         yield
     finally:
         _set_madvise_hugepage(previous)
-
-
-# A bad FIBERFILL_THREADS is dropped when the package loads (this module is its first
-# import) and the CLI reports it as one line.
-ENV_PROBLEM = _threads.env_problem()
 
 
 def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:

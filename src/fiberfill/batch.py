@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _threads
+from . import _threads, settings
 from ._util import FiberfillError, atomic_path
 
 __all__ = ["Job", "BatchIndex", "load_jobs", "expand_jobs", "batch", "run_job"]
@@ -57,8 +57,6 @@ log = logging.getLogger(__name__)
 TABLES = ("batch", "defaults", "job", "sweep", "vary")
 #: Keys of a job that are the batch's own, not fill options.
 BATCH_KEYS = ("name", "outputs", "preview")
-#: fill options the batch sets itself (the outputs, quiet runs), refused in a job.
-_OWNED = {"help", "output", "json", "quiet", "preview"}
 #: The record of a job, in its folder.
 RECORD = "job.json"
 #: Temporary folders of running jobs, under OUTDIR.
@@ -70,89 +68,40 @@ class _ParseError(Exception):
     pass
 
 
-def _fill_parser() -> argparse.ArgumentParser:
-    """The ``fiberfill fill`` parser, raising instead of exiting."""
-    from .cli import build_parser
-
-    top = build_parser()
-    sub = next(a for a in top._actions if isinstance(a, argparse._SubParsersAction))
-    fill = sub.choices["fill"]
-
-    def error(message):
-        raise _ParseError(message)
-
-    fill.error = error
-    return fill
+def _options() -> dict:
+    """The settings a job may have, by key: fill's (the schema's, less those the batch sets
+    itself) and the job's own (name, outputs, preview)."""
+    out = {s.name: s for s in settings.for_command("fill") if s.batch}
+    return out | {s.name: s for s in settings.for_command("job")}
 
 
-_PARSER = None
-
-
-def _parser():
-    global _PARSER
-    if _PARSER is None:
-        _PARSER = _fill_parser()
-    return _PARSER
-
-
-def _options() -> dict[str, argparse.Action]:
-    """fill's settings by key (the option's long name with ``_``), from its parser."""
-    out = {}
-    for action in _parser()._actions:
-        if action.dest in _OWNED or action.dest == argparse.SUPPRESS:
-            continue
-        if not action.option_strings:
-            out[action.dest] = action  # the shape
-            continue
-        longs = [o for o in action.option_strings if o.startswith("--")]
-        if longs:
-            out[longs[0][2:].replace("-", "_")] = action
-    return out
-
-
-def _fmt(value) -> str:
-    if isinstance(value, bool):
-        raise _ParseError(f"{value!r} is not a number or a word")
-    if isinstance(value, float):
-        return repr(value)  # round-trips exactly through float()
-    if isinstance(value, int | str):
-        return str(value)
-    raise _ParseError(f"{value!r} is not a number or a word")
-
-
-def _argv_of(key: str, value, action: argparse.Action) -> list[str]:
+def _argv_of(key: str, value) -> list[str]:
     """The fill arguments for one setting."""
-    if not action.option_strings:
-        if not isinstance(value, str):
-            raise _ParseError(f"{key} is {value!r}; give a mesh file or builtin:NAME as a string")
-        return [value]
-    flag = action.option_strings[-1]
-    if action.nargs == 0:
-        if not isinstance(value, bool):
-            raise _ParseError(f"{key} is a switch; give true or false, not {value!r}")
-        return [flag] if value else []
-    if isinstance(value, list):
-        if action.nargs is None:
-            raise _ParseError(f"{key} takes one value, not a list ({value!r})")
-        return [flag, *(_fmt(v) for v in value)]
-    if action.nargs is None:
-        return [f"{flag}={_fmt(value)}"]  # "=": a negative number is not read as an option
-    return [flag, _fmt(value)]
+    try:
+        return settings.argv_of(key, value)
+    except FiberfillError as exc:
+        raise _ParseError(str(exc)) from None
+
+
+def _parse(argv: list[str]):
+    try:
+        return settings.parser("fill").parse_args(argv)
+    except FiberfillError as exc:
+        raise _ParseError(str(exc)) from None
 
 
 def _check_setting(key, value, options):
     """Raise _ParseError unless fill's parser accepts ``key = value``."""
-    if key in ("name", "outputs", "preview"):
+    if key in BATCH_KEYS:
         _check_batch_key(key, value)
         return
-    action = options.get(key)
-    if action is None:
-        known = ", ".join(sorted(options) + list(BATCH_KEYS))
+    if key not in options:
+        known = ", ".join(sorted(options))
         raise _ParseError(f"unknown setting {key!r}; the settings are fill's options: {known}")
-    argv = _argv_of(key, value, action)
-    if action.option_strings:
+    argv = _argv_of(key, value)
+    if options[key].flags:
         argv = ["builtin:blob", *argv]
-    _parser().parse_args(argv)
+    _parse(argv)
 
 
 def _check_batch_key(key, value):
@@ -212,11 +161,10 @@ class Job:
 
     def argv(self, folder: str | os.PathLike | None = None) -> list[str]:
         """The ``fiberfill fill`` arguments of this job (with its outputs in ``folder``)."""
-        options = _options()
         argv = []
         for key, value in self.settings.items():
             if key not in BATCH_KEYS:
-                argv += _argv_of(key, value, options[key])
+                argv += _argv_of(key, value)
         if folder is not None:
             for fmt in self.outputs:
                 argv += ["-o", str(Path(folder) / f"{self.name}.{fmt}")]
@@ -514,19 +462,9 @@ def _resolve_files(settings: dict, base: Path, memo: dict) -> dict:
     return digests
 
 
-def _takes_integers(action) -> bool:
-    """Whether fill's parser reads this option as a whole number (it refuses "0.5")."""
-    if action is None or action.type is None:
-        return False
-    try:
-        action.type("0.5")
-    except (ValueError, TypeError, argparse.ArgumentTypeError):
-        try:
-            action.type("2")
-            return True
-        except (ValueError, TypeError, argparse.ArgumentTypeError):
-            return False
-    return False
+def _takes_integers(setting) -> bool:
+    """Whether the setting is a whole number (fill's parser refuses "0.5")."""
+    return setting is not None and setting.type in ("count", "int", "seed")
 
 
 def _show(value) -> str:
@@ -564,6 +502,7 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
     """
     from . import __version__
     from . import io as ffio
+    from .workflow import run_fill
 
     started = time.time()
     outdir = Path(outdir)
@@ -587,14 +526,10 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
     try:
         t0 = time.perf_counter()
         try:
-            args = _parser().parse_args(job.argv(tmp) + ["-q"])
-            code = args.func(args)
-            if code:
-                record["error"] = (
-                    f"fill fraction {job.settings.get('fill')} not reached without overlap (strict)"
-                    if code == 3
-                    else f"fill exited with code {code}"
-                )
+            args = _parse(job.argv(tmp) + ["-q"])
+            run = run_fill(args)
+            if run.refused:
+                record["error"] = run.refused
             else:
                 agg = ffio.read(tmp / f"{job.name}.npz")
                 record["measures"] = agg.measures
@@ -1058,28 +993,12 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("jobs", metavar="JOBS.toml", help="the jobs file")
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="the batch folder")
-    p.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="a Dask scheduler (tcp://host:port); default: a LocalCluster on this machine",
-    )
-    p.add_argument("--workers", type=int, metavar="N", help="LocalCluster worker processes")
-    p.add_argument(
-        "--threads-per-worker", type=int, metavar="K", help="LocalCluster threads per worker (1)"
-    )
-    p.add_argument("--index", choices=("parquet", "csv"), help="index format (parquet if pyarrow)")
-    p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    settings.add_arguments(p, "batch")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     """``fiberfill batch``: 0 when every job is done, 1 when some failed, 130 on Ctrl-C."""
-    for opt, value in (
-        ("--workers", args.workers),
-        ("--threads-per-worker", args.threads_per_worker),
-    ):
-        if value is not None and value <= 0:
-            raise FiberfillError(f"{opt} is {value}; it must be a whole number > 0")
     if args.scheduler and (args.workers or args.threads_per_worker):
         raise FiberfillError("--workers and --threads-per-worker size a LocalCluster; "
                              "a --scheduler's cluster is sized where it runs")  # fmt: skip

@@ -27,7 +27,7 @@ import numpy as np
 
 from ._util import FiberfillError
 
-__all__ = ["DepthProfile", "VolumeDensity", "load_density_volume", "weighted_interior_points"]
+__all__ = ["DepthProfile", "VolumeDensity", "load_density_volume"]
 
 
 @dataclass(frozen=True)
@@ -276,34 +276,3 @@ def load_density_volume(path: str | os.PathLike, *, shape=None) -> VolumeDensity
     if shape is not None:
         field.check_shape(shape)
     return field
-
-
-def weighted_interior_points(grid, lo, hi, count: int, rng: np.random.Generator, field):
-    """``count`` points ``(count, 3)`` inside the shape with density proportional to
-    ``field(points, sdf)``: uniform interior points kept with probability ``w / max w``.
-
-    Raises FiberfillError when the field is 0 wherever the shape is (nothing is kept).
-    """
-    from .place import interior_points
-
-    out = np.empty((count, 3))
-    got, tried = 0, 0
-    wmax = field.max
-    first = batch = max(1024, 2 * count)
-    while got < count:
-        pts = interior_points(grid, lo, hi, batch, rng)
-        w = field(pts, grid.sample(pts))
-        keep = pts[rng.random(len(pts)) * wmax < w]
-        take = min(len(keep), count - got)
-        out[got : got + take] = keep[:take]
-        got += take
-        tried += batch
-        if got == 0:
-            if tried >= 20 * first:
-                raise FiberfillError(
-                    "the density field is 0 (or nearly) wherever the shape is: no point kept "
-                    f"out of {tried}; check the profile's depths or the volume's bounds"
-                )
-            continue
-        batch = int(min(2**22, max(1024, 1.2 * (count - got) * tried / got)))
-    return out

@@ -33,6 +33,7 @@ __all__ = [
     "surface_coverage",
     "surface_points",
     "uniformity",
+    "verdicts",
 ]
 
 MEASURE_LEVELS = ("fast", "full", "none")
@@ -223,6 +224,7 @@ def uniformity(
     samples: int = FULL_SAMPLES,
     depth: np.ndarray | None = None,
     grid=None,
+    fibers: np.ndarray | None = None,
 ) -> dict:
     """How evenly ``points (N, 3)`` occupy the shape's interior.
 
@@ -233,6 +235,8 @@ def uniformity(
         are fewer points inside).
     depth : (N,) float64, optional
         ``-sdf(points)`` when already known.
+    fibers : (N,) int, optional
+        The fiber of each point: adds the reference of randomly placed fibers.
     grid : SDFGrid, optional
         Read the grid's distance instead of the exact one, for the interior voxels and
         the reference depths (cheap; ``depth`` should then come from the grid too).
@@ -243,6 +247,11 @@ def uniformity(
         ``uniformity_cv``: coefficient of variation of vertex counts over the voxels of a
         coarse grid (``cells`` along the longest side) that lie wholly inside the shape;
         ``uniformity_cv_poisson``: what uniformly random points would give (1/sqrt(mean));
+        ``uniformity_cv_random_fibers`` (with ``fibers``): what these fibers placed at
+        independent random positions would give. A fiber puts its vertices in few cells,
+        so its counts are clumped: for fibers at random (a compound Poisson process) the
+        CV is ``sqrt(m / mean)``, with ``m = sum k^2 / sum k`` over the vertex counts ``k``
+        of each fiber in each cell. A fill at or below it is as even as random placement;
         ``depth_ks``: Kolmogorov–Smirnov distance between the depths ``-sdf`` of the points
         inside and those of uniform interior points (0: same depth distribution), and
         ``depth_ks_noise``: the distance two samples of these sizes from one distribution
@@ -267,6 +276,10 @@ def uniformity(
         if mean > 0:
             out["uniformity_cv"] = float(inner.std() / mean)
             out["uniformity_cv_poisson"] = float(1.0 / np.sqrt(mean))
+            if fibers is not None:
+                out["uniformity_cv_random_fibers"] = _random_fibers_cv(
+                    flat, np.asarray(fibers)[ok], idx[interior], dims, mean
+                )
     depth = -shape.sdf(points) if depth is None else depth
     depth = depth[depth >= 0]
     ref = -_uniform_interior(shape, min(samples, max(1000, len(depth))), rng, grid)[1]
@@ -276,6 +289,19 @@ def uniformity(
         n, m = len(depth), len(ref)
         out["depth_ks_noise"] = float(1.36 * math.sqrt((n + m) / (n * m)))
     return out
+
+
+def _random_fibers_cv(flat, fibers, interior_cells, dims, mean) -> float | None:
+    """The uniformity CV of fibers at random: ``sqrt(m / mean)`` (``uniformity``)."""
+    cells = int(np.prod(dims))
+    inside = np.zeros(cells, bool)
+    inside[np.ravel_multi_index(interior_cells.T, dims)] = True
+    keep = inside[flat]
+    if not keep.any():
+        return None
+    _, k = np.unique(fibers[keep].astype(np.int64) * cells + flat[keep], return_counts=True)
+    m = float(np.sum(k.astype(np.float64) ** 2) / k.sum())
+    return float(np.sqrt(m / mean))
 
 
 def _fast_containment(shape, points, counts, grid, sub):
@@ -379,7 +405,8 @@ def fit_measures(
             "fiber_containment": float(np.mean(worst_per_fiber <= 0)),
             "worst_protrusion": max(0.0, float(d.max())),
         }
-        out.update(uniformity(shape, pts, rng, samples=samples, depth=-d))
+        owner = np.repeat(np.arange(len(sub_counts)), sub_counts)
+        out.update(uniformity(shape, pts, rng, samples=samples, depth=-d, fibers=owner))
     else:
         pts, sub_counts = points, counts
         # The uniformity and the depth distribution from a random subset of the vertices
@@ -388,8 +415,9 @@ def fit_measures(
         if len(points) > FAST_VERTICES:
             sub = np.sort(rng.choice(len(points), FAST_VERTICES, replace=False))
         depth, near, out = _fast_containment(shape, points, counts, grid, sub)
+        owner = np.repeat(np.arange(nf), counts)[sub]
         out.update(uniformity(shape, points[sub], rng, samples=FAST_REFERENCE, depth=depth,
-                              grid=grid))  # fmt: skip
+                              grid=grid, fibers=owner))  # fmt: skip
     out["worst_protrusion_rel"] = out["worst_protrusion"] / float(np.mean(lengths))
     out["measured_fibers"] = int(len(sub_counts))
     out["measures_level"] = level
@@ -398,4 +426,41 @@ def fit_measures(
     out["surface_coverage"] = cov
     out["surface_coverage_uniform"] = _uniform_coverage(shape, len(points), surface, rng, grid)
     out["surface_coverage_se"] = float(math.sqrt(max(cov * (1 - cov), 1e-12) / len(surface)))
+    return out
+
+
+def verdicts(m: dict) -> dict[str, str]:
+    """What a good value of each measure of ``m`` (a fill's measures) looks like, and how
+    this one reads: one short phrase per measure key (docs/method.md has the table)."""
+    out = {}
+
+    def pct(x):
+        return f"{100 * x:.3g} %"
+
+    if m.get("vertex_containment") is not None:
+        v = m["vertex_containment"]
+        out["vertex_containment"] = "good: 100 %, all inside" if v >= 1 else (
+            f"{pct(1 - v)} of vertices outside")  # fmt: skip
+    if m.get("fiber_containment") is not None:
+        out["fiber_containment"] = "good: 100 %, every fiber wholly inside"
+    if "worst_protrusion" in m:
+        out["worst_protrusion"] = "good: 0, nothing sticks out"
+    cv, rand = m.get("uniformity_cv"), m.get("uniformity_cv_random_fibers")
+    if cv is not None and rand:
+        ratio = cv / rand
+        word = "as even as" if abs(ratio - 1) <= 0.1 else ("more even than" if ratio < 1 else
+                                                            "clumpier than")  # fmt: skip
+        out["uniformity_cv"] = f"lower is more even; {word} random fibers ({rand:.3g})"
+    if m.get("depth_ks") is not None:
+        noise = m.get("depth_ks_noise") or 0.0
+        out["depth_ks"] = f"0 is as deep as uniform points; sampling noise {noise:.2g}"
+    if m.get("surface_coverage") is not None:
+        ref = m.get("surface_coverage_uniform")
+        out["surface_coverage"] = "higher draws the outline better" + (
+            f"; independent points reach {ref:.3g}" if ref is not None else "")  # fmt: skip
+    if "fill_fraction_target" in m:
+        short = m.get("fill_fraction_short")
+        out["volume_fraction"] = "short of the target" if short else "reached the target"
+    if "overlapping_fibers" in m:
+        out["overlapping_fibers"] = "good: 0, no two fibers cross"
     return out

@@ -38,6 +38,7 @@ from pathlib import Path
 
 from ._util import FiberfillError
 from .crimp import Crimp, FiberKind, Lengths, preset
+from .settings import RECIPE_KIND_KEYS
 
 __all__ = ["Recipe", "load_recipe", "parse_recipe", "recipe_names"]
 
@@ -45,7 +46,8 @@ _TOP_KEYS = ("name", "description", "kind")
 #: The most kinds in one recipe, and the largest recipe file read (bytes).
 MAX_KINDS = 1000
 MAX_RECIPE_BYTES = 1 << 20
-_KIND_KEYS = ("name", "proportion", "crimp", "length", "vertices", "radius", "color")
+#: A kind's keys: the schema's (``settings.RECIPE_KIND_KEYS``).
+_KIND_KEYS = RECIPE_KIND_KEYS
 
 
 class _RecipeError(FiberfillError):

@@ -100,9 +100,24 @@ def _fiber_volume(kinds: Sequence[FiberKind]) -> float:
     return float((p / p.sum()) @ v)
 
 
-def _fraction_tolerance(kinds, volume):
-    """Fill fractions closer than one longest, thickest fiber's volume count as reached."""
-    return max(k.length.max * math.pi * k.radius**2 for k in kinds) / volume
+def _fraction_tolerance(kinds, volume, fiber_volumes):
+    """Fill fractions closer than one longest, thickest fiber's volume, or than three
+    standard deviations of the drawn fibers' summed volume, count as reached: the count
+    comes from the mean fiber volume, so random lengths alone miss the target a little."""
+    one = max(k.length.max * math.pi * k.radius**2 for k in kinds)
+    spread = 3.0 * math.sqrt(len(fiber_volumes)) * float(np.std(fiber_volumes))
+    return max(one, spread) / volume
+
+
+def fill_fraction_note(measures: dict) -> str:
+    """Why a fill fraction was not reached, from a fill's measures: the end of "fill fraction
+    F not reached ..."."""
+    reached = f"the largest reached is {measures['volume_fraction']:.4g}"
+    if "contact_rounds" in measures:
+        lost = measures.get("contact_dropped") or 0
+        return f"without overlap ({lost} fibers dropped); {reached}"
+    dropped = measures.get("dropped") or 0
+    return f"({dropped} fibers that could not fit were dropped); {reached}"
 
 
 def count_for(
@@ -553,6 +568,7 @@ def fill(
         )  # fmt: skip
         fibers = fibers.subset(contact.keep, contact.points)
 
+    fiber_volumes = fibers.lengths * np.pi * fibers.radii**2
     out = {
         "fibers": int(len(fibers.counts)),
         "vertices": int(fibers.counts.sum()),
@@ -569,7 +585,7 @@ def fill(
         "adjusted": int((result.moves > 0).sum()),
         "grid_vertex_containment_before": result.inside_before,
         "fill_seconds": t1 + result.seconds + result.replace_seconds,
-        "volume_fraction": float(np.sum(fibers.lengths * np.pi * fibers.radii**2) / volume),
+        "volume_fraction": float(np.sum(fiber_volumes) / volume),
     }
     if contact is not None:
         out.update(contact.measures())
@@ -577,11 +593,12 @@ def fill(
     if fill_fraction is not None:
         out["fill_fraction_target"] = float(fill_fraction)
         out["fill_fraction_short"] = bool(
-            out["volume_fraction"] < float(fill_fraction) - _fraction_tolerance(kinds, volume)
+            out["volume_fraction"]
+            < float(fill_fraction) - _fraction_tolerance(kinds, volume, fiber_volumes)
         )
         if out["fill_fraction_short"]:
-            log.warning("fill fraction %.4g not reached without overlap; reached %.4g",
-                        fill_fraction, out["volume_fraction"])  # fmt: skip
+            log.warning("fill fraction %.4g not reached %s", fill_fraction,
+                        fill_fraction_note(out))  # fmt: skip
     if density is not None:
         out["density_target"] = float(density)
     if measures != "none":

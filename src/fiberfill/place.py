@@ -23,8 +23,6 @@ def interior_points(grid, lo, hi, count: int, rng: np.random.Generator, density=
     ``density``: a field of ``density.py`` (beyond the paper); the points then follow it.
     """
     if density is not None:
-        from .density import weighted_interior_points
-
         return weighted_interior_points(grid, lo, hi, count, rng, density)
     out = np.empty((count, 3))
     got = 0
@@ -44,6 +42,35 @@ def interior_points(grid, lo, hi, count: int, rng: np.random.Generator, density=
                 f"{tries} tries; the shape has no inside to fill"
             )
         batch = int(min(2**22, max(1024, 1.2 * (count - got) * tries / max(got, 1))))
+    return out
+
+
+def weighted_interior_points(grid, lo, hi, count: int, rng: np.random.Generator, field):
+    """``count`` points ``(count, 3)`` inside the shape with density proportional to
+    ``field(points, sdf)``: uniform interior points kept with probability ``w / max w``.
+
+    Raises FiberfillError when the field is 0 wherever the shape is (nothing is kept).
+    """
+    out = np.empty((count, 3))
+    got, tried = 0, 0
+    wmax = field.max
+    first = batch = max(1024, 2 * count)
+    while got < count:
+        pts = interior_points(grid, lo, hi, batch, rng)
+        w = field(pts, grid.sample(pts))
+        keep = pts[rng.random(len(pts)) * wmax < w]
+        take = min(len(keep), count - got)
+        out[got : got + take] = keep[:take]
+        got += take
+        tried += batch
+        if got == 0:
+            if tried >= 20 * first:
+                raise FiberfillError(
+                    "the density field is 0 (or nearly) wherever the shape is: no point kept "
+                    f"out of {tried}; check the profile's depths or the volume's bounds"
+                )
+            continue
+        batch = int(min(2**22, max(1024, 1.2 * (count - got) * tried / got)))
     return out
 
 

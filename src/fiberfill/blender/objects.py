@@ -7,7 +7,6 @@ are tested so); Blender's own numpy is used, 1.26 or 2.x.
 
 from __future__ import annotations
 
-import inspect
 import logging
 from collections.abc import Callable
 
@@ -36,21 +35,11 @@ COLOR_ATTRIBUTE = "fiber_color"
 
 
 def library_default(name: str):
-    """The default of ``fiberfill.fill``'s keyword ``name``: front-ends keep no copy.
+    """The default of ``fiberfill.fill``'s keyword ``name``, from the settings schema
+    (``fiberfill.settings``): front-ends keep no copy."""
+    from fiberfill import settings
 
-    ``fill`` takes None for "the library's default"; the value itself lives in
-    ``pipeline.DEFAULT_COUNT``, ``sdf.DEFAULT_RESOLUTION`` and ``FiberKind``'s fields.
-    """
-    from ..pipeline import DEFAULT_COUNT
-    from ..sdf import DEFAULT_RESOLUTION
-
-    homes = {"count": DEFAULT_COUNT, "resolution": DEFAULT_RESOLUTION}
-    if name in homes:
-        return homes[name]
-    kind = ff.FiberKind.__dataclass_fields__
-    if name in kind:
-        return kind[name].default
-    return inspect.signature(ff.fill).parameters[name].default
+    return settings.default({"n_vertices": "vertices"}.get(name, name))
 
 
 def mesh_shape(obj, depsgraph=None) -> ff.Mesh:
@@ -150,9 +139,10 @@ def fill_arguments(
     else:
         kwargs["count"] = library_default("count") if count is None else count
     if recipe:
-        sizes = {"crimp": crimp, "phi": phi, "theta": theta, "length": length, "radius": radius}
+        sizes = {"crimp": crimp, "phi": phi, "theta": theta, "length": length, "radius": radius,
+                 "vertices": vertices}  # fmt: skip
         given = [name for name, value in sizes.items() if value is not None]
-        if given:
+        if given:  # the settings a recipe replaces (the schema's): refused, never dropped
             raise ff.FiberfillError(
                 f"a recipe sets the fiber kinds; drop {', '.join(given)} or the recipe"
             )

@@ -14,9 +14,10 @@ import logging
 import bpy
 
 import fiberfill as ff
+from fiberfill.settings import blender_property
 
 from .job import FillJob
-from .objects import fibers_object, fill_arguments, library_default, mesh_shape
+from .objects import fibers_object, fill_arguments, mesh_shape
 
 log = logging.getLogger(__name__)
 
@@ -98,13 +99,7 @@ class FiberfillSettings(bpy.types.PropertyGroup):
         subtype="DISTANCE",
         update=_live_update,
     )
-    vertices: bpy.props.IntProperty(
-        name="Vertices",
-        description="vertices per fiber",
-        default=library_default("n_vertices"),
-        min=3,
-        update=_live_update,
-    )
+    vertices: bpy.props.IntProperty(**blender_property("vertices"), update=_live_update)
     count_mode: bpy.props.EnumProperty(
         name="Amount",
         items=[
@@ -113,11 +108,11 @@ class FiberfillSettings(bpy.types.PropertyGroup):
         ],  # fmt: skip
         update=_live_update,
     )
-    count: bpy.props.IntProperty(
-        name="Count", default=library_default("count"), min=1, update=_live_update
-    )
+    count: bpy.props.IntProperty(**blender_property("count"), update=_live_update)
     fill_fraction: bpy.props.FloatProperty(
-        name="Fill fraction", default=0.01, min=0.0, max=1.0, precision=4, update=_live_update
+        **blender_property("fill", label="Fill fraction") | {"default": 0.01},
+        precision=4,
+        update=_live_update,
     )
     radius: bpy.props.FloatProperty(
         name="Radius",
@@ -129,11 +124,7 @@ class FiberfillSettings(bpy.types.PropertyGroup):
         update=_live_update,
     )
     seed: bpy.props.IntProperty(name="Seed", default=1, min=0, update=_live_update)
-    no_overlap: bpy.props.BoolProperty(
-        name="No overlap",
-        description="move fibers until no two cross (slower)",
-        update=_live_update,
-    )
+    no_overlap: bpy.props.BoolProperty(**blender_property("no_overlap"), update=_live_update)
     fuzz_share: bpy.props.FloatProperty(
         name="Fuzz share",
         description="share of fibers that may stick out of the surface",
@@ -147,11 +138,7 @@ class FiberfillSettings(bpy.types.PropertyGroup):
     )
     recipe: bpy.props.EnumProperty(name="Recipe", items=_recipe_items, update=_live_update)
     resolution: bpy.props.IntProperty(
-        name="Grid",
-        description="signed distance grid cells on the longest side",
-        default=library_default("resolution"),
-        min=8,
-        update=_live_update,
+        **blender_property("resolution", label="Grid"), update=_live_update
     )
     live: bpy.props.BoolProperty(
         name="Live",

@@ -1,28 +1,26 @@
-"""The studio's one window onto the library's settings: the ``fill`` parser and its translation.
+"""The studio's one window onto the library's settings: the schema and its translation.
 
-Everything the panel shows (options, labels, help, defaults, choices) is read here from
-``fiberfill fill``'s argparse parser, so the panel and the command line cannot drift apart.
-The defaults live in the library and the translation of parsed options into ``fill``'s
-keywords is the CLI's ``fill_kwargs``. ``tests/test_studio_server.py`` checks that the
-studio's aggregate and the one ``fiberfill fill`` writes from the studio's command line are
-the same bit for bit.
+Everything the panel shows (options, labels, help, defaults, ranges, choices) is read from
+``fiberfill.settings``, the schema the command line is made from too, so the panel and the
+command line cannot drift apart. Values are checked by the schema's ``fill`` parser and
+turned into ``fill``'s keywords by ``workflow.fill_kwargs``, as a command line is.
+``tests/test_studio_server.py`` checks that the studio's aggregate and the one ``fiberfill
+fill`` writes from the studio's command line are the same bit for bit.
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
 import math
 import shlex
 import tomllib
 from importlib import resources
 
-from .. import cli
+from .. import settings, workflow
 from .._util import FiberfillError
 
 __all__ = [
     "LIMITS",
-    "PANEL",
     "fill_parser",
     "schema",
     "settings_argv",
@@ -48,86 +46,15 @@ LIMITS = {
     "kinds": 16,
 }
 
-#: The ``fill`` options the panel shows, by group, in the parser's own order. The rest
-#: (outputs, preview, threads, JSON, quiet, strict, cache) have no meaning in a browser.
-PANEL = {
-    "fibers": ("count", "length", "crimp", "phi", "theta", "vertices", "radius", "recipe"),
-    "count and contact": ("fill", "density", "no_overlap", "gap", "fuzz"),
-    "adjustment": ("schedule", "step", "rot_step", "max_moves", "margin", "misfit", "seed"),
-    "shape and grid": ("scale_to", "resolution", "sdf"),
-    "export": (
-        "tubes",
-        "tube_sides",
-        "no_caps",
-        "with_shape",
-        "up_axis",
-        "meters_per_unit",
-        "voxel_size",
-        "voxel_shape",
-    ),
-}
 
-
-@functools.cache
 def fill_parser() -> argparse.ArgumentParser:
-    """``fiberfill fill``'s parser, whose errors raise FiberfillError instead of exiting.
-
-    Built once: parsing does not change a parser, so every request shares it.
-    """
-    parser = cli.build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    fill = sub.choices["fill"]
-
-    def error(message):
-        raise FiberfillError(message)
-
-    fill.error = error
-    return fill
+    """The schema's ``fill`` parser, whose errors raise FiberfillError."""
+    return settings.parser("fill")
 
 
-#: The values the parser leaves to the library, that the panel pre-fills.
-_LIBRARY_DEFAULTS = {
-    k: v
-    for k, v in cli.option_defaults().items()
-    if k in ("vertices", "gap", "resolution", "schedule", "max_moves", "misfit")
-}
-
-
-def _actions(parser) -> dict[str, argparse.Action]:
-    return {a.dest: a for a in parser._actions if a.option_strings}
-
-
-def _field(action: argparse.Action, group: str) -> dict:
-    if isinstance(action, argparse._StoreTrueAction):
-        kind = "flag"
-    elif action.choices:
-        kind = "choice"
-    elif action.nargs in ("+", 2):
-        kind = "numbers"
-    elif action.type in (int, cli._positive_int):
-        kind = "int"
-    elif action.type is cli._number:
-        kind = "number"
-    else:
-        kind = "text"
-    default = action.default
-    if default is argparse.SUPPRESS:
-        default = None
-    if default is None:  # the parser leaves it to the library: show the library's value
-        default = _LIBRARY_DEFAULTS.get(action.dest)
-    return {
-        "dest": action.dest,
-        "flags": list(action.option_strings),
-        "label": "/".join(action.option_strings),
-        "help": (action.help or "").replace("%%", "%"),
-        "kind": kind,
-        "nargs": action.nargs,
-        "metavar": action.metavar,
-        "default": default,
-        "choices": list(action.choices) if action.choices else None,
-        "min": 1 if action.type is cli._positive_int else None,
-        "group": group,
-    }
+def _shown() -> list[str]:
+    """The settings the panel shows (the schema's ``studio``), in its order."""
+    return [f["dest"] for f in settings.panel()]
 
 
 def _recipe_table(name: str) -> dict:
@@ -142,26 +69,17 @@ def schema() -> dict:
     from ..mixture import recipe_names
     from ..shapes import BUILTINS
 
-    actions = _actions(fill_parser())
-    fields = [_field(actions[d], g) for g, dests in PANEL.items() for d in dests]
     return {
-        "fields": fields,
+        "fields": settings.panel(),
+        "kind_defaults": {
+            n: settings.default(n) for n in ("crimp", "length", "radius", "vertices")
+        },
         "presets": {k: v.as_dict() | {"look": v.look} for k, v in PRESETS.items()},
         "recipes": {n: _recipe_table(n) for n in recipe_names()},
         "builtins": sorted(BUILTINS),
         "formats": dict(io.FORMATS),
         "limits": LIMITS,
     }
-
-
-def _text(value) -> str:
-    if isinstance(value, bool):
-        raise FiberfillError(f"{value!r} is not a number")
-    if isinstance(value, float) and not math.isfinite(value):
-        raise FiberfillError(f"{value!r} is not a finite number")
-    if not isinstance(value, str | int | float):
-        raise FiberfillError(f"setting value {value!r} is neither a number nor text")
-    return str(value)
 
 
 def settings_argv(values: dict) -> list[str]:
@@ -172,32 +90,11 @@ def settings_argv(values: dict) -> list[str]:
     """
     if not isinstance(values, dict):
         raise FiberfillError("settings must be an object of {option: value}")
-    actions = _actions(fill_parser())
-    shown = [d for dests in PANEL.values() for d in dests]
+    shown = _shown()
     for dest in values:
         if dest not in shown:
             raise FiberfillError(f"setting {dest!r} is not a fill option the studio shows")
-    argv: list[str] = []
-    for dest in (d for d in shown if d in values):  # the panel's order: a stable command
-        value = values[dest]
-        action = actions[dest]
-        flag = action.option_strings[-1]
-        if isinstance(action, argparse._StoreTrueAction):
-            if value not in (True, False, None, "", "true", "false"):
-                raise FiberfillError(f"{flag} is {value!r}; it is on (true) or off (false)")
-            if value in (True, "true"):
-                argv.append(flag)
-            continue
-        if value is None or value == "" or value == []:
-            continue
-        if action.nargs in ("+", 2):
-            parts = value.split() if isinstance(value, str) else value
-            if not isinstance(parts, list):
-                parts = [parts]
-            argv += [flag, *(_text(p) for p in parts)]
-        else:
-            argv += [flag, _text(value)]
-    return argv
+    return settings.argv(values)
 
 
 def parse_settings(argv: list[str], shape_spec: str = "builtin:blob") -> argparse.Namespace:
@@ -285,9 +182,9 @@ def recipe_kinds(args, mixture_text: str | None):
 
 def fill_inputs(args: argparse.Namespace, kinds=None) -> dict:
     """``pipeline.fill`` keyword arguments (all but the shape) from parsed ``fill`` options:
-    the CLI's own translation (``cli.fill_kwargs``), so the page, the command line and the
-    library's defaults cannot drift apart."""
-    return cli.fill_kwargs(args, kinds)
+    the command line's own translation (``workflow.fill_kwargs``), so the page, the command
+    line and the library's defaults cannot drift apart."""
+    return workflow.fill_kwargs(args, kinds)
 
 
 def export_options(suffix: str, args: argparse.Namespace, shape) -> dict:
@@ -300,9 +197,9 @@ def export_options(suffix: str, args: argparse.Namespace, shape) -> dict:
     checked.tubes = args.tubes and suffix in io.TUBE_SUFFIXES
     if suffix not in io.VOXEL_SUFFIXES:  # the voxel options apply to voxel images only
         checked.voxel_size, checked.voxel_shape = None, False
-    cli._check_outputs([f"out{suffix}"], checked)  # also resolves --units into checked
+    workflow.check_outputs([f"out{suffix}"], checked)  # also resolves --units into checked
     checked.tubes = args.tubes
-    return cli._export_options(f"out{suffix}", checked, shape)
+    return workflow.export_options(f"out{suffix}", checked, shape)
 
 
 def command_line(shape_spec: str, argv: list[str], recipe_file: str | None = None) -> str:

@@ -1,4 +1,4 @@
-// fiberfill studio: the page. Every setting comes from /api/schema (fill's own parser);
+// fiberfill studio: the page. Every setting and default comes from /api/schema (fiberfill.settings);
 // a change sends the settings over the websocket, the newest fill wins, and its fibers are
 // drawn as one-pixel lines, or, zoomed in, as camera-facing ribbons of their radius.
 import * as THREE from 'three';
@@ -529,7 +529,7 @@ function fieldElement(f) {
     }
     if (f.dest === 'count') {
       const r = document.createElement('input'); r.type = 'range'; r.min = 0; r.max = Math.log10(state.schema.limits.fibers); r.step = 0.01;
-      r.value = Math.log10(Number(value) || 2048); r.id = 'count-slider';
+      r.value = Math.log10(Number(value) || f.default); r.id = 'count-slider';
       r.oninput = (ev) => { input.value = String(Math.round(10 ** Number(r.value))); changed(f, input, ev); };
       div.appendChild(r);
     }
@@ -621,7 +621,8 @@ function edit(i, change, ev) {
 }
 $('add-kind').onclick = (ev) => {
   const m = ownMixture();
-  m.kind.push({ name: `kind${m.kind.length + 1}`, proportion: 1.0, crimp: 't2d', length: 10.0, radius: 0.05, color: [0.5, 0.45, 0.4] });
+  const d = state.schema.kind_defaults;
+  m.kind.push({ name: `kind${m.kind.length + 1}`, proportion: 1.0, crimp: d.crimp, length: d.length, radius: d.radius, color: [0.5, 0.45, 0.4] });
   buildMixture(); markFiberFields(); refill(ev.timeStamp);
 };
 $('load-recipe').onchange = async (ev) => {
