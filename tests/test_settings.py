@@ -57,7 +57,7 @@ def test_defaults_are_read_from_the_library():
 def test_every_setting_has_a_type_group_and_help():
     for command in settings.COMMANDS:
         for s in settings.for_command(command):
-            assert s.help and s.group and s.type in settings._TYPES, s.name
+            assert s.help and s.group and s.type in settings.TYPES, s.name
             assert s.low is None or s.high is None or s.low <= s.high
             for other in s.replaces + s.conflicts:
                 settings.setting(other, command)  # names a setting of the same command

@@ -16,7 +16,7 @@ def _light_overrides(args, settings_of):
         base = settings_of()
         k = 1.0 if args.light_strength is None else args.light_strength
         if k < 0:
-            from ._util import FiberfillError
+            from .._util import FiberfillError
 
             raise FiberfillError(f"--light-strength is {k:g}; it must be >= 0")
         out.update(key=base.key * k, fill=base.fill * k, rim=base.rim * k)
@@ -26,8 +26,8 @@ def _light_overrides(args, settings_of):
 
 
 def cmd_render(args) -> int:
-    from . import io
-    from .render import looks
+    from .. import io
+    from ..render import looks
 
     turntable = args.turntable is not None
     looks.check_output_path(args.output, turntable=turntable)
@@ -49,7 +49,7 @@ def cmd_render(args) -> int:
     settings = looks.look(args.look, **overrides)
     # The image, video and preview are outputs like any other: never the input, never a
     # device or a folder, written all or none.
-    from .io._atomic import plan_outputs, writing
+    from ..io._atomic import plan_outputs, writing
 
     plan = plan_outputs([], images=[args.output, args.preview], inputs=[args.file])
     agg = io.read(args.file)
@@ -75,7 +75,7 @@ def _render(args, agg, settings, looks) -> int:
             agg, settings, width=args.width, height=args.height, up=args.up,
             origin=args.camera, target=args.target,
         )  # fmt: skip
-        from .render.preview import save_png
+        from ..render.preview import save_png
 
         save_png(looks.look_preview(agg, camera, common["color"]), args.preview)
         if not args.quiet:

@@ -14,8 +14,8 @@ import os
 import re
 import sys
 
-from . import settings
-from ._util import FiberfillError
+from .. import settings
+from .._util import FiberfillError
 
 EPILOG_FILL = """\
 examples:
@@ -49,22 +49,18 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def _formats_help() -> str:
-    """The output formats, from the io registry (the one place they are listed)."""
-    from . import io
-
-    return ", ".join(sorted(io.WRITERS)) + (
-        " (.xml: Mitsuba, also writes NAME_curves.txt; .npy/.tif: voxel images, also NAME.json)"
-    )
-
-
 def _print_written(targets) -> None:
     for path in targets:
         print(f"wrote {path}")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    """The ``fiberfill`` command's parser: each subcommand's options from the settings
+    schema (``fiberfill.settings``), its own positional arguments here."""
+    from .. import __version__
+    from ..batch import add_parser as add_batch_parser
+    from ..studio import add_parser as add_studio_parser
+    from . import materials
 
     parser = _Parser(
         prog="fiberfill",
@@ -74,7 +70,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"fiberfill {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
+    _add_fill(sub)
+    _add_listings(sub)
+    _add_render(sub)
+    _add_convert(sub)
+    add_batch_parser(sub)
+    materials.add_parser(sub)
+    add_studio_parser(sub)
+    return parser
 
+
+def _add_fill(sub) -> None:
     fill = sub.add_parser(
         "fill",
         help="fill a shape with fibers and write the aggregate",
@@ -86,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     settings.add_arguments(fill, "fill")
     fill.set_defaults(func=cmd_fill)
 
+
+def _add_listings(sub) -> None:
+    """presets, recipes, cache and info: the commands that show what there is."""
     presets = sub.add_parser("presets", help="list the crimp presets and their angles")
     presets.add_argument("--json", action="store_true")
     presets.add_argument("--plot", metavar="PNG", help="draw one fiber of each preset")
@@ -94,19 +103,6 @@ def build_parser() -> argparse.ArgumentParser:
     recipes = sub.add_parser("recipes", help="list the shipped mixture recipes")
     recipes.add_argument("--json", action="store_true")
     recipes.set_defaults(func=cmd_recipes)
-    render = sub.add_parser(
-        "render",
-        help="path-trace a saved aggregate with Mitsuba 3",
-        description="Render the fibers as curves with their radius (hair BSDF per fiber "
-        "kind) in a look: studio, floor, macro or flat (white, as before), from a camera "
-        "that frames them; or a turntable of N frames (.gif/.mp4).",
-    )
-    render.add_argument("file", help="aggregate (.npz)")
-    render.add_argument("-o", "--output", required=True, help="image (.png/.jpg) or video")
-    settings.add_arguments(render, "render")
-    from . import _cli_render
-
-    render.set_defaults(func=_cli_render.cmd_render)
 
     cache = sub.add_parser(
         "cache",
@@ -123,11 +119,29 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("--plot", metavar="PNG", help="plot the convergence of the fill")
     info.set_defaults(func=cmd_info)
 
+
+def _add_render(sub) -> None:
+    from . import render as render_command
+
+    render = sub.add_parser(
+        "render",
+        help="path-trace a saved aggregate with Mitsuba 3",
+        description="Render the fibers as curves with their radius (hair BSDF per fiber "
+        "kind) in a look: studio, floor, macro or flat (white, as before), from a camera "
+        "that frames them; or a turntable of N frames (.gif/.mp4).",
+    )
+    render.add_argument("file", help="aggregate (.npz)")
+    render.add_argument("-o", "--output", required=True, help="image (.png/.jpg) or video")
+    settings.add_arguments(render, "render")
+    render.set_defaults(func=render_command.cmd_render)
+
+
+def _add_convert(sub) -> None:
     convert = sub.add_parser(
         "convert",
         help="write a saved aggregate (.npz, .hair, .abc) in other formats",
         description="Read a saved aggregate and write it in the formats the output suffixes\n"
-        "name: " + _formats_help() + ".",
+        "name: " + settings.formats_help() + ".",
         epilog="examples:\n  fiberfill convert bunny.npz bunny.usdc bunny.hair bunny.ply\n"
         "  fiberfill convert bunny.npz bunny-tubes.glb --tubes --tube-sides 8",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -136,16 +150,6 @@ def build_parser() -> argparse.ArgumentParser:
     convert.add_argument("outputs", nargs="+", metavar="OUTPUT", help="output file(s)")
     settings.add_arguments(convert, "convert")
     convert.set_defaults(func=cmd_convert)
-
-    from . import cli_materials  # materials (issue 14): its own module
-    from .batch import add_parser as add_batch_parser
-
-    add_batch_parser(sub)
-    cli_materials.add_parser(sub)
-    from .studio import add_parser as add_studio_parser
-
-    add_studio_parser(sub)
-    return parser
 
 
 _STAGES = {"grid": "signed distance", "fit": "fitting", "contact": "freeing overlaps"}
@@ -218,7 +222,7 @@ _MEASURE_ROWS = [
 def _print_measures(measures: dict, out=None):
     """The measures, one a line, each with what a good value looks like
     (``measure.verdicts``)."""
-    from .measure import verdicts
+    from ..measure import verdicts
 
     out = out or sys.stdout
     said = verdicts(measures)
@@ -247,7 +251,7 @@ def _print_measures(measures: dict, out=None):
 
 
 def cmd_fill(args) -> int:
-    from .workflow import run_fill
+    from ..workflow import run_fill
 
     progress = _Progress(sys.stderr.isatty() and not args.quiet and not args.json)
     try:
@@ -271,7 +275,7 @@ def cmd_fill(args) -> int:
 
 
 def cmd_recipes(args) -> int:
-    from .mixture import load_recipe, recipe_names
+    from ..mixture import load_recipe, recipe_names
 
     recipes = [load_recipe(n) for n in recipe_names()]
     if args.json:
@@ -286,14 +290,14 @@ def cmd_recipes(args) -> int:
 
 
 def _image_plan(path, inputs=()):
-    from .io._atomic import plan_outputs
+    from ..io._atomic import plan_outputs
 
     return plan_outputs([], images=[path], inputs=inputs)
 
 
 def _plot_presets(path):
-    from .crimp import PRESETS, crimped_fibers
-    from .render.plots import plot_fibers
+    from ..crimp import PRESETS, crimped_fibers
+    from ..render.plots import plot_fibers
 
     names = [n for n in PRESETS if n.startswith("t1")]
     fibers = [crimped_fibers(1, n, 10.0, rng=1)[0] for n in names]
@@ -301,10 +305,10 @@ def _plot_presets(path):
 
 
 def cmd_presets(args) -> int:
-    from .crimp import PRESETS
+    from ..crimp import PRESETS
 
     if args.plot:
-        from .io._atomic import writing
+        from ..io._atomic import writing
 
         with writing(_image_plan(args.plot)):
             _plot_presets(args.plot)
@@ -320,13 +324,13 @@ def cmd_presets(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from . import io
+    from .. import io
 
     plan = _image_plan(args.plot, inputs=[args.file]) if args.plot else None
     agg = io.read(args.file)
     if args.plot:
-        from .io._atomic import writing
-        from .render.plots import plot_convergence
+        from ..io._atomic import writing
+        from ..render.plots import plot_convergence
 
         with writing(plan):
             plot_convergence(agg, args.plot, title=args.file)
@@ -340,9 +344,9 @@ def cmd_info(args) -> int:
 
 
 def cmd_convert(args) -> int:
-    from . import io
-    from .io._atomic import writing
-    from .workflow import check_outputs, check_voxel_outputs, saved_shape, write_output
+    from .. import io
+    from ..io._atomic import writing
+    from ..workflow import check_outputs, check_voxel_outputs, saved_shape, write_output
 
     plan = check_outputs(args.outputs, args, inputs=[args.input])
     agg = io.read(args.input)
@@ -357,7 +361,7 @@ def cmd_convert(args) -> int:
 
 
 def cmd_cache(args) -> int:
-    from . import cache
+    from .. import cache
 
     if args.action == "clear":
         files, nbytes = cache.clear()
@@ -405,8 +409,8 @@ def main(argv=None) -> int:
 
 
 def _main(argv) -> int:
-    from ._threads import ENV_PROBLEM
-    from .io._atomic import Terminated, sigterm_raises
+    from .._threads import ENV_PROBLEM
+    from ..io._atomic import Terminated, sigterm_raises
 
     _unencodable_safe()
     # The command prints what the library's warnings say (a fill fraction not reached, a
@@ -464,7 +468,3 @@ def _main(argv) -> int:
     except Terminated:
         print("fiberfill: terminated", file=sys.stderr)
         return 143
-
-
-if __name__ == "__main__":
-    sys.exit(main())

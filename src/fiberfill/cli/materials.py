@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import sys
 
-from ._util import FiberfillError
+from .._util import FiberfillError
 
 
 def add_parser(sub) -> None:
@@ -42,8 +42,8 @@ def _line(label, value):
 
 
 def run(args) -> int:
-    from . import io
-    from .stats import stats
+    from .. import io
+    from ..stats import stats
 
     if args.plot:
         from pathlib import Path
@@ -59,7 +59,7 @@ def run(args) -> int:
     s = stats(agg, contact_gap=args.contact_gap, cells=args.cells, probes=args.probes,
               rng=args.seed)  # fmt: skip
     if args.plot:
-        from .render.material_plots import plot_stats
+        from ..render.material_plots import plot_stats
 
         plot_stats(agg, s, args.plot, title=args.file)
     if args.json:

@@ -1,0 +1,7 @@
+"""``python -m fiberfill.cli``: the ``fiberfill`` command."""
+
+import sys
+
+from . import main
+
+sys.exit(main())
