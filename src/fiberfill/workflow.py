@@ -139,17 +139,18 @@ def export_options(out, args, shape=None) -> dict:
     """The writer options of output ``out`` (its suffix picks which apply)."""
     from . import io
 
-    suffix = Path(out).suffix.lower()
+    record = io.format_of(out)
+    takes = () if record is None else record.options  # the format's record says which apply
     opts = {}
-    if args.tubes and suffix in io.TUBE_SUFFIXES:
+    if args.tubes and "tubes" in takes:
         opts.update(tubes=True, sides=args.tube_sides, caps=not args.no_caps)
-    if suffix in (".usda", ".usdc", ".usd"):
-        opts.update(up_axis=args.up_axis, meters_per_unit=args.meters_per_unit)
+    if "usd" in takes:
+        opts["up_axis"] = args.up_axis
         if args.with_shape:
             opts["shape"] = shape
-    if suffix in (".glb", ".gltf", ".abc"):
+    if "units" in takes:
         opts["meters_per_unit"] = args.meters_per_unit
-    if suffix in io.VOXEL_SUFFIXES:
+    if "voxel" in takes:
         opts.update(voxel_size=args.voxel_size, shape=shape if args.voxel_shape else None)
     return opts
 

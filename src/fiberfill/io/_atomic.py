@@ -36,14 +36,11 @@ def side_files(path: str | os.PathLike) -> list[Path]:
     A Mitsuba scene ``NAME.xml`` writes ``NAME_curves.txt`` (and, with several colours or
     a ghost, ``NAME_curves_K.txt`` and ``NAME_ghost.ply``; those are checked as they are
     written); a voxel image ``NAME.npy`` or ``NAME.tif`` writes ``NAME.json``. Every other
-    format writes one file.
+    format writes one file. The names come from the format's record (``io.RECORDS``).
     """
-    path = Path(path)
-    if path.suffix.lower() == ".xml":
-        return [path.with_name(f"{path.stem}_curves.txt")]
-    if path.suffix.lower() in (".npy", ".tif", ".tiff"):  # voxel images: voxel size, origin
-        return [path.with_suffix(".json")]
-    return []
+    from . import side_file_names
+
+    return side_file_names(path)
 
 
 @dataclass(frozen=True)

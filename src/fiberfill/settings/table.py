@@ -76,11 +76,15 @@ def _units():
 
 
 def formats_help() -> str:
+    """The output formats and the files each writes beside it, from the io records."""
     from .. import io
 
-    return ", ".join(sorted(io.WRITERS)) + (
-        " (.xml: Mitsuba, also writes NAME_curves.txt; .npy/.tif: voxel images, also NAME.json)"
+    sides = "; ".join(
+        f"{'/'.join(f.suffixes)}: also {', '.join(n.format(stem='NAME') for n in f.side_files)}"
+        for f in io.RECORDS
+        if f.side_files
     )
+    return ", ".join(sorted(io.WRITERS)) + (f" ({sides})" if sides else "")
 
 
 _KIND = ("crimp", "phi", "theta", "length", "radius", "vertices")
