@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import sys
 import time
 from pathlib import Path
@@ -84,6 +85,15 @@ def cases(quick: bool):
             rng=2,
         ),
     )
+    # Straight fibers: parallel segments, the near-parallel branch of the segment distance
+    # (the contact pass and the stats' contacts).
+    def straight():
+        straight = ff.Crimp(0.0, 0.0, 0.0, 0.0, name="straight")
+        return ff.fill(ff.Box(half=(6.0, 6.0, 6.0)), 400, crimp=straight, length=4.0,
+                       radius=0.15, no_overlap=True, rng=3)  # fmt: skip
+
+    yield "straight-no-overlap", straight
+    yield "straight-stats", lambda: ff.stats(straight(), probes=20_000)
     b = mesh(bunny, 50)
     if b is not None:
         yield "bunny-100", lambda: ff.fill(b, 100, rng=7, sdf_cache=False)
@@ -141,6 +151,11 @@ def main(argv=None) -> int:
         agg = make()
         if isinstance(agg, ff.SDFGrid):
             print(f"{name:22s} grid {_digest(agg.values, agg.origin)}", flush=True)
+            continue
+        if isinstance(agg, dict):  # statistics
+            agg = {k: v for k, v in agg.items() if k != "seconds"}
+            text = json.dumps(agg, sort_keys=True, default=str)
+            print(f"{name:22s} stats {hashlib.sha1(text.encode()).hexdigest()[:16]}", flush=True)
             continue
         print(
             f"{name:22s} points {_digest(agg.points, agg.counts)} colors {_digest(agg.colors)}"

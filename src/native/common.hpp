@@ -199,4 +199,83 @@ nb::ndarray<nb::numpy, T> to_numpy(std::vector<T>&& data) {
     return to_numpy(std::move(data), {n});
 }
 
+// ---- shared geometry: segment distance and the counting sort of cell hashes ----------------
+
+// min(max(x, 0.0), 1.0) as Python (and numba) evaluate it: std::max / std::min keep the
+// first argument on ties and NaN, as Python's max / min do.
+inline double clamp01(double x) { return std::min(std::max(x, 0.0), 1.0); }
+
+// Parameters (s, t) of the closest points p0 + s d1 and q0 + t d2 of segments p0 p1 and
+// q0 q1 (Ericson, Real-Time Collision Detection, 5.1.9, with the degenerate cases), from
+// d1 = p1 - p0, d2 = q1 - q0 and r = p0 - q0. The one segment-distance rule of the core
+// (the contact pass, its closest points and the stats' contacts all call it): segments
+// closer to parallel than denom <= 1e-14 a e take s = 0, since s from the formula would
+// be rounding noise there; any s then gives the distance between the two lines.
+inline void seg_params(double d1x, double d1y, double d1z, double d2x, double d2y, double d2z,
+                       double rx, double ry, double rz, double& s, double& t) {
+    const double a = d1x * d1x + d1y * d1y + d1z * d1z;
+    const double e = d2x * d2x + d2y * d2y + d2z * d2z;
+    const double f = d2x * rx + d2y * ry + d2z * rz;
+    const double eps = 1e-300;
+    if (a <= eps && e <= eps) {
+        s = 0.0;
+        t = 0.0;
+        return;
+    }
+    if (a <= eps) {
+        s = 0.0;
+        t = clamp01(f / e);
+        return;
+    }
+    const double c = d1x * rx + d1y * ry + d1z * rz;
+    if (e <= eps) {
+        t = 0.0;
+        s = clamp01(-c / a);
+        return;
+    }
+    const double b = d1x * d2x + d1y * d2y + d1z * d2z;
+    const double denom = a * e - b * b;
+    s = denom > 1e-14 * a * e ? clamp01((b * f - c * e) / denom) : 0.0;
+    t = (b * s + f) / e;
+    if (t < 0.0) {
+        t = 0.0;
+        s = clamp01(-c / a);
+    } else if (t > 1.0) {
+        t = 1.0;
+        s = clamp01((b - c) / a);
+    }
+}
+
+// Distance between segments p0 p1 and q0 q1 (seg_params' closest points).
+inline double seg_dist(double p0x, double p0y, double p0z, double p1x, double p1y, double p1z,
+                       double q0x, double q0y, double q0z, double q1x, double q1y, double q1z) {
+    const double d1x = p1x - p0x, d1y = p1y - p0y, d1z = p1z - p0z;
+    const double d2x = q1x - q0x, d2y = q1y - q0y, d2z = q1z - q0z;
+    const double rx = p0x - q0x, ry = p0y - q0y, rz = p0z - q0z;
+    double s, t;
+    seg_params(d1x, d1y, d1z, d2x, d2y, d2z, rx, ry, rz, s, t);
+    const double dx = rx + d1x * s - d2x * t;
+    const double dy = ry + d1y * s - d2y * t;
+    const double dz = rz + d1z * s - d2z * t;
+    return std::sqrt(dx * dx + dy * dy + dz * dz);
+}
+
+// The same for segments given as 3 doubles each.
+inline double seg_dist(const double* p0, const double* p1, const double* q0, const double* q1) {
+    return seg_dist(p0[0], p0[1], p0[2], p1[0], p1[1], p1[2], q0[0], q0[1], q0[2], q1[0], q1[1],
+                    q1[2]);
+}
+
+// Counting sort of n items by key (0 <= key < ncell): start (ncell + 1) becomes the first
+// row of each cell (start[ncell] = n), row[i] the row of item i; within a cell the items
+// keep their order (a stable sort, as numba's argsort of the keys). row may alias key.
+inline void counting_sort(const int64_t* key, int64_t n, int64_t ncell, int64_t* start,
+                          int64_t* row) {
+    std::fill(start, start + ncell + 1, int64_t(0));
+    for (int64_t i = 0; i < n; ++i) start[key[i] + 1] += 1;
+    for (int64_t c = 0; c < ncell; ++c) start[c + 1] += start[c];
+    std::vector<int64_t> next(start, start + ncell);
+    for (int64_t i = 0; i < n; ++i) row[i] = next[size_t(key[i])]++;
+}
+
 }  // namespace ff

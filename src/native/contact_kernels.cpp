@@ -39,8 +39,6 @@ inline void set_flag(bool* p) {
 #endif
 }
 
-inline double clamp01(double x) { return std::min(std::max(x, 0.0), 1.0); }
-
 // min(max(int(v), 0), n - 1) with int() the truncation; NaN and values beyond the int64
 // range clamp too (numba's conversion of those was undefined).
 inline int64_t cell_index(double v, int64_t n) {
@@ -84,99 +82,18 @@ inline double column_max(const double* a, int64_t n, int64_t stride) {
     return m;
 }
 
-// Distance between segments p0 p1 and q0 q1 (Ericson, Real-Time Collision Detection,
-// 5.1.9, with the degenerate cases): _seg_dist.
-inline double seg_dist(double p0x, double p0y, double p0z, double p1x, double p1y, double p1z,
-                       double q0x, double q0y, double q0z, double q1x, double q1y, double q1z) {
-    const double d1x = p1x - p0x, d1y = p1y - p0y, d1z = p1z - p0z;
-    const double d2x = q1x - q0x, d2y = q1y - q0y, d2z = q1z - q0z;
-    const double rx = p0x - q0x, ry = p0y - q0y, rz = p0z - q0z;
-    const double a = d1x * d1x + d1y * d1y + d1z * d1z;
-    const double e = d2x * d2x + d2y * d2y + d2z * d2z;
-    const double f = d2x * rx + d2y * ry + d2z * rz;
-    const double eps = 1e-300;
-    double s, t;
-    if (a <= eps && e <= eps) {
-        s = 0.0;
-        t = 0.0;
-    } else if (a <= eps) {
-        s = 0.0;
-        t = clamp01(f / e);
-    } else {
-        const double c = d1x * rx + d1y * ry + d1z * rz;
-        if (e <= eps) {
-            t = 0.0;
-            s = clamp01(-c / a);
-        } else {
-            const double b = d1x * d2x + d1y * d2y + d1z * d2z;
-            const double denom = a * e - b * b;
-            if (denom > 0.0) {
-                s = clamp01((b * f - c * e) / denom);
-            } else {
-                s = 0.0;
-            }
-            t = (b * s + f) / e;
-            if (t < 0.0) {
-                t = 0.0;
-                s = clamp01(-c / a);
-            } else if (t > 1.0) {
-                t = 1.0;
-                s = clamp01((b - c) / a);
-            }
-        }
-    }
-    const double dx = rx + d1x * s - d2x * t;
-    const double dy = ry + d1y * s - d2y * t;
-    const double dz = rz + d1z * s - d2z * t;
-    return std::sqrt(dx * dx + dy * dy + dz * dz);
-}
-
 // The segment distance of rows p (vertex v) and q (vertex u) of one (., 3) array each.
 inline double seg_dist_rows(const double* p, const double* q) {
     return seg_dist(p[0], p[1], p[2], p[3], p[4], p[5], q[0], q[1], q[2], q[3], q[4], q[5]);
 }
 
 // Parameters (s, t) of the closest points p0 + s (p1 - p0) and q0 + t (q1 - q0) of two
-// segments (as seg_dist): _seg_closest.
+// segments (common.hpp's seg_params): _seg_closest.
 inline void seg_closest(double p0x, double p0y, double p0z, double p1x, double p1y, double p1z,
                         double q0x, double q0y, double q0z, double q1x, double q1y, double q1z,
                         double& s_out, double& t_out) {
-    const double d1x = p1x - p0x, d1y = p1y - p0y, d1z = p1z - p0z;
-    const double d2x = q1x - q0x, d2y = q1y - q0y, d2z = q1z - q0z;
-    const double rx = p0x - q0x, ry = p0y - q0y, rz = p0z - q0z;
-    const double a = d1x * d1x + d1y * d1y + d1z * d1z;
-    const double e = d2x * d2x + d2y * d2y + d2z * d2z;
-    const double f = d2x * rx + d2y * ry + d2z * rz;
-    const double eps = 1e-300;
-    if (a <= eps && e <= eps) {
-        s_out = 0.0;
-        t_out = 0.0;
-        return;
-    }
-    if (a <= eps) {
-        s_out = 0.0;
-        t_out = clamp01(f / e);
-        return;
-    }
-    const double c = d1x * rx + d1y * ry + d1z * rz;
-    if (e <= eps) {
-        s_out = clamp01(-c / a);
-        t_out = 0.0;
-        return;
-    }
-    const double b = d1x * d2x + d1y * d2y + d1z * d2z;
-    const double denom = a * e - b * b;
-    double s = denom > 0.0 ? clamp01((b * f - c * e) / denom) : 0.0;
-    double t = (b * s + f) / e;
-    if (t < 0.0) {
-        t = 0.0;
-        s = clamp01(-c / a);
-    } else if (t > 1.0) {
-        t = 1.0;
-        s = clamp01((b - c) / a);
-    }
-    s_out = s;
-    t_out = t;
+    seg_params(p1x - p0x, p1y - p0y, p1z - p0z, q1x - q0x, q1y - q0y, q1z - q0z, p0x - q0x,
+               p0y - q0y, p0z - q0z, s_out, t_out);
 }
 
 // A segment hash (segment_hash's output) as the queries read it.
@@ -310,13 +227,7 @@ void segment_hash(CF64 mids, CI64 offsets, CF64 pad, CF64 lo, double cell, CI64 
             }
         }
     });
-    int64_t* __restrict__ st = start.data();
-    for (int64_t k = 0; k < n_seg; ++k) st[key[k] + 1] += 1;
-    for (int64_t c = 0; c < ncell; ++c) st[c + 1] += st[c];
-    {
-        std::vector<int64_t> fill(st, st + ncell);
-        for (int64_t k = 0; k < n_seg; ++k) key[k] = fill[size_t(key[k])]++;  // now its row
-    }
+    counting_sort(key, n_seg, ncell, start.data(), key);  // key becomes each segment's row
     int64_t* __restrict__ sg = seg.data();
     int64_t* __restrict__ fb = fib.data();
     double* __restrict__ dt = dat.data();

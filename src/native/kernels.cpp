@@ -470,7 +470,7 @@ void cell_sort(const double* P, int64_t n, const double* lo, double inv_cell, co
                std::vector<int64_t>& start, std::vector<int64_t>& order) {
     const int64_t ncell = dims[0] * dims[1] * dims[2];
     std::vector<int64_t> key(static_cast<size_t>(n));
-    start.assign(size_t(ncell + 1), 0);
+    start.assign(size_t(ncell + 1), 0);  // counting_sort fills it
     for (int64_t p = 0; p < n; ++p) {
         const int64_t i = std::min(std::max(trunc_i64((P[3 * p] - lo[0]) * inv_cell), int64_t(0)),
                                    dims[0] - 1);
@@ -479,12 +479,10 @@ void cell_sort(const double* P, int64_t n, const double* lo, double inv_cell, co
         const int64_t k = std::min(
             std::max(trunc_i64((P[3 * p + 2] - lo[2]) * inv_cell), int64_t(0)), dims[2] - 1);
         key[size_t(p)] = (i * dims[1] + j) * dims[2] + k;
-        start[size_t(key[size_t(p)] + 1)] += 1;
     }
-    for (int64_t c = 0; c < ncell; ++c) start[size_t(c + 1)] += start[size_t(c)];
-    std::vector<int64_t> fill(start.begin(), start.end() - 1);
+    counting_sort(key.data(), n, ncell, start.data(), key.data());  // key becomes each row
     order.resize(size_t(n));
-    for (int64_t p = 0; p < n; ++p) order[size_t(fill[size_t(key[size_t(p)])]++)] = p;
+    for (int64_t p = 0; p < n; ++p) order[size_t(key[size_t(p)])] = p;
 }
 
 }  // namespace

@@ -22,53 +22,6 @@ inline int64_t py_int(double x) {
     return std::numeric_limits<int64_t>::min();
 }
 
-// min(max(x, 0.0), 1.0) as Python (and numba) evaluate it: std::max / std::min keep the
-// first argument on ties and NaN, as Python's max / min do.
-inline double clamp01(double x) { return std::min(std::max(x, 0.0), 1.0); }
-
-// Shortest distance between segments p0 p1 and q0 q1 (each 3 doubles), by clamping the
-// closest parameters (Ericson, Real-Time Collision Detection §5.1.9).
-inline double segment_distance(const double* p0, const double* p1, const double* q0,
-                               const double* q1) {
-    const double d1x = p1[0] - p0[0], d1y = p1[1] - p0[1], d1z = p1[2] - p0[2];
-    const double d2x = q1[0] - q0[0], d2y = q1[1] - q0[1], d2z = q1[2] - q0[2];
-    const double rx = p0[0] - q0[0], ry = p0[1] - q0[1], rz = p0[2] - q0[2];
-    const double a = d1x * d1x + d1y * d1y + d1z * d1z;
-    const double e = d2x * d2x + d2y * d2y + d2z * d2z;
-    const double f = d2x * rx + d2y * ry + d2z * rz;
-    const double eps = 1e-300;
-    double s, t;
-    if (a <= eps && e <= eps) {
-        s = 0.0;
-        t = 0.0;
-    } else if (a <= eps) {
-        s = 0.0;
-        t = clamp01(f / e);
-    } else {
-        const double c = d1x * rx + d1y * ry + d1z * rz;
-        if (e <= eps) {
-            t = 0.0;
-            s = clamp01(-c / a);
-        } else {
-            const double b = d1x * d2x + d1y * d2y + d1z * d2z;
-            const double denom = a * e - b * b;
-            s = denom > 1e-14 * a * e ? clamp01((b * f - c * e) / denom) : 0.0;
-            t = (b * s + f) / e;
-            if (t < 0.0) {
-                t = 0.0;
-                s = clamp01(-c / a);
-            } else if (t > 1.0) {
-                t = 1.0;
-                s = clamp01((b - c) / a);
-            }
-        }
-    }
-    const double dx = rx + d1x * s - d2x * t;
-    const double dy = ry + d1y * s - d2y * t;
-    const double dz = rz + d1z * s - d2z * t;
-    return std::sqrt(dx * dx + dy * dy + dz * dz);
-}
-
 // Squared distance of point (x, y, z) to segment a b.
 inline double point_segment_sq(double x, double y, double z, const double* a, const double* b) {
     const double dx = b[0] - a[0], dy = b[1] - a[1], dz = b[2] - a[2];
@@ -141,7 +94,7 @@ void touching(int64_t f, const Hash& H, const int64_t* seg_off, const int64_t* f
                         const double hj = 0.5 * std::sqrt(vx * vx + vy * vy + vz * vz);
                         const double rh = reach + hj;
                         if (ex * ex + ey * ey + ez * ez > rh * rh) continue;
-                        const double d = segment_distance(pa, pb, qa, qb);
+                        const double d = seg_dist(pa, pb, qa, qb);
                         if (d <= radius[i] + radius[j] + gap) buf.push_back(fj);
                     }
                 }
@@ -157,14 +110,12 @@ void segment_distances(CF64 p0, CF64 p1, CF64 q0, CF64 q1, F64 out) {
     const int64_t n = int64_t(out.shape(0));
     const double *a = p0.data(), *b = p1.data(), *c = q0.data(), *d = q1.data();
     double* o = out.data();
-    for (int64_t i = 0; i < n; ++i) o[i] = segment_distance(a + 3 * i, b + 3 * i, c + 3 * i, d + 3 * i);
+    for (int64_t i = 0; i < n; ++i) o[i] = seg_dist(a + 3 * i, b + 3 * i, c + 3 * i, d + 3 * i);
 }
 
 // Sort segments into cells by their midpoints: order (S,) segment ids cell after cell, in
 // segment order within a cell (numba's stable argsort of the keys), and first (ncell + 1,)
-// the slice of order in each cell. first must come zeroed. A counting sort in first
-// itself: the counts one place further on, so that placing the segments leaves in
-// first[c + 1] the end of cell c.
+// the slice of order in each cell (common.hpp's counting_sort).
 void segment_hash(CF64 points, CI64 starts, CF64 lo, double cell, CI64 dims, I64 order, I64 first) {
     const int64_t s = int64_t(starts.shape(0));
     const double* P = points.data();
@@ -173,20 +124,17 @@ void segment_hash(CF64 points, CI64 starts, CF64 lo, double cell, CI64 dims, I64
     const int64_t nx = dims.data()[0], ny = dims.data()[1], nz = dims.data()[2];
     const int64_t ncell = nx * ny * nz;
     std::vector<int64_t> keys(static_cast<size_t>(s));
-    int64_t* fst = first.data();
     for (int64_t i = 0; i < s; ++i) {
         const double* a = P + 3 * st[i];
         const int64_t cx = cell_of(0.5 * (a[0] + a[3]), l[0], cell, nx);
         const int64_t cy = cell_of(0.5 * (a[1] + a[4]), l[1], cell, ny);
         const int64_t cz = cell_of(0.5 * (a[2] + a[5]), l[2], cell, nz);
-        const int64_t key = (cx * ny + cy) * nz + cz;
-        keys[size_t(i)] = key;
-        if (key + 2 <= ncell) fst[key + 2] += 1;  // the last cell's count is not needed
+        keys[size_t(i)] = (cx * ny + cy) * nz + cz;
     }
-    // first[c + 1] = the segments in cells before c: where cell c starts.
-    for (int64_t c = 2; c <= ncell; ++c) fst[c] += fst[c - 1];
+    std::vector<int64_t> rows(static_cast<size_t>(s));
+    counting_sort(keys.data(), s, ncell, first.data(), rows.data());
     int64_t* o = order.data();
-    for (int64_t i = 0; i < s; ++i) o[fst[keys[size_t(i)] + 1]++] = i;
+    for (int64_t i = 0; i < s; ++i) o[rows[size_t(i)]] = i;
 }
 
 // Below this many fibers the contact pass runs on one thread.
