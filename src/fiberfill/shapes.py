@@ -572,7 +572,6 @@ class PointCloud(Shape):
     def describe(self):
         return {
             "name": self.name,
-            "builtin": self.builtin,
             "source": str(self.source) if self.source else None,
             "points": len(self.points),
             "bounds": [self.bounds[0].tolist(), self.bounds[1].tolist()],
