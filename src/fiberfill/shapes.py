@@ -9,6 +9,8 @@ winding number, which stays right on meshes with holes (the scanned bunny's base
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import logging
 import math
 import os
@@ -67,13 +69,17 @@ class Shape:
         return None
 
     def describe(self) -> dict:
-        return {"name": self.name}
+        """What rebuilds the shape (``shape_from_description``), JSON-ready: its ``name``,
+        its class as ``type``, and every parameter of an analytic shape (the dataclass
+        fields). A shape of another class is described but not rebuilt."""
+        out = {"name": self.name, "type": type(self).__name__}
+        for f in dataclasses.fields(self) if dataclasses.is_dataclass(self) else ():
+            if f.name != "name":
+                out[f.name] = _plain(getattr(self, f.name))
+        return out
 
     def digest(self) -> str:
         """SHA-256 of the shape's class and parameters: the grid cache key's part."""
-        import dataclasses
-        import hashlib
-
         h = hashlib.sha256(type(self).__name__.encode())
         for f in dataclasses.fields(self) if dataclasses.is_dataclass(self) else ():
             value = getattr(self, f.name)
@@ -83,6 +89,17 @@ class Shape:
             else:
                 h.update(repr(value).encode())
         return h.hexdigest()
+
+
+def _plain(value):
+    """``value`` as JSON-ready lists and Python numbers (numpy arrays and tuples to lists)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
 
 
 def _norm(v):
@@ -106,9 +123,6 @@ class Sphere(Shape):
     @property
     def exact_volume(self):
         return 4.0 / 3.0 * math.pi * self.radius**3
-
-    def describe(self):
-        return {"name": self.name, "radius": self.radius, "center": list(self.center)}
 
 
 @dataclass(frozen=True)
@@ -140,9 +154,6 @@ class Ellipsoid(Shape):
         a, b, c = self.radii
         return 4.0 / 3.0 * math.pi * a * b * c
 
-    def describe(self):
-        return {"name": self.name, "radii": list(self.radii), "center": list(self.center)}
-
 
 @dataclass(frozen=True)
 class Box(Shape):
@@ -164,9 +175,6 @@ class Box(Shape):
     @property
     def exact_volume(self):
         return 8.0 * float(np.prod(self.half))
-
-    def describe(self):
-        return {"name": self.name, "half": list(self.half), "center": list(self.center)}
 
 
 @dataclass(frozen=True)
@@ -200,9 +208,6 @@ class Torus(Shape):
     def exact_volume(self):
         return 2.0 * math.pi**2 * self.major * self.minor**2
 
-    def describe(self):
-        return {"name": self.name, "major": self.major, "minor": self.minor}
-
 
 @dataclass(frozen=True)
 class Capsule(Shape):
@@ -227,9 +232,6 @@ class Capsule(Shape):
     def exact_volume(self):
         h = float(np.linalg.norm(np.subtract(self.b, self.a)))
         return math.pi * self.radius**2 * (h + 4.0 / 3.0 * self.radius)
-
-    def describe(self):
-        return {"name": self.name, "a": list(self.a), "b": list(self.b), "radius": self.radius}
 
 
 def _blob_spheres():
@@ -283,7 +285,7 @@ class Blob(Shape):
         return lo, hi
 
     def describe(self):
-        return {"name": self.name, "spheres": len(self.radii), "smoothness": self.smoothness}
+        return super().describe() | {"spheres": len(self.radii)}
 
 
 #: Points a libigl query takes at a time. libigl's bindings hold the GIL while they work, so
@@ -303,7 +305,9 @@ def _spot() -> Mesh:
 
     with as_file(files("fiberfill") / "data" / "spot.obj") as path:
         mesh = load_mesh(path, scale_to=BUILTIN_SIZE)
+    # The built-in is this 50-unit mesh: no file of the user's, no scale of its own.
     mesh.name, mesh.source, mesh.builtin = "spot", None, "spot"
+    mesh.source_sha256, mesh.scales = None, ()
     return mesh
 
 
@@ -373,6 +377,18 @@ class Mesh(Shape):
     vertices : (V, 3) float64
     faces : (F, 3) int64
     name : str
+    source : path-like, optional
+        The file it came from (shown, and read again by ``shape_from_description`` where
+        ``load_mesh`` read it whole: then ``source_sha256`` is set).
+
+    Attributes
+    ----------
+    builtin : str or None
+        The ``BUILTINS`` name of a shipped mesh.
+    source_sha256 : str or None
+        SHA-256 of the bytes of ``source`` that ``load_mesh`` parsed.
+    scales : tuple of float
+        The sizes ``scaled_to`` was given since, in order.
     """
 
     cheap_sdf = False
@@ -401,6 +417,8 @@ class Mesh(Shape):
         self.name = name
         self.source = source
         self.builtin = None  # the BUILTINS name of a shipped mesh
+        self.source_sha256 = None
+        self.scales: tuple[float, ...] = ()
         lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
         if np.any(hi - lo <= 0):
             raise FiberfillError(
@@ -460,8 +478,6 @@ class Mesh(Shape):
 
     def digest(self) -> str:
         """SHA-256 of the vertices (after any transform) and faces: the cache key's part."""
-        import hashlib
-
         h = hashlib.sha256(b"mesh")
         h.update(self.vertices.tobytes())
         h.update(self.faces.tobytes())
@@ -470,13 +486,23 @@ class Mesh(Shape):
     def scaled_to(self, size: float) -> Mesh:
         """A copy scaled about its bounding-box centre so that its largest side is ``size``."""
         vertices = _scaled_about_centre(self.vertices, self.bounds, size)
-        return Mesh(vertices, self.faces, self.name, self.source)
+        out = Mesh(vertices, self.faces, self.name, self.source)
+        out.builtin, out.source_sha256 = self.builtin, self.source_sha256
+        out.scales = (*self.scales, float(size))
+        return out
 
     def describe(self):
+        """The mesh's origin (``builtin``, or ``source`` with ``source_sha256``), the
+        ``scale_to`` sizes applied since, and ``digest``: what ``shape_from_description``
+        needs to rebuild it exactly and to check that it did."""
         return {
             "name": self.name,
+            "type": "Mesh",
             "builtin": self.builtin,
             "source": str(self.source) if self.source else None,
+            "source_sha256": self.source_sha256,
+            "scale_to": list(self.scales),
+            "digest": self.digest(),
             "vertices": len(self.vertices),
             "faces": len(self.faces),
             "bounds": [self.bounds[0].tolist(), self.bounds[1].tolist()],
@@ -494,6 +520,8 @@ class PointCloud(Shape):
     normals : (P, 3) float64
         Outward normals; normalised here. Zero normals are rejected.
     name : str
+    source : path-like, optional
+        The file it came from (``source_sha256`` and ``scales`` as for :class:`Mesh`).
     """
 
     cheap_sdf = False
@@ -525,6 +553,8 @@ class PointCloud(Shape):
         self.normals = normals / length[:, None]
         self.name = name
         self.source = source
+        self.source_sha256 = None
+        self.scales: tuple[float, ...] = ()
         lo, hi = points.min(axis=0), points.max(axis=0)
         if np.any(hi - lo <= 0):
             raise FiberfillError(
@@ -557,8 +587,6 @@ class PointCloud(Shape):
 
     def digest(self) -> str:
         """SHA-256 of the points (after any transform) and normals."""
-        import hashlib
-
         h = hashlib.sha256(b"points")
         h.update(self.points.tobytes())
         h.update(self.normals.tobytes())
@@ -567,12 +595,19 @@ class PointCloud(Shape):
     def scaled_to(self, size: float) -> PointCloud:
         """A copy scaled about its bounding-box centre so that its largest side is ``size``."""
         points = _scaled_about_centre(self.points, self.bounds, size)
-        return PointCloud(points, self.normals, self.name, self.source)
+        out = PointCloud(points, self.normals, self.name, self.source)
+        out.source_sha256, out.scales = self.source_sha256, (*self.scales, float(size))
+        return out
 
     def describe(self):
+        """As :meth:`Mesh.describe`: ``source``, ``source_sha256``, ``scale_to``, ``digest``."""
         return {
             "name": self.name,
+            "type": "PointCloud",
             "source": str(self.source) if self.source else None,
+            "source_sha256": self.source_sha256,
+            "scale_to": list(self.scales),
+            "digest": self.digest(),
             "points": len(self.points),
             "bounds": [self.bounds[0].tolist(), self.bounds[1].tolist()],
         }
@@ -638,10 +673,30 @@ def load_point_cloud(path: str | os.PathLike, *, scale_to: float | None = None) 
     scale_to : float, optional
         Rescale about the bounding-box centre so the largest side is this long.
     """
-    import trimesh
-
     path = Path(path)
     _check_path(path)
+    data = _file_bytes(path)
+    cloud = _read_point_cloud(path)
+    cloud.source_sha256 = _sha256(data)
+    return cloud.scaled_to(scale_to) if scale_to is not None else cloud
+
+
+def _file_bytes(path: Path) -> bytes | None:
+    """The file's bytes, or None where it cannot be read (the parser then says why)."""
+    try:
+        return path.read_bytes()
+    except OSError:
+        return None
+
+
+def _sha256(data: bytes | None) -> str | None:
+    return None if data is None else hashlib.sha256(data).hexdigest()
+
+
+def _read_point_cloud(path: Path) -> PointCloud:
+    """``load_point_cloud`` by trimesh, unscaled, with no digest."""
+    import trimesh
+
     try:
         loaded = trimesh.load(path, process=False)
     except Exception as exc:  # trimesh raises many types on a broken file
@@ -653,8 +708,7 @@ def load_point_cloud(path: str | os.PathLike, *, scale_to: float | None = None) 
             f"file {str(path)!r} has no triangles and no per-vertex normals; fiberfill needs "
             "a triangle mesh or a point cloud with normals (PLY with nx ny nz)"
         )
-    cloud = PointCloud(points, normals, name=path.stem, source=path)
-    return cloud.scaled_to(scale_to) if scale_to is not None else cloud
+    return PointCloud(points, normals, name=path.stem, source=path)
 
 
 #: Formats whose parsed arrays are cached by the file's bytes alone (a glTF may read other
@@ -681,21 +735,27 @@ def load_mesh(
         Keep the parsed vertices and faces in the on-disk cache (``cache.store_mesh``),
         keyed by the file's bytes, and read them from there the next time: no trimesh
         import and no parsing, about a second for the bunny.
+
+    The shape's ``source_sha256`` is the digest of the file's bytes and ``scales`` holds
+    ``scale_to``: with them ``describe()`` rebuilds it (``shape_from_description``).
     """
     path = Path(path)
     _check_path(path)
-    key = stamp = None
-    if cache and path.suffix.lower() in CACHED_MESH_SUFFIXES:
-        key, stamp, hit = _cached_mesh(path)
-        if hit is not None:
-            mesh = Mesh(*hit, name=path.stem, source=path)
-            return mesh.scaled_to(scale_to) if scale_to is not None else mesh
-    shape = _parsed_mesh(path)
-    if key is not None and isinstance(shape, Mesh) and _stamp(path) == stamp:
-        # (Kept only if the file did not change between the hash and the parse.)
-        from . import cache as _cache
+    stamp = _stamp(path)
+    data = _file_bytes(path)
+    key = hit = None
+    if cache and data is not None and path.suffix.lower() in CACHED_MESH_SUFFIXES:
+        key, hit = _cached_mesh(path, data)
+    if hit is not None:
+        shape = Mesh(*hit, name=path.stem, source=path)
+    else:
+        shape = _parsed_mesh(path)
+        if key is not None and isinstance(shape, Mesh) and _stamp(path) == stamp:
+            # (Kept only if the file did not change between the hash and the parse.)
+            from . import cache as _cache
 
-        _cache.store_mesh(key, shape.vertices, shape.faces)
+            _cache.store_mesh(key, shape.vertices, shape.faces)
+    shape.source_sha256 = _sha256(data)
     return shape.scaled_to(scale_to) if scale_to is not None else shape
 
 
@@ -707,21 +767,18 @@ def _stamp(path: Path):
     return st.st_size, st.st_mtime_ns, st.st_ino
 
 
-def _cached_mesh(path: Path):
-    """``(key, stamp, (vertices, faces) or None)`` of a mesh file in the cache; ``stamp``
-    is the file's size, time and inode when it was hashed."""
+def _cached_mesh(path: Path, data: bytes):
+    """``(key, (vertices, faces) or None)`` of a mesh file's bytes ``data`` in the cache."""
     from importlib.metadata import PackageNotFoundError, version
 
     from . import cache as _cache
 
-    stamp = _stamp(path)
     try:
-        data = path.read_bytes()
         reader = f"trimesh {version('trimesh')}, fiberfill reader {_MESH_READER}"
-    except (OSError, PackageNotFoundError):
-        return None, None, None
+    except PackageNotFoundError:
+        return None, None
     key = _cache.mesh_key(path, data, reader)
-    return key, stamp, _cache.load_mesh(key)
+    return key, _cache.load_mesh(key)
 
 
 def _parsed_mesh(path: Path) -> Mesh | PointCloud:
@@ -737,7 +794,7 @@ def _parsed_mesh(path: Path) -> Mesh | PointCloud:
     try:
         loaded = trimesh.load(path, **opts)
         if isinstance(loaded, trimesh.PointCloud):
-            return load_point_cloud(path)
+            return _read_point_cloud(path)
         if not isinstance(loaded, trimesh.Trimesh):
             loaded = trimesh.load(path, force="mesh", **opts)
     except FiberfillError:
@@ -747,7 +804,7 @@ def _parsed_mesh(path: Path) -> Mesh | PointCloud:
     faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))))
     if faces.size == 0:
         if _ply_normals(loaded) is not None:
-            return load_point_cloud(path)
+            return _read_point_cloud(path)
         raise FiberfillError(
             f"mesh file {str(path)!r} has no triangles; fiberfill needs a triangle mesh "
             "or a point cloud with normals (PLY with nx ny nz)"
@@ -772,17 +829,94 @@ def shape_from_spec(
     return load_mesh(spec, scale_to=scale_to, cache=cache)
 
 
+#: The analytic shapes by ``describe()["type"]``: rebuilt from their recorded fields.
+_ANALYTIC = {c.__name__: c for c in (Sphere, Ellipsoid, Box, Torus, Capsule, Blob)}
+
+
 def shape_from_description(desc: dict) -> Shape | None:
     """The shape an aggregate was filled in, rebuilt from ``Shape.describe()`` (saved in
-    ``params["shape"]``): a built-in shape by name, or the mesh file it names, mapped
-    onto the recorded bounds (the fill may have rescaled it). None when that file is no
-    longer there; a file that is there but cannot be read raises FiberfillError.
+    ``params["shape"]``): the one rebuild that stats, ``--with-shape``, ``--voxel-shape``
+    and the render's ghost go through.
+
+    An analytic shape comes back with its recorded parameters; a mesh or point cloud
+    from its built-in name or its file (when the file's SHA-256 is the recorded one),
+    scaled as recorded, and checked against the recorded geometry digest, so the shape
+    returned is the one filled, to the bit. None when there is nothing to rebuild from:
+    a mesh made in memory, a file no longer there, a class fiberfill does not know. A
+    file that is there but changed or unreadable raises FiberfillError.
+
+    Descriptions written before ``type`` was recorded are rebuilt as then: a built-in
+    by name with the parameters it lists, a mesh file mapped onto the recorded bounds.
     """
     desc = desc if isinstance(desc, dict) else {}
+    kind = desc.get("type")
+    if kind is None:
+        return _shape_from_old_description(desc)
+    if kind in _ANALYTIC:
+        return _analytic_from(_ANALYTIC[kind], desc)
+    if kind in ("Mesh", "PointCloud"):
+        return _surface_from(kind, desc)
+    return None
+
+
+def _analytic_from(cls, desc: dict) -> Shape:
+    """``cls`` with the fields ``desc`` records (the others at their defaults)."""
+    kw = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in desc:
+            continue
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        value = desc[f.name]
+        if isinstance(default, np.ndarray):
+            value = np.asarray(value, dtype=default.dtype)
+        elif isinstance(default, tuple):
+            value = tuple(value)
+        kw[f.name] = value
+    try:
+        return cls(**kw)
+    except (TypeError, ValueError) as exc:
+        raise FiberfillError(f"recorded {cls.__name__} parameters {desc!r}: {exc}") from None
+
+
+def _surface_from(kind: str, desc: dict) -> Mesh | PointCloud | None:
+    """A mesh or point cloud from its built-in or its file, scaled and checked."""
+    what = "point cloud" if kind == "PointCloud" else "mesh"
+    source = desc.get("source")
+    if desc.get("builtin"):
+        shape = builtin(str(desc["builtin"]))
+    else:
+        sha = desc.get("source_sha256")
+        if not source or not sha or not Path(source).is_file():
+            return None
+        path = Path(source)
+        if _sha256(_file_bytes(path)) != sha:
+            raise FiberfillError(
+                f"{what} file {source!r} has changed since the fill (its SHA-256 is not the "
+                "recorded one); the shape filled is no longer there to read"
+            )
+        shape = load_point_cloud(path) if kind == "PointCloud" else load_mesh(path)
+    for size in desc.get("scale_to") or ():
+        shape = shape.scaled_to(float(size))
+    if desc.get("digest") is not None and shape.digest() != desc["digest"]:
+        raise FiberfillError(
+            f"{what} {source or desc.get('builtin')!r} reads differently than when it was "
+            "filled (its geometry digest differs: another trimesh or fiberfill version?)"
+        )
+    shape.name = desc.get("name", shape.name)
+    return shape
+
+
+def _shape_from_old_description(desc: dict) -> Shape | None:
+    """A description without ``type`` (written by fiberfill before it recorded one)."""
     name = desc.get("builtin") or desc.get("name")
     source = desc.get("source")
-    if desc.get("builtin") or (not source and isinstance(name, str) and name in BUILTINS):
+    if desc.get("builtin"):
         return builtin(str(name))
+    if not source and isinstance(name, str) and name.lower() in BUILTINS:
+        make = BUILTINS[name.lower()]
+        if make in _ANALYTIC.values():
+            return _analytic_from(make, desc)
+        return builtin(name)
     if not source or not Path(source).is_file():
         return None
     shape = load_mesh(source)
@@ -796,7 +930,8 @@ def shape_from_description(desc: dict) -> Shape | None:
     check_finite("recorded shape bounds", np.stack([lo1, hi1]))
     lo0, hi0 = shape.bounds
     k = float((hi1 - lo1).max() / (hi0 - lo0).max())
-    moved = 0.5 * (lo1 + hi1) + (shape.vertices - 0.5 * (lo0 + hi0)) * k
     if isinstance(shape, PointCloud):
+        moved = 0.5 * (lo1 + hi1) + (shape.points - 0.5 * (lo0 + hi0)) * k
         return PointCloud(moved, shape.normals, shape.name, shape.source)
+    moved = 0.5 * (lo1 + hi1) + (shape.vertices - 0.5 * (lo0 + hi0)) * k
     return Mesh(moved, shape.faces, shape.name, shape.source)

@@ -43,8 +43,9 @@ MIN_BEND_FOR_TWIST = 0.05
 
 def saved_shape(agg: Aggregate) -> Shape:
     """The shape ``agg`` was filled in, rebuilt from ``agg.params["shape"]``
-    (``shapes.shape_from_description``: a built-in shape by name, or the recorded mesh
-    mapped onto its recorded bounds). Raises FiberfillError when neither works.
+    (``shapes.shape_from_description``: an analytic shape with its recorded parameters,
+    or the recorded built-in mesh or file, scaled as recorded and checked against the
+    recorded digest). Raises FiberfillError when it cannot be rebuilt.
     """
     from .shapes import shape_from_description
 

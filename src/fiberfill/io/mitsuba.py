@@ -135,9 +135,9 @@ def ghost_mesh(aggregate: Aggregate):
     """The filled shape's mesh, in the aggregate's coordinates, or None where unknown.
 
     Rebuilds the shape from ``params["shape"]`` (``shapes.shape_from_description``): the
-    mesh file it names, mapped onto the recorded bounds, or a shipped built-in mesh
-    (``builtin:spot``). A mesh file that is there but cannot be read is an error, not a
-    missing ghost.
+    mesh file it names, scaled as recorded, or a shipped built-in mesh (``builtin:spot``).
+    A mesh file that is there but changed or cannot be read is an error, not a missing
+    ghost.
 
     Returns
     -------
