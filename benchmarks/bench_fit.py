@@ -28,7 +28,7 @@ def fills(shape, grid, params, threads):
             grid=grid,
             rng=seed,
             fit_params=params,
-            measure=seed < 3,
+            measures="fast" if seed < 3 else "none",
             threads=threads,
         )
         out.append(agg.measures)

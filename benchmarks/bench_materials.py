@@ -36,7 +36,7 @@ def main():
     grid = ff.sdf_grid(shape, resolution=128, max_fiber_length=10.0)
     rows = []
     for n in a.sizes:
-        agg = ff.fill(shape, n, crimp="t2d", length=10.0, grid=grid, rng=1, measure=False)
+        agg = ff.fill(shape, n, crimp="t2d", length=10.0, grid=grid, rng=1, measures="none")
         ff.stats(agg, shape=shape, probes=20_000)  # warm-up: compile, caches
         med, _, s = timed(lambda agg=agg: ff.stats(agg, shape=shape), a.repeats)
         parts = ", ".join(
@@ -59,7 +59,7 @@ def main():
         del im
     box = ff.builtin("box")
     agg = ff.fill(box, crimp="t1a", length=25.0, radius=0.5, fill_fraction=0.05, rng=1,
-                  measure=False)  # fmt: skip
+                  measures="none")  # fmt: skip
     med, _, im = timed(lambda: voxelize(agg, shape=box), a.repeats)
     dims = "x".join(map(str, im.values.shape))
     rows.append(

@@ -33,7 +33,7 @@ def _fill_rows(shape, grid, schedule, label):
     runs = []
     for seed in SEEDS:
         agg = ff.fill(shape, N, crimp="t2d", length=10.0, grid=grid, rng=seed,
-                      fit_params=ff.FitParams(schedule=schedule), measure=False)  # fmt: skip
+                      fit_params=ff.FitParams(schedule=schedule), measures="none")  # fmt: skip
         m = fit_measures(shape, agg.points, agg.counts, agg.lengths,
                          rng=np.random.default_rng(seed))  # fmt: skip
         m["ms"] = 1000 * agg.measures["fill_seconds"]
@@ -59,7 +59,7 @@ def collect():
     for name, file in MESHES.items():
         shape = ff.load_mesh(mesh(file), scale_to=50)
         grid = ff.sdf_grid(shape, max_fiber_length=10.0)
-        ff.fill(shape, 64, grid=grid, rng=0, measure=False)  # compile
+        ff.fill(shape, 64, grid=grid, rng=0, measures="none")  # compile
         rows = [
             _fill_rows(shape, grid, (4.0, 1.0), "default, schedule 4 1"),
             _fill_rows(shape, grid, (1.0,), "paper's search, schedule 1"),
@@ -82,10 +82,10 @@ def dump(folder):
     for name, file in MESHES.items():
         shape = ff.load_mesh(mesh(file), scale_to=50)
         grid = ff.sdf_grid(shape, max_fiber_length=10.0)
-        ff.fill(shape, 64, grid=grid, rng=0, measure=False)  # compile
+        ff.fill(shape, 64, grid=grid, rng=0, measures="none")  # compile
         for seed in SEEDS:
             agg = ff.fill(shape, N, crimp="t2d", length=10.0, grid=grid, rng=seed,
-                          measure=False)  # fmt: skip
+                          measures="none")  # fmt: skip
             np.savez(f"{folder}/{name}-{seed}.npz", points=agg.points, counts=agg.counts,
                      lengths=agg.lengths, ms=1000 * agg.measures["fill_seconds"])  # fmt: skip
 

@@ -45,7 +45,7 @@ def main():
     prof = ff.DepthProfile.parse(PROFILE)
     t = time.perf_counter()
     agg = ff.fill(shape, length=LENGTH, fill_fraction=FILL, density_field=prof, rng=SEED,
-                  crimp="t2d", measure=False)  # fmt: skip
+                  crimp="t2d", measures="none")  # fmt: skip
     seconds = time.perf_counter() - t
     d = depth_profile(agg, shape=shape, probes=100_000)
     mids = agg.points[agg.offsets[:-1] + agg.counts // 2]
@@ -143,7 +143,7 @@ def two_parts():
         mesh = ff.load_mesh(path)
         t = time.perf_counter()
         agg = fill_parts(mesh, ["house-dust", "wool-tuft"], fill_fraction=0.004, rng=SEED,
-                         measure=False)  # fmt: skip
+                         measures="none")  # fmt: skip
         seconds = time.perf_counter() - t
     img = preview_image(agg, view="front", width=1400, height=620, ink=1.4, depth_cue=0.5)
     plt = _pyplot()

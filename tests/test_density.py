@@ -67,7 +67,7 @@ def test_fill_honours_the_profile_below_half_a_fiber(tmp_path):
     deep, is within 10 % of the asked profile; with --fill, the fraction is the mean."""
     prof = DepthProfile.parse("0:0.2,5:0.2,15:1")
     agg = ff.fill(SPHERE, length=4.0, fill_fraction=0.008, radius=0.05, density_field=prof,
-                  rng=2, measure=False)  # fmt: skip
+                  rng=2, measures="none")  # fmt: skip
     assert agg.params["density_field"] == prof.as_dict()
     assert agg.measures["volume_fraction"] == pytest.approx(0.008, rel=0.01)
     mids = agg.points[agg.offsets[:-1] + agg.counts // 2]
@@ -92,8 +92,8 @@ def test_uniform_path_is_unchanged(grid):
     a = interior_points(grid, lo, hi, 1000, np.random.default_rng(4))
     b = interior_points(grid, lo, hi, 1000, np.random.default_rng(4), density=None)
     np.testing.assert_array_equal(a, b)
-    f1 = ff.fill(SPHERE, 100, rng=5, measure=False)
-    f2 = ff.fill(SPHERE, 100, rng=5, measure=False, density_field=None)
+    f1 = ff.fill(SPHERE, 100, rng=5, measures="none")
+    f2 = ff.fill(SPHERE, 100, rng=5, measures="none", density_field=None)
     np.testing.assert_array_equal(f1.points, f2.points)
     assert "density_field" not in f1.params
 
@@ -117,7 +117,7 @@ def test_volume_density_correlates_with_its_volume(tmp_path, grid):
     want = field.sample(np.c_[0.5 * (edges[1:] + edges[:-1]), np.zeros((10, 2))])
     assert np.corrcoef(rel, want)[0, 1] > 0.98
     # End to end: the fibers' middle vertices lean to +x.
-    agg = ff.fill(SPHERE, 3000, length=4.0, density_field=field, rng=8, measure=False)
+    agg = ff.fill(SPHERE, 3000, length=4.0, density_field=field, rng=8, measures="none")
     mids = agg.points[agg.offsets[:-1] + agg.counts // 2]
     assert mids[:, 0].mean() > 5.0
 
@@ -159,7 +159,7 @@ def test_volume_without_bounds_is_refused(tmp_path, capsys):
         load_density_volume(tmp_path / "v.raw")
     with pytest.raises(ff.FiberfillError, match="is 0 .or nearly. wherever"):
         far = VolumeDensity(np.ones((2, 2, 2)), [24.9, 24.9, 24.9], [30, 30, 30])
-        ff.fill(SPHERE, 10, density_field=far, rng=1, measure=False)
+        ff.fill(SPHERE, 10, density_field=far, rng=1, measures="none")
 
 
 def test_cli_profile_with_fill_reports_and_plots(tmp_path, capsys):
@@ -177,7 +177,7 @@ def test_re_placed_fibers_follow_the_field_too():
     lo, hi = (np.asarray(b, float) for b in SPHERE.bounds)
     part = VolumeDensity(np.ones((1, 1, 1)), [5.0, lo[1], lo[2]], hi)  # only x > 5
     # Few moves allowed: many fibers cannot fit where first put and are re-placed.
-    agg = ff.fill(SPHERE, 3000, length=20.0, density_field=part, rng=10, measure=False,
+    agg = ff.fill(SPHERE, 3000, length=20.0, density_field=part, rng=10, measures="none",
                   fit_params=ff.FitParams(max_moves=3, replace_tries=3))  # fmt: skip
     assert agg.measures["replaced"] > 100
     mids = agg.points[agg.offsets[:-1] + agg.counts // 2]

@@ -88,3 +88,16 @@ def test_fast_measures_of_a_mesh_read_the_grid_and_say_so(bunny50):
     assert 0 < m["grid_error"] < grid.h
     assert m["vertex_containment"] > 0.99
     assert 0 < m["surface_coverage"] < m["surface_coverage_uniform"]
+
+
+def test_fast_measures_without_a_grid_say_they_ran_at_full():
+    shape = ff.builtin("sphere")
+    agg = ff.fill(shape, 32, resolution=16, rng=2, measures="none")
+    m = ff.fit_measures(shape, agg.points, agg.counts, agg.lengths, level="fast")
+    assert m["measures_level"] == "full" and m["measures_level_asked"] == "fast"
+    assert "no grid" in m["measures_level_reason"]
+    grid = ff.sdf_grid(shape, resolution=16, max_fiber_length=10.0)
+    m = ff.fit_measures(shape, agg.points, agg.counts, agg.lengths, level="fast", grid=grid)
+    assert m["measures_level"] == "fast" and "measures_level_asked" not in m
+    with pytest.raises(ff.FiberfillError, match="use full or fast"):
+        ff.fit_measures(shape, agg.points, agg.counts, agg.lengths, level="none")

@@ -29,7 +29,7 @@ def test_each_part_gets_its_recipe(two_parts):
     assert len(parts) == 2
     assert parts[0].bounds[1][0] < 20 < parts[1].bounds[0][0]  # the bunny is the larger
     agg = fill_parts(two_parts, ["house-dust", "wool-tuft"], fill_fraction=0.002, rng=1,
-                     resolution=48, measure=False)  # fmt: skip
+                     resolution=48, measures="none")  # fmt: skip
     dust = {k.name for k in ff.load_recipe("house-dust").kinds}
     names = np.array([k["name"] for k in agg.params["kinds"]])[agg.kinds]
     mids = agg.points[agg.offsets[:-1] + agg.counts // 2]

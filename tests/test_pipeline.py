@@ -126,3 +126,14 @@ def test_small_pages_turns_numpy_huge_pages_off_and_back(monkeypatch):
             assert setting(True) is True  # the person's choice stands
     finally:
         setting(before)
+
+
+def test_measure_and_measures_are_never_one_silently_over_the_other():
+    shape = ff.builtin("sphere")
+    with pytest.raises(ff.FiberfillError, match="give only measures"):
+        ff.fill(shape, 8, resolution=16, rng=1, measures="full", measure=False)
+    with pytest.warns(DeprecationWarning, match="measures='none'") as caught:
+        agg = ff.fill(shape, 8, resolution=16, rng=1, measure=False)
+    assert caught[0].filename == __file__  # points at the caller, past the decorators
+    assert "vertex_containment" not in agg.measures
+    assert ff.fill(shape, 8, resolution=16, rng=1).measures["measures_level"] == "fast"

@@ -111,7 +111,7 @@ def test_solid_points_match_brute_force():
 
 @pytest.fixture(scope="module")
 def sphere_fill():
-    return ff.fill(ff.builtin("sphere"), 1500, radius=0.2, rng=7, measure=False)
+    return ff.fill(ff.builtin("sphere"), 1500, radius=0.2, rng=7, measures="none")
 
 
 def test_porosity_and_fill_grid_agree_with_the_volume_fraction(sphere_fill):
@@ -166,7 +166,7 @@ def test_stats_on_a_real_mesh(tmp_path):
     from conftest import mesh_path
 
     shape = ff.load_mesh(mesh_path("stanford-bunny-closed-3k.off"), scale_to=50)
-    agg = ff.fill(shape, 300, rng=8, resolution=64, measure=False)
+    agg = ff.fill(shape, 300, rng=8, resolution=64, measures="none")
     s = stats(agg, probes=5000)  # the mesh is reloaded from the aggregate's parameters
     assert s["shape_note"] is None
     assert s["porosity"]["shape_volume"] == pytest.approx(shape_volume(shape), rel=0.05)

@@ -45,7 +45,7 @@ def box_fill():
     """Straight fibers without overlap in a box: the union of their capsules is their
     volume plus the end caps, exactly."""
     return ff.fill(ff.builtin("box"), crimp="t1a", length=25.0, radius=0.5, fill_fraction=0.02,
-                   no_overlap=True, rng=2, measure=False)  # fmt: skip
+                   no_overlap=True, rng=2, measures="none")  # fmt: skip
 
 
 def test_solid_fraction_matches_the_volume_fraction(box_fill):
@@ -137,7 +137,7 @@ def test_shape_label_on_a_real_mesh():
     from conftest import mesh_path
 
     shape = ff.load_mesh(mesh_path("stanford-bunny-closed-3k.off"), scale_to=50)
-    agg = ff.fill(shape, 200, rng=4, resolution=64, measure=False)
+    agg = ff.fill(shape, 200, rng=4, resolution=64, measures="none")
     im = voxelize(agg, 0.4, shape=shape)
     want = abs(trimesh.Trimesh(shape.vertices, shape.faces).volume)
     got = np.count_nonzero(im.values > 0) * 0.4**3

@@ -18,11 +18,13 @@ about what the fill does; it records the error of each figure it estimates
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
 
 from . import _kernels
+from ._util import FiberfillError
 from .aggregate import fiber_offsets, vertex_index
 from .shapes import Mesh, PointCloud, Shape
 
@@ -34,6 +36,8 @@ __all__ = [
     "surface_points",
     "uniformity",
 ]
+
+log = logging.getLogger(__name__)
 
 MEASURE_LEVELS = ("fast", "full", "none")
 
@@ -58,6 +62,8 @@ FAST_VERTICES = 32_768
 FAST_REFERENCE = 8_192
 #: Cells of the coarse grid of the uniformity CV along the longest side.
 UNIFORMITY_CELLS = 12
+#: Why fast measures without a grid ran at the full level (``measures_level_reason``).
+_NO_GRID = "no grid was given, and the fast level reads the fill's signed distance grid"
 
 
 def _shell_points(shape: Shape, count: int, rng: np.random.Generator, grid=None) -> np.ndarray:
@@ -338,7 +344,10 @@ def fit_measures(
         exact distance, ``FULL_SAMPLES`` reference and surface points. ``"fast"`` (needs
         ``grid``): every vertex, by the exact distance for analytic shapes and by the
         grid for meshes (``_fast_containment``); the reference depths and the
-        uniformity's voxels by the grid, ``FAST_SAMPLES`` surface points.
+        uniformity's voxels by the grid, ``FAST_SAMPLES`` surface points. Without a
+        grid, ``"fast"`` measures at ``"full"`` and says so: ``measures_level`` is
+        ``"full"``, ``measures_level_asked`` ``"fast"`` and ``measures_level_reason``
+        why.
     grid : SDFGrid, optional
         The fill's grid (for ``"fast"``, and to draw the coverage's uniform reference).
     max_vertices : int, optional
@@ -347,13 +356,18 @@ def fit_measures(
     Returns
     -------
     dict of floats (JSON-serialisable); ``measured_fibers`` says how many fibers were read,
-    ``measures_level`` at which level; ``surface_coverage_uniform`` is the coverage of as
-    many uniformly random interior points as there are vertices (the reference);
+    ``measures_level`` at which level (with ``measures_level_asked`` and
+    ``measures_level_reason`` where that is not the level asked);
+    ``surface_coverage_uniform`` is the coverage of as many uniformly random interior
+    points as there are vertices (the reference);
     ``*_se`` and ``depth_ks_noise`` are sampling errors.
     """
     if level not in ("full", "fast"):
-        raise ValueError(f"measure level {level!r}")
+        raise FiberfillError(f"measure level is {level!r}; use full or fast")
+    asked = {}
     if level == "fast" and grid is None:
+        asked = {"measures_level_asked": "fast", "measures_level_reason": _NO_GRID}
+        log.info("fast measures need the fill's grid; none given, so measuring at full")
         level = "full"
     full = level == "full"
     rng = np.random.default_rng(0) if rng is None else rng
@@ -362,7 +376,7 @@ def fit_measures(
     nf = len(counts)
     if nf == 0:
         return {"vertex_containment": None, "fiber_containment": None, "measured_fibers": 0,
-                "measures_level": level}  # fmt: skip
+                "measures_level": level, **asked}  # fmt: skip
     if full:
         max_vertices = MAX_EXACT_VERTICES if max_vertices is None else max_vertices
         if len(points) > max_vertices:
@@ -393,6 +407,7 @@ def fit_measures(
     out["worst_protrusion_rel"] = out["worst_protrusion"] / float(np.mean(lengths))
     out["measured_fibers"] = int(len(sub_counts))
     out["measures_level"] = level
+    out.update(asked)
     surface = surface_points(shape, samples, rng, None if full else grid)
     cov = surface_coverage(shape, points, surface, grid=grid, near=None if full else near)
     out["surface_coverage"] = cov

@@ -14,6 +14,7 @@ import logging
 import math
 import os
 import time
+import warnings
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -400,6 +401,27 @@ def _contact_params(contact_params, gap):
     return dataclasses.replace(cp, gap=gap)
 
 
+def _measure_level(measures, measure) -> str:
+    """The measure level of ``fill``'s ``measures`` or its deprecated ``measure``, never
+    one silently over the other."""
+    if measure is not None:
+        if measures is not None:
+            raise FiberfillError(
+                f"measures is {measures!r} and measure is {measure!r}; give only measures "
+                "(measure is its older spelling)"
+            )
+        warnings.warn(
+            "fill(measure=...) is deprecated; give measures='fast' or measures='none'",
+            DeprecationWarning,
+            stacklevel=5,  # past fill's two decorators, at its caller
+        )
+        measures = "fast" if measure else "none"
+    measures = "fast" if measures is None else measures
+    if measures not in MEASURE_LEVELS:
+        raise FiberfillError(f"measures is {measures!r}; use one of {', '.join(MEASURE_LEVELS)}")
+    return measures
+
+
 @small_pages()
 @with_threads
 def fill(
@@ -418,7 +440,7 @@ def fill(
     sdf_cache: bool = True,
     grid: SDFGrid | None = None,
     rng: np.random.Generator | int | None = None,
-    measures: str = "fast",
+    measures: str | None = None,
     measure: bool | None = None,
     progress: Callable[[str, float], None] | None = None,
     no_overlap: bool = False,
@@ -456,13 +478,14 @@ def fill(
         A prebuilt grid (reuse it across fills of the same shape).
     rng : Generator, int or None
         Seed. None draws one, which is recorded in ``params["seed"]``.
-    measures : {"fast", "full", "none"}
-        The exact-distance measures of SPEC §7 (``measure.MEASURE_LEVELS``): ``"fast"``
-        reads samples sized to cost less than the fill and records their error,
-        ``"full"`` reads up to ``measure.MAX_EXACT_VERTICES`` vertices, ``"none"`` only
-        the counts, timings and volume fraction.
+    measures : {"fast", "full", "none"}, optional
+        The exact-distance measures of SPEC §7 (``measure.MEASURE_LEVELS``; default
+        ``"fast"``): ``"fast"`` reads samples sized to cost less than the fill and records
+        their error, ``"full"`` reads up to ``measure.MAX_EXACT_VERTICES`` vertices,
+        ``"none"`` only the counts, timings and volume fraction.
     measure : bool, optional
-        Older spelling: False is ``measures="none"``.
+        Deprecated (a DeprecationWarning): the older spelling of ``measures``, True is
+        ``"fast"`` and False ``"none"``. Giving both is an error.
     progress : callable, optional
         ``progress(stage, fraction)`` with stage ``"grid"``, ``"fit"`` or ``"contact"``.
     no_overlap : bool
@@ -502,10 +525,7 @@ def fill(
     >>> agg.points.shape
     (2048, 3)
     """
-    if measure is not None:
-        measures = "fast" if measure else "none"
-    if measures not in MEASURE_LEVELS:
-        raise FiberfillError(f"measures is {measures!r}; use one of {', '.join(MEASURE_LEVELS)}")
+    measures = _measure_level(measures, measure)
     kinds = fiber_kinds(kinds, crimp=crimp, length=length, n_vertices=n_vertices,
                         radius=radius, color=color)  # fmt: skip
     fit_params = FitParams() if fit_params is None else fit_params

@@ -469,7 +469,7 @@ def stats(
     Examples
     --------
     >>> import fiberfill as ff
-    >>> agg = ff.fill(ff.builtin("sphere"), 64, rng=1, measure=False)
+    >>> agg = ff.fill(ff.builtin("sphere"), 64, rng=1, measures="none")
     >>> s = ff.stats(agg, probes=5000)
     >>> round(sum(s["orientation"]["eigenvalues"]), 6)
     1.0
