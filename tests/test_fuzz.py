@@ -728,7 +728,7 @@ def test_a_consistent_zip_bomb_is_refused_by_memory(tmp_path, monkeypatch):
 
     path = tmp_path / "a.npz"
     path.write_bytes(NPZ)
-    monkeypatch.setattr(npz, "_available_bytes", lambda: 1000)
+    monkeypatch.setattr(npz, "available_memory", lambda: 1000)
     with pytest.raises(ff.FiberfillError, match="GiB to read"):
         ff.read(path)
 

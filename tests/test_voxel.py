@@ -226,3 +226,18 @@ def test_voxelize_takes_odd_segments_without_crashing():
     image = np.zeros((20, 20, 20), np.uint8)
     mk.voxelize_capsules(image, pts, starts, rad, np.full(3, -1.0), 0.2, 1)
     assert 0 < image.sum() < image.size
+
+
+def test_the_shape_test_grid_follows_the_fill_or_the_library_default(monkeypatch):
+    import trimesh
+
+    from fiberfill import sdf
+    from fiberfill.voxel import ShapeTest
+
+    box = trimesh.creation.box(extents=(10.0, 10.0, 10.0))
+    mesh = ff.Mesh(box.vertices, box.faces)
+    agg = ff.Aggregate(np.zeros((2, 3)), [2], 0.1, 1.0)
+    monkeypatch.setattr(sdf, "DEFAULT_RESOLUTION", 20)
+    assert ShapeTest.of(agg, mesh).grid.info["resolution"] == 20  # no fill: the default
+    agg.params["resolution"] = 24
+    assert ShapeTest.of(agg, mesh).grid.info["resolution"] == 24  # the fill's own

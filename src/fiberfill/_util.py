@@ -23,6 +23,32 @@ MAX_COORDINATE = 1e12
 MAX_RADIUS = 1e9
 
 
+#: Where Linux says how much memory can be allocated (``available_memory``).
+MEMINFO = "/proc/meminfo"
+
+
+def available_memory(meminfo: str | None = None) -> int | None:
+    """Bytes the kernel says can be allocated without swapping (``MemAvailable`` of
+    ``meminfo``, default ``MEMINFO``: free memory plus the page cache it can drop), else
+    the free pages (``SC_AVPHYS_PAGES``), or None where neither is known. Every memory
+    guard (a fill, a voxel image, an .npz read) reads this one.
+
+    ``SC_AVPHYS_PAGES`` counts free pages only, which on a machine that has read a few
+    files is far less than what can be used: it is the fallback, not the measure.
+    """
+    try:
+        with open(MEMINFO if meminfo is None else meminfo, encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
 class FiberfillError(ValueError):
     """Bad input: the message says what came in and what is required.
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -21,7 +20,7 @@ import numpy as np
 
 from . import crimp as _crimp
 from ._threads import with_threads
-from ._util import FiberfillError, as_rng, small_pages
+from ._util import FiberfillError, as_rng, available_memory, small_pages
 from .aggregate import Aggregate
 from .contact import ContactParams, resolve_contacts
 from .crimp import FiberKind, crimped_fibers, split_count
@@ -61,26 +60,6 @@ _BYTES_PER_VERTEX = 160
 def fiber_memory_bytes(n_vertices_total: int) -> int:
     """Working memory a fill of that many vertices needs, roughly."""
     return int(n_vertices_total) * _BYTES_PER_VERTEX
-
-
-def available_memory(meminfo: str = "/proc/meminfo") -> int | None:
-    """Bytes the kernel says can be allocated without swapping (``MemAvailable``: free
-    memory plus the page cache it can drop), or None where that is not known.
-
-    ``SC_AVPHYS_PAGES`` counts free pages only, which on a machine that has read a few
-    files is far less than what a fill can use.
-    """
-    try:
-        with open(meminfo, encoding="ascii") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 def check_memory(n_fibers: int, n_vertices: int, have: int | None = None) -> None:

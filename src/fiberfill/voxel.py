@@ -10,13 +10,12 @@ off the image. Labels: 0 void outside the shape (or everywhere without a shape),
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import _material_kernels as _mk
-from ._util import FiberfillError
+from ._util import FiberfillError, available_memory
 from .aggregate import Aggregate, segment_pairs
 from .shapes import Mesh, PointCloud, Shape
 
@@ -101,29 +100,23 @@ def voxel_box(lo, hi, max_radius: float, voxel_size: float):
     return lo, dims
 
 
-def _available_memory() -> int | None:
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
-
-
 def check_voxel_budget(
     dims, *, with_shape: bool = False, max_bytes: int | None = None, what: str = "voxel image"
 ) -> int:
     """Refuse an image of ``dims`` voxels that would need more than ``max_bytes`` (default:
-    half the free memory); returns the bytes it needs: one per voxel for the image, one
-    for the writer's copy, one more for the shape's mask ``with_shape``."""
+    half the available memory, ``_util.available_memory``); returns the bytes it needs:
+    one per voxel for the image, one for the writer's copy, one more for the shape's mask
+    ``with_shape``."""
     dims = [int(d) for d in dims]
     need = (3 if with_shape else 2) * math.prod(dims)
     limit = max_bytes
     if limit is None:
-        have = _available_memory()
+        have = available_memory()
         limit = None if have is None else have // 2
     if limit is not None and need > limit:
         raise FiberfillError(
             f"{what} of {dims[0]} x {dims[1]} x {dims[2]} voxels needs about "
-            f"{need / 2**30:.2f} GiB; the limit is {limit / 2**30:.2f} GiB (half the free "
+            f"{need / 2**30:.2f} GiB; the limit is {limit / 2**30:.2f} GiB (half the available "
             "memory): use a larger --voxel-size"
         )
     return need
@@ -182,7 +175,9 @@ class ShapeTest:
 
     NEAR = 0.25
 
-    def __init__(self, shape: Shape, *, resolution: int = 128, max_fiber_length: float = 0.0):
+    def __init__(
+        self, shape: Shape, *, resolution: int | None = None, max_fiber_length: float = 0.0
+    ):
         self.shape = shape
         self.grid = None
         if isinstance(shape, Mesh | PointCloud):
@@ -192,9 +187,11 @@ class ShapeTest:
 
     @classmethod
     def of(cls, agg: Aggregate, shape: Shape) -> ShapeTest:
-        """The test for the shape ``agg`` was filled in (its grid from the fill's cache)."""
-        res = agg.params.get("resolution") or 128
-        return cls(shape, resolution=int(res), max_fiber_length=float(agg.lengths.max()))
+        """The test for the shape ``agg`` was filled in: its grid at the fill's resolution
+        (from the fill's cache), else at ``sdf.DEFAULT_RESOLUTION``."""
+        res = agg.params.get("resolution")
+        return cls(shape, resolution=int(res) if res else None,
+                   max_fiber_length=float(agg.lengths.max()))  # fmt: skip
 
     def sdf(self, pts: np.ndarray) -> np.ndarray:
         if self.grid is None:
@@ -259,7 +256,8 @@ def voxelize(
     shape : Shape, optional
         Label its inside 2 where there is no fiber; the image then covers the shape too.
     max_bytes : int, optional
-        Refuse an image needing more (default: half the free memory), before any work.
+        Refuse an image needing more (default: half the available memory), before any
+        work.
 
     Returns
     -------

@@ -13,7 +13,7 @@ import zipfile
 
 import numpy as np
 
-from .._util import MAX_COORDINATE, MAX_RADIUS, FiberfillError, atomic_path
+from .._util import MAX_COORDINATE, MAX_RADIUS, FiberfillError, atomic_path, available_memory
 from ..aggregate import Aggregate
 
 FORMAT_VERSION = 1
@@ -86,17 +86,6 @@ def _header(zf: zipfile.ZipFile, info: zipfile.ZipInfo):
         return shape, dtype, fh.tell()
 
 
-def _available_bytes() -> int | None:
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
-
-
 def _check_layout(path, zf: zipfile.ZipFile) -> dict:
     """Every member's shape and dtype from its header and the zip directory, checked against
     the counts before any array is read (a crafted file cannot make the read large)."""
@@ -152,7 +141,7 @@ def _check_layout(path, zf: zipfile.ZipFile) -> dict:
             need = tuple(F if d == "F" else d for d in want)
             if shape != need:
                 raise _not_ours(path, f"{key} has shape {shape}; {F} fibers need {need}")
-    budget = _available_bytes()
+    budget = available_memory()
     total = sum(nbytes for _, _, nbytes in headers.values())
     if budget is not None and total > budget // 2:
         raise FiberfillError(

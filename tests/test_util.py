@@ -1,0 +1,26 @@
+"""Small shared helpers: the one memory reading every guard uses."""
+
+import numpy as np
+import pytest
+
+import fiberfill as ff
+from fiberfill import _util, pipeline, voxel
+
+
+def test_every_memory_guard_reads_mem_available(tmp_path, monkeypatch):
+    """A fill, a voxel image and an .npz read all size memory by ``MemAvailable`` (here 1 MB,
+    with far more free): one helper, not three readings that drift apart."""
+    info = tmp_path / "meminfo"
+    info.write_text("MemTotal:       24000000 kB\nMemFree:        20000000 kB\n"
+                    "MemAvailable:       1000 kB\n")  # fmt: skip
+    monkeypatch.setattr(_util, "MEMINFO", str(info))
+    assert _util.available_memory() == 1000 * 1024
+    with pytest.raises(ff.FiberfillError, match="GiB of memory is available"):
+        pipeline.check_memory(1, 10_000)
+    with pytest.raises(ff.FiberfillError, match="half the available memory"):
+        voxel.check_voxel_budget((1000, 1000, 1))
+    counts = np.full(15_000, 2)
+    agg = ff.Aggregate(np.zeros((30_000, 3)), counts, 0.1, 1.0)
+    ff.write(agg, tmp_path / "a.npz")
+    with pytest.raises(ff.FiberfillError, match="GiB to read"):
+        ff.read(tmp_path / "a.npz")
