@@ -24,3 +24,15 @@ def test_every_memory_guard_reads_mem_available(tmp_path, monkeypatch):
     ff.write(agg, tmp_path / "a.npz")
     with pytest.raises(ff.FiberfillError, match="GiB to read"):
         ff.read(tmp_path / "a.npz")
+
+
+def test_one_json_conversion_for_every_writer(tmp_path):
+    """The .npz writer takes what the other writers take (numpy scalars and arrays, NaN)
+    through the one ``json_safe``."""
+    value = {"n": np.int64(3), "x": np.float32(0.5), "t": float("nan"), "v": np.arange(2.0),
+             "pair": (1, float("inf")), 7: "seven"}  # fmt: skip
+    want = {"n": 3, "x": 0.5, "t": None, "v": [0.0, 1.0], "pair": [1, None], "7": "seven"}
+    assert _util.json_safe(value) == want
+    agg = ff.Aggregate(np.zeros((2, 3)), [2], 0.1, 1.0, params={"extra": value})
+    ff.write(agg, tmp_path / "a.npz")
+    assert ff.read(tmp_path / "a.npz").params["extra"] == want

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import json
+import math
 import os
 import signal
 import stat
@@ -98,6 +100,35 @@ def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
     if rng is None or isinstance(rng, int | np.integer):
         return np.random.default_rng(rng)
     raise FiberfillError(f"rng must be a numpy Generator, an int seed or None, got {rng!r}")
+
+
+def json_safe(value):
+    """``value`` as strict JSON data: numpy arrays and scalars made plain, tuples made
+    lists, keys made strings, NaN and infinity made None (every JSON reader loads it).
+    The one conversion for every JSON fiberfill writes (.npz params and measures, USD,
+    Alembic and glTF metadata; the batch records and the studio's messages should use it).
+
+    Examples
+    --------
+    >>> json_safe({"n": np.int64(3), "t": float("nan"), "xs": np.arange(2.0)})
+    {'n': 3, 't': None, 'xs': [0.0, 1.0]}
+    """
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return json_safe(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def json_text(value) -> str:
+    """Strict JSON text of ``value`` (see ``json_safe``)."""
+    return json.dumps(json_safe(value), allow_nan=False)
 
 
 def check_finite(name: str, a: np.ndarray) -> None:

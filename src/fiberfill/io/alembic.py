@@ -37,9 +37,8 @@ import logging
 
 import numpy as np
 
-from .._util import FiberfillError, atomic_path
+from .._util import FiberfillError, atomic_path, json_text
 from ..aggregate import Aggregate
-from ._common import dumps
 
 __all__ = ["write", "read", "GROOM_VERSION"]
 
@@ -138,8 +137,8 @@ def write(aggregate: Aggregate, path, *, meters_per_unit: float = 0.01) -> None:
         for kind, name, values, scope in params:
             _param(AbcGeom, arb, kind, name, values, scope)
         user = schema.getUserProperties()
-        Abc.OStringProperty(user, "fiberfillParams").setValue(dumps(aggregate.params))
-        Abc.OStringProperty(user, "fiberfillMeasures").setValue(dumps(aggregate.measures))
+        Abc.OStringProperty(user, "fiberfillParams").setValue(json_text(aggregate.params))
+        Abc.OStringProperty(user, "fiberfillMeasures").setValue(json_text(aggregate.measures))
         # The archive is written when its last reference goes.
         del user, arb, schema, curves, xform, archive
     log.info("wrote %s: %d fibers", path, len(counts))

@@ -19,10 +19,9 @@ import struct
 
 import numpy as np
 
-from .._util import FiberfillError, atomic_path
+from .._util import FiberfillError, atomic_path, json_safe
 from ..aggregate import Aggregate, segment_pairs
 from . import tubes as _tubes
-from ._common import json_safe
 
 __all__ = ["write"]
 

@@ -13,25 +13,17 @@ import zipfile
 
 import numpy as np
 
-from .._util import MAX_COORDINATE, MAX_RADIUS, FiberfillError, atomic_path, available_memory
+from .._util import (
+    MAX_COORDINATE,
+    MAX_RADIUS,
+    FiberfillError,
+    atomic_path,
+    available_memory,
+    json_text,
+)
 from ..aggregate import Aggregate
 
 FORMAT_VERSION = 1
-
-
-def _json(value) -> str:
-    """Strict JSON: a NaN or infinity is stored as null, so every JSON reader can load it."""
-
-    def clean(v):
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        if isinstance(v, list | tuple):
-            return [clean(x) for x in v]
-        return v
-
-    return json.dumps(clean(value), allow_nan=False)
 
 
 def write(aggregate: Aggregate, path, *, compress: bool = False) -> None:
@@ -41,8 +33,9 @@ def write(aggregate: Aggregate, path, *, compress: bool = False) -> None:
         "counts": aggregate.counts,
         "radii": aggregate.radii,
         "lengths": aggregate.lengths,
-        "params": np.array(_json(aggregate.params)),
-        "measures": np.array(_json(aggregate.measures)),
+        # Strict JSON: a NaN or infinity is stored as null, so every JSON reader loads it.
+        "params": np.array(json_text(aggregate.params)),
+        "measures": np.array(json_text(aggregate.measures)),
     }
     for key in ("colors", "kinds", "convergence"):
         value = getattr(aggregate, key)

@@ -25,9 +25,8 @@ import shutil
 
 import numpy as np
 
-from .._util import FiberfillError, atomic_path
+from .._util import FiberfillError, atomic_path, json_text
 from ..aggregate import Aggregate
-from ._common import dumps
 
 __all__ = ["write", "validate", "surface_mesh"]
 
@@ -198,8 +197,8 @@ def write(
     # One customData dictionary, "fiberfill" (a ":" in a key would nest it).
     info = {
         "fibers": int(len(counts)),
-        "paramsJson": dumps(aggregate.params),
-        "measuresJson": dumps(aggregate.measures),
+        "paramsJson": json_text(aggregate.params),
+        "measuresJson": json_text(aggregate.measures),
     }
     for key in ("params", "measures"):
         scalars = _scalar_dict(getattr(aggregate, key))
