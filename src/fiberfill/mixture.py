@@ -30,12 +30,12 @@ the file and the line of the offending key.
 from __future__ import annotations
 
 import math
-import re
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from ._toml import key_lines
 from ._util import FiberfillError
 from .crimp import Crimp, FiberKind, Lengths, preset
 
@@ -50,9 +50,6 @@ _KIND_KEYS = ("name", "proportion", "crimp", "length", "vertices", "radius", "co
 
 class _RecipeError(FiberfillError):
     """A recipe error that already names its line."""
-
-
-_KEY_LINE = re.compile(r"""^\s*(?:"([^"]*)"|'([^']*)'|([A-Za-z0-9_-]+))\s*=""")
 
 
 @dataclass(frozen=True)
@@ -113,32 +110,6 @@ def load_recipe(recipe: str | Path) -> Recipe:
     )
 
 
-def _key_lines(text: str) -> tuple[dict, dict]:
-    """Line numbers of keys: ``top[key]`` and ``kinds[(index, key)]`` (1-based lines)."""
-    top, kinds = {}, {}
-    table, index = "", -1
-    for n, line in enumerate(text.splitlines(), start=1):
-        s = line.split("#", 1)[0].strip()
-        if s.startswith("[["):
-            table = s.strip("[] ")
-            if table == "kind":
-                index += 1
-                kinds[(index, None)] = n
-            continue
-        if s.startswith("["):
-            table = s.strip("[] ")
-            top.setdefault(table, n)
-            continue
-        m = _KEY_LINE.match(line)
-        if m:
-            key = next(g for g in m.groups() if g is not None)
-            if table == "":
-                top.setdefault(key, n)
-            elif table == "kind":
-                kinds.setdefault((index, key), n)
-    return top, kinds
-
-
 def parse_recipe(text: str, *, source: str = "<recipe>", default_name: str = "recipe") -> Recipe:
     """Parse recipe TOML ``text`` into a Recipe (see the module notes for the format).
 
@@ -155,13 +126,13 @@ def parse_recipe(text: str, *, source: str = "<recipe>", default_name: str = "re
         raise FiberfillError(
             f"recipe {source}: nested too deeply; a recipe's tables are one level deep"
         ) from None
-    top, lines = _key_lines(text)
+    lines = key_lines(text, arrays=("kind",))
 
     def fail(msg, key=None, index=None):
         if index is None:
-            n = top.get(key)
-        else:
-            n = lines.get((index, key), lines.get((index, None)))
+            n = lines.get((key,))
+        else:  # the key's line in its kind, else the kind's [[kind]] line
+            n = lines.get(("kind", index, key), lines.get(("kind", index)))
         where = f"recipe {source}" + (f", line {n}" if n else "")
         raise _RecipeError(f"{where}: {msg}")
 
