@@ -23,9 +23,24 @@ import numpy as np
 from .._util import MAX_RADIUS, FiberfillError, atomic_path
 from ..aggregate import Aggregate
 
-__all__ = ["MATERIALS", "SceneOptions", "curves_text", "ghost_mesh", "scene_xml", "write"]
+__all__ = [
+    "MATERIALS",
+    "SceneOptions",
+    "curves_text",
+    "flat_scene_xml",
+    "ghost_mesh",
+    "scene_document",
+    "scene_xml",
+    "write",
+]
 
 MATERIALS = ("hair", "diffuse")
+
+#: Why a ghost cannot be drawn (every renderer says it in these words).
+NO_GHOST = (
+    "a ghost needs the filled shape's mesh, and this aggregate records none "
+    "(built-in shape, or the mesh file moved); render without the ghost"
+)
 
 #: Default fiber colours (linear RGB): dark grey-brown lint for "hair", near-black ink for
 #: "diffuse", like the dark fibers of the paper's figures.
@@ -194,6 +209,159 @@ def fiber_groups(aggregate: Aggregate, options: SceneOptions) -> list[tuple[np.n
     ]
 
 
+def scene_document(
+    camera,
+    *,
+    comment: str,
+    max_depth: int,
+    samples: int,
+    size: float,
+    environment,
+    shapes=(),
+    curves=(),
+    ghost=None,
+    hide_emitters: bool = False,
+    pixel_format: str = "rgb",
+    lens: tuple[float, float] | None = None,
+) -> str:
+    """The Mitsuba 3 scene XML: the one builder of every scene fiberfill writes (the flat
+    scene of ``render.mitsuba`` and the export, and each look of ``render.looks``).
+
+    Parameters
+    ----------
+    camera : render.Camera
+    comment : str
+        What wrote it (the XML comment after "written by fiberfill:").
+    max_depth, samples : int
+        The path tracer's path length cap, and samples per pixel.
+    size : float
+        Size of the scene: the far clip is 100 times the camera distance plus it.
+    environment : (3,) float
+        Linear RGB radiance of the uniform environment light.
+    shapes : sequence of str
+        Lights and other shapes (a floor), XML, after the environment.
+    curves : sequence of (filename, bsdf xml)
+        ``linearcurve`` files and the material of their fibers.
+    ghost : (filename, opacity, (3,) float), optional
+        A PLY mesh drawn as a faint ghost: a mask of that opacity over a diffuse
+        reflectance.
+    hide_emitters : bool
+        Emitters seen directly render as background (the looks' alpha).
+    pixel_format : str
+        ``"rgb"`` or ``"rgba"`` (the looks composite a backdrop behind the alpha).
+    lens : (aperture_radius, focus_distance), optional
+        A thin lens instead of a pinhole.
+    """
+    from xml.sax.saxutils import quoteattr  # here: it imports urllib and http (20 ms)
+
+    dist = float(np.linalg.norm(np.subtract(camera.target, camera.origin)))
+    hide = '<boolean name="hide_emitters" value="true"/>' if hide_emitters else ""
+    parts = [
+        '<?xml version="1.0" encoding="utf-8"?>',
+        f"<!-- written by fiberfill: {comment} -->",
+        '<scene version="3.0.0">',
+        f'  <integrator type="path"><integer name="max_depth" value="{max_depth}"/>{hide}'
+        "</integrator>",
+        f'  <sensor type="{"thinlens" if lens else "perspective"}">',
+        f'    <float name="fov" value="{camera.fov:.7g}"/>',
+        '    <string name="fov_axis" value="y"/>',
+        f'    <float name="near_clip" value="{max(1e-4, 1e-3 * dist):.7g}"/>',
+        f'    <float name="far_clip" value="{100 * (dist + size):.7g}"/>',
+    ]
+    if lens:
+        parts += [
+            f'    <float name="aperture_radius" value="{lens[0]:.7g}"/>',
+            f'    <float name="focus_distance" value="{lens[1]:.7g}"/>',
+        ]
+    parts += [
+        '    <transform name="to_world">',
+        f'      <lookat origin="{_vec(camera.origin)}" target="{_vec(camera.target)}" '
+        f'up="{_vec(camera.up)}"/>',
+        "    </transform>",
+        f'    <sampler type="independent"><integer name="sample_count" '
+        f'value="{samples}"/></sampler>',
+        '    <film type="hdrfilm">',
+        f'      <integer name="width" value="{camera.width}"/>',
+        f'      <integer name="height" value="{camera.height}"/>',
+        '      <rfilter type="gaussian"/>',
+        f'      <string name="pixel_format" value="{pixel_format}"/>',
+        "    </film>",
+        "  </sensor>",
+        f'  <emitter type="constant"><rgb name="radiance" value="{_vec(environment)}"/></emitter>',
+        *shapes,
+    ]
+    for i, (name, bsdf) in enumerate(curves):
+        parts += [
+            f'  <shape type="linearcurve" id="fibers{i}">',
+            f'    <string name="filename" value={quoteattr(name)}/>',
+            f"    {bsdf}",
+            "  </shape>",
+        ]
+    if ghost is not None:
+        name, opacity, reflectance = ghost
+        parts += [
+            '  <shape type="ply" id="ghost">',
+            f'    <string name="filename" value={quoteattr(name)}/>',
+            f'    <bsdf type="mask"><float name="opacity" value="{opacity:.7g}"/>',
+            f'      <bsdf type="diffuse"><rgb name="reflectance" value="{_vec(reflectance)}"/>'
+            "</bsdf>",
+            "    </bsdf>",
+            "  </shape>",
+        ]
+    parts.append("</scene>")
+    return "\n".join(parts) + "\n"
+
+
+def _key_light_sphere(camera) -> str:
+    """The flat scene's light: a big soft sphere above, left of and behind the camera
+    (soft shadows, no glare), bright enough that its irradiance at the target is about
+    1.2 times that of the white environment."""
+    right, up, forward = camera.basis()
+    eye = np.asarray(camera.origin)
+    target = np.asarray(camera.target)
+    dist = float(np.linalg.norm(target - eye))
+    center = eye + (-0.6 * right + 1.2 * up - 0.4 * forward) * dist
+    radius = 0.35 * dist
+    key = 1.2 * (float(np.linalg.norm(center - target)) / radius) ** 2
+    return "\n".join([
+        '  <shape type="sphere">',
+        f'    <point name="center" value="{_vec(center)}"/>',
+        f'    <float name="radius" value="{radius:.7g}"/>',
+        f'    <emitter type="area"><rgb name="radiance" value="{key:.6g}, {key:.6g}, '
+        f'{key * 0.97:.6g}"/></emitter>',
+        "  </shape>",
+    ])  # fmt: skip
+
+
+#: The flat scene's ghost: mostly transparent and slightly grey, so the shape reads as a
+#: faint shadow on the white background without hiding the fibers inside.
+_FLAT_GHOST = (0.06, (0.3, 0.32, 0.36))
+
+
+def flat_scene_xml(
+    camera,
+    curves,
+    *,
+    max_depth: int,
+    samples: int,
+    extent: float = 50.0,
+    ghost_file: str | None = None,
+) -> str:
+    """The flat scene (the ``flat`` look, ``render.mitsuba``, the ``.xml`` export): a
+    white environment and one soft key light; ``curves`` as for ``scene_document``."""
+    return scene_document(
+        camera,
+        comment="fibers as linear curves",
+        max_depth=max_depth,
+        samples=samples,
+        size=extent,
+        environment=(1.0, 1.0, 1.0),
+        shapes=[_key_light_sphere(camera)],
+        curves=curves,
+        ghost=None if ghost_file is None else (ghost_file, *_FLAT_GHOST),
+    )
+
+
 def scene_xml(
     camera,
     curve_files: list[tuple[str, tuple]],
@@ -201,7 +369,7 @@ def scene_xml(
     ghost_file: str | None = None,
     extent: float = 50.0,
 ) -> str:
-    """The Mitsuba 3 scene XML.
+    """The Mitsuba 3 scene XML of ``options`` (``flat_scene_xml``).
 
     Parameters
     ----------
@@ -212,72 +380,11 @@ def scene_xml(
     ghost_file : str, optional
         A PLY mesh shown as a faint ghost.
     extent : float
-        Size of the scene, to place the key light.
+        Size of the scene (the far clip).
     """
-    from xml.sax.saxutils import quoteattr  # here: it imports urllib and http (20 ms)
-
-    right, up, forward = camera.basis()
-    eye = np.asarray(camera.origin)
-    target = np.asarray(camera.target)
-    dist = float(np.linalg.norm(target - eye))
-    # A big soft light above, left of and behind the camera: soft shadows, no glare.
-    light_c = eye + (-0.6 * right + 1.2 * up - 0.4 * forward) * dist
-    light_r = 0.35 * dist
-    # Irradiance from the key light at the target ~ 1.2x that of the white environment.
-    light_d = float(np.linalg.norm(light_c - target))
-    key = 1.2 * (light_d / light_r) ** 2
-    parts = [
-        '<?xml version="1.0" encoding="utf-8"?>',
-        "<!-- written by fiberfill: fibers as linear curves -->",
-        '<scene version="3.0.0">',
-        f'  <integrator type="path"><integer name="max_depth" value="{options.max_depth}"/>'
-        "</integrator>",
-        '  <sensor type="perspective">',
-        f'    <float name="fov" value="{camera.fov:.7g}"/>',
-        '    <string name="fov_axis" value="y"/>',
-        f'    <float name="near_clip" value="{max(1e-4, 1e-3 * dist):.7g}"/>',
-        f'    <float name="far_clip" value="{100 * (dist + extent):.7g}"/>',
-        '    <transform name="to_world">',
-        f'      <lookat origin="{_vec(camera.origin)}" target="{_vec(camera.target)}" '
-        f'up="{_vec(camera.up)}"/>',
-        "    </transform>",
-        f'    <sampler type="independent"><integer name="sample_count" '
-        f'value="{options.samples}"/></sampler>',
-        '    <film type="hdrfilm">',
-        f'      <integer name="width" value="{camera.width}"/>',
-        f'      <integer name="height" value="{camera.height}"/>',
-        '      <rfilter type="gaussian"/>',
-        '      <string name="pixel_format" value="rgb"/>',
-        "    </film>",
-        "  </sensor>",
-        '  <emitter type="constant"><rgb name="radiance" value="1, 1, 1"/></emitter>',
-        '  <shape type="sphere">',
-        f'    <point name="center" value="{_vec(light_c)}"/>',
-        f'    <float name="radius" value="{light_r:.7g}"/>',
-        f'    <emitter type="area"><rgb name="radiance" value="{key:.6g}, {key:.6g}, '
-        f'{key * 0.97:.6g}"/></emitter>',
-        "  </shape>",
-    ]
-    for i, (name, color) in enumerate(curve_files):
-        parts += [
-            f'  <shape type="linearcurve" id="fibers{i}">',
-            f'    <string name="filename" value={quoteattr(name)}/>',
-            f"    {_bsdf_xml(options.material, color)}",
-            "  </shape>",
-        ]
-    if ghost_file is not None:
-        parts += [
-            '  <shape type="ply" id="ghost">',
-            f'    <string name="filename" value={quoteattr(ghost_file)}/>',
-            # Mostly transparent and slightly grey: the shape reads as a faint shadow on
-            # the white background without hiding the fibers inside.
-            '    <bsdf type="mask"><float name="opacity" value="0.06"/>',
-            '      <bsdf type="diffuse"><rgb name="reflectance" value="0.3, 0.32, 0.36"/></bsdf>',
-            "    </bsdf>",
-            "  </shape>",
-        ]
-    parts.append("</scene>")
-    return "\n".join(parts) + "\n"
+    curves = [(name, _bsdf_xml(options.material, color)) for name, color in curve_files]
+    return flat_scene_xml(camera, curves, max_depth=options.max_depth, samples=options.samples,
+                          extent=extent, ghost_file=ghost_file)  # fmt: skip
 
 
 def scene_camera(aggregate: Aggregate, options: SceneOptions, ghost=None):
@@ -297,6 +404,53 @@ def scene_camera(aggregate: Aggregate, options: SceneOptions, ghost=None):
     )
 
 
+def scene_files(aggregate: Aggregate, stem: str, options: SceneOptions, camera, ghost=None):
+    """The files beside a scene ``STEM.xml``: its curve files, by colour, and the ghost.
+
+    Parameters
+    ----------
+    ghost : (vertices (V, 3), faces (F, 3)), optional
+        The shape's mesh (``ghost_mesh``).
+
+    Returns
+    -------
+    files : dict of name -> str or bytes
+    curves : list of (filename, bsdf xml)
+    ghost_name : str or None
+    """
+    radii = (
+        aggregate.radii if options.radius is None else np.full(aggregate.n_fibers, options.radius)
+    )
+    if options.min_pixel_width > 0:
+        radii = np.maximum(radii, 0.5 * options.min_pixel_width / camera.pixels_per_unit_at_target)
+    groups = fiber_groups(aggregate, options)
+    files, curves = {}, []
+    for i, (fibers, color) in enumerate(groups):
+        suffix = "" if len(groups) == 1 else f"_{i}"
+        name = f"{stem}_curves{suffix}.txt"
+        if len(groups) == 1:
+            pts = aggregate.points
+        else:
+            keep = np.repeat(np.isin(np.arange(aggregate.n_fibers), fibers), aggregate.counts)
+            pts = aggregate.points[keep]
+        files[name] = curves_text(pts, aggregate.counts[fibers], radii[fibers])
+        curves.append((name, _bsdf_xml(options.material, color)))
+    ghost_name = None
+    if ghost is not None:
+        import trimesh
+
+        ghost_name = f"{stem}_ghost.ply"
+        files[ghost_name] = trimesh.Trimesh(ghost[0], ghost[1], process=False).export(
+            file_type="ply"
+        )
+    return files, curves, ghost_name
+
+
+def scene_extent(aggregate: Aggregate) -> float:
+    """The largest side of the fibers' box: the flat scene's size."""
+    return float(np.ptp(aggregate.points, axis=0).max())
+
+
 def write_scene(
     aggregate: Aggregate, path: str | os.PathLike, options: SceneOptions, camera=None
 ) -> list[Path]:
@@ -312,39 +466,13 @@ def write_scene(
         raise FiberfillError("the aggregate has no fibers; there is nothing to render")
     ghost = ghost_mesh(aggregate) if options.ghost else None
     if options.ghost and ghost is None:
-        raise FiberfillError(
-            "a ghost needs the filled shape's mesh, and this aggregate records none "
-            "(built-in shape, or the mesh file moved); render without the ghost"
-        )
+        raise FiberfillError(NO_GHOST)
     if camera is None:
         camera = scene_camera(aggregate, options, ghost)
-    radii = (
-        aggregate.radii if options.radius is None else np.full(aggregate.n_fibers, options.radius)
-    )
-    if options.min_pixel_width > 0:
-        radii = np.maximum(radii, 0.5 * options.min_pixel_width / camera.pixels_per_unit_at_target)
-    groups = fiber_groups(aggregate, options)
-    written, curve_files = [path], []
-    files = {}
-    for i, (fibers, color) in enumerate(groups):
-        suffix = "" if len(groups) == 1 else f"_{i}"
-        name = f"{path.stem}_curves{suffix}.txt"
-        if len(groups) == 1:
-            pts = aggregate.points
-        else:
-            keep = np.repeat(np.isin(np.arange(aggregate.n_fibers), fibers), aggregate.counts)
-            pts = aggregate.points[keep]
-        files[name] = curves_text(pts, aggregate.counts[fibers], radii[fibers])
-        curve_files.append((name, color))
-    ghost_name = None
-    if ghost is not None:
-        import trimesh
-
-        ghost_name = f"{path.stem}_ghost.ply"
-        data = trimesh.Trimesh(ghost[0], ghost[1], process=False).export(file_type="ply")
-        files[ghost_name] = data
-    extent = float(np.ptp(aggregate.points, axis=0).max())
-    xml = scene_xml(camera, curve_files, options, ghost_name, extent)
+    files, curves, ghost_name = scene_files(aggregate, path.stem, options, camera, ghost)
+    xml = flat_scene_xml(camera, curves, max_depth=options.max_depth, samples=options.samples,
+                         extent=scene_extent(aggregate), ghost_file=ghost_name)  # fmt: skip
+    written = [path]
     for name, data in files.items():
         target = path.with_name(name)
         with atomic_path(target) as tmp:

@@ -36,7 +36,6 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -383,8 +382,7 @@ def focus_distance(aggregate: Aggregate, camera: Camera) -> float:
     return float(np.percentile(depth[near], 10))
 
 
-def _vec(v) -> str:
-    return ", ".join(f"{float(x):.7g}" for x in v)
+_vec = mitsuba_io._vec  # one number format in every scene
 
 
 def _hair_xml(color=None, melanin=None, matte: float = 0.0) -> str:
@@ -499,12 +497,13 @@ def look_scene_xml(
     focus: float | None = None,
     ghost: str | None = None,
 ) -> str:
-    """The Mitsuba 3 scene of a look (not ``flat``).
+    """The Mitsuba 3 scene of a look (``io.mitsuba.scene_document``; ``flat`` is the
+    scene of ``render.mitsuba``, ``io.mitsuba.flat_scene_xml``).
 
     Parameters
     ----------
     aggregate : Aggregate
-        Only its bounds are used (light placement, the floor).
+        Only its bounds are used (light placement, the floor, the far clip).
     camera : Camera
     settings : Look
     curve_files : list of (filename, bsdf xml)
@@ -515,49 +514,21 @@ def look_scene_xml(
     ghost : str, optional
         A PLY mesh of the shape, drawn as a faint ghost.
     """
+    if settings.name == "flat":
+        return mitsuba_io.flat_scene_xml(
+            camera, curve_files, max_depth=settings.max_depth, samples=settings.samples,
+            extent=mitsuba_io.scene_extent(aggregate), ghost_file=ghost,
+        )  # fmt: skip
     pts = np.asarray(aggregate.points, float)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     center = 0.5 * (lo + hi)
     size = max(float(np.linalg.norm(hi - lo)), 1e-6)
     dist = float(np.linalg.norm(np.subtract(camera.target, camera.origin)))
     r, u, b = _frame(camera, up)
-    lens = settings.aperture > 0
-    parts = [
-        '<?xml version="1.0" encoding="utf-8"?>',
-        f"<!-- written by fiberfill: look {settings.name} -->",
-        '<scene version="3.0.0">',
-        '  <integrator type="path">'
-        f'<integer name="max_depth" value="{settings.max_depth}"/>'
-        '<boolean name="hide_emitters" value="true"/></integrator>',
-        f'  <sensor type="{"thinlens" if lens else "perspective"}">',
-        f'    <float name="fov" value="{camera.fov:.7g}"/>',
-        '    <string name="fov_axis" value="y"/>',
-        f'    <float name="near_clip" value="{max(1e-4, 1e-3 * dist):.7g}"/>',
-        f'    <float name="far_clip" value="{100 * (dist + size):.7g}"/>',
-    ]
-    if lens:
+    lens = None
+    if settings.aperture > 0:
         f = focus if focus is not None else dist
-        parts += [
-            f'    <float name="aperture_radius" value="{settings.aperture * f:.7g}"/>',
-            f'    <float name="focus_distance" value="{f:.7g}"/>',
-        ]
-    parts += [
-        '    <transform name="to_world">',
-        f'      <lookat origin="{_vec(camera.origin)}" target="{_vec(camera.target)}" '
-        f'up="{_vec(camera.up)}"/>',
-        "    </transform>",
-        f'    <sampler type="independent"><integer name="sample_count" '
-        f'value="{settings.samples}"/></sampler>',
-        '    <film type="hdrfilm">',
-        f'      <integer name="width" value="{camera.width}"/>',
-        f'      <integer name="height" value="{camera.height}"/>',
-        '      <rfilter type="gaussian"/>',
-        '      <string name="pixel_format" value="rgba"/>',
-        "    </film>",
-        "  </sensor>",
-        f'  <emitter type="constant"><rgb name="radiance" value="{_vec(settings.environment)}"/>'
-        "</emitter>",
-    ]
+        lens = (settings.aperture * f, f)
     # Lights relative to the camera: key above-left-front, fill right-front, rim behind.
     # A square light of side s at distance d facing the target gives irradiance
     # ~ L s^2 / d^2; a white matte card facing it reflects E / pi = strength.
@@ -566,6 +537,7 @@ def look_scene_xml(
         (settings.fill, settings.fill_color, 1.0 * r + 0.25 * u + 0.8 * b, 1.2),
         (settings.rim, settings.rim_color, 0.35 * r + 0.9 * u - 1.0 * b, 0.6),
     ]
+    shapes = []
     for strength, color, direction, side in lights:
         if strength <= 0:
             continue
@@ -573,37 +545,38 @@ def look_scene_xml(
         c = center + d * direction / np.linalg.norm(direction)
         s = side * size
         radiance = np.asarray(color, float) * strength * math.pi * d**2 / s**2
-        parts.append(_light_xml(c, center, s, radiance, u))
+        shapes.append(_light_xml(c, center, s, radiance, u))
     if settings.floor:
         h = floor_height(aggregate, up)
         fc = center - (float(center @ u) - h) * u
         half = 60.0 * (dist + size)
-        parts += [
+        shapes.append("\n".join([
             '  <shape type="rectangle" id="floor">',
             f'    <transform name="to_world"><scale x="{half:.7g}" y="{half:.7g}"/>'
             f'<lookat origin="{_vec(fc)}" target="{_vec(fc + u)}" up="{_vec(b)}"/></transform>',
             f'    <bsdf type="diffuse"><rgb name="reflectance" '
             f'value="{_vec(settings.floor_color)}"/></bsdf>',
             "  </shape>",
-        ]
-    for i, (name, bsdf) in enumerate(curve_files):
-        parts += [
-            f'  <shape type="linearcurve" id="fibers{i}">',
-            f'    <string name="filename" value={quoteattr(name)}/>',
-            f"    {bsdf}",
-            "  </shape>",
-        ]
-    if ghost is not None:
-        parts += [
-            '  <shape type="ply" id="ghost">',
-            f'    <string name="filename" value={quoteattr(ghost)}/>',
-            '    <bsdf type="mask"><float name="opacity" value="0.08"/>',
-            '      <bsdf type="diffuse"><rgb name="reflectance" value="0.5, 0.5, 0.5"/></bsdf>',
-            "    </bsdf>",
-            "  </shape>",
-        ]
-    parts.append("</scene>")
-    return "\n".join(parts) + "\n"
+        ]))  # fmt: skip
+    return mitsuba_io.scene_document(
+        camera,
+        comment=f"look {settings.name}",
+        max_depth=settings.max_depth,
+        samples=settings.samples,
+        size=size,
+        environment=settings.environment,
+        shapes=shapes,
+        curves=curve_files,
+        ghost=None if ghost is None else (ghost, *_LOOK_GHOST),
+        hide_emitters=True,
+        pixel_format="rgba",
+        lens=lens,
+    )
+
+
+#: The looks' ghost: a little more opaque and greyer than the flat scene's, against their
+#: darker backdrops.
+_LOOK_GHOST = (0.08, (0.5, 0.5, 0.5))
 
 
 def _write_curves(aggregate, folder: Path, settings: Look, camera: Camera, color, radius):
@@ -651,7 +624,12 @@ class _Scene:
         self.variant = choose_variant(variant)
         self._tmp = tempfile.TemporaryDirectory(prefix="fiberfill-look-")
         self.folder = Path(self._tmp.name)
+        mesh = mitsuba_io.ghost_mesh(aggregate) if ghost else None
+        if ghost and mesh is None:
+            raise FiberfillError(mitsuba_io.NO_GHOST)
         if settings.name == "flat":
+            # The flat look is render.mitsuba's scene: its curve files (by colour, its
+            # materials, widened for each camera) are written with the scene, per camera.
             self.flat = mitsuba_io.SceneOptions(
                 view=settings.view,
                 up=up if isinstance(up, str) else "y",
@@ -666,21 +644,11 @@ class _Scene:
                 fov=settings.fov,
                 max_depth=settings.max_depth,
             )
-            if ghost and mitsuba_io.ghost_mesh(aggregate) is None:
-                raise FiberfillError(
-                    "a ghost needs the filled shape's mesh, and this aggregate records none "
-                    "(built-in shape, or the mesh file moved); render without the ghost"
-                )
+            self.mesh = mesh
         else:
             self.curves = _write_curves(aggregate, self.folder, settings, camera, color, radius)
             self.ghost = None
-            if ghost:
-                mesh = mitsuba_io.ghost_mesh(aggregate)
-                if mesh is None:
-                    raise FiberfillError(
-                        "a ghost needs the filled shape's mesh, and this aggregate records "
-                        "none (built-in shape, or the mesh file moved); render without the ghost"
-                    )
+            if mesh is not None:
                 import trimesh
 
                 self.ghost = "ghost.ply"
@@ -696,15 +664,21 @@ class _Scene:
         path = self.folder / "scene.xml"
         t0 = time.perf_counter()
         if s.name == "flat":
-            mitsuba_io.write_scene(self.aggregate, path, self.flat, camera=camera)
-        else:
-            focus = s.focus_distance
-            if s.aperture > 0 and focus is None:
-                focus = focus_distance(self.aggregate, camera)
-            xml = look_scene_xml(
-                self.aggregate, camera, s, self.curves, up=self.up, focus=focus, ghost=self.ghost
+            files, self.curves, self.ghost = mitsuba_io.scene_files(
+                self.aggregate, path.stem, self.flat, camera, self.mesh
             )
-            path.write_text(xml)
+            for name, data in files.items():
+                if isinstance(data, str):
+                    (self.folder / name).write_text(data)
+                else:
+                    (self.folder / name).write_bytes(data)
+        focus = s.focus_distance
+        if s.aperture > 0 and focus is None and s.name != "flat":  # flat has no lens
+            focus = focus_distance(self.aggregate, camera)
+        xml = look_scene_xml(
+            self.aggregate, camera, s, self.curves, up=self.up, focus=focus, ghost=self.ghost
+        )
+        path.write_text(xml)
         scene = mi.load_file(str(path))
         raw = np.array(mi.render(scene, spp=s.samples, seed=seed), dtype=np.float32)
         seconds = time.perf_counter() - t0
