@@ -36,3 +36,24 @@ def test_one_json_conversion_for_every_writer(tmp_path):
     agg = ff.Aggregate(np.zeros((2, 3)), [2], 0.1, 1.0, params={"extra": value})
     ff.write(agg, tmp_path / "a.npz")
     assert ff.read(tmp_path / "a.npz").params["extra"] == want
+
+
+def test_writes_never_set_the_process_umask(tmp_path, monkeypatch):
+    """``os.umask`` is process-wide: swapping it to read it (umask(0), then back) would let
+    another thread (the studio's, a batch's) create a file world-writable meanwhile."""
+    import os
+
+    def refuse(mask):
+        raise AssertionError(f"os.umask({mask:#o}) called while writing")
+
+    umask = os.umask(0o022)  # (the test reads it the racy way, before the write)
+    os.umask(umask)
+    want = 0o666 & ~umask
+    monkeypatch.setattr(os, "umask", refuse)
+    agg = ff.Aggregate(np.zeros((2, 3)), [2], 0.1, 1.0)
+    path = ff.write(agg, tmp_path / "a.npz")
+    assert path.stat().st_mode & 0o777 == want
+    assert _util._umask_from_proc(str(tmp_path / "absent")) is None
+    status = tmp_path / "status"
+    status.write_text("Name:\tpython\nUmask:\t0027\nState:\tR (running)\n")
+    assert _util._umask_from_proc(str(status)) == 0o027

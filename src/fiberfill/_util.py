@@ -140,6 +140,42 @@ def check_finite(name: str, a: np.ndarray) -> None:
         )
 
 
+def _umask_from_proc(status: str = "/proc/self/status") -> int | None:
+    """The umask as Linux reports it (``Umask:`` of ``/proc/self/status``, Linux 4.7+),
+    read without changing it; None where it is not reported."""
+    try:
+        with open(status, encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _umask_at_import() -> int:
+    """The umask where ``/proc`` does not report it: read by setting it and setting it back,
+    once, when fiberfill is imported (before any thread of its own, or of the studio's or
+    a batch's, writes a file)."""
+    umask = _umask_from_proc()
+    if umask is None:
+        umask = os.umask(0o022)
+        os.umask(umask)
+    return umask
+
+
+_UMASK = _umask_at_import()
+
+
+def process_umask() -> int:
+    """The process's umask, for the mode of the files fiberfill writes: read from
+    ``/proc/self/status`` where Linux reports it (so a later ``os.umask`` is followed),
+    else the one read at import. Never set here: ``os.umask`` is process-wide, and
+    swapping it to read it would race with other threads creating files."""
+    umask = _umask_from_proc()
+    return _UMASK if umask is None else umask
+
+
 #: Temporary files are named ``.STEM.tmp-PID-RANDOMSUFFIX``; the tag and the pid let a later
 #: run tell a stale one (its writer is gone) from one being written now.
 TMP_TAG = ".tmp-"
@@ -327,9 +363,7 @@ def atomic_path(path: str | os.PathLike, *, alone: bool = False) -> Iterator[Pat
             tmp = Path(name)
         yield tmp
         # mkstemp makes the file private (0600); give it the mode a plain open() would.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        os.chmod(tmp, 0o666 & ~process_umask())
         if group is None:
             os.replace(tmp, path)
         else:
