@@ -146,6 +146,19 @@ def test_stats_cli_json_text_and_plot(tmp_path, sphere_fill, capsys):
     assert png.stat().st_size > 20_000
 
 
+def test_fibers_of_one_length_are_one_bar(sphere_fill):
+    """Every fiber is 10 long, to their last bits (7.999999999999993 to 8.000000000000009
+    for 8): the length histogram, which the stats plot draws, has one bar, not two either
+    side of an edge at the length itself."""
+    contour = joint_angles(sphere_fill.points, sphere_fill.counts)["contour"]
+    assert 0 < np.ptp(contour) < 1e-9  # one length, but for the last bits
+    hist = stats(sphere_fill, probes=1000)["length"]["histogram"]
+    counts, edges = np.array(hist["counts"]), np.array(hist["edges"])
+    (bar,) = np.flatnonzero(counts)
+    assert counts[bar] == sphere_fill.n_fibers
+    assert edges[bar] < 10.0 < edges[bar + 1]
+
+
 def test_stats_cli_bad_input_is_one_line(tmp_path, capsys):
     assert main(["stats", str(tmp_path / "missing.npz")]) == 2
     err = capsys.readouterr().err.strip()

@@ -213,10 +213,15 @@ def _crimp_stats(agg: Aggregate, angles: dict) -> list[dict]:
 
 
 def _histogram(x, bins=24) -> dict:
+    """Counts of ``x (N,)`` in ``bins`` equal bins over its range. Values all equal (to
+    a millionth: fibers of one length differ in their last bits) get a range 10 % wide
+    around them and an odd number of bins, so that they fall in the middle one: one bar,
+    not two either side of the middle edge."""
     x = np.asarray(x, float)
     lo, hi = float(x.min()), float(x.max())
-    if hi - lo <= 1e-6 * max(abs(hi), 1e-300):  # all equal: one bin's worth around them
+    if hi - lo <= 1e-6 * max(abs(hi), 1e-300):
         lo, hi = lo - 0.05 * abs(lo) - 1e-12, hi + 0.05 * abs(hi) + 1e-12
+        bins += 1 - bins % 2
     counts, edges = np.histogram(x, bins=bins, range=(lo, hi))
     return {"edges": edges.tolist(), "counts": counts.tolist()}
 
