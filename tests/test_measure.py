@@ -113,3 +113,16 @@ def test_every_printed_measure_of_fit_says_what_good_looks_like(capsys):
         assert any(w in line for w in ("good", "lower is", "higher", "0 is")), line
     m = {"uniformity_cv": 0.2, "uniformity_cv_random_fibers": 0.4}
     assert "more even than random fibers" in verdicts(m)["uniformity_cv"]
+
+
+def test_fast_measures_without_a_grid_say_they_ran_at_full():
+    shape = ff.builtin("sphere")
+    agg = ff.fill(shape, 32, resolution=16, rng=2, measures="none")
+    m = ff.fit_measures(shape, agg.points, agg.counts, agg.lengths, level="fast")
+    assert m["measures_level"] == "full" and m["measures_level_asked"] == "fast"
+    assert "no grid" in m["measures_level_reason"]
+    grid = ff.sdf_grid(shape, resolution=16, max_fiber_length=10.0)
+    m = ff.fit_measures(shape, agg.points, agg.counts, agg.lengths, level="fast", grid=grid)
+    assert m["measures_level"] == "fast" and "measures_level_asked" not in m
+    with pytest.raises(ff.FiberfillError, match="use full or fast"):
+        ff.fit_measures(shape, agg.points, agg.counts, agg.lengths, level="none")

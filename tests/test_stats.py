@@ -111,7 +111,7 @@ def test_solid_points_match_brute_force():
 
 @pytest.fixture(scope="module")
 def sphere_fill():
-    return ff.fill(ff.builtin("sphere"), 1500, radius=0.2, rng=7, measure=False)
+    return ff.fill(ff.builtin("sphere"), 1500, radius=0.2, rng=7, measures="none")
 
 
 def test_porosity_and_fill_grid_agree_with_the_volume_fraction(sphere_fill):
@@ -146,6 +146,19 @@ def test_stats_cli_json_text_and_plot(tmp_path, sphere_fill, capsys):
     assert png.stat().st_size > 20_000
 
 
+def test_fibers_of_one_length_are_one_bar(sphere_fill):
+    """Every fiber is 10 long, to their last bits (7.999999999999993 to 8.000000000000009
+    for 8): the length histogram, which the stats plot draws, has one bar, not two either
+    side of an edge at the length itself."""
+    contour = joint_angles(sphere_fill.points, sphere_fill.counts)["contour"]
+    assert 0 < np.ptp(contour) < 1e-9  # one length, but for the last bits
+    hist = stats(sphere_fill, probes=1000)["length"]["histogram"]
+    counts, edges = np.array(hist["counts"]), np.array(hist["edges"])
+    (bar,) = np.flatnonzero(counts)
+    assert counts[bar] == sphere_fill.n_fibers
+    assert edges[bar] < 10.0 < edges[bar + 1]
+
+
 def test_stats_cli_bad_input_is_one_line(tmp_path, capsys):
     assert main(["stats", str(tmp_path / "missing.npz")]) == 2
     err = capsys.readouterr().err.strip()
@@ -166,7 +179,7 @@ def test_stats_on_a_real_mesh(tmp_path):
     from conftest import mesh_path
 
     shape = ff.load_mesh(mesh_path("stanford-bunny-closed-3k.off"), scale_to=50)
-    agg = ff.fill(shape, 300, rng=8, resolution=64, measure=False)
+    agg = ff.fill(shape, 300, rng=8, resolution=64, measures="none")
     s = stats(agg, probes=5000)  # the mesh is reloaded from the aggregate's parameters
     assert s["shape_note"] is None
     assert s["porosity"]["shape_volume"] == pytest.approx(shape_volume(shape), rel=0.05)

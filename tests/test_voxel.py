@@ -45,7 +45,7 @@ def box_fill():
     """Straight fibers without overlap in a box: the union of their capsules is their
     volume plus the end caps, exactly."""
     return ff.fill(ff.builtin("box"), crimp="t1a", length=25.0, radius=0.5, fill_fraction=0.02,
-                   no_overlap=True, rng=2, measure=False)  # fmt: skip
+                   no_overlap=True, rng=2, measures="none")  # fmt: skip
 
 
 def test_solid_fraction_matches_the_volume_fraction(box_fill):
@@ -137,7 +137,7 @@ def test_shape_label_on_a_real_mesh():
     from conftest import mesh_path
 
     shape = ff.load_mesh(mesh_path("stanford-bunny-closed-3k.off"), scale_to=50)
-    agg = ff.fill(shape, 200, rng=4, resolution=64, measure=False)
+    agg = ff.fill(shape, 200, rng=4, resolution=64, measures="none")
     im = voxelize(agg, 0.4, shape=shape)
     want = abs(trimesh.Trimesh(shape.vertices, shape.faces).volume)
     got = np.count_nonzero(im.values > 0) * 0.4**3
@@ -226,3 +226,18 @@ def test_voxelize_takes_odd_segments_without_crashing():
     image = np.zeros((20, 20, 20), np.uint8)
     mk.voxelize_capsules(image, pts, starts, rad, np.full(3, -1.0), 0.2, 1)
     assert 0 < image.sum() < image.size
+
+
+def test_the_shape_test_grid_follows_the_fill_or_the_library_default(monkeypatch):
+    import trimesh
+
+    from fiberfill import sdf
+    from fiberfill.voxel import ShapeTest
+
+    box = trimesh.creation.box(extents=(10.0, 10.0, 10.0))
+    mesh = ff.Mesh(box.vertices, box.faces)
+    agg = ff.Aggregate(np.zeros((2, 3)), [2], 0.1, 1.0)
+    monkeypatch.setattr(sdf, "DEFAULT_RESOLUTION", 20)
+    assert ShapeTest.of(agg, mesh).grid.info["resolution"] == 20  # no fill: the default
+    agg.params["resolution"] = 24
+    assert ShapeTest.of(agg, mesh).grid.info["resolution"] == 24  # the fill's own

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import json
+import math
 import os
 import signal
 import stat
@@ -19,6 +21,32 @@ import numpy as np
 MAX_COORDINATE = 1e12
 #: The largest fiber radius (the largest shape fiberfill takes; its square stays finite).
 MAX_RADIUS = 1e9
+
+
+#: Where Linux says how much memory can be allocated (``available_memory``).
+MEMINFO = "/proc/meminfo"
+
+
+def available_memory(meminfo: str | None = None) -> int | None:
+    """Bytes the kernel says can be allocated without swapping (``MemAvailable`` of
+    ``meminfo``, default ``MEMINFO``: free memory plus the page cache it can drop), else
+    the free pages (``SC_AVPHYS_PAGES``), or None where neither is known. Every memory
+    guard (a fill, a voxel image, an .npz read) reads this one.
+
+    ``SC_AVPHYS_PAGES`` counts free pages only, which on a machine that has read a few
+    files is far less than what can be used: it is the fallback, not the measure.
+    """
+    try:
+        with open(MEMINFO if meminfo is None else meminfo, encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
 
 
 class FiberfillError(ValueError):
@@ -67,6 +95,35 @@ def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
     raise FiberfillError(f"rng must be a numpy Generator, an int seed or None, got {rng!r}")
 
 
+def json_safe(value):
+    """``value`` as strict JSON data: numpy arrays and scalars made plain, tuples made
+    lists, keys made strings, NaN and infinity made None (every JSON reader loads it).
+    The one conversion for every JSON fiberfill writes (.npz params and measures, USD,
+    Alembic and glTF metadata; the batch records and the studio's messages should use it).
+
+    Examples
+    --------
+    >>> json_safe({"n": np.int64(3), "t": float("nan"), "xs": np.arange(2.0)})
+    {'n': 3, 't': None, 'xs': [0.0, 1.0]}
+    """
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return json_safe(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def json_text(value) -> str:
+    """Strict JSON text of ``value`` (see ``json_safe``)."""
+    return json.dumps(json_safe(value), allow_nan=False)
+
+
 def check_finite(name: str, a: np.ndarray) -> None:
     """Raise if ``a`` holds NaN or infinity."""
     bad = ~np.isfinite(a)
@@ -74,6 +131,42 @@ def check_finite(name: str, a: np.ndarray) -> None:
         raise FiberfillError(
             f"{name} has {int(bad.sum())} NaN or infinite values; all values must be finite"
         )
+
+
+def _umask_from_proc(status: str = "/proc/self/status") -> int | None:
+    """The umask as Linux reports it (``Umask:`` of ``/proc/self/status``, Linux 4.7+),
+    read without changing it; None where it is not reported."""
+    try:
+        with open(status, encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _umask_at_import() -> int:
+    """The umask where ``/proc`` does not report it: read by setting it and setting it back,
+    once, when fiberfill is imported (before any thread of its own, or of the studio's or
+    a batch's, writes a file)."""
+    umask = _umask_from_proc()
+    if umask is None:
+        umask = os.umask(0o022)
+        os.umask(umask)
+    return umask
+
+
+_UMASK = _umask_at_import()
+
+
+def process_umask() -> int:
+    """The process's umask, for the mode of the files fiberfill writes: read from
+    ``/proc/self/status`` where Linux reports it (so a later ``os.umask`` is followed),
+    else the one read at import. Never set here: ``os.umask`` is process-wide, and
+    swapping it to read it would race with other threads creating files."""
+    umask = _umask_from_proc()
+    return _UMASK if umask is None else umask
 
 
 #: Temporary files are named ``.STEM.tmp-PID-RANDOMSUFFIX``; the tag and the pid let a later
@@ -263,9 +356,7 @@ def atomic_path(path: str | os.PathLike, *, alone: bool = False) -> Iterator[Pat
             tmp = Path(name)
         yield tmp
         # mkstemp makes the file private (0600); give it the mode a plain open() would.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        os.chmod(tmp, 0o666 & ~process_umask())
         if group is None:
             os.replace(tmp, path)
         else:

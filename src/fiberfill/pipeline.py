@@ -12,15 +12,15 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import os
 import time
+import warnings
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from . import crimp as _crimp
 from ._threads import with_threads
-from ._util import FiberfillError, as_rng, small_pages
+from ._util import FiberfillError, as_rng, available_memory, small_pages
 from .aggregate import Aggregate
 from .contact import ContactParams, resolve_contacts
 from .crimp import FiberKind, crimped_fibers, split_count
@@ -60,26 +60,6 @@ _BYTES_PER_VERTEX = 160
 def fiber_memory_bytes(n_vertices_total: int) -> int:
     """Working memory a fill of that many vertices needs, roughly."""
     return int(n_vertices_total) * _BYTES_PER_VERTEX
-
-
-def available_memory(meminfo: str = "/proc/meminfo") -> int | None:
-    """Bytes the kernel says can be allocated without swapping (``MemAvailable``: free
-    memory plus the page cache it can drop), or None where that is not known.
-
-    ``SC_AVPHYS_PAGES`` counts free pages only, which on a machine that has read a few
-    files is far less than what a fill can use.
-    """
-    try:
-        with open(meminfo, encoding="ascii") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 def check_memory(n_fibers: int, n_vertices: int, have: int | None = None) -> None:
@@ -415,6 +395,27 @@ def _contact_params(contact_params, gap):
     return dataclasses.replace(cp, gap=gap)
 
 
+def _measure_level(measures, measure) -> str:
+    """The measure level of ``fill``'s ``measures`` or its deprecated ``measure``, never
+    one silently over the other."""
+    if measure is not None:
+        if measures is not None:
+            raise FiberfillError(
+                f"measures is {measures!r} and measure is {measure!r}; give only measures "
+                "(measure is its older spelling)"
+            )
+        warnings.warn(
+            "fill(measure=...) is deprecated; give measures='fast' or measures='none'",
+            DeprecationWarning,
+            stacklevel=5,  # past fill's two decorators, at its caller
+        )
+        measures = "fast" if measure else "none"
+    measures = "fast" if measures is None else measures
+    if measures not in MEASURE_LEVELS:
+        raise FiberfillError(f"measures is {measures!r}; use one of {', '.join(MEASURE_LEVELS)}")
+    return measures
+
+
 @small_pages()
 @with_threads
 def fill(
@@ -433,7 +434,7 @@ def fill(
     sdf_cache: bool = True,
     grid: SDFGrid | None = None,
     rng: np.random.Generator | int | None = None,
-    measures: str = "fast",
+    measures: str | None = None,
     measure: bool | None = None,
     progress: Callable[[str, float], None] | None = None,
     no_overlap: bool = False,
@@ -471,13 +472,14 @@ def fill(
         A prebuilt grid (reuse it across fills of the same shape).
     rng : Generator, int or None
         Seed. None draws one, which is recorded in ``params["seed"]``.
-    measures : {"fast", "full", "none"}
-        The exact-distance measures of SPEC §7 (``measure.MEASURE_LEVELS``): ``"fast"``
-        reads samples sized to cost less than the fill and records their error,
-        ``"full"`` reads up to ``measure.MAX_EXACT_VERTICES`` vertices, ``"none"`` only
-        the counts, timings and volume fraction.
+    measures : {"fast", "full", "none"}, optional
+        The exact-distance measures of SPEC §7 (``measure.MEASURE_LEVELS``; default
+        ``"fast"``): ``"fast"`` reads samples sized to cost less than the fill and records
+        their error, ``"full"`` reads up to ``measure.MAX_EXACT_VERTICES`` vertices,
+        ``"none"`` only the counts, timings and volume fraction.
     measure : bool, optional
-        Older spelling: False is ``measures="none"``.
+        Deprecated (a DeprecationWarning): the older spelling of ``measures``, True is
+        ``"fast"`` and False ``"none"``. Giving both is an error.
     progress : callable, optional
         ``progress(stage, fraction)`` with stage ``"grid"``, ``"fit"`` or ``"contact"``.
     no_overlap : bool
@@ -517,10 +519,7 @@ def fill(
     >>> agg.points.shape
     (2048, 3)
     """
-    if measure is not None:
-        measures = "fast" if measure else "none"
-    if measures not in MEASURE_LEVELS:
-        raise FiberfillError(f"measures is {measures!r}; use one of {', '.join(MEASURE_LEVELS)}")
+    measures = _measure_level(measures, measure)
     kinds = fiber_kinds(kinds, crimp=crimp, length=length, n_vertices=n_vertices,
                         radius=radius, color=color)  # fmt: skip
     fit_params = FitParams() if fit_params is None else fit_params

@@ -43,8 +43,9 @@ MIN_BEND_FOR_TWIST = 0.05
 
 def saved_shape(agg: Aggregate) -> Shape:
     """The shape ``agg`` was filled in, rebuilt from ``agg.params["shape"]``
-    (``shapes.shape_from_description``: a built-in shape by name, or the recorded mesh
-    mapped onto its recorded bounds). Raises FiberfillError when neither works.
+    (``shapes.shape_from_description``: an analytic shape with its recorded parameters,
+    or the recorded built-in mesh or file, scaled as recorded and checked against the
+    recorded digest). Raises FiberfillError when it cannot be rebuilt.
     """
     from .shapes import shape_from_description
 
@@ -212,10 +213,15 @@ def _crimp_stats(agg: Aggregate, angles: dict) -> list[dict]:
 
 
 def _histogram(x, bins=24) -> dict:
+    """Counts of ``x (N,)`` in ``bins`` equal bins over its range. Values all equal (to
+    a millionth: fibers of one length differ in their last bits) get a range 10 % wide
+    around them and an odd number of bins, so that they fall in the middle one: one bar,
+    not two either side of the middle edge."""
     x = np.asarray(x, float)
     lo, hi = float(x.min()), float(x.max())
-    if hi - lo <= 1e-6 * max(abs(hi), 1e-300):  # all equal: one bin's worth around them
+    if hi - lo <= 1e-6 * max(abs(hi), 1e-300):
         lo, hi = lo - 0.05 * abs(lo) - 1e-12, hi + 0.05 * abs(hi) + 1e-12
+        bins += 1 - bins % 2
     counts, edges = np.histogram(x, bins=bins, range=(lo, hi))
     return {"edges": edges.tolist(), "counts": counts.tolist()}
 
@@ -468,7 +474,7 @@ def stats(
     Examples
     --------
     >>> import fiberfill as ff
-    >>> agg = ff.fill(ff.builtin("sphere"), 64, rng=1, measure=False)
+    >>> agg = ff.fill(ff.builtin("sphere"), 64, rng=1, measures="none")
     >>> s = ff.stats(agg, probes=5000)
     >>> round(sum(s["orientation"]["eigenvalues"]), 6)
     1.0
