@@ -298,7 +298,7 @@ def test_recipe_toml_loads_back_to_the_same_aggregate(client, tmp_path):
     (tmp_path / "r.toml").write_bytes(toml.content)
     recipe = ff.load_recipe(tmp_path / "r.toml")
     assert recipe.kinds[0].crimp.name == "t1g" and recipe.kinds[0].radius == 0.08
-    a = ff.fill(ff.builtin("sphere"), 128, kinds=recipe.kinds, rng=7, measure=False)
+    a = ff.fill(ff.builtin("sphere"), 128, kinds=recipe.kinds, rng=7, measures="none")
     r = post(client, "/api/export", {"settings": case, "format": ".npz"})
     (tmp_path / "s.npz").write_bytes(r.content)
     b = ff.read(tmp_path / "s.npz")

@@ -15,7 +15,7 @@ import re
 import sys
 
 from .. import settings
-from .._util import FiberfillError
+from .._util import FiberfillError, json_text
 
 EPILOG_FILL = """\
 examples:
@@ -263,7 +263,7 @@ def cmd_fill(args) -> int:
         return 3
     agg = run.aggregate
     if args.json:
-        print(json.dumps({"measures": agg.measures, "params": agg.params, "outputs": run.written}))
+        print(json_text({"measures": agg.measures, "params": agg.params, "outputs": run.written}))
         return 0
     if not args.quiet:
         print(f"filled {run.shape.name} with {agg.n_fibers} fibers (seed {agg.params['seed']})")
@@ -335,7 +335,7 @@ def cmd_info(args) -> int:
         with writing(plan):
             plot_convergence(agg, args.plot, title=args.file)
     if args.json:
-        print(json.dumps({"measures": agg.measures, "params": agg.params}))
+        print(json_text({"measures": agg.measures, "params": agg.params}))
         return 0
     shape = agg.params.get("shape", {}).get("name", "?")
     print(f"{args.file}: {agg.n_fibers} fibers, {len(agg.points)} vertices, shape {shape}")

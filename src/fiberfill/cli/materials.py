@@ -5,10 +5,9 @@ Parsing and printing only; the numbers come from ``stats.stats``.
 
 from __future__ import annotations
 
-import json
 import sys
 
-from .._util import FiberfillError
+from .._util import FiberfillError, json_text
 
 
 def add_parser(sub) -> None:
@@ -63,7 +62,7 @@ def run(args) -> int:
 
         plot_stats(agg, s, args.plot, title=args.file)
     if args.json:
-        print(json.dumps(s))
+        print(json_text(s))
         return 0
     out = sys.stdout
     ev = s["orientation"]["eigenvalues"]
