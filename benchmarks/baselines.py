@@ -106,7 +106,10 @@ def rejection_fill(local, n, grid, bounds, rng, *, max_draws_per_fiber=20000, ba
 
     Returns points (of the accepted fibers), accepted mask, draws, seconds.
     """
-    from fiberfill import _kernels
+    try:
+        from fiberfill.kernels import fit as _kernels
+    except ImportError:  # a tree from before fiberfill.kernels
+        from fiberfill import _kernels
 
     t0 = time.perf_counter()
     f = len(local) // n

@@ -28,7 +28,12 @@ import json, sys, time
 t0 = time.perf_counter()
 import fiberfill.cli  # noqa: F401  (what the command imports)
 import fiberfill as ff
-from fiberfill import _kernels, io
+from fiberfill import io
+
+try:
+    from fiberfill.kernels import fit as _kernels
+except ImportError:  # a tree from before fiberfill.kernels
+    from fiberfill import _kernels
 t1 = time.perf_counter()
 getattr(_kernels, "warm_up", lambda: None)()  # numba's kernel load (older trees)
 t2 = time.perf_counter()

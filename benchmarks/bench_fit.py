@@ -73,7 +73,10 @@ def main():
     # Fiber generation at a million fibers: the first version's numpy loop vs the kernel.
     from baselines import crimp_numpy
 
-    from fiberfill import _kernels
+    try:
+        from fiberfill.kernels import fit as _kernels
+    except ImportError:  # a tree from before fiberfill.kernels
+        from fiberfill import _kernels
 
     rng = np.random.default_rng(0)
     nf = 1 << 20

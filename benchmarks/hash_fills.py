@@ -85,6 +85,7 @@ def cases(quick: bool):
             rng=2,
         ),
     )
+
     # Straight fibers: parallel segments, the near-parallel branch of the segment distance
     # (the contact pass and the stats' contacts).
     def straight():

@@ -14,10 +14,10 @@ import pytest
 import reference
 
 import fiberfill as ff
-from fiberfill import _contact_kernels as ck
 from fiberfill._threads import using_threads
 from fiberfill.contact import ContactParams, contact_state, resolve_contacts
 from fiberfill.fit import FitParams
+from fiberfill.kernels import contact as ck
 
 #: Distances are compared with this slack (float rounding of the segment distance).
 TOL = 1e-9
@@ -252,7 +252,7 @@ def test_fill_no_overlap_reports_progress():
 SCRIPT = textwrap.dedent(
     """
     import hashlib, numpy as np, fiberfill as ff
-    from fiberfill import _contact_kernels as ck
+    from fiberfill.kernels import contact as ck
     # Every kernel splits its work between the threads, however little it has.
     ck.SERIAL_POINTS = ck.SERIAL_VERTICES = ck.SERIAL_SAMPLES = 0
     agg = ff.fill(ff.Sphere(radius=6.0), 80, length=6.0, n_vertices=16, radius=0.15,

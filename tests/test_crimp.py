@@ -127,7 +127,7 @@ def test_split_count_is_exact():
 def test_crimp_kernel_matches_reference():
     from reference import crimp
 
-    from fiberfill import _kernels
+    from fiberfill.kernels import fit as _kernels
 
     rng = np.random.default_rng(9)
     theta, phi = rng.uniform(-0.5, 0.5, (7, 10)), rng.uniform(-1, 1, (7, 10))
@@ -139,8 +139,8 @@ def test_crimp_kernel_matches_reference():
 
 def test_crimp_kernel_on_one_two_and_three_threads_agree():
     # Above SERIAL_BELOW vertices the kernel cuts its fibers into chunks on threads.
-    from fiberfill import _kernels
     from fiberfill._threads import using_threads
+    from fiberfill.kernels import fit as _kernels
 
     rng = np.random.default_rng(3)
     count = _kernels.SERIAL_BELOW // 16 + 300
@@ -154,7 +154,7 @@ def test_crimp_kernel_on_one_two_and_three_threads_agree():
 
 
 def test_crimp_kernel_refuses_bad_input():
-    from fiberfill import _kernels
+    from fiberfill.kernels import fit as _kernels
 
     theta = np.zeros((3, 4))
     bad = [

@@ -11,9 +11,9 @@ import pytest
 from reference import covered, fit_one, pose, trilinear
 
 import fiberfill as ff
-from fiberfill import _kernels
 from fiberfill.crimp import crimped_fibers
 from fiberfill.fit import fit, spatial_order
+from fiberfill.kernels import fit as _kernels
 from fiberfill.place import random_rotations
 
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fiberfill import _contact_kernels as ck
-from fiberfill import _material_kernels as mk
+from fiberfill.kernels import contact as ck
+from fiberfill.kernels import material as mk
 
 
 def _brute(p0, p1, q0, q1, n=2001):

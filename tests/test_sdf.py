@@ -12,7 +12,8 @@ import reference_sdf as ref
 import trimesh
 
 import fiberfill as ff
-from fiberfill import _sdf_kernels, sdf
+from fiberfill import sdf
+from fiberfill.kernels import sdf as _sdf_kernels
 
 ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "meshes"
@@ -399,7 +400,7 @@ def test_kernel_guards_reject_bad_input():
 
 
 def test_no_numba():
-    import fiberfill._sdf_kernels as mod
+    import fiberfill.kernels.sdf as mod
 
     assert "numba" not in Path(mod.__file__).read_text()
 

@@ -7,9 +7,9 @@ import pytest
 import reference
 
 import fiberfill as ff
-from fiberfill import _material_kernels as mk
 from fiberfill.cli import main
 from fiberfill.crimp import PRESETS, crimped_fibers
+from fiberfill.kernels import material as mk
 from fiberfill.place import placement, random_rotations
 from fiberfill.stats import contact_pairs, joint_angles, orientation_tensor, solid_share, stats
 

@@ -164,8 +164,8 @@ def test_voxels_do_not_depend_on_the_thread_count():
 def test_relabel_boxes_matches_the_reference_on_any_thread_count():
     import reference_materials
 
-    from fiberfill import _material_kernels as mk
     from fiberfill._threads import using_threads
+    from fiberfill.kernels import material as mk
 
     gen = np.random.default_rng(6)
     image = gen.integers(0, 3, (40, 33, 29)).astype(np.uint8)
@@ -182,7 +182,7 @@ def test_relabel_boxes_matches_the_reference_on_any_thread_count():
 
 
 def test_voxel_kernels_refuse_bad_images_and_indices():
-    from fiberfill import _material_kernels as mk
+    from fiberfill.kernels import material as mk
 
     pts = np.array([[0.0, 0, 0], [1, 1, 1], [2, 0, 1]])
     starts, rad, lo = np.array([0, 1]), np.array([0.3, 0.3]), np.full(3, -1.0)
@@ -217,7 +217,7 @@ def test_voxel_kernels_refuse_bad_images_and_indices():
 
 
 def test_voxelize_takes_odd_segments_without_crashing():
-    from fiberfill import _material_kernels as mk
+    from fiberfill.kernels import material as mk
 
     pts = np.array([[0.0, 0, 0], [np.nan, 1, 1], [1e300, 0, 1], [2, -1e300, 1], [1, 1, 1],
                     [1, 1, 1], [1, 1, 3]])  # fmt: skip

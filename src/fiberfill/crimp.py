@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _kernels
 from ._util import MAX_RADIUS, FiberfillError, as_rng
+from .kernels import fit as _kernels
 
 __all__ = ["Crimp", "Lengths", "FiberKind", "PRESETS", "preset", "crimped_fibers", "split_count"]
 

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _kernels
 from ._util import FiberfillError
 from .aggregate import fiber_offsets, vertex_index
+from .kernels import fit as _kernels
 from .place import interior_points, random_rotations
 
 __all__ = ["FitParams", "FitResult", "fit", "MISFIT_POLICIES"]

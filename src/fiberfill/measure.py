@@ -23,9 +23,9 @@ import math
 
 import numpy as np
 
-from . import _kernels
 from ._util import FiberfillError
 from .aggregate import fiber_offsets, vertex_index
+from .kernels import fit as _kernels
 from .shapes import Mesh, PointCloud, Shape
 
 __all__ = [

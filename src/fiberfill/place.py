@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _kernels
 from ._util import FiberfillError
 from .aggregate import fiber_offsets
+from .kernels import fit as _kernels
 
 __all__ = ["interior_points", "random_rotations", "placement"]
 

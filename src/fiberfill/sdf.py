@@ -33,9 +33,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import _kernels, _sdf_kernels
 from . import cache as _cache
 from ._util import FiberfillError
+from .kernels import fit as _kernels
+from .kernels import sdf as _sdf_kernels
 from .shapes import Mesh, PointCloud, Shape
 
 __all__ = ["SDFGrid", "sdf_grid", "grid_padding", "METHODS", "dense_surface"]

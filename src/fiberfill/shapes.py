@@ -580,7 +580,7 @@ class PointCloud(Shape):
 
     def sdf(self, points: np.ndarray) -> np.ndarray:
         """The paper's signed distance (nearest point and its normal) at ``points (N, 3)``."""
-        from ._sdf_kernels import nearest_vertex_sdf
+        from .kernels.sdf import nearest_vertex_sdf
 
         points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         return nearest_vertex_sdf(points, self.points, self.normals, self.nearest(points))

@@ -18,9 +18,9 @@ import time
 
 import numpy as np
 
-from . import _material_kernels as _mk
 from ._util import FiberfillError, as_rng
 from .aggregate import Aggregate, segment_pairs
+from .kernels import material as _mk
 from .shapes import Shape
 from .voxel import ShapeTest
 

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _material_kernels as _mk
 from ._util import FiberfillError, available_memory
 from .aggregate import Aggregate, segment_pairs
+from .kernels import material as _mk
 from .shapes import Mesh, PointCloud, Shape
 
 __all__ = [

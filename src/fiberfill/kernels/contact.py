@@ -24,8 +24,8 @@ import math
 
 import numpy as np
 
-from . import _core
-from ._threads import threads
+from .. import _core
+from .._threads import threads
 
 #: Below this many points the cheap passes (``midpoints``, ``bounds``, ``segment_hash``) run
 #: on one thread: a few nanoseconds a point, against 0.03 to 0.1 ms to start the threads.

@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from . import _core
-from ._threads import threads
+from .. import _core
+from .._threads import threads
 
 __all__ = [
     "segment_distance",

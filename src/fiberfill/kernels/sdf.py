@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from . import _core
-from ._threads import threads
+from .. import _core
+from .._threads import threads
 
 #: The most items (triangles, points) a band kernel indexes: its index grid is int32.
 MAX_ITEMS = 2**31 - 1

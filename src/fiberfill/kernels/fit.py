@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from . import _core, _threads
+from .. import _core, _threads
 
 #: Below this many points a kernel runs on one thread: starting threads costs more than
 #: it saves, and on a busy machine a parallel run waits for its slowest thread.
