@@ -19,7 +19,7 @@ import argparse
 from _common import mesh, timed, write_section
 
 import fiberfill as ff
-from fiberfill.voxel import voxelize
+from fiberfill.beyond.voxel import voxelize
 
 
 def _row(label, fibers, seconds, extra=""):

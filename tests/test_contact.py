@@ -15,7 +15,7 @@ import reference
 
 import fiberfill as ff
 from fiberfill._threads import using_threads
-from fiberfill.contact import ContactParams, contact_state, resolve_contacts
+from fiberfill.beyond.contact import ContactParams, contact_state, resolve_contacts
 from fiberfill.fit import FitParams
 from fiberfill.kernels import contact as ck
 
@@ -266,7 +266,7 @@ SCRIPT = textwrap.dedent(
     print(hashlib.sha256(agg.points.tobytes()).hexdigest(), agg.n_fibers,
           m["contact_rounds"], m["contact_moved"], m["overlapping_fibers"])
     # Two rounds, then the collective relaxation (issue 14).
-    from fiberfill.contact import ContactParams
+    from fiberfill.beyond.contact import ContactParams
     agg = ff.fill(ff.Sphere(radius=6.0), 80, length=6.0, n_vertices=16, radius=0.15,
                   no_overlap=True, resolution=32, rng=5, measures="none",
                   contact_params=ContactParams(max_rounds=2))

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import fiberfill as ff
+from fiberfill.beyond.density import DepthProfile, VolumeDensity, load_density_volume
 from fiberfill.cli import main
-from fiberfill.density import DepthProfile, VolumeDensity, load_density_volume
 from fiberfill.place import interior_points
 
 SPHERE = ff.builtin("sphere")  # radius 25: depths 0 to 25

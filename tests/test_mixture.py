@@ -10,8 +10,8 @@ import pytest
 
 import fiberfill as ff
 from fiberfill import cli
+from fiberfill.beyond.mixture import load_recipe, parse_recipe, recipe_names
 from fiberfill.crimp import FiberKind, split_count
-from fiberfill.mixture import load_recipe, parse_recipe, recipe_names
 from fiberfill.pipeline import count_for
 
 SHAPE = ff.Sphere(radius=10.0)

@@ -5,8 +5,8 @@ import pytest
 from conftest import mesh_path
 
 import fiberfill as ff
+from fiberfill.beyond.parts import fill_parts, mesh_parts
 from fiberfill.cli import main
-from fiberfill.parts import fill_parts, mesh_parts
 
 
 @pytest.fixture(scope="module")

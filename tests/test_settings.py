@@ -34,7 +34,7 @@ def test_the_command_lines_options_are_the_schemas(command):
 
 
 def test_defaults_are_read_from_the_library():
-    from fiberfill.contact import ContactParams
+    from fiberfill.beyond.contact import ContactParams
     from fiberfill.fit import FitParams
     from fiberfill.pipeline import DEFAULT_COUNT
     from fiberfill.sdf import DEFAULT_RESOLUTION
@@ -118,7 +118,7 @@ def test_blender_properties_come_from_the_schema():
 
 
 def test_recipe_kind_keys_are_the_schemas():
-    from fiberfill import mixture
+    from fiberfill.beyond import mixture
 
     assert mixture._KIND_KEYS is settings.RECIPE_KIND_KEYS
     fiber = {"crimp", "length", "vertices", "radius"}

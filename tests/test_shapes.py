@@ -93,7 +93,7 @@ def test_every_shape_comes_back_from_its_description(kind, tmp_path):
 
 @pytest.mark.parametrize("kind", SHAPES)
 def test_every_shape_comes_back_from_a_saved_aggregate(kind, tmp_path):
-    from fiberfill.stats import saved_shape
+    from fiberfill.beyond.stats import saved_shape
 
     shape = SHAPES[kind](tmp_path)
     lo, hi = shape.bounds

@@ -7,11 +7,17 @@ import pytest
 import reference
 
 import fiberfill as ff
+from fiberfill.beyond.stats import (
+    contact_pairs,
+    joint_angles,
+    orientation_tensor,
+    solid_share,
+    stats,
+)
 from fiberfill.cli import main
 from fiberfill.crimp import PRESETS, crimped_fibers
 from fiberfill.kernels import material as mk
 from fiberfill.place import placement, random_rotations
-from fiberfill.stats import contact_pairs, joint_angles, orientation_tensor, solid_share, stats
 
 
 def _posed(preset, count, rng, length=10.0, spread=20.0):

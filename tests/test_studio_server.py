@@ -186,7 +186,7 @@ def test_render_size_beyond_the_limit_is_refused(client):
 
 def test_schema_is_the_settings_schema_with_the_librarys_defaults():
     from fiberfill import settings as schema_module
-    from fiberfill.contact import ContactParams
+    from fiberfill.beyond.contact import ContactParams
     from fiberfill.fit import FitParams
     from fiberfill.pipeline import DEFAULT_COUNT
     from fiberfill.sdf import DEFAULT_RESOLUTION

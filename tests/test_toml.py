@@ -5,7 +5,7 @@ import pytest
 
 import fiberfill as ff
 from fiberfill._toml import key_lines
-from fiberfill.mixture import parse_recipe
+from fiberfill.beyond.mixture import parse_recipe
 
 DOC = """\
 # a jobs file or a recipe

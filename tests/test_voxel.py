@@ -10,9 +10,9 @@ import pytest
 import reference
 
 import fiberfill as ff
+from fiberfill.beyond.stats import stats
+from fiberfill.beyond.voxel import FIBER, INSIDE, voxelize
 from fiberfill.cli import main
-from fiberfill.stats import stats
-from fiberfill.voxel import FIBER, INSIDE, voxelize
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -232,7 +232,7 @@ def test_the_shape_test_grid_follows_the_fill_or_the_library_default(monkeypatch
     import trimesh
 
     from fiberfill import sdf
-    from fiberfill.voxel import ShapeTest
+    from fiberfill.beyond.voxel import ShapeTest
 
     box = trimesh.creation.box(extents=(10.0, 10.0, 10.0))
     mesh = ff.Mesh(box.vertices, box.faces)

@@ -17,13 +17,15 @@ from . import _threads  # first: it checks FIBERFILL_THREADS  # noqa: F401
 from ._util import FiberfillError
 from .aggregate import Aggregate
 from .batch import batch
-from .contact import ContactParams, resolve_contacts
+from .beyond.contact import ContactParams, resolve_contacts
+from .beyond.density import DepthProfile, VolumeDensity, load_density_volume
+from .beyond.mixture import Recipe, load_recipe, recipe_names
+from .beyond.stats import stats
+from .beyond.voxel import voxelize
 from .crimp import PRESETS, Crimp, FiberKind, Lengths, crimped_fibers, preset
-from .density import DepthProfile, VolumeDensity, load_density_volume
 from .fit import FitParams
 from .io import read, write
 from .measure import fit_measures
-from .mixture import Recipe, load_recipe, recipe_names
 from .pipeline import count_for, fill
 from .sdf import SDFGrid, sdf_grid
 from .shapes import (
@@ -41,8 +43,6 @@ from .shapes import (
     load_point_cloud,
     shape_from_spec,
 )
-from .stats import stats
-from .voxel import voxelize
 
 __version__ = "0.1.0"
 

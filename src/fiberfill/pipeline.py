@@ -22,7 +22,7 @@ from . import crimp as _crimp
 from ._threads import with_threads
 from ._util import FiberfillError, as_rng, available_memory, small_pages
 from .aggregate import Aggregate
-from .contact import ContactParams, resolve_contacts
+from .beyond.contact import ContactParams, resolve_contacts
 from .crimp import FiberKind, crimped_fibers, split_count
 from .fit import FitParams, fit
 from .measure import MEASURE_LEVELS, fit_measures

@@ -109,7 +109,7 @@ def recipe_kinds(args):
     """The fiber kinds of ``--recipe`` (None without one)."""
     if not args.recipe:
         return None
-    from .mixture import load_recipe
+    from .beyond.mixture import load_recipe
 
     return load_recipe(args.recipe).kinds
 
@@ -171,7 +171,7 @@ def write_output(agg, out, args, shape) -> None:
 
 def saved_shape(agg):
     """The shape an aggregate was filled in (for --with-shape and --voxel-shape)."""
-    from .stats import saved_shape as rebuild
+    from .beyond.stats import saved_shape as rebuild
 
     try:
         return rebuild(agg)
@@ -186,7 +186,7 @@ def check_voxel_outputs(outputs, args, lo, hi, radii) -> None:
     inside); ``radii``: the fibers' radii.
     """
     from . import io
-    from .voxel import voxel_plan
+    from .beyond.voxel import voxel_plan
 
     if not any(Path(o).suffix.lower() in io.VOXEL_SUFFIXES for o in outputs):
         if args.voxel_size is not None or args.voxel_shape:
@@ -218,7 +218,7 @@ def _check_density(args) -> None:
 
 
 def _density_field(args, shape):
-    from .density import DepthProfile, load_density_volume
+    from .beyond.density import DepthProfile, load_density_volume
 
     if args.profile is not None:
         return DepthProfile.parse(args.profile)
@@ -228,7 +228,7 @@ def _density_field(args, shape):
 
 
 def _part_recipes(args):
-    from .mixture import load_recipe
+    from .beyond.mixture import load_recipe
 
     return [load_recipe(r.strip()) for r in args.part_recipes.split(",") if r.strip()]
 
@@ -238,7 +238,7 @@ def _parts_fill(args, shape, fill):
     part of the mesh with its own recipe (``parts.fill_parts``)."""
     if not args.part_recipes:
         return fill
-    from .parts import fill_parts, mesh_parts
+    from .beyond.parts import fill_parts, mesh_parts
     from .shapes import Mesh
 
     if not isinstance(shape, Mesh):
@@ -371,7 +371,7 @@ def run_fill(args, progress=None) -> FillRun:
 
 def _profile_notes(agg, shape, args) -> list[str]:
     """After a fill with --profile: the largest miss (and the plot, when asked)."""
-    from .stats import depth_profile
+    from .beyond.stats import depth_profile
 
     d = depth_profile(agg, shape=shape)
     notes = []

@@ -275,7 +275,7 @@ def cmd_fill(args) -> int:
 
 
 def cmd_recipes(args) -> int:
-    from ..mixture import load_recipe, recipe_names
+    from ..beyond.mixture import load_recipe, recipe_names
 
     recipes = [load_recipe(n) for n in recipe_names()]
     if args.json:

@@ -42,7 +42,7 @@ def _line(label, value):
 
 def run(args) -> int:
     from .. import io
-    from ..stats import stats
+    from ..beyond.stats import stats
 
     if args.plot:
         from pathlib import Path

@@ -17,7 +17,7 @@ import numpy as np
 
 from .._util import FiberfillError, atomic_path
 from ..aggregate import Aggregate
-from ..voxel import voxelize
+from ..beyond.voxel import voxelize
 
 
 def sidecar_path(path) -> Path:

@@ -94,7 +94,7 @@ def plot_stats(
         ``.png``, ``.jpg``, ``.svg`` or ``.pdf``.
     title : str, optional
     """
-    from ..stats import joint_angles
+    from ..beyond.stats import joint_angles
 
     plt = _pyplot()
     angles = joint_angles(agg.points, agg.counts)

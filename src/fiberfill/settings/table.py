@@ -123,7 +123,7 @@ ALL = [
             "the sum of their radii (+ --gap)", "contact and count", studio=True),
     Setting("gap", ("--gap",), "number", "extra clearance for --no-overlap", "contact and count",
             unit="shape units", low=0,
-            default=_dataclass_default("contact", "ContactParams", "gap"), studio=True),
+            default=_dataclass_default("beyond.contact", "ContactParams", "gap"), studio=True),
     Setting("fill", ("--fill",), "number", "choose the count so that fiber volume (length x pi "
             "r^2) is this share of the shape's volume (replaces -n)", "contact and count",
             unit="volume fraction", low=0, high=1, metavar="FRACTION",

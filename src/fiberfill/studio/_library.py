@@ -65,8 +65,8 @@ def _recipe_table(name: str) -> dict:
 def schema() -> dict:
     """What the page needs to draw the panel: fields, presets, recipes, shapes, formats."""
     from .. import io
+    from ..beyond.mixture import recipe_names
     from ..crimp import PRESETS
-    from ..mixture import recipe_names
     from ..shapes import BUILTINS
 
     return {
@@ -164,7 +164,7 @@ def _key(k) -> str:
 
 def recipe_kinds(args, mixture_text: str | None):
     """The fiber kinds: a custom mixture's, a shipped recipe's, or None (one kind)."""
-    from ..mixture import parse_recipe, recipe_names
+    from ..beyond.mixture import parse_recipe, recipe_names
 
     if mixture_text is not None:
         return parse_recipe(mixture_text, source="studio mixture").kinds

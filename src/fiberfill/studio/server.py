@@ -431,7 +431,7 @@ class Studio:
 
     async def api_recipe_table(self, request: Request):
         """A recipe file's text, checked by the library, as the table the editor shows."""
-        from ..mixture import parse_recipe
+        from ..beyond.mixture import parse_recipe
 
         try:
             text = (await self._json(request)).get("text")

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._util import FiberfillError
+from .._util import FiberfillError
 
 __all__ = ["DepthProfile", "VolumeDensity", "load_density_volume"]
 

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._util import FiberfillError, available_memory
-from .aggregate import Aggregate, segment_pairs
-from .kernels import material as _mk
-from .shapes import Mesh, PointCloud, Shape
+from .._util import FiberfillError, available_memory
+from ..aggregate import Aggregate, segment_pairs
+from ..kernels import material as _mk
+from ..shapes import Mesh, PointCloud, Shape
 
 __all__ = [
     "VoxelImage",
@@ -181,7 +181,7 @@ class ShapeTest:
         self.shape = shape
         self.grid = None
         if isinstance(shape, Mesh | PointCloud):
-            from .sdf import sdf_grid
+            from ..sdf import sdf_grid
 
             self.grid = sdf_grid(shape, resolution=resolution, max_fiber_length=max_fiber_length)
 

@@ -18,10 +18,10 @@ import time
 
 import numpy as np
 
-from ._util import FiberfillError, as_rng
-from .aggregate import Aggregate, segment_pairs
-from .kernels import material as _mk
-from .shapes import Shape
+from .._util import FiberfillError, as_rng
+from ..aggregate import Aggregate, segment_pairs
+from ..kernels import material as _mk
+from ..shapes import Shape
 from .voxel import ShapeTest
 
 __all__ = [
@@ -47,7 +47,7 @@ def saved_shape(agg: Aggregate) -> Shape:
     or the recorded built-in mesh or file, scaled as recorded and checked against the
     recorded digest). Raises FiberfillError when it cannot be rebuilt.
     """
-    from .shapes import shape_from_description
+    from ..shapes import shape_from_description
 
     desc = agg.params.get("shape") or {}
     try:

@@ -13,10 +13,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ._util import FiberfillError, as_rng
-from .aggregate import Aggregate
+from .._util import FiberfillError, as_rng
+from ..aggregate import Aggregate
+from ..shapes import Mesh
 from .mixture import Recipe, load_recipe
-from .shapes import Mesh
 
 __all__ = ["mesh_parts", "fill_parts"]
 
@@ -77,7 +77,7 @@ def fill_parts(
         ``kinds`` index ``params["kinds"]``, all recipes' kinds in part order;
         ``params["parts"]`` and ``measures["parts"]`` hold each part's own.
     """
-    from .pipeline import fill
+    from ..pipeline import fill
 
     parts = mesh_parts(mesh)
     recipes = [r if isinstance(r, Recipe) else load_recipe(r) for r in recipes]
@@ -98,7 +98,7 @@ def fill_parts(
     gen = as_rng(seed if seed is not None else rng)
     import trimesh
 
-    from .crimp import split_count
+    from ..crimp import split_count
 
     vols = np.array([abs(trimesh.Trimesh(p.vertices, p.faces).volume) for p in parts])
     counts = [None] * len(parts)
@@ -115,7 +115,7 @@ def fill_parts(
 
 
 def _joined(mesh, parts, recipes, aggs, seed, vols) -> Aggregate:
-    from .pipeline import UNCOLORED_GREY
+    from ..pipeline import UNCOLORED_GREY
 
     kinds, ids, colors = [], [], []
     for agg in aggs:

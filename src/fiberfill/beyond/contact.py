@@ -58,14 +58,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _threads
-from ._util import FiberfillError, check_finite
-from .aggregate import fiber_offsets, vertex_ranges
-from .fit import FitParams
-from .fit import fit as fit_shape
-from .kernels import contact as _ck
-from .kernels.fit import SERIAL_BELOW
-from .place import interior_points, placement, random_rotations
+from .. import _threads
+from .._util import FiberfillError, check_finite
+from ..aggregate import fiber_offsets, vertex_ranges
+from ..fit import FitParams
+from ..fit import fit as fit_shape
+from ..kernels import contact as _ck
+from ..kernels.fit import SERIAL_BELOW
+from ..place import interior_points, placement, random_rotations
 
 __all__ = ["ContactParams", "ContactResult", "resolve_contacts", "contact_state"]
 

@@ -35,10 +35,10 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from ._toml import key_lines
-from ._util import FiberfillError
-from .crimp import Crimp, FiberKind, Lengths, preset
-from .settings import RECIPE_KIND_KEYS
+from .._toml import key_lines
+from .._util import FiberfillError
+from ..crimp import Crimp, FiberKind, Lengths, preset
+from ..settings import RECIPE_KIND_KEYS
 
 __all__ = ["Recipe", "load_recipe", "parse_recipe", "recipe_names"]
 
