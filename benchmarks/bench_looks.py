@@ -32,7 +32,8 @@ import gallery  # noqa: E402
 import numpy as np  # noqa: E402
 from _common import table, write_section  # noqa: E402
 
-from fiberfill.render.looks import look, look_camera, look_preview, render_look  # noqa: E402
+from fiberfill.render.look_render import look_preview, render_look  # noqa: E402
+from fiberfill.render.looks import look, look_camera  # noqa: E402
 
 SPP = [8, 16, 32, 64, 128]
 REFERENCE = 512

@@ -62,7 +62,7 @@ def _aggregates(folder: Path):
 
 def _cases(plain, mixed, ghosted):
     """``(name, call)`` pairs; each call renders through the stand-in."""
-    from fiberfill.render.looks import render_look
+    from fiberfill.render.look_render import render_look
     from fiberfill.render.mitsuba import render_image
 
     small = {"width": 40, "height": 30, "samples": 3}
@@ -112,11 +112,12 @@ def scenes(folder: Path, monkeypatch=None) -> dict:
     """``{case: [{"xml": text, "files": {name: sha256[:16]}}, ...]}`` for every case, and
     ``{"write-<material>": ...}`` for the scene files ``fiberfill.write`` puts beside."""
     import fiberfill as ff
-    from fiberfill.render import looks
+    from fiberfill.render import look_render
     from fiberfill.render import mitsuba as render_mitsuba
 
     fake = _Mitsuba()
-    patches = [(looks, "_import_mitsuba", lambda: fake), (looks, "choose_variant", str),
+    patches = [(look_render, "_import_mitsuba", lambda: fake),
+               (look_render, "choose_variant", str),
                (render_mitsuba, "_import_mitsuba", lambda: fake),
                (render_mitsuba, "choose_variant", str)]  # fmt: skip
     saved = [(m, k, getattr(m, k)) for m, k, _ in patches]

@@ -11,15 +11,11 @@ from fiberfill import FiberfillError
 
 pytest.importorskip("mitsuba")
 
-from fiberfill.render import looks  # noqa: E402
-from fiberfill.render.looks import (  # noqa: E402
-    LOOKS,
-    floor_height,
-    look,
-    look_camera,
-    render_look,
-    render_turntable,
+from fiberfill.render import (
+    looks,  # noqa: E402
 )
+from fiberfill.render.look_render import render_look, render_turntable  # noqa: E402
+from fiberfill.render.looks import LOOKS, floor_height, look, look_camera  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -27,12 +27,12 @@ def _light_overrides(args, settings_of):
 
 def cmd_render(args) -> int:
     from .. import io
-    from ..render import looks
+    from ..render import look_render, looks
 
     turntable = args.turntable is not None
-    looks.check_output_path(args.output, turntable=turntable)
+    look_render.check_output_path(args.output, turntable=turntable)
     if args.preview:
-        looks.check_output_path(args.preview)
+        look_render.check_output_path(args.preview)
     overrides = dict(
         view=args.view,
         samples=args.samples,
@@ -58,6 +58,8 @@ def cmd_render(args) -> int:
 
 
 def _render(args, agg, settings, looks) -> int:
+    from ..render import look_render
+
     turntable = args.turntable is not None
     common = dict(
         width=args.width,
@@ -77,7 +79,7 @@ def _render(args, agg, settings, looks) -> int:
         )  # fmt: skip
         from ..render.preview import save_png
 
-        save_png(looks.look_preview(agg, camera, common["color"]), args.preview)
+        save_png(look_render.look_preview(agg, camera, common["color"]), args.preview)
         if not args.quiet:
             print(f"wrote {args.preview} (preview of the same framing)")
     if turntable:
@@ -87,7 +89,7 @@ def _render(args, agg, settings, looks) -> int:
 
             bar = tqdm(total=args.turntable, desc="turntable", unit="frame", leave=False)
         try:
-            result = looks.render_turntable(
+            result = look_render.render_turntable(
                 agg,
                 args.output,
                 args.turntable,
@@ -106,7 +108,7 @@ def _render(args, agg, settings, looks) -> int:
                 f"{result.seconds:.1f} s)"
             )
         return 0
-    result = looks.render_look_file(agg, args.output, look_name=settings, **common)
+    result = look_render.render_look_file(agg, args.output, look_name=settings, **common)
     if not args.quiet:
         print(
             f"wrote {args.output} ({args.width}x{args.height}, {settings.samples} spp, "

@@ -5,7 +5,8 @@ imported only by the functions that need them.
 """
 
 from ..camera import VIEWS, Camera, framing_camera, view_direction
-from .looks import LOOKS, Look, look, render_look, render_turntable
+from .look_render import render_look, render_turntable
+from .looks import LOOKS, Look, look
 from .mitsuba import choose_variant, render, render_image
 from .plots import plot_convergence, plot_fibers
 from .preview import preview, preview_image, save_png

@@ -1,0 +1,478 @@
+"""Rendering a look: the Mitsuba scene of ``looks`` written and rendered, its line preview,
+turntables and their videos (``fiberfill render``)."""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from .._util import MAX_RADIUS, FiberfillError, atomic_path
+from ..aggregate import Aggregate
+from ..camera import Camera
+from ..io import mitsuba as mitsuba_io
+from .looks import (
+    Look,
+    _up_vector,
+    fiber_materials,
+    focus_distance,
+    look,
+    look_camera,
+    look_scene_xml,
+)
+from .mitsuba import RenderResult, _import_mitsuba, choose_variant
+from .preview import _to_srgb8, check_image_path, preview_image, save_png
+
+__all__ = [
+    "VIDEO_SUFFIXES",
+    "TurntableResult",
+    "check_output_path",
+    "check_video_path",
+    "look_preview",
+    "render_look",
+    "render_look_file",
+    "render_turntable",
+    "turntable_cameras",
+    "write_video",
+]
+
+log = logging.getLogger(__name__)
+
+
+def _write_curves(aggregate, folder: Path, settings: Look, camera: Camera, color, radius):
+    """Curve files for the fibers, one per material: ``[(filename, bsdf xml), ...]``."""
+    radii = aggregate.radii if radius is None else np.full(aggregate.n_fibers, float(radius))
+    if settings.min_pixel_width > 0:
+        radii = np.maximum(radii, 0.5 * settings.min_pixel_width / camera.pixels_per_unit_at_target)
+    groups = fiber_materials(aggregate, color, settings.material, settings.matte)
+    fiber_of_vertex = np.repeat(np.arange(aggregate.n_fibers), aggregate.counts)
+    out = []
+    for i, (idx, bsdf) in enumerate(groups):
+        keep = np.isin(fiber_of_vertex, idx)
+        name = f"curves_{i}.txt"
+        text = mitsuba_io.curves_text(aggregate.points[keep], aggregate.counts[idx], radii[idx])
+        (folder / name).write_text(text)
+        out.append((name, bsdf))
+    return out
+
+
+def _check_common(aggregate: Aggregate, color, radius) -> None:
+    if aggregate.n_fibers == 0:
+        raise FiberfillError("the aggregate has no fibers; there is nothing to render")
+    if color is not None:
+        c = np.asarray(color, float)
+        if c.shape != (3,) or not np.all((c >= 0) & (c <= 1)):
+            raise FiberfillError(
+                f"fiber colour is {color!r}; give three numbers in [0, 1] (linear RGB)"
+            )
+    if radius is not None and not (math.isfinite(radius) and 0 < radius <= MAX_RADIUS):
+        raise FiberfillError(
+            f"fiber radius is {radius!r}; it must be a number > 0 and <= {MAX_RADIUS:g}"
+        )
+
+
+class _Scene:
+    """A look's scene, written to a temporary folder; ``render(camera)`` path-traces it.
+
+    The curve files are written once; each camera gets its own scene file (the lights
+    follow the camera), so a turntable keeps the light on the aggregate's front.
+    """
+
+    def __init__(self, aggregate, settings, *, up, color, radius, ghost, variant, camera):
+        self.aggregate, self.settings, self.up = aggregate, settings, up
+        self.mi = _import_mitsuba()
+        self.variant = choose_variant(variant)
+        self._tmp = tempfile.TemporaryDirectory(prefix="fiberfill-look-")
+        self.folder = Path(self._tmp.name)
+        mesh = mitsuba_io.ghost_mesh(aggregate) if ghost else None
+        if ghost and mesh is None:
+            raise FiberfillError(mitsuba_io.NO_GHOST)
+        if settings.name == "flat":
+            # The flat look is render.mitsuba's scene: its curve files (by colour, its
+            # materials, widened for each camera) are written with the scene, per camera.
+            self.flat = mitsuba_io.SceneOptions(
+                view=settings.view,
+                up=up if isinstance(up, str) else "y",
+                width=camera.width,
+                height=camera.height,
+                samples=settings.samples,
+                material=settings.material,
+                color=color,
+                radius=radius,
+                min_pixel_width=settings.min_pixel_width,
+                ghost=ghost,
+                fov=settings.fov,
+                max_depth=settings.max_depth,
+            )
+            self.mesh = mesh
+        else:
+            self.curves = _write_curves(aggregate, self.folder, settings, camera, color, radius)
+            self.ghost = None
+            if mesh is not None:
+                import trimesh
+
+                self.ghost = "ghost.ply"
+                data = trimesh.Trimesh(mesh[0], mesh[1], process=False).export(file_type="ply")
+                (self.folder / self.ghost).write_bytes(data)
+
+    def close(self):
+        self._tmp.cleanup()
+
+    def render(self, camera: Camera, seed: int = 0) -> tuple[np.ndarray, float]:
+        """Linear RGB ``(H, W, 3)`` float32 of the scene seen by ``camera``, and seconds."""
+        mi, s = self.mi, self.settings
+        path = self.folder / "scene.xml"
+        t0 = time.perf_counter()
+        if s.name == "flat":
+            files, self.curves, self.ghost = mitsuba_io.scene_files(
+                self.aggregate, path.stem, self.flat, camera, self.mesh
+            )
+            for name, data in files.items():
+                if isinstance(data, str):
+                    (self.folder / name).write_text(data)
+                else:
+                    (self.folder / name).write_bytes(data)
+        focus = s.focus_distance
+        if s.aperture > 0 and focus is None and s.name != "flat":  # flat has no lens
+            focus = focus_distance(self.aggregate, camera)
+        xml = look_scene_xml(
+            self.aggregate, camera, s, self.curves, up=self.up, focus=focus, ghost=self.ghost
+        )
+        path.write_text(xml)
+        scene = mi.load_file(str(path))
+        raw = np.array(mi.render(scene, spp=s.samples, seed=seed), dtype=np.float32)
+        seconds = time.perf_counter() - t0
+        rgb = raw[..., :3]
+        if raw.shape[-1] >= 4 and s.name != "flat":
+            alpha = np.clip(raw[..., 3:4], 0.0, 1.0)
+            rgb = rgb + (1.0 - alpha) * np.asarray(s.background, np.float32)
+        return rgb * np.float32(s.exposure), seconds
+
+
+def _settings_and_camera(aggregate, look_name, overrides, width, height, up, origin, target):
+    settings = look_name if isinstance(look_name, Look) else look(look_name, **overrides)
+    camera = look_camera(
+        aggregate, settings, width=width, height=height, up=up, origin=origin, target=target
+    )
+    return settings, camera
+
+
+def render_look(
+    aggregate: Aggregate,
+    look_name: str | Look = "studio",
+    *,
+    width: int = 800,
+    height: int = 600,
+    up="y",
+    origin=None,
+    target=None,
+    camera: Camera | None = None,
+    color=None,
+    radius: float | None = None,
+    ghost: bool = False,
+    variant: str = "auto",
+    seed: int = 0,
+    **overrides,
+) -> RenderResult:
+    """Path-trace ``aggregate`` in a look.
+
+    Parameters
+    ----------
+    aggregate : Aggregate
+    look_name : str or Look
+        One of ``LOOKS``, or settings from ``look()``.
+    width, height : int
+        Image size in pixels (up to 8192; 1920 x 1080 is a full-HD frame).
+    up : str or (3,) float
+        World axis shown upwards (and the floor's normal).
+    origin, target : (3,) float, optional
+        Camera position and the point it looks at (default: the look's framing).
+    camera : Camera, optional
+        Use this camera as is (overrides width, height, origin, target).
+    color : (3,) float, optional
+        Linear RGB of every fiber; default: each kind's colour.
+    radius : float, optional
+        Every fiber's radius; default: the aggregate's.
+    ghost : bool
+        The filled shape as a faint ghost (needs its mesh file).
+    variant : str
+        Mitsuba variant (``render.choose_variant``).
+    seed : int
+        Sampler seed.
+    **overrides
+        Fields of ``Look`` (samples, fov, view, key, key_color, background, ...).
+
+    Returns
+    -------
+    RenderResult
+    """
+    _check_common(aggregate, color, radius)
+    settings, cam = _settings_and_camera(
+        aggregate, look_name, overrides, width, height, up, origin, target
+    )
+    camera = camera or cam
+    scene = _Scene(
+        aggregate,
+        settings,
+        up=up,
+        color=color,
+        radius=radius,
+        ghost=ghost,
+        variant=variant,
+        camera=camera,
+    )
+    try:
+        linear, seconds = scene.render(camera, seed)
+    finally:
+        scene.close()
+    log.info(
+        "rendered look %s %dx%d at %d spp with %s in %.2f s",
+        settings.name,
+        camera.width,
+        camera.height,
+        settings.samples,
+        scene.variant,
+        seconds,
+    )
+    return RenderResult(_to_srgb8(linear), linear, scene.variant, seconds, camera)
+
+
+def look_preview(aggregate: Aggregate, camera: Camera, color=None) -> np.ndarray:
+    """The fast depth-cued line preview (``preview_image``) with a look's camera.
+
+    Returns
+    -------
+    (H, W, 3) uint8
+    """
+    return preview_image(aggregate, camera=camera, color=color)
+
+
+VIDEO_SUFFIXES = ("gif", "mp4")
+
+
+def check_video_path(path: str | os.PathLike, what: str = "turntable output") -> str:
+    """Refuse a video path before any work: a suffix other than .gif or .mp4, a folder
+    that does not exist or cannot be written. Returns the suffix without the dot."""
+    p = os.fspath(path)
+    suffix = os.path.splitext(p)[1].lower().lstrip(".")
+    if suffix not in VIDEO_SUFFIXES:
+        raise FiberfillError(f"{what} {p!r} must end in .gif or .mp4")
+    _check_writable(p)
+    return suffix
+
+
+def _check_writable(path: str) -> None:
+    folder = os.path.dirname(path) or "."
+    if not os.path.isdir(folder):
+        raise FiberfillError(f"output folder {folder!r} does not exist; create it first")
+    if os.path.isdir(path):
+        raise FiberfillError(f"output {path!r} is a folder; give a file name")
+    # Probe with a real file: os.access says yes to root even where writes fail (/proc).
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".fiberfill-probe-"):
+            pass
+    except OSError as exc:
+        raise FiberfillError(
+            f"output folder {folder!r} is not writable ({exc.strerror or exc})"
+        ) from None
+
+
+def check_output_path(path: str | os.PathLike, *, turntable: bool = False) -> str:
+    """Refuse an output path (image, or video for a turntable) before any rendering."""
+    if turntable:
+        return check_video_path(path)
+    suffix = check_image_path(path, "render output")
+    _check_writable(os.fspath(path))
+    return suffix
+
+
+def turntable_cameras(camera: Camera, frames: int, up="y") -> list[Camera]:
+    """``frames`` cameras around the vertical axis through ``camera.target``.
+
+    Parameters
+    ----------
+    camera : Camera
+        The first frame's camera.
+    frames : int
+        Number of views, evenly spaced over one full turn.
+    up : str or (3,) float
+        The axis of the turn.
+
+    Returns
+    -------
+    list of Camera
+    """
+    if isinstance(frames, bool) or not isinstance(frames, int | np.integer) or frames < 1:
+        raise FiberfillError(f"turntable frames is {frames!r}; it must be a whole number >= 1")
+    u = _up_vector(up)
+    t = np.asarray(camera.target, float)
+    q = np.asarray(camera.origin, float) - t
+    cams = []
+    for i in range(frames):
+        a = 2.0 * math.pi * i / frames
+        # Rodrigues' rotation of the camera offset about u.
+        rq = q * math.cos(a) + np.cross(u, q) * math.sin(a) + u * np.dot(u, q) * (1 - math.cos(a))
+        cup = np.asarray(camera.up, float)
+        rup = (
+            cup * math.cos(a)
+            + np.cross(u, cup) * math.sin(a)
+            + u * np.dot(u, cup) * (1 - math.cos(a))
+        )
+        cams.append(replace(camera, origin=tuple(t + rq), up=tuple(float(x) for x in rup)))
+    return cams
+
+
+@dataclass
+class TurntableResult:
+    """A turntable: the frames and how they were made.
+
+    Attributes
+    ----------
+    frames : (N, H, W, 3) uint8
+    variant : str
+    seconds : float
+        Total render time.
+    cameras : list of Camera
+    """
+
+    frames: np.ndarray
+    variant: str
+    seconds: float
+    cameras: list
+
+
+def render_turntable(
+    aggregate: Aggregate,
+    path: str | os.PathLike,
+    frames: int = 24,
+    look_name: str | Look = "studio",
+    *,
+    fps: float = 12.0,
+    width: int = 480,
+    height: int = 360,
+    up="y",
+    origin=None,
+    target=None,
+    color=None,
+    radius: float | None = None,
+    ghost: bool = False,
+    variant: str = "auto",
+    seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+    **overrides,
+) -> TurntableResult:
+    """Render ``frames`` views around the aggregate and write them as a GIF or MP4.
+
+    The camera (and its lights) turn about the up axis through the target; the floor
+    stays. Options as ``render_look``.
+
+    Parameters
+    ----------
+    aggregate : Aggregate
+    path : path-like
+        ``.gif`` (looping) or ``.mp4`` (H.264, through imageio's ffmpeg plugin).
+    frames : int
+        Number of frames over one full turn.
+    fps : float
+        Frames per second of the video.
+    progress : callable, optional
+        ``progress(done, total)`` after each frame.
+
+    Returns
+    -------
+    TurntableResult
+    """
+    suffix = check_video_path(path)
+    if not (math.isfinite(fps) and 0 < fps <= 120):
+        raise FiberfillError(f"frames per second is {fps!r}; it must be in (0, 120]")
+    _check_common(aggregate, color, radius)
+    settings, camera = _settings_and_camera(
+        aggregate, look_name, overrides, width, height, up, origin, target
+    )
+    cameras = turntable_cameras(camera, frames, up)
+    iio = _import_imageio(suffix)
+    scene = _Scene(
+        aggregate,
+        settings,
+        up=up,
+        color=color,
+        radius=radius,
+        ghost=ghost,
+        variant=variant,
+        camera=camera,
+    )
+    images, total = [], 0.0
+    try:
+        for i, cam in enumerate(cameras):
+            linear, seconds = scene.render(cam, seed + i)
+            images.append(_to_srgb8(linear))
+            total += seconds
+            if progress is not None:
+                progress(i + 1, len(cameras))
+    finally:
+        scene.close()
+    stack = np.stack(images)
+    write_video(stack, path, fps=fps, _iio=iio)
+    log.info(
+        "rendered %d turntable frames of look %s in %.1f s with %s",
+        len(cameras),
+        settings.name,
+        total,
+        scene.variant,
+    )
+    return TurntableResult(stack, scene.variant, total, cameras)
+
+
+def _import_imageio(suffix: str):
+    try:
+        import imageio.v3 as iio
+    except ImportError:
+        raise FiberfillError(
+            "turntables need imageio: pip install imageio imageio-ffmpeg (or fiberfill[render])"
+        ) from None
+    if suffix == "mp4":
+        try:
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError:
+            raise FiberfillError(
+                "MP4 turntables need imageio-ffmpeg: pip install imageio-ffmpeg (or write .gif)"
+            ) from None
+    return iio
+
+
+def write_video(frames: np.ndarray, path: str | os.PathLike, *, fps: float = 12.0, _iio=None):
+    """Write ``frames (N, H, W, 3) uint8`` as a looping GIF or an H.264 MP4, atomically."""
+    suffix = check_video_path(path, "video")
+    iio = _iio or _import_imageio(suffix)
+    frames = np.ascontiguousarray(frames, np.uint8)
+    with atomic_path(path) as tmp:
+        if suffix == "gif":
+            iio.imwrite(tmp, frames, extension=".gif", duration=1000.0 / fps, loop=0)
+        else:
+            # H.264 in yuv420p needs even sides: drop an odd last row or column.
+            h, w = frames.shape[1] // 2 * 2, frames.shape[2] // 2 * 2
+            iio.imwrite(
+                tmp,
+                frames[:, :h, :w],
+                extension=".mp4",
+                plugin="FFMPEG",
+                fps=fps,
+                codec="libx264",
+                quality=8,
+                macro_block_size=1,
+            )
+
+
+def render_look_file(aggregate: Aggregate, path: str | os.PathLike, **options) -> RenderResult:
+    """``render_look(**options)`` and write the PNG/JPEG ``path``."""
+    check_output_path(path)
+    result = render_look(aggregate, **options)
+    save_png(result.image, path)
+    return result
