@@ -22,8 +22,8 @@ import numpy as np
 from _common import machine as common_machine
 
 import fiberfill as ff
+from fiberfill.beyond.count import count_for
 from fiberfill.fit import FitParams
-from fiberfill.pipeline import count_for
 from fiberfill.sdf import SDFGrid
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -10,9 +10,9 @@ import pytest
 
 import fiberfill as ff
 from fiberfill import cli
+from fiberfill.beyond.count import count_for
 from fiberfill.beyond.mixture import load_recipe, parse_recipe, recipe_names
 from fiberfill.crimp import FiberKind, split_count
-from fiberfill.pipeline import count_for
 
 SHAPE = ff.Sphere(radius=10.0)
 

@@ -18,6 +18,7 @@ from ._util import FiberfillError
 from .aggregate import Aggregate
 from .batch import batch
 from .beyond.contact import ContactParams, resolve_contacts
+from .beyond.count import count_for
 from .beyond.density import DepthProfile, VolumeDensity, load_density_volume
 from .beyond.mixture import Recipe, load_recipe, recipe_names
 from .beyond.stats import stats
@@ -26,7 +27,7 @@ from .crimp import PRESETS, Crimp, FiberKind, Lengths, crimped_fibers, preset
 from .fit import FitParams
 from .io import read, write
 from .measure import fit_measures
-from .pipeline import count_for, fill
+from .pipeline import fill
 from .sdf import SDFGrid, sdf_grid
 from .shapes import (
     Blob,

@@ -349,7 +349,7 @@ def run_fill(args, progress=None) -> FillRun:
             raise FiberfillError(f"out of memory while {where}") from None
         result = FillRun(agg, shape)
         if agg.measures.get("fill_fraction_short"):
-            from .pipeline import fill_fraction_note
+            from .beyond.count import fill_fraction_note
 
             note = f"fill fraction {args.fill:g} not reached {fill_fraction_note(agg.measures)}"
             if args.strict:
