@@ -468,6 +468,29 @@ def fill(
         )  # fmt: skip
         fibers = fibers.subset(contact.keep, contact.points)
 
+    out = _fill_measures(shape, fibers, grid, volume, kinds, result, t1, contact, gen,
+                         fill_fraction=fill_fraction, density=density,
+                         measures=measures)  # fmt: skip
+    out["total_seconds"] = time.perf_counter() - t_start
+    params = _fill_params(shape, count, kinds, fit_params, grid, seed, cp if no_overlap else None,
+                          fill_fraction, density, fuzz, density_field)  # fmt: skip
+    return Aggregate(
+        points=fibers.points,
+        counts=fibers.counts,
+        radii=fibers.radii,
+        lengths=fibers.lengths,
+        colors=fibers.colors,
+        kinds=fibers.kinds,
+        params=params,
+        measures=out,
+        convergence=result.convergence,
+    )
+
+
+def _fill_measures(shape, fibers, grid, volume, kinds, result, t1, contact, gen, *,
+                   fill_fraction, density, measures) -> dict:  # fmt: skip
+    """A fill's measures: counts, timings, the volume fraction and the fit measures (SPEC
+    §7) at ``measures``' level, read with ``gen`` (after the fit and contact pass drew)."""
     fiber_volumes = fibers.lengths * np.pi * fibers.radii**2
     out = {
         "fibers": int(len(fibers.counts)),
@@ -506,7 +529,12 @@ def fill(
         out.update(fit_measures(shape, fibers.points, fibers.counts, fibers.lengths, rng=gen,
                                 level=measures, grid=grid))  # fmt: skip
         out["measure_seconds"] = time.perf_counter() - t_m
-    out["total_seconds"] = time.perf_counter() - t_start
+    return out
+
+
+def _fill_params(shape, count, kinds, fit_params, grid, seed, contact_params, fill_fraction,
+                 density, fuzz, density_field) -> dict:  # fmt: skip
+    """What a fill was asked for, as saved with the aggregate (enough to fill it again)."""
     params = {
         "shape": shape.describe(),
         "count": count,
@@ -516,8 +544,8 @@ def fill(
         "grid_method": grid.method,
         "seed": seed,
     }
-    if no_overlap:
-        params["contact"] = cp.as_dict()
+    if contact_params is not None:
+        params["contact"] = contact_params.as_dict()
     if fill_fraction is not None:
         params["fill_fraction"] = float(fill_fraction)
     if density is not None:
@@ -526,14 +554,4 @@ def fill(
         params["fuzz"] = {"share": fuzz[0], "depth": fuzz[1]}
     if density_field is not None:
         params["density_field"] = density_field.as_dict()
-    return Aggregate(
-        points=fibers.points,
-        counts=fibers.counts,
-        radii=fibers.radii,
-        lengths=fibers.lengths,
-        colors=fibers.colors,
-        kinds=fibers.kinds,
-        params=params,
-        measures=out,
-        convergence=result.convergence,
-    )
+    return params
