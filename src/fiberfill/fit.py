@@ -344,43 +344,8 @@ def fit(
     keep = np.ones(nf, bool)
     if params.misfit == "replace" and params.replace_tries > 0:
         lo, hi = grid.bounds if bounds is None else bounds
-        # Each misfit keeps the try that fits, or else its least protruding one.
-        best_worst = np.full(nf, np.inf)
-        first = np.flatnonzero(~fits)
-        if len(first):
-            best_worst[first] = _worst(
-                points[vertex_index(offsets, counts, first)], counts[first], margins[first], grid
-            )
-        for _ in range(params.replace_tries):
-            bad = np.flatnonzero(~fits)
-            if not len(bad):
-                break
-            replaced += len(bad)
-            sub_counts = counts[bad]
-            sub_off = fiber_offsets(sub_counts)
-            idx = vertex_index(offsets, counts, bad)
-            centers = interior_points(grid, lo, hi, len(bad), rng, density=density)
-            rotations = random_rotations(len(bad), rng)
-            trial = _kernels.pose_fibers(points[idx], sub_off, sub_counts // 2, centers, rotations)
-            sub = np.arange(len(bad))
-            _, st, _ = _adjust(
-                trial,
-                sub_off,
-                sub,
-                sub_counts // 2,
-                steps[bad],
-                rots[bad],
-                margins[bad],
-                grid,
-                params,
-                0,
-            )
-            w = _worst(trial, sub_counts, margins[bad], grid)
-            better = (st == 0) | (w < best_worst[bad])
-            fits[bad[st == 0]] = True
-            best_worst[bad[better]] = w[better]
-            take = np.repeat(better, sub_counts)
-            points[idx[take]] = trial[take]
+        replaced = _replace_misfits(points, offsets, counts, fits, steps, rots, margins, grid,
+                                    params, rng, lo, hi, density)  # fmt: skip
     elif params.misfit == "drop":
         keep = fits.copy()
         points = points[np.repeat(keep, counts)]
@@ -408,3 +373,51 @@ def fit(
         convergence,
         inside_before,
     )
+
+
+def _replace_misfits(points, offsets, counts, fits, steps, rots, margins, grid, params, rng,
+                     lo, hi, density) -> int:  # fmt: skip
+    """The ``replace`` policy: each fiber that does not fit is posed anew at a random point
+    (``params.replace_tries`` times at most) and fitted again; it keeps the try that fits,
+    or else its least protruding one. Updates ``points`` and ``fits`` in place; returns the
+    number of re-placements."""
+    replaced = 0
+    nf = len(counts)
+    # Each misfit keeps the try that fits, or else its least protruding one.
+    best_worst = np.full(nf, np.inf)
+    first = np.flatnonzero(~fits)
+    if len(first):
+        best_worst[first] = _worst(
+            points[vertex_index(offsets, counts, first)], counts[first], margins[first], grid
+        )
+    for _ in range(params.replace_tries):
+        bad = np.flatnonzero(~fits)
+        if not len(bad):
+            break
+        replaced += len(bad)
+        sub_counts = counts[bad]
+        sub_off = fiber_offsets(sub_counts)
+        idx = vertex_index(offsets, counts, bad)
+        centers = interior_points(grid, lo, hi, len(bad), rng, density=density)
+        rotations = random_rotations(len(bad), rng)
+        trial = _kernels.pose_fibers(points[idx], sub_off, sub_counts // 2, centers, rotations)
+        sub = np.arange(len(bad))
+        _, st, _ = _adjust(
+            trial,
+            sub_off,
+            sub,
+            sub_counts // 2,
+            steps[bad],
+            rots[bad],
+            margins[bad],
+            grid,
+            params,
+            0,
+        )
+        w = _worst(trial, sub_counts, margins[bad], grid)
+        better = (st == 0) | (w < best_worst[bad])
+        fits[bad[st == 0]] = True
+        best_worst[bad[better]] = w[better]
+        take = np.repeat(better, sub_counts)
+        points[idx[take]] = trial[take]
+    return replaced
