@@ -312,31 +312,13 @@ def fit(
     history = _HISTORY_MOVES + 1 if 0 < len(active) <= _HISTORY_FIBERS else 0
 
     t0 = time.perf_counter()
-    moves = np.zeros(nf, np.int64)
-    fits = np.ones(nf, bool)
-    hist_all = []
-    # Chunks only to report progress; every fiber is independent.
-    n_chunks = 1 if progress is None else min(20, max(1, len(active) // 2048))
-    done = 0
-    for part in np.array_split(active, n_chunks) if len(active) else []:
-        mv, st, hist = _adjust(
-            points, offsets, part, mids, steps, rots, margins, grid, params, history
-        )
-        moves[part] = mv
-        fits[part] = st == 0
-        hist_all.append(hist)
-        done += len(part)
-        if progress is not None:
-            progress(done / len(active))
+    moves, fits, hist_all = _adjust_active(points, offsets, active, mids, steps, rots, margins,
+                                           grid, params, history, progress)  # fmt: skip
     seconds = time.perf_counter() - t0
     rounds = int(moves.max()) if nf else 0
-
     convergence = None
     if history:
-        inside_static = int(counts.sum() - counts[active].sum())
-        hist = np.concatenate(hist_all)
-        inside = inside_static + hist.sum(axis=0, dtype=np.int64)
-        convergence = inside[: min(rounds, _HISTORY_MOVES) + 1] / max(1, int(counts.sum()))
+        convergence = _convergence(counts, active, hist_all, rounds)
 
     # The misfit policy.
     t1 = time.perf_counter()
@@ -421,3 +403,35 @@ def _replace_misfits(points, offsets, counts, fits, steps, rots, margins, grid, 
         take = np.repeat(better, sub_counts)
         points[idx[take]] = trial[take]
     return replaced
+
+
+def _adjust_active(points, offsets, active, mids, steps, rots, margins, grid, params, history,
+                   progress):  # fmt: skip
+    """The paper's search on the fibers ``active``, in chunks that only report progress
+    (every fiber is independent); returns ``(moves, fits, histories)``."""
+    nf = len(offsets) - 1
+    moves = np.zeros(nf, np.int64)
+    fits = np.ones(nf, bool)
+    hist_all = []
+    n_chunks = 1 if progress is None else min(20, max(1, len(active) // 2048))
+    done = 0
+    for part in np.array_split(active, n_chunks) if len(active) else []:
+        mv, st, hist = _adjust(
+            points, offsets, part, mids, steps, rots, margins, grid, params, history
+        )
+        moves[part] = mv
+        fits[part] = st == 0
+        hist_all.append(hist)
+        done += len(part)
+        if progress is not None:
+            progress(done / len(active))
+    return moves, fits, hist_all
+
+
+def _convergence(counts, active, hist_all, rounds):
+    """The share of vertices inside after each move (the fibers not adjusted were inside
+    from the start)."""
+    inside_static = int(counts.sum() - counts[active].sum())
+    hist = np.concatenate(hist_all)
+    inside = inside_static + hist.sum(axis=0, dtype=np.int64)
+    return inside[: min(rounds, _HISTORY_MOVES) + 1] / max(1, int(counts.sum()))

@@ -423,13 +423,7 @@ def fill(
     measures = _measure_level(measures, measure)
     kinds = fiber_kinds(kinds, crimp=crimp, length=length, n_vertices=n_vertices,
                         radius=radius, color=color)  # fmt: skip
-    fit_params = FitParams() if fit_params is None else fit_params
-    if not isinstance(fit_params, FitParams):
-        raise FiberfillError(f"fit_params is {fit_params!r}; need a FitParams")
-    fuzz = _check_fuzz(fuzz)
-    cp = _contact_params(contact_params, gap)
-    if density_field is not None:
-        density_field.check_shape(shape)
+    fit_params, fuzz, cp = _checked(shape, fit_params, fuzz, contact_params, gap, density_field)
     t_start = time.perf_counter()
 
     # The signed distance grid (§3.2), built once; the volume, read once.
@@ -460,12 +454,8 @@ def fill(
     # Beyond the paper: fibers that touch but do not cross.
     contact = None
     if no_overlap:
-        contact = resolve_contacts(
-            fibers.points, fibers.counts, fibers.lengths, fibers.radii, grid, cp, fit_params,
-            rng=gen, must_fit=result.fits[result.keep], margins=margins[result.keep],
-            bounds=shape.bounds, density=density_field,
-            progress=None if progress is None else (lambda f: progress("contact", f)),
-        )  # fmt: skip
+        contact = _no_overlap(fibers, grid, cp, fit_params, result, margins, shape, gen,
+                              density_field, progress)  # fmt: skip
         fibers = fibers.subset(contact.keep, contact.points)
 
     out = _fill_measures(shape, fibers, grid, volume, kinds, result, t1, contact, gen,
@@ -555,3 +545,26 @@ def _fill_params(shape, count, kinds, fit_params, grid, seed, contact_params, fi
     if density_field is not None:
         params["density_field"] = density_field.as_dict()
     return params
+
+
+def _checked(shape, fit_params, fuzz, contact_params, gap, density_field):
+    """``fill``'s fit parameters, fuzz and contact parameters, checked."""
+    fit_params = FitParams() if fit_params is None else fit_params
+    if not isinstance(fit_params, FitParams):
+        raise FiberfillError(f"fit_params is {fit_params!r}; need a FitParams")
+    fuzz = _check_fuzz(fuzz)
+    cp = _contact_params(contact_params, gap)
+    if density_field is not None:
+        density_field.check_shape(shape)
+    return fit_params, fuzz, cp
+
+
+def _no_overlap(fibers, grid, cp, fit_params, result, margins, shape, gen, density_field,
+                progress):  # fmt: skip
+    """The contact pass on the fitted fibers (beyond the paper)."""
+    return resolve_contacts(
+        fibers.points, fibers.counts, fibers.lengths, fibers.radii, grid, cp, fit_params,
+        rng=gen, must_fit=result.fits[result.keep], margins=margins[result.keep],
+        bounds=shape.bounds, density=density_field,
+        progress=None if progress is None else (lambda f: progress("contact", f)),
+    )  # fmt: skip
