@@ -235,32 +235,7 @@ def sdf_grid(
     >>> float(g.sample([[0.0, 0.0, 0.0]])[0]) < 0
     True
     """
-    resolution = DEFAULT_RESOLUTION if resolution is None else resolution
-    if (
-        not isinstance(resolution, int | np.integer)
-        or isinstance(resolution, bool)
-        or not 8 <= resolution <= 1024
-    ):
-        raise FiberfillError(f"grid resolution is {resolution!r}; it must be in [8, 1024]")
-    if not (
-        isinstance(max_fiber_length, int | float | np.number)
-        and np.isfinite(max_fiber_length)
-        and max_fiber_length >= 0
-    ):
-        raise FiberfillError(
-            f"max_fiber_length is {max_fiber_length!r}; it must be a finite number >= 0"
-        )
-    if method is not None and method not in METHODS:
-        raise FiberfillError(f"signed distance method is {method!r}; known: {', '.join(METHODS)}")
-    if isinstance(shape, PointCloud):
-        if method == "exact":
-            raise FiberfillError(
-                f"{shape.name!r} is a point cloud with normals; it has no triangles for the "
-                "exact method: use method 'nearest-vertex' (--sdf nearest-vertex)"
-            )
-        method = "nearest-vertex"
-    elif isinstance(shape, Mesh):
-        method = method or "exact"
+    resolution, method = _checked_args(shape, resolution, max_fiber_length, method)
     t0 = time.perf_counter()
     lo, hi = (np.asarray(b, float) for b in shape.bounds)
     origin, h, dims = _grid_nodes(lo, hi, int(resolution), float(max_fiber_length))
@@ -281,26 +256,7 @@ def sdf_grid(
         if progress is not None:
             progress(1.0)
         return grid
-    if is_mesh:
-        if isinstance(shape, PointCloud):
-            values = nearest_vertex_values(
-                shape.points, shape.normals, origin, h, dims, info, progress, BAND_CELLS
-            )
-        elif method == "nearest-vertex":
-            pts, nrm = dense_surface(shape, NV_SPACING_CELLS * h, info)
-            values = nearest_vertex_values(pts, nrm, origin, h, dims, info, progress, BAND_CELLS)
-            _reject_open_sheet(shape, origin, h, values)
-        else:
-            values = _exact_values(shape, origin, h, dims, info, progress)
-    else:
-        # Also kept in memory: a batch worker fills one built-in shape many times, with or
-        # without the disk cache.
-        values = _cache.recall(key)
-        if values is None:
-            values = _analytic_values(shape, origin, h, dims, progress)
-            _cache.remember(key, values)
-        elif progress is not None:
-            progress(1.0)
+    values = _node_values(shape, method, is_mesh, key, origin, h, dims, info, progress)
     if not np.isfinite(values).all():
         raise FiberfillError(f"signed distance of {shape.name!r} has NaN values on the grid")
     if not (values < 0).any():
@@ -501,4 +457,61 @@ def _exact_values(mesh, origin, h, dims, info, progress):
         distance_seconds=t_dist,
         sign_seconds=t_sign,
     )
+    return values
+
+
+def _checked_args(shape, resolution, max_fiber_length, method):
+    """``sdf_grid``'s resolution and method, checked; the method a shape kind implies."""
+    resolution = DEFAULT_RESOLUTION if resolution is None else resolution
+    if (
+        not isinstance(resolution, int | np.integer)
+        or isinstance(resolution, bool)
+        or not 8 <= resolution <= 1024
+    ):
+        raise FiberfillError(f"grid resolution is {resolution!r}; it must be in [8, 1024]")
+    if not (
+        isinstance(max_fiber_length, int | float | np.number)
+        and np.isfinite(max_fiber_length)
+        and max_fiber_length >= 0
+    ):
+        raise FiberfillError(
+            f"max_fiber_length is {max_fiber_length!r}; it must be a finite number >= 0"
+        )
+    if method is not None and method not in METHODS:
+        raise FiberfillError(f"signed distance method is {method!r}; known: {', '.join(METHODS)}")
+    if isinstance(shape, PointCloud):
+        if method == "exact":
+            raise FiberfillError(
+                f"{shape.name!r} is a point cloud with normals; it has no triangles for the "
+                "exact method: use method 'nearest-vertex' (--sdf nearest-vertex)"
+            )
+        method = "nearest-vertex"
+    elif isinstance(shape, Mesh):
+        method = method or "exact"
+    return resolution, method
+
+
+def _node_values(shape, method, is_mesh, key, origin, h, dims, info, progress):
+    """The signed distance at every node: a mesh's (exact or the paper's nearest-vertex
+    formula), a point cloud's (nearest-vertex), or an analytic shape's."""
+    if is_mesh:
+        if isinstance(shape, PointCloud):
+            values = nearest_vertex_values(
+                shape.points, shape.normals, origin, h, dims, info, progress, BAND_CELLS
+            )
+        elif method == "nearest-vertex":
+            pts, nrm = dense_surface(shape, NV_SPACING_CELLS * h, info)
+            values = nearest_vertex_values(pts, nrm, origin, h, dims, info, progress, BAND_CELLS)
+            _reject_open_sheet(shape, origin, h, values)
+        else:
+            values = _exact_values(shape, origin, h, dims, info, progress)
+    else:
+        # Also kept in memory: a batch worker fills one built-in shape many times, with or
+        # without the disk cache.
+        values = _cache.recall(key)
+        if values is None:
+            values = _analytic_values(shape, origin, h, dims, progress)
+            _cache.remember(key, values)
+        elif progress is not None:
+            progress(1.0)
     return values
