@@ -179,20 +179,7 @@ def write(
         kind.Set(Vt.IntArray.FromNumpy(aggregate.kinds.astype(np.int32)))
 
     if mesh is not None:
-        vertices, faces = mesh
-        prim = UsdGeom.Mesh.Define(stage, "/Fibers/Shape")
-        prim.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(vertices.astype(np.float32)))
-        prim.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(faces), 3, np.int32)))
-        prim.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(faces.astype(np.int32).ravel()))
-        prim.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-        # See-through grey, so the fibers inside stay visible in a viewport.
-        prim.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set(
-            Vt.Vec3fArray([(0.6, 0.6, 0.6)])
-        )
-        prim.CreateDisplayOpacityPrimvar(UsdGeom.Tokens.constant).Set(Vt.FloatArray([0.3]))
-        if len(vertices):
-            lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-            prim.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*lo.tolist()), Gf.Vec3f(*hi.tolist())]))
+        _shape_prim(stage, mesh)
 
     # One customData dictionary, "fiberfill" (a ":" in a key would nest it).
     info = {
@@ -209,6 +196,29 @@ def write(
         f"fiberfill aggregate: {len(counts)} fibers, {len(pts)} vertices"
     )
 
+    _export(stage, path)
+    log.info("wrote %s: %d fibers", path, len(counts))
+
+
+def _shape_prim(stage, mesh) -> None:
+    """The shape as a see-through grey mesh prim, /Fibers/Shape."""
+    Gf, _, _, _, UsdGeom, Vt = _pxr()
+    vertices, faces = mesh
+    prim = UsdGeom.Mesh.Define(stage, "/Fibers/Shape")
+    prim.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(vertices.astype(np.float32)))
+    prim.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(faces), 3, np.int32)))
+    prim.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(faces.astype(np.int32).ravel()))
+    prim.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    # See-through grey, so the fibers inside stay visible in a viewport.
+    prim.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set(Vt.Vec3fArray([(0.6, 0.6, 0.6)]))
+    prim.CreateDisplayOpacityPrimvar(UsdGeom.Tokens.constant).Set(Vt.FloatArray([0.3]))
+    if len(vertices):
+        lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+        prim.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*lo.tolist()), Gf.Vec3f(*hi.tolist())]))
+
+
+def _export(stage, path) -> None:
+    """Save the stage to ``path`` atomically; a failure is one line that says why."""
     from pxr import Tf
 
     with atomic_path(path) as tmp:
@@ -228,7 +238,6 @@ def write(
                 f"cannot write {str(path)!r}: USD reports {why[:160]!r}{hint}; "
                 "check the folder is writable and has space"
             )
-    log.info("wrote %s: %d fibers", path, len(counts))
 
 
 def validate(path) -> list[str]:
