@@ -105,19 +105,7 @@ def write(
         raise FiberfillError("glTF: give strips or tubes, not both")
     buf = _Buffer()
     primitives = []
-    if tubes:
-        vertices, faces, colors = _tubes.tube_mesh(aggregate, sides=sides, caps=caps)
-        pos = np.ascontiguousarray(vertices, np.float32)
-        col = None if colors is None else np.ascontiguousarray(colors, np.float32)
-        idx = np.ascontiguousarray(faces, np.uint32).ravel()
-        mode = _TRIANGLES
-    else:
-        pos = np.ascontiguousarray(aggregate.points, np.float32)
-        col = None
-        if aggregate.colors is not None:
-            col = np.repeat(aggregate.colors.astype(np.float32), aggregate.counts, axis=0)
-        idx = None if strips else segment_pairs(aggregate.counts, np.uint32).ravel()
-        mode = _LINE_STRIP if strips else _LINES
+    pos, col, idx, mode = _geometry(aggregate, strips, tubes, sides, caps)
     if len(pos) >= 2**32:
         raise FiberfillError(f"glTF indices are 32-bit: {len(pos)} vertices is too many")
     pos_view = buf.add(pos, _ARRAY_BUFFER)
@@ -166,6 +154,32 @@ def write(
         "bufferViews": buf.views,
         "buffers": [{"byteLength": buf.size}],
     }
+    _save(path, doc, buf)
+    log.info("wrote %s: %d fibers", path, aggregate.n_fibers)
+
+
+def _geometry(aggregate, strips, tubes, sides, caps):
+    """``(positions, colours or None, indices or None, mode)`` of the fibers: a tube mesh,
+    line strips, or line segments."""
+    if tubes:
+        vertices, faces, colors = _tubes.tube_mesh(aggregate, sides=sides, caps=caps)
+        pos = np.ascontiguousarray(vertices, np.float32)
+        col = None if colors is None else np.ascontiguousarray(colors, np.float32)
+        idx = np.ascontiguousarray(faces, np.uint32).ravel()
+        mode = _TRIANGLES
+    else:
+        pos = np.ascontiguousarray(aggregate.points, np.float32)
+        col = None
+        if aggregate.colors is not None:
+            col = np.repeat(aggregate.colors.astype(np.float32), aggregate.counts, axis=0)
+        idx = None if strips else segment_pairs(aggregate.counts, np.uint32).ravel()
+        mode = _LINE_STRIP if strips else _LINES
+    return pos, col, idx, mode
+
+
+def _save(path, doc, buf) -> None:
+    """Write ``doc`` and the buffer as .glb (binary chunks) or .gltf (the buffer as a base64
+    data URI), atomically."""
     binary = str(path).lower().endswith(".glb")
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         if binary:
@@ -193,4 +207,3 @@ def write(
                     fh.write(base64.b64encode(block[:cut]))
                     carry = block[cut:]
             fh.write(base64.b64encode(carry) + tail.encode("utf-8"))
-    log.info("wrote %s: %d fibers", path, aggregate.n_fibers)
