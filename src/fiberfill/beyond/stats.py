@@ -512,18 +512,7 @@ def stats(
     seconds["crimp"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    if contact_gap is None:
-        own = (agg.params.get("contact") or {}).get("gap", 0.0) or 0.0
-        contact_gap = 0.1 * float(agg.radii.mean()) + float(own)
-    pairs = contact_pairs(agg, float(contact_gap))
-    per = np.bincount(pairs.ravel(), minlength=agg.n_fibers)
-    out["contacts"] = {
-        "gap": float(contact_gap),
-        "pairs": int(len(pairs)),
-        "coordination_number": float(per.mean()),
-        "per_fiber": _summary(per),
-        "histogram": np.bincount(per).tolist(),
-    }
+    out["contacts"] = _contact_stats(agg, contact_gap)
     seconds["contacts"] = time.perf_counter() - t
 
     out.update(fill_grid=None, depth=None, porosity=None, shape_note=None)
@@ -537,19 +526,7 @@ def stats(
         t = time.perf_counter()
         test = ShapeTest.of(agg, shape)
         probe_pts, box_volume_est = _uniform_inside(test, probes, gen)
-        volume = shape.exact_volume or box_volume_est
-        solid = solid_share(agg, probe_pts)
-        p = float(solid.mean())
-        nominal = float(np.sum(agg.lengths * np.pi * agg.radii**2)) / volume
-        out["porosity"] = {
-            "shape_volume": float(volume),
-            "volume_fraction_nominal": nominal,
-            "porosity_nominal": 1.0 - nominal,
-            "solid_fraction_probed": p,
-            "porosity": 1.0 - p,
-            "stderr": math.sqrt(max(p * (1 - p), 1e-300) / len(probe_pts)),
-            "probes": int(len(probe_pts)),
-        }
+        out["porosity"] = _porosity(agg, shape, test, probe_pts, box_volume_est)
         seconds["porosity"] = time.perf_counter() - t
         t = time.perf_counter()
         out["fill_grid"] = _fill_grid(agg, test, cells)
@@ -560,3 +537,38 @@ def stats(
     seconds["total"] = time.perf_counter() - t0
     out["seconds"] = seconds
     return out
+
+
+def _contact_stats(agg, contact_gap) -> dict:
+    """Touching pairs and the coordination number; the gap defaults to a tenth of the mean
+    radius plus the fill's own ``--gap``."""
+    if contact_gap is None:
+        own = (agg.params.get("contact") or {}).get("gap", 0.0) or 0.0
+        contact_gap = 0.1 * float(agg.radii.mean()) + float(own)
+    pairs = contact_pairs(agg, float(contact_gap))
+    per = np.bincount(pairs.ravel(), minlength=agg.n_fibers)
+    return {
+        "gap": float(contact_gap),
+        "pairs": int(len(pairs)),
+        "coordination_number": float(per.mean()),
+        "per_fiber": _summary(per),
+        "histogram": np.bincount(per).tolist(),
+    }
+
+
+def _porosity(agg, shape, test, probe_pts, box_volume_est) -> dict:
+    """The porosity probed at random points inside, and the nominal one from the fibers'
+    volume."""
+    volume = shape.exact_volume or box_volume_est
+    solid = solid_share(agg, probe_pts)
+    p = float(solid.mean())
+    nominal = float(np.sum(agg.lengths * np.pi * agg.radii**2)) / volume
+    return {
+        "shape_volume": float(volume),
+        "volume_fraction_nominal": nominal,
+        "porosity_nominal": 1.0 - nominal,
+        "solid_fraction_probed": p,
+        "porosity": 1.0 - p,
+        "stderr": math.sqrt(max(p * (1 - p), 1e-300) / len(probe_pts)),
+        "probes": int(len(probe_pts)),
+    }
