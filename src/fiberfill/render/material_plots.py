@@ -107,72 +107,8 @@ def plot_stats(
     kind_pos = remap[kind_of]
     fig, axes = plt.subplots(2, 4, figsize=(15, 6.6))
     try:
-        ax = axes[0, 0]
-        ev = summary["orientation"]["eigenvalues"]
-        ax.bar(["λ1", "λ2", "λ3"], ev, color="0.45")
-        ax.axhline(1 / 3, color="C3", lw=1, ls="--", label="isotropic 1/3")
-        ax.set_ylim(0, 1)
-        ax.set_title("orientation tensor eigenvalues", fontsize=9)
-        ax.legend(frameon=False, fontsize=7)
-
-        ax = axes[0, 1]
-        _angle_panel(ax, angles["bend"], angles["bend_fiber"], kind_pos, entries, "bend",
-                     "bend_range_deg", "bend per joint |θ| (deg)")  # fmt: skip
-        ax.set_title("bend (shaded: preset range)", fontsize=9)
-        ax.legend(frameon=False, fontsize=7)
-
-        ax = axes[0, 2]
-        _angle_panel(ax, angles["twist"], angles["twist_fiber"], kind_pos, entries, "twist",
-                     "twist_range_deg", "twist φ (deg)")  # fmt: skip
-        ax.set_title("twist (shaded: preset range)", fontsize=9)
-        ax.legend(frameon=False, fontsize=7)
-
-        ax = axes[0, 3]
-        for k, e in enumerate(entries):
-            sel = kind_pos == k
-            ax.hist(angles["straightness"][sel], bins=40, histtype="step", lw=1.4,
-                    label=e["kind"], density=True, color=f"C{k}")  # fmt: skip
-        ax.set_xlabel("end-to-end / contour length")
-        ax.set_yticks([])
-        ax.set_title("straightness", fontsize=9)
-
-        ax = axes[1, 0]
-        hist = summary["length"]["histogram"]
-        edges = np.asarray(hist["edges"])
-        ax.stairs(hist["counts"], edges, fill=True, color="0.6")
-        ax.set_xlabel("fiber length")
-        ax.set_ylabel("fibers")
-        ax.set_title(f"lengths: mean {summary['length']['mean']:.3g}", fontsize=9)
-
-        ax = axes[1, 1]
-        c = summary["contacts"]
-        ax.bar(np.arange(len(c["histogram"])), c["histogram"], color="0.45")
-        ax.set_xlabel(f"fibers touched (gap {c['gap']:.3g})")
-        ax.set_ylabel("fibers")
-        ax.set_title(f"coordination number {c['coordination_number']:.3g}", fontsize=9)
-
-        ax = axes[1, 2]
-        g = summary.get("fill_grid")
-        if g:
-            img = np.array([[np.nan if v is None else v for v in row] for row in g["slice"]])
-            x0, y0 = g["slice_origin"]
-            ext = [x0, x0 + g["cell"] * img.shape[0], y0, y0 + g["cell"] * img.shape[1]]
-            im = ax.imshow(100 * img.T, origin="lower", extent=ext, cmap="viridis")
-            fig.colorbar(im, ax=ax, shrink=0.8, label="fill fraction (%)")
-            ax.set_title(
-                f"local fill, z = {g['slice_z']:.3g}: mean {100 * g['mean']:.3g} %, "
-                f"CV {g['cv']:.2f}",
-                fontsize=9,
-            )
-        else:
-            ax.text(0.5, 0.5, "no shape", ha="center", va="center")
-            ax.set_axis_off()
-
-        ax = axes[1, 3]
-        if summary.get("depth"):
-            _depth_panel(ax, summary["depth"])
-        else:
-            ax.set_axis_off()
+        _shape_panels(axes[0], summary, angles, kind_pos, entries)
+        _material_panels(fig, axes[1], summary)
         p = summary.get("porosity")
         head = title or f"{agg.params.get('shape', {}).get('name', 'aggregate')}"
         head += f": {agg.n_fibers} fibers"
@@ -186,3 +122,75 @@ def plot_stats(
     finally:
         plt.close(fig)
     log.info("wrote stats plot %s", path)
+
+
+def _shape_panels(axes, summary, angles, kind_pos, entries) -> None:
+    """The top row: orientation, bend, twist and straightness."""
+    ax = axes[0]
+    ev = summary["orientation"]["eigenvalues"]
+    ax.bar(["λ1", "λ2", "λ3"], ev, color="0.45")
+    ax.axhline(1 / 3, color="C3", lw=1, ls="--", label="isotropic 1/3")
+    ax.set_ylim(0, 1)
+    ax.set_title("orientation tensor eigenvalues", fontsize=9)
+    ax.legend(frameon=False, fontsize=7)
+
+    ax = axes[1]
+    _angle_panel(ax, angles["bend"], angles["bend_fiber"], kind_pos, entries, "bend",
+                 "bend_range_deg", "bend per joint |θ| (deg)")  # fmt: skip
+    ax.set_title("bend (shaded: preset range)", fontsize=9)
+    ax.legend(frameon=False, fontsize=7)
+
+    ax = axes[2]
+    _angle_panel(ax, angles["twist"], angles["twist_fiber"], kind_pos, entries, "twist",
+                 "twist_range_deg", "twist φ (deg)")  # fmt: skip
+    ax.set_title("twist (shaded: preset range)", fontsize=9)
+    ax.legend(frameon=False, fontsize=7)
+
+    ax = axes[3]
+    for k, e in enumerate(entries):
+        sel = kind_pos == k
+        ax.hist(angles["straightness"][sel], bins=40, histtype="step", lw=1.4,
+                label=e["kind"], density=True, color=f"C{k}")  # fmt: skip
+    ax.set_xlabel("end-to-end / contour length")
+    ax.set_yticks([])
+    ax.set_title("straightness", fontsize=9)
+
+
+def _material_panels(fig, axes, summary) -> None:
+    """The bottom row: lengths, contacts, the local fill and the depths."""
+    ax = axes[0]
+    hist = summary["length"]["histogram"]
+    edges = np.asarray(hist["edges"])
+    ax.stairs(hist["counts"], edges, fill=True, color="0.6")
+    ax.set_xlabel("fiber length")
+    ax.set_ylabel("fibers")
+    ax.set_title(f"lengths: mean {summary['length']['mean']:.3g}", fontsize=9)
+
+    ax = axes[1]
+    c = summary["contacts"]
+    ax.bar(np.arange(len(c["histogram"])), c["histogram"], color="0.45")
+    ax.set_xlabel(f"fibers touched (gap {c['gap']:.3g})")
+    ax.set_ylabel("fibers")
+    ax.set_title(f"coordination number {c['coordination_number']:.3g}", fontsize=9)
+
+    ax = axes[2]
+    g = summary.get("fill_grid")
+    if g:
+        img = np.array([[np.nan if v is None else v for v in row] for row in g["slice"]])
+        x0, y0 = g["slice_origin"]
+        ext = [x0, x0 + g["cell"] * img.shape[0], y0, y0 + g["cell"] * img.shape[1]]
+        im = ax.imshow(100 * img.T, origin="lower", extent=ext, cmap="viridis")
+        fig.colorbar(im, ax=ax, shrink=0.8, label="fill fraction (%)")
+        ax.set_title(
+            f"local fill, z = {g['slice_z']:.3g}: mean {100 * g['mean']:.3g} %, CV {g['cv']:.2f}",
+            fontsize=9,
+        )
+    else:
+        ax.text(0.5, 0.5, "no shape", ha="center", va="center")
+        ax.set_axis_off()
+
+    ax = axes[3]
+    if summary.get("depth"):
+        _depth_panel(ax, summary["depth"])
+    else:
+        ax.set_axis_off()
