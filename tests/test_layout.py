@@ -107,3 +107,50 @@ def test_front_ends_use_no_private_name_of_another_module():
                     ):
                         bad.append(f"{me}: {node.module}.{a.name}")
     assert not bad, bad
+
+
+#: Functions still over the limit, each with the reason; the list may only shrink.
+LONG_FUNCTIONS = {
+    # The no-overlap pass's driver: its phases are in contact_pass and _Freeing; what is
+    # left is the set-up of one pass and the result, over 87 lines.
+    "fiberfill.beyond.contact.resolve_contacts": 90,
+    # The paper's search and its misfit policy, over 84 lines.
+    "fiberfill.fit.fit": 85,
+    # The paper's fill: 25 of its lines are its keyword arguments.
+    "fiberfill.pipeline.fill": 85,
+    # A kernel driver: the band of exact distances and the winding-number sign, one pass.
+    "fiberfill.sdf._exact_values": 105,
+    # Front-ends still to split (issue 22): the jobs file's expansion, the studio's fill.
+    "fiberfill.batch.expand_jobs": 160,
+    "fiberfill.studio.server.ws_fill": 110,
+}
+#: Files still over the limit (front-ends to split); the list may only shrink.
+LONG_FILES = {"fiberfill.batch": 1100, "fiberfill.studio.server": 750}
+MAX_FILE_LINES = 600
+MAX_FUNCTION_LINES = 80
+
+
+def _code_lines(node) -> int:
+    """A function's lines without its docstring."""
+    n = node.end_lineno - node.lineno + 1
+    body = node.body
+    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+        if isinstance(body[0].value.value, str):
+            n -= body[0].end_lineno - body[0].lineno + 1
+    return n
+
+
+def test_no_file_over_600_lines_and_no_function_over_80():
+    long_files, long_functions = [], []
+    for path in SRC.rglob("*.py"):
+        text = path.read_text("utf-8")
+        if len(text.splitlines()) > LONG_FILES.get(_module(path), MAX_FILE_LINES):
+            long_files.append(f"{_module(path)}: {len(text.splitlines())} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                name = f"{_module(path)}.{node.name}"
+                limit = LONG_FUNCTIONS.get(name, MAX_FUNCTION_LINES)
+                if _code_lines(node) > limit:
+                    long_functions.append(f"{name}: {_code_lines(node)} lines")
+    assert not long_files, long_files
+    assert not long_functions, long_functions
