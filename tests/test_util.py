@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 import fiberfill as ff
-from fiberfill import _util, pipeline, voxel
+from fiberfill import _util, pipeline
+from fiberfill.beyond import voxel
 
 
 def test_every_memory_guard_reads_mem_available(tmp_path, monkeypatch):
