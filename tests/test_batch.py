@@ -39,8 +39,15 @@ length = 4.0
 
 
 def _env():
-    # One kernel thread per worker process: two workers share this machine's cores.
-    return os.environ | {"FIBERFILL_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+    # One kernel thread per worker process: two workers share this machine's cores. The
+    # workers run in another folder: they import the fiberfill under test by its absolute
+    # path (a relative PYTHONPATH=src would not reach it from there).
+    path = [str(Path(ff.__file__).resolve().parents[1])]
+    path += [
+        str(Path(p).resolve()) for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p
+    ]
+    return os.environ | {"FIBERFILL_THREADS": "1", "PYTHONUNBUFFERED": "1",
+                         "PYTHONPATH": os.pathsep.join(path)}  # fmt: skip
 
 
 def _stop(procs):
@@ -57,7 +64,8 @@ def _stop(procs):
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    """``dask scheduler`` and two ``dask worker`` processes; yields (address, workers)."""
+    """``dask scheduler`` and two ``dask worker`` processes started in a folder of their own
+    (not the tests' working folder); yields (address, workers, {name: address}, folder)."""
     from distributed import Client
 
     folder = tmp_path_factory.mktemp("dask")
@@ -78,6 +86,7 @@ def cluster(tmp_path_factory):
                     sfile,
                 ],  # fmt: skip
                 env=_env(),
+                cwd=folder,
                 stdout=subprocess.DEVNULL,
                 stderr=open(folder / "scheduler.log", "w"),
             )
@@ -104,6 +113,7 @@ def cluster(tmp_path_factory):
                         f"w{i}",
                     ],  # fmt: skip
                     env=_env(),
+                    cwd=folder,
                     stdout=subprocess.DEVNULL,
                     stderr=open(folder / f"worker{i}.log", "w"),
                 )
@@ -114,7 +124,7 @@ def cluster(tmp_path_factory):
             # Load the numba kernels in both workers, so both take jobs from the start.
             c.run(lambda: ff.fill(ff.builtin("sphere"), 8, resolution=16, rng=0) and None)
             names = {a: w["name"] for a, w in c.scheduler_info()["workers"].items()}
-        yield address, workers, {names[a]: a for a in names}
+        yield address, workers, {names[a]: a for a in names}, folder
     finally:
         _stop(procs)
 
@@ -179,7 +189,7 @@ def _same_as_fill(job, out, tmp):
 
 
 def test_batch_on_a_scheduler_with_two_workers(cluster, tmp_path):
-    address, workers, addresses = cluster
+    address, workers, addresses, _ = cluster
     jobs_path = _jobs_file(tmp_path)
     jobs = load_jobs(jobs_path)
     assert len(jobs) == 37
@@ -264,6 +274,81 @@ def test_batch_on_a_scheduler_with_two_workers(cluster, tmp_path):
     assert rows3["torus.seed-03"]["crimp"] == "t2b"
     torus = next(j for j in load_jobs(jobs_path) if j.name == "torus.seed-03")
     _same_as_fill(torus, out, tmp_path)
+
+
+RELATIVE = """
+[defaults]
+count = 48
+resolution = 20
+seed = 3
+
+[[job]]
+name = "mesh"
+shape = "m/spot.obj"
+scale_to = 40
+length = 4.0
+density_volume = "m/density.npy"
+
+[[job]]
+name = "recipe"
+shape = "builtin:sphere"
+recipe = "m/short.toml"
+"""
+RECIPE = """
+name = "short"
+[[kind]]
+crimp = "t2b"
+length = 3.0
+radius = 0.05
+"""
+
+
+def test_relative_paths_are_the_clients_not_the_workers(cluster, tmp_path, monkeypatch):
+    """The workers run in another folder: a relative OUTDIR, mesh, density volume and
+    recipe are all read and written where the client sees them."""
+    address, _, _, elsewhere = cluster
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "m").mkdir()
+    (tmp_path / "m" / "spot.obj").write_bytes(mesh_path("spot.obj").read_bytes())
+    np.save(tmp_path / "m" / "density.npy", np.linspace(0.2, 1.0, 27).reshape(3, 3, 3))
+    (tmp_path / "m" / "density.json").write_text('{"bounds": [[-25, -25, -25], [25, 25, 25]]}')
+    (tmp_path / "m" / "short.toml").write_text(RECIPE)
+    (tmp_path / "jobs.toml").write_text(RELATIVE)
+
+    assert main(["batch", "jobs.toml", "-o", "out", "-q", "--scheduler", address]) == 0
+    rows = {r["job"]: r for r in _index(tmp_path / "out")}
+    assert {k: r["status"] for k, r in rows.items()} == {"mesh": "done", "recipe": "done"}
+    jobs = load_jobs(tmp_path / "jobs.toml")
+    assert jobs[0].settings["density_volume"] == str(tmp_path / "m" / "density.npy")
+    for job in jobs:
+        _same_as_fill(job, tmp_path / "out", tmp_path)
+
+    # A job made in Python, with a relative mesh.
+    job = ff.batch([{"name": "py", "shape": "m/spot.obj", "count": 32, "resolution": 20,
+                     "seed": 1}], "out2", client=address)  # fmt: skip
+    assert job[0]["status"] == "done" and (tmp_path / "out2" / "py" / "py.npz").is_file()
+    assert not (elsewhere / "out").exists() and not (elsewhere / "out2").exists()
+    assert not (elsewhere / "m").exists()
+
+
+def test_an_outdir_the_workers_cannot_see_is_one_clear_error(cluster, tmp_path, monkeypatch,
+                                                            capsys):  # fmt: skip
+    address, _, _, elsewhere = cluster
+    if not Path("/proc/self/cwd").is_dir():
+        pytest.skip("needs /proc/self/cwd")
+    monkeypatch.chdir(tmp_path)
+    # Each process's own working folder: the workers' is not the client's.
+    blind = "/proc/self/cwd/out"
+    with pytest.raises(ff.FiberfillError, match="not visible to the workers"):
+        ff.batch([{"shape": "builtin:sphere", "count": 16, "resolution": 16, "seed": 1}], blind,
+                 client=address)  # fmt: skip
+    (tmp_path / "jobs.toml").write_text(SMALL)
+    assert main(["batch", "jobs.toml", "-o", blind, "-q", "--scheduler", address]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not visible to the workers" in err[0], err
+    assert "file system" in err[0]
+    assert not (elsewhere / "out").exists()  # and no job ran there
+    assert not list((tmp_path / "out").glob("*/job.json"))
 
 
 def test_local_cluster_default(tmp_path):

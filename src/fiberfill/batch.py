@@ -41,7 +41,7 @@ import sys
 import time
 import uuid
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -497,21 +497,73 @@ def _ordered(settings: dict, options: dict) -> dict:
     return out
 
 
+#: fill's settings that name files it reads. They are made absolute on the client (from
+#: JOBS.toml's folder, or the current folder for jobs made in Python) before any job is
+#: sent, and their content is in the settings hash. A recipe, and each of the
+#: comma-separated part recipes, is a file where it ends in .toml or names one; else it is
+#: a shipped recipe's name. (``profile_plot``, a file fill writes, goes into the job's
+#: folder where it is relative: see ``run_job``.)
+INPUT_FILES = ("shape", "recipe", "part_recipes", "density_volume")
+
+
 def _resolve_files(settings: dict, base: Path, memo: dict) -> dict:
-    """Make relative mesh and recipe paths absolute from ``base``; digest their content."""
+    """Make the files ``settings`` names absolute from ``base`` (in place); their digests."""
     digests = {}
-    for key in ("shape", "recipe"):
+    for key in INPUT_FILES:
         value = settings.get(key)
         if not isinstance(value, str) or value.startswith("builtin:"):
             continue
-        p = Path(value).expanduser()
-        if key == "recipe" and not (p.suffix.lower() == ".toml" or (base / p).is_file()):
-            continue  # a shipped recipe name
-        if not p.is_absolute():
-            p = (base / p).resolve()
-        settings[key] = str(p)
-        digests[key] = _file_digest(p, memo)
+        if key == "part_recipes":
+            items = [v.strip() for v in value.split(",") if v.strip()]
+            paths = [_input_path(v, base, recipe=True) for v in items]
+            if any(paths):
+                settings[key] = ",".join(
+                    str(p) if p else v for p, v in zip(paths, items, strict=True)
+                )
+                digests[key] = [p and _file_digest(p, memo) for p in paths]
+            continue
+        path = _input_path(value, base, recipe=key == "recipe")
+        if path is None:
+            continue
+        settings[key] = str(path)
+        digests[key] = _file_digest(path, memo)
+        if key == "density_volume":  # an .npy's bounds are in NAME.json beside it
+            side = path.with_suffix(".json")
+            if side.is_file():
+                digests["density_volume_bounds"] = _file_digest(side, memo)
     return digests
+
+
+def _input_path(value: str, base: Path, recipe: bool = False) -> Path | None:
+    """The absolute path a file setting names, or None for a shipped recipe's name."""
+    p = Path(value).expanduser()
+    if recipe and not (p.suffix.lower() == ".toml" or (base / p).is_file()):
+        return None
+    return p if p.is_absolute() else (base / p).resolve()
+
+
+def _names_relative_file(settings: dict) -> bool:
+    for key in INPUT_FILES:
+        value = settings.get(key)
+        if isinstance(value, str) and not value.startswith("builtin:"):
+            items = value.split(",") if key == "part_recipes" else [value]
+            if any(not Path(v.strip()).expanduser().is_absolute() for v in items if v.strip()):
+                return True
+    return False
+
+
+def _absolute(jobs: list[Job], base: Path) -> list[Job]:
+    """The jobs with every file they read named by an absolute path (relative ones from
+    ``base``): a worker resolves a relative path in its own working folder."""
+    memo: dict = {}
+    out = []
+    for job in jobs:
+        if _names_relative_file(job.settings):
+            settings = dict(job.settings)
+            digests = _resolve_files(settings, base, memo)
+            job = replace(job, settings=settings, digests=job.digests | digests)
+        out.append(job)
+    return out
 
 
 def _takes_integers(action) -> bool:
@@ -561,6 +613,8 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
     ``job.json`` is written there and the folder replaces ``OUTDIR/<name>/`` in one
     rename. A failed job commits a folder holding only its record. Never raises for a
     failed fill: the record says ``status = "failed"`` and gives the one-line error.
+    ``OUTDIR`` must exist: a worker never makes it (on a worker that cannot see the
+    client's, the job fails).
     """
     from . import __version__
     from . import io as ffio
@@ -568,8 +622,9 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
     started = time.time()
     outdir = Path(outdir)
     final = outdir / job.name
+    (outdir / TMP).mkdir(exist_ok=True)
     tmp = outdir / TMP / f"{job.name}.{uuid.uuid4().hex[:12]}"
-    tmp.mkdir(parents=True)
+    tmp.mkdir()
     record = {
         "job": job.name,
         "status": "failed",
@@ -587,7 +642,7 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
     try:
         t0 = time.perf_counter()
         try:
-            args = _parser().parse_args(job.argv(tmp) + ["-q"])
+            args = _parser().parse_args(_in_folder(job, tmp).argv(tmp) + ["-q"])
             code = args.func(args)
             if code:
                 record["error"] = (
@@ -629,6 +684,14 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return record
+
+
+def _in_folder(job: Job, folder: Path) -> Job:
+    """The job with a relative ``profile_plot`` (a file fill writes) in its own folder."""
+    plot = job.settings.get("profile_plot")
+    if not isinstance(plot, str) or Path(plot).is_absolute():
+        return job
+    return replace(job, settings=job.settings | {"profile_plot": str(folder / Path(plot).name)})
 
 
 def _jsonable(value):
@@ -888,8 +951,10 @@ def batch(
     each such group runs first and fills the grid cache (``cache.py``), the rest start
     when it is done and read the grid from the cache.
     """
-    jobs = _as_jobs(jobs)
-    outdir = Path(outdir)
+    # Every path is made absolute here, on the client: a worker would read a relative one
+    # in its own working folder (and write the outputs there).
+    jobs = _absolute(_as_jobs(jobs), Path.cwd())
+    outdir = Path(os.path.abspath(outdir))
     outdir.mkdir(parents=True, exist_ok=True)
     _sweep_tmp(outdir)
     rows: dict[str, dict] = {}
@@ -907,6 +972,7 @@ def batch(
             with _client(client, workers, threads_per_worker) as (c, _cluster):
                 if on_start:
                     on_start(c)
+                _check_visible(c, outdir)
                 if progress:
                     progress(dict(state))
                 _run_on(c, todo, outdir, rows, state, progress)
@@ -999,6 +1065,47 @@ def _run_on(c, todo: list[Job], outdir: Path, rows: dict, state: dict, progress)
         except KeyboardInterrupt:
             c.cancel(list(pending.futures))
             raise
+
+
+def _probe(outdir: str, token: str) -> dict:
+    """On a worker: write a probe file into OUTDIR, which it must not make itself."""
+    folder = Path(outdir)
+    info = {"name": None}
+    if folder.is_dir():
+        (folder / TMP).mkdir(exist_ok=True)
+        path = folder / TMP / f"probe.{token}.{uuid.uuid4().hex[:12]}"
+        path.write_text(token)
+        info["name"] = path.name
+    return info
+
+
+def _check_visible(c, outdir: Path) -> None:
+    """FiberfillError unless every worker writes into the OUTDIR this client reads: each
+    writes a probe file into it, and the client reads them back."""
+    token = uuid.uuid4().hex
+    try:
+        found = c.run(_probe, str(outdir), token)
+        if not found:  # no worker yet: the first one to join takes the probe as a task
+            found = {"a worker": c.submit(_probe, str(outdir), token, pure=False).result()}
+    except OSError as exc:
+        raise FiberfillError(f"a worker cannot write into OUTDIR {str(outdir)!r}: "
+                             f"{exc.strerror or exc}") from None  # fmt: skip
+    blind = 0
+    for info in found.values():
+        path = outdir / TMP / info["name"] if info["name"] else None
+        try:
+            seen = path is not None and path.read_text() == token
+        except OSError:
+            seen = False
+        if path is not None:
+            path.unlink(missing_ok=True)
+        blind += not seen
+    if blind:
+        raise FiberfillError(
+            f"OUTDIR {str(outdir)!r} is not visible to the workers ({blind} of {len(found)} "
+            "wrote their probe file where this machine cannot read it): it must be on a file "
+            "system that the workers and this machine share, at the same path"
+        )
 
 
 @contextlib.contextmanager
