@@ -240,6 +240,10 @@ def test_batch_on_a_scheduler_with_two_workers(cluster, tmp_path):
     assert "broken.obj" in failed[0]["error"] and "\n" not in failed[0]["error"]
     assert "job broken failed" in err and "Traceback" not in err
     assert not (out / "broken" / "broken.npz").exists()
+    # Its folder keeps the command, the error and the whole traceback.
+    error = (out / "broken" / "error.txt").read_text()
+    assert error.startswith("fiberfill fill ") and "broken.obj" in error.splitlines()[0]
+    assert failed[0]["error"] in error and "Traceback (most recent call last)" in error
     assert {r["worker"] for r in rows.values() if r["status"] == "done"} == set(addresses.values())
     assert not (out / TMP).exists()
     for job in jobs:

@@ -35,10 +35,12 @@ import logging
 import math
 import os
 import re
+import shlex
 import shutil
 import socket
 import sys
 import time
+import traceback
 import uuid
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
@@ -61,6 +63,8 @@ BATCH_KEYS = ("name", "outputs", "preview")
 _OWNED = {"help", "output", "json", "quiet", "preview"}
 #: The record of a job, in its folder.
 RECORD = "job.json"
+#: A failed job's command, error and traceback, in its folder.
+ERROR = "error.txt"
 #: Temporary folders of running jobs, under OUTDIR.
 TMP = ".tmp"
 _NAME_OK = re.compile(r"[^A-Za-z0-9._+-]")
@@ -611,10 +615,10 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
 
     The fill runs in ``OUTDIR/.tmp/<name>.<random>/``; when it is done, the record
     ``job.json`` is written there and the folder replaces ``OUTDIR/<name>/`` in one
-    rename. A failed job commits a folder holding only its record. Never raises for a
-    failed fill: the record says ``status = "failed"`` and gives the one-line error.
-    ``OUTDIR`` must exist: a worker never makes it (on a worker that cannot see the
-    client's, the job fails).
+    rename. A failed job commits a folder holding its record and ``error.txt`` (the fill
+    command, the error and its traceback). Never raises for a failed fill: the record says
+    ``status = "failed"`` and gives the one-line error. ``OUTDIR`` must exist: a worker
+    never makes it (on a worker that cannot see the client's, the job fails).
     """
     from . import __version__
     from . import io as ffio
@@ -639,6 +643,7 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
         "outputs": [],
         "measures": {},
     }
+    detail = None
     try:
         t0 = time.perf_counter()
         try:
@@ -661,14 +666,17 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
             record["error"] = f"fill refused the settings: {exc}"
         except MemoryError:
             record["error"] = "out of memory; ask for fewer fibers"
+            detail = traceback.format_exc()
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # one job's failure must not stop the batch
             record["error"] = _one_line(exc)
+            detail = traceback.format_exc()
         t_cmd = time.perf_counter() - t0
         if record["status"] != "done":
             for p in tmp.iterdir():
                 p.unlink()
+            _write_error(tmp / ERROR, job, record["error"], detail)
         m = record["measures"]
         record["t_grid"] = m.get("grid_seconds")
         record["t_fill"] = m.get("fill_seconds")
@@ -692,6 +700,20 @@ def _in_folder(job: Job, folder: Path) -> Job:
     if not isinstance(plot, str) or Path(plot).is_absolute():
         return job
     return replace(job, settings=job.settings | {"profile_plot": str(folder / Path(plot).name)})
+
+
+def _write_error(path: Path, job: Job, error: str, detail: str | None) -> None:
+    """A failed job's ``error.txt``: the fill command that reproduces it, the one-line error
+    of the index and, where an exception raised it, the whole traceback."""
+    try:
+        command = shlex.join(["fiberfill", "fill", *job.argv()])
+    except _ParseError:  # a job made in Python with a value fill's parser cannot take
+        command = f"settings: {json.dumps(job.settings, default=str)}"
+    text = f"{command}\n\n{error}\n"
+    if detail:
+        text += f"\n{detail}"
+    with atomic_path(path) as p:
+        p.write_text(text, encoding="utf-8")
 
 
 def _jsonable(value):
