@@ -355,6 +355,30 @@ def test_an_outdir_the_workers_cannot_see_is_one_clear_error(cluster, tmp_path, 
     assert not list((tmp_path / "out").glob("*/job.json"))
 
 
+def test_unexpected_errors_beside_the_jobs_are_logged(cluster, tmp_path, monkeypatch, caplog):
+    """The dashboard's address and the task window are extras: a failure there is logged
+    with its traceback and the batch goes on."""
+    from distributed import Client
+
+    address = cluster[0]
+
+    def broken(self, *args, **kwargs):
+        raise ZeroDivisionError("broken on purpose")
+
+    monkeypatch.setattr(Client, "scheduler_info", broken)
+    monkeypatch.setattr(Client, "nthreads", broken)
+    (tmp_path / "jobs.toml").write_text(SMALL)
+    with caplog.at_level("WARNING", logger="fiberfill.batch"):
+        code = main(["batch", str(tmp_path / "jobs.toml"), "-o", str(tmp_path / "out"), "-q",
+                     "--scheduler", address])  # fmt: skip
+    assert code == 0
+    logged = {r.getMessage().split(";")[0]: r.exc_info[0] for r in caplog.records}
+    assert logged == {
+        "cannot read the dashboard's address": ZeroDivisionError,
+        "cannot size the task window": ZeroDivisionError,
+    }
+
+
 def test_local_cluster_default(tmp_path):
     jobs = [
         {"name": "a", "shape": "builtin:box", "count": 48, "resolution": 20, "seed": 5},

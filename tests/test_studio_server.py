@@ -102,6 +102,29 @@ def test_foreign_origin_or_host_cannot_open_the_websocket(client):
         assert header["type"] == "geometry" and header["id"] == 1 and header["fibers"] == 128
 
 
+def test_closing_the_websocket_logs_only_the_unexpected(client, monkeypatch, caplog):
+    """A browser that has gone (the usual end) closes quietly; any other error on the close
+    is logged with its traceback, not swallowed."""
+    from starlette.websockets import WebSocket
+
+    logger = "fiberfill.studio.server"
+    with caplog.at_level("WARNING", logger=logger):
+        with client.websocket_connect("/ws", headers=ORIGIN):
+            pass
+    assert not [r for r in caplog.records if r.name == logger]
+
+    async def broken(self, *args, **kwargs):
+        raise ZeroDivisionError("broken on purpose")
+
+    monkeypatch.setattr(WebSocket, "close", broken)
+    with caplog.at_level("WARNING", logger=logger):
+        with client.websocket_connect("/ws", headers=ORIGIN):
+            pass
+    (record,) = [r for r in caplog.records if r.name == logger]
+    assert "closing the studio websocket failed" in record.getMessage()
+    assert record.exc_info[0] is ZeroDivisionError
+
+
 # ---- bounded cost and one-line messages --------------------------------------------
 
 

@@ -1051,8 +1051,7 @@ def _run_on(c, todo: list[Job], outdir: Path, rows: dict, state: dict, progress)
         try:
             while in_flight or ready_jobs:
                 if time.monotonic() - sized > 2.0:
-                    with contextlib.suppress(Exception):
-                        window = max(16, 4 * sum(c.nthreads().values()))
+                    window = _window(c, window)
                     sized = time.monotonic()
                 while ready_jobs and in_flight < window:
                     pending.add(submit(ready_jobs.popleft()))
@@ -1081,12 +1080,24 @@ def _run_on(c, todo: list[Job], outdir: Path, rows: dict, state: dict, progress)
                     last = now
                     try:
                         state["running"] = sum(len(v) for v in c.processing().values())
-                    except Exception:  # the scheduler is busy or gone: show what is queued
+                    except (OSError, TimeoutError):  # the scheduler is busy or gone
                         state["running"] = in_flight
                     progress(dict(state))
         except KeyboardInterrupt:
             c.cancel(list(pending.futures))
             raise
+
+
+def _window(c, window: int) -> int:
+    """Tasks to keep with the scheduler: four per worker thread (at least 16)."""
+    try:
+        return max(16, 4 * sum(c.nthreads().values()))
+    except (OSError, TimeoutError) as exc:  # the scheduler is busy or gone: keep the last
+        log.debug("cannot size the task window: %s", exc)
+    except Exception:  # anything else is a bug somewhere; the batch goes on without it
+        log.warning("cannot size the task window; keeping %d tasks in flight", window,
+                    exc_info=True)  # fmt: skip
+    return window
 
 
 def _probe(outdir: str, token: str) -> dict:
@@ -1221,9 +1232,13 @@ def run(args) -> int:
 
     def on_start(c):
         link = None
-        with contextlib.suppress(Exception):
+        try:
             if "dashboard" in c.scheduler_info().get("services", {}):
                 link = c.dashboard_link
+        except (OSError, TimeoutError, KeyError, ValueError) as exc:  # no link to show
+            log.debug("no dashboard link: %s", exc)
+        except Exception:  # anything else is a bug somewhere; the batch goes on without it
+            log.warning("cannot read the dashboard's address", exc_info=True)
         if show:
             where = args.scheduler or "a LocalCluster on this machine"
             if link and importlib.util.find_spec("bokeh") is None:

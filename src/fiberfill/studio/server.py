@@ -673,8 +673,12 @@ class Studio:
                 if t is not None:
                     t.cancel()
             self.clients -= 1
-            with contextlib.suppress(Exception):
+            try:
                 await ws.close()
+            except (WebSocketDisconnect, RuntimeError):
+                pass  # the browser had gone, or the socket was closed already
+            except Exception:  # anything else is a bug somewhere; the socket is done with
+                log.warning("closing the studio websocket failed", exc_info=True)
 
 
 def _whole(value, what) -> int:
