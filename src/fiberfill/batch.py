@@ -621,7 +621,7 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
     never makes it (on a worker that cannot see the client's, the job fails).
     """
     from . import __version__
-    from . import io as ffio
+    from .io.npz import read_measures
 
     started = time.time()
     outdir = Path(outdir)
@@ -656,8 +656,7 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
                     else f"fill exited with code {code}"
                 )
             else:
-                agg = ffio.read(tmp / f"{job.name}.npz")
-                record["measures"] = agg.measures
+                record["measures"] = read_measures(tmp / f"{job.name}.npz")
                 record["status"] = "done"
                 record["outputs"] = sorted(
                     f"{job.name}/{p.name}" for p in tmp.iterdir() if not p.name.startswith(".")
@@ -681,7 +680,7 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
         record["t_grid"] = m.get("grid_seconds")
         record["t_fill"] = m.get("fill_seconds")
         record["t_measures"] = m.get("measure_seconds")
-        # Reading the shape, writing the outputs and reading the npz back for the record.
+        # Reading the shape, writing the outputs and reading their measures back.
         record["t_write"] = t_cmd - m["total_seconds"] if "total_seconds" in m else None
         record["t_run"] = t_cmd
         record["finished"] = time.time()
@@ -889,9 +888,7 @@ def _client(client, workers, threads_per_worker):
     n = workers or max(1, cores // threads)
     # Each fill's kernels use every core; share the cores between the worker threads.
     env = {"FIBERFILL_THREADS": str(max(1, cores // (n * threads)))}
-    # Dask's statistical profiler samples every worker's stack each 10 ms; against a
-    # numpy-heavy job on a busy machine it cost up to a third of the job time here.
-    with dask.config.set({"distributed.worker.profile.enabled": False}):
+    with dask.config.set(LOCAL_DASK_CONFIG):
         cluster = _local_cluster(LocalCluster, n, threads, env)
     c = Client(cluster)
     try:
@@ -899,6 +896,28 @@ def _client(client, workers, threads_per_worker):
     finally:
         c.close()
         cluster.close()
+
+
+#: The Dask settings of the LocalCluster a batch starts; BENCHMARKS.md ("Many fills at
+#: once") has what each costs.
+LOCAL_DASK_CONFIG = {
+    # Dask's nanny starts its workers with MALLOC_TRIM_THRESHOLD_=65536, which turns off
+    # glibc's adaptive mmap threshold: every array over 128 KiB is then mapped afresh and
+    # its pages faulted in on first touch. A serial loop of fills with it set ran about
+    # 1.4x slower.
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    # The statistical profiler samples every worker's stack each 10 ms.
+    "distributed.worker.profile.enabled": False,
+    # Periodic callbacks of the scheduler, nannies and workers (the event loop's tick each
+    # 20 ms, the system monitor each 0.5 s, the memory monitor each 0.1 s, work stealing
+    # each 0.1 s): an idle 2-worker cluster spent 0.11 core-seconds a second on them.
+    # Work stealing moves tasks between workers, which a batch of equal jobs fed a few at
+    # a time does not need.
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.scheduler.work-stealing": False,
+}
 
 
 def _local_cluster(LocalCluster, n, threads, env):
@@ -910,7 +929,16 @@ def _local_cluster(LocalCluster, n, threads, env):
         dashboard_address="127.0.0.1:0",  # a free port, this machine only
         silence_logs=logging.ERROR,
         env=env,
+        # Each worker imports fiberfill as it starts, all at once, instead of when its
+        # first job arrives (dask_setup below).
+        preload=[__name__],
     )
+
+
+def dask_setup(worker) -> None:
+    """Dask's preload hook: make a LocalCluster worker ready for its first job (imports
+    fiberfill and builds fill's parser)."""
+    _parser()
 
 
 def _as_jobs(jobs) -> list[Job]:
@@ -1103,7 +1131,7 @@ def _window(c, window: int) -> int:
 def _probe(outdir: str, token: str) -> dict:
     """On a worker: write a probe file into OUTDIR, which it must not make itself."""
     folder = Path(outdir)
-    info = {"name": None}
+    info = {"name": None, "malloc_trim": os.environ.get("MALLOC_TRIM_THRESHOLD_")}
     if folder.is_dir():
         (folder / TMP).mkdir(exist_ok=True)
         path = folder / TMP / f"probe.{token}.{uuid.uuid4().hex[:12]}"
@@ -1138,6 +1166,14 @@ def _check_visible(c, outdir: Path) -> None:
             f"OUTDIR {str(outdir)!r} is not visible to the workers ({blind} of {len(found)} "
             "wrote their probe file where this machine cannot read it): it must be on a file "
             "system that the workers and this machine share, at the same path"
+        )
+    trims = {info["malloc_trim"] for info in found.values()} - {None}
+    if trims:
+        log.warning(
+            "the Dask workers run with MALLOC_TRIM_THRESHOLD_=%s (Dask's nanny sets it), "
+            "which made a fill about 1.4x slower in BENCHMARKS.md; docs/batch.md says how to "
+            "start workers without it",
+            trims.pop(),
         )
 
 

@@ -270,3 +270,24 @@ def read(path) -> Aggregate:
         raise
     except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
         raise FiberfillError(f"cannot read aggregate {str(path)!r}: {exc}") from None
+
+
+def read_measures(path) -> dict:
+    """The measures of an aggregate saved by :func:`write`, without reading its arrays
+    (a batch job's record: reading the whole file back cost a tenth of a small job).
+
+    The zip directory and the members' headers are checked as :func:`read` checks them.
+    """
+    try:
+        with zipfile.ZipFile(path) as zf:
+            _check_layout(path, zf)
+        with np.load(path, allow_pickle=False) as data:
+            measures = _json_member(path, data, "measures")
+    except FiberfillError:
+        raise
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
+        raise FiberfillError(f"cannot read aggregate {str(path)!r}: {exc}") from None
+    bad = sorted(k for k, v in measures.items() if not _is_measure(v))
+    if bad:
+        raise _not_ours(path, f"measures {', '.join(bad)} are not numbers, strings or lists")
+    return measures
