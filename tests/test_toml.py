@@ -37,15 +37,6 @@ def test_tables_keys_and_numbered_arrays():
     assert lines[("sweep", "radius")] == 16
 
 
-def test_it_gives_the_lines_batch_reads_today():
-    """``batch._key_lines`` is a copy still to be switched to this one (batch.py is being
-    restructured elsewhere): on the same text both give the same lines."""
-    batch = pytest.importorskip("fiberfill.batch")
-    if not hasattr(batch, "_key_lines"):
-        pytest.skip("batch has switched to _toml.key_lines")
-    assert key_lines(DOC, arrays=("job",)) == batch._key_lines(DOC)
-
-
 def test_a_recipe_with_a_quoted_kind_header_names_the_line():
     text = 'name = "q"\n[["kind"]]\nname = "a"\nradius = -1.0\n'
     with pytest.raises(ff.FiberfillError, match="line 4.*radius"):

@@ -35,19 +35,22 @@ import logging
 import math
 import os
 import re
+import shlex
 import shutil
 import socket
 import sys
 import time
+import traceback
 import uuid
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from . import _threads, settings
-from ._util import FiberfillError, atomic_path
+from ._toml import key_lines
+from ._util import FiberfillError, atomic_path, json_safe
 
 __all__ = ["Job", "BatchIndex", "load_jobs", "expand_jobs", "batch", "run_job"]
 
@@ -59,6 +62,8 @@ TABLES = ("batch", "defaults", "job", "sweep", "vary")
 BATCH_KEYS = ("name", "outputs", "preview")
 #: The record of a job, in its folder.
 RECORD = "job.json"
+#: A failed job's command, error and traceback, in its folder.
+ERROR = "error.txt"
 #: Temporary folders of running jobs, under OUTDIR.
 TMP = ".tmp"
 _NAME_OK = re.compile(r"[^A-Za-z0-9._+-]")
@@ -179,37 +184,6 @@ class Job:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _key_lines(text: str) -> dict[tuple, int]:
-    """Line numbers of the tables and keys of a TOML text (tomllib gives none).
-
-    Keys: ``(table,)``, ``(table, key)``; ``[[job]]`` tables are ``("job", i)``.
-    """
-    lines: dict[tuple, int] = {}
-    table: tuple = ()
-    jobs = -1
-    head = re.compile(r"\s*(\[\[?)\s*([^\]]+?)\s*\]")
-    keyre = re.compile(r"""\s*(?:"([^"]+)"|'([^']+)'|([A-Za-z0-9_-]+))\s*=""")
-    for n, line in enumerate(text.splitlines(), 1):
-        m = head.match(line)
-        if m:
-            name = m.group(2).strip("\"'")
-            if m.group(1) == "[[":
-                if name == "job":
-                    jobs += 1
-                    table = ("job", jobs)
-                else:
-                    table = (name,)
-            else:
-                table = (name,)
-            lines.setdefault(table, n)
-            continue
-        m = keyre.match(line)
-        if m:
-            key = next(g for g in m.groups() if g is not None)
-            lines.setdefault((*table, key), n)
-    return lines
-
-
 def _norm(key: str) -> str:
     return key.replace("-", "_")
 
@@ -282,7 +256,7 @@ def expand_jobs(
     import tomllib
 
     if isinstance(doc, str):
-        lines = _key_lines(doc)
+        lines = key_lines(doc, arrays=("job",))
         try:
             data = tomllib.loads(doc)
         except tomllib.TOMLDecodeError as exc:
@@ -445,21 +419,73 @@ def _ordered(settings: dict, options: dict) -> dict:
     return out
 
 
+#: fill's settings that name files it reads. They are made absolute on the client (from
+#: JOBS.toml's folder, or the current folder for jobs made in Python) before any job is
+#: sent, and their content is in the settings hash. A recipe, and each of the
+#: comma-separated part recipes, is a file where it ends in .toml or names one; else it is
+#: a shipped recipe's name. (``profile_plot``, a file fill writes, goes into the job's
+#: folder where it is relative: see ``run_job``.)
+INPUT_FILES = tuple(s.name for s in settings.for_command("fill") if s.type == "file")
+
+
 def _resolve_files(settings: dict, base: Path, memo: dict) -> dict:
-    """Make relative mesh and recipe paths absolute from ``base``; digest their content."""
+    """Make the files ``settings`` names absolute from ``base`` (in place); their digests."""
     digests = {}
-    for key in ("shape", "recipe"):
+    for key in INPUT_FILES:
         value = settings.get(key)
         if not isinstance(value, str) or value.startswith("builtin:"):
             continue
-        p = Path(value).expanduser()
-        if key == "recipe" and not (p.suffix.lower() == ".toml" or (base / p).is_file()):
-            continue  # a shipped recipe name
-        if not p.is_absolute():
-            p = (base / p).resolve()
-        settings[key] = str(p)
-        digests[key] = _file_digest(p, memo)
+        if key == "part_recipes":
+            items = [v.strip() for v in value.split(",") if v.strip()]
+            paths = [_input_path(v, base, recipe=True) for v in items]
+            if any(paths):
+                settings[key] = ",".join(
+                    str(p) if p else v for p, v in zip(paths, items, strict=True)
+                )
+                digests[key] = [p and _file_digest(p, memo) for p in paths]
+            continue
+        path = _input_path(value, base, recipe=key == "recipe")
+        if path is None:
+            continue
+        settings[key] = str(path)
+        digests[key] = _file_digest(path, memo)
+        if key == "density_volume":  # an .npy's bounds are in NAME.json beside it
+            side = path.with_suffix(".json")
+            if side.is_file():
+                digests["density_volume_bounds"] = _file_digest(side, memo)
     return digests
+
+
+def _input_path(value: str, base: Path, recipe: bool = False) -> Path | None:
+    """The absolute path a file setting names, or None for a shipped recipe's name."""
+    p = Path(value).expanduser()
+    if recipe and not (p.suffix.lower() == ".toml" or (base / p).is_file()):
+        return None
+    return p if p.is_absolute() else (base / p).resolve()
+
+
+def _names_relative_file(settings: dict) -> bool:
+    for key in INPUT_FILES:
+        value = settings.get(key)
+        if isinstance(value, str) and not value.startswith("builtin:"):
+            items = value.split(",") if key == "part_recipes" else [value]
+            if any(not Path(v.strip()).expanduser().is_absolute() for v in items if v.strip()):
+                return True
+    return False
+
+
+def _absolute(jobs: list[Job], base: Path) -> list[Job]:
+    """The jobs with every file they read named by an absolute path (relative ones from
+    ``base``): a worker resolves a relative path in its own working folder."""
+    memo: dict = {}
+    out = []
+    for job in jobs:
+        if _names_relative_file(job.settings):
+            settings = dict(job.settings)
+            digests = _resolve_files(settings, base, memo)
+            job = replace(job, settings=settings, digests=job.digests | digests)
+        out.append(job)
+    return out
 
 
 def _takes_integers(setting) -> bool:
@@ -497,18 +523,21 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
 
     The fill runs in ``OUTDIR/.tmp/<name>.<random>/``; when it is done, the record
     ``job.json`` is written there and the folder replaces ``OUTDIR/<name>/`` in one
-    rename. A failed job commits a folder holding only its record. Never raises for a
-    failed fill: the record says ``status = "failed"`` and gives the one-line error.
+    rename. A failed job commits a folder holding its record and ``error.txt`` (the fill
+    command, the error and its traceback). Never raises for a failed fill: the record says
+    ``status = "failed"`` and gives the one-line error. ``OUTDIR`` must exist: a worker
+    never makes it (on a worker that cannot see the client's, the job fails).
     """
     from . import __version__
-    from . import io as ffio
+    from .io.npz import read_measures
     from .workflow import run_fill
 
     started = time.time()
     outdir = Path(outdir)
     final = outdir / job.name
+    (outdir / TMP).mkdir(exist_ok=True)
     tmp = outdir / TMP / f"{job.name}.{uuid.uuid4().hex[:12]}"
-    tmp.mkdir(parents=True)
+    tmp.mkdir()
     record = {
         "job": job.name,
         "status": "failed",
@@ -523,16 +552,16 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
         "outputs": [],
         "measures": {},
     }
+    detail = None
     try:
         t0 = time.perf_counter()
         try:
-            args = _parse(job.argv(tmp) + ["-q"])
+            args = _parse(_in_folder(job, tmp).argv(tmp) + ["-q"])
             run = run_fill(args)
             if run.refused:
                 record["error"] = run.refused
             else:
-                agg = ffio.read(tmp / f"{job.name}.npz")
-                record["measures"] = agg.measures
+                record["measures"] = read_measures(tmp / f"{job.name}.npz")
                 record["status"] = "done"
                 record["outputs"] = sorted(
                     f"{job.name}/{p.name}" for p in tmp.iterdir() if not p.name.startswith(".")
@@ -541,23 +570,26 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
             record["error"] = f"fill refused the settings: {exc}"
         except MemoryError:
             record["error"] = "out of memory; ask for fewer fibers"
+            detail = traceback.format_exc()
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # one job's failure must not stop the batch
             record["error"] = _one_line(exc)
+            detail = traceback.format_exc()
         t_cmd = time.perf_counter() - t0
         if record["status"] != "done":
             for p in tmp.iterdir():
                 p.unlink()
+            _write_error(tmp / ERROR, job, record["error"], detail)
         m = record["measures"]
         record["t_grid"] = m.get("grid_seconds")
         record["t_fill"] = m.get("fill_seconds")
         record["t_measures"] = m.get("measure_seconds")
-        # Reading the shape, writing the outputs and reading the npz back for the record.
+        # Reading the shape, writing the outputs and reading their measures back.
         record["t_write"] = t_cmd - m["total_seconds"] if "total_seconds" in m else None
         record["t_run"] = t_cmd
         record["finished"] = time.time()
-        record = _jsonable(record)  # the same values as a later run reads from job.json
+        record = json_safe(record)  # the same values as a later run reads from job.json
         with atomic_path(tmp / RECORD) as p:
             p.write_text(json.dumps(record, allow_nan=False))
         _commit(tmp, final)
@@ -566,16 +598,26 @@ def run_job(job: Job, outdir: str | os.PathLike, submitted: float | None = None)
     return record
 
 
-def _jsonable(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
+def _in_folder(job: Job, folder: Path) -> Job:
+    """The job with a relative ``profile_plot`` (a file fill writes) in its own folder."""
+    plot = job.settings.get("profile_plot")
+    if not isinstance(plot, str) or Path(plot).is_absolute():
+        return job
+    return replace(job, settings=job.settings | {"profile_plot": str(folder / Path(plot).name)})
+
+
+def _write_error(path: Path, job: Job, error: str, detail: str | None) -> None:
+    """A failed job's ``error.txt``: the fill command that reproduces it, the one-line error
+    of the index and, where an exception raised it, the whole traceback."""
+    try:
+        command = shlex.join(["fiberfill", "fill", *job.argv()])
+    except _ParseError:  # a job made in Python with a value fill's parser cannot take
+        command = f"settings: {json.dumps(job.settings, default=str)}"
+    text = f"{command}\n\n{error}\n"
+    if detail:
+        text += f"\n{detail}"
+    with atomic_path(path) as p:
+        p.write_text(text, encoding="utf-8")
 
 
 def _commit(tmp: Path, final: Path) -> None:
@@ -739,9 +781,7 @@ def _client(client, workers, threads_per_worker):
     n = workers or max(1, cores // threads)
     # Each fill's kernels use every core; share the cores between the worker threads.
     env = {"FIBERFILL_THREADS": str(max(1, cores // (n * threads)))}
-    # Dask's statistical profiler samples every worker's stack each 10 ms; against a
-    # numpy-heavy job on a busy machine it cost up to a third of the job time here.
-    with dask.config.set({"distributed.worker.profile.enabled": False}):
+    with dask.config.set(LOCAL_DASK_CONFIG):
         cluster = _local_cluster(LocalCluster, n, threads, env)
     c = Client(cluster)
     try:
@@ -749,6 +789,28 @@ def _client(client, workers, threads_per_worker):
     finally:
         c.close()
         cluster.close()
+
+
+#: The Dask settings of the LocalCluster a batch starts; BENCHMARKS.md ("Many fills at
+#: once") has what each costs.
+LOCAL_DASK_CONFIG = {
+    # Dask's nanny starts its workers with MALLOC_TRIM_THRESHOLD_=65536, which turns off
+    # glibc's adaptive mmap threshold: every array over 128 KiB is then mapped afresh and
+    # its pages faulted in on first touch. A serial loop of fills with it set ran about
+    # 1.4x slower.
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    # The statistical profiler samples every worker's stack each 10 ms.
+    "distributed.worker.profile.enabled": False,
+    # Periodic callbacks of the scheduler, nannies and workers (the event loop's tick each
+    # 20 ms, the system monitor each 0.5 s, the memory monitor each 0.1 s, work stealing
+    # each 0.1 s): an idle 2-worker cluster spent 0.11 core-seconds a second on them.
+    # Work stealing moves tasks between workers, which a batch of equal jobs fed a few at
+    # a time does not need.
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.scheduler.work-stealing": False,
+}
 
 
 def _local_cluster(LocalCluster, n, threads, env):
@@ -760,7 +822,17 @@ def _local_cluster(LocalCluster, n, threads, env):
         dashboard_address="127.0.0.1:0",  # a free port, this machine only
         silence_logs=logging.ERROR,
         env=env,
+        # Each worker imports fiberfill as it starts, all at once, instead of when its
+        # first job arrives (dask_setup below).
+        preload=[__name__],
     )
+
+
+def dask_setup(worker) -> None:
+    """Dask's preload hook: make a LocalCluster worker ready for its first job (imports
+    fiberfill and builds fill's parser)."""
+    settings.parser("fill")
+    import fiberfill.workflow  # noqa: F401  (what a job runs)
 
 
 def _as_jobs(jobs) -> list[Job]:
@@ -823,8 +895,10 @@ def batch(
     each such group runs first and fills the grid cache (``cache.py``), the rest start
     when it is done and read the grid from the cache.
     """
-    jobs = _as_jobs(jobs)
-    outdir = Path(outdir)
+    # Every path is made absolute here, on the client: a worker would read a relative one
+    # in its own working folder (and write the outputs there).
+    jobs = _absolute(_as_jobs(jobs), Path.cwd())
+    outdir = Path(os.path.abspath(outdir))
     outdir.mkdir(parents=True, exist_ok=True)
     _sweep_tmp(outdir)
     rows: dict[str, dict] = {}
@@ -842,6 +916,7 @@ def batch(
             with _client(client, workers, threads_per_worker) as (c, _cluster):
                 if on_start:
                     on_start(c)
+                _check_visible(c, outdir)
                 if progress:
                     progress(dict(state))
                 _run_on(c, todo, outdir, rows, state, progress)
@@ -898,8 +973,7 @@ def _run_on(c, todo: list[Job], outdir: Path, rows: dict, state: dict, progress)
         try:
             while in_flight or ready_jobs:
                 if time.monotonic() - sized > 2.0:
-                    with contextlib.suppress(Exception):
-                        window = max(16, 4 * sum(c.nthreads().values()))
+                    window = _window(c, window)
                     sized = time.monotonic()
                 while ready_jobs and in_flight < window:
                     pending.add(submit(ready_jobs.popleft()))
@@ -928,12 +1002,73 @@ def _run_on(c, todo: list[Job], outdir: Path, rows: dict, state: dict, progress)
                     last = now
                     try:
                         state["running"] = sum(len(v) for v in c.processing().values())
-                    except Exception:  # the scheduler is busy or gone: show what is queued
+                    except (OSError, TimeoutError):  # the scheduler is busy or gone
                         state["running"] = in_flight
                     progress(dict(state))
         except KeyboardInterrupt:
             c.cancel(list(pending.futures))
             raise
+
+
+def _window(c, window: int) -> int:
+    """Tasks to keep with the scheduler: four per worker thread (at least 16)."""
+    try:
+        return max(16, 4 * sum(c.nthreads().values()))
+    except (OSError, TimeoutError) as exc:  # the scheduler is busy or gone: keep the last
+        log.debug("cannot size the task window: %s", exc)
+    except Exception:  # anything else is a bug somewhere; the batch goes on without it
+        log.warning("cannot size the task window; keeping %d tasks in flight", window,
+                    exc_info=True)  # fmt: skip
+    return window
+
+
+def _probe(outdir: str, token: str) -> dict:
+    """On a worker: write a probe file into OUTDIR, which it must not make itself."""
+    folder = Path(outdir)
+    info = {"name": None, "malloc_trim": os.environ.get("MALLOC_TRIM_THRESHOLD_")}
+    if folder.is_dir():
+        (folder / TMP).mkdir(exist_ok=True)
+        path = folder / TMP / f"probe.{token}.{uuid.uuid4().hex[:12]}"
+        path.write_text(token)
+        info["name"] = path.name
+    return info
+
+
+def _check_visible(c, outdir: Path) -> None:
+    """FiberfillError unless every worker writes into the OUTDIR this client reads: each
+    writes a probe file into it, and the client reads them back."""
+    token = uuid.uuid4().hex
+    try:
+        found = c.run(_probe, str(outdir), token)
+        if not found:  # no worker yet: the first one to join takes the probe as a task
+            found = {"a worker": c.submit(_probe, str(outdir), token, pure=False).result()}
+    except OSError as exc:
+        raise FiberfillError(f"a worker cannot write into OUTDIR {str(outdir)!r}: "
+                             f"{exc.strerror or exc}") from None  # fmt: skip
+    blind = 0
+    for info in found.values():
+        path = outdir / TMP / info["name"] if info["name"] else None
+        try:
+            seen = path is not None and path.read_text() == token
+        except OSError:
+            seen = False
+        if path is not None:
+            path.unlink(missing_ok=True)
+        blind += not seen
+    if blind:
+        raise FiberfillError(
+            f"OUTDIR {str(outdir)!r} is not visible to the workers ({blind} of {len(found)} "
+            "wrote their probe file where this machine cannot read it): it must be on a file "
+            "system that the workers and this machine share, at the same path"
+        )
+    trims = {info["malloc_trim"] for info in found.values()} - {None}
+    if trims:
+        log.warning(
+            "the Dask workers run with MALLOC_TRIM_THRESHOLD_=%s (Dask's nanny sets it), "
+            "which made a fill about 1.4x slower in BENCHMARKS.md; docs/batch.md says how to "
+            "start workers without it",
+            trims.pop(),
+        )
 
 
 @contextlib.contextmanager
@@ -1011,9 +1146,13 @@ def run(args) -> int:
 
     def on_start(c):
         link = None
-        with contextlib.suppress(Exception):
+        try:
             if "dashboard" in c.scheduler_info().get("services", {}):
                 link = c.dashboard_link
+        except (OSError, TimeoutError, KeyError, ValueError) as exc:  # no link to show
+            log.debug("no dashboard link: %s", exc)
+        except Exception:  # anything else is a bug somewhere; the batch goes on without it
+            log.warning("cannot read the dashboard's address", exc_info=True)
         if show:
             where = args.scheduler or "a LocalCluster on this machine"
             if link and importlib.util.find_spec("bokeh") is None:

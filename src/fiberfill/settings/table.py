@@ -94,7 +94,7 @@ F, FC, R = ("fill",), ("fill", "convert"), ("render",)
 # fmt: off
 ALL = [
     # fill: the shape
-    Setting("shape", (), "text", "mesh file or builtin:NAME", "shape",
+    Setting("shape", (), "file", "mesh file or builtin:NAME", "shape",
             parse_default="builtin:blob", nargs="?", studio=False),
     # fill: fibers
     Setting("count", ("-n", "--count"), "count", "number of fibers", "fibers", unit="fibers",
@@ -213,7 +213,7 @@ ALL = [
             'volume: .npy with FILE.json of bounds ({"bounds": [[x0,y0,z0],[x1,y1,z1]]}), or a '
             "3D .tif (bounds: its .json or the shape's box)", "density in space", metavar="FILE",
             conflicts=("profile",)),
-    Setting("part_recipes", ("--part-recipes",), "text", "a mesh of several closed parts: fill "
+    Setting("part_recipes", ("--part-recipes",), "file", "a mesh of several closed parts: fill "
             "each with its own recipe (names or TOML files), largest part first", "density in "
             "space", metavar="R1,R2,...", replaces=("recipe",) + _KIND),
     Setting("profile_plot", ("--profile-plot",), "output", "with --profile: plot the density by "

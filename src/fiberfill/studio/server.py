@@ -36,7 +36,7 @@ from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from .. import io as ff_io
-from .._util import FiberfillError
+from .._util import FiberfillError, json_safe
 from . import _library as lib
 
 log = logging.getLogger(__name__)
@@ -613,7 +613,7 @@ class Studio:
                                                   grid)  # fmt: skip
             if state["latest"] == fill_id:
                 await ws.send_json({"type": "measures", "id": fill_id,
-                                    "measures": _jsonable(measures)})  # fmt: skip
+                                    "measures": json_safe(measures)})  # fmt: skip
 
         async def work():
             while True:
@@ -673,8 +673,12 @@ class Studio:
                 if t is not None:
                     t.cancel()
             self.clients -= 1
-            with contextlib.suppress(Exception):
+            try:
                 await ws.close()
+            except (WebSocketDisconnect, RuntimeError):
+                pass  # the browser had gone, or the socket was closed already
+            except Exception:  # anything else is a bug somewhere; the socket is done with
+                log.warning("closing the studio websocket failed", exc_info=True)
 
 
 def _whole(value, what) -> int:
@@ -721,16 +725,6 @@ def _kinds_toml(req) -> str:
 
 def _attachment(name: str) -> dict:
     return {"content-disposition": f'attachment; filename="{name}"'}
-
-
-def _jsonable(measures: dict) -> dict:
-    out = {}
-    for k, v in measures.items():
-        if isinstance(v, float | int | bool | str) or v is None:
-            out[k] = None if isinstance(v, float) and not np.isfinite(v) else v
-        elif isinstance(v, np.generic):
-            out[k] = v.item()
-    return out
 
 
 def _kinds(kwargs):
