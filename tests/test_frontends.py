@@ -14,6 +14,13 @@ from fiberfill.cli import main
 
 trimesh = pytest.importorskip("trimesh")
 
+try:  # the real scheduler and its two workers in a folder of their own (test_batch's)
+    from test_batch import cluster  # noqa: F401
+except pytest.skip.Exception as exc:  # no dask here: the batch case says why
+    _NO_DASK = str(exc)
+else:
+    _NO_DASK = None
+
 #: The settings every front-end gets: small, so that the matrix costs seconds.
 SETTINGS = {"count": 40, "length": 3.0, "resolution": 24, "seed": 5, "measures": "none"}
 BUILTINS = ["blob", "sphere", "ellipsoid", "box", "torus", "capsule", "spot"]
@@ -125,3 +132,28 @@ def test_the_studio_fills_what_the_api_fills(case, shapes, reference, studio_cli
     assert r.status_code == 200, r.text
     (tmp_path / "s.npz").write_bytes(r.content)
     _same(reference[case], ff.read(tmp_path / "s.npz"), f"studio {case}")
+
+
+def test_a_batch_on_workers_in_another_folder_fills_what_the_api_fills(
+    shapes, reference, tmp_path, monkeypatch, request
+):
+    """One job per shape kind, mesh files named relative to JOBS.toml and OUTDIR relative to
+    the client's folder, on a scheduler whose two workers run in a folder of their own."""
+    if _NO_DASK:
+        pytest.skip(_NO_DASK)
+    from pathlib import Path
+
+    from fiberfill.batch import load_jobs
+
+    address = request.getfixturevalue("cluster")[0]
+    jobs = Path(shapes["mesh.obj"]).parent / "jobs.toml"
+    lines = ["[defaults]"] + [f"{k} = {v!r}".replace("'", '"') for k, v in SETTINGS.items()]
+    for case, spec in shapes.items():
+        shape = spec if spec.startswith("builtin:") else Path(spec).name  # relative
+        lines += ["", "[[job]]", f'name = "{case}"', f'shape = "{shape}"']
+    jobs.write_text("\n".join(lines) + "\n")
+    monkeypatch.chdir(tmp_path)
+    index = ff.batch(load_jobs(jobs), "out", client=address)
+    assert not index.failed, index.failed
+    for case in shapes:
+        _same(reference[case], ff.read(tmp_path / "out" / case / f"{case}.npz"), f"batch {case}")
