@@ -120,12 +120,11 @@ LONG_FUNCTIONS = {
     "fiberfill.pipeline.fill": 85,
     # A kernel driver: the band of exact distances and the winding-number sign, one pass.
     "fiberfill.sdf._exact_values": 105,
-    # Front-ends still to split (issue 22): the jobs file's expansion, the studio's fill.
+    # A front-end still to split (issue 22): the jobs file's expansion.
     "fiberfill.batch.expand_jobs": 160,
-    "fiberfill.studio.server.ws_fill": 110,
 }
 #: Files still over the limit (front-ends to split); the list may only shrink.
-LONG_FILES = {"fiberfill.batch": 1210, "fiberfill.studio.server": 750}
+LONG_FILES = {"fiberfill.batch": 1210}
 MAX_FILE_LINES = 600
 MAX_FUNCTION_LINES = 80
 

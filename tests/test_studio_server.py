@@ -107,7 +107,7 @@ def test_closing_the_websocket_logs_only_the_unexpected(client, monkeypatch, cap
     is logged with its traceback, not swallowed."""
     from starlette.websockets import WebSocket
 
-    logger = "fiberfill.studio.server"
+    logger = "fiberfill.studio.page"
     with caplog.at_level("WARNING", logger=logger):
         with client.websocket_connect("/ws", headers=ORIGIN):
             pass

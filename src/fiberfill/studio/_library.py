@@ -206,3 +206,11 @@ def command_line(shape_spec: str, argv: list[str], recipe_file: str | None = Non
     """The ``fiberfill fill`` command that writes the same aggregate."""
     extra = ["--recipe", recipe_file] if recipe_file else []
     return shlex.join(["fiberfill", "fill", shape_spec, *argv, *extra])
+
+
+def fill_kinds(kwargs):
+    """The fiber kinds a fill of these keywords uses (the library's defaults included)."""
+    from ..pipeline import fiber_kinds
+
+    return fiber_kinds(kwargs["kinds"], crimp=kwargs["crimp"], length=kwargs["length"],
+                       n_vertices=kwargs["n_vertices"], radius=kwargs["radius"])  # fmt: skip
