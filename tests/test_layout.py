@@ -86,26 +86,49 @@ def test_the_cycle_finder_finds_one():
 
 
 def test_front_ends_use_no_private_name_of_another_module():
+    """A front-end (cli, batch, studio, blender) reads no parser's ``_actions`` and imports
+    no private name from outside its own package (the library's ``_util`` and ``_threads``
+    helpers and ``io._atomic``'s output plan aside)."""
     front = ("fiberfill.cli", "fiberfill.batch", "fiberfill.studio", "fiberfill.blender")
+    shared = ("fiberfill._util", "fiberfill._threads", "fiberfill.io._atomic")
     bad = []
     for path in SRC.rglob("*.py"):
         me = _module(path)
-        if not me.startswith(front):
+        root = next((f for f in front if me == f or me.startswith(f + ".")), None)
+        if root is None:
             continue
+        package = me if path.name == "__init__.py" else me.rpartition(".")[0]
         tree = ast.parse(path.read_text("utf-8"))
+        others = set()  # names bound to the library's modules outside this front-end
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                up = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                base = ".".join(up + ([node.module] if node.module else []))
+                if not base.startswith(root):
+                    others.update(a.asname or a.name for a in node.names)
         for node in ast.walk(tree):
             if isinstance(node, ast.Attribute) and node.attr == "_actions":
                 bad.append(f"{me}: parser._actions")
-            if isinstance(node, ast.ImportFrom) and node.module:
-                for a in node.names:
-                    private = a.name.startswith("_") and not a.name.startswith("__")
-                    own = (node.module or "").lstrip(".").startswith(me.split(".")[-1])
-                    if (
-                        private
-                        and node.module.lstrip(".") not in ("_util", "_threads", "io._atomic")
-                        and not own
-                    ):
-                        bad.append(f"{me}: {node.module}.{a.name}")
+            if (
+                isinstance(node, ast.Attribute)
+                and isinstance(node.value, ast.Name)
+                and node.value.id in others
+                and node.attr.startswith("_")
+                and not node.attr.startswith("__")
+            ):
+                bad.append(f"{me}: {node.value.id}.{node.attr}")
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            target = node.module or ""
+            if node.level:
+                up = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                target = ".".join(up + ([target] if target else []))
+            if target.startswith(root) or target in shared:
+                continue
+            for a in node.names:
+                private = a.name.startswith("_") and not a.name.startswith("__")
+                if private and f"{target}.{a.name}" not in shared:
+                    bad.append(f"{me}: {target}.{a.name}")
     assert not bad, bad
 
 
@@ -120,11 +143,9 @@ LONG_FUNCTIONS = {
     "fiberfill.pipeline.fill": 85,
     # A kernel driver: the band of exact distances and the winding-number sign, one pass.
     "fiberfill.sdf._exact_values": 105,
-    # A front-end still to split (issue 22): the jobs file's expansion.
-    "fiberfill.batch.expand_jobs": 160,
 }
 #: Files still over the limit (front-ends to split); the list may only shrink.
-LONG_FILES = {"fiberfill.batch": 1210}
+LONG_FILES: dict[str, int] = {}
 MAX_FILE_LINES = 600
 MAX_FUNCTION_LINES = 80
 
