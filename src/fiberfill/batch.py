@@ -903,8 +903,8 @@ def _client(client, workers, threads_per_worker):
 LOCAL_DASK_CONFIG = {
     # Dask's nanny starts its workers with MALLOC_TRIM_THRESHOLD_=65536, which turns off
     # glibc's adaptive mmap threshold: every array over 128 KiB is then mapped afresh and
-    # its pages faulted in on first touch. A serial loop of fills with it set ran about
-    # 1.4x slower.
+    # its pages faulted in on first touch. A serial loop of fills with it set took 1.25-1.45x
+    # as long a job.
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
     # The statistical profiler samples every worker's stack each 10 ms.
     "distributed.worker.profile.enabled": False,
@@ -1171,8 +1171,8 @@ def _check_visible(c, outdir: Path) -> None:
     if trims:
         log.warning(
             "the Dask workers run with MALLOC_TRIM_THRESHOLD_=%s (Dask's nanny sets it), "
-            "which made a fill about 1.4x slower in BENCHMARKS.md; docs/batch.md says how to "
-            "start workers without it",
+            "under which a fill took 1.25-1.45x as long in BENCHMARKS.md; docs/batch.md says "
+            "how to start workers without it",
             trims.pop(),
         )
 
