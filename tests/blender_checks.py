@@ -218,6 +218,14 @@ def main(zip_path, mesh_path, abc_path, out_path):
     facts["mesh"].update({k: v for k, v in f.items() if k != "_points"})
     facts["mesh"]["inside"] = inside(f["_points"], mesh)
     facts["mesh"]["side"] = float(max(mesh.dimensions))
+    # The same fill through the API, from the same evaluated mesh: the same fibers (as the
+    # float32 positions Blender's curves keep).
+    shape = fb.mesh_shape(mesh)
+    kwargs = fb.fill_arguments(shape.bounds, count=150, vertices=12, resolution=48, seed=4)
+    api = fiberfill.fill(shape, **kwargs)
+    facts["mesh"]["same_as_api"] = bool(
+        np.array_equal(np.asarray(api.points, np.float32), np.asarray(f["_points"], np.float32))
+    )
 
     # The UI thread while a fill works in its worker thread (job.FillJob, as the modal
     # operator runs it): the main thread ticks every 5 ms; a kernel that held the GIL would

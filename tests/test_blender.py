@@ -160,6 +160,7 @@ def test_shared_mesh_through_fill_object(facts):
     _, radius = relative_sizes(m["side"])
     assert m["radius"] == pytest.approx([radius, radius], rel=1e-5)
     assert m["inside"]["share"] == 1.0 and m["inside"]["worst"] < 0
+    assert m["same_as_api"]  # fill_object fills the API's fibers
 
 
 def _cli_error(argv):
