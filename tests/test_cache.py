@@ -213,3 +213,15 @@ def test_cache_cli_counts_meshes(cache_dir, tmp_path, capsys):
     assert "1 cached grids, 1 parsed meshes" in capsys.readouterr().out
     assert main(["cache", "clear"]) == 0
     assert "removed 2 cached grids and meshes" in capsys.readouterr().out
+
+
+def test_a_second_fill_of_an_analytic_shape_reads_no_disk_cache(monkeypatch):
+    """The process keeps the analytic grids it built or loaded: a batch worker's or the
+    studio's next fill of the same shape skips the disk cache (its read and digest cost
+    about a quarter of a 2048-fiber fill)."""
+    shape = ff.Sphere(radius=7.25)
+    first = ff.fill(shape, 20, resolution=24, rng=1, measures="none")
+    monkeypatch.setattr(cache, "load_grid", lambda key: pytest.fail("read the disk cache"))
+    second = ff.fill(shape, 20, resolution=24, rng=1, measures="none")
+    assert second.measures["grid_cached"]
+    np.testing.assert_array_equal(first.points, second.points)

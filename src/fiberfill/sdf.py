@@ -246,11 +246,23 @@ def sdf_grid(
         "fiberfill-sdf", BUILD_VERSION, method if is_mesh else "analytic", shape.digest(),
         int(resolution), float(max_fiber_length), origin, float(h), dims,
     )  # fmt: skip
+    # An analytic grid this process has built or loaded is kept in memory (a batch worker
+    # fills one built-in shape many times): before the disk cache, whose read, digest check
+    # and copy cost a fill of 2048 fibers about a quarter of its time.
+    remembered = None if is_mesh else _cache.recall(key)
+    if remembered is not None:
+        info.update(cached=True)
+        grid = SDFGrid(remembered, origin, float(h), "analytic", time.perf_counter() - t0, info)
+        if progress is not None:
+            progress(1.0)
+        return grid
     hit = _cache.load_grid(key) if cache else None
     if hit is not None and hit[0].shape == tuple(dims):
         values, origin, h, meta = hit
         name = meta.pop("method", _method_name(method) if is_mesh else "analytic")
         info.update(meta, cached=True)
+        if not is_mesh:
+            _cache.remember(key, values)
         grid = SDFGrid(values, origin, float(h), name, time.perf_counter() - t0, info)
         log.info("loaded %s grid %s from the cache", name, values.shape)
         if progress is not None:
@@ -506,12 +518,7 @@ def _node_values(shape, method, is_mesh, key, origin, h, dims, info, progress):
         else:
             values = _exact_values(shape, origin, h, dims, info, progress)
     else:
-        # Also kept in memory: a batch worker fills one built-in shape many times, with or
-        # without the disk cache.
-        values = _cache.recall(key)
-        if values is None:
-            values = _analytic_values(shape, origin, h, dims, progress)
-            _cache.remember(key, values)
-        elif progress is not None:
-            progress(1.0)
+        # Also kept in memory (``sdf_grid`` reads it first), with or without the disk cache.
+        values = _analytic_values(shape, origin, h, dims, progress)
+        _cache.remember(key, values)
     return values
