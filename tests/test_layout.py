@@ -134,14 +134,8 @@ def test_front_ends_use_no_private_name_of_another_module():
 
 #: Functions still over the limit, each with the reason; the list may only shrink.
 LONG_FUNCTIONS = {
-    # The no-overlap pass's driver: its phases are in contact_pass and _Freeing; what is
-    # left is the set-up of one pass and the result, over 87 lines.
-    "fiberfill.beyond.contact.resolve_contacts": 90,
-    # The paper's search and its misfit policy, over 84 lines.
-    "fiberfill.fit.fit": 85,
-    # The paper's fill: 25 of its lines are its keyword arguments.
-    "fiberfill.pipeline.fill": 85,
-    # A kernel driver: the band of exact distances and the winding-number sign, one pass.
+    # A kernel driver: the band of exact distances and the winding-number sign in one pass
+    # over the grid's blocks, the libigl queries and the core's kernels interleaved.
     "fiberfill.sdf._exact_values": 105,
 }
 #: Files still over the limit (front-ends to split); the list may only shrink.

@@ -293,22 +293,8 @@ def fit(
     offsets = fiber_offsets(counts)
     mids = counts // 2
     steps, rots, default_margins = params.per_fiber(lengths, counts, radii)
-    if margins is None:
-        if default_margins is None:
-            raise FiberfillError("fit needs the fibers' radii or margins (or a fit margin)")
-        margins = default_margins
-    margins = np.broadcast_to(np.asarray(margins, np.float64), (nf,)).copy()
-    if not np.isfinite(margins).all():
-        raise FiberfillError("fit margins must be finite numbers")
-
-    # Which fibers have a vertex outside: only those are adjusted.
-    worst, inside, _, _ = grid.fiber_worst(points, offsets, margins)
-    inside_before = float(inside.sum() / len(points)) if len(points) else 1.0
-    active = np.flatnonzero(worst > 0)
-    # Taken in space order, fiber after fiber reads the grid from the cache (the same
-    # result: each fiber is fitted on its own).
-    active = active[spatial_order(points[offsets[active] + mids[active]], grid.origin,
-                                  SPATIAL_CELLS * grid.h)]  # fmt: skip
+    margins = _margins(margins, default_margins, nf)
+    active, inside_before = _outside(points, offsets, mids, margins, grid)
     history = _HISTORY_MOVES + 1 if 0 < len(active) <= _HISTORY_FIBERS else 0
 
     t0 = time.perf_counter()
@@ -403,6 +389,30 @@ def _replace_misfits(points, offsets, counts, fits, steps, rots, margins, grid, 
         take = np.repeat(better, sub_counts)
         points[idx[take]] = trial[take]
     return replaced
+
+
+def _margins(margins, default_margins, nf):
+    """The inside margins ``(F,)``: given, or the fit's default (the radius)."""
+    if margins is None:
+        if default_margins is None:
+            raise FiberfillError("fit needs the fibers' radii or margins (or a fit margin)")
+        margins = default_margins
+    margins = np.broadcast_to(np.asarray(margins, np.float64), (nf,)).copy()
+    if not np.isfinite(margins).all():
+        raise FiberfillError("fit margins must be finite numbers")
+    return margins
+
+
+def _outside(points, offsets, mids, margins, grid):
+    """The fibers with a vertex outside (only those are adjusted), in space order, so that
+    fiber after fiber reads the grid from the cache (the same result: each fiber is fitted
+    on its own); and the share of vertices inside before the fit."""
+    worst, inside, _, _ = grid.fiber_worst(points, offsets, margins)
+    inside_before = float(inside.sum() / len(points)) if len(points) else 1.0
+    active = np.flatnonzero(worst > 0)
+    active = active[spatial_order(points[offsets[active] + mids[active]], grid.origin,
+                                  SPATIAL_CELLS * grid.h)]  # fmt: skip
+    return active, inside_before
 
 
 def _adjust_active(points, offsets, active, mids, steps, rots, margins, grid, params, history,

@@ -424,17 +424,14 @@ def fill(
     kinds = fiber_kinds(kinds, crimp=crimp, length=length, n_vertices=n_vertices,
                         radius=radius, color=color)  # fmt: skip
     fit_params, fuzz, cp = _checked(shape, fit_params, fuzz, contact_params, gap, density_field)
-    t_start = time.perf_counter()
-
     # The signed distance grid (§3.2), built once; the volume, read once.
+    t_start = time.perf_counter()
     grid = shape_grid(shape, kinds, grid=grid, resolution=resolution, sdf_method=sdf_method,
                       sdf_cache=sdf_cache, progress=progress)  # fmt: skip
     volume = shape.exact_volume or grid.inside_volume()
     count = fiber_count(count, volume, kinds, fill_fraction=fill_fraction, density=density,
                         no_overlap=no_overlap, gap=cp.gap)  # fmt: skip
-    per_kind = split_count(count, [k.proportion for k in kinds])
-    total_vertices = int(sum(int(c) * k.n_vertices for c, k in zip(per_kind, kinds, strict=True)))
-    check_memory(count, total_vertices)
+    per_kind = _per_kind(count, kinds)
     seed, gen = _seed(rng)
 
     # Fibers in their local frames (§3.1), then the initial placement (§3.2.1).
@@ -475,6 +472,14 @@ def fill(
         measures=out,
         convergence=result.convergence,
     )
+
+
+def _per_kind(count, kinds):
+    """The fibers of each kind, checked against the memory the machine has."""
+    per_kind = split_count(count, [k.proportion for k in kinds])
+    total_vertices = int(sum(int(c) * k.n_vertices for c, k in zip(per_kind, kinds, strict=True)))
+    check_memory(count, total_vertices)
+    return per_kind
 
 
 def _fill_measures(shape, fibers, grid, volume, kinds, result, t1, contact, gen, *,

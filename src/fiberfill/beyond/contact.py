@@ -339,23 +339,10 @@ def resolve_contacts(
     points, counts, radii = _check_fibers(points, counts, radii)
     points = points.copy()
     nf = len(counts)
-    lengths = np.broadcast_to(np.asarray(lengths, np.float64), (nf,)).copy()
-    if nf and (not np.isfinite(lengths).all() or lengths.min() <= 0):
-        raise FiberfillError("fiber lengths must be finite numbers > 0")
-    params = ContactParams() if params is None else params
-    fit_params = FitParams() if fit_params is None else fit_params
-    if not isinstance(params, ContactParams):
-        raise FiberfillError(f"contact params are {params!r}; need a ContactParams")
-    offsets = fiber_offsets(counts)
-    # The fit's steps, unless the contact pass has its own.
-    moving = dataclasses.replace(
-        fit_params,
-        step=fit_params.step if params.step is None else params.step,
-        rot_step=fit_params.rot_step if params.rot_step is None else params.rot_step,
+    lengths, params, fit_params, steps, rots, margins = _settings(
+        lengths, counts, radii, params, fit_params, margins
     )
-    steps, rots, default_margins = moving.per_fiber(lengths, counts, radii)
-    margins = default_margins if margins is None else margins
-    margins = np.broadcast_to(np.asarray(margins, np.float64), (nf,)).copy()
+    offsets = fiber_offsets(counts)
     if nf == 0:
         return ContactResult(points, np.ones(0, bool), np.zeros(0, bool), np.ones(0, bool),
                              0, 0, 0, math.inf, 0.0)  # fmt: skip
@@ -406,6 +393,28 @@ def resolve_contacts(
     return ContactResult(
         points, keep, overlapping, fits, rounds, int(moved.sum()), replaced, min_clear, seconds
     )
+
+
+def _settings(lengths, counts, radii, params, fit_params, margins):
+    """The pass's lengths, parameters, per-fiber steps and margins, checked: the fit's
+    steps unless the contact pass has its own."""
+    nf = len(counts)
+    lengths = np.broadcast_to(np.asarray(lengths, np.float64), (nf,)).copy()
+    if nf and (not np.isfinite(lengths).all() or lengths.min() <= 0):
+        raise FiberfillError("fiber lengths must be finite numbers > 0")
+    params = ContactParams() if params is None else params
+    fit_params = FitParams() if fit_params is None else fit_params
+    if not isinstance(params, ContactParams):
+        raise FiberfillError(f"contact params are {params!r}; need a ContactParams")
+    moving = dataclasses.replace(
+        fit_params,
+        step=fit_params.step if params.step is None else params.step,
+        rot_step=fit_params.rot_step if params.rot_step is None else params.rot_step,
+    )
+    steps, rots, default_margins = moving.per_fiber(lengths, counts, radii)
+    margins = default_margins if margins is None else margins
+    margins = np.broadcast_to(np.asarray(margins, np.float64), (nf,)).copy()
+    return lengths, params, fit_params, steps, rots, margins
 
 
 class _Freeing:
