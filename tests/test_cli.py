@@ -218,3 +218,17 @@ def test_a_fill_fraction_short_says_why_once():
     text = run.stdout + run.stderr
     assert run.returncode == 0 and text.count("not reached") == 1, text
     assert "could not fit were dropped" in text
+
+
+def test_library_warnings_are_one_line_each_and_quiet_hides_them(tmp_path, capsys, monkeypatch):
+    """A cache folder that cannot be used is said on stderr, one line a warning; -q says
+    nothing; a warning whose content the command prints itself is not repeated."""
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    monkeypatch.setenv("FIBERFILL_CACHE_DIR", str(blocked))
+    argv = ["fill", "builtin:sphere", "-n", "10", "--resolution", "16", "--seed", "1"]
+    assert main(argv) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err and all(line.startswith("fiberfill: warning: ") for line in err), err
+    assert main([*argv[:4], "--resolution", "18", "-q"]) == 0  # a new grid: the cache again
+    assert capsys.readouterr().err == ""

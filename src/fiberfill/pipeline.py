@@ -516,7 +516,7 @@ def _fill_measures(shape, fibers, grid, volume, kinds, result, t1, contact, gen,
         )
         if out["fill_fraction_short"]:
             log.warning("fill fraction %.4g not reached %s", fill_fraction,
-                        fill_fraction_note(out))  # fmt: skip
+                        fill_fraction_note(out), extra={"in_result": True})  # fmt: skip
     if density is not None:
         out["density_target"] = float(density)
     if measures != "none":

@@ -521,7 +521,7 @@ def stats(
             shape = saved_shape(agg)
         except FiberfillError as exc:
             out["shape_note"] = str(exc)
-            log.warning("stats without the shape: %s", exc)
+            log.warning("stats without the shape: %s", exc, extra={"in_result": True})
     if shape is not None:
         t = time.perf_counter()
         test = ShapeTest.of(agg, shape)

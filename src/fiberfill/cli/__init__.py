@@ -392,6 +392,41 @@ def _unencodable_safe() -> None:
                 reconfigure(errors="backslashreplace")
 
 
+class _OneLine(logging.Formatter):
+    """A library warning as one line, ``fiberfill: warning: ...`` (no traceback)."""
+
+    def format(self, record) -> str:
+        return f"fiberfill: warning: {_first_line(record.getMessage())}"
+
+
+class _Stderr(logging.Handler):
+    """Writes to the ``sys.stderr`` of the moment (a test's capture, a redirect)."""
+
+    def emit(self, record) -> None:
+        try:
+            print(self.format(record), file=sys.stderr)
+        except (OSError, ValueError):  # stderr closed or full: a warning is not worth more
+            pass
+
+
+def _warnings_as_lines(quiet: bool = False) -> None:
+    """Print the library's warnings as one line each on stderr (none with ``-q``), except
+    those whose content the command prints itself (``extra={"in_result": True}``: a fill
+    fraction not reached, stats without the shape)."""
+    logger = logging.getLogger("fiberfill")
+    level = logging.ERROR if quiet else logging.WARNING
+    for h in logger.handlers:
+        if getattr(h, "_fiberfill_cli", False):
+            h.setLevel(level)
+            return
+    handler = _Stderr()
+    handler.setLevel(level)
+    handler.setFormatter(_OneLine())
+    handler.addFilter(lambda record: not getattr(record, "in_result", False))
+    handler._fiberfill_cli = True
+    logger.addHandler(handler)
+
+
 def _first_line(exc) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else ""
@@ -413,11 +448,9 @@ def _main(argv) -> int:
     from ..io._atomic import Terminated, sigterm_raises
 
     _unencodable_safe()
-    # The command prints what the library's warnings say (a fill fraction not reached, a
-    # shape not found), as its own lines: Python's last-resort handler would repeat them.
-    logging.getLogger("fiberfill").addHandler(logging.NullHandler())
     parser = build_parser()
     args = parser.parse_args(argv)
+    _warnings_as_lines(quiet=getattr(args, "quiet", False))
     try:
         if ENV_PROBLEM:
             raise FiberfillError(ENV_PROBLEM)
