@@ -20,6 +20,13 @@ toolchain:
 			apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq g++ cmake ninja-build; \
 		else echo "fiberfill needs g++, cmake and ninja to build its compiled core" >&2; fi; \
 	fi
+	@# libLLVM 19 lets Mitsuba render on its vectorised llvm_ad_rgb (about 1.4x faster than
+	@# scalar_rgb): installed where apt-get has it and we are root; else render says so.
+	@if ! ldconfig -p 2>/dev/null | grep -q 'libLLVM.so.19\|libLLVM-19' \
+		&& command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
+		(apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libllvm19) \
+			>/dev/null 2>&1 || echo "note: libllvm19 not installed; Mitsuba renders use scalar_rgb" >&2; \
+	fi
 
 $(VENV)/.created:
 	$(PY) -m venv $(VENV)

@@ -163,3 +163,20 @@ def test_cli_render_and_errors(tmp_path):
         f"fiberfill: error: aggregate file {str(tmp_path / 'none.npz')!r} does not exist"
     ]
     assert not (tmp_path / "b.png").exists()
+
+
+def test_the_scalar_fallback_says_once_why_what_it_costs_and_the_fix(monkeypatch, caplog):
+    import drjit
+
+    from fiberfill.render import mitsuba as render_mitsuba
+
+    monkeypatch.setattr(render_mitsuba, "_SAID_SCALAR", [])
+    monkeypatch.setattr(drjit.detail, "llvm_version", lambda: (15, 0, 0))
+    monkeypatch.delenv("FIBERFILL_MITSUBA_VARIANT", raising=False)
+    with caplog.at_level("WARNING", logger="fiberfill.render.mitsuba"):
+        assert render_mitsuba.choose_variant() == "scalar_rgb"
+        assert render_mitsuba.choose_variant() == "scalar_rgb"
+    (record,) = [r for r in caplog.records if "scalar_rgb" in r.getMessage()]
+    text = record.getMessage()
+    assert "libLLVM 15.0.0 is older than 19" in text and "1.4x" in text
+    assert "apt-get install libllvm19" in text

@@ -96,6 +96,7 @@ def choose_variant(variant: str = "auto") -> str:
         except (ImportError, RuntimeError) as exc:
             raise FiberfillError(f"Mitsuba variant {variant!r} does not load: {exc}") from None
         return variant
+    why = "this Mitsuba build has no llvm_ad_rgb"
     if "llvm_ad_rgb" in mi.variants():
         try:
             mi.set_variant("llvm_ad_rgb")
@@ -104,11 +105,29 @@ def choose_variant(variant: str = "auto") -> str:
             version = tuple(drjit.detail.llvm_version())
             if version and version[0] >= MIN_LLVM:
                 return "llvm_ad_rgb"
-            log.info("libLLVM %s is older than %d; using scalar_rgb", version, MIN_LLVM)
+            why = f"libLLVM {'.'.join(map(str, version))} is older than {MIN_LLVM}"
         except (ImportError, RuntimeError, AttributeError) as exc:
-            log.info("no usable libLLVM (%s); using scalar_rgb", str(exc).splitlines()[0])
+            why = f"no usable libLLVM ({str(exc).splitlines()[0][:80]})"
     mi.set_variant("scalar_rgb")
+    _say_scalar_once(why)
     return "scalar_rgb"
+
+
+_SAID_SCALAR = []
+
+
+def _say_scalar_once(why: str) -> None:
+    """One warning a process: what the render falls back to, what it costs, how to fix it."""
+    if _SAID_SCALAR:
+        return
+    _SAID_SCALAR.append(why)
+    log.warning(
+        "Mitsuba renders on scalar_rgb: %s; a render takes about 1.4x as long as on "
+        "llvm_ad_rgb (BENCHMARKS.md, Rendering); install libLLVM %d or newer (Debian: "
+        "apt-get install libllvm19) for the vectorised variant",
+        why,
+        MIN_LLVM,
+    )
 
 
 def render_image(
