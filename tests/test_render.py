@@ -170,3 +170,21 @@ def test_cli_presets_and_info_plots(tmp_path):
         base + ["presets", "--plot", str(tmp_path / "p.gif")], capture_output=True, text=True
     )
     assert bad.returncode == 2 and "must end in" in bad.stderr
+
+
+def test_the_flat_look_refuses_the_settings_it_has_not(tmp_path, capsys):
+    """The flat look is plain geometry: lights, backdrop and lens given with it are refused
+    by their flags (the CLI) or their names (the library), not ignored."""
+    import fiberfill as ff
+    from fiberfill.cli import main
+    from fiberfill.render.looks import look
+
+    agg = ff.fill(ff.builtin("sphere"), 20, resolution=16, rng=1, measures="none")
+    ff.write(agg, tmp_path / "a.npz")
+    argv = ["render", str(tmp_path / "a.npz"), "-o", str(tmp_path / "a.png"), "--look", "flat"]
+    assert main([*argv, "--aperture", "0.1", "--light-strength", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "takes no --light-strength, --aperture" in err and not (tmp_path / "a.png").exists()
+    with pytest.raises(ff.FiberfillError, match="has no background"):
+        look("flat", background=(0.2, 0.2, 0.2))
+    assert look("flat", samples=8).samples == 8

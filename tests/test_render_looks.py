@@ -86,8 +86,8 @@ def test_camera_and_light_overrides(ball):
     dim = render_look(ball, "studio", width=48, height=36, samples=4, key=0.2, fill=0, rim=0)
     bright = render_look(ball, "studio", width=48, height=36, samples=4)
     assert dim.linear.mean() < bright.linear.mean()
-    red = render_look(ball, "flat", width=48, height=36, samples=4, background=(1, 0, 0))
-    assert red.image.shape == (36, 48, 3)  # flat keeps its white scene; background unused
+    with pytest.raises(ff.FiberfillError, match="flat look .* has no background"):
+        render_look(ball, "flat", width=48, height=36, samples=4, background=(1, 0, 0))
     back = render_look(ball, "studio", width=48, height=36, samples=4, background=(0.8, 0, 0))
     assert back.linear[0, 0, 0] > 0.5 > back.linear[0, 0, 2] + 0.4  # the backdrop shows
 

@@ -29,6 +29,19 @@ def cmd_render(args) -> int:
     from .. import io
     from ..render import look_render, looks
 
+    if args.look == "flat":  # say which option the flat look has not, by its flag
+        from .. import settings as schema
+
+        names = ("light_strength", "light_color", "background", "floor_color", "aperture",
+                 "focus")  # fmt: skip
+        given = [schema.setting(n, "render").flag for n in names if getattr(args, n) is not None]
+        if given:
+            from .._util import FiberfillError
+
+            raise FiberfillError(
+                f"the flat look is plain white geometry and takes no {', '.join(given)}; use "
+                "--look studio, floor or macro for lights, a backdrop and a lens"
+            )
     turntable = args.turntable is not None
     look_render.check_output_path(args.output, turntable=turntable)
     if args.preview:

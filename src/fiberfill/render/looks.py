@@ -181,6 +181,11 @@ class Look:
 
 #: The shipped looks, by name; ``flat`` is ``render.mitsuba``'s scene.
 LOOKS = ("studio", "floor", "macro", "flat")
+#: The settings of a look that the flat look (render.mitsuba's plain scene) has not.
+FLAT_IGNORES = frozenset(
+    {"background", "environment", "key", "fill", "rim", "key_color", "fill_color",
+     "rim_color", "key_size", "floor", "floor_color", "aperture", "focus_distance", "matte"}
+)  # fmt: skip
 
 _LOOKS: dict[str, dict] = {
     "studio": dict(
@@ -249,6 +254,12 @@ def look(name: str = "studio", **overrides) -> Look:
     if unknown:
         raise FiberfillError(f"unknown look settings {unknown}; known: {', '.join(sorted(known))}")
     given = {k: v for k, v in overrides.items() if v is not None}
+    ignored = sorted(set(given) & FLAT_IGNORES) if name == "flat" else []
+    if ignored:
+        raise FiberfillError(
+            f"the flat look is plain white geometry and has no {', '.join(ignored)}; use "
+            "the studio, floor or macro look for lights, a backdrop and a lens"
+        )
     for k, v in given.items():
         if isinstance(v, list | np.ndarray):
             given[k] = tuple(float(x) for x in v)
