@@ -188,3 +188,20 @@ def test_the_flat_look_refuses_the_settings_it_has_not(tmp_path, capsys):
     with pytest.raises(ff.FiberfillError, match="has no background"):
         look("flat", background=(0.2, 0.2, 0.2))
     assert look("flat", samples=8).samples == 8
+
+
+def test_a_turntable_turns_about_the_aggregate_so_it_does_not_drift():
+    """A look lifts its target along the image's up, off the axis through the aggregate's
+    centre when the camera looks down; the turntable turns camera and target about the
+    vertical axis through the centre, which stays at one pixel."""
+    from fiberfill.render.look_render import turntable_cameras
+
+    center = np.array([1.0, 2.0, -3.0])
+    first = Camera(origin=(30.0, 25.0, 60.0), target=(2.5, 6.0, -1.5), up=(0.0, 1.0, 0.0),
+                   fov=30.0, width=80, height=60)  # fmt: skip
+    cams = turntable_cameras(first, 8, "y", center=center)
+    spots = np.array([c.project(center[None])[0][0] for c in cams])
+    assert np.abs(spots - spots[0]).max() < 1e-9
+    # About the target, as before, when no centre is given: the centre then drifts.
+    old = np.array([c.project(center[None])[0][0] for c in turntable_cameras(first, 8, "y")])
+    assert np.abs(old - old[0]).max() > 1.0

@@ -293,8 +293,9 @@ def check_output_path(path: str | os.PathLike, *, turntable: bool = False) -> st
     return suffix
 
 
-def turntable_cameras(camera: Camera, frames: int, up="y") -> list[Camera]:
-    """``frames`` cameras around the vertical axis through ``camera.target``.
+def turntable_cameras(camera: Camera, frames: int, up="y", center=None) -> list[Camera]:
+    """``frames`` cameras around the vertical axis through ``center``: the camera and its
+    target turn together, so what stands on the axis stays where it is in the frame.
 
     Parameters
     ----------
@@ -304,6 +305,10 @@ def turntable_cameras(camera: Camera, frames: int, up="y") -> list[Camera]:
         Number of views, evenly spaced over one full turn.
     up : str or (3,) float
         The axis of the turn.
+    center : (3,) float, optional
+        A point of the axis: the aggregate's centre (``render_turntable``), so that a
+        look's lifted or offset target does not make the aggregate drift; default the
+        camera's target.
 
     Returns
     -------
@@ -312,20 +317,20 @@ def turntable_cameras(camera: Camera, frames: int, up="y") -> list[Camera]:
     if isinstance(frames, bool) or not isinstance(frames, int | np.integer) or frames < 1:
         raise FiberfillError(f"turntable frames is {frames!r}; it must be a whole number >= 1")
     u = _up_vector(up)
-    t = np.asarray(camera.target, float)
-    q = np.asarray(camera.origin, float) - t
+    c = np.asarray(camera.target if center is None else center, float)
+
+    def turned(v, a):  # Rodrigues' rotation of v about u by a
+        return v * math.cos(a) + np.cross(u, v) * math.sin(a) + u * np.dot(u, v) * (1 - math.cos(a))
+
+    q = np.asarray(camera.origin, float) - c
+    p = np.asarray(camera.target, float) - c
+    cup = np.asarray(camera.up, float)
     cams = []
     for i in range(frames):
         a = 2.0 * math.pi * i / frames
-        # Rodrigues' rotation of the camera offset about u.
-        rq = q * math.cos(a) + np.cross(u, q) * math.sin(a) + u * np.dot(u, q) * (1 - math.cos(a))
-        cup = np.asarray(camera.up, float)
-        rup = (
-            cup * math.cos(a)
-            + np.cross(u, cup) * math.sin(a)
-            + u * np.dot(u, cup) * (1 - math.cos(a))
-        )
-        cams.append(replace(camera, origin=tuple(t + rq), up=tuple(float(x) for x in rup)))
+        cams.append(replace(camera, origin=tuple(float(x) for x in c + turned(q, a)),
+                            target=tuple(float(x) for x in c + turned(p, a)),
+                            up=tuple(float(x) for x in turned(cup, a))))  # fmt: skip
     return cams
 
 
@@ -396,7 +401,8 @@ def render_turntable(
     settings, camera = _settings_and_camera(
         aggregate, look_name, overrides, width, height, up, origin, target
     )
-    cameras = turntable_cameras(camera, frames, up)
+    lo, hi = aggregate.bounds()
+    cameras = turntable_cameras(camera, frames, up, center=0.5 * (np.asarray(lo) + np.asarray(hi)))
     iio = _import_imageio(suffix)
     scene = _Scene(
         aggregate,
