@@ -204,6 +204,19 @@ def test_render_size_beyond_the_limit_is_refused(client):
     assert r.status_code == 400 and "at most" in r.json()["error"]
 
 
+def test_render_takes_the_clis_looks(client):
+    """The render button renders in the CLI's looks (the studio look by default), not a
+    scene of its own; the schema lists them."""
+    assert client.get("/api/schema").json()["looks"][0] == "studio"
+    cam = {"origin": [0, 0, 100], "target": [0, 0, 0], "up": [0, 1, 0], "fov": 30}
+    body = {"settings": settings(count=16), "camera": cam, "width": 32, "height": 24}
+    bad = post(client, "/api/render", body | {"look": "bogus"})
+    assert bad.status_code == 400 and "the studio renders studio, floor, macro, flat" in bad.text
+    pytest.importorskip("mitsuba")
+    ok = post(client, "/api/render", body | {"look": "floor", "samples": 2})
+    assert ok.status_code == 200 and ok.content[:4] == b"\x89PNG"
+
+
 # ---- the panel comes from the parser ------------------------------------------------
 
 

@@ -67,6 +67,7 @@ def schema() -> dict:
     from .. import io
     from ..beyond.mixture import recipe_names
     from ..crimp import PRESETS
+    from ..render.looks import LOOKS
     from ..shapes import BUILTINS
 
     return {
@@ -78,6 +79,7 @@ def schema() -> dict:
         "recipes": {n: _recipe_table(n) for n in recipe_names()},
         "builtins": sorted(BUILTINS),
         "formats": dict(io.FORMATS),
+        "looks": list(LOOKS),  # the render's looks, the CLI's default first
         "limits": LIMITS,
     }
 

@@ -207,6 +207,7 @@ class HttpRoutes:
     async def api_render(self, request: Request):
         """Mitsuba's render of the current view: ``{settings, camera, width, height, samples}``."""
         from ..render.camera import Camera
+        from ..render.looks import LOOKS
 
         if self.rendering:
             return _error_json("a render is running; wait for it to finish", 429)
@@ -220,6 +221,9 @@ class HttpRoutes:
                     f"render of {w}x{h} at {spp} samples; the studio renders at most "
                     f"{lib.LIMITS['render_pixels']} pixels at {lib.LIMITS['render_samples']}"
                 )
+            look = data.get("look") or "studio"
+            if look not in LOOKS:
+                raise FiberfillError(f"look is {look!r}; the studio renders {', '.join(LOOKS)}")
             cam = data.get("camera") or {}
             try:
                 camera = Camera(
@@ -239,7 +243,7 @@ class HttpRoutes:
             self.rendering = True
             try:
                 png = await self._run(self.renders, _render_png, agg, camera, spp,
-                                      bool(data.get("ghost")))  # fmt: skip
+                                      bool(data.get("ghost")), look)  # fmt: skip
             finally:
                 self.rendering = False
         except FiberfillError as exc:
@@ -257,15 +261,15 @@ def _whole(value, what) -> int:
     return out
 
 
-def _render_png(agg, camera, samples, ghost) -> bytes:
+def _render_png(agg, camera, samples, ghost, look="studio") -> bytes:
+    """The view rendered in a look (``render.look_render``, as ``fiberfill render``)."""
     from PIL import Image
 
     from ..io.mitsuba import ghost_mesh
-    from ..render.mitsuba import render_image
+    from ..render.look_render import render_look
 
     ghost = ghost and ghost_mesh(agg) is not None  # built-in shapes have no mesh to show
-    result = render_image(agg, camera=camera, width=camera.width, height=camera.height,
-                          samples=samples, ghost=ghost)  # fmt: skip
+    result = render_look(agg, look, camera=camera, samples=samples, ghost=ghost)
     buf = _bytesio.BytesIO()
     Image.fromarray(result.image).save(buf, format="PNG")
     return buf.getvalue()

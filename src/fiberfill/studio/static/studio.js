@@ -679,7 +679,7 @@ $('render').onclick = async () => {
   try {
     const r = await fetch('/api/render', {
       method: 'POST', body: JSON.stringify({
-        settings: payload(), width: w, height: h, samples: $('samples').value, ghost: $('ghost').checked,
+        settings: payload(), width: w, height: h, samples: $('samples').value, ghost: $('ghost').checked, look: $('look').value,
         camera: { origin: camera.position.toArray(), target: controls.target.toArray(), up: camera.up.toArray(), fov: camera.fov },
       }),
     });
@@ -726,6 +726,7 @@ viewEl.addEventListener('drop', (ev) => { ev.preventDefault(); $('drop').hidden 
   state.schema = await (await fetch('/api/schema')).json();
   readURL();
   for (const [suffix, what] of Object.entries(state.schema.formats)) $('format').appendChild(new Option(`${suffix}  ${what}`, suffix));
+  for (const name of state.schema.looks) $('look').appendChild(new Option(name, name));
   buildShapes(); buildPanel(); buildMixture(); markFiberFields();
   resize();
   connect();
