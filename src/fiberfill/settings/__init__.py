@@ -50,6 +50,8 @@ __all__ = [
     "parser",
     "values",
     "argv",
+    "argv_of",
+    "formats_help",
     "panel",
     "blender_property",
     "check_given",
