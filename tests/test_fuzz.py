@@ -571,10 +571,26 @@ def cache_cases(rng: random.Random) -> list[Case]:
     return cases
 
 
+# Issue 25 (the third round), one row a case: id, argv, files, exit codes, phrase, special.
+DV = {"dv.npy": _npy(np.ones((4, 4, 4))), "dv.json": b'{"bounds": [[-30, -30, -30], [30, 30, 30]]}'}
+ROUND3 = [
+    ("r3-side-file-is-input-json", ["fill", "builtin:sphere", *SMALL, "--density-volume",
+                                    "dv.npy", "-o", "dv.tif", "--voxel-size", "1"],
+     DV, FAIL, "is the input", None),
+]  # fmt: skip
+
+
+def round3_cases(rng: random.Random) -> list[Case]:
+    del rng
+    return [Case(i, argv, dict(files), set(expect), special, says)
+            for i, argv, files, expect, says, special in ROUND3]  # fmt: skip
+
+
 def all_cases() -> list[Case]:
     rng = random.Random(11)
     return (mesh_cases(rng) + argv_cases(rng) + recipe_cases(rng) + npz_cases(rng)
-            + hair_cases(rng) + output_cases(rng) + cache_cases(rng))  # fmt: skip
+            + hair_cases(rng) + output_cases(rng) + cache_cases(rng)
+            + round3_cases(rng))  # fmt: skip
 
 
 CASES = all_cases()

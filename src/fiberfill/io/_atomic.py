@@ -108,20 +108,22 @@ def plan_outputs(outputs, *, images=(), inputs=()) -> OutputPlan:
     images : iterable of path-like
         Image outputs (.png/.jpg).
     inputs : iterable of path-like
-        Files the run reads. Names that are not files (``builtin:blob``) are ignored.
+        Files the run reads; their side files (``NAME.json`` beside a ``NAME.npy``) count
+        as inputs too. Names that are not files (``builtin:blob``) are ignored.
     """
     from . import WRITERS
 
     outputs = tuple(Path(o) for o in outputs)
     images = tuple(Path(i) for i in images if i is not None)
     known = []
-    for p in inputs:
-        if p is None:
+    for given in inputs:
+        if given is None:
             continue
-        p = Path(p)
-        with contextlib.suppress(OSError):
-            st = os.stat(p)
-            known.append((p, p.resolve(), (st.st_dev, st.st_ino)))
+        # An input's own side files (a density volume's NAME.json of bounds) are read too.
+        for p in [Path(given), *side_files(given)]:
+            with contextlib.suppress(OSError):
+                st = os.stat(p)
+                known.append((p, p.resolve(), (st.st_dev, st.st_ino)))
     seen: dict[Path, Path] = {}
     for out in outputs + images:
         suffix = out.suffix.lower()
