@@ -473,6 +473,8 @@ def _error(text):
         ("[defaults]\noutput = 'a.npz'\n", 2, "unknown setting 'output'"),
         ("[[job]]\nname = 'a'\n[[job]]\nname = 'a'\n", 3, "two jobs are named 'a'"),
         ("[[job]]\nname = 'a/b'\n", 2, "a job name is"),
+        ("[[job]]\nname = 'index.parquet'\n", 2, "writes index.parquet"),
+        ("[defaults]\ncount = 4\n[[job]]\nname = 'Index.CSV'\n", 4, "writes index.parquet"),
         ("[batch]\nseed = -1\n", 2, "batch seed"),
     ],
 )

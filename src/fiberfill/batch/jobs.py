@@ -32,7 +32,17 @@ RECORD = "job.json"
 ERROR = "error.txt"
 #: Temporary folders of running jobs, under OUTDIR.
 TMP = ".tmp"
+#: What the batch writes in OUTDIR itself (the index, in either format): no job's folder.
+RESERVED = ("index.parquet", "index.csv", TMP)
 _NAME_OK = re.compile(r"[^A-Za-z0-9._+-]")
+
+
+def _reserved_name(name: str) -> str | None:
+    """A message when job ``name`` would be one of the batch's own files, else None."""
+    if name.casefold() in RESERVED:
+        return (f"name is {name!r}; the batch writes {', '.join(RESERVED)} in its output "
+                "folder itself, give the job another name")  # fmt: skip
+    return None
 
 
 class _ParseError(Exception):
@@ -84,6 +94,8 @@ def _check_batch_key(key, value):
             )
         if value.startswith("."):
             raise _ParseError(f"name is {value!r}; a job name must not start with '.'")
+        if _reserved_name(value):
+            raise _ParseError(_reserved_name(value))
     elif key == "outputs":
         from .. import io
 
@@ -376,6 +388,8 @@ class _Expansion:
                     parts.append(f"{k}-{shown}")
                 name = _NAME_OK.sub("_", ".".join(parts))
                 _draw(settings, own, vary, batch_seed, name)
+                if _reserved_name(name):
+                    self.fail(("job", i), _reserved_name(name))
                 if name in names:
                     self.fail(("job", i), f"two jobs are named {name!r} (the other from line "
                               f"{names[name]}); give each job its own name")  # fmt: skip
