@@ -577,6 +577,14 @@ ROUND3 = [
     ("r3-side-file-is-input-json", ["fill", "builtin:sphere", *SMALL, "--density-volume",
                                     "dv.npy", "-o", "dv.tif", "--voxel-size", "1"],
      DV, FAIL, "is the input", None),
+    # The cache folder is someone's own: its files survive (an old dotfile, a Medit .mesh).
+    ("r3-cache-clear-foreign-mesh", ["cache", "clear"], {}, FAIL, "does not look like",
+     "cachefile:abc.mesh"),
+    ("r3-cache-clear-foreign-grid-name", ["cache", "clear"], {}, FAIL, "does not look like",
+     f"cachefile:{'ab' * 32}.sdfgrid"),
+    ("r3-cache-info-old-dotfile", ["cache", "info"], {}, {0}, None, "cachefile:.profile"),
+    ("r3-cache-clear-old-dotfile", ["cache", "clear"], {}, FAIL, "does not look like",
+     "cachefile:.profile"),
 ]  # fmt: skip
 
 
@@ -643,6 +651,10 @@ def _prepare(case: Case, folder: Path, cache: Path) -> None:
     elif kind == "symlink":
         a, b = arg.split(":")
         os.symlink(a, folder / b)
+    elif kind == "cachefile":  # a user's file, two days old, in the cache folder
+        cache.mkdir(parents=True, exist_ok=True)
+        (cache / arg).write_bytes(b"MeshVersionFormatted 2\n")
+        os.utime(cache / arg, (1e9, 1e9))
     elif kind == "bignpz":
         (folder / arg).write_bytes(_big_npz())
     elif kind == "staletemp":
@@ -728,6 +740,9 @@ def test_fuzz_case(case, tmp_path, cache_dir, capsys, monkeypatch):
             assert name in after and after[name] != b"old", name
         unchanged = {k: v for k, v in after.items() if k not in outputs}
         assert unchanged == {k: v for k, v in before.items() if k not in outputs}
+    if case.special and case.special.startswith("cachefile:"):
+        user = cache_dir / case.special.partition(":")[2]
+        assert user.read_bytes() == b"MeshVersionFormatted 2\n"
     if case.special and case.special.startswith("staletemp"):
         assert "1 cached grids" in out and "removed 1 stale" in out
         assert not any(p.name.startswith(".") for p in cache_dir.iterdir())

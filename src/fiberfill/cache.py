@@ -18,6 +18,7 @@ import hashlib
 import json
 import logging
 import os
+import re
 import struct
 import threading
 from collections import OrderedDict
@@ -53,6 +54,10 @@ _SUFFIX = ".sdfgrid"
 MESH_SUFFIX = ".mesh"
 #: A temporary grid whose writer is still alive is left alone unless it is this old (s).
 _STALE_SECONDS = 24 * 3600
+#: The names of the cache's own files: a key (64 hex digits) and a suffix, and the
+#: temporary files ``atomic_path`` writes them through.
+_ENTRY_NAME = re.compile(r"[0-9a-f]{64}(\.sdfgrid|\.mesh)")
+_TEMP_NAME = re.compile(r"\.[0-9a-f]{40,64}\.tmp-.*(\.sdfgrid|\.mesh)")
 
 
 def cache_dir() -> Path:
@@ -256,7 +261,21 @@ def entries(kind: str | None = None) -> list[Path]:
         return []
     suffixes = {"grid": (_SUFFIX,), "mesh": (MESH_SUFFIX,), None: (_SUFFIX, MESH_SUFFIX)}[kind]
     return sorted(p for suffix in suffixes for p in folder.glob(f"*{suffix}")
-                  if not p.name.startswith("."))  # fmt: skip
+                  if _ENTRY_NAME.fullmatch(p.name))  # fmt: skip
+
+
+def _is_entry(path: Path) -> bool:
+    """Whether ``path`` is one of the cache's files: its name, a regular file (not
+    followed through a link) and the cache's header."""
+    if not _ENTRY_NAME.fullmatch(path.name):
+        return False
+    try:
+        if not path.is_file() or path.is_symlink():
+            return False
+        with open(path, "rb") as f:
+            return f.read(len(_MAGIC)) == _MAGIC
+    except OSError:
+        return False
 
 
 def _alive(pid: int) -> bool:
@@ -280,7 +299,7 @@ def sweep() -> tuple[int, int]:
         return files, nbytes
     now = time.time()
     for path in folder.iterdir():
-        if not path.name.startswith("."):
+        if not _TEMP_NAME.fullmatch(path.name):  # a user's dotfile is never swept
             continue
         pid = temp_owner(path.name)
         if pid == os.getpid():
@@ -302,7 +321,22 @@ def sweep() -> tuple[int, int]:
 
 
 def clear() -> tuple[int, int]:
-    """Delete every cached grid and mesh; returns ``(files, bytes)`` removed."""
+    """Delete every cached grid and mesh; returns ``(files, bytes)`` removed.
+
+    Only files that carry the cache's header are deleted. A folder that holds anything
+    else (``$FIBERFILL_CACHE_DIR`` pointed at a folder of one's own) is refused whole,
+    before anything is removed.
+    """
+    folder = cache_dir()
+    if folder.is_dir():
+        foreign = sorted(p.name for p in folder.iterdir()
+                         if not _TEMP_NAME.fullmatch(p.name) and not _is_entry(p))  # fmt: skip
+        if foreign:
+            raise FiberfillError(
+                f"{str(folder)!r} does not look like fiberfill's cache: it holds "
+                f"{len(foreign)} other files or folders ({foreign[0]!r}, ...); nothing removed. "
+                f"Point {ENV} at the cache folder, or remove its files by hand"
+            )
     files, nbytes = sweep()
     for path in entries():
         try:
