@@ -582,6 +582,26 @@ ROUND3 = [
      "cachefile:abc.mesh"),
     ("r3-cache-clear-foreign-grid-name", ["cache", "clear"], {}, FAIL, "does not look like",
      f"cachefile:{'ab' * 32}.sdfgrid"),
+    # Only regular files are read, each under a cap: no /dev/zero, no FIFO waiting forever.
+    ("r3-batch-dev-zero", ["batch", "/dev/zero", "-o", "OUT"], {}, FAIL, "not a regular file",
+     None),
+    ("r3-batch-jobs-fifo", ["batch", "j.toml", "-o", "OUT"], {}, FAIL, "not a regular file",
+     "fifo:j.toml"),
+    ("r3-batch-jobs-zero-link", ["batch", "j.toml", "-o", "OUT"], {}, FAIL,
+     "not a regular file", "devzero:j.toml"),
+    ("r3-batch-jobs-folder", ["batch", "j.toml", "-o", "OUT"], {}, FAIL, "folder", "dir:j.toml"),
+    ("r3-density-volume-zero-link", ["fill", "builtin:sphere", *SMALL, "--density-volume",
+                                     "dv.npy"], {}, FAIL, "not a regular file",
+     "devzero:dv.npy"),
+    ("r3-density-volume-fifo", ["fill", "builtin:sphere", *SMALL, "--density-volume",
+                                "dv.npy"], {}, FAIL, "not a regular file", "fifo:dv.npy"),
+    ("r3-density-sidecar-fifo", ["fill", "builtin:sphere", *SMALL, "--density-volume",
+                                 "dv.npy"], {"dv.npy": DV["dv.npy"]}, FAIL,
+     "not a regular file", "fifo:dv.json"),
+    ("r3-cached-grid-zero-link", ["fill", "s.obj", *SMALL, "-o", "x.npz"],
+     {"s.obj": MESH[".obj"]}, {0}, None, "badcache:devzero"),
+    ("r3-cached-grid-fifo", ["fill", "s.obj", *SMALL, "-o", "x.npz"],
+     {"s.obj": MESH[".obj"]}, {0}, None, "badcache:fifo"),
     ("r3-cache-info-old-dotfile", ["cache", "info"], {}, {0}, None, "cachefile:.profile"),
     ("r3-cache-clear-old-dotfile", ["cache", "clear"], {}, FAIL, "does not look like",
      "cachefile:.profile"),
@@ -645,6 +665,8 @@ def _prepare(case: Case, folder: Path, cache: Path) -> None:
         os.mkfifo(folder / arg)
     elif kind == "devnull":
         os.symlink("/dev/null", folder / arg)
+    elif kind == "devzero":
+        os.symlink("/dev/zero", folder / arg)
     elif kind == "hardlink":
         a, b = arg.split(":")
         os.link(folder / a, folder / b)
@@ -679,6 +701,10 @@ def _plant_bad_cache(folder: Path, cache: Path, kind: str) -> None:
     with contextlib.redirect_stdout(io.StringIO()):
         assert cli.main(["fill", str(folder / "s.obj"), *SMALL, "-q"]) == 0
     (entry,) = cache.glob("*.sdfgrid")
+    if kind in ("devzero", "fifo"):  # the entry replaced by a link to /dev/zero, a FIFO
+        entry.unlink()
+        os.symlink("/dev/zero", entry) if kind == "devzero" else os.mkfifo(entry)
+        return
     blob = entry.read_bytes()
     (n,) = struct.unpack_from("<Q", blob, 7)
     head = json.loads(blob[15 : 15 + n])

@@ -212,6 +212,67 @@ def check_writable_target(path: Path) -> None:
         )
 
 
+def check_regular(path: str | os.PathLike, what: str, limit: int | None = None) -> int:
+    """The size of the regular file ``path`` (links followed), else one error: it does not
+    exist, is a folder, a device or FIFO (never opened, so nothing blocks), or is over
+    ``limit`` bytes."""
+    path = Path(path)
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise FiberfillError(f"{what} {str(path)!r} does not exist") from None
+    except OSError as exc:
+        raise FiberfillError(f"cannot read {what} {str(path)!r}: {exc.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise FiberfillError(f"{what} {str(path)!r} is a folder; name a file")
+    if not stat.S_ISREG(st.st_mode):
+        raise FiberfillError(
+            f"{what} {str(path)!r} is not a regular file (a device, pipe or socket)"
+        )
+    if limit is not None and st.st_size > limit:
+        raise FiberfillError(f"{what} {str(path)!r} is {st.st_size} bytes; the limit is {limit}")
+    return st.st_size
+
+
+def read_regular(path: str | os.PathLike, what: str, limit: int) -> bytes:
+    """The bytes of the regular file ``path``, at most ``limit`` of them, else one error.
+
+    Opened without blocking (a FIFO does not wait for a writer) and checked on the open
+    file, so a device (``/dev/zero``), a FIFO, a socket or a folder, a link to one
+    included, is refused before anything is read; so is a file over ``limit`` bytes.
+    ``what`` names the file in the message ("jobs file").
+    """
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except FileNotFoundError:
+        raise FiberfillError(f"{what} {str(path)!r} does not exist") from None
+    except IsADirectoryError:
+        raise FiberfillError(f"{what} {str(path)!r} is a folder; name a file") from None
+    except OSError as exc:
+        raise FiberfillError(f"cannot read {what} {str(path)!r}: {exc.strerror}") from None
+    st = os.fstat(fd)
+    if stat.S_ISDIR(st.st_mode):
+        os.close(fd)
+        raise FiberfillError(f"{what} {str(path)!r} is a folder; name a file")
+    with os.fdopen(fd, "rb") as f:
+        if not stat.S_ISREG(st.st_mode):
+            raise FiberfillError(
+                f"{what} {str(path)!r} is not a regular file (a device, pipe or socket)"
+            )
+        if st.st_size > limit:
+            raise FiberfillError(
+                f"{what} {str(path)!r} is {st.st_size} bytes; the limit is {limit}"
+            )
+        try:
+            data = f.read(limit + 1)
+        except OSError as exc:
+            raise FiberfillError(f"cannot read {what} {str(path)!r}: {exc.strerror}") from None
+    if len(data) > limit:  # grew while read
+        raise FiberfillError(f"{what} {str(path)!r} is over {limit} bytes")
+    return data
+
+
 @contextlib.contextmanager
 def _signals_held() -> Iterator[None]:
     """Hold SIGINT and SIGTERM back in the block; they take effect when it ends.

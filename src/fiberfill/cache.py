@@ -19,6 +19,7 @@ import json
 import logging
 import os
 import re
+import stat
 import struct
 import threading
 from collections import OrderedDict
@@ -26,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._util import FiberfillError, atomic_path, temp_owner
+from ._util import FiberfillError, atomic_path, read_regular, temp_owner
 
 __all__ = [
     "cache_dir",
@@ -54,6 +55,10 @@ _SUFFIX = ".sdfgrid"
 MESH_SUFFIX = ".mesh"
 #: A temporary grid whose writer is still alive is left alone unless it is this old (s).
 _STALE_SECONDS = 24 * 3600
+#: The largest cache file read (bytes): a grid of ``sdf.MAX_GRID_NODES`` float32 values
+#: is 1 GiB; anything larger is not one of ours.
+MAX_ENTRY_BYTES = 4 << 30
+_refused: set[Path] = set()
 #: The names of the cache's own files: a key (64 hex digits) and a suffix, and the
 #: temporary files ``atomic_path`` writes them through.
 _ENTRY_NAME = re.compile(r"[0-9a-f]{64}(\.sdfgrid|\.mesh)")
@@ -123,11 +128,23 @@ def _read(path: Path, key: str, what: str) -> tuple[dict, memoryview] | None:
     reported as a miss, so the caller rebuilds it.
     """
     try:
-        blob = path.read_bytes()
+        st = os.stat(path)
     except FileNotFoundError:
         return None
     except OSError as exc:
         log.warning("cannot read cached %s %s: %s", what, path, exc)
+        return None
+    if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_ENTRY_BYTES:
+        # A link to /dev/zero, a FIFO, a file of any size: never read, a miss, said once.
+        if path not in _refused:
+            _refused.add(path)
+            log.warning("cached %s %s is not a regular file of at most %d bytes; not read",
+                        what, path, MAX_ENTRY_BYTES)  # fmt: skip
+        return None
+    try:
+        blob = read_regular(path, f"cached {what}", MAX_ENTRY_BYTES)
+    except FiberfillError as exc:
+        log.warning("%s", exc)
         return None
     try:
         if not blob.startswith(_MAGIC):

@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import settings
 from .._toml import key_lines
-from .._util import FiberfillError
+from .._util import FiberfillError, read_regular
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +32,8 @@ RECORD = "job.json"
 ERROR = "error.txt"
 #: Temporary folders of running jobs, under OUTDIR.
 TMP = ".tmp"
+#: The largest jobs file read (bytes); a JOBS.toml is a page or two.
+MAX_JOBS_FILE_BYTES = 16 << 20
 #: What the batch writes in OUTDIR itself (the index, in either format): no job's folder.
 RESERVED = ("index.parquet", "index.csv", TMP)
 _NAME_OK = re.compile(r"[^A-Za-z0-9._+-]")
@@ -202,11 +204,7 @@ def load_jobs(path: str | os.PathLike) -> list[Job]:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise FiberfillError(
-            f"cannot read jobs file {str(path)!r}: {exc.strerror or exc}"
-        ) from None
+        text = read_regular(path, "jobs file", MAX_JOBS_FILE_BYTES).decode("utf-8")
     except UnicodeDecodeError:
         raise FiberfillError(f"jobs file {str(path)!r} is not UTF-8 text") from None
     return expand_jobs(text, base=path.parent, source=str(path))

@@ -25,7 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .._util import FiberfillError
+from .._util import FiberfillError, check_regular, read_regular
+
+#: The largest NAME.json of bounds read beside a density volume (bytes).
+MAX_SIDECAR_BYTES = 1 << 20
 
 __all__ = ["DepthProfile", "VolumeDensity", "load_density_volume"]
 
@@ -204,10 +207,11 @@ class VolumeDensity:
 
 def _sidecar_bounds(path: Path):
     side = path.with_suffix(".json")
-    if not side.is_file():
+    if not os.path.lexists(side):
         return None
+    text = read_regular(side, "density volume sidecar", MAX_SIDECAR_BYTES)
     try:
-        meta = json.loads(side.read_text())
+        meta = json.loads(text)
         lo, hi = meta["bounds"]
         return np.asarray(lo, float), np.asarray(hi, float)
     except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -240,8 +244,7 @@ def load_density_volume(path: str | os.PathLike, *, shape=None) -> VolumeDensity
             f"density volume {str(path)!r} has suffix {suffix or '(none)'!r}; use .npy (with a "
             ".json of bounds) or a 3D .tif"
         )
-    if not path.is_file():
-        raise FiberfillError(f"density volume {str(path)!r} does not exist")
+    check_regular(path, "density volume")
     bounds = _sidecar_bounds(path)
     try:
         if suffix == ".npy":
