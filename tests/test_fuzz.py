@@ -871,6 +871,29 @@ def test_disk_full_is_one_line_for_every_format(tmp_path, capsys, monkeypatch):
     assert _temporaries(tmp_path) == []
 
 
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fill", "builtin:sphere", "-n", "200000", "--tubes", "--tube-sides", "64", "-o", "t.obj"],
+        ["fill", "builtin:sphere", "--vertices", "4000", "--tubes", "-o", "t.ply"],
+        ["convert", "a.npz", "t.obj", "--tubes", "--tube-sides", "64"],
+    ],
+    ids=["fill-count", "fill-default-count", "convert"],
+)
+def test_a_tube_mesh_over_the_memory_is_refused_up_front(argv, tmp_path, capsys, monkeypatch):
+    """Issue 25, item 7: fibers x vertices x tube sides against the memory available, one
+    line, before the fill (and, for convert, before the mesh is built)."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a.npz").write_bytes(NPZ)
+    have = 1 << 30 if argv[0] == "fill" else 1 << 10
+    monkeypatch.setattr(ff._util, "available_memory", lambda: have)
+    monkeypatch.setattr(ff.pipeline, "fill", lambda *a, **k: pytest.fail("filled"))
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "tube sides" in err[0] and "GiB of memory" in err[0], err
+    assert not (tmp_path / "t.obj").exists() and not (tmp_path / "t.ply").exists()
+
+
 def test_out_of_memory_names_the_stage(tmp_path):
     """With 400 MB of address space beyond what the imports take, the grid of --resolution
     500 (under the node cap) cannot be built: the message names the grid and what to

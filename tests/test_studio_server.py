@@ -362,6 +362,14 @@ def test_tubes_option_reaches_the_writer(client):
     assert b"\nf " in tubes.content and b"\nf " not in plain
 
 
+def test_a_tube_mesh_over_the_memory_is_refused_before_the_fill(client, monkeypatch):
+    monkeypatch.setattr(ff._util, "available_memory", lambda: 1 << 30)
+    case = settings(count=200000, tubes=True, tube_sides=64)
+    r = post(client, "/api/export", {"settings": case, "format": ".obj"})
+    assert r.status_code == 400 and "tube sides" in r.json()["error"], r.text
+    assert "200000 fibers" in r.json()["error"]
+
+
 def test_ghost_of_a_builtin_shape_is_a_closed_surface(client):
     r = client.get("/api/ghost?shape=builtin:sphere", headers=ORIGIN)
     nv, nf = np.frombuffer(r.content[:8], np.uint32)

@@ -135,6 +135,28 @@ def check_outputs(outputs, args, *, inputs=(), images=()):
     return plan
 
 
+def check_tube_cost(args, kinds=None) -> None:
+    """With --tubes, refuse before the fill a tube mesh of fibers x vertices x
+    --tube-sides that would not fit in memory (``io.tubes.check_tube_memory``). A count
+    left to --fill or --density is known only after the fill; the writer checks it then."""
+    from .crimp import FiberKind
+    from .io.tubes import check_tube_memory
+    from .pipeline import DEFAULT_COUNT
+
+    if not args.tubes:
+        return
+    count = args.count
+    if count is None:
+        if args.fill is not None or args.density is not None:
+            return
+        count = DEFAULT_COUNT
+    if kinds:
+        per_fiber = max(k.n_vertices for k in kinds)
+    else:
+        per_fiber = args.vertices or FiberKind().n_vertices
+    check_tube_memory(count, count * per_fiber, args.tube_sides)
+
+
 def export_options(out, args, shape=None) -> dict:
     """The writer options of output ``out`` (its suffix picks which apply)."""
     from . import io
@@ -310,6 +332,7 @@ def _checked_before_work(args, kinds) -> tuple:
     images = [args.preview, args.profile_plot]
     inputs = [_input_file(args.shape), args.recipe, args.density_volume]
     plan = check_outputs(args.output, args, images=images, inputs=inputs)
+    check_tube_cost(args, kinds)
     if args.preview:
         from .camera import view_direction
         from .render.preview import check_image_path

@@ -17,11 +17,34 @@ import numpy as np
 from .._util import FiberfillError
 from ..aggregate import Aggregate
 
-__all__ = ["tube_mesh"]
+__all__ = ["tube_mesh", "tube_memory_bytes", "check_tube_memory"]
 
 
 #: The most sides of a tube: the mesh grows as V * sides, and 64 sides are round at any size.
 MAX_SIDES = 64
+#: Peak bytes per ring vertex (``V * sides`` of them) while a tube mesh is built and
+#: written: its vertices (24) and two int64 triangles (48), and the copies made on the way.
+BYTES_PER_RING_VERTEX = 256
+
+
+def tube_memory_bytes(n_vertices: int, sides: int) -> int:
+    """Memory a tube mesh of ``n_vertices`` fiber vertices and ``sides`` sides needs, roughly."""
+    return int(n_vertices) * int(sides) * BYTES_PER_RING_VERTEX
+
+
+def check_tube_memory(n_fibers: int, n_vertices: int, sides: int, have=None) -> None:
+    """Refuse a tube mesh larger than the memory available (``_util.available_memory``),
+    before it is built: ``n_fibers`` fibers of ``n_vertices`` vertices in all."""
+    from .. import _util
+
+    need = tube_memory_bytes(n_vertices, sides)
+    have = _util.available_memory() if have is None else have
+    if have is not None and need > have:
+        raise FiberfillError(
+            f"--tubes: {n_fibers} fibers of {n_vertices} vertices in all, {sides} tube sides "
+            f"each, make a mesh of about {need / 2**30:.1f} GiB; only {have / 2**30:.1f} GiB "
+            "of memory is available (fewer fibers or --vertices, or a smaller --tube-sides)"
+        )
 
 
 def _frames(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -91,6 +114,7 @@ def tube_mesh(
             f"tube sides is {sides!r}; it must be a whole number from 3 to {MAX_SIDES}"
         )
     sides = int(sides)
+    check_tube_memory(aggregate.n_fibers, len(aggregate.points), sides)
     counts, offsets = aggregate.counts, aggregate.offsets
     angle = 2 * np.pi * np.arange(sides) / sides
     cos, sin = np.cos(angle), np.sin(angle)

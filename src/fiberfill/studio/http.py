@@ -22,6 +22,7 @@ from starlette.requests import Request
 from starlette.responses import FileResponse, JSONResponse, Response
 
 from .. import io as ff_io
+from .. import workflow
 from .._util import FiberfillError
 from . import _library as lib
 
@@ -132,6 +133,8 @@ class HttpRoutes:
                     f"known formats: {', '.join(sorted(ff_io.WRITERS))}"
                 )
             req = self.request(data.get("settings"))
+            if suffix in ff_io.TUBE_SUFFIXES:  # the tube mesh's memory, before the fill
+                workflow.check_tube_cost(req["args"], req["kwargs"]["kinds"])
             async with self._http_job():
                 agg, shape, grid = await self._run(self.fills, self.aggregate, req)
                 await self._run(self.measurer, self.measures, req, agg, shape, grid)
