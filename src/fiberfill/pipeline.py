@@ -554,9 +554,27 @@ def _checked(shape, fit_params, fuzz, contact_params, gap, density_field):
         raise FiberfillError(f"fit_params is {fit_params!r}; need a FitParams")
     fuzz = _check_fuzz(fuzz)
     cp = _contact_params(contact_params, gap)
+    _check_against_size(shape, fit_params.margin, cp.gap)
     if density_field is not None:
         density_field.check_shape(shape)
     return fit_params, fuzz, cp
+
+
+def _check_against_size(shape, margin, gap) -> None:
+    """Refuse a gap wider than the shape's largest side (no two fibers could keep it; the
+    contact pass would search without end) and a fit margin deeper than half that side
+    (no point of the shape is that deep: no fiber could fit)."""
+    lo, hi = (np.asarray(b, float) for b in shape.bounds)
+    side = float(np.max(hi - lo))
+    if gap is not None and gap > side:
+        raise FiberfillError(
+            f"gap is {gap:g}; it must be at most the shape's largest side, {side:g}"
+        )
+    if margin is not None and margin > side / 2:
+        raise FiberfillError(
+            f"fit margin is {margin:g}; no point of the shape is deeper than half its largest "
+            f"side, {side / 2:g}"
+        )
 
 
 def _no_overlap(fibers, grid, cp, fit_params, result, margins, shape, gen, density_field,
