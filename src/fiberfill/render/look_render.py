@@ -255,6 +255,35 @@ def look_preview(aggregate: Aggregate, camera: Camera, color=None) -> np.ndarray
 
 
 VIDEO_SUFFIXES = ("gif", "mp4")
+#: The most frames of a turntable (ten minutes at 16 frames a second).
+MAX_TURNTABLE_FRAMES = 10_000
+#: The most samples of a turntable in all, frames x pixels x samples per pixel (2^40: 3600
+#: frames of 1920 x 1080 at 128 spp).
+MAX_TURNTABLE_SAMPLES = 2**40
+
+
+def check_turntable_cost(frames: int, width: int, height: int, samples: int) -> None:
+    """Refuse, before anything is rendered, a turntable over ``MAX_TURNTABLE_FRAMES``
+    frames, over ``MAX_TURNTABLE_SAMPLES`` samples in all, or whose frames (kept in
+    memory as 8-bit RGB until the video is written) do not fit in the memory available."""
+    from .. import _util
+
+    if isinstance(frames, bool) or not isinstance(frames, int | np.integer) or frames < 1:
+        raise FiberfillError(f"turntable frames is {frames!r}; it must be a whole number >= 1")
+    came = f"turntable of {frames} frames x {width}x{height} pixels x {samples} samples"
+    if frames > MAX_TURNTABLE_FRAMES:
+        raise FiberfillError(f"{came}: at most {MAX_TURNTABLE_FRAMES} frames")
+    if frames * width * height * samples > MAX_TURNTABLE_SAMPLES:
+        raise FiberfillError(
+            f"{came} is {frames * width * height * samples:.3g} samples; the limit is "
+            f"{MAX_TURNTABLE_SAMPLES:.3g} (fewer frames, pixels or --samples)"
+        )
+    need, have = frames * width * height * 3, _util.available_memory()
+    if have is not None and need > have // 2:
+        raise FiberfillError(
+            f"{came}: its frames take {need / 2**30:.1f} GiB; only {have / 2**30:.1f} GiB of "
+            "memory is available"
+        )
 
 
 def check_video_path(path: str | os.PathLike, what: str = "turntable output") -> str:
@@ -396,6 +425,7 @@ def render_turntable(
     settings, camera = _settings_and_camera(
         aggregate, look_name, overrides, width, height, up, origin, target
     )
+    check_turntable_cost(frames, width, height, settings.samples)
     cameras = turntable_cameras(camera, frames, up)
     iio = _import_imageio(suffix)
     scene = _Scene(
