@@ -476,6 +476,8 @@ def _error(text):
         ("[[job]]\nname = 'index.parquet'\n", 2, "writes index.parquet"),
         ("[defaults]\ncount = 4\n[[job]]\nname = 'Index.CSV'\n", 4, "writes index.parquet"),
         ("[batch]\nseed = -1\n", 2, "batch seed"),
+        ("[sweep]\nseeds = '0..999999999'\n", 2, "at most 1000000"),
+        ("[sweep]\nlength = [1, 2]\nseeds = '0..999999'\n", 3, "makes 2000000 jobs"),
     ],
 )
 def test_jobs_file_errors_name_the_line(text, line, needle):

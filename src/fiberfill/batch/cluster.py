@@ -22,6 +22,22 @@ from .runner import BatchIndex, _one_line, _reusable, _row, run_job, write_index
 
 log = logging.getLogger(__name__)
 
+#: The most LocalCluster threads (workers x threads per worker) per core.
+MAX_THREADS_PER_CORE = 4
+
+
+def check_local_cluster(workers: int | None, threads_per_worker: int | None) -> None:
+    """Refuse a LocalCluster of more than ``MAX_THREADS_PER_CORE`` threads per core in all
+    (``workers x threads_per_worker``): each is a process or thread of its own."""
+    cores = _threads.available_cores()
+    limit = MAX_THREADS_PER_CORE * cores
+    n = (workers or 1) * (threads_per_worker or 1)
+    if n > limit:
+        raise FiberfillError(
+            f"--workers {workers or 1} x --threads-per-worker {threads_per_worker or 1} is "
+            f"{n} threads; a LocalCluster on this machine's {cores} cores takes at most {limit}"
+        )
+
 
 @contextlib.contextmanager
 def _client(client, workers, threads_per_worker):
@@ -165,6 +181,8 @@ def batch(
     each such group runs first and fills the grid cache (``cache.py``), the rest start
     when it is done and read the grid from the cache.
     """
+    if client is None:
+        check_local_cluster(workers, threads_per_worker)
     # Every path is made absolute here, on the client: a worker would read a relative one
     # in its own working folder (and write the outputs there).
     jobs = _absolute(_as_jobs(jobs), Path.cwd())

@@ -32,6 +32,8 @@ RECORD = "job.json"
 ERROR = "error.txt"
 #: Temporary folders of running jobs, under OUTDIR.
 TMP = ".tmp"
+#: The most jobs one batch expands to (a sweep of seeds "0..999999999" is refused).
+MAX_JOBS = 1_000_000
 #: The largest jobs file read (bytes); a JOBS.toml is a page or two.
 MAX_JOBS_FILE_BYTES = 16 << 20
 #: What the batch writes in OUTDIR itself (the index, in either format): no job's folder.
@@ -258,6 +260,7 @@ class _Expansion:
     def __init__(self, lines: dict, source: str, base):
         self.lines, self.source, self.base = lines, source, Path(base)
         self.options = _options()
+        self.sweep_where: dict[str, tuple] = {}
 
     def fail(self, where: tuple, message: str):
         lines = self.lines
@@ -308,6 +311,7 @@ class _Expansion:
             where, k = ("sweep", key), _norm(key)
             if k == "seeds":
                 k = "seed"
+            self.sweep_where[k] = where
             if isinstance(values, str):
                 try:
                     rng = _seed_range(values)
@@ -358,8 +362,22 @@ class _Expansion:
             vary[k] = (kind, vals)
         return vary
 
+    def count(self, raw_jobs, sweep) -> int:
+        """The number of jobs the file makes, refused over ``MAX_JOBS`` before any is made."""
+        total = 0
+        for raw in raw_jobs:
+            own = {_norm(k) for k in raw}
+            total += math.prod(len(v) for k, v in sweep.items() if k not in own)
+        if total > MAX_JOBS:
+            largest = max(sweep, key=lambda k: len(sweep[k]))
+            self.fail(self.sweep_where.get(largest, ("sweep",)),
+                      f"the file makes {total} jobs; a batch runs at most {MAX_JOBS} "
+                      "(split it into several batches)")  # fmt: skip
+        return total
+
     def jobs(self, raw_jobs, defaults, sweep, vary, batch_seed) -> list[Job]:
         """Each [[job]] once for every combination of the swept values it does not set."""
+        self.count(raw_jobs, sweep)
         jobs: list[Job] = []
         names: dict[str, int] = {}
         memo: dict = {}
