@@ -91,6 +91,8 @@ def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
     if isinstance(rng, np.random.Generator):
         return rng
     if rng is None or isinstance(rng, int | np.integer):
+        if rng is not None and rng < 0:
+            raise FiberfillError(f"seed is {rng}; it must be a whole number >= 0")
         return np.random.default_rng(rng)
     raise FiberfillError(f"rng must be a numpy Generator, an int seed or None, got {rng!r}")
 

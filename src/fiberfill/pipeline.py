@@ -48,6 +48,8 @@ log = logging.getLogger(__name__)
 #: Fibers in a fill when neither a count, a fill fraction nor a density is given: the
 #: paper's figures use 2048.
 DEFAULT_COUNT = 2048
+#: The largest fiber count (the kernels index fibers with 32-bit integers).
+MAX_COUNT = 2**31 - 1
 
 #: The grey of uncoloured kinds in a mixture where some kinds have colours (linear RGB).
 UNCOLORED_GREY = 0.35
@@ -176,6 +178,11 @@ def fiber_count(
     count = DEFAULT_COUNT if count is None else count
     if not isinstance(count, int | np.integer) or isinstance(count, bool) or count <= 0:
         raise FiberfillError(f"fiber count is {count!r}; it must be a whole number > 0")
+    if count > MAX_COUNT:  # before any array is sized by it (a float cast would wrap)
+        made = (
+            "" if given in ([], ["count"]) else f" (from {given[0]} {fill_fraction or density:g})"
+        )
+        raise FiberfillError(f"fiber count is {count}{made}; the largest is {MAX_COUNT}")
     return int(count)
 
 

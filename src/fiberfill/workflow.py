@@ -249,6 +249,16 @@ def _density_field(args, shape):
     return None
 
 
+def _check_part_recipes(args) -> None:
+    """Refuse a --part-recipes that names no recipe, or has an empty entry ("a.toml,,")."""
+    given = getattr(args, "part_recipes", None)
+    if given is not None and not all(r.strip() for r in given.split(",")):
+        raise FiberfillError(
+            f"--part-recipes is {given!r}; give one recipe per part, comma-separated, "
+            "with no empty entry"
+        )
+
+
 def _part_recipes(args):
     from .beyond.mixture import load_recipe
 
@@ -325,6 +335,7 @@ class FillRun:
 
 
 def _checked_before_work(args, kinds) -> tuple:
+    _check_part_recipes(args)
     options = fill_kwargs(args, kinds)  # checks the settings against each other
     if args.strict and args.fill is None:
         raise FiberfillError("--strict applies to --fill; give --fill FRACTION too")

@@ -436,6 +436,12 @@ def depth_profile(
     return _depth_stats(agg, test, gen, ref)
 
 
+#: The most fill-grid cells on the longest side (``stats(cells=)``; 256^3 cells in all).
+MAX_CELLS = 256
+#: The most random probes of the porosity (``stats(probes=)``; 240 MB of points).
+MAX_PROBES = 10_000_000
+
+
 def stats(
     agg: Aggregate,
     *,
@@ -479,10 +485,12 @@ def stats(
     >>> round(sum(s["orientation"]["eigenvalues"]), 6)
     1.0
     """
-    if not (isinstance(cells, int) and cells >= 2):
-        raise FiberfillError(f"cells is {cells!r}; it must be a whole number >= 2")
-    if not (isinstance(probes, int) and probes >= 100):
-        raise FiberfillError(f"probes is {probes!r}; it must be a whole number >= 100")
+    if not (isinstance(cells, int) and 2 <= cells <= MAX_CELLS):
+        raise FiberfillError(f"cells is {cells!r}; it must be a whole number from 2 to {MAX_CELLS}")
+    if not (isinstance(probes, int) and 100 <= probes <= MAX_PROBES):
+        raise FiberfillError(
+            f"probes is {probes!r}; it must be a whole number from 100 to {MAX_PROBES}"
+        )
     if agg.n_fibers == 0:
         raise FiberfillError("the aggregate has no fibers; there is nothing to describe")
     gen = as_rng(rng)
