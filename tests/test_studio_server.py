@@ -135,6 +135,39 @@ def test_upload_over_the_limit_gets_413_and_the_server_keeps_serving(client, mon
     assert client.get("/api/schema").status_code == 200
 
 
+@pytest.mark.parametrize("url", ["/api/command", "/api/recipe-table"])
+@pytest.mark.parametrize("chunked", [False, True], ids=["content-length", "chunked"])
+def test_a_json_body_over_the_limit_gets_413_while_it_is_read(client, monkeypatch, url, chunked):
+    """Issue 25, item 8: the body is counted as it arrives, not read whole and then refused."""
+    read = []
+
+    def body():
+        for _ in range(64):
+            read.append(1)
+            yield b" " * 65536
+
+    monkeypatch.setitem(lib.LIMITS, "json_bytes", 100_000)
+    content = body() if chunked else b" " * 200_000
+    r = client.post(url, content=content, headers=ORIGIN)
+    assert r.status_code == 413 and "100000" in r.json()["error"], r.text
+    assert client.get("/api/schema").status_code == 200
+
+
+def test_deeply_nested_json_is_one_400_and_over_the_websocket_one_message(client):
+    """Issue 25, item 14: 100,000-deep nesting was a 500 with a RecursionError."""
+    deep = "[" * 100_000 + "]" * 100_000
+    r = client.post("/api/command", content=deep, headers=ORIGIN)
+    assert r.status_code == 400 and "nested 100000 deep" in r.json()["error"], r.text
+    shallow = json.dumps({"settings": settings(), "x": [[["a[[[[[[b"]]]})
+    assert post(client, "/api/command", json.loads(shallow)).status_code == 200
+    with client.websocket_connect("/ws", headers=ORIGIN) as ws:
+        ws.send_text(deep)
+        msg = json.loads(ws.receive_text())
+        assert msg["type"] == "error" and "nested" in msg["message"], msg
+        ws.send_text(json.dumps({"type": "fill", "id": 1, "settings": settings(count=16)}))
+        assert receive(ws)["type"] == "geometry"
+
+
 def test_upload_is_stored_under_a_name_the_server_chooses(client, studio):
     data = mesh_path("stanford-bunny-closed-3k.off").read_bytes()
     r = client.post("/api/upload?name=../../etc/x.off", content=data, headers=ORIGIN)

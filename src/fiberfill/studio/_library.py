@@ -21,6 +21,8 @@ from .._util import FiberfillError
 
 __all__ = [
     "LIMITS",
+    "RequestTooLarge",
+    "load_json",
     "fill_parser",
     "schema",
     "settings_argv",
@@ -44,7 +46,42 @@ LIMITS = {
     "clients": 32,
     "http_jobs": 8,
     "kinds": 16,
+    "json_bytes": 2**20,
+    "json_depth": 64,
 }
+
+
+class RequestTooLarge(FiberfillError):
+    """A request body over ``LIMITS["json_bytes"]`` (HTTP 413)."""
+
+    status = 413
+
+
+def load_json(data: bytes | str):
+    """A page's JSON message, refused over ``LIMITS["json_bytes"]`` bytes or nested deeper
+    than ``LIMITS["json_depth"]`` (checked before parsing: Python's parser recurses)."""
+    import json
+    import re
+
+    import numpy as np
+
+    raw = data.encode() if isinstance(data, str) else bytes(data)
+    if len(raw) > LIMITS["json_bytes"]:
+        raise RequestTooLarge(
+            f"request of {len(raw)} bytes; the studio takes {LIMITS['json_bytes']}"
+        )
+    bare = np.frombuffer(re.sub(rb'"(?:[^"\\]|\\.)*"', b'""', raw), np.uint8)
+    step = np.isin(bare, (ord("["), ord("{"))).astype(np.int32)
+    step -= np.isin(bare, (ord("]"), ord("}")))
+    depth = int(np.cumsum(step).max(initial=0))
+    if depth > LIMITS["json_depth"]:
+        raise FiberfillError(
+            f"request is nested {depth} deep; the studio takes at most {LIMITS['json_depth']}"
+        )
+    try:
+        return json.loads(raw or b"{}")
+    except (ValueError, UnicodeDecodeError, RecursionError):
+        raise FiberfillError("request is not JSON") from None
 
 
 def fill_parser() -> argparse.ArgumentParser:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import io as _bytesio
-import json
 import logging
 import secrets
 import shutil
@@ -38,6 +37,10 @@ def _error_json(message: str, status: int = 400) -> JSONResponse:
     return JSONResponse({"error": f"fiberfill: error: {message}"}, status_code=status)
 
 
+def _refused(exc: FiberfillError) -> JSONResponse:
+    return _error_json(str(exc), getattr(exc, "status", 400))
+
+
 class HttpRoutes:
     """The HTTP handlers of ``server.Studio`` (they read its pools, uploads and limits)."""
 
@@ -59,17 +62,25 @@ class HttpRoutes:
                     request.query_params.get("scale_to", ""),
                 )
         except FiberfillError as exc:
-            return _error_json(str(exc))
+            return _refused(exc)
         return Response(data, media_type="application/octet-stream")
 
-    async def _json(self, request: Request, limit=1 << 20) -> dict:
-        body = await request.body()
-        if len(body) > limit:
-            raise FiberfillError(f"request of {len(body)} bytes; the studio takes {limit}")
-        try:
-            data = json.loads(body or b"{}")
-        except (ValueError, UnicodeDecodeError):
-            raise FiberfillError("request is not JSON") from None
+    async def _json(self, request: Request) -> dict:
+        """The body as a JSON object, its size checked as it is read (413 beyond the
+        limit, with Content-Length or chunked) and its depth before it is parsed."""
+        limit = lib.LIMITS["json_bytes"]
+        declared = request.headers.get("content-length")
+        if declared is not None and (not declared.isdigit() or int(declared) > limit):
+            raise lib.RequestTooLarge(f"request of {declared} bytes; the studio takes {limit}")
+        chunks, size = [], 0
+        async for chunk in request.stream():
+            size += len(chunk)
+            if size > limit:
+                raise lib.RequestTooLarge(
+                    f"request is over {limit} bytes; the studio takes {limit}"
+                )
+            chunks.append(chunk)
+        data = lib.load_json(b"".join(chunks))
         if not isinstance(data, dict):
             raise FiberfillError("request must be a JSON object")
         return data
@@ -95,7 +106,7 @@ class HttpRoutes:
         try:
             req = self.request((await self._json(request)).get("settings"))
         except FiberfillError as exc:
-            return _error_json(str(exc))
+            return _refused(exc)
         return JSONResponse({"command": req["command"], "recipe_file": req["recipe_file"]})
 
     async def api_recipe(self, request: Request):
@@ -104,7 +115,7 @@ class HttpRoutes:
             req = self.request((await self._json(request)).get("settings"))
             text = req["recipe_text"] or _kinds_toml(req)
         except FiberfillError as exc:
-            return _error_json(str(exc))
+            return _refused(exc)
         name = req["recipe_file"] or "studio-recipe.toml"
         return Response(text, media_type="application/toml", headers=_attachment(name))
 
@@ -119,7 +130,7 @@ class HttpRoutes:
             parse_recipe(text, source="uploaded recipe")
             table = tomllib.loads(text)
         except FiberfillError as exc:
-            return _error_json(str(exc))
+            return _refused(exc)
         return JSONResponse({"recipe": table})
 
     async def api_export(self, request: Request):
@@ -148,7 +159,7 @@ class HttpRoutes:
                     shutil.rmtree(folder, ignore_errors=True)
                     raise
         except FiberfillError as exc:
-            return _error_json(str(exc))
+            return _refused(exc)
         files = [p for p in folder.iterdir() if p.is_file()]
         cleanup = BackgroundTask(shutil.rmtree, folder, ignore_errors=True)
         if len(files) == 1:
@@ -196,7 +207,7 @@ class HttpRoutes:
                 await self._run(self.fills, load_mesh, path)
         except FiberfillError as exc:
             path.unlink(missing_ok=True)
-            return _error_json(str(exc))
+            return _refused(exc)
         except Exception as exc:  # trimesh raises many kinds on a broken file
             path.unlink(missing_ok=True)
             return _error_json(f"cannot read mesh {name!r}: {type(exc).__name__}")
@@ -246,7 +257,7 @@ class HttpRoutes:
             finally:
                 self.rendering = False
         except FiberfillError as exc:
-            return _error_json(str(exc))
+            return _refused(exc)
         return Response(png, media_type="image/png")
 
 

@@ -67,9 +67,13 @@ class Page:
         """Take the page's messages: a fill message becomes the newest asked for."""
         while True:
             try:
-                msg = await self.ws.receive_json()
-            except (ValueError, KeyError):
+                msg = lib.load_json(await self.ws.receive_text())
+            except KeyError:  # a binary message
                 msg = "fiberfill: error: message is not JSON"
+                await self.ws.send_json({"type": "error", "id": None, "message": msg})
+                continue
+            except FiberfillError as exc:  # too large, too deep, not JSON
+                msg = f"fiberfill: error: {exc}"
                 await self.ws.send_json({"type": "error", "id": None, "message": msg})
                 continue
             if isinstance(msg, dict) and msg.get("type") == "fill":
