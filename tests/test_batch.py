@@ -477,6 +477,9 @@ def _error(text):
         ("[defaults]\ncount = 4\n[[job]]\nname = 'Index.CSV'\n", 4, "writes index.parquet"),
         ("[batch]\nseed = -1\n", 2, "batch seed"),
         ("[sweep]\nseeds = '0..999999999'\n", 2, "at most 1000000"),
+        ("[[job]]\nshape = 'builtin:sphere'\nradius = -1\n", 1, "radius is -1.0"),
+        ("[defaults]\ncount = 4\n\n[[job]]\nlength = 0\n", 4, "length is 0.0"),
+        ("[[job]]\nname = 'a'\n[[job]]\nname = 'b'\nvertices = 2\n", 3, "job 'b': vertices"),
         ("[sweep]\nlength = [1, 2]\nseeds = '0..999999'\n", 3, "makes 2000000 jobs"),
     ],
 )
@@ -484,6 +487,24 @@ def test_jobs_file_errors_name_the_line(text, line, needle):
     message = _error(text)
     assert message.startswith(f"jobs.toml:{line}: "), message
     assert needle in message, message
+
+
+def test_a_swept_value_the_fill_refuses_names_its_job():
+    message = _error("[sweep]\nradius = [0.1, -1]\n")
+    assert message == "jobs.toml: job 'job.radius--1': fiber radius is -1.0; it must be >= 0"
+
+
+def test_settings_the_fill_refuses_start_no_worker(tmp_path, capsys, monkeypatch):
+    """Issue 25: radius = -1 started the batch and failed every job (exit 1)."""
+    from fiberfill.batch import cluster
+
+    path = tmp_path / "jobs.toml"
+    path.write_text("[defaults]\ncount = 4\n\n[[job]]\nshape = 'builtin:sphere'\nradius = -1\n")
+    monkeypatch.setattr(cluster, "_client", lambda *a: pytest.fail("a cluster started"))
+    assert main(["batch", str(path), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"fiberfill: error: {path}:4: job 'job': "), err
+    assert not (tmp_path / "out").exists()
 
 
 def test_cli_error_is_one_line_and_runs_nothing(tmp_path, capsys):

@@ -29,6 +29,7 @@ __all__ = [
     "fill_kwargs",
     "recipe_kinds",
     "check_outputs",
+    "check_fill_settings",
     "export_options",
     "write_output",
     "saved_shape",
@@ -334,12 +335,25 @@ class FillRun:
     refused: str | None = None
 
 
-def _checked_before_work(args, kinds) -> tuple:
+def check_fill_settings(args, kinds=None) -> dict:
+    """The fill's own checks that need no shape and write nothing: the settings against
+    each other and the library's checks of the fiber kinds and their parameters (a
+    radius < 0, a length of 0). Returns ``fill_kwargs``. A batch runs it for every job
+    before any worker starts."""
+    from .pipeline import fiber_kinds
+
     _check_part_recipes(args)
     options = fill_kwargs(args, kinds)  # checks the settings against each other
     if args.strict and args.fill is None:
         raise FiberfillError("--strict applies to --fill; give --fill FRACTION too")
     _check_density(args)
+    fiber_kinds(options["kinds"], crimp=options["crimp"], length=options["length"],
+                n_vertices=options["n_vertices"], radius=options["radius"])  # fmt: skip
+    return options
+
+
+def _checked_before_work(args, kinds) -> tuple:
+    options = check_fill_settings(args, kinds)
     images = [args.preview, args.profile_plot]
     inputs = [_input_file(args.shape), args.recipe, args.density_volume]
     plan = check_outputs(args.output, args, images=images, inputs=inputs)

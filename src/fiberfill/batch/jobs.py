@@ -251,7 +251,9 @@ def expand_jobs(
     defaults = ex.defaults(data.get("defaults", {}))
     sweep = ex.sweep(data.get("sweep", {}))
     vary = ex.vary(data.get("vary", {}), sweep)
-    return ex.jobs(data.get("job") or [{}], defaults, sweep, vary, batch_seed)
+    jobs = ex.jobs(data.get("job") or [{}], defaults, sweep, vary, batch_seed)
+    ex.check_fills(jobs)
+    return jobs
 
 
 class _Expansion:
@@ -361,6 +363,27 @@ class _Expansion:
                 self.setting(where, k, v)
             vary[k] = (kind, vals)
         return vary
+
+    def check_fills(self, jobs: list[Job]) -> None:
+        """Every job through the fill's own checks (``workflow.check_fill_settings``), as
+        ``fiberfill fill`` runs them before any work: a radius of -1 or a length of 0 is
+        refused here, with its line, before any worker starts. Jobs that differ only in
+        their seed (or name) are checked once."""
+        from ..workflow import check_fill_settings, recipe_kinds
+
+        seen = set()
+        for job in jobs:
+            own = {k: v for k, v in job.settings.items() if k not in ("seed", *BATCH_KEYS)}
+            key = json.dumps(own, sort_keys=True, default=str)
+            if key in seen:
+                continue
+            seen.add(key)
+            try:
+                args = settings.parser("fill").parse_args([*job.argv(), "-q"])
+                check_fill_settings(args, recipe_kinds(args))
+            except FiberfillError as exc:
+                line = f"{self.source}:{job.line}: " if job.line else f"{self.source}: "
+                raise FiberfillError(f"{line}job {job.name!r}: {exc}") from None
 
     def count(self, raw_jobs, sweep) -> int:
         """The number of jobs the file makes, refused over ``MAX_JOBS`` before any is made."""
