@@ -30,13 +30,14 @@ the file and the line of the offending key.
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 from .._toml import key_lines
-from .._util import FiberfillError
+from .._util import FiberfillError, check_regular
 from ..crimp import Crimp, FiberKind, Lengths, preset
 from ..settings import RECIPE_KIND_KEYS
 
@@ -101,6 +102,8 @@ def load_recipe(recipe: str | Path) -> Recipe:
         except (OSError, UnicodeDecodeError) as exc:
             raise FiberfillError(f"cannot read recipe {str(path)!r}: {exc}") from None
         return parse_recipe(text, source=str(path), default_name=path.stem)
+    if os.path.lexists(path) and not path.is_dir():  # a device, a FIFO, a link to one
+        check_regular(path, "recipe")
     name = str(recipe)
     if name in recipe_names():
         res = resources.files("fiberfill") / "recipes" / f"{name}.toml"

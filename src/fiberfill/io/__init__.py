@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from .._util import FiberfillError
+from .._util import FiberfillError, check_regular
 from ..aggregate import Aggregate
 from . import alembic, gltf, hair, mitsuba, npz, obj, pbrt, ply, usd, voxels
 
@@ -193,6 +193,5 @@ def read(path: str | os.PathLike) -> Aggregate:
         raise FiberfillError(
             f"cannot read {str(path)!r}: fiberfill reads {', '.join(sorted(READERS))} aggregates"
         )
-    if not path.is_file():
-        raise FiberfillError(f"aggregate file {str(path)!r} does not exist")
+    check_regular(path, "aggregate file")  # a link to /dev/zero, a FIFO: not "missing"
     return reader(path)
