@@ -168,6 +168,15 @@ def test_deeply_nested_json_is_one_400_and_over_the_websocket_one_message(client
         assert receive(ws)["type"] == "geometry"
 
 
+@pytest.mark.parametrize("body", [b"v 0 0 0\n", b"\xff\xfe garbage", b"f 1 2 3\n"])
+def test_an_upload_error_never_shows_the_servers_path(client, studio, body):
+    r = client.post("/api/upload?name=mine.obj", content=body, headers=ORIGIN)
+    assert r.status_code == 400, r.text
+    error = r.json()["error"]
+    assert str(studio.folder) not in error and "upload-" not in error, error
+    assert "tmp" not in error.lower().replace("mine.obj", ""), error
+
+
 def test_upload_is_stored_under_a_name_the_server_chooses(client, studio):
     data = mesh_path("stanford-bunny-closed-3k.off").read_bytes()
     r = client.post("/api/upload?name=../../etc/x.off", content=data, headers=ORIGIN)

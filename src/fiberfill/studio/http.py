@@ -207,7 +207,9 @@ class HttpRoutes:
                 await self._run(self.fills, load_mesh, path)
         except FiberfillError as exc:
             path.unlink(missing_ok=True)
-            return _refused(exc)
+            # The client named the mesh; the server's own path is never shown to it.
+            message = str(exc).replace(str(path), name).replace(str(self.folder), "(studio)")
+            return _error_json(message, getattr(exc, "status", 400))
         except Exception as exc:  # trimesh raises many kinds on a broken file
             path.unlink(missing_ok=True)
             return _error_json(f"cannot read mesh {name!r}: {type(exc).__name__}")
