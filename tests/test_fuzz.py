@@ -969,6 +969,21 @@ def test_out_of_memory_names_the_stage(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_out_of_memory_in_stats_names_stats_options(tmp_path, capsys, monkeypatch):
+    """Issue 25: stats ran out of memory naming fill's --resolution and -n x --vertices."""
+    from fiberfill.beyond import stats as stats_module
+
+    def exhausted(*a, **k):
+        raise MemoryError
+
+    (tmp_path / "a.npz").write_bytes(NPZ)
+    monkeypatch.setattr(stats_module, "stats", exhausted)
+    assert cli.main(["stats", str(tmp_path / "a.npz")]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "--cells" in line and "--probes" in line, line
+    assert "--resolution" not in line and "--vertices" not in line, line
+
+
 def test_the_unscaled_spot_is_refused_before_any_grid(tmp_path, capsys, monkeypatch):
     """Issue 11, item 7: spot.obj is 1.7 units across; 10-unit fibers made a 16 GB grid."""
     from conftest import mesh_path

@@ -408,6 +408,20 @@ def main(argv=None) -> int:
             gc.freeze()
 
 
+#: What an out-of-memory error says, by command: the largest arrays that command makes
+#: and the options that size them (only options that command has).
+_OUT_OF_MEMORY = {
+    "fill": "; the largest arrays are the signed distance grid (--resolution, and the "
+    "shape's size against --length) and the fibers (-n x --vertices, --tube-sides for tubes)",
+    "stats": " reading or describing the aggregate; the largest arrays are the aggregate's "
+    "own, the local fill grid (--cells) and the porosity probes (--probes)",
+    "convert": " reading or writing the aggregate; the largest arrays are the aggregate's "
+    "own and the outputs' (--tube-sides for tubes, --voxel-size for voxel images)",
+    "info": " reading the aggregate",
+    "render": " reading or rendering the aggregate (--width x --height, --samples)",
+}
+
+
 def _main(argv) -> int:
     from .._threads import ENV_PROBLEM
     from ..io._atomic import Terminated, sigterm_raises
@@ -427,12 +441,8 @@ def _main(argv) -> int:
         print(f"fiberfill: error: {exc}", file=sys.stderr)
         return 2
     except MemoryError:
-        print(
-            "fiberfill: error: out of memory; the largest arrays are the signed distance grid "
-            "(--resolution, and the shape's size against --length) and the fibers "
-            "(-n x --vertices, --tube-sides for tubes)",
-            file=sys.stderr,
-        )
+        hint = _OUT_OF_MEMORY.get(getattr(args, "command", None), "")
+        print(f"fiberfill: error: out of memory{hint}", file=sys.stderr)
         return 2
     except BrokenPipeError:
         return 0
