@@ -655,6 +655,13 @@ ROUND3 = [
     ("r3-batch-length-zero", ["batch", "j.toml", "-o", "OUT"],
      {"j.toml": b"[defaults]\nlength = 0\n[[job]]\nshape = 'builtin:sphere'\n"}, FAIL,
      "length is 0.0", None),
+    # Messages that name the real cause.
+    ("r3-render-target-1e30", ["render", "a.npz", "-o", "r.png", "--width", "16", "--height",
+                               "16", "--samples", "1", "--target", "1e30", "1e30", "1e30"],
+     {"a.npz": NPZ}, FAIL, "camera target is [1e+30", None),
+    ("r3-obj-face-index", ["fill", "b.obj", *SMALL],
+     {"b.obj": b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 1000000000\n"}, FAIL, "names a vertex",
+     None),
     ("r3-cache-info-old-dotfile", ["cache", "info"], {}, {0}, None, "cachefile:.profile"),
     ("r3-cache-clear-old-dotfile", ["cache", "clear"], {}, FAIL, "does not look like",
      "cachefile:.profile"),

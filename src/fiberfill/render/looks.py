@@ -34,7 +34,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .._util import FiberfillError
+from .._util import MAX_COORDINATE, FiberfillError
 from ..aggregate import Aggregate
 from ..camera import _UP, Camera, check_image_size, framing_camera, view_direction
 from ..io import mitsuba as mitsuba_io
@@ -329,9 +329,14 @@ def look_camera(
         eye = tgt + back / settings.zoom
     else:
         eye = np.asarray(origin, float)
-    for what, v in (("camera position", eye), ("camera target", tgt)):
+    for what, v in (("camera target", tgt), ("camera position", eye)):
         if v.shape != (3,) or not np.isfinite(v).all():
             raise FiberfillError(f"{what} is {v.tolist()!r}; give three finite numbers")
+        # Beyond it, the framing's offset is lost to rounding (position == target).
+        if not np.abs(v).max() <= MAX_COORDINATE:
+            raise FiberfillError(
+                f"{what} is {v.tolist()!r}; give coordinates of at most {MAX_COORDINATE:g}"
+            )
     d = tgt - eye
     if not np.linalg.norm(d) > 1e-9:
         raise FiberfillError("camera position and target are the same point; move one")

@@ -106,6 +106,8 @@ def _unreadable(what: str, path: Path, exc: Exception) -> FiberfillError:
         why = "its bytes are neither the binary nor the text form of the format"
     elif isinstance(exc, MemoryError):
         why = "its header claims more data than fits in memory"
+    elif fmt == "OBJ":  # a text format with no header
+        why = "it is malformed or truncated (a face names a vertex it does not have?)"
     else:
         why = "it is malformed or truncated (its header does not match its data)"
     return FiberfillError(f"cannot read {what} {str(path)!r}: not a valid {fmt} file: {why}")
