@@ -662,6 +662,8 @@ ROUND3 = [
     ("r3-obj-face-index", ["fill", "b.obj", *SMALL],
      {"b.obj": b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 1000000000\n"}, FAIL, "names a vertex",
      None),
+    ("r3-tiny-mesh-scale-to", ["fill", "t.obj", *SMALL, "--scale-to", "50"],
+     {"t.obj": _tet(scale=1.7e-9)}, FAIL, "rescale it in the file", None),
     ("r3-cache-info-old-dotfile", ["cache", "info"], {}, {0}, None, "cachefile:.profile"),
     ("r3-cache-clear-old-dotfile", ["cache", "clear"], {}, FAIL, "does not look like",
      "cachefile:.profile"),

@@ -92,8 +92,9 @@ def check_extent(what: str, lo: np.ndarray, hi: np.ndarray) -> None:
         )
     if not SIZE_RANGE[0] <= side <= SIZE_RANGE[1]:
         raise FiberfillError(
-            f"{what} is {side:.3g} units across; fiberfill works with shapes "
-            f"{SIZE_RANGE[0]:g} to {SIZE_RANGE[1]:g} units across: give --scale-to S"
+            f"{what} is {side:.3g} units across; fiberfill reads shapes "
+            f"{SIZE_RANGE[0]:g} to {SIZE_RANGE[1]:g} units across (--scale-to rescales one "
+            "of those; outside it the coordinates are mostly rounding): rescale it in the file"
         )
 
 
