@@ -507,6 +507,27 @@ def test_settings_the_fill_refuses_start_no_worker(tmp_path, capsys, monkeypatch
     assert not (tmp_path / "out").exists()
 
 
+def test_a_second_batch_into_a_folder_in_use_is_refused(tmp_path, capsys, monkeypatch):
+    """Issue 25, item 13: two batches in one OUTDIR took each other's temporary folders."""
+    import fcntl
+
+    from fiberfill.batch import cluster
+
+    path = tmp_path / "jobs.toml"
+    path.write_text("[[job]]\nshape = 'builtin:sphere'\ncount = 4\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    with open(out / ".lock", "w") as held:
+        held.write("pid 12345 on elsewhere")
+        held.flush()
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        monkeypatch.setattr(cluster, "_client", lambda *a: pytest.fail("a cluster started"))
+        assert main(["batch", str(path), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "in use by another batch (pid 12345 on elsewhere)" in err[0], err
+    assert sorted(p.name for p in out.iterdir()) == [".lock"]
+
+
 def test_cli_error_is_one_line_and_runs_nothing(tmp_path, capsys):
     path = tmp_path / "jobs.toml"
     path.write_text("[defaults]\ncount = 64\n\n[[job]]\nshape = 'builtin:sphere'\nseeed = 3\n")

@@ -188,6 +188,42 @@ def batch(
     jobs = _absolute(_as_jobs(jobs), Path.cwd())
     outdir = Path(os.path.abspath(outdir))
     outdir.mkdir(parents=True, exist_ok=True)
+    with _locked(outdir):
+        return _run_locked(jobs, outdir, client, workers, threads_per_worker, index_format,
+                           progress, on_start)  # fmt: skip
+
+
+#: The lock file of a batch folder: held (``flock``) by the batch that runs in it.
+LOCK = ".lock"
+
+
+@contextlib.contextmanager
+def _locked(outdir: Path):
+    """Hold OUTDIR's lock for the block; refuse, naming the holder, when another batch
+    holds it (two batches in one folder would take each other's temporary folders)."""
+    import fcntl
+
+    path = outdir / LOCK
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
+            raise FiberfillError(
+                f"OUTDIR {str(outdir)!r} is in use by another batch ({holder}); wait for it "
+                "to finish, or give another -o"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {os.uname().nodename}".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _run_locked(jobs, outdir, client, workers, threads_per_worker, index_format, progress,
+                on_start) -> BatchIndex:  # fmt: skip
+    """``batch`` in its locked folder: reuse, run, sweep and index."""
     _sweep_tmp(outdir)
     rows: dict[str, dict] = {}
     todo: list[Job] = []
