@@ -477,6 +477,7 @@ def _error(text):
         ("[defaults]\ncount = 4\n[[job]]\nname = 'Index.CSV'\n", 4, "writes index.parquet"),
         ("[batch]\nseed = -1\n", 2, "batch seed"),
         ("[sweep]\nseeds = '0..999999999'\n", 2, "at most 1000000"),
+        ("[[job]]\nshape = 'builtin:sphere'\nlength = 1e30\n", 1, "grid would have"),
         ("[[job]]\nshape = 'builtin:sphere'\nradius = -1\n", 1, "radius is -1.0"),
         ("[defaults]\ncount = 4\n\n[[job]]\nlength = 0\n", 4, "length is 0.0"),
         ("[[job]]\nname = 'a'\n[[job]]\nname = 'b'\nvertices = 2\n", 3, "job 'b': vertices"),

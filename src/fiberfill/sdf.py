@@ -185,6 +185,14 @@ def _grid_nodes(lo, hi, resolution, max_fiber_length):
     return origin, h, span.astype(int)
 
 
+def check_grid_nodes(bounds, resolution: int | None, max_fiber_length: float) -> None:
+    """Refuse, before anything is built, the grid ``sdf_grid`` would make for a shape of
+    ``bounds (lo, hi)`` over ``MAX_GRID_NODES`` (a batch checks its jobs with it)."""
+    lo, hi = (np.asarray(b, float) for b in bounds)
+    res = DEFAULT_RESOLUTION if resolution is None else int(resolution)
+    _grid_nodes(lo, hi, res, float(max_fiber_length))
+
+
 def _node_points(origin, h, dims, i0, i1):
     """Node positions of x-slabs ``i0 .. i1-1``: ``((i1-i0) * ny * nz, 3)``."""
     xs = origin[0] + h * np.arange(i0, i1)

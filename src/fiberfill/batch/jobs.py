@@ -371,7 +371,7 @@ class _Expansion:
         their seed (or name) are checked once."""
         from ..workflow import check_fill_settings, recipe_kinds
 
-        seen = set()
+        seen, shapes = set(), {}
         for job in jobs:
             own = {k: v for k, v in job.settings.items() if k not in ("seed", *BATCH_KEYS)}
             key = json.dumps(own, sort_keys=True, default=str)
@@ -380,7 +380,9 @@ class _Expansion:
             seen.add(key)
             try:
                 args = settings.parser("fill").parse_args([*job.argv(), "-q"])
-                check_fill_settings(args, recipe_kinds(args))
+                options = check_fill_settings(args, recipe_kinds(args))
+                if args.shape.startswith("builtin:"):  # a mesh is read by its job only
+                    _check_grid(args, options, shapes)
             except FiberfillError as exc:
                 line = f"{self.source}:{job.line}: " if job.line else f"{self.source}: "
                 raise FiberfillError(f"{line}job {job.name!r}: {exc}") from None
@@ -436,6 +438,21 @@ class _Expansion:
                 digests = _resolve_files(settings, self.base, memo)
                 jobs.append(Job(name, _ordered(settings, self.options), line, digests))
         return jobs
+
+
+def _check_grid(args, options, shapes: dict) -> None:
+    """The grid cap of a job on a shipped shape (``sdf.check_grid_nodes``): length = 1e30
+    is refused at expansion, as ``fill`` refuses it before any grid."""
+    from ..pipeline import fiber_kinds
+    from ..sdf import check_grid_nodes
+    from ..shapes import shape_from_spec
+
+    key = (args.shape, args.scale_to)
+    if key not in shapes:
+        shapes[key] = shape_from_spec(args.shape, scale_to=args.scale_to)
+    kinds = fiber_kinds(options["kinds"], crimp=options["crimp"], length=options["length"],
+                        n_vertices=options["n_vertices"], radius=options["radius"])  # fmt: skip
+    check_grid_nodes(shapes[key].bounds, args.resolution, max(k.length.max for k in kinds))
 
 
 def _draw(settings, own, vary, batch_seed, name) -> None:
