@@ -177,6 +177,15 @@ def test_an_upload_error_never_shows_the_servers_path(client, studio, body):
     assert "tmp" not in error.lower().replace("mine.obj", ""), error
 
 
+def test_a_gap_wider_than_the_shape_is_refused_before_the_fill(client):
+    """Issue 25, item 6: gap 100 in the 50-unit sphere held the fill worker for minutes."""
+    with client.websocket_connect("/ws", headers=ORIGIN) as ws:
+        case = settings(count="20000", no_overlap=True, gap="100")
+        ws.send_text(json.dumps({"type": "fill", "id": 1, "settings": case}))
+        msg = receive(ws)
+        assert msg["type"] == "error" and "largest side" in msg["message"], msg
+
+
 def test_upload_is_stored_under_a_name_the_server_chooses(client, studio):
     data = mesh_path("stanford-bunny-closed-3k.off").read_bytes()
     r = client.post("/api/upload?name=../../etc/x.off", content=data, headers=ORIGIN)
