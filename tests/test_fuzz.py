@@ -571,10 +571,116 @@ def cache_cases(rng: random.Random) -> list[Case]:
     return cases
 
 
+# Issue 25 (the third round), one row a case: id, argv, files, exit codes, phrase, special.
+DV = {"dv.npy": _npy(np.ones((4, 4, 4))), "dv.json": b'{"bounds": [[-30, -30, -30], [30, 30, 30]]}'}
+ROUND3 = [
+    ("r3-side-file-is-input-json", ["fill", "builtin:sphere", *SMALL, "--density-volume",
+                                    "dv.npy", "-o", "dv.tif", "--voxel-size", "1"],
+     DV, FAIL, "is the input", None),
+    # The cache folder is someone's own: its files survive (an old dotfile, a Medit .mesh).
+    ("r3-cache-clear-foreign-mesh", ["cache", "clear"], {}, FAIL, "does not look like",
+     "cachefile:abc.mesh"),
+    ("r3-cache-clear-foreign-grid-name", ["cache", "clear"], {}, FAIL, "does not look like",
+     f"cachefile:{'ab' * 32}.sdfgrid"),
+    # Only regular files are read, each under a cap: no /dev/zero, no FIFO waiting forever.
+    ("r3-batch-dev-zero", ["batch", "/dev/zero", "-o", "OUT"], {}, FAIL, "not a regular file",
+     None),
+    ("r3-batch-jobs-fifo", ["batch", "j.toml", "-o", "OUT"], {}, FAIL, "not a regular file",
+     "fifo:j.toml"),
+    ("r3-batch-jobs-zero-link", ["batch", "j.toml", "-o", "OUT"], {}, FAIL,
+     "not a regular file", "devzero:j.toml"),
+    ("r3-batch-jobs-folder", ["batch", "j.toml", "-o", "OUT"], {}, FAIL, "folder", "dir:j.toml"),
+    ("r3-density-volume-zero-link", ["fill", "builtin:sphere", *SMALL, "--density-volume",
+                                     "dv.npy"], {}, FAIL, "not a regular file",
+     "devzero:dv.npy"),
+    ("r3-density-volume-fifo", ["fill", "builtin:sphere", *SMALL, "--density-volume",
+                                "dv.npy"], {}, FAIL, "not a regular file", "fifo:dv.npy"),
+    ("r3-density-sidecar-fifo", ["fill", "builtin:sphere", *SMALL, "--density-volume",
+                                 "dv.npy"], {"dv.npy": DV["dv.npy"]}, FAIL,
+     "not a regular file", "fifo:dv.json"),
+    ("r3-aggregate-zero-link", ["info", "z.npz"], {}, FAIL, "not a regular file",
+     "devzero:z.npz"),
+    ("r3-aggregate-fifo", ["stats", "f.npz"], {}, FAIL, "not a regular file", "fifo:f.npz"),
+    ("r3-recipe-zero-link", ["fill", "builtin:sphere", "--recipe", "r.toml"], {}, FAIL,
+     "not a regular file", "devzero:r.toml"),
+    ("r3-recipe-fifo", ["fill", "builtin:sphere", "--recipe", "r.toml"], {}, FAIL,
+     "not a regular file", "fifo:r.toml"),
+    ("r3-cached-grid-zero-link", ["fill", "s.obj", *SMALL, "-o", "x.npz"],
+     {"s.obj": MESH[".obj"]}, {0}, None, "badcache:devzero"),
+    ("r3-cached-grid-fifo", ["fill", "s.obj", *SMALL, "-o", "x.npz"],
+     {"s.obj": MESH[".obj"]}, {0}, None, "badcache:fifo"),
+    # Costs bounded up front against the shape (builtin:sphere is 50 across).
+    ("r3-gap-100", ["fill", "builtin:sphere", *SMALL, "--no-overlap", "--gap", "100"], {},
+     FAIL, "largest side", None),
+    ("r3-gap-1e30", ["fill", "builtin:sphere", *SMALL, "--no-overlap", "--gap", "1e30"], {},
+     FAIL, "largest side", None),
+    ("r3-margin-1e30", ["fill", "builtin:sphere", *SMALL, "--margin", "1e30"], {}, FAIL,
+     "margin", None),
+    ("r3-margin-30", ["fill", "builtin:sphere", *SMALL, "--margin", "30"], {}, FAIL,
+     "deeper than half", None),
+    ("r3-turntable-million", ["render", "a.npz", "-o", "t.gif", "--turntable", "1000000",
+                              "--width", "16", "--height", "16", "--samples", "1"],
+     {"a.npz": NPZ}, FAIL, "at most 10000 frames", None),
+    ("r3-turntable-samples", ["render", "a.npz", "-o", "t.gif", "--turntable", "5000",
+                              "--width", "4000", "--height", "4000", "--samples", "1024"],
+     {"a.npz": NPZ}, FAIL, "samples; the limit", None),
+    ("r3-batch-workers-100000", ["batch", "j.toml", "-o", "OUT", "--workers", "100000"],
+     {"j.toml": b"[[job]]\nshape = 'builtin:sphere'\ncount = 4\n"}, FAIL, "at most", None),
+    ("r3-batch-threads-per-worker", ["batch", "j.toml", "-o", "OUT", "--workers", "2",
+                                     "--threads-per-worker", "100000"],
+     {"j.toml": b"[[job]]\nshape = 'builtin:sphere'\ncount = 4\n"}, FAIL, "LocalCluster",
+     None),
+    ("r3-batch-a-billion-seeds", ["batch", "j.toml", "-o", "OUT"],
+     {"j.toml": b"[sweep]\nseeds = '0..999999999'\n"}, FAIL, "j.toml:2: ", None),
+    # Numbers: one line, exit 2, before any array is sized by them.
+    ("r3-stats-seed-negative", ["stats", "a.npz", "--seed", "-1"], {"a.npz": NPZ}, FAIL,
+     "seed is -1", None),
+    ("r3-stats-cells-2000", ["stats", "a.npz", "--cells", "2000"], {"a.npz": NPZ}, FAIL,
+     "from 2 to 256", None),
+    ("r3-stats-probes-1e10", ["stats", "a.npz", "--probes", "10000000000"], {"a.npz": NPZ},
+     FAIL, "from 100 to 10000000", None),
+    ("r3-density-1e17", ["fill", "builtin:sphere", "--resolution", "16", "--density", "1e17"],
+     {}, FAIL, "the largest is 2147483647", None),
+    ("r3-density-1e30", ["fill", "builtin:sphere", "--resolution", "16", "--density", "1e30"],
+     {}, FAIL, "from density 1e+30", None),
+    ("r3-count-huge", ["fill", "builtin:sphere", "--resolution", "16", "-n", "99999999999"],
+     {}, FAIL, "the largest is", None),
+    ("r3-part-recipes-empty", ["fill", "builtin:sphere", "--part-recipes", ""], {}, FAIL,
+     "--part-recipes", None),
+    ("r3-part-recipes-empty-entry", ["fill", "builtin:sphere", "--part-recipes", "a.toml,,"],
+     {"a.toml": RECIPE.encode()}, FAIL, "no empty entry", None),
+    ("r3-batch-radius-negative", ["batch", "j.toml", "-o", "OUT"],
+     {"j.toml": b"[[job]]\nshape = 'builtin:sphere'\nradius = -1\n"}, FAIL,
+     "j.toml:1: job 'job': fiber radius is -1.0", None),
+    ("r3-batch-length-zero", ["batch", "j.toml", "-o", "OUT"],
+     {"j.toml": b"[defaults]\nlength = 0\n[[job]]\nshape = 'builtin:sphere'\n"}, FAIL,
+     "length is 0.0", None),
+    # Messages that name the real cause.
+    ("r3-render-target-1e30", ["render", "a.npz", "-o", "r.png", "--width", "16", "--height",
+                               "16", "--samples", "1", "--target", "1e30", "1e30", "1e30"],
+     {"a.npz": NPZ}, FAIL, "camera target is [1e+30", None),
+    ("r3-obj-face-index", ["fill", "b.obj", *SMALL],
+     {"b.obj": b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 1000000000\n"}, FAIL, "names a vertex",
+     None),
+    ("r3-tiny-mesh-scale-to", ["fill", "t.obj", *SMALL, "--scale-to", "50"],
+     {"t.obj": _tet(scale=1.7e-9)}, FAIL, "rescale it in the file", None),
+    ("r3-cache-info-old-dotfile", ["cache", "info"], {}, {0}, None, "cachefile:.profile"),
+    ("r3-cache-clear-old-dotfile", ["cache", "clear"], {}, FAIL, "does not look like",
+     "cachefile:.profile"),
+]  # fmt: skip
+
+
+def round3_cases(rng: random.Random) -> list[Case]:
+    del rng
+    return [Case(i, argv, dict(files), set(expect), special, says)
+            for i, argv, files, expect, says, special in ROUND3]  # fmt: skip
+
+
 def all_cases() -> list[Case]:
     rng = random.Random(11)
     return (mesh_cases(rng) + argv_cases(rng) + recipe_cases(rng) + npz_cases(rng)
-            + hair_cases(rng) + output_cases(rng) + cache_cases(rng))  # fmt: skip
+            + hair_cases(rng) + output_cases(rng) + cache_cases(rng)
+            + round3_cases(rng))  # fmt: skip
 
 
 CASES = all_cases()
@@ -621,12 +727,18 @@ def _prepare(case: Case, folder: Path, cache: Path) -> None:
         os.mkfifo(folder / arg)
     elif kind == "devnull":
         os.symlink("/dev/null", folder / arg)
+    elif kind == "devzero":
+        os.symlink("/dev/zero", folder / arg)
     elif kind == "hardlink":
         a, b = arg.split(":")
         os.link(folder / a, folder / b)
     elif kind == "symlink":
         a, b = arg.split(":")
         os.symlink(a, folder / b)
+    elif kind == "cachefile":  # a user's file, two days old, in the cache folder
+        cache.mkdir(parents=True, exist_ok=True)
+        (cache / arg).write_bytes(b"MeshVersionFormatted 2\n")
+        os.utime(cache / arg, (1e9, 1e9))
     elif kind == "bignpz":
         (folder / arg).write_bytes(_big_npz())
     elif kind == "staletemp":
@@ -651,6 +763,10 @@ def _plant_bad_cache(folder: Path, cache: Path, kind: str) -> None:
     with contextlib.redirect_stdout(io.StringIO()):
         assert cli.main(["fill", str(folder / "s.obj"), *SMALL, "-q"]) == 0
     (entry,) = cache.glob("*.sdfgrid")
+    if kind in ("devzero", "fifo"):  # the entry replaced by a link to /dev/zero, a FIFO
+        entry.unlink()
+        os.symlink("/dev/zero", entry) if kind == "devzero" else os.mkfifo(entry)
+        return
     blob = entry.read_bytes()
     (n,) = struct.unpack_from("<Q", blob, 7)
     head = json.loads(blob[15 : 15 + n])
@@ -712,6 +828,9 @@ def test_fuzz_case(case, tmp_path, cache_dir, capsys, monkeypatch):
             assert name in after and after[name] != b"old", name
         unchanged = {k: v for k, v in after.items() if k not in outputs}
         assert unchanged == {k: v for k, v in before.items() if k not in outputs}
+    if case.special and case.special.startswith("cachefile:"):
+        user = cache_dir / case.special.partition(":")[2]
+        assert user.read_bytes() == b"MeshVersionFormatted 2\n"
     if case.special and case.special.startswith("staletemp"):
         assert "1 cached grids" in out and "removed 1 stale" in out
         assert not any(p.name.startswith(".") for p in cache_dir.iterdir())
@@ -814,6 +933,29 @@ def test_disk_full_is_one_line_for_every_format(tmp_path, capsys, monkeypatch):
     assert _temporaries(tmp_path) == []
 
 
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fill", "builtin:sphere", "-n", "200000", "--tubes", "--tube-sides", "64", "-o", "t.obj"],
+        ["fill", "builtin:sphere", "--vertices", "4000", "--tubes", "-o", "t.ply"],
+        ["convert", "a.npz", "t.obj", "--tubes", "--tube-sides", "64"],
+    ],
+    ids=["fill-count", "fill-default-count", "convert"],
+)
+def test_a_tube_mesh_over_the_memory_is_refused_up_front(argv, tmp_path, capsys, monkeypatch):
+    """Issue 25, item 7: fibers x vertices x tube sides against the memory available, one
+    line, before the fill (and, for convert, before the mesh is built)."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a.npz").write_bytes(NPZ)
+    have = 1 << 30 if argv[0] == "fill" else 1 << 10
+    monkeypatch.setattr(ff._util, "available_memory", lambda: have)
+    monkeypatch.setattr(ff.pipeline, "fill", lambda *a, **k: pytest.fail("filled"))
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "tube sides" in err[0] and "GiB of memory" in err[0], err
+    assert not (tmp_path / "t.obj").exists() and not (tmp_path / "t.ply").exists()
+
+
 def test_out_of_memory_names_the_stage(tmp_path):
     """With 400 MB of address space beyond what the imports take, the grid of --resolution
     500 (under the node cap) cannot be built: the message names the grid and what to
@@ -834,6 +976,21 @@ def test_out_of_memory_names_the_stage(tmp_path):
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and "signed distance grid" in lines[0] and "--resolution" in lines[0]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_out_of_memory_in_stats_names_stats_options(tmp_path, capsys, monkeypatch):
+    """Issue 25: stats ran out of memory naming fill's --resolution and -n x --vertices."""
+    from fiberfill.beyond import stats as stats_module
+
+    def exhausted(*a, **k):
+        raise MemoryError
+
+    (tmp_path / "a.npz").write_bytes(NPZ)
+    monkeypatch.setattr(stats_module, "stats", exhausted)
+    assert cli.main(["stats", str(tmp_path / "a.npz")]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "--cells" in line and "--probes" in line, line
+    assert "--resolution" not in line and "--vertices" not in line, line
 
 
 def test_the_unscaled_spot_is_refused_before_any_grid(tmp_path, capsys, monkeypatch):

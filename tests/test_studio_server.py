@@ -135,6 +135,57 @@ def test_upload_over_the_limit_gets_413_and_the_server_keeps_serving(client, mon
     assert client.get("/api/schema").status_code == 200
 
 
+@pytest.mark.parametrize("url", ["/api/command", "/api/recipe-table"])
+@pytest.mark.parametrize("chunked", [False, True], ids=["content-length", "chunked"])
+def test_a_json_body_over_the_limit_gets_413_while_it_is_read(client, monkeypatch, url, chunked):
+    """Issue 25, item 8: the body is counted as it arrives, not read whole and then refused."""
+    read = []
+
+    def body():
+        for _ in range(64):
+            read.append(1)
+            yield b" " * 65536
+
+    monkeypatch.setitem(lib.LIMITS, "json_bytes", 100_000)
+    content = body() if chunked else b" " * 200_000
+    r = client.post(url, content=content, headers=ORIGIN)
+    assert r.status_code == 413 and "100000" in r.json()["error"], r.text
+    assert client.get("/api/schema").status_code == 200
+
+
+def test_deeply_nested_json_is_one_400_and_over_the_websocket_one_message(client):
+    """Issue 25, item 14: 100,000-deep nesting was a 500 with a RecursionError."""
+    deep = "[" * 100_000 + "]" * 100_000
+    r = client.post("/api/command", content=deep, headers=ORIGIN)
+    assert r.status_code == 400 and "nested 100000 deep" in r.json()["error"], r.text
+    shallow = json.dumps({"settings": settings(), "x": [[["a[[[[[[b"]]]})
+    assert post(client, "/api/command", json.loads(shallow)).status_code == 200
+    with client.websocket_connect("/ws", headers=ORIGIN) as ws:
+        ws.send_text(deep)
+        msg = json.loads(ws.receive_text())
+        assert msg["type"] == "error" and "nested" in msg["message"], msg
+        ws.send_text(json.dumps({"type": "fill", "id": 1, "settings": settings(count=16)}))
+        assert receive(ws)["type"] == "geometry"
+
+
+@pytest.mark.parametrize("body", [b"v 0 0 0\n", b"\xff\xfe garbage", b"f 1 2 3\n"])
+def test_an_upload_error_never_shows_the_servers_path(client, studio, body):
+    r = client.post("/api/upload?name=mine.obj", content=body, headers=ORIGIN)
+    assert r.status_code == 400, r.text
+    error = r.json()["error"]
+    assert str(studio.folder) not in error and "upload-" not in error, error
+    assert "tmp" not in error.lower().replace("mine.obj", ""), error
+
+
+def test_a_gap_wider_than_the_shape_is_refused_before_the_fill(client):
+    """Issue 25, item 6: gap 100 in the 50-unit sphere held the fill worker for minutes."""
+    with client.websocket_connect("/ws", headers=ORIGIN) as ws:
+        case = settings(count="20000", no_overlap=True, gap="100")
+        ws.send_text(json.dumps({"type": "fill", "id": 1, "settings": case}))
+        msg = receive(ws)
+        assert msg["type"] == "error" and "largest side" in msg["message"], msg
+
+
 def test_upload_is_stored_under_a_name_the_server_chooses(client, studio):
     data = mesh_path("stanford-bunny-closed-3k.off").read_bytes()
     r = client.post("/api/upload?name=../../etc/x.off", content=data, headers=ORIGIN)
@@ -373,6 +424,14 @@ def test_tubes_option_reaches_the_writer(client):
     plain = post(client, "/api/export", {"settings": settings(), "format": ".obj"}).content
     tubes = post(client, "/api/export", {"settings": settings(tubes=True), "format": ".obj"})
     assert b"\nf " in tubes.content and b"\nf " not in plain
+
+
+def test_a_tube_mesh_over_the_memory_is_refused_before_the_fill(client, monkeypatch):
+    monkeypatch.setattr(ff._util, "available_memory", lambda: 1 << 30)
+    case = settings(count=200000, tubes=True, tube_sides=64)
+    r = post(client, "/api/export", {"settings": case, "format": ".obj"})
+    assert r.status_code == 400 and "tube sides" in r.json()["error"], r.text
+    assert "200000 fibers" in r.json()["error"]
 
 
 def test_ghost_of_a_builtin_shape_is_a_closed_surface(client):

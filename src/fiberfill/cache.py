@@ -18,6 +18,8 @@ import hashlib
 import json
 import logging
 import os
+import re
+import stat
 import struct
 import threading
 from collections import OrderedDict
@@ -25,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._util import FiberfillError, atomic_path, temp_owner
+from ._util import FiberfillError, atomic_path, read_regular, temp_owner
 
 __all__ = [
     "cache_dir",
@@ -53,6 +55,14 @@ _SUFFIX = ".sdfgrid"
 MESH_SUFFIX = ".mesh"
 #: A temporary grid whose writer is still alive is left alone unless it is this old (s).
 _STALE_SECONDS = 24 * 3600
+#: The largest cache file read (bytes): a grid of ``sdf.MAX_GRID_NODES`` float32 values
+#: is 1 GiB; anything larger is not one of ours.
+MAX_ENTRY_BYTES = 4 << 30
+_refused: set[Path] = set()
+#: The names of the cache's own files: a key (64 hex digits) and a suffix, and the
+#: temporary files ``atomic_path`` writes them through.
+_ENTRY_NAME = re.compile(r"[0-9a-f]{64}(\.sdfgrid|\.mesh)")
+_TEMP_NAME = re.compile(r"\.[0-9a-f]{40,64}\.tmp-.*(\.sdfgrid|\.mesh)")
 
 
 def cache_dir() -> Path:
@@ -118,11 +128,23 @@ def _read(path: Path, key: str, what: str) -> tuple[dict, memoryview] | None:
     reported as a miss, so the caller rebuilds it.
     """
     try:
-        blob = path.read_bytes()
+        st = os.stat(path)
     except FileNotFoundError:
         return None
     except OSError as exc:
         log.warning("cannot read cached %s %s: %s", what, path, exc)
+        return None
+    if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_ENTRY_BYTES:
+        # A link to /dev/zero, a FIFO, a file of any size: never read, a miss, said once.
+        if path not in _refused:
+            _refused.add(path)
+            log.warning("cached %s %s is not a regular file of at most %d bytes; not read",
+                        what, path, MAX_ENTRY_BYTES)  # fmt: skip
+        return None
+    try:
+        blob = read_regular(path, f"cached {what}", MAX_ENTRY_BYTES)
+    except FiberfillError as exc:
+        log.warning("%s", exc)
         return None
     try:
         if not blob.startswith(_MAGIC):
@@ -256,7 +278,21 @@ def entries(kind: str | None = None) -> list[Path]:
         return []
     suffixes = {"grid": (_SUFFIX,), "mesh": (MESH_SUFFIX,), None: (_SUFFIX, MESH_SUFFIX)}[kind]
     return sorted(p for suffix in suffixes for p in folder.glob(f"*{suffix}")
-                  if not p.name.startswith("."))  # fmt: skip
+                  if _ENTRY_NAME.fullmatch(p.name))  # fmt: skip
+
+
+def _is_entry(path: Path) -> bool:
+    """Whether ``path`` is one of the cache's files: its name, a regular file (not
+    followed through a link) and the cache's header."""
+    if not _ENTRY_NAME.fullmatch(path.name):
+        return False
+    try:
+        if not path.is_file() or path.is_symlink():
+            return False
+        with open(path, "rb") as f:
+            return f.read(len(_MAGIC)) == _MAGIC
+    except OSError:
+        return False
 
 
 def _alive(pid: int) -> bool:
@@ -280,7 +316,7 @@ def sweep() -> tuple[int, int]:
         return files, nbytes
     now = time.time()
     for path in folder.iterdir():
-        if not path.name.startswith("."):
+        if not _TEMP_NAME.fullmatch(path.name):  # a user's dotfile is never swept
             continue
         pid = temp_owner(path.name)
         if pid == os.getpid():
@@ -302,7 +338,22 @@ def sweep() -> tuple[int, int]:
 
 
 def clear() -> tuple[int, int]:
-    """Delete every cached grid and mesh; returns ``(files, bytes)`` removed."""
+    """Delete every cached grid and mesh; returns ``(files, bytes)`` removed.
+
+    Only files that carry the cache's header are deleted. A folder that holds anything
+    else (``$FIBERFILL_CACHE_DIR`` pointed at a folder of one's own) is refused whole,
+    before anything is removed.
+    """
+    folder = cache_dir()
+    if folder.is_dir():
+        foreign = sorted(p.name for p in folder.iterdir()
+                         if not _TEMP_NAME.fullmatch(p.name) and not _is_entry(p))  # fmt: skip
+        if foreign:
+            raise FiberfillError(
+                f"{str(folder)!r} does not look like fiberfill's cache: it holds "
+                f"{len(foreign)} other files or folders ({foreign[0]!r}, ...); nothing removed. "
+                f"Point {ENV} at the cache folder, or remove its files by hand"
+            )
     files, nbytes = sweep()
     for path in entries():
         try:

@@ -29,6 +29,7 @@ __all__ = [
     "fill_kwargs",
     "recipe_kinds",
     "check_outputs",
+    "check_fill_settings",
     "export_options",
     "write_output",
     "saved_shape",
@@ -135,6 +136,28 @@ def check_outputs(outputs, args, *, inputs=(), images=()):
     return plan
 
 
+def check_tube_cost(args, kinds=None) -> None:
+    """With --tubes, refuse before the fill a tube mesh of fibers x vertices x
+    --tube-sides that would not fit in memory (``io.tubes.check_tube_memory``). A count
+    left to --fill or --density is known only after the fill; the writer checks it then."""
+    from .crimp import FiberKind
+    from .io.tubes import check_tube_memory
+    from .pipeline import DEFAULT_COUNT
+
+    if not args.tubes:
+        return
+    count = args.count
+    if count is None:
+        if args.fill is not None or args.density is not None:
+            return
+        count = DEFAULT_COUNT
+    if kinds:
+        per_fiber = max(k.n_vertices for k in kinds)
+    else:
+        per_fiber = args.vertices or FiberKind().n_vertices
+    check_tube_memory(count, count * per_fiber, args.tube_sides)
+
+
 def export_options(out, args, shape=None) -> dict:
     """The writer options of output ``out`` (its suffix picks which apply)."""
     from . import io
@@ -227,6 +250,16 @@ def _density_field(args, shape):
     return None
 
 
+def _check_part_recipes(args) -> None:
+    """Refuse a --part-recipes that names no recipe, or has an empty entry ("a.toml,,")."""
+    given = getattr(args, "part_recipes", None)
+    if given is not None and not all(r.strip() for r in given.split(",")):
+        raise FiberfillError(
+            f"--part-recipes is {given!r}; give one recipe per part, comma-separated, "
+            "with no empty entry"
+        )
+
+
 def _part_recipes(args):
     from .beyond.mixture import load_recipe
 
@@ -302,14 +335,29 @@ class FillRun:
     refused: str | None = None
 
 
-def _checked_before_work(args, kinds) -> tuple:
+def check_fill_settings(args, kinds=None) -> dict:
+    """The fill's own checks that need no shape and write nothing: the settings against
+    each other and the library's checks of the fiber kinds and their parameters (a
+    radius < 0, a length of 0). Returns ``fill_kwargs``. A batch runs it for every job
+    before any worker starts."""
+    from .pipeline import fiber_kinds
+
+    _check_part_recipes(args)
     options = fill_kwargs(args, kinds)  # checks the settings against each other
     if args.strict and args.fill is None:
         raise FiberfillError("--strict applies to --fill; give --fill FRACTION too")
     _check_density(args)
+    fiber_kinds(options["kinds"], crimp=options["crimp"], length=options["length"],
+                n_vertices=options["n_vertices"], radius=options["radius"])  # fmt: skip
+    return options
+
+
+def _checked_before_work(args, kinds) -> tuple:
+    options = check_fill_settings(args, kinds)
     images = [args.preview, args.profile_plot]
     inputs = [_input_file(args.shape), args.recipe, args.density_volume]
     plan = check_outputs(args.output, args, images=images, inputs=inputs)
+    check_tube_cost(args, kinds)
     if args.preview:
         from .camera import view_direction
         from .render.preview import check_image_path

@@ -22,6 +22,22 @@ from .runner import BatchIndex, _one_line, _reusable, _row, run_job, write_index
 
 log = logging.getLogger(__name__)
 
+#: The most LocalCluster threads (workers x threads per worker) per core.
+MAX_THREADS_PER_CORE = 4
+
+
+def check_local_cluster(workers: int | None, threads_per_worker: int | None) -> None:
+    """Refuse a LocalCluster of more than ``MAX_THREADS_PER_CORE`` threads per core in all
+    (``workers x threads_per_worker``): each is a process or thread of its own."""
+    cores = _threads.available_cores()
+    limit = MAX_THREADS_PER_CORE * cores
+    n = (workers or 1) * (threads_per_worker or 1)
+    if n > limit:
+        raise FiberfillError(
+            f"--workers {workers or 1} x --threads-per-worker {threads_per_worker or 1} is "
+            f"{n} threads; a LocalCluster on this machine's {cores} cores takes at most {limit}"
+        )
+
 
 @contextlib.contextmanager
 def _client(client, workers, threads_per_worker):
@@ -165,11 +181,49 @@ def batch(
     each such group runs first and fills the grid cache (``cache.py``), the rest start
     when it is done and read the grid from the cache.
     """
+    if client is None:
+        check_local_cluster(workers, threads_per_worker)
     # Every path is made absolute here, on the client: a worker would read a relative one
     # in its own working folder (and write the outputs there).
     jobs = _absolute(_as_jobs(jobs), Path.cwd())
     outdir = Path(os.path.abspath(outdir))
     outdir.mkdir(parents=True, exist_ok=True)
+    with _locked(outdir):
+        return _run_locked(jobs, outdir, client, workers, threads_per_worker, index_format,
+                           progress, on_start)  # fmt: skip
+
+
+#: The lock file of a batch folder: held (``flock``) by the batch that runs in it.
+LOCK = ".lock"
+
+
+@contextlib.contextmanager
+def _locked(outdir: Path):
+    """Hold OUTDIR's lock for the block; refuse, naming the holder, when another batch
+    holds it (two batches in one folder would take each other's temporary folders)."""
+    import fcntl
+
+    path = outdir / LOCK
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
+            raise FiberfillError(
+                f"OUTDIR {str(outdir)!r} is in use by another batch ({holder}); wait for it "
+                "to finish, or give another -o"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {os.uname().nodename}".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _run_locked(jobs, outdir, client, workers, threads_per_worker, index_format, progress,
+                on_start) -> BatchIndex:  # fmt: skip
+    """``batch`` in its locked folder: reuse, run, sweep and index."""
     _sweep_tmp(outdir)
     rows: dict[str, dict] = {}
     todo: list[Job] = []

@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import settings
 from .._toml import key_lines
-from .._util import FiberfillError
+from .._util import FiberfillError, read_regular
 
 log = logging.getLogger(__name__)
 
@@ -32,7 +32,21 @@ RECORD = "job.json"
 ERROR = "error.txt"
 #: Temporary folders of running jobs, under OUTDIR.
 TMP = ".tmp"
+#: The most jobs one batch expands to (a sweep of seeds "0..999999999" is refused).
+MAX_JOBS = 1_000_000
+#: The largest jobs file read (bytes); a JOBS.toml is a page or two.
+MAX_JOBS_FILE_BYTES = 16 << 20
+#: What the batch writes in OUTDIR itself (the index, in either format): no job's folder.
+RESERVED = ("index.parquet", "index.csv", TMP)
 _NAME_OK = re.compile(r"[^A-Za-z0-9._+-]")
+
+
+def _reserved_name(name: str) -> str | None:
+    """A message when job ``name`` would be one of the batch's own files, else None."""
+    if name.casefold() in RESERVED:
+        return (f"name is {name!r}; the batch writes {', '.join(RESERVED)} in its output "
+                "folder itself, give the job another name")  # fmt: skip
+    return None
 
 
 class _ParseError(Exception):
@@ -84,6 +98,8 @@ def _check_batch_key(key, value):
             )
         if value.startswith("."):
             raise _ParseError(f"name is {value!r}; a job name must not start with '.'")
+        if _reserved_name(value):
+            raise _ParseError(_reserved_name(value))
     elif key == "outputs":
         from .. import io
 
@@ -190,11 +206,7 @@ def load_jobs(path: str | os.PathLike) -> list[Job]:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise FiberfillError(
-            f"cannot read jobs file {str(path)!r}: {exc.strerror or exc}"
-        ) from None
+        text = read_regular(path, "jobs file", MAX_JOBS_FILE_BYTES).decode("utf-8")
     except UnicodeDecodeError:
         raise FiberfillError(f"jobs file {str(path)!r} is not UTF-8 text") from None
     return expand_jobs(text, base=path.parent, source=str(path))
@@ -239,7 +251,9 @@ def expand_jobs(
     defaults = ex.defaults(data.get("defaults", {}))
     sweep = ex.sweep(data.get("sweep", {}))
     vary = ex.vary(data.get("vary", {}), sweep)
-    return ex.jobs(data.get("job") or [{}], defaults, sweep, vary, batch_seed)
+    jobs = ex.jobs(data.get("job") or [{}], defaults, sweep, vary, batch_seed)
+    ex.check_fills(jobs)
+    return jobs
 
 
 class _Expansion:
@@ -248,6 +262,7 @@ class _Expansion:
     def __init__(self, lines: dict, source: str, base):
         self.lines, self.source, self.base = lines, source, Path(base)
         self.options = _options()
+        self.sweep_where: dict[str, tuple] = {}
 
     def fail(self, where: tuple, message: str):
         lines = self.lines
@@ -298,6 +313,7 @@ class _Expansion:
             where, k = ("sweep", key), _norm(key)
             if k == "seeds":
                 k = "seed"
+            self.sweep_where[k] = where
             if isinstance(values, str):
                 try:
                     rng = _seed_range(values)
@@ -348,8 +364,45 @@ class _Expansion:
             vary[k] = (kind, vals)
         return vary
 
+    def check_fills(self, jobs: list[Job]) -> None:
+        """Every job through the fill's own checks (``workflow.check_fill_settings``), as
+        ``fiberfill fill`` runs them before any work: a radius of -1 or a length of 0 is
+        refused here, with its line, before any worker starts. Jobs that differ only in
+        their seed (or name) are checked once."""
+        from ..workflow import check_fill_settings, recipe_kinds
+
+        seen, shapes = set(), {}
+        for job in jobs:
+            own = {k: v for k, v in job.settings.items() if k not in ("seed", *BATCH_KEYS)}
+            key = json.dumps(own, sort_keys=True, default=str)
+            if key in seen:
+                continue
+            seen.add(key)
+            try:
+                args = settings.parser("fill").parse_args([*job.argv(), "-q"])
+                options = check_fill_settings(args, recipe_kinds(args))
+                if args.shape.startswith("builtin:"):  # a mesh is read by its job only
+                    _check_grid(args, options, shapes)
+            except FiberfillError as exc:
+                line = f"{self.source}:{job.line}: " if job.line else f"{self.source}: "
+                raise FiberfillError(f"{line}job {job.name!r}: {exc}") from None
+
+    def count(self, raw_jobs, sweep) -> int:
+        """The number of jobs the file makes, refused over ``MAX_JOBS`` before any is made."""
+        total = 0
+        for raw in raw_jobs:
+            own = {_norm(k) for k in raw}
+            total += math.prod(len(v) for k, v in sweep.items() if k not in own)
+        if total > MAX_JOBS:
+            largest = max(sweep, key=lambda k: len(sweep[k]))
+            self.fail(self.sweep_where.get(largest, ("sweep",)),
+                      f"the file makes {total} jobs; a batch runs at most {MAX_JOBS} "
+                      "(split it into several batches)")  # fmt: skip
+        return total
+
     def jobs(self, raw_jobs, defaults, sweep, vary, batch_seed) -> list[Job]:
         """Each [[job]] once for every combination of the swept values it does not set."""
+        self.count(raw_jobs, sweep)
         jobs: list[Job] = []
         names: dict[str, int] = {}
         memo: dict = {}
@@ -376,6 +429,8 @@ class _Expansion:
                     parts.append(f"{k}-{shown}")
                 name = _NAME_OK.sub("_", ".".join(parts))
                 _draw(settings, own, vary, batch_seed, name)
+                if _reserved_name(name):
+                    self.fail(("job", i), _reserved_name(name))
                 if name in names:
                     self.fail(("job", i), f"two jobs are named {name!r} (the other from line "
                               f"{names[name]}); give each job its own name")  # fmt: skip
@@ -383,6 +438,21 @@ class _Expansion:
                 digests = _resolve_files(settings, self.base, memo)
                 jobs.append(Job(name, _ordered(settings, self.options), line, digests))
         return jobs
+
+
+def _check_grid(args, options, shapes: dict) -> None:
+    """The grid cap of a job on a shipped shape (``sdf.check_grid_nodes``): length = 1e30
+    is refused at expansion, as ``fill`` refuses it before any grid."""
+    from ..pipeline import fiber_kinds
+    from ..sdf import check_grid_nodes
+    from ..shapes import shape_from_spec
+
+    key = (args.shape, args.scale_to)
+    if key not in shapes:
+        shapes[key] = shape_from_spec(args.shape, scale_to=args.scale_to)
+    kinds = fiber_kinds(options["kinds"], crimp=options["crimp"], length=options["length"],
+                        n_vertices=options["n_vertices"], radius=options["radius"])  # fmt: skip
+    check_grid_nodes(shapes[key].bounds, args.resolution, max(k.length.max for k in kinds))
 
 
 def _draw(settings, own, vary, batch_seed, name) -> None:
