@@ -96,6 +96,8 @@ def _write(path: Path, header: dict, payloads) -> Path | None:
     """One cache file: magic, the JSON header (with the payload's size and SHA-256), then
     the ``payloads`` (buffers) end to end, written atomically; None where the folder is
     not writable."""
+    if path in _refused:  # not a regular file: reported once when it was read, left alone
+        return None
     digest = hashlib.sha256()
     for part in payloads:
         digest.update(part)
