@@ -408,6 +408,8 @@ def test_local_cluster_default(tmp_path):
 
 
 def test_ctrl_c_leaves_no_partial_outputs(tmp_path):
+    """Ctrl-C as a terminal sends it, to the whole process group (the workers too): no
+    worker traceback, and every job whose folder was committed is "done" in the index."""
     jobs_path = tmp_path / "jobs.toml"
     jobs_path.write_text(SMALL + '[[job]]\nshape = "builtin:sphere"\n[sweep]\nseeds = "0..199"\n')
     out = tmp_path / "out"
@@ -428,13 +430,14 @@ def test_ctrl_c_leaves_no_partial_outputs(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        start_new_session=True,
     )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         if out.is_dir() and sum((p / RECORD).is_file() for p in out.iterdir()) >= 3:
             break
         time.sleep(0.02)
-    proc.send_signal(signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
@@ -446,6 +449,8 @@ def test_ctrl_c_leaves_no_partial_outputs(tmp_path):
         assert record["status"] == "done" and (p / f"{p.name}.npz").is_file()
     rows = _index(out)
     assert len(rows) == 200 and {"done", "not run"} >= {r["status"] for r in rows}
+    done = {r["job"] for r in rows if r["status"] == "done"}
+    assert {p.name for p in folders} == done
 
 
 def _error(text):

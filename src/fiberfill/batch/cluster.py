@@ -116,9 +116,17 @@ def _local_cluster(LocalCluster, n, threads, env):
 
 def dask_setup(worker) -> None:
     """Dask's preload hook: make a LocalCluster worker ready for its first job (imports
-    fiberfill and builds fill's parser)."""
+    fiberfill and builds fill's parser), and deaf to Ctrl-C: the terminal sends SIGINT to
+    the whole process group, and the client, which alone handles it, closes the cluster
+    (each worker printed a KeyboardInterrupt traceback)."""
+    import signal
+    import threading
+
     settings.parser("fill")
     import fiberfill.workflow  # noqa: F401  (what a job runs)
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _as_jobs(jobs) -> list[Job]:
@@ -254,6 +262,10 @@ def _run_locked(jobs, outdir, client, workers, threads_per_worker, index_format,
     ordered = BatchIndex()
     for job in jobs:
         row = rows.get(job.name)
+        if row is None and interrupted:
+            # Finished and committed while the batch was being stopped: done, not "not run".
+            record = _reusable(job, outdir)
+            row = None if record is None else _row(record, False)
         if row is None:
             record = {"job": job.name, "status": "not run", "seed": job.seed}
             record.update(settings_hash=job.settings_hash, settings=job.settings)
