@@ -407,9 +407,12 @@ def test_local_cluster_default(tmp_path):
     assert all(again.column("reused"))
 
 
-def test_ctrl_c_leaves_no_partial_outputs(tmp_path):
-    """Ctrl-C as a terminal sends it, to the whole process group (the workers too): no
-    worker traceback, and every job whose folder was committed is "done" in the index."""
+@pytest.mark.parametrize("signum, code, said", [(signal.SIGINT, 130, "interrupted"),
+                                                (signal.SIGTERM, 143, "terminated")])  # fmt: skip
+def test_ctrl_c_leaves_no_partial_outputs(tmp_path, signum, code, said):
+    """Ctrl-C as a terminal sends it, to the whole process group (the workers too), and
+    SIGTERM the same way: no worker traceback, the index written, and every job whose
+    folder was committed is "done" in it."""
     jobs_path = tmp_path / "jobs.toml"
     jobs_path.write_text(SMALL + '[[job]]\nshape = "builtin:sphere"\n[sweep]\nseeds = "0..199"\n')
     out = tmp_path / "out"
@@ -437,10 +440,10 @@ def test_ctrl_c_leaves_no_partial_outputs(tmp_path):
         if out.is_dir() and sum((p / RECORD).is_file() for p in out.iterdir()) >= 3:
             break
         time.sleep(0.02)
-    os.killpg(proc.pid, signal.SIGINT)
+    os.killpg(proc.pid, signum)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
-    assert "interrupted" in err and "Traceback" not in err
+    assert proc.returncode == code, err
+    assert said in err and "Traceback" not in err
     assert not (out / TMP).exists()
     folders = [p for p in out.iterdir() if p.is_dir()]
     assert 3 <= len(folders) < 200

@@ -10,6 +10,7 @@ import json
 import logging
 import os
 import shutil
+import signal
 import time
 import uuid
 from collections.abc import Callable, Mapping
@@ -17,6 +18,7 @@ from pathlib import Path
 
 from .. import _threads, settings
 from .._util import FiberfillError
+from ..io._atomic import Terminated
 from .jobs import TMP, Job, _absolute, expand_jobs, load_jobs
 from .runner import BatchIndex, _one_line, _reusable, _row, run_job, write_index
 
@@ -252,8 +254,8 @@ def _run_locked(jobs, outdir, client, workers, threads_per_worker, index_format,
                 if progress:
                     progress(dict(state))
                 _run_on(c, todo, outdir, rows, state, progress)
-        except KeyboardInterrupt:
-            interrupted = True
+        except (KeyboardInterrupt, Terminated) as exc:
+            interrupted = type(exc)
         # Left by workers that died mid-job. After Ctrl-C on a remote cluster, jobs that
         # had started still run there: their folders are left to them (the next run
         # removes what is left).
@@ -273,7 +275,7 @@ def _run_locked(jobs, outdir, client, workers, threads_per_worker, index_format,
         ordered.append(row)
     ordered.path = write_index(ordered, outdir, index_format)
     if interrupted:
-        raise KeyboardInterrupt
+        raise interrupted()
     return ordered
 
 
@@ -316,7 +318,7 @@ def _run_on(c, todo: list[Job], outdir: Path, rows: dict, state: dict, progress)
                     in_flight += 1
                 ready = pending.next_batch(block=False)
                 if stop.is_set():
-                    raise KeyboardInterrupt
+                    raise Terminated() if stop.signum == signal.SIGTERM else KeyboardInterrupt()
                 if not ready:
                     stop.wait(0.02)
                     continue
@@ -341,7 +343,7 @@ def _run_on(c, todo: list[Job], outdir: Path, rows: dict, state: dict, progress)
                     except (OSError, TimeoutError):  # the scheduler is busy or gone
                         state["running"] = in_flight
                     progress(dict(state))
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, Terminated):
             c.cancel(list(pending.futures))
             raise
 
@@ -409,26 +411,30 @@ def _check_visible(c, outdir: Path) -> None:
 
 @contextlib.contextmanager
 def _interrupt_flag():
-    """An Event set by Ctrl-C (SIGINT) while the batch waits; a second Ctrl-C is a
-    KeyboardInterrupt at once. Dask's threads would otherwise swallow the first one."""
-    import signal
+    """An Event set by Ctrl-C (SIGINT) or SIGTERM while the batch waits (``stop.signum``
+    says which), so that the batch stops its jobs and writes its index either way; a
+    second signal stops it at once. Dask's threads would otherwise swallow the first one."""
     import threading
 
     stop = threading.Event()
+    stop.signum = None
     if threading.current_thread() is not threading.main_thread():
         yield stop
         return
 
     def handler(signum, frame):
         if stop.is_set():
-            raise KeyboardInterrupt
+            raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+        stop.signum = signum
         stop.set()
 
-    previous = signal.signal(signal.SIGINT, handler)
+    signals = (signal.SIGINT, signal.SIGTERM)
+    previous = {sig: signal.signal(sig, handler) for sig in signals}
     try:
         yield stop
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 # --- the command ----------------------------------------------------------------------

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from .. import settings
 from .._util import FiberfillError
+from ..io._atomic import Terminated
 from .cluster import batch
 from .jobs import load_jobs
 
@@ -109,6 +110,10 @@ def run(args) -> int:
             "fiberfill: interrupted; finished jobs are kept, the index says which", file=sys.stderr
         )
         return 130
+    except Terminated:  # the index is written; the command says "terminated" on its line
+        if bar is not None:
+            bar.close()
+        raise
     if bar is not None:
         bar.close()
     failed = index.failed
