@@ -7,13 +7,12 @@ import dataclasses
 import hashlib
 import logging
 import os
-import stat
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from .._util import FiberfillError, check_finite
+from .._util import FiberfillError, check_finite, check_regular
 from .analytic import Blob, Box, Capsule, Ellipsoid, Sphere, Torus
 from .base import MESH_SUFFIXES, Shape
 from .surface import Mesh, PointCloud
@@ -73,20 +72,7 @@ def _ply_normals(loaded) -> np.ndarray | None:
 
 
 def _check_path(path: Path) -> None:
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        raise FiberfillError(f"mesh file {str(path)!r} does not exist") from None
-    except OSError as exc:
-        raise FiberfillError(f"cannot read mesh file {str(path)!r}: {exc.strerror}") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise FiberfillError(f"mesh file {str(path)!r} is a folder; name a mesh file in it")
-    if not stat.S_ISREG(st.st_mode):
-        raise FiberfillError(
-            f"mesh file {str(path)!r} is not a regular file (a device, pipe or socket); "
-            "fiberfill reads meshes from files"
-        )
-    if st.st_size == 0:
+    if check_regular(path, "mesh file") == 0:
         raise FiberfillError(f"mesh file {str(path)!r} is empty")
     suffix = path.suffix.lower()
     if suffix not in MESH_SUFFIXES:
