@@ -190,17 +190,13 @@ def test_corrupt_mesh_entry_is_parsed_again(cache_dir, tmp_path, damage):
 
 
 def test_point_clouds_and_gltf_are_not_kept_parsed(cache_dir, tmp_path):
-    s = trimesh.creation.icosphere(subdivisions=2, radius=5.0)
-    cloud = tmp_path / "cloud.ply"
-    with open(cloud, "w") as f:
-        f.write(f"ply\nformat ascii 1.0\nelement vertex {len(s.vertices)}\n")
-        f.write("".join(f"property float {n}\n" for n in ("x", "y", "z", "nx", "ny", "nz")))
-        f.write("end_header\n")
-        for p, n in zip(s.vertices, s.vertex_normals, strict=True):
-            f.write(" ".join(f"{v:.7g}" for v in (*p, *n)) + "\n")
+    from test_shapes import _cloud_ply
+
+    cloud = _cloud_ply(tmp_path / "cloud.ply", radius=5.0)
     assert isinstance(ff.load_mesh(cloud), ff.PointCloud)
     glb = tmp_path / "ball.glb"
-    s.export(glb)  # a glTF may read other files: parsed every time
+    trimesh.creation.icosphere(subdivisions=2, radius=5.0).export(glb)  # a glTF may read
+    # other files: parsed every time
     assert isinstance(ff.load_mesh(glb), ff.Mesh)
     assert cache.entries() == []
 

@@ -14,6 +14,8 @@ from fiberfill.cli import main
 
 trimesh = pytest.importorskip("trimesh")
 
+from test_shapes import _cloud_ply  # noqa: E402  (a PLY point cloud with normals)
+
 try:  # the real scheduler and its two workers in a folder of their own (test_batch's)
     from test_batch import cluster  # noqa: F401
 except pytest.skip.Exception as exc:  # no dask here: the batch case says why
@@ -25,17 +27,6 @@ else:
 SETTINGS = {"count": 40, "length": 3.0, "resolution": 24, "seed": 5, "measures": "none"}
 BUILTINS = ["blob", "sphere", "ellipsoid", "box", "torus", "capsule", "spot"]
 MESH_SUFFIXES = [".obj", ".ply", ".stl", ".off", ".glb"]
-
-
-def _cloud_ply(path):
-    s = trimesh.creation.icosphere(subdivisions=2, radius=12.0)
-    with open(path, "w") as f:
-        f.write(f"ply\nformat ascii 1.0\nelement vertex {len(s.vertices)}\n")
-        f.write("".join(f"property float {n}\n" for n in ("x", "y", "z", "nx", "ny", "nz")))
-        f.write("end_header\n")
-        for p, n in zip(s.vertices, s.vertex_normals, strict=True):
-            f.write(" ".join(f"{v:.7g}" for v in (*p, *n)) + "\n")
-    return path
 
 
 @pytest.fixture(scope="module")

@@ -14,12 +14,16 @@ __all__ = ["Setting", "TYPES", "positive_int", "seed_value", "number"]
 # --- value types: one line per error, as the command line prints them -------------------
 
 
-def positive_int(text) -> int:
-    """A whole number > 0 (argparse ``type``)."""
+def _whole(text) -> int:
     try:
-        value = int(text)
+        return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+
+
+def positive_int(text) -> int:
+    """A whole number > 0 (argparse ``type``)."""
+    value = _whole(text)
     if value <= 0:
         raise argparse.ArgumentTypeError(f"{value} must be > 0")
     return value
@@ -27,10 +31,7 @@ def positive_int(text) -> int:
 
 def seed_value(text) -> int:
     """A seed: a whole number in [0, 2^128) (argparse ``type``)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    value = _whole(text)
     if not 0 <= value < 2**128:
         raise argparse.ArgumentTypeError(f"{value} must be in [0, 2^128)")
     return value
