@@ -64,61 +64,8 @@ inline double seg_dist2(double px, double py, double pz, double ax, double ay, d
     return dx * dx + dy * dy + dz * dz;
 }
 
-// _tri_dist2: squared distance from a point to a triangle (Ericson §5.1.5); a degenerate
-// triangle falls back to its edges.
-inline double tri_dist2(double px, double py, double pz, double ax, double ay, double az,
-                        double bx, double by, double bz, double cx, double cy, double cz) {
-    const double abx = bx - ax, aby = by - ay, abz = bz - az;
-    const double acx = cx - ax, acy = cy - ay, acz = cz - az;
-    const double nx = aby * acz - abz * acy;
-    const double ny = abz * acx - abx * acz;
-    const double nz = abx * acy - aby * acx;
-    const double nn = nx * nx + ny * ny + nz * nz;
-    const double ll = abx * abx + aby * aby + abz * abz + acx * acx + acy * acy + acz * acz;
-    if (nn <= 1e-24 * ll * ll) {
-        double d = seg_dist2(px, py, pz, ax, ay, az, bx, by, bz);
-        d = std::min(d, seg_dist2(px, py, pz, bx, by, bz, cx, cy, cz));
-        return std::min(d, seg_dist2(px, py, pz, cx, cy, cz, ax, ay, az));
-    }
-    const double apx = px - ax, apy = py - ay, apz = pz - az;
-    const double d1 = abx * apx + aby * apy + abz * apz;
-    const double d2 = acx * apx + acy * apy + acz * apz;
-    if (d1 <= 0.0 && d2 <= 0.0) return apx * apx + apy * apy + apz * apz;
-    const double bpx = px - bx, bpy = py - by, bpz = pz - bz;
-    const double d3 = abx * bpx + aby * bpy + abz * bpz;
-    const double d4 = acx * bpx + acy * bpy + acz * bpz;
-    if (d3 >= 0.0 && d4 <= d3) return bpx * bpx + bpy * bpy + bpz * bpz;
-    const double vc = d1 * d4 - d3 * d2;
-    if (vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0) {
-        const double v = d1 / (d1 - d3);
-        const double qx = apx - v * abx, qy = apy - v * aby, qz = apz - v * abz;
-        return qx * qx + qy * qy + qz * qz;
-    }
-    const double cpx = px - cx, cpy = py - cy, cpz = pz - cz;
-    const double d5 = abx * cpx + aby * cpy + abz * cpz;
-    const double d6 = acx * cpx + acy * cpy + acz * cpz;
-    if (d6 >= 0.0 && d5 <= d6) return cpx * cpx + cpy * cpy + cpz * cpz;
-    const double vb = d5 * d2 - d1 * d6;
-    if (vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0) {
-        const double w = d2 / (d2 - d6);
-        const double qx = apx - w * acx, qy = apy - w * acy, qz = apz - w * acz;
-        return qx * qx + qy * qy + qz * qz;
-    }
-    const double va = d3 * d6 - d5 * d4;
-    if (va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0) {
-        const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-        const double qx = bpx - w * (cx - bx);
-        const double qy = bpy - w * (cy - by);
-        const double qz = bpz - w * (cz - bz);
-        return qx * qx + qy * qy + qz * qz;
-    }
-    // Inside the face region: the distance to the plane.
-    const double s = nx * apx + ny * apy + nz * apz;
-    return s * s / nn;
-}
-
-// A triangle with tri_dist2's point-free terms computed once (the same expressions, so the
-// same values): far_distance's neighbouring nodes mostly share their triangle.
+// A triangle with the point-free terms of its distance computed once: far_distance's
+// neighbouring nodes mostly share their triangle.
 struct Tri {
     double ax, ay, az, bx, by, bz, cx, cy, cz;
     double abx, aby, abz, acx, acy, acz, nx, ny, nz, nn;
@@ -140,7 +87,8 @@ inline void prepare(Tri& T, const double* a, const double* b, const double* c) {
     T.flat = T.nn <= 1e-24 * ll * ll;
 }
 
-// tri_dist2 of a prepared triangle: the same operations on the same values.
+// _tri_dist2: squared distance from a point to a prepared triangle (Ericson §5.1.5); a
+// degenerate triangle (flat) falls back to its edges.
 inline double tri_dist2(const Tri& T, double px, double py, double pz) {
     const double ax = T.ax, ay = T.ay, az = T.az, bx = T.bx, by = T.by, bz = T.bz;
     const double cx = T.cx, cy = T.cy, cz = T.cz;
@@ -192,7 +140,9 @@ inline double face_dist2(const double* __restrict__ V, const int64_t* __restrict
     const double* a = V + 3 * F[3 * t];
     const double* b = V + 3 * F[3 * t + 1];
     const double* c = V + 3 * F[3 * t + 2];
-    return tri_dist2(px, py, pz, a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2]);
+    Tri T;
+    prepare(T, a, b, c);
+    return tri_dist2(T, px, py, pz);
 }
 
 // _item_ranges: node index range [lo_i, hi_i] per axis of each box lo..hi (T, 3) grown by
