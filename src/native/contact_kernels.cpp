@@ -47,40 +47,27 @@ inline int64_t cell_index(double v, int64_t n) {
     return std::min<int64_t>(int64_t(v), n - 1);
 }
 
-// numba's array.max(): the first NaN met, else the largest (the first of equals).
-inline double array_max(const double* a, int64_t n) {
+// numba's array.min() / array.max() over a strided column: the first NaN met, else the
+// smallest / largest (the first of equals).
+template <bool Largest>
+inline double column_extreme(const double* a, int64_t n, int64_t stride) {
     double m = a[0];
     if (std::isnan(m)) return m;
     for (int64_t i = 1; i < n; ++i) {
-        const double v = a[i];
+        const double v = a[i * stride];
         if (std::isnan(v)) return v;
-        if (v > m) m = v;
+        if (Largest ? v > m : v < m) m = v;
     }
     return m;
 }
 
-// numba's array.min(), over a strided column.
 inline double column_min(const double* a, int64_t n, int64_t stride) {
-    double m = a[0];
-    if (std::isnan(m)) return m;
-    for (int64_t i = 1; i < n; ++i) {
-        const double v = a[i * stride];
-        if (std::isnan(v)) return v;
-        if (v < m) m = v;
-    }
-    return m;
+    return column_extreme<false>(a, n, stride);
 }
-
 inline double column_max(const double* a, int64_t n, int64_t stride) {
-    double m = a[0];
-    if (std::isnan(m)) return m;
-    for (int64_t i = 1; i < n; ++i) {
-        const double v = a[i * stride];
-        if (std::isnan(v)) return v;
-        if (v > m) m = v;
-    }
-    return m;
+    return column_extreme<true>(a, n, stride);
 }
+inline double array_max(const double* a, int64_t n) { return column_extreme<true>(a, n, 1); }
 
 // The segment distance of rows p (vertex v) and q (vertex u) of one (., 3) array each.
 inline double seg_dist_rows(const double* p, const double* q) {
