@@ -25,6 +25,12 @@ def _light_overrides(args, settings_of):
     return out
 
 
+#: The render options that set a look's field (``render.looks.Look``), by option.
+_LOOK_FIELDS = {"light_strength": "key", "light_color": "key_color", "background": "background",
+                "floor_color": "floor_color", "aperture": "aperture",
+                "focus": "focus_distance"}  # fmt: skip
+
+
 def cmd_render(args) -> int:
     from .. import io
     from ..render import look_render, looks
@@ -32,9 +38,8 @@ def cmd_render(args) -> int:
     if args.look == "flat":  # say which option the flat look has not, by its flag
         from .. import settings as schema
 
-        names = ("light_strength", "light_color", "background", "floor_color", "aperture",
-                 "focus")  # fmt: skip
-        given = [schema.setting(n, "render").flag for n in names if getattr(args, n) is not None]
+        given = [schema.setting(option, "render").flag for option, field in _LOOK_FIELDS.items()
+                 if getattr(args, option) is not None and field in looks.FLAT_IGNORES]  # fmt: skip
         if given:
             from .._util import FiberfillError
 
