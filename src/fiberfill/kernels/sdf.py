@@ -154,12 +154,7 @@ def band_distance(V, F, origin, h, dims, radius):
     whole planes, so no two threads write the same node.
     """
     V, F = _mesh(V, F)
-    if F.shape[0] > MAX_ITEMS:
-        raise ValueError(f"{F.shape[0]} triangles; at most {MAX_ITEMS} are supported")
-    origin, h, radius = _origin(origin), _spacing(h), _radius(radius)
-    shape = _dims(dims)
-    dist2 = np.empty(shape)
-    tri = np.empty(shape, np.int32)
+    origin, h, shape, radius, dist2, tri = _band(origin, h, dims, radius, F.shape[0], "triangles")
     _core.sdf_band_distance(V, F, origin, h, *shape, radius, dist2, tri, threads())
     return dist2, tri
 
@@ -310,14 +305,19 @@ def band_nearest_point(P, origin, h, dims, radius):
     ``idx (nx, ny, nz) int32`` (``-1`` there). Split by x-planes like ``band_distance``.
     """
     P = _rows3(P, "P")
-    if P.shape[0] > MAX_ITEMS:
-        raise ValueError(f"{P.shape[0]} points; at most {MAX_ITEMS} are supported")
-    origin, h, radius = _origin(origin), _spacing(h), _radius(radius)
-    shape = _dims(dims)
-    dist2 = np.empty(shape)
-    idx = np.empty(shape, np.int32)
+    origin, h, shape, radius, dist2, idx = _band(origin, h, dims, radius, P.shape[0], "points")
     _core.sdf_band_nearest_point(P, origin, h, *shape, radius, dist2, idx, threads())
     return dist2, idx
+
+
+def _band(origin, h, dims, radius, items, what):
+    """The checked grid arguments of a band kernel over ``items`` triangles or points, and
+    its outputs: ``dist2`` and the nearest item's index per node."""
+    if items > MAX_ITEMS:
+        raise ValueError(f"{items} {what}; at most {MAX_ITEMS} are supported")
+    origin, h, radius = _origin(origin), _spacing(h), _radius(radius)
+    shape = _dims(dims)
+    return origin, h, shape, radius, np.empty(shape), np.empty(shape, np.int32)
 
 
 def nearest_vertex_grid(P, N, origin, h, dist2, idx, r2, ix, iy, iz):
