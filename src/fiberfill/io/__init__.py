@@ -132,8 +132,7 @@ READERS: dict[str, Callable[[Path], Aggregate]] = {
 }
 #: One line per suffix, for help texts and the studio's export list.
 FORMATS: dict[str, str] = {
-    s: f.what if s == f.suffixes[0] else f"{f.what.split(' for ')[0]} (as {f.suffixes[0]})"
-    for s, f in _BY_SUFFIX.items()
+    s: f.what if s == f.suffixes[0] else f"as {f.suffixes[0]}" for s, f in _BY_SUFFIX.items()
 }
 #: Suffixes whose writers take ``tubes=True, sides=, caps=`` (a triangle mesh of cylinders).
 TUBE_SUFFIXES = frozenset(s for s, f in _BY_SUFFIX.items() if "tubes" in f.options)
