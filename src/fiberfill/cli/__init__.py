@@ -11,7 +11,6 @@ import gc
 import json
 import logging
 import os
-import re
 import sys
 
 from .. import settings
@@ -34,16 +33,9 @@ crimp: theta bends each joint (curvature), phi twists the bending plane (torsion
 """
 
 
-_positive_int, _number = settings.positive_int, settings.number
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse, but a usage error is one line (the usage is one ``--help`` away), and a
-    negative number in any notation (``-1e6``, ``-.5``) is a value, not an option."""
-
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+class _Parser(settings.Parser):
+    """The settings' parser, with a usage error as one line (the usage is one ``--help``
+    away) and exit code 2."""
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")

@@ -51,6 +51,7 @@ __all__ = [
     "values",
     "argv",
     "argv_of",
+    "Parser",
     "formats_help",
     "panel",
     "blender_property",
@@ -157,12 +158,17 @@ def _add(g, s: Setting) -> None:
     g.add_argument(*s.flags, **kw)
 
 
-class _RaisingParser(argparse.ArgumentParser):
-    """argparse whose errors raise FiberfillError; a negative number is a value."""
+class Parser(argparse.ArgumentParser):
+    """argparse where a negative number in any notation (``-1e6``, ``-.5``) is a value, not
+    an option: the base of every parser of fiberfill's settings."""
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+
+class _RaisingParser(Parser):
+    """A Parser whose errors raise FiberfillError."""
 
     def error(self, message):
         raise FiberfillError(message)
