@@ -36,9 +36,20 @@ def _rot(axis, angle):
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
-def fit_one(points, sdf, step, rot_step, margin, max_moves, levels=(1.0,)):
+def _rot_about(u, angle):
+    """Rotation by ``angle`` about the unit vector ``u`` (Rodrigues' formula)."""
+    k = np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+def _turn(axis, angle, spin):
+    return _rot(axis, angle) if spin is None else _rot_about(spin, angle)
+
+
+def fit_one(points, sdf, step, rot_step, margin, max_moves, levels=(1.0,), spin=None):
     """The paper's greedy 12-move search for one fiber, written plainly, run once per
-    step multiplier in ``levels`` (coarse to fine).
+    step multiplier in ``levels`` (coarse to fine). With ``spin`` (a unit vector: the
+    fiber's own axis) the six turns are two, about it (the orientation is kept).
 
     ``sdf`` is a function of ``(N, 3)`` points. Returns ``(points, moves, status)``.
     """
@@ -57,14 +68,14 @@ def fit_one(points, sdf, step, rot_step, margin, max_moves, levels=(1.0,)):
         seen = [(c.copy(), R.copy())]
         fine = None if i == len(levels) - 1 else (base_step * levels[-1], base_rot * levels[-1])
         c, R, moves, status = _search(
-            c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, fine
+            c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, fine, spin
         )
         if status == 0 or moves >= max_moves:
             break
     return c + q @ R.T, moves, status
 
 
-def _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, fine=None):
+def _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, fine=None, spin=None):
     status = 2
     while moves < max_moves:
         # A coarse level hands over to the fine one within a fine step of fitting.
@@ -76,9 +87,9 @@ def _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, fine=N
             t = np.zeros(3)
             t[axis] = sign * step
             cands.append((c + t, R))
-        for m in range(6):
+        for m in range(6 if spin is None else 2):
             axis, sign = m // 2, (1 if m % 2 == 0 else -1)
-            cands.append((c, _rot(axis, sign * rot_step) @ R))
+            cands.append((c, _turn(axis, sign * rot_step, spin) @ R))
         scores = [-sdf(cc + q @ RR.T).sum() for cc, RR in cands]
         best = int(np.argmax(scores))
         nc, nR = cands[best]
@@ -94,12 +105,12 @@ def _search(c, R, q, sdf, step, rot_step, margin, max_moves, moves, seen, fine=N
         if sdf(c + q @ R.T).max() <= -margin:
             status = 0
             if fine is not None:  # a coarse move: back out by fine steps while it fits
-                c, R = _back_out(c, R, q, sdf, best, step, rot_step, fine, margin)
+                c, R = _back_out(c, R, q, sdf, best, step, rot_step, fine, margin, spin)
             break
     return c, R, moves, status
 
 
-def _back_out(c, R, q, sdf, move, step, rot_step, fine, margin):
+def _back_out(c, R, q, sdf, move, step, rot_step, fine, margin, spin=None):
     axis, sign = (move % 6) // 2, (1 if move % 2 == 0 else -1)
     if move < 6:
         n, back = int(step / fine[0] + 0.5) - 1, np.zeros(3)
@@ -109,7 +120,7 @@ def _back_out(c, R, q, sdf, move, step, rot_step, fine, margin):
                 break
             c = c + back
     else:
-        n, turn = int(rot_step / fine[1] + 0.5) - 1, _rot(axis, -sign * fine[1])
+        n, turn = int(rot_step / fine[1] + 0.5) - 1, _turn(axis, -sign * fine[1], spin)
         for _ in range(n):
             if sdf(c + q @ (turn @ R).T).max() > -margin:
                 break

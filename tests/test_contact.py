@@ -591,7 +591,7 @@ def crossing():
             for k in ("start", "seg", "fib", "dat", "lo", "cell", "dims", "pad", "radii", "gap")
         }
         | g
-        | dict(k_moves=1, dirty=np.zeros(2, bool)),
+        | dict(k_moves=1, dirty=np.zeros(2, bool), spin=np.array([[0.0, 0, 1], [0, 0, 0]])),
         "protrusion": dict(points=points, offsets=offsets, which=two, margins=per) | g,
         "relax_step": dict(
             points=points,
@@ -613,6 +613,7 @@ def crossing():
             depth=np.zeros(2),
             touched=np.zeros(2, bool),
             hit=np.zeros(2, bool),
+            spin=np.array([[0.0, 0, 0], [1, 0, 0]]),
         ),
     }
     return args
@@ -691,6 +692,8 @@ BAD = [
     ("sweep", lambda a: a.update(dirty=np.zeros(3, bool)), r"dirty is bool \(3,\)"),
     ("sweep", lambda a: a.update(values=np.zeros((4, 4))), "grid values"),
     ("sweep", lambda a: a.update(steps=np.ones(3)), "steps has shape"),
+    ("sweep", lambda a: a.update(spin=np.ones((2, 3))), "unit vectors"),
+    ("relax_step", lambda a: a.update(spin=np.zeros((3, 3))), r"spin has shape"),
     # the relaxation's in-place arrays
     ("relax_step", _bad_out, "share memory"),
     ("relax_step", lambda a: a.update(out=np.zeros((18, 3), np.float32)), "out is float32"),

@@ -229,6 +229,43 @@ def test_explicit_rotation_step_is_honoured_by_kernel_and_reference(sphere_grid)
         np.testing.assert_allclose(pts[9 * f : 9 * f + 9], ref_pts, atol=1e-8)
 
 
+@pytest.mark.parametrize("levels", [(1.0,), (4.0, 1.0)])
+def test_fibers_that_keep_their_axis_turn_only_about_it_as_the_reference_does(sphere_grid,
+                                                                              levels):  # fmt: skip
+    # The kernel's search with spin (orientation kept) against the plain one, coarse-to-fine
+    # and single-level; the fibers' axes do not move, free ones beside them still turn.
+    from fiberfill.beyond.orientation import fiber_axes
+
+    shape, grid = sphere_grid
+    rng = np.random.default_rng(11)
+    local, lengths = crimped_fibers(8, "t2d", 9.0, n_vertices=9, rng=rng)
+    centers = rng.uniform(-7.5, 7.5, (8, 3))
+    rots = random_rotations(8, rng)
+    posed = np.concatenate([pose(f, c, r) for f, c, r in zip(local.reshape(8, 9, 3), centers,
+                                                             rots)])  # fmt: skip
+    counts = np.full(8, 9)
+    spin = fiber_axes(posed, counts)
+    spin[::2] = 0.0  # every other fiber turns freely
+    params = ff.FitParams(schedule=levels)
+    steps, rsteps, margins = params.per_fiber(lengths, counts, np.zeros(8))
+    pts = posed.copy()
+    moves, status = _kernels.fit_fibers(
+        pts, np.arange(9) * 9, np.arange(8), np.full(8, 4), steps, rsteps, margins,
+        grid.values, grid.origin, grid.h, 300, np.array(levels), np.zeros((8, 0), np.int32),
+        spin,
+    )  # fmt: skip
+    assert moves[1::2].sum() > 0
+    sdf = lambda p: trilinear(grid.values, grid.origin, grid.h, p)  # noqa: E731
+    for f in range(8):
+        u = None if f % 2 == 0 else spin[f]
+        ref, ref_moves, _ = fit_one(posed[9 * f : 9 * f + 9], sdf, steps[f], rsteps[f], 0.0,
+                                    300, levels, spin=u)  # fmt: skip
+        assert moves[f] == ref_moves
+        np.testing.assert_allclose(pts[9 * f : 9 * f + 9], ref, atol=1e-8)
+    after = fiber_axes(pts, counts)
+    np.testing.assert_allclose(np.abs(np.einsum("fi,fi->f", after, spin)[1::2]), 1.0, atol=1e-9)
+
+
 def test_default_rotation_step_is_capped_and_named():
     from fiberfill.fit import DEFAULT_ROT_STEP_MAX
 
@@ -549,6 +586,9 @@ BAD_FITS = {
     "grid spacing 0": dict(h=0.0),
     "grid origin nan": dict(origin=np.array([np.nan, 0.0, 0.0])),
     "grid values 2-d": dict(values=np.zeros((4, 4))),
+    "spin not unit": dict(spin=np.ones((3, 3))),
+    "spin rows": dict(spin=np.zeros((2, 3))),
+    "spin nan": dict(spin=np.full((3, 3), np.nan)),
 }
 
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._util import MAX_RADIUS, FiberfillError, as_rng
+from .beyond.orientation import Orientation
 from .kernels import fit as _kernels
 
 __all__ = ["Crimp", "Lengths", "FiberKind", "PRESETS", "preset", "crimped_fibers", "split_count"]
@@ -272,9 +273,11 @@ def crimped_fibers(
 
 @dataclass(frozen=True)
 class FiberKind:
-    """One kind of fiber in an aggregate: its crimp, lengths, vertex count, radius, colour.
+    """One kind of fiber in an aggregate: its crimp, lengths, vertex count, radius, colour
+    and orientation.
 
-    ``proportion`` is its share of the fibers in a mixture (normalised over the kinds).
+    ``proportion`` is its share of the fibers in a mixture (normalised over the kinds);
+    ``orientation`` an ``Orientation`` or its text (``"planar:z"``; default isotropic).
     """
 
     crimp: Crimp = PRESETS["t2d"]
@@ -284,8 +287,10 @@ class FiberKind:
     color: tuple[float, float, float] | None = None
     proportion: float = 1.0
     name: str = "fiber"
+    orientation: Orientation = Orientation()
 
     def __post_init__(self):
+        object.__setattr__(self, "orientation", Orientation.parse(self.orientation))
         if isinstance(self.crimp, str):
             object.__setattr__(self, "crimp", preset(self.crimp))
         object.__setattr__(self, "length", Lengths.of(self.length))
@@ -321,6 +326,7 @@ class FiberKind:
             "radius": self.radius,
             "color": list(self.color) if self.color else None,
             "proportion": self.proportion,
+            "orientation": self.orientation.as_dict(),
         }
 
 

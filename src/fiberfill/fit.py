@@ -222,7 +222,8 @@ def spatial_order(centres: np.ndarray, lo: np.ndarray, cell: float) -> np.ndarra
     return np.argsort(code, kind="stable")
 
 
-def _adjust(points, offsets, which, mids, steps, rots, margins, grid, params, history):
+def _adjust(points, offsets, which, mids, steps, rots, margins, grid, params, history,
+            spin=None):  # fmt: skip
     hist = np.zeros((len(which), history), np.int32)
     moves, status = _kernels.fit_fibers(
         points,
@@ -238,6 +239,7 @@ def _adjust(points, offsets, which, mids, steps, rots, margins, grid, params, hi
         int(params.max_moves),
         np.asarray(params.schedule, np.float64),
         hist,
+        spin,
     )
     return moves, status, hist
 
@@ -256,6 +258,7 @@ def fit(
     progress: Callable[[float], None] | None = None,
     copy: bool = True,
     density=None,
+    orient=None,
 ) -> FitResult:
     """Adjust posed fibers until they fit inside the grid's shape.
 
@@ -285,6 +288,10 @@ def fit(
         False lets the fit work in ``points`` itself (float64, C-contiguous), saving a copy.
     density : density field, optional
         New centres of the ``"replace"`` policy follow it (``density.py``).
+    orient : orientation.Kept, optional
+        The axis each fiber keeps (beyond the paper): such a fiber turns only about it, and
+        a re-placed one draws a new axis from its kind's distribution (``orient.spin`` is
+        updated in place).
     """
     params = FitParams() if params is None else params
     points = np.array(points, dtype=np.float64, copy=copy, order="C")
@@ -298,8 +305,9 @@ def fit(
     history = _HISTORY_MOVES + 1 if 0 < len(active) <= _HISTORY_FIBERS else 0
 
     t0 = time.perf_counter()
+    spin = None if orient is None else orient.spin
     moves, fits, hist_all = _adjust_active(points, offsets, active, mids, steps, rots, margins,
-                                           grid, params, history, progress)  # fmt: skip
+                                           grid, params, history, progress, spin)  # fmt: skip
     seconds = time.perf_counter() - t0
     rounds = int(moves.max()) if nf else 0
     convergence = None
@@ -313,7 +321,7 @@ def fit(
     if params.misfit == "replace" and params.replace_tries > 0:
         lo, hi = grid.bounds if bounds is None else bounds
         replaced = _replace_misfits(points, offsets, counts, fits, steps, rots, margins, grid,
-                                    params, rng, lo, hi, density)  # fmt: skip
+                                    params, rng, lo, hi, density, orient)  # fmt: skip
     elif params.misfit == "drop":
         keep = fits.copy()
         points = points[np.repeat(keep, counts)]
@@ -344,7 +352,7 @@ def fit(
 
 
 def _replace_misfits(points, offsets, counts, fits, steps, rots, margins, grid, params, rng,
-                     lo, hi, density) -> int:  # fmt: skip
+                     lo, hi, density, orient=None) -> int:  # fmt: skip
     """The ``replace`` policy: each fiber that does not fit is posed anew at a random point
     (``params.replace_tries`` times at most) and fitted again; it keeps the try that fits,
     or else its least protruding one. Updates ``points`` and ``fits`` in place; returns the
@@ -367,7 +375,10 @@ def _replace_misfits(points, offsets, counts, fits, steps, rots, margins, grid, 
         sub_off = fiber_offsets(sub_counts)
         idx = vertex_index(offsets, counts, bad)
         centers = interior_points(grid, lo, hi, len(bad), rng, density=density)
-        rotations = random_rotations(len(bad), rng)
+        if orient is None:
+            rotations, spin = random_rotations(len(bad), rng), None
+        else:  # a new axis from the fiber's distribution, kept in the fit
+            rotations, spin = orient.draw(bad, centers, rng)
         trial = _kernels.pose_fibers(points[idx], sub_off, sub_counts // 2, centers, rotations)
         sub = np.arange(len(bad))
         _, st, _ = _adjust(
@@ -381,11 +392,14 @@ def _replace_misfits(points, offsets, counts, fits, steps, rots, margins, grid, 
             grid,
             params,
             0,
+            spin,
         )
         w = _worst(trial, sub_counts, margins[bad], grid)
         better = (st == 0) | (w < best_worst[bad])
         fits[bad[st == 0]] = True
         best_worst[bad[better]] = w[better]
+        if orient is not None:
+            orient.spin[bad[better]] = spin[better]
         take = np.repeat(better, sub_counts)
         points[idx[take]] = trial[take]
     return replaced
@@ -416,7 +430,7 @@ def _outside(points, offsets, mids, margins, grid):
 
 
 def _adjust_active(points, offsets, active, mids, steps, rots, margins, grid, params, history,
-                   progress):  # fmt: skip
+                   progress, spin=None):  # fmt: skip
     """The paper's search on the fibers ``active``, in chunks that only report progress
     (every fiber is independent); returns ``(moves, fits, histories)``."""
     nf = len(offsets) - 1
@@ -427,7 +441,7 @@ def _adjust_active(points, offsets, active, mids, steps, rots, margins, grid, pa
     done = 0
     for part in np.array_split(active, n_chunks) if len(active) else []:
         mv, st, hist = _adjust(
-            points, offsets, part, mids, steps, rots, margins, grid, params, history
+            points, offsets, part, mids, steps, rots, margins, grid, params, history, spin
         )
         moves[part] = mv
         fits[part] = st == 0

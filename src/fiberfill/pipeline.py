@@ -23,10 +23,12 @@ from ._threads import with_threads
 from ._util import FiberfillError, as_rng, available_memory, small_pages
 from .aggregate import Aggregate
 from .beyond.contact import ContactParams, resolve_contacts
-from .beyond.count import check_reachable, count_for, fill_fraction_note, fraction_tolerance
+from .beyond.count import check_reachable, count_for
+from .beyond.orientation import Kept, Orientation, Orienter, fiber_axes
 from .crimp import FiberKind, crimped_fibers, split_count
+from .fill_record import fill_measures, fill_params
 from .fit import FitParams, fit
-from .measure import MEASURE_LEVELS, fit_measures
+from .measure import MEASURE_LEVELS
 from .place import interior_points, placement, random_rotations
 from .sdf import SDFGrid, sdf_grid
 from .shapes import Shape
@@ -103,9 +105,11 @@ def fiber_kinds(
     n_vertices: int | None = None,
     radius: float | None = None,
     color: tuple[float, float, float] | None = None,
+    orientation: Orientation | str | None = None,
 ) -> list[FiberKind]:
     """The mixture to fill with: ``kinds``, or one ``FiberKind`` of the settings given
-    (the others at ``FiberKind``'s defaults, the only place they live).
+    (the others at ``FiberKind``'s defaults, the only place they live). ``orientation``
+    applies to either: with ``kinds`` it replaces each kind's own.
 
     Examples
     --------
@@ -116,7 +120,8 @@ def fiber_kinds(
            "color": color}  # fmt: skip
     given = {k: v for k, v in one.items() if v is not None}
     if kinds is None:
-        return [FiberKind(**given)]
+        return [FiberKind(**given, **({} if orientation is None else
+                                      {"orientation": orientation}))]  # fmt: skip
     if given:
         raise FiberfillError(
             f"give either kinds or the settings of one kind ({', '.join(given)}), not both"
@@ -126,6 +131,8 @@ def fiber_kinds(
         raise FiberfillError("a mixture needs at least one fiber kind")
     if not all(isinstance(k, FiberKind) for k in kinds):
         raise FiberfillError("kinds must be FiberKind instances")
+    if orientation is not None:  # one orientation for every kind of the mixture
+        kinds = [dataclasses.replace(k, orientation=orientation) for k in kinds]
     return kinds
 
 
@@ -198,6 +205,8 @@ class Fibers:
     lengths, radii : (F,) float64
     colors : (F, 3) float32 or None
     kinds : (F,) int32
+    orient : Kept or None
+        The axis each fiber keeps, where a kind is not isotropic (``orientation.py``).
     """
 
     points: np.ndarray
@@ -206,12 +215,14 @@ class Fibers:
     radii: np.ndarray
     colors: np.ndarray | None
     kinds: np.ndarray
+    orient: Kept | None = None
 
     def subset(self, keep: np.ndarray, points: np.ndarray) -> Fibers:
         """The fibers ``keep (F,) bool`` with their vertices ``points`` (already taken)."""
         colors = None if self.colors is None else self.colors[keep]
+        orient = None if self.orient is None else self.orient.subset(keep)
         return Fibers(points, self.counts[keep], self.lengths[keep], self.radii[keep], colors,
-                      self.kinds[keep])  # fmt: skip
+                      self.kinds[keep], orient)  # fmt: skip
 
 
 def make_fibers(
@@ -254,14 +265,21 @@ def place_fibers(
     rng,
     density=None,
     out=None,
+    orienter: Orienter | None = None,
 ) -> np.ndarray:
     """Initial placement (§3.2.1): ``(V, 3)`` posed vertices, each fiber's middle vertex at
     a uniform random point inside (or following a ``density`` field of ``density.py``), in
-    a uniform random orientation; written into ``out`` where given (``fibers.points``
-    itself may be it)."""
+    a uniform random orientation (or one drawn by ``orienter``, beyond the paper, which
+    then sets ``fibers.orient``: the axis each fiber keeps); written into ``out`` where
+    given (``fibers.points`` itself may be it)."""
     lo, hi = (np.asarray(b, float) for b in bounds)
     centers = interior_points(grid, lo, hi, len(fibers.counts), rng, density=density)
-    rotations = random_rotations(len(fibers.counts), rng)
+    if orienter is None:
+        rotations = random_rotations(len(fibers.counts), rng)
+    else:
+        local_axes = fiber_axes(fibers.points, fibers.counts)
+        rotations, spin = orienter.poses(local_axes, fibers.kinds, centers, rng)
+        fibers.orient = Kept(orienter, fibers.kinds.copy(), spin)
     return placement(fibers.points, fibers.counts, centers, rotations, out=out)
 
 
@@ -336,6 +354,7 @@ def fill(
     n_vertices: int | None = None,
     radius: float | None = None,
     color: tuple[float, float, float] | None = None,
+    orientation: Orientation | str | None = None,
     fit_params: FitParams | None = None,
     resolution: int | None = None,
     sdf_method: str | None = None,
@@ -364,9 +383,14 @@ def fill(
         Number of fibers (default ``DEFAULT_COUNT``, 2048).
     kinds : sequence of FiberKind, optional
         A mixture; the count is split over the kinds by their proportions, exactly.
-    crimp, length, n_vertices, radius, color : optional
+    crimp, length, n_vertices, radius, color, orientation : optional
         The settings of one ``FiberKind`` instead of ``kinds`` (the others at its
-        defaults: preset t2d, length 10, 32 vertices, radius 0.05, no colour).
+        defaults: preset t2d, length 10, 32 vertices, radius 0.05, no colour, isotropic).
+        ``orientation`` (beyond the paper): how the fibers' axes are drawn, an
+        ``Orientation`` or its text (``"planar:z"``, ``"axis:x:15"``, ``"beta:0.5"``,
+        ``"tensor:0.6,0.3,0.1"``, ``"field:dirs.npy"``, ``"surface"``; see
+        ``beyond/orientation.py``); the fit then turns each fiber only about its axis.
+        With ``kinds`` it replaces every kind's own orientation.
     fit_params : FitParams, optional
         Step sizes, schedule, move cap, margin and misfit policy (default ``FitParams()``).
     resolution : int, optional
@@ -429,7 +453,7 @@ def fill(
     """
     measures = _measure_level(measures, measure)
     kinds = fiber_kinds(kinds, crimp=crimp, length=length, n_vertices=n_vertices,
-                        radius=radius, color=color)  # fmt: skip
+                        radius=radius, color=color, orientation=orientation)  # fmt: skip
     fit_params, fuzz, cp = _checked(shape, fit_params, fuzz, contact_params, gap, density_field)
     # The signed distance grid (§3.2), built once; the volume, read once.
     t_start = time.perf_counter()
@@ -443,15 +467,17 @@ def fill(
 
     # Fibers in their local frames (§3.1), then the initial placement (§3.2.1).
     fibers = make_fibers(kinds, per_kind, gen)
+    orienter = Orienter.of([k.orientation for k in kinds], grid, shape)
     t0 = time.perf_counter()
     fibers.points = place_fibers(fibers, grid, shape.bounds, gen, density_field,
-                                 out=fibers.points)  # fmt: skip
+                                 out=fibers.points, orienter=orienter)  # fmt: skip
     t1 = time.perf_counter() - t0
 
     # Adjustment (§3.2.2).
     margins = _fit_margins(fibers, fit_params, fuzz, gen)
     result = fit(fibers.points, fibers.counts, fibers.lengths, grid, fit_params, rng=gen,
                  margins=margins, bounds=shape.bounds, copy=False, density=density_field,
+                 orient=fibers.orient,
                  progress=None if progress is None else (lambda f: progress("fit", f)))  # fmt: skip
     fibers = fibers.subset(result.keep, result.points)
 
@@ -462,23 +488,18 @@ def fill(
                               density_field, progress)  # fmt: skip
         fibers = fibers.subset(contact.keep, contact.points)
 
-    out = _fill_measures(shape, fibers, grid, volume, kinds, result, t1, contact, gen,
+    out = fill_measures(shape, fibers, grid, volume, kinds, result, t1, contact, gen,
                          fill_fraction=fill_fraction, density=density,
                          measures=measures)  # fmt: skip
     out["total_seconds"] = time.perf_counter() - t_start
-    params = _fill_params(shape, count, kinds, fit_params, grid, seed, cp if no_overlap else None,
+    params = fill_params(shape, count, kinds, fit_params, grid, seed, cp if no_overlap else None,
                           fill_fraction, density, fuzz, density_field)  # fmt: skip
-    return Aggregate(
-        points=fibers.points,
-        counts=fibers.counts,
-        radii=fibers.radii,
-        lengths=fibers.lengths,
-        colors=fibers.colors,
-        kinds=fibers.kinds,
-        params=params,
-        measures=out,
-        convergence=result.convergence,
-    )
+    if orienter is not None:  # what the axes were asked to follow, for stats
+        asked = orienter.asked(fibers.kinds, fibers.lengths)
+        params["orientation_asked"] = None if asked is None else asked.tolist()
+    return Aggregate(points=fibers.points, counts=fibers.counts, radii=fibers.radii,
+                     lengths=fibers.lengths, colors=fibers.colors, kinds=fibers.kinds,
+                     params=params, measures=out, convergence=result.convergence)  # fmt: skip
 
 
 def _per_kind(count, kinds):
@@ -487,76 +508,6 @@ def _per_kind(count, kinds):
     total_vertices = int(sum(int(c) * k.n_vertices for c, k in zip(per_kind, kinds, strict=True)))
     check_memory(count, total_vertices)
     return per_kind
-
-
-def _fill_measures(shape, fibers, grid, volume, kinds, result, t1, contact, gen, *,
-                   fill_fraction, density, measures) -> dict:  # fmt: skip
-    """A fill's measures: counts, timings, the volume fraction and the fit measures (SPEC
-    §7) at ``measures``' level, read with ``gen`` (after the fit and contact pass drew)."""
-    fiber_volumes = fibers.lengths * np.pi * fibers.radii**2
-    out = {
-        "fibers": int(len(fibers.counts)),
-        "vertices": int(fibers.counts.sum()),
-        "grid_seconds": float(grid.build_seconds),
-        "grid_cached": bool(grid.info.get("cached", False)),
-        "grid_shape": list(grid.values.shape),
-        "t1": t1,
-        "t2": result.seconds / max(1, result.rounds),
-        "I": result.rounds,
-        "fit_seconds": result.seconds,
-        "replace_seconds": result.replace_seconds,
-        "replaced": result.replaced,
-        "dropped": int((~result.keep).sum()),
-        "adjusted": int((result.moves > 0).sum()),
-        "grid_vertex_containment_before": result.inside_before,
-        "fill_seconds": t1 + result.seconds + result.replace_seconds,
-        "volume_fraction": float(np.sum(fiber_volumes) / volume),
-    }
-    if contact is not None:
-        out.update(contact.measures())
-        out["fill_seconds"] += contact.seconds
-    if fill_fraction is not None:
-        out["fill_fraction_target"] = float(fill_fraction)
-        out["fill_fraction_short"] = bool(
-            out["volume_fraction"]
-            < float(fill_fraction) - fraction_tolerance(kinds, volume, fiber_volumes)
-        )
-        if out["fill_fraction_short"]:
-            log.warning("fill fraction %.4g not reached %s", fill_fraction,
-                        fill_fraction_note(out), extra={"in_result": True})  # fmt: skip
-    if density is not None:
-        out["density_target"] = float(density)
-    if measures != "none":
-        t_m = time.perf_counter()
-        out.update(fit_measures(shape, fibers.points, fibers.counts, fibers.lengths, rng=gen,
-                                level=measures, grid=grid))  # fmt: skip
-        out["measure_seconds"] = time.perf_counter() - t_m
-    return out
-
-
-def _fill_params(shape, count, kinds, fit_params, grid, seed, contact_params, fill_fraction,
-                 density, fuzz, density_field) -> dict:  # fmt: skip
-    """What a fill was asked for, as saved with the aggregate (enough to fill it again)."""
-    params = {
-        "shape": shape.describe(),
-        "count": count,
-        "kinds": [k.as_dict() for k in kinds],
-        "fit": fit_params.as_dict(),
-        "resolution": grid.info.get("resolution"),
-        "grid_method": grid.method,
-        "seed": seed,
-    }
-    if contact_params is not None:
-        params["contact"] = contact_params.as_dict()
-    if fill_fraction is not None:
-        params["fill_fraction"] = float(fill_fraction)
-    if density is not None:
-        params["density"] = float(density)
-    if fuzz is not None:
-        params["fuzz"] = {"share": fuzz[0], "depth": fuzz[1]}
-    if density_field is not None:
-        params["density_field"] = density_field.as_dict()
-    return params
 
 
 def _checked(shape, fit_params, fuzz, contact_params, gap, density_field):
@@ -595,6 +546,6 @@ def _no_overlap(fibers, grid, cp, fit_params, result, margins, shape, gen, densi
     return resolve_contacts(
         fibers.points, fibers.counts, fibers.lengths, fibers.radii, grid, cp, fit_params,
         rng=gen, must_fit=result.fits[result.keep], margins=margins[result.keep],
-        bounds=shape.bounds, density=density_field,
+        bounds=shape.bounds, density=density_field, orient=fibers.orient,
         progress=None if progress is None else (lambda f: progress("contact", f)),
     )  # fmt: skip

@@ -57,11 +57,12 @@ def fill_kwargs(args, kinds=None) -> dict:
 
     ``kinds``: the recipe's fiber kinds, when one was given (``recipe_kinds``).
     """
+    from .beyond.orientation import Orientation
     from .crimp import Crimp, Lengths, preset
     from .fit import FitParams
 
-    names = ("crimp", "phi", "theta", "length", "radius", "vertices", "count", "fill",
-             "density", "part_recipes")  # fmt: skip
+    names = ("crimp", "phi", "theta", "length", "radius", "vertices", "orientation", "count",
+             "fill", "density", "part_recipes")  # fmt: skip
     given = _given(args, names)
     given["recipe"] = getattr(args, "recipe", None) or (True if kinds is not None else None)
     schema.check_given(given)
@@ -91,6 +92,7 @@ def fill_kwargs(args, kinds=None) -> dict:
         length=length,
         n_vertices=args.vertices,
         radius=args.radius,
+        orientation=None if args.orientation is None else Orientation.parse(args.orientation),
         kinds=kinds,
         fit_params=FitParams(**{k: v for k, v in fit.items() if v is not None}),
         resolution=args.resolution,
@@ -348,14 +350,20 @@ def check_fill_settings(args, kinds=None) -> dict:
         raise FiberfillError("--strict applies to --fill; give --fill FRACTION too")
     _check_density(args)
     fiber_kinds(options["kinds"], crimp=options["crimp"], length=options["length"],
-                n_vertices=options["n_vertices"], radius=options["radius"])  # fmt: skip
+                n_vertices=options["n_vertices"], radius=options["radius"],
+                orientation=options["orientation"])  # fmt: skip
     return options
 
 
 def _checked_before_work(args, kinds) -> tuple:
     options = check_fill_settings(args, kinds)
     images = [args.preview, args.profile_plot]
-    inputs = [_input_file(args.shape), args.recipe, args.density_volume]
+    inputs = [
+        _input_file(args.shape),
+        args.recipe,
+        args.density_volume,
+        options["orientation"] and options["orientation"].field,
+    ]
     plan = check_outputs(args.output, args, images=images, inputs=inputs)
     check_tube_cost(args, kinds)
     if args.preview:

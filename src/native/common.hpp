@@ -185,6 +185,54 @@ inline void rotate_matrix(const double* R, double* out, int axis, double c, doub
     }
 }
 
+// out = Rot_u(angle) @ r for the n rows of r (n, 3) about the unit vector u (Rodrigues).
+inline void rotate_about(const double* r, double* out, int64_t n, const double* u, double c,
+                         double s) {
+    const double ux = u[0], uy = u[1], uz = u[2], k = 1.0 - c;
+    for (int64_t i = 0; i < n; ++i) {
+        const double x = r[3 * i], y = r[3 * i + 1], z = r[3 * i + 2];
+        const double d = (ux * x + uy * y + uz * z) * k;
+        out[3 * i] = x * c + (uy * z - uz * y) * s + ux * d;
+        out[3 * i + 1] = y * c + (uz * x - ux * z) * s + uy * d;
+        out[3 * i + 2] = z * c + (ux * y - uy * x) * s + uz * d;
+    }
+}
+
+// A turn of the search: about x, y or z (axis 0 to 2, rotate_into), or about the fiber's
+// own axis u (axis 3, rotate_about): the rows of r (n, 3); a matrix R is 3 rows.
+inline void turn(const double* r, double* out, int64_t n, int axis, const double* u, double c,
+                 double s) {
+    if (axis == 3) {
+        rotate_about(r, out, n, u, c, s);
+    } else {
+        rotate_into(r, out, n, axis, c, s);
+    }
+}
+
+// out (3, 3, row-major) = Rot(angle) @ R about axis 0 to 2 or u (axis 3); out must not alias R.
+inline void turn_matrix(const double* R, double* out, int axis, const double* u, double c,
+                        double s) {
+    if (axis != 3) {
+        rotate_matrix(R, out, axis, c, s);
+        return;
+    }
+    double cols[9];  // R's columns as rows
+    for (int col = 0; col < 3; ++col)
+        for (int row = 0; row < 3; ++row) cols[3 * col + row] = R[3 * row + col];
+    double turned[9];
+    rotate_about(cols, turned, 3, u, c, s);
+    for (int col = 0; col < 3; ++col)
+        for (int row = 0; row < 3; ++row) out[3 * row + col] = turned[3 * col + row];
+}
+
+// Fiber f's own axis in spin (F, 3, or nullptr: every fiber free), or nullptr where its row
+// is zero (that fiber turns freely).
+inline const double* spin_of(const double* spin, int64_t f) {
+    if (!spin) return nullptr;
+    const double* u = spin + 3 * f;
+    return (u[0] == 0.0 && u[1] == 0.0 && u[2] == 0.0) ? nullptr : u;
+}
+
 // A numpy array that owns a std::vector's storage (call with the GIL held).
 template <class T>
 nb::ndarray<nb::numpy, T> to_numpy(std::vector<T>&& data, std::initializer_list<size_t> shape) {

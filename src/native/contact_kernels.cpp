@@ -521,7 +521,9 @@ inline void penalty(const SweepArgs<T>& A, double cx, double cy, double cz, cons
 // _free_one. Returns the moves made.
 template <class T>
 int64_t free_one(const SweepArgs<T>& A, int64_t f, int64_t mid, double step, double rot_step,
-                 double margin, bool must_fit, Scratch& S) {
+                 double margin, bool must_fit, const double* spin, Scratch& S) {
+    // A fiber that keeps its orientation (spin: its own unit axis) turns only about it.
+    const int n_moves = spin ? 8 : 12;
     const int64_t s = A.off[f], e = A.off[f + 1];
     const int64_t n = e - s;
     double* p = A.points;
@@ -555,7 +557,7 @@ int64_t free_one(const SweepArgs<T>& A, int64_t f, int64_t mid, double step, dou
     while (moves < A.k_moves && P > 0.0) {
         double best_p = INF, best_c = -INF;
         int best_m = -1;
-        for (int m = 0; m < 12; ++m) {
+        for (int m = 0; m < n_moves; ++m) {
             double p_, c_;
             if (m < 6) {
                 double tx, ty, tz;
@@ -564,7 +566,7 @@ int64_t free_one(const SweepArgs<T>& A, int64_t f, int64_t mid, double step, dou
                         p_, c_);
             } else {
                 const double sign = m % 2 == 0 ? 1.0 : -1.0;
-                rotate_into(r, cand, n, (m - 6) / 2, cs, sign * sn);
+                turn(r, cand, n, spin ? 3 : (m - 6) / 2, spin, cs, sign * sn);
                 penalty(A, cx, cy, cz, cand, n, margin, must_fit, S, rho, moves, step, rot_step,
                         2, p_, c_);
             }
@@ -688,7 +690,8 @@ void sweep(F64 points, CF64 mids, CI64 offsets, CI64 fibers, CI64 block_start, C
            CI64 mid_index, CF64 steps, CF64 rot_steps, CF64 margins, CBool must_fit, CF64 reach,
            CI64 start, CI64 seg, CI64 fib, CF64 dat, CF64 lo, double cell, CI64 dims, CF64 pad,
            CF64 radii, double gap, Arr<const T> values, F64 origin, double h, int64_t k_moves,
-           Bool dirty, I64 moves, int64_t serial_below, int threads) {
+           CF64 spin, Bool dirty, I64 moves, int64_t serial_below, int threads) {
+    const double* sp = spin.shape(0) ? spin.data() : nullptr;  // as in fit_fibers
     const SweepArgs<T> A{points.data(), mids.data(), offsets.data(), reach.data(), radii.data(),
                          gap, make_hash(start, seg, fib, dat, lo, cell, dims, pad),
                          make_grid(values, origin, h), k_moves, dirty.data()};
@@ -715,7 +718,8 @@ void sweep(F64 points, CF64 mids, CI64 offsets, CI64 fibers, CI64 block_start, C
                      for (int64_t b = b0 + lo_; b < b0 + hi_; ++b) {
                          for (int64_t j = bs[b]; j < bs[b + 1]; ++j) {
                              const int64_t f = fb[j];
-                             mv[j] = free_one(A, f, mid[f], st[f], rs[f], mg[f], mf[f], S);
+                             mv[j] = free_one(A, f, mid[f], st[f], rs[f], mg[f], mf[f],
+                                              spin_of(sp, f), S);
                          }
                      }
                  });
@@ -792,8 +796,9 @@ void relax_step(CF64 points, F64 out, CI64 offsets, CI64 mid_index, CI64 which, 
                 CI64 start, CI64 seg, CI64 fib, CF64 dat, CF64 lo, double cell, CI64 dims,
                 CF64 pad, CF64 radii, double scale, double gap, double extra, CF64 margins,
                 CBool must_fit, Arr<const T> values, F64 origin, double h, CF64 cap,
-                double damping, F64 depth, Bool touched, Bool hit, int64_t serial_below,
-                int threads) {
+                double damping, CF64 spin, F64 depth, Bool touched, Bool hit,
+                int64_t serial_below, int threads) {
+    const double* sp = spin.shape(0) ? spin.data() : nullptr;  // as in fit_fibers
     const Hash H = make_hash(start, seg, fib, dat, lo, cell, dims, pad);
     const Grid<T> sdf = make_grid(values, origin, h);
     const double eh = 0.5 * h;
@@ -930,6 +935,12 @@ void relax_step(CF64 points, F64 out, CI64 offsets, CI64 mid_index, CI64 which, 
             double tx = damping * x6[0], ty = damping * x6[1], tz = damping * x6[2];
             double wx = damping * x6[3] * inv_len, wy = damping * x6[4] * inv_len,
                    wz = damping * x6[5] * inv_len;
+            if (const double* u = spin_of(sp, f)) {  // it turns only about its own axis
+                const double w = wx * u[0] + wy * u[1] + wz * u[2];
+                wx = w * u[0];
+                wy = w * u[1];
+                wz = w * u[2];
+            }
             double ang = std::sqrt(wx * wx + wy * wy + wz * wz);
             const double most = std::sqrt(tx * tx + ty * ty + tz * tz) + ang * ext;
             if (most > cp[f]) {

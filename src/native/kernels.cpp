@@ -176,8 +176,10 @@ template <class T>
 void fit_one(double* __restrict__ points, int64_t s, int64_t e, int64_t mid, double step,
              double rot_step, double margin, const Grid<T>& g, int64_t max_moves,
              const double* levels, int64_t n_levels, int32_t* hist, int64_t H, FitScratch& sc,
-             int64_t& moves_out, int8_t& status_out) {
+             const double* spin, int64_t& moves_out, int8_t& status_out) {
     const int64_t n = e - s;
+    // A fiber that keeps its orientation (spin: its own unit axis) turns only about it.
+    const int n_turns = spin ? 2 : 6;
     double cx = points[3 * (s + mid)], cy = points[3 * (s + mid) + 1],
            cz = points[3 * (s + mid) + 2];
     if (sc.rows.size() < size_t(9 * n)) sc.rows.resize(size_t(9 * n));
@@ -237,11 +239,12 @@ void fit_one(double* __restrict__ points, int64_t s, int64_t e, int64_t mid, dou
                     best_inside = t.inside;
                 }
             }
-            // Six rotations: +-rot_step about x, y, z through the middle vertex.
-            for (int m = 6; m < 12; ++m) {
-                const int axis = (m - 6) / 2;
+            // Six rotations: +-rot_step about x, y, z through the middle vertex (two about
+            // the fiber's own axis where it keeps its orientation).
+            for (int m = 6; m < 6 + n_turns; ++m) {
+                const int axis = spin ? 3 : (m - 6) / 2;
                 const double sign = m % 2 == 0 ? 1.0 : -1.0;
-                rotate_into(r, cand, n, axis, cs, sign * sn);
+                turn(r, cand, n, axis, spin, cs, sign * sn);
                 const Score t = score(g, cx, cy, cz, cand, n, margin);
                 if (t.total > best) {
                     best = t.total;
@@ -257,9 +260,9 @@ void fit_one(double* __restrict__ points, int64_t s, int64_t e, int64_t mid, dou
             if (best_move < 6) {
                 translated_py(cx, cy, cz, best_move, lstep, ncx, ncy, ncz);
             } else {
-                const int axis = int((best_move - 6) / 2);
+                const int axis = spin ? 3 : int((best_move - 6) / 2);
                 const double sign = best_move % 2 == 0 ? 1.0 : -1.0;
-                rotate_matrix(R, nR, axis, cs, sign * sn);
+                turn_matrix(R, nR, axis, spin, cs, sign * sn);
                 nRp = nR;
             }
             // The paper's rule: a move back to a pose already had means it can never fit.
@@ -316,16 +319,16 @@ void fit_one(double* __restrict__ points, int64_t s, int64_t e, int64_t mid, dou
                             inside = t.inside;
                         }
                     } else {
-                        const int axis = int((best_move - 6) / 2);
+                        const int axis = spin ? 3 : int((best_move - 6) / 2);
                         const double sign = best_move % 2 == 0 ? 1.0 : -1.0;
                         const double fc = std::cos(frot), fs = -sign * std::sin(frot);
                         const int64_t count = back_out_steps(lrot / frot + 0.5);
                         for (int64_t k = 0; k < count; ++k) {
-                            rotate_into(r, cand, n, axis, fc, fs);
+                            turn(r, cand, n, axis, spin, fc, fs);
                             const Score t = score(g, cx, cy, cz, cand, n, margin);
                             if (t.worst > -margin) break;
                             std::swap(r, cand);  // numba copied cand into r
-                            rotate_matrix(R, tmp, axis, fc, fs);
+                            turn_matrix(R, tmp, axis, spin, fc, fs);
                             for (int a = 0; a < 9; ++a) R[a] = tmp[a];
                             inside = t.inside;
                         }
@@ -355,8 +358,11 @@ constexpr int64_t SERIAL_FIBERS_BELOW = 256;
 template <class T>
 void fit_fibers(F64 points, CI64 offsets, CI64 which, CI64 mids, CF64 steps, CF64 rot_steps,
                 CF64 margins, Arr<const T> values, F64 origin, double h, int64_t max_moves,
-                CF64 levels, I32 hist, I64 moves, I8 status, int threads) {
+                CF64 levels, I32 hist, CF64 spin, I64 moves, I8 status, int threads) {
     const Grid<T> g = make_grid(values, origin, h);
+    // spin (F, 3): each fiber's own axis where it keeps its orientation (a zero row: free);
+    // (0, 3): every fiber free.
+    const double* sp = spin.shape(0) ? spin.data() : nullptr;
     double* p = points.data();
     const int64_t* off = offsets.data();
     const int64_t* wh = which.data();
@@ -377,7 +383,8 @@ void fit_fibers(F64 points, CI64 offsets, CI64 which, CI64 mids, CF64 steps, CF6
                      for (int64_t t = lo; t < hi; ++t) {
                          const int64_t f = wh[t];
                          fit_one(p, off[f], off[f + 1], md[f], st[f], rs[f], mg[f], g,
-                                 max_moves, lv, n_levels, hs + t * H, H, sc, mv[t], ss[t]);
+                                 max_moves, lv, n_levels, hs + t * H, H, sc, spin_of(sp, f),
+                                 mv[t], ss[t]);
                      }
                  });
 }

@@ -292,6 +292,7 @@ def resolve_contacts(
     bounds: tuple[np.ndarray, np.ndarray] | None = None,
     progress=None,
     density=None,
+    orient=None,
 ) -> ContactResult:
     """Move fibers rigidly until no two of them overlap (see the module notes).
 
@@ -323,6 +324,9 @@ def resolve_contacts(
         first round that are free (it can fall back after re-placements); 1 at the end.
     density : density field, optional
         New centres of re-placed fibers follow it (``density.py``).
+    orient : orientation.Kept, optional
+        The axis each fiber keeps: it turns only about it, and a re-placed one draws a new
+        axis from its kind's distribution (``orient.spin`` is updated in place).
 
     Returns
     -------
@@ -352,7 +356,7 @@ def resolve_contacts(
     must_fit = np.ascontiguousarray(must_fit, dtype=np.bool_).reshape(nf).copy()
 
     run = Pass(points, counts, radii, margins, steps, rots, params.gap, params.moves_per_round,
-               grid)  # fmt: skip
+               grid, None if orient is None else orient.spin)  # fmt: skip
     run.progress = progress
     moved = np.zeros(nf, bool)
     rounds, over, prot, clear = run.rounds(
@@ -360,7 +364,7 @@ def resolve_contacts(
     )
     lo, hi = grid.bounds if bounds is None else bounds
     free = _Freeing(run, points, must_fit, moved, params, fit_params, grid, (lo, hi), rng,
-                    lengths, density, offsets)  # fmt: skip
+                    lengths, density, offsets, orient)  # fmt: skip
     rounds, over, prot, clear, replaced = free.stuck_ones(rounds, over, prot, clear)
     policy = fit_params.misfit
     # Only overlap decides what the policy removes; a fiber that sticks out but touches
@@ -422,15 +426,16 @@ class _Freeing:
     free the stuck ones (relax, re-place), then shed the fibers that overlap most."""
 
     def __init__(self, run, points, must_fit, moved, params, fit_params, grid, box, rng,
-                 lengths, density, offsets):  # fmt: skip
+                 lengths, density, offsets, orient=None):  # fmt: skip
         self.run, self.points, self.must_fit, self.moved = run, points, must_fit, moved
         self.params, self.fit_params, self.grid, self.box = params, fit_params, grid, box
         self.rng, self.lengths, self.density, self.offsets = rng, lengths, density, offsets
+        self.orient = orient
 
     def _re_place(self, bad):
         lo, hi = self.box
         re_place(self.points, bad, self.run, self.lengths, self.grid, self.fit_params, lo, hi,
-                 self.rng, self.must_fit, self.density)  # fmt: skip
+                 self.rng, self.must_fit, self.density, self.orient)  # fmt: skip
 
     def stuck_ones(self, rounds, over, prot, clear):
         """Relax the stuck fibers (re-placing those still stuck, under ``replace``), or
@@ -497,7 +502,8 @@ class _Freeing:
             rows = np.repeat(keep, counts)
             part = Pass(points[rows], counts[sub], radii[sub], run.margins[sub],
                         run.full_steps[sub], run.full_rots[sub], params.gap,
-                        params.moves_per_round, self.grid)  # fmt: skip
+                        params.moves_per_round, self.grid,
+                        None if run.spin is None else run.spin[sub])  # fmt: skip
             kept_points = np.ascontiguousarray(points[rows])
             relax(kept_points, part, must_fit[sub], max(1, params.relax_steps // 4),
                   params.relax_patience)  # fmt: skip

@@ -16,6 +16,7 @@ from ..fit import fit as fit_shape
 from ..kernels import contact as _ck
 from ..kernels.fit import SERIAL_BELOW
 from ..place import interior_points, placement, random_rotations
+from .orientation import Kept
 
 __all__ = [
     "Pass",
@@ -70,8 +71,10 @@ def _priorities(fibers, round_):
 class Pass:
     """Arrays shared by the rounds of one call to ``resolve_contacts``."""
 
-    def __init__(self, points, counts, radii, margins, steps, rots, gap, k_moves, grid):
+    def __init__(self, points, counts, radii, margins, steps, rots, gap, k_moves, grid,
+                 spin=None):  # fmt: skip
         self.counts = counts
+        self.spin = spin  # (F, 3): the axis each fiber turns about (zero rows: free), or None
         self.offsets = fiber_offsets(counts)
         self.mids = counts // 2
         self.radii, self.margins = radii, margins
@@ -201,6 +204,7 @@ class Pass:
                 points, mids, self.offsets, fibers, block_start, colour_start, self.mids,
                 self.steps, self.rots, self.margins, must_fit, self.reach, *hsh.args(),
                 self.radii, self.gap, g.values, g.origin, float(g.h), self.k_moves, dirty,
+                self.spin,
             )  # fmt: skip
             moved[fibers[mv > 0]] = True
             which = np.flatnonzero(dirty)
@@ -259,7 +263,8 @@ def _relax_steps(points, run, must_fit, steps, patience):
         hit = np.zeros(nf, bool)
         _ck.relax_step(points, out, run.offsets, run.mids, which, mids, *hsh.args(),
                        run.radii, 1.0, run.gap, extra, run.margins, must_fit, g.values,
-                       g.origin, float(g.h), cap, _RELAX_DAMPING, depth, touched, hit)  # fmt: skip
+                       g.origin, float(g.h), cap, _RELAX_DAMPING, depth, touched, hit,
+                       run.spin)  # fmt: skip
         left = int(touched.sum())
         if not left:
             break
@@ -296,24 +301,31 @@ def largest_free_set(points, run, over, overlapping):
 _POSES = 16
 
 
-def re_place(points, bad, run, lengths, grid, fit_params, lo, hi, rng, must_fit, density=None):
+def re_place(points, bad, run, lengths, grid, fit_params, lo, hi, rng, must_fit, density=None,
+             orient=None):  # fmt: skip
     """Give the fibers ``bad`` new poses (points and must_fit change in place).
 
     Each gets ``_POSES`` random poses (a random centre and orientation, rigid about the
     middle vertex, then the shape fit); it keeps the one that fits the shape with the
     least overlap with the fibers that stay, so that a re-placed fiber disturbs as few
-    settled ones as it can."""
+    settled ones as it can. With ``orient``, each pose draws its axis from the fiber's
+    kind and keeps it in the fit; the chosen pose's axis goes to ``orient.spin``."""
     off, counts = run.offsets, run.counts
     tries = max(1, min(_POSES, 2**18 // len(bad)))
     who = np.repeat(bad, tries)  # candidate t is a pose of fiber who[t]
     sub = counts[who]
     qoff = fiber_offsets(sub)
     src = vertex_ranges(off[who], sub)  # each candidate's vertices, from its fiber's
-    posed = placement(points[src], sub, interior_points(grid, lo, hi, len(who), rng, density),
-                      random_rotations(len(who), rng))  # fmt: skip
+    centers = interior_points(grid, lo, hi, len(who), rng, density)
+    if orient is None:
+        rotations, cand = random_rotations(len(who), rng), None
+    else:
+        rotations, spin = orient.draw(who, centers, rng)
+        cand = Kept(orient.orienter, orient.kinds[who], spin)
+    posed = placement(points[src], sub, centers, rotations)
     keep_misfits = dataclasses.replace(fit_params, misfit="keep")
     again = fit_shape(posed, sub, lengths[who], grid, keep_misfits, rng=rng,
-                      margins=run.margins[who])  # fmt: skip
+                      margins=run.margins[who], orient=cand)  # fmt: skip
     ignore = np.zeros(len(counts), bool)
     ignore[bad] = True
     _, hsh = run.snapshot(points)
@@ -326,6 +338,8 @@ def re_place(points, bad, run, lengths, grid, fit_params, lo, hi, rng, must_fit,
         vertex_ranges(qoff[best], counts[bad])
     ]
     must_fit[bad] = again.fits[best]
+    if orient is not None:
+        orient.spin[bad] = cand.spin[best]
 
 
 def snapshot(points, offsets, pad, cell):

@@ -205,19 +205,20 @@ class VolumeDensity:
         }
 
 
-def _sidecar_bounds(path: Path):
+def sidecar_bounds(path: Path, what: str = "density volume sidecar"):
+    """The ``bounds`` of ``NAME.json`` beside ``path`` as ``(lo, hi)``, or None when there
+    is no such file."""
     side = path.with_suffix(".json")
     if not os.path.lexists(side):
         return None
-    text = read_regular(side, "density volume sidecar", MAX_SIDECAR_BYTES)
+    text = read_regular(side, what, MAX_SIDECAR_BYTES)
     try:
         meta = json.loads(text)
         lo, hi = meta["bounds"]
         return np.asarray(lo, float), np.asarray(hi, float)
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise FiberfillError(
-            f'density volume sidecar {str(side)!r} is not JSON with "bounds": [[x0, y0, z0], '
-            f"[x1, y1, z1]] ({exc})"
+            f'{what} {str(side)!r} is not JSON with "bounds": [[x0, y0, z0], [x1, y1, z1]] ({exc})'
         ) from None
 
 
@@ -245,7 +246,7 @@ def load_density_volume(path: str | os.PathLike, *, shape=None) -> VolumeDensity
             ".json of bounds) or a 3D .tif"
         )
     check_regular(path, "density volume")
-    bounds = _sidecar_bounds(path)
+    bounds = sidecar_bounds(path)
     try:
         if suffix == ".npy":
             values = np.load(path, allow_pickle=False)

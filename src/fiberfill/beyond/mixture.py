@@ -21,6 +21,8 @@ A recipe names one or more ``[[kind]]`` tables; each becomes a ``FiberKind``::
     length = [20.0, 40.0]            # uniform between min and max; or one number
     radius = 0.04
     color = [0.08, 0.05, 0.03]
+    orientation = "axis:z:20"        # --orientation's text (docs/materials.md); a field
+                                     # file is read beside the recipe
 
 Recipes shipped with fiberfill live in ``fiberfill/recipes/`` and are named by their file
 stem (``house-dust``, ``cotton-ball``, ``wool-tuft``, ``hair-clump``). Every error names
@@ -40,6 +42,7 @@ from .._toml import key_lines
 from .._util import FiberfillError, check_regular
 from ..crimp import Crimp, FiberKind, Lengths, preset
 from ..settings import RECIPE_KIND_KEYS
+from .orientation import Orientation
 
 __all__ = ["Recipe", "load_recipe", "parse_recipe", "recipe_names"]
 
@@ -159,7 +162,7 @@ def parse_recipe(text: str, *, source: str = "<recipe>", default_name: str = "re
         fail(f"{len(raw)} kinds; a recipe has at most {MAX_KINDS}", "kind")
     kinds = []
     for i, table in enumerate(raw):
-        kinds.append(_kind(table, i, fail))
+        kinds.append(_kind(table, i, fail, Path(source).parent))
     seen = set()
     for i, k in enumerate(kinds):
         if k.name in seen:
@@ -174,7 +177,7 @@ def _number(value, what, key, index, fail):
     return float(value)
 
 
-def _kind(table, i, fail) -> FiberKind:
+def _kind(table, i, fail, folder) -> FiberKind:
     label = f"kind {i + 1}"
     if not isinstance(table, dict):
         fail(f"{label} is not a table", None, i)
@@ -214,12 +217,29 @@ def _kind(table, i, fail) -> FiberKind:
         if not isinstance(c, list) or len(c) != 3:
             fail(f"{label}: color is {c!r}; give [r, g, b] in [0, 1] (linear RGB)", "color", i)
         kw["color"] = tuple(_number(x, f"{label}: color", "color", i, fail) for x in c)
+    if "orientation" in table:
+        given = table["orientation"]
+        kw["orientation"] = guard(
+            "orientation", lambda: _orientation(given, label, i, fail, folder)
+        )
     # FiberKind checks each value's range; name the key that carried it.
     for key, field in (("proportion", "proportion"), ("radius", "radius"),
                        ("vertices", "n_vertices"), ("color", "color")):  # fmt: skip
         if field in kw:
             guard(key, lambda f=field: FiberKind(**{f: kw[f], "name": name}))
     return FiberKind(**kw)
+
+
+def _orientation(value, label, i, fail, folder) -> Orientation:
+    """A kind's ``orientation``: ``--orientation``'s text; a field's file is read beside the
+    recipe where its path is relative."""
+    if not isinstance(value, str):
+        fail(f"{label}: orientation is {value!r}; give its text, e.g. \"planar:z\"",
+             "orientation", i)  # fmt: skip
+    o = Orientation.parse(value)
+    if o.mode == "field" and not Path(o.field).is_absolute():
+        o = Orientation("field", field=str(folder / o.field))
+    return o
 
 
 def _crimp(value, label, i, fail) -> Crimp:

@@ -22,6 +22,7 @@ from .._util import FiberfillError, as_rng
 from ..aggregate import Aggregate, segment_pairs
 from ..kernels import material as _mk
 from ..shapes import Shape
+from .orientation import axes_stats
 from .voxel import ShapeTest
 
 __all__ = [
@@ -473,7 +474,8 @@ def stats(
     -------
     dict (JSON-serialisable)
         ``orientation`` (``tensor`` (3, 3), ``eigenvalues`` (3,) descending,
-        ``eigenvectors`` (3, 3) as rows), ``crimp`` (one entry per kind), ``length``,
+        ``eigenvectors`` (3, 3) as rows), ``axes`` (``axes_stats``: the fibers' axes
+        against the ``--orientation`` asked), ``crimp`` (one entry per kind), ``length``,
         ``contacts`` (``coordination_number``: mean number of fibers each fiber touches),
         ``fill_grid``, ``depth``, ``porosity``, ``seconds``.
 
@@ -508,6 +510,7 @@ def stats(
             "eigenvalues": w[order].tolist(),
             "eigenvectors": v[:, order].T.tolist(),
         },
+        "axes": axes_stats(agg),
     }
     t = time.perf_counter()
     angles = joint_angles(agg.points, agg.counts)

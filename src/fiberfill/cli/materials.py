@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import sys
 
+import numpy as np
+
 from .._util import FiberfillError, json_text
 
 
@@ -68,6 +70,7 @@ def run(args) -> int:
     ev = s["orientation"]["eigenvalues"]
     print(f"{args.file}: {s['fibers']} fibers, {s['segments']} segments", file=out)
     print(_line("orientation eigenvalues", " ".join(f"{v:.3f}" for v in ev)), file=out)
+    _print_axes(s["axes"], out)
     for e in s["crimp"]:
         b, t = e["bend_deg"], e["twist_deg"]
         rng_b = e.get("bend_range_deg")
@@ -113,3 +116,23 @@ def run(args) -> int:
     if args.plot:
         print(f"wrote {args.plot}", file=out)
     return 0
+
+
+def _print_axes(axes, out) -> None:
+    """The fibers' axis tensor beside the one ``--orientation`` asked for."""
+
+    def comps(t):
+        t = np.asarray(t)
+        return " ".join(f"{t[i, j]:.3f}" for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2),
+                                                       (1, 2)))  # fmt: skip
+
+    print(_line("fiber axes A11..A23", comps(axes["tensor"])), file=out)
+    asked = axes["asked"]
+    how = ", ".join(axes["modes"])
+    if asked is None:
+        why = ("set by where the fibers are" if {"field", "surface"} & {m.split(":")[0]
+               for m in axes["modes"]} else "not recorded in this file")  # fmt: skip
+        print(_line("  asked", f"{how}: {why}"), file=out)
+    else:
+        print(_line("  asked", f"{comps(asked)} ({how}; largest difference "
+                    f"{axes['max_difference']:.3f})"), file=out)  # fmt: skip

@@ -26,6 +26,7 @@ import numpy as np
 
 from .. import _core
 from .._threads import threads
+from .fit import spin_axes
 
 #: Below this many points the cheap passes (``midpoints``, ``bounds``, ``segment_hash``) run
 #: on one thread: a few nanoseconds a point, against 0.03 to 0.1 ms to start the threads.
@@ -360,7 +361,7 @@ def independent_set(which, head, nb, rank, nf):
 
 def sweep(points, mids, offsets, fibers, block_start, colour_start, mid_index, steps,
           rot_steps, margins, must_fit, reach, start, seg, fib, dat, lo, cell, dims, pad, radii,
-          gap, values, origin, h, k_moves, dirty):  # fmt: skip
+          gap, values, origin, h, k_moves, dirty, spin=None):  # fmt: skip
     """One round of moves, Gauss–Seidel: each fiber in ``fibers`` moves in turn against
     the others where they are at that moment.
 
@@ -380,7 +381,8 @@ def sweep(points, mids, offsets, fibers, block_start, colour_start, mid_index, s
     pairs within reach plus, where the fiber must fit, protrusion), then the paper's
     largest ``C = -sum sdf``. As in the paper the best move is taken even when it is worse
     than staying. A fiber that moved is flagged in ``dirty``, and so is every fiber it
-    could have touched on the way.
+    could have touched on the way. ``spin (F, 3)``, where given: a fiber with a unit row
+    turns only about that axis, its own (``kernels.fit.spin_axes``).
     """
     n = points.shape[0] if isinstance(points, np.ndarray) and points.ndim == 2 else -1
     _inplace(points, "points", _F64, (n, 3))
@@ -409,7 +411,8 @@ def sweep(points, mids, offsets, fibers, block_start, colour_start, mid_index, s
     moves = np.zeros(fibers.shape[0], np.int64)
     _core.contact_sweep(points, mids, offsets, fibers, block_start, colour_start, mid_index,
                         steps, rot_steps, margins, must_fit, reach, *hsh, radii, float(gap),
-                        values, origin, h, int(k_moves), dirty, moves, SERIAL_VERTICES,
+                        values, origin, h, int(k_moves), spin_axes(spin, nf), dirty, moves,
+                        SERIAL_VERTICES,
                         _threads_for(n, SERIAL_VERTICES))  # fmt: skip
     return moves
 
@@ -440,7 +443,7 @@ def protrusion(points, offsets, which, margins, values, origin, h):
 
 def relax_step(points, out, offsets, mid_index, which, mids, start, seg, fib, dat, lo, cell,
                dims, pad, radii, scale, gap, extra, margins, must_fit, values, origin, h, cap,
-               damping, depth, touched, hit):  # fmt: skip
+               damping, depth, touched, hit, spin=None):  # fmt: skip
     """One collective rigid step of the fibers ``which`` (Jacobi: all against the same
     positions ``points``; each writes only its own vertices of ``out``).
 
@@ -455,7 +458,9 @@ def relax_step(points, out, offsets, mid_index, which, mids, start, seg, fib, da
     counted without ``extra``, i.e. whether it really overlaps or sticks out. ``hit``
     flags every fiber in a contact (both of its fibers; only ever set to True, so that
     threads that set one flag agree): the fibers the next step needs to look at.
-    ``out``, ``depth``, ``touched`` and ``hit`` are written in place.
+    ``out``, ``depth``, ``touched`` and ``hit`` are written in place. A fiber with a unit
+    row of ``spin (F, 3)`` turns only about that axis (its own): the step's rotation is
+    projected on it.
     """
     points = _rows(points, "points")
     n = points.shape[0]
@@ -479,5 +484,6 @@ def relax_step(points, out, offsets, mid_index, which, mids, start, seg, fib, da
     _inplace(hit, "hit", _BOOL, (nf,))
     _core.contact_relax_step(points, out, offsets, mid_index, which, mids, *hsh, radii,
                              float(scale), float(gap), float(extra), margins, must_fit, values,
-                             origin, h, cap, float(damping), depth, touched, hit,
+                             origin, h, cap, float(damping), spin_axes(spin, nf), depth,
+                             touched, hit,
                              SERIAL_VERTICES, _threads_for(n, SERIAL_VERTICES))  # fmt: skip

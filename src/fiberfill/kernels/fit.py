@@ -120,6 +120,18 @@ def _mids(mids, offsets, fibers, what="mids"):
     return mids
 
 
+def spin_axes(spin, nf):
+    """The fibers' own axes ``(F, 3)`` float64 for the turns of a search (each row a unit
+    vector, or zero: that fiber turns freely), or ``(0, 3)`` for None (every fiber free)."""
+    if spin is None:
+        return np.zeros((0, 3))
+    spin = _floats(spin, (nf, 3), "spin")
+    norm = np.linalg.norm(spin, axis=1)
+    if not (np.isfinite(norm).all() and ((norm == 0) | (np.abs(norm - 1) < 1e-6)).all()):
+        raise ValueError("spin rows must be unit vectors (or zero: free)")
+    return spin
+
+
 def _out_rows(out, shape, what):
     """An output array written in place: float64, C-contiguous, writeable, ``shape``."""
     if (not isinstance(out, np.ndarray) or out.dtype != np.float64 or out.shape != shape
@@ -165,7 +177,7 @@ def fiber_worst(values, origin, h, points, offsets, margins, near=-1.0, pick=Non
 
 
 def fit_fibers(points, offsets, which, mids, steps, rot_steps, margins, values, origin, h,
-               max_moves, levels, hist):  # fmt: skip
+               max_moves, levels, hist, spin=None):  # fmt: skip
     """Fit the fibers listed in ``which``, each one independently, on ``threads()``
     threads: the greedy 12-move search of paper §3.2.2, once per entry of ``levels``
     (step multipliers, coarse to fine; ``[1.0]`` is the paper's search).
@@ -182,6 +194,9 @@ def fit_fibers(points, offsets, which, mids, steps, rot_steps, margins, values, 
     ``max_moves`` moves a fiber. Returns ``moves (len(which),) int64`` and
     ``status (len(which),) int8`` (0 fits, 1 stopped on a repeated pose, 2 hit the cap);
     ``hist (len(which), H) int32`` receives the inside count after each move (H may be 0).
+    ``spin (F, 3)``, where given: a fiber whose row is a unit vector keeps its orientation,
+    turning only about that axis, its own (two turns instead of six); a zero row turns
+    freely.
     """
     rows = (points.shape[0], 3) if isinstance(points, np.ndarray) and points.ndim == 2 else ("V", 3)
     _out_rows(points, rows, "points")  # updated in place: no conversion
@@ -204,10 +219,11 @@ def fit_fibers(points, offsets, which, mids, steps, rot_steps, margins, values, 
             or not hist.flags.writeable):  # fmt: skip
         got = f"{hist.dtype} {hist.shape}" if isinstance(hist, np.ndarray) else type(hist).__name__
         raise ValueError(f"hist is {got}; a writeable C-contiguous int32 ({m}, H) is required")
+    spin = spin_axes(spin, nf)
     moves = np.zeros(m, np.int64)
     status = np.zeros(m, np.int8)
     _core.fit_fibers(points, offsets, which, mids, steps, rot_steps, margins, values, origin, h,
-                     int(max_moves), levels, hist, moves, status, threads())  # fmt: skip
+                     int(max_moves), levels, hist, spin, moves, status, threads())  # fmt: skip
     return moves, status
 
 

@@ -25,6 +25,12 @@ def _kind_field(name):
     return read
 
 
+def _kind_orientation():
+    from ..crimp import FiberKind
+
+    return FiberKind().orientation.text
+
+
 def _dataclass_default(module, cls, name):
     def read():
         import importlib
@@ -115,9 +121,17 @@ ALL = [
             default=_kind_field("n_vertices"), studio=True),
     Setting("radius", ("--radius",), "number", "fiber radius for export, render and --no-overlap",
             "fibers", unit="shape units", low=0, default=_kind_field("radius"), studio=True),
+    Setting("orientation", ("--orientation",), "text", "how the fibers' axes are drawn "
+            "(beyond the paper; docs/materials.md): isotropic, planar[:AXIS], "
+            "axis:AXIS[:SPREAD_DEG], beta:B[:AXIS], tensor:A11,A22,A33[,A12,A13,A23], "
+            "field:FILE.npy (a .json of bounds beside it) or surface; AXIS is x, y, z, long "
+            "(the shape's longest axis) or a unit vector a,b,c. The fit then turns each fiber "
+            "only about its own axis", "fibers", default=_kind_orientation, metavar="MODE",
+            studio=True),
     Setting("recipe", ("--recipe",), "file", "a mixture of fiber kinds: a TOML recipe file or a "
             "shipped recipe name (see `fiberfill recipes`); replaces the crimp, length, vertex "
-            "and radius options", "fibers", replaces=_KIND, studio=True),
+            "and radius options (not --orientation, which then applies to every kind)", "fibers",
+            replaces=_KIND, studio=True),
     # fill: contact and count
     Setting("no_overlap", ("--no-overlap",), "flag", "move fibers until no two are closer than "
             "the sum of their radii (+ --gap)", "contact and count", studio=True),
@@ -302,4 +316,13 @@ GROUP_TITLES = {
 }
 #: The keys of a recipe's ``[[kind]]``: the fiber settings a recipe may set, its name, its
 #: share of the fibers and its colour.
-RECIPE_KIND_KEYS = ("name", "proportion", "crimp", "length", "vertices", "radius", "color")
+RECIPE_KIND_KEYS = (
+    "name",
+    "proportion",
+    "crimp",
+    "length",
+    "vertices",
+    "radius",
+    "color",
+    "orientation",
+)
