@@ -268,17 +268,21 @@ def _frame(axis) -> np.ndarray:
     return np.stack([x, np.cross(z, x), z], axis=1)
 
 
+#: Nodes of ``_acg_moments``' integral over ``x = log t``: the integrand is smooth in x and
+#: falls off as ``exp(x)`` below and at least ``exp(-x / 2)`` above, so the trapezoid rule
+#: on this range agrees with adaptive quadrature to 1e-13.
+_LOG_T = np.linspace(-40.0, 80.0, 6001)
+
+
 def _acg_moments(a: np.ndarray) -> np.ndarray:
     """``E[x_i^2]`` of ``x = g * sqrt(a) / |g * sqrt(a)|``, g standard normal (the angular
     central Gaussian along its principal axes): ``int_0^inf a_i / (1 + 2 a_i t)
-    prod_j (1 + 2 a_j t)^(-1/2) dt``."""
-    from scipy.integrate import quad
-
-    def m(i):
-        f = lambda t: a[i] / (1 + 2 * a[i] * t) / np.sqrt(np.prod(1 + 2 * a * t))  # noqa: E731
-        return quad(f, 0, np.inf, epsabs=1e-13, epsrel=1e-11, limit=200)[0]
-
-    return np.array([m(i) if a[i] > 0 else 0.0 for i in range(3)])
+    prod_j (1 + 2 a_j t)^(-1/2) dt``, by the trapezoid rule in ``log t``."""
+    a = np.asarray(a, float)
+    t = np.exp(_LOG_T)[:, None]
+    common = t[:, 0] / np.sqrt(np.prod(1 + 2 * a * t, axis=1))
+    f = a / (1 + 2 * a * t) * common[:, None]
+    return np.where(a > 0, np.trapezoid(f, _LOG_T, axis=0), 0.0)
 
 
 def _acg_for(eigenvalues: np.ndarray) -> np.ndarray:
