@@ -15,6 +15,9 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+from scipy import ndimage
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 MESHES = ROOT.parent / "shared" / "meshes"
@@ -88,3 +91,45 @@ def table(header: list[str], rows: list[list]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in rows]
     return "\n".join(lines)
+
+
+def image_orientation_tensor(solid, *, sigma: float = 1.0, rho: float = 3.0):
+    """The second-order orientation tensor of the fiber axes in a binary voxel image.
+
+    The gradient structure tensor: with ``g = grad(G_sigma * I)`` the gradient of the
+    image ``I`` (1 solid, 0 void) smoothed by a Gaussian of ``sigma`` voxels, and
+    ``J = G_rho * (g g^T)`` its outer product averaged by a Gaussian of ``rho`` voxels
+    (about a fiber radius, so that the window spans the fiber's cross-section), the
+    surface normals of a fiber lie across its axis: ``J``'s eigenvector ``a`` of the
+    smallest eigenvalue is the local fiber axis. The tensor is ``A = mean(a a^T)`` over
+    the solid voxels, so each fiber counts by its voxel volume (overlaps once), as the
+    aggregate's own tensor counts by length. ``trace(A) = 1``; one cylinder along x gives
+    ``diag(1, 0, 0)``, random directions on the sphere ``I / 3``.
+
+    Parameters
+    ----------
+    solid : (nx, ny, nz) bool
+        True on the fiber voxels, axes in the order of ``A``'s rows.
+    sigma, rho : float
+        Gradient and window scales, in voxels.
+
+    Returns
+    -------
+    A : (3, 3) float64
+
+    Examples
+    --------
+    >>> x, y, z = np.indices((48, 48, 48)) - 23.5
+    >>> np.round(image_orientation_tensor(y**2 + z**2 <= 9), 2)[0, 0]
+    1.0
+    """
+    f = np.asarray(solid, np.float32)
+    mask = np.asarray(solid, bool)
+    g = [ndimage.gaussian_filter(f, sigma, order=[int(i == k) for i in range(3)]) for k in range(3)]
+    J = np.empty((np.count_nonzero(mask), 3, 3))
+    for i in range(3):
+        for k in range(i, 3):
+            J[:, i, k] = J[:, k, i] = ndimage.gaussian_filter(g[i] * g[k], rho)[mask]
+    del g
+    axes = np.linalg.eigh(J)[1][:, :, 0]  # eigenvalues ascending: the axis is the first
+    return axes.T @ axes / max(len(axes), 1)
