@@ -14,7 +14,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ORDER = (
     "fit core outline command paper baselines scaling fit_params sdf io render contact packing "
-    "batch looks alembic materials studio"
+    "batch looks alembic materials porespy studio"
 ).split()
 
 INTRO = """# fiberfill benchmarks
