@@ -202,14 +202,15 @@ def validation(rho: float) -> list[str]:
 
 def porespy_rows(a, setting, phi_max, theta_max) -> list[str]:
     """porespy's image of one setting: its analysed tensor, porosity and median time."""
-    med, _, solid = timed(
+    med, times, solid = timed(
         lambda: porespy_image(a.size, a.radius, a.length, a.porosity, phi_max, theta_max),
         a.repeats,
     )
     A = image_orientation_tensor(solid, rho=a.radius)
     law = porespy_law(phi_max, theta_max)
     asked = f"phi_max {phi_max}, theta_max {theta_max}"
-    return [_row(setting, "porespy", asked, law, A, f"{1 - solid.mean():.3f}", f"{med:.2f}")]
+    return [_row(setting, "porespy", asked, law, A, f"{1 - solid.mean():.3f}",
+                 f"{med:.2f} (min {min(times):.2f})")]  # fmt: skip
 
 
 def fiberfill_rows(a, cube: Path, tmp: Path, setting, mode, oriented) -> list[str]:
@@ -228,7 +229,8 @@ def fiberfill_rows(a, cube: Path, tmp: Path, setting, mode, oriented) -> list[st
     vox = timed(lambda: voxelize(agg, CUBE / a.size, shape=shape), 1)[0]
     solid = fiberfill_image(tmp, a.size)
     A = image_orientation_tensor(solid, rho=a.radius)
-    secs = (f"{np.median(walls):.2f} (fill {rec['measures']['total_seconds']:.2f}, "
+    secs = (f"{np.median(walls):.2f} (min {min(walls):.2f}; "
+            f"fill {rec['measures']['total_seconds']:.2f}, "
             f"voxelise {vox:.2f})")  # fmt: skip
     asked = f"`--orientation {mode}`" if oriented else "(default: isotropic)"
     asked += f", {agg.n_fibers} fibers"
@@ -309,14 +311,14 @@ def body(a, rows, missing, load) -> str:
         *HEAD,
         *rows,
         "",
-        "Time: porespy's call, median of "
-        f"{a.repeats} after a warm-up run that compiles its numba kernel; fiberfill's "
-        f"whole `fiberfill fill` command (start-up, the cube's grid from the cache, fill, "
-        f"voxel image, files), median of {a.repeats} after a warm-up, with the fill "
-        "(grid + fill, its `--json`) and a voxelise of the same aggregate in-process "
-        f"(`voxelize(agg, {h:g}, shape=cube)`) in brackets. Both use the machine's cores "
-        f"(porespy through numba, fiberfill's kernel threads); numpy {np.__version__}, "
-        f"scipy {scipy.__version__}. A shared machine: the 1-minute load average was "
+        f"Time: median (and minimum) of {a.repeats} runs after a warm-up. porespy: its "
+        "call (the warm-up compiles its numba kernel). fiberfill: the whole `fiberfill "
+        "fill` command (start-up, the cube's grid from the cache, fill, voxel image, "
+        "files), and in brackets the fill (grid + fill, its `--json`) and a voxelise of "
+        f"the same aggregate in-process (`voxelize(agg, {h:g}, shape=cube)`). Both use "
+        "the machine's cores (porespy through numba, fiberfill's kernel threads); numpy "
+        f"{np.__version__}, "
+        f"scipy {scipy.__version__}. The machine is shared: its 1-minute load average was "
         f"{load[0]:.1f} at the start and {load[1]:.1f} at the end.",
         "",
         "Check of the analysis: single cylinders of radius 3 in 64^3 voxels (exact: "
