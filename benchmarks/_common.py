@@ -120,7 +120,7 @@ def image_orientation_tensor(solid, *, sigma: float = 1.0, rho: float = 3.0):
     Examples
     --------
     >>> x, y, z = np.indices((48, 48, 48)) - 23.5
-    >>> np.round(image_orientation_tensor(y**2 + z**2 <= 9), 2)[0, 0]
+    >>> float(np.round(image_orientation_tensor(y**2 + z**2 <= 9)[0, 0], 2))
     1.0
     """
     f = np.asarray(solid, np.float32)
