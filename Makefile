@@ -63,8 +63,8 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks scripts
+	$(BIN)/ruff format --check src tests benchmarks scripts
 
 # Blender as a Python module (bpy 5.0 is built for Python 3.11 and numpy < 2), in a venv of
 # its own: tests/test_blender.py runs the extension in it and skips when it is absent.

@@ -13,8 +13,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ORDER = (
-    "fit core outline command paper baselines scaling fit_params sdf io render contact packing "
-    "batch looks alembic materials porespy studio"
+    "fit core warm_fill outline command paper baselines scaling fit_params sdf io render contact "
+    "packing batch looks alembic materials orientation porespy studio"
 ).split()
 
 INTRO = """# fiberfill benchmarks

@@ -13,7 +13,11 @@ closed parts, filled with ``--part-recipes house-dust,wool-tuft``.
 Writes the images and their captions in ``docs/gallery/captions.json`` / ``README.md``
 (the format of ``scripts/gallery.py``).
 
-Usage: ``python scripts/gallery_materials.py`` (about a minute on 2 cores).
+``wool_lock.jpg``: the wool-lock recipe beside the same fibers drawn isotropically, in the
+studio look (Mitsuba).
+
+Usage: ``python scripts/gallery_materials.py`` (a few minutes on 2 cores), or
+``python scripts/gallery_materials.py wool-lock`` for that image alone.
 """
 
 from __future__ import annotations
@@ -26,10 +30,10 @@ from pathlib import Path
 import numpy as np
 
 import fiberfill as ff
+from fiberfill.beyond.stats import depth_profile
 from fiberfill.render import preview_image
 from fiberfill.render.material_plots import _depth_panel
 from fiberfill.render.plots import _pyplot, _save
-from fiberfill.stats import depth_profile
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "gallery"
@@ -129,7 +133,7 @@ def two_parts():
 
     import trimesh
 
-    from fiberfill.parts import fill_parts
+    from fiberfill.beyond.parts import fill_parts
 
     a = ff.load_mesh(MESH.parent / "stanford-bunny-closed-3k.off", scale_to=50)
     b = ff.load_mesh(MESH.parent / "spot.obj", scale_to=45)
@@ -185,6 +189,50 @@ def two_parts():
     print(f"wrote {OUT / 'two_part_mixture.png'} ({agg.n_fibers} fibers, {seconds:.1f} s)")
 
 
+def wool_lock(width=560, height=400, samples=32, count=1500):
+    """``wool_lock.jpg``: the wool-lock recipe (combed along the shape's long axis) beside
+    the same fibers drawn isotropically, in the studio look."""
+    import dataclasses
+
+    from PIL import Image
+
+    from fiberfill.beyond.orientation import axis_tensor, fiber_axes
+    from fiberfill.render.look_render import render_look
+
+    shape = ff.builtin("ellipsoid")
+    kinds = ff.load_recipe("wool-lock").kinds
+    panels, rows, seconds = [], [], 0.0
+    tuft = [dataclasses.replace(k, orientation="isotropic") for k in kinds]
+    for label, ks in (("wool-lock (axis:long:8)", kinds), ("the same fibers, isotropic", tuft)):
+        agg = ff.fill(shape, count, kinds=ks, rng=SEED, measures="none")
+        a = axis_tensor(fiber_axes(agg.points, agg.counts), agg.lengths)
+        result = render_look(agg, "studio", width=width, height=height, samples=samples)
+        seconds += result.seconds
+        panels.append(result.image)
+        diag = f"{a[0, 0]:.2f} {a[1, 1]:.2f} {a[2, 2]:.2f}"
+        rows.append({"panel": "left" if not rows else "right", "what": label,
+                     "axis tensor A11 A22 A33": diag})  # fmt: skip
+    name = "wool_lock.jpg"
+    Image.fromarray(np.concatenate(panels, axis=1)).save(OUT / name, quality=90, optimize=True)
+    _caption(name, {
+        "title": "Orientation: a combed wool lock beside a random tuft of the same fibers "
+                 "(beyond the paper)",
+        "panels": rows,
+        "note": f"`fiberfill fill builtin:ellipsoid --recipe wool-lock -n {count} --seed "
+                f"{SEED} -o lock.npz` (left) and the same with `--orientation isotropic` "
+                f"(right), each `fiberfill render ... --look studio --width {width} --height "
+                f"{height} --samples {samples}`; Mitsuba `{result.variant}`, {seconds:.0f} s "
+                "for both on the shared 2-core machine. The recipe's fibers (t1j and t1e "
+                "crimp, 15-40 long) keep their axes within 8 degrees of the ellipsoid's long "
+                "axis through the fit. Made by `scripts/gallery_materials.py`.",
+    })  # fmt: skip
+    print(f"wrote {OUT / name} ({seconds:.1f} s)")
+
+
 if __name__ == "__main__":
+    if sys.argv[1:] == ["wool-lock"]:
+        wool_lock()
+        sys.exit()
     main()
     two_parts()
+    wool_lock()

@@ -22,7 +22,7 @@ SHAPE = ff.Sphere(radius=10.0)
 
 def test_shipped_recipes_parse():
     names = recipe_names()
-    assert {"house-dust", "cotton-ball", "wool-tuft", "hair-clump"} <= set(names)
+    assert {"house-dust", "cotton-ball", "wool-tuft", "wool-lock", "hair-clump"} <= set(names)
     for name in names:
         r = load_recipe(name)
         assert r.kinds and r.description

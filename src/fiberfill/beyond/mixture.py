@@ -25,8 +25,8 @@ A recipe names one or more ``[[kind]]`` tables; each becomes a ``FiberKind``::
                                      # file is read beside the recipe
 
 Recipes shipped with fiberfill live in ``fiberfill/recipes/`` and are named by their file
-stem (``house-dust``, ``cotton-ball``, ``wool-tuft``, ``hair-clump``). Every error names
-the file and the line of the offending key.
+stem (``house-dust``, ``cotton-ball``, ``wool-tuft``, ``wool-lock``, ``hair-clump``). Every
+error names the file and the line of the offending key.
 """
 
 from __future__ import annotations
