@@ -212,7 +212,8 @@ def main(zip_path, mesh_path, abc_path, out_path):
     bpy.ops.wm.obj_import(filepath=mesh_path)
     mesh = bpy.context.selected_objects[0]
     t = time.perf_counter()
-    obj = fb.fill_object(mesh, count=150, vertices=12, resolution=48, seed=4)
+    obj = fb.fill_object(mesh, count=150, vertices=12, resolution=48, seed=4,
+                         orientation="axis:z:20")  # fmt: skip
     facts["mesh"] = {"seconds": time.perf_counter() - t, "objects": len(fibers_of(mesh))}
     f = curves_facts(obj)
     facts["mesh"].update({k: v for k, v in f.items() if k != "_points"})
@@ -221,7 +222,8 @@ def main(zip_path, mesh_path, abc_path, out_path):
     # The same fill through the API, from the same evaluated mesh: the same fibers (as the
     # float32 positions Blender's curves keep).
     shape = fb.mesh_shape(mesh)
-    kwargs = fb.fill_arguments(shape.bounds, count=150, vertices=12, resolution=48, seed=4)
+    kwargs = fb.fill_arguments(shape.bounds, count=150, vertices=12, resolution=48, seed=4,
+                               orientation="axis:z:20")  # fmt: skip
     api = fiberfill.fill(shape, **kwargs)
     facts["mesh"]["same_as_api"] = bool(
         np.array_equal(np.asarray(api.points, np.float32), np.asarray(f["_points"], np.float32))

@@ -1,8 +1,9 @@
-"""Every front-end that fills gives the same fibers for the same settings, for every kind of
-shape: each analytic built-in, the shipped mesh, a mesh file of each suffix and a point
-cloud with normals. The API, the CLI, the studio's export endpoint and a batch on a real
-Dask scheduler whose workers run in another folder are compared bit for bit (Blender's
-``fill_object`` is compared with the CLI in tests/test_blender.py, in real bpy)."""
+"""Every front-end that fills gives the same fibers for the same settings (an orientation
+distribution among them), for every kind of shape: each analytic built-in, the shipped
+mesh, a mesh file of each suffix and a point cloud with normals. The API, the CLI, the
+studio's export endpoint and a batch on a real Dask scheduler whose workers run in another
+folder are compared bit for bit (Blender's ``fill_object`` is compared with the CLI in
+tests/test_blender.py, in real bpy)."""
 
 from __future__ import annotations
 
@@ -24,7 +25,8 @@ else:
     _NO_DASK = None
 
 #: The settings every front-end gets: small, so that the matrix costs seconds.
-SETTINGS = {"count": 40, "length": 3.0, "resolution": 24, "seed": 5, "measures": "none"}
+SETTINGS = {"count": 40, "length": 3.0, "resolution": 24, "seed": 5, "measures": "none",
+            "orientation": "beta:0.5:x"}  # fmt: skip
 BUILTINS = ["blob", "sphere", "ellipsoid", "box", "torus", "capsule", "spot"]
 MESH_SUFFIXES = [".obj", ".ply", ".stl", ".off", ".glb"]
 
@@ -49,7 +51,8 @@ CASES = [f"builtin-{b}" for b in BUILTINS] + [f"mesh{s}" for s in MESH_SUFFIXES]
 def _api(spec):
     s = SETTINGS
     return ff.fill(ff.shape_from_spec(spec), s["count"], length=s["length"],
-                   resolution=s["resolution"], rng=s["seed"], measures=s["measures"])  # fmt: skip
+                   resolution=s["resolution"], rng=s["seed"], measures=s["measures"],
+                   orientation=s["orientation"])  # fmt: skip
 
 
 def _argv():

@@ -282,7 +282,9 @@ def _acg_moments(a: np.ndarray) -> np.ndarray:
     t = np.exp(_LOG_T)[:, None]
     common = t[:, 0] / np.sqrt(np.prod(1 + 2 * a * t, axis=1))
     f = a / (1 + 2 * a * t) * common[:, None]
-    return np.where(a > 0, np.trapezoid(f, _LOG_T, axis=0), 0.0)
+    dx = _LOG_T[1] - _LOG_T[0]  # the trapezoid rule by hand: numpy < 2 (Blender's) has no
+    total = dx * (f.sum(axis=0) - 0.5 * (f[0] + f[-1]))  # np.trapezoid
+    return np.where(a > 0, total, 0.0)
 
 
 def _acg_for(eigenvalues: np.ndarray) -> np.ndarray:

@@ -101,6 +101,7 @@ def fill_arguments(
     fuzz: tuple[float, float] | None = None,
     recipe: str | None = None,
     resolution: int | None = None,
+    orientation: str | None = None,
 ) -> dict:
     """Keyword arguments of ``fiberfill.fill`` for a shape of these bounds.
 
@@ -117,8 +118,8 @@ def fill_arguments(
     crimp, phi, theta
         A crimp preset name, or twist (phi) and bend (theta) ranges in degrees.
     length : float or (min, max)
-    radius, vertices, seed, no_overlap, fuzz, recipe, resolution
-        As ``fiberfill fill``'s options.
+    radius, vertices, seed, no_overlap, fuzz, recipe, resolution, orientation
+        As ``fiberfill fill``'s options (``orientation`` applies to a recipe's kinds too).
 
     Returns
     -------
@@ -132,6 +133,8 @@ def fill_arguments(
     side = largest_side(bounds)
     auto_length, auto_radius = relative_sizes(side)
     kwargs = {"rng": seed, "no_overlap": bool(no_overlap), "fuzz": fuzz}
+    if orientation:
+        kwargs["orientation"] = orientation
     if resolution is not None:
         kwargs["resolution"] = int(resolution)
     if fill_fraction is not None:
@@ -254,7 +257,7 @@ def fill_object(
         ``progress(stage, fraction)``, as ``fiberfill.fill``'s.
     **settings
         ``fill_arguments``' keywords: count or fill_fraction, crimp or phi/theta, length,
-        radius, vertices, seed, no_overlap, fuzz, recipe, resolution.
+        radius, vertices, seed, no_overlap, fuzz, recipe, resolution, orientation.
 
     Returns
     -------

@@ -100,6 +100,7 @@ class FiberfillSettings(bpy.types.PropertyGroup):
         update=_live_update,
     )
     vertices: bpy.props.IntProperty(**blender_property("vertices"), update=_live_update)
+    orientation: bpy.props.StringProperty(**blender_property("orientation"), update=_live_update)
     count_mode: bpy.props.EnumProperty(
         name="Amount",
         items=[
@@ -176,6 +177,7 @@ def settings_arguments(settings, bounds) -> dict:
         fuzz=(settings.fuzz_share, settings.fuzz_depth) if settings.fuzz_share > 0 else None,
         recipe=recipe,
         resolution=settings.resolution,
+        orientation=settings.orientation.strip() or None,
     )
 
 
@@ -294,6 +296,7 @@ class VIEW3D_PT_fiberfill(bpy.types.Panel):
         col.prop(s, "length_max")
         col.prop(s, "radius")
         col.prop(s, "vertices")
+        layout.prop(s, "orientation")
         layout.prop(s, "count_mode", expand=True)
         layout.prop(s, "count" if s.count_mode == "COUNT" else "fill_fraction")
         layout.prop(s, "seed")
