@@ -310,3 +310,51 @@ def contact_protrusion(values, origin, h, points, counts, margins, which):
     off = np.concatenate([[0], np.cumsum(counts)])
     d = trilinear(values, origin, h, points)
     return np.array([np.maximum(0.0, d[off[f] : off[f + 1]] + margins[f]).sum() for f in which])
+
+
+def joint_angles(x):
+    """The bend ``theta[j]`` at each inner vertex j (1 to n - 2: the angle between the
+    segments into and out of it) and the twist ``psi[j]`` (1 to n - 3: the signed dihedral
+    angle between the planes of the bends at j and j + 1) of a polyline ``x (n, 3)``;
+    the other entries 0."""
+    n = len(x)
+    e = np.diff(x, axis=0)
+    theta, psi = np.zeros(n), np.zeros(n)
+    for j in range(1, n - 1):
+        a, b = e[j - 1], e[j]
+        theta[j] = np.arctan2(np.linalg.norm(np.cross(a, b)), a @ b)
+    for j in range(1, n - 2):
+        b1, b2, b3 = e[j - 1], e[j], e[j + 1]
+        n1, n2 = np.cross(b1, b2), np.cross(b2, b3)
+        m = np.cross(n1, b2 / np.linalg.norm(b2))
+        psi[j] = np.arctan2(m @ n2, n1 @ n2)
+    return theta, psi
+
+
+def flex_energy(x, rest, k_bend, k_twist):
+    """The elastic energy of polyline ``x`` against its rest shape ``rest`` (both (n, 3)):
+    ``k_bend sum_j (theta_j - rest theta_j)^2 + k_twist sum_j w_j d(psi_j)^2`` with
+    ``d`` the twist's difference wrapped to (-pi, pi] and ``w_j = sin(rest theta_j)
+    sin(rest theta_{j+1})`` (a straight rest has no bending plane and no twist)."""
+    th, ps = joint_angles(x)
+    th0, ps0 = joint_angles(rest)
+    n = len(x)
+    e = k_bend * sum((th[j] - th0[j]) ** 2 for j in range(1, n - 1))
+    for j in range(1, n - 2):
+        w = np.sin(th0[j]) * np.sin(th0[j + 1])
+        d = (ps[j] - ps0[j] + np.pi) % (2 * np.pi) - np.pi
+        e += k_twist * w * d * d
+    return e
+
+
+def flex_gradient(x, rest, k_bend, k_twist, h=1e-6):
+    """``flex_energy``'s gradient ``(n, 3)`` by central differences."""
+    g = np.zeros_like(x)
+    for i in range(len(x)):
+        for k in range(3):
+            up, down = x.copy(), x.copy()
+            up[i, k] += h
+            down[i, k] -= h
+            g[i, k] = (flex_energy(up, rest, k_bend, k_twist)
+                       - flex_energy(down, rest, k_bend, k_twist)) / (2 * h)  # fmt: skip
+    return g

@@ -1,0 +1,78 @@
+"""The kernels of the flexible relaxation (``beyond/flex.py``): checked arguments in,
+outputs allocated here, the compiled ``fiberfill._core.flex_*`` called with the GIL
+released. ``tests/reference.py`` holds the plain energy (``flex_energy``) the tests
+compare them with.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import _core
+from .._threads import threads
+from .contact import _F64, _hash, _inplace, _offsets, _rows, _vec
+from .fit import _grid_args
+
+
+def flex_rest(points, offsets):
+    """The rest angles of each fiber of ``points (V, 3)``: ``(theta, psi, w)``, each
+    ``(V,)`` indexed by vertex: the bend at each inner vertex, the twist between the bends
+    at j and j + 1 (at j), and the twist's weight ``sin(theta_j) sin(theta_{j+1})``; 0 at
+    the vertices that have none."""
+    points = _rows(points, "points")
+    offsets, _, _ = _offsets(offsets, points.shape[0])
+    n = points.shape[0]
+    theta, psi, w = np.empty(n), np.empty(n), np.empty(n)
+    _core.flex_rest(points, offsets, theta, psi, w, threads())
+    return theta, psi, w
+
+
+def flex_energy(points, offsets, rest, k_bend, k_twist):
+    """Each fiber's elastic energy ``(F,)`` against ``rest`` (``flex_rest``'s output) and its
+    gradient ``(V, 3)``: ``k_bend sum (theta - rest)^2 + k_twist sum w wrap(psi - rest)^2``."""
+    points = _rows(points, "points")
+    offsets, nf, _ = _offsets(offsets, points.shape[0])
+    theta, psi, w = (_vec(r, name, points.shape[0]) for r, name in zip(rest, ("theta", "psi", "w")))
+    energy = np.empty(nf)
+    grad = np.empty_like(points)
+    _core.flex_energy(points, offsets, theta, psi, w, float(k_bend), float(k_twist), energy, grad,
+                      threads())  # fmt: skip
+    return energy, grad
+
+
+def flex_step(points, prev, out, offsets, mids, start, seg, fib, dat, lo, cell, dims, pad, radii,
+              gap, contacts, margins, values, origin, h, rest, seg_len, k_bend, k_twist, gravity,
+              eta, beta, sweeps):  # fmt: skip
+    """One step of every fiber (Jacobi: each reads the snapshot ``points`` and writes only
+    its own vertices of ``out``): the heavy-ball step ``beta (x - prev) - eta[f] grad``
+    of the elastic energy against ``rest``, the contacts with the other fibers of the
+    snapshot's hash (where ``contacts``: ``(depth / r)^2`` a pair of segments closer than
+    ``r_f + r_g + gap``) and gravity (``gravity (3,)`` over the radius, a vertex), at most
+    half a radius a vertex; then the segments kept at ``seg_len[f]`` (``sweeps`` sweeps)
+    and the vertices inside by ``margins[f]``, by turns. Returns ``(energy, depth,
+    protrusion, moved)``, each ``(F,)``: the elastic energy before the step, the deepest
+    contact, the largest ``sdf + margin`` after it and the largest move of a vertex."""
+    points = _rows(points, "points")
+    n = points.shape[0]
+    prev = _rows(prev, "prev", n)
+    _inplace(out, "out", _F64, (n, 3))
+    if np.may_share_memory(out, points) or np.may_share_memory(out, prev):
+        raise ValueError("out must not share memory with points or prev")
+    offsets, nf, _ = _offsets(offsets, n)
+    mids = _rows(mids, "mids", n)
+    hsh = _hash(start, seg, fib, dat, lo, cell, dims, pad, n, nf)
+    radii = _vec(radii, "radii", nf)
+    if nf and radii.min() <= 0:
+        raise ValueError("flexible fibers need radii > 0")
+    margins = _vec(margins, "margins", nf)
+    values, origin, h = _grid_args(values, origin, h)
+    theta, psi, w = (_vec(r, name, n) for r, name in zip(rest, ("theta", "psi", "w")))
+    seg_len = _vec(seg_len, "seg_len", nf)
+    gravity = _vec(gravity, "gravity", 3)
+    eta = _vec(eta, "eta", nf)
+    outs = [np.empty(nf) for _ in range(4)]
+    _core.flex_step(points, prev, out, offsets, mids, *hsh, radii, float(gap), bool(contacts),
+                    margins, values, origin, h, theta, psi, w, seg_len, float(k_bend),
+                    float(k_twist), gravity, eta, float(beta), int(sweeps), *outs,
+                    threads())  # fmt: skip
+    return tuple(outs)
