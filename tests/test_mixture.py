@@ -70,7 +70,8 @@ def test_recipe_values():
         (4, "proportion = -3", ["line 4", "proportion"]),
         (6, "length = [5.0, 2.0]", ["line 6", "length"]),
         (6, "lenght = 4.0", ["line 6", "unknown key 'lenght'"]),
-        (15, "length = { mean = 3.0 }", ["line 15", "unknown key", "mean"]),
+        (15, "length = { average = 3.0 }", ["line 15", "unknown key", "average"]),
+        (15, "length = { mean = 3.0 }", ["line 15", "no distribution", "sd"]),
         (14, "crimp = { phi = [0, 36, 1] }", ["line 14", "crimp phi"]),
     ],
 )

@@ -17,6 +17,7 @@ and phi give a helix.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -24,8 +25,18 @@ import numpy as np
 
 from ._util import MAX_RADIUS, FiberfillError, as_rng
 from .kernels import fit as _kernels
+from .sizes import MAX_SIGMA, Sizes
 
-__all__ = ["Crimp", "Lengths", "FiberKind", "PRESETS", "preset", "crimped_fibers", "split_count"]
+__all__ = [
+    "Crimp",
+    "Lengths",
+    "FiberKind",
+    "PRESETS",
+    "preset",
+    "crimped_fibers",
+    "split_count",
+    "MAX_SIGMA",
+]
 
 
 @dataclass(frozen=True)
@@ -119,96 +130,11 @@ def preset(name: str) -> Crimp:
         ) from None
 
 
-#: The widest log-normal length spread: beyond it exp(sigma^2 / 2) overflows for nothing.
-MAX_SIGMA = 10.0
 #: The largest relative share of a kind; keeps the sum over kinds finite.
 MAX_PROPORTION = 1e9
 
-
-@dataclass(frozen=True)
-class Lengths:
-    """A distribution of fiber lengths.
-
-    ``kind`` is ``"constant"`` (``a``), ``"uniform"`` (between ``a`` and ``b``), or
-    ``"lognormal"`` (median ``a``, log-space standard deviation ``b``, clipped to
-    ``[lo, hi]`` when given). Real staple fibers have roughly log-normal lengths.
-    """
-
-    kind: str = "constant"
-    a: float = 10.0
-    b: float = 0.0
-    lo: float | None = None
-    hi: float | None = None
-
-    def __post_init__(self):
-        if self.kind not in ("constant", "uniform", "lognormal"):
-            raise FiberfillError(
-                f"length distribution {self.kind!r} is unknown; use constant, uniform or lognormal"
-            )
-        for key in ("a", "b"):
-            v = getattr(self, key)
-            if not isinstance(v, int | float) or not math.isfinite(v):
-                raise FiberfillError(f"fiber length {key} is {v!r}; it must be a finite number")
-        if self.a <= 0:
-            raise FiberfillError(f"fiber length is {self.a}; it must be > 0")
-        if self.kind == "uniform" and not (0 < self.a <= self.b):
-            raise FiberfillError(
-                f"fiber length range is [{self.a}, {self.b}]; it needs 0 < min <= max"
-            )
-        if self.kind == "lognormal" and not 0 <= self.b <= MAX_SIGMA:
-            raise FiberfillError(
-                f"lognormal length sigma is {self.b}; it must be in [0, {MAX_SIGMA:g}]"
-            )
-        if self.lo is not None and self.hi is not None and not (0 < self.lo <= self.hi):
-            raise FiberfillError(
-                f"length clip range is [{self.lo}, {self.hi}]; it needs 0 < lo <= hi"
-            )
-
-    @classmethod
-    def of(cls, value) -> Lengths:
-        """Coerce a number (constant), a ``(min, max)`` pair (uniform) or a Lengths."""
-        if isinstance(value, Lengths):
-            return value
-        if isinstance(value, int | float | np.floating | np.integer):
-            return cls("constant", float(value))
-        try:
-            lo, hi = (float(v) for v in value)
-        except (TypeError, ValueError):
-            raise FiberfillError(
-                f"fiber length is {value!r}; give a number, a (min, max) pair or a Lengths"
-            ) from None
-        return cls("constant", lo) if lo == hi else cls("uniform", lo, hi)
-
-    @property
-    def max(self) -> float:
-        """The longest length this distribution can produce (a bound used for padding)."""
-        if self.kind == "constant":
-            return self.a
-        if self.kind == "uniform":
-            return self.b
-        if self.hi is not None:
-            return self.hi
-        return self.a * math.exp(4 * self.b)  # 4 sigma: beyond it, lengths are clipped
-
-    @property
-    def mean(self) -> float:
-        if self.kind == "constant":
-            return self.a
-        if self.kind == "uniform":
-            return 0.5 * (self.a + self.b)
-        return self.a * math.exp(0.5 * self.b**2)
-
-    def sample(self, count: int, rng: np.random.Generator) -> np.ndarray:
-        """Draw ``count`` lengths, shape ``(count,)``."""
-        if self.kind == "constant":
-            return np.full(count, self.a)
-        if self.kind == "uniform":
-            return rng.uniform(self.a, self.b, count)
-        lengths = self.a * np.exp(self.b * rng.standard_normal(count))
-        return np.clip(lengths, self.lo or 0.0, self.max)
-
-    def as_dict(self) -> dict:
-        return {"kind": self.kind, "a": self.a, "b": self.b, "lo": self.lo, "hi": self.hi}
+#: The distribution of fiber lengths: ``sizes.Sizes`` (one class for lengths and radii).
+Lengths = Sizes
 
 
 def _angles(lo_deg, hi_deg, shape, rng):
@@ -280,7 +206,7 @@ class FiberKind:
     crimp: Crimp = PRESETS["t2d"]
     length: Lengths = Lengths()
     n_vertices: int = 32
-    radius: float = 0.05
+    radius: float | Sizes = 0.05
     color: tuple[float, float, float] | None = None
     proportion: float = 1.0
     name: str = "fiber"
@@ -293,12 +219,16 @@ class FiberKind:
             raise FiberfillError(
                 f"vertices per fiber is {self.n_vertices!r}; it must be a whole number >= 3"
             )
-        if not (isinstance(self.radius, int | float) and math.isfinite(self.radius)):
+        if isinstance(self.radius, str | Sizes):
+            self._set_radius_distribution()
+        elif not (isinstance(self.radius, int | float) and math.isfinite(self.radius)):
             raise FiberfillError(f"fiber radius is {self.radius!r}; it must be a finite number")
-        if self.radius < 0:
+        elif self.radius < 0:
             raise FiberfillError(f"fiber radius is {self.radius}; it must be >= 0")
-        if self.radius > MAX_RADIUS:
-            raise FiberfillError(f"fiber radius is {self.radius:g}; it must be <= {MAX_RADIUS:g}")
+        if self.radius_sizes.max > MAX_RADIUS:
+            raise FiberfillError(
+                f"fiber radius is {self.radius_sizes.max:g}; it must be <= {MAX_RADIUS:g}"
+            )
         if not (isinstance(self.proportion, int | float) and 0 < self.proportion <= MAX_PROPORTION):
             raise FiberfillError(
                 f"proportion of kind {self.name!r} is {self.proportion!r}; it must be > 0 and "
@@ -312,13 +242,35 @@ class FiberKind:
                 )
             object.__setattr__(self, "color", c)
 
+    def _set_radius_distribution(self):
+        """A radius given as text or a Sizes: a constant is kept as its number (so it
+        reads and records as before); any other distribution must stay > 0."""
+        sizes = Sizes.of(self.radius, what="fiber radius")
+        if sizes.kind == "constant":
+            object.__setattr__(self, "radius", sizes.a)
+            return
+        object.__setattr__(self, "radius", dataclasses.replace(sizes, what="fiber radius"))
+        if not sizes.min > 0:
+            raise FiberfillError(
+                f"fiber radius distribution {sizes.as_dict()} reaches {sizes.min:g}; radii drawn "
+                "from a distribution must be > 0"
+            )
+
+    @property
+    def radius_sizes(self) -> Sizes:
+        """The radius as a distribution (a constant for a number): its ``mean``,
+        ``mean_square``, ``min``, ``max`` and ``sample``."""
+        if isinstance(self.radius, Sizes):
+            return self.radius
+        return Sizes("constant", float(self.radius), what="fiber radius")
+
     def as_dict(self) -> dict:
         return {
             "name": self.name,
             "crimp": self.crimp.as_dict(),
             "length": self.length.as_dict(),
             "n_vertices": int(self.n_vertices),
-            "radius": self.radius,
+            "radius": self.radius.as_dict() if isinstance(self.radius, Sizes) else self.radius,
             "color": list(self.color) if self.color else None,
             "proportion": self.proportion,
         }

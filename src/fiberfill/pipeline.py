@@ -225,7 +225,7 @@ def make_fibers(
         parts.append(pts)
         lengths.append(lens)
         counts.append(np.full(c, k.n_vertices, np.int64))
-        radii.append(np.full(c, k.radius))
+        radii.append(k.radius_sizes.sample(c, rng))  # a constant draws nothing
         colors.append((k.color, c))
         kind_ids.append(np.full(c, i, np.int32))
     if any(color and c for color, c in colors):  # uncoloured kinds are grey beside them

@@ -16,7 +16,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from ._util import FiberfillError
-from .crimp import FiberKind, Lengths
+from .crimp import FiberKind
+from .sizes import Sizes
 
 __all__ = ["LENGTH_PER_SIDE", "REFERENCE_SIZE", "relative_sizes", "scaled_kinds", "largest_side"]
 
@@ -57,16 +58,6 @@ def scaled_kinds(kinds: Sequence[FiberKind], factor: float) -> list[FiberKind]:
         raise FiberfillError(f"size factor is {factor!r}; it must be > 0")
     out = []
     for k in kinds:
-        ln = k.length
-        a = ln.a * factor
-        # A lognormal's b is a log-space spread: scale-free. The others are lengths.
-        b = ln.b if ln.kind == "lognormal" else ln.b * factor
-        lengths = Lengths(
-            ln.kind,
-            a,
-            b,
-            None if ln.lo is None else ln.lo * factor,
-            None if ln.hi is None else ln.hi * factor,
-        )
-        out.append(dataclasses.replace(k, length=lengths, radius=k.radius * factor))
+        radius = k.radius.scaled(factor) if isinstance(k.radius, Sizes) else k.radius * factor
+        out.append(dataclasses.replace(k, length=k.length.scaled(factor), radius=radius))
     return out

@@ -72,11 +72,13 @@ def fill_kwargs(args, kinds=None) -> dict:
     elif args.crimp:
         crimp = preset(args.crimp)
     if args.length is not None:
-        if len(args.length) > 2:
+        n = len(args.length)
+        if n > 2 or (n == 2 and not all(isinstance(v, float | int) for v in args.length)):
             raise FiberfillError(
-                f"--length takes 1 or 2 values (L or MIN MAX), got {len(args.length)}"
+                f"--length takes L, MIN MAX or one distribution (lognormal:MEDIAN:SIGMA, ...), "
+                f"got {' '.join(str(v) for v in args.length)!r}"
             )
-        length = Lengths.of(args.length[0] if len(args.length) == 1 else tuple(args.length))
+        length = Lengths.of(args.length[0] if n == 1 else tuple(args.length))
     fit = {
         "step": args.step,
         "rot_step": None if args.rot_step is None else math.radians(args.rot_step),
@@ -218,8 +220,13 @@ def check_voxel_outputs(outputs, args, lo, hi, radii) -> None:
             )
         return
     if getattr(args, "part_recipes", None):  # fill: the parts' recipes set the radii
-        radii = [k.radius for r in _part_recipes(args) for k in r.kinds]
+        radii = [r for rec in _part_recipes(args) for k in rec.kinds for r in _extremes(k)]
     voxel_plan(lo, hi, radii, args.voxel_size, with_shape=args.voxel_shape)
+
+
+def _extremes(kind) -> tuple[float, float]:
+    """The smallest and largest radius of a kind (a voxel image is sized by both)."""
+    return kind.radius_sizes.min, kind.radius_sizes.max
 
 
 def _check_plot_path(path, option):
@@ -386,8 +393,8 @@ def run_fill(args, progress=None) -> FillRun:
         shape = shape_from_spec(args.shape, scale_to=args.scale_to, cache=not args.no_cache)
         field_ = _density_field(args, shape)
         run = _parts_fill(args, shape, fill)
-        radius = FiberKind().radius if args.radius is None else args.radius
-        radii = [k.radius for k in kinds] if kinds else [radius]
+        one = FiberKind() if args.radius is None else FiberKind(radius=args.radius)
+        radii = [r for k in (kinds or [one]) for r in _extremes(k)]
         check_voxel_outputs(args.output, args, *shape.bounds, radii)
         stages = _Stages(progress)
         try:

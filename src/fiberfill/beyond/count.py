@@ -15,9 +15,10 @@ __all__ = ["count_for", "fill_fraction_note", "check_reachable", "fraction_toler
 
 
 def _fiber_volume(kinds: Sequence[FiberKind]) -> float:
-    """Expected volume of one fiber of the mixture, ``sum p_k * mean(l_k) * pi r_k^2``."""
+    """Expected volume of one fiber of the mixture, ``sum p_k * E[l_k] * pi E[r_k^2]``
+    (length and radius drawn independently)."""
     p = np.array([k.proportion for k in kinds], float)
-    v = np.array([k.length.mean * math.pi * k.radius**2 for k in kinds])
+    v = np.array([k.length.mean * math.pi * k.radius_sizes.mean_square for k in kinds])
     return float((p / p.sum()) @ v)
 
 
@@ -25,7 +26,7 @@ def fraction_tolerance(kinds, volume, fiber_volumes):
     """Fill fractions closer than one longest, thickest fiber's volume, or than three
     standard deviations of the drawn fibers' summed volume, count as reached: the count
     comes from the mean fiber volume, so random lengths alone miss the target a little."""
-    one = max(k.length.max * math.pi * k.radius**2 for k in kinds)
+    one = max(k.length.max * math.pi * k.radius_sizes.max**2 for k in kinds)
     spread = 3.0 * math.sqrt(len(fiber_volumes)) * float(np.std(fiber_volumes))
     return max(one, spread) / volume
 
@@ -55,7 +56,8 @@ def count_for(
     volume : float
         The shape's volume (``shape.exact_volume`` or ``grid.inside_volume()``).
     kinds : sequence of FiberKind
-        The mixture (proportions, mean lengths and radii set each fiber's volume).
+        The mixture (proportions, mean lengths and mean square radii set each fiber's
+        expected volume).
     fill_fraction : float, optional
         Fiber volume (``length * pi r^2`` summed) over shape volume, in (0, 1).
     density : float, optional
@@ -100,7 +102,7 @@ def check_reachable(fill_fraction, kinds, gap):
     """Refuse a non-overlapping fill fraction beyond what random rod packings reach."""
     weights = np.array([k.proportion for k in kinds], float)
     weights /= weights.sum()
-    thick = np.array([2 * k.radius + gap for k in kinds])
+    thick = np.array([2 * k.radius_sizes.mean + gap for k in kinds])
     if np.any(thick <= 0):
         return
     aspect = float(np.sum(weights * np.array([k.length.mean for k in kinds]) / thick))

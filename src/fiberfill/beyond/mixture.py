@@ -38,8 +38,9 @@ from pathlib import Path
 
 from .._toml import key_lines
 from .._util import FiberfillError, check_regular
-from ..crimp import Crimp, FiberKind, Lengths, preset
+from ..crimp import Crimp, FiberKind, preset
 from ..settings import RECIPE_KIND_KEYS
+from ..sizes import Sizes
 
 __all__ = ["Recipe", "load_recipe", "parse_recipe", "recipe_names"]
 
@@ -101,7 +102,7 @@ def load_recipe(recipe: str | Path) -> Recipe:
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
             raise FiberfillError(f"cannot read recipe {str(path)!r}: {exc}") from None
-        return parse_recipe(text, source=str(path), default_name=path.stem)
+        return parse_recipe(text, source=str(path), default_name=path.stem, folder=path.parent)
     if os.path.lexists(path) and not path.is_dir():  # a device, a FIFO, a link to one
         check_regular(path, "recipe")
     name = str(recipe)
@@ -115,8 +116,12 @@ def load_recipe(recipe: str | Path) -> Recipe:
     )
 
 
-def parse_recipe(text: str, *, source: str = "<recipe>", default_name: str = "recipe") -> Recipe:
-    """Parse recipe TOML ``text`` into a Recipe (see the module notes for the format).
+def parse_recipe(
+    text: str, *, source: str = "<recipe>", default_name: str = "recipe", folder=None
+) -> Recipe:
+    """Parse recipe TOML ``text`` into a Recipe (see the module notes for the format);
+    ``folder``: where a ``table:FILE.csv`` size's file is looked for (default: the
+    current folder).
 
     Raises
     ------
@@ -159,7 +164,7 @@ def parse_recipe(text: str, *, source: str = "<recipe>", default_name: str = "re
         fail(f"{len(raw)} kinds; a recipe has at most {MAX_KINDS}", "kind")
     kinds = []
     for i, table in enumerate(raw):
-        kinds.append(_kind(table, i, fail))
+        kinds.append(_kind(table, i, fail, folder))
     seen = set()
     for i, k in enumerate(kinds):
         if k.name in seen:
@@ -174,7 +179,7 @@ def _number(value, what, key, index, fail):
     return float(value)
 
 
-def _kind(table, i, fail) -> FiberKind:
+def _kind(table, i, fail, folder=None) -> FiberKind:
     label = f"kind {i + 1}"
     if not isinstance(table, dict):
         fail(f"{label} is not a table", None, i)
@@ -198,12 +203,14 @@ def _kind(table, i, fail) -> FiberKind:
     if "crimp" in table:
         kw["crimp"] = guard("crimp", lambda: _crimp(table["crimp"], label, i, fail))
     if "length" in table:
-        kw["length"] = guard("length", lambda: _length(table["length"], label, i, fail))
+        kw["length"] = guard("length", lambda: _sizes(table["length"], "length", label, i, fail,
+                                                      folder))  # fmt: skip
     if "proportion" in table:
         kw["proportion"] = _number(table["proportion"], f"{label}: proportion", "proportion",
                                    i, fail)  # fmt: skip
     if "radius" in table:
-        kw["radius"] = _number(table["radius"], f"{label}: radius", "radius", i, fail)
+        kw["radius"] = guard("radius", lambda: _sizes(table["radius"], "radius", label, i, fail,
+                                                      folder))  # fmt: skip
     if "vertices" in table:
         v = table["vertices"]
         if isinstance(v, bool) or not isinstance(v, int):
@@ -242,20 +249,50 @@ def _crimp(value, label, i, fail) -> Crimp:
     return Crimp(out["phi"][0], out["phi"][1], out["theta"][0], out["theta"][1], name="recipe")
 
 
-def _length(value, label, i, fail) -> Lengths:
+_DICT_FORMS = {
+    "lognormal": ({"median"}, {"median", "sigma", "min", "max"}),
+    "normal": ({"mean", "sd"}, {"mean", "sd", "min", "max"}),
+    "table": ({"values", "weights"}, {"values", "weights"}),
+}
+
+
+def _sizes(value, key, label, i, fail, folder) -> Sizes:
+    """A length or radius of a recipe: a number, ``[min, max]``, a text form
+    (``sizes.FORMS``; a table's file relative to the recipe) or a table of a distribution."""
+    what = f"fiber {key}"
     if isinstance(value, list):
         if len(value) != 2:
-            fail(f"{label}: length is {value!r}; give L, [min, max] or a table", "length", i)
-        lo, hi = (_number(x, f"{label}: length", "length", i, fail) for x in value)
-        return Lengths.of((lo, hi))
-    if isinstance(value, dict):
-        extra = set(value) - {"median", "sigma", "min", "max"}
-        if extra:
-            fail(f"{label}: length has unknown key(s) {sorted(extra)}; a log-normal length "
-                 "has median, sigma, min, max", "length", i)  # fmt: skip
-        if "median" not in value:
-            fail(f"{label}: a log-normal length needs a median", "length", i)
-        num = {k: _number(v, f"{label}: length {k}", "length", i, fail) for k, v in value.items()}
-        return Lengths("lognormal", num["median"], num.get("sigma", 0.0), num.get("min"),
-                       num.get("max"))  # fmt: skip
-    return Lengths.of(_number(value, f"{label}: length", "length", i, fail))
+            fail(f"{label}: {key} is {value!r}; give a number, [min, max], a text form such as "
+                 '"normal:10:1" or a table', key, i)  # fmt: skip
+        lo, hi = (_number(x, f"{label}: {key}", key, i, fail) for x in value)
+        return Sizes.of((lo, hi), what)
+    if isinstance(value, str):
+        name, _, rest = value.partition(":")
+        if name.strip().lower() == "table" and folder is not None:
+            value = f"table:{Path(folder) / rest.strip()}"  # an absolute path stays as it is
+        return Sizes.parse(value, what)
+    if not isinstance(value, dict):
+        return Sizes.of(_number(value, f"{label}: {key}", key, i, fail), what)
+    forms = "a log-normal has median, sigma, min, max; a normal mean, sd, min, max; a table "
+    forms += "values and weights"
+    extra = set(value) - set().union(*(keys for _, keys in _DICT_FORMS.values()))
+    if extra:
+        fail(f"{label}: {key} has unknown key(s) {sorted(extra)}; {forms}", key, i)
+    form = next((f for f, (need, _) in _DICT_FORMS.items() if need <= set(value)), None)
+    if form is None or set(value) - _DICT_FORMS[form][1]:
+        fail(f"{label}: {key} has keys {sorted(value)}, which make no distribution; {forms}",
+             key, i)  # fmt: skip
+    if form == "table":
+        values, weights = value["values"], value["weights"]
+        if not (isinstance(values, list) and isinstance(weights, list)):
+            fail(f"{label}: {key} table's values and weights must be lists", key, i)
+        return Sizes("table", values=tuple(_number(x, f"{label}: {key} values", key, i, fail)
+                                           for x in values),
+                     weights=tuple(_number(x, f"{label}: {key} weights", key, i, fail)
+                                   for x in weights), what=what)  # fmt: skip
+    num = {k: _number(v, f"{label}: {key} {k}", key, i, fail) for k, v in value.items()}
+    if form == "lognormal":
+        a, b = num["median"], num.get("sigma", 0.0)
+    else:
+        a, b = num["mean"], num["sd"]
+    return Sizes(form, a, b, num.get("min"), num.get("max"), what=what)

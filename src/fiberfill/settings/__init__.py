@@ -31,6 +31,7 @@ its long option with ``_`` for ``-``.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import re
 from collections.abc import Iterable, Mapping
@@ -62,7 +63,7 @@ __all__ = [
 ]
 
 
-from .setting import TYPES, Setting, number, positive_int, seed_value
+from .setting import TYPES, Setting, number, positive_int, seed_value, size_value
 from .table import ALL as _ALL
 from .table import COUNTS as _COUNTS
 from .table import GROUP_TITLES, RECIPE_KIND_KEYS, formats_help
@@ -149,6 +150,8 @@ def _add(g, s: Setting) -> None:
     kw["default"] = list(s.parse_default) if isinstance(s.parse_default, list) else s.parse_default
     if TYPES[s.type] is not None and s.type != "int":
         kw["type"] = TYPES[s.type]
+    if s.type == "size":  # its errors name what is sized: "fiber radius 'normal:1' ..."
+        kw["type"] = functools.partial(size_value, what=f"fiber {s.name}")
     if s.nargs is not None:
         kw["nargs"] = s.nargs
     if s.metavar is not None:
@@ -287,7 +290,7 @@ def _panel_kind(s: Setting) -> str:
         return "numbers"
     if s.type in ("count", "int", "seed"):
         return "int"
-    if s.type == "number":
+    if s.type in ("number", "size"):  # a distribution's text form: CLI, batch and API
         return "number"
     return "text"
 

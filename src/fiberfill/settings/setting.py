@@ -8,7 +8,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Setting", "TYPES", "positive_int", "seed_value", "number"]
+__all__ = ["Setting", "TYPES", "positive_int", "seed_value", "number", "size_value"]
 
 
 # --- value types: one line per error, as the command line prints them -------------------
@@ -48,12 +48,31 @@ def number(text) -> float:
     return value
 
 
+def size_value(text, what: str = "fiber size"):
+    """A size: a finite number, or a distribution in one of ``sizes.FORMS``
+    (``lognormal:10:0.3``), read and checked now (argparse ``type``; a table's file too)."""
+    try:
+        value = float(text)
+    except ValueError:
+        from .._util import FiberfillError
+        from ..sizes import Sizes
+
+        try:
+            return Sizes.parse(text, what)
+        except FiberfillError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value
+
+
 TYPES: dict[str, Callable | None] = {
     "count": positive_int,
     "int": int,
     "seed": seed_value,
     "number": number,
     "numbers": number,
+    "size": size_value,
     "text": None,
     "file": None,
     "output": None,
@@ -74,7 +93,8 @@ class Setting:
         Its options (``("-n", "--count")``); empty for a positional argument.
     type : str
         ``count`` (whole > 0), ``int``, ``seed``, ``number``, ``numbers`` (several),
-        ``text``, ``file`` (an input file), ``output`` (a file written), ``choice``,
+        ``size`` (a number or a distribution's text form, ``sizes.FORMS``), ``text``,
+        ``file`` (an input file), ``output`` (a file written), ``choice``,
         ``flag`` (on or off).
     help : str
         What it does, without its default (which :func:`add_arguments` adds).

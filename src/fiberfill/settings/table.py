@@ -100,9 +100,11 @@ ALL = [
     Setting("count", ("-n", "--count"), "count", "number of fibers", "fibers", unit="fibers",
             low=1, default=_constant("pipeline", "DEFAULT_COUNT"), conflicts=("fill", "density"),
             studio=True),
-    Setting("length", ("--length",), "numbers", "fiber length, or MIN MAX for lengths drawn "
-            "uniformly", "fibers", unit="shape units", low=0, default=_kind_field("length"),
-            nargs="+", metavar="L", studio=True),
+    Setting("length", ("--length",), "size", "fiber length: L; MIN MAX (drawn uniformly); or "
+            "a distribution: lognormal:MEDIAN:SIGMA, normal:MEAN:SD (clipped at 4 SD), "
+            "uniform:MIN:MAX or table:FILE.csv (lines value,weight)", "fibers",
+            unit="shape units", low=0, default=_kind_field("length"), nargs="+", metavar="L",
+            studio=True),
     Setting("crimp", ("--crimp",), "text", "crimp preset (see `presets`)", "fibers",
             default=_kind_field("crimp"), conflicts=("phi", "theta"), studio=True),
     Setting("phi", ("--phi",), "numbers", "twist range (torsion): each joint's bending plane "
@@ -113,7 +115,8 @@ ALL = [
             metavar=("MIN", "MAX"), conflicts=("crimp",), studio=True),
     Setting("vertices", ("--vertices",), "count", "vertices per fiber", "fibers", low=3,
             default=_kind_field("n_vertices"), studio=True),
-    Setting("radius", ("--radius",), "number", "fiber radius for export, render and --no-overlap",
+    Setting("radius", ("--radius",), "size", "fiber radius for export, render and "
+            "--no-overlap: R, or a distribution as --length's (lognormal:MEDIAN:SIGMA, ...)",
             "fibers", unit="shape units", low=0, default=_kind_field("radius"), studio=True),
     Setting("recipe", ("--recipe",), "file", "a mixture of fiber kinds: a TOML recipe file or a "
             "shipped recipe name (see `fiberfill recipes`); replaces the crimp, length, vertex "
