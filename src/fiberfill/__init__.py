@@ -21,6 +21,7 @@ from .beyond.contact import ContactParams, resolve_contacts
 from .beyond.count import count_for
 from .beyond.density import DepthProfile, VolumeDensity, load_density_volume
 from .beyond.mixture import Recipe, load_recipe, recipe_names
+from .beyond.size_stats import size_distributions
 from .beyond.stats import stats
 from .beyond.voxel import voxelize
 from .crimp import PRESETS, Crimp, FiberKind, Lengths, crimped_fibers, preset
@@ -44,6 +45,7 @@ from .shapes import (
     load_point_cloud,
     shape_from_spec,
 )
+from .sizes import Sizes
 
 __version__ = "0.1.0"
 
@@ -86,6 +88,8 @@ __all__ = [
     "sdf_grid",
     "shape_from_spec",
     "stats",
+    "size_distributions",
+    "Sizes",
     "voxelize",
     "write",
 ]

@@ -101,7 +101,7 @@ def fiber_kinds(
     crimp: _crimp.Crimp | str | None = None,
     length: _crimp.Lengths | float | tuple[float, float] | None = None,
     n_vertices: int | None = None,
-    radius: float | None = None,
+    radius: float | str | _crimp.Sizes | None = None,
     color: tuple[float, float, float] | None = None,
 ) -> list[FiberKind]:
     """The mixture to fill with: ``kinds``, or one ``FiberKind`` of the settings given
@@ -334,7 +334,7 @@ def fill(
     crimp: _crimp.Crimp | str | None = None,
     length: _crimp.Lengths | float | tuple[float, float] | None = None,
     n_vertices: int | None = None,
-    radius: float | None = None,
+    radius: float | str | _crimp.Sizes | None = None,
     color: tuple[float, float, float] | None = None,
     fit_params: FitParams | None = None,
     resolution: int | None = None,
@@ -365,8 +365,8 @@ def fill(
     kinds : sequence of FiberKind, optional
         A mixture; the count is split over the kinds by their proportions, exactly.
     crimp, length, n_vertices, radius, color : optional
-        The settings of one ``FiberKind`` instead of ``kinds`` (the others at its
-        defaults: preset t2d, length 10, 32 vertices, radius 0.05, no colour).
+        One ``FiberKind``'s settings instead of ``kinds`` (the rest at its defaults: t2d,
+        length 10, 32 vertices, radius 0.05); length and radius take ``sizes`` forms.
     fit_params : FitParams, optional
         Step sizes, schedule, move cap, margin and misfit policy (default ``FitParams()``).
     resolution : int, optional

@@ -309,6 +309,9 @@ class Sizes:
             return f"{self.a!r}"
         return f"{self.kind}:{self.a!r}:{self.b!r}"
 
+    def __str__(self) -> str:
+        return self.text or f"{self.kind} distribution"
+
     def as_dict(self) -> dict:
         if self.kind == "table":
             return {"kind": "table", "values": list(self.values), "weights": list(self.weights)}

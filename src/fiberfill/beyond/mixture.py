@@ -42,7 +42,7 @@ from ..crimp import Crimp, FiberKind, preset
 from ..settings import RECIPE_KIND_KEYS
 from ..sizes import Sizes
 
-__all__ = ["Recipe", "load_recipe", "parse_recipe", "recipe_names"]
+__all__ = ["Recipe", "load_recipe", "parse_recipe", "recipe_names", "size_entry"]
 
 _TOP_KEYS = ("name", "description", "kind")
 #: The most kinds in one recipe, and the largest recipe file read (bytes).
@@ -296,3 +296,19 @@ def _sizes(value, key, label, i, fail, folder) -> Sizes:
     else:
         a, b = num["mean"], num["sd"]
     return Sizes(form, a, b, num.get("min"), num.get("max"), what=what)
+
+
+def size_entry(sizes: Sizes | float):
+    """A recipe's value of a length or radius (what ``_sizes`` reads back): a number,
+    ``[min, max]`` or a small table."""
+    if not isinstance(sizes, Sizes):
+        return sizes
+    if sizes.kind == "constant":
+        return sizes.a
+    if sizes.kind == "uniform":
+        return [sizes.a, sizes.b]
+    if sizes.kind == "table":
+        return {"values": list(sizes.values), "weights": list(sizes.weights)}
+    names = ("median", "sigma") if sizes.kind == "lognormal" else ("mean", "sd")
+    clip = {k: v for k, v in (("min", sizes.lo), ("max", sizes.hi)) if v is not None}
+    return {names[0]: sizes.a, names[1]: sizes.b} | clip

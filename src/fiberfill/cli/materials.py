@@ -13,10 +13,11 @@ from .._util import FiberfillError, json_text
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "stats",
-        help="orientation, crimp, lengths, contacts, local fill, depth and porosity of an "
-        "aggregate",
+        help="orientation, crimp, lengths, radii, contacts, local fill, depth and porosity of "
+        "an aggregate",
         description="Describe a saved aggregate as a fibrous material: the orientation tensor "
-        "of its segments, the crimp as measured against each kind's preset, fiber lengths, "
+        "of its segments, the crimp as measured against each kind's preset, fiber lengths and "
+        "radii against each kind's distribution (Kolmogorov-Smirnov distance), "
         "contacts per fiber (coordination number), the local fill fraction on a grid, the "
         "depth below the surface and the porosity of the shape.",
     )
@@ -40,8 +41,20 @@ def _line(label, value):
     return f"{label:<28} {value}"
 
 
+def _size_line(d) -> str:
+    """One kind's sizes against the distribution asked, in a line."""
+    if not d["n"]:
+        return "no fibers"
+    got = f"mean {d['mean']:.4g}, std {d['std']:.3g}, [{d['min']:.4g}, {d['max']:.4g}]"
+    if d["asked"] is None:
+        return f"{got} (the distribution asked is not recorded)"
+    asked = d["asked_text"] or d["asked"]["kind"]
+    return f"{got}; asked {asked} (mean {d['asked_mean']:.4g}): KS distance {d['ks']:.4f}"
+
+
 def run(args) -> int:
     from .. import io
+    from ..beyond.size_stats import size_distributions
     from ..beyond.stats import stats
 
     if args.plot:
@@ -57,6 +70,7 @@ def run(args) -> int:
     agg = io.read(args.file)
     s = stats(agg, contact_gap=args.contact_gap, cells=args.cells, probes=args.probes,
               rng=args.seed)  # fmt: skip
+    s["sizes"] = size_distributions(agg)
     if args.plot:
         from ..render.material_plots import plot_stats
 
@@ -89,6 +103,9 @@ def run(args) -> int:
     ln = s["length"]
     print(_line("length", f"mean {ln['mean']:.4g}, std {ln['std']:.3g}, "
                 f"[{ln['min']:.4g}, {ln['max']:.4g}]"), file=out)  # fmt: skip
+    for e in s["sizes"]:
+        for key in ("length", "radius"):
+            print(_line(f"{e['kind']}: {key}", _size_line(e[key])), file=out)
     c = s["contacts"]
     print(_line("coordination number", f"{c['coordination_number']:.3f} (gap {c['gap']:.3g}, "
                 f"{c['pairs']} touching pairs)"), file=out)  # fmt: skip

@@ -296,6 +296,8 @@ def _kinds_toml(req) -> str:
     shipped recipe's own text)."""
     from importlib import resources
 
+    from ..beyond.mixture import size_entry
+
     args = req["args"]
     if args.recipe:
         return (resources.files("fiberfill") / "recipes" / f"{args.recipe}.toml").read_text("utf-8")
@@ -303,9 +305,8 @@ def _kinds_toml(req) -> str:
     c, ln = k.crimp, k.length
     crimp = c.name if c.name != "custom" else {"phi": [c.phi_min, c.phi_max],
                                                "theta": [c.theta_min, c.theta_max]}  # fmt: skip
-    length = ln.a if ln.kind == "constant" else [ln.a, ln.b]
-    kind = {"name": "fiber", "proportion": 1.0, "crimp": crimp, "length": length,
-            "vertices": k.n_vertices, "radius": k.radius}  # fmt: skip
+    kind = {"name": "fiber", "proportion": 1.0, "crimp": crimp, "length": size_entry(ln),
+            "vertices": k.n_vertices, "radius": size_entry(k.radius)}  # fmt: skip
     return lib.mixture_toml({"name": "studio-recipe", "kind": [kind]})
 
 
