@@ -88,10 +88,10 @@ class Sizes:
                 raise FiberfillError(f"{w} {key} is {v!r}; it must be a finite number")
         # A constant radius of 0 is a line (nothing to export as a tube); lengths are > 0.
         zero_ok = self.kind == "constant" and self.what == "fiber radius"
-        if self.a < 0 or (self.a == 0 and not zero_ok):
-            raise FiberfillError(f"{w} is {self.a}; it must be {'>=' if zero_ok else '>'} 0")
         if self.kind == "uniform" and not (0 < self.a <= self.b):
             raise FiberfillError(f"{w} range is [{self.a}, {self.b}]; it needs 0 < min <= max")
+        if self.a < 0 or (self.a == 0 and not zero_ok):
+            raise FiberfillError(f"{w} is {self.a}; it must be {'>=' if zero_ok else '>'} 0")
         if self.kind == "lognormal" and not 0 <= self.b <= MAX_SIGMA:
             raise FiberfillError(
                 f"lognormal {w} sigma is {self.b}; it must be in [0, {MAX_SIGMA:g}]"
@@ -283,7 +283,7 @@ class Sizes:
             with np.errstate(divide="ignore"):
                 z = np.log(np.maximum(x, 0.0) / self.a)
             inner = ndtr(z / self.b) if self.b > 0 else (z >= 0) * 1.0
-        out = np.where(x < lo, 0.0, inner)
+        out = np.where(x <= lo if left else x < lo, 0.0, inner)
         # The clip's atoms: everything below lo sits at lo, everything above hi at hi.
         return np.where(below(hi, x) if not left else hi < x, 1.0, out)
 

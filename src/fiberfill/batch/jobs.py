@@ -273,7 +273,7 @@ class _Expansion:
 
     def setting(self, where, key, value):
         try:
-            _check_setting(key, value, self.options)
+            _check_setting(key, _size_file(key, value, self.base), self.options)
         except _ParseError as exc:
             self.fail(where, f"{key} = {_show(value)}: {exc}")
 
@@ -490,6 +490,7 @@ def _ordered(settings: dict, options: dict) -> dict:
 #: a shipped recipe's name. (``profile_plot``, a file fill writes, goes into the job's
 #: folder where it is relative: see ``run_job``.)
 INPUT_FILES = tuple(s.name for s in settings.for_command("fill") if s.type == "file")
+SIZE_SETTINGS = tuple(s.name for s in settings.for_command("fill") if s.type == "size")
 
 
 def _resolve_files(settings: dict, base: Path, memo: dict) -> dict:
@@ -517,7 +518,21 @@ def _resolve_files(settings: dict, base: Path, memo: dict) -> dict:
             side = path.with_suffix(".json")
             if side.is_file():
                 digests["density_volume_bounds"] = _file_digest(side, memo)
+    for key in SIZE_SETTINGS:  # a table:FILE.csv size reads a file too
+        value = _size_file(key, settings.get(key), base)
+        if isinstance(value, str) and value.startswith("table:"):
+            settings[key] = value
+            digests[key] = _file_digest(Path(value[len("table:") :]), memo)
     return digests
+
+
+def _size_file(key: str, value, base: Path):
+    """A size setting's ``table:FILE`` with FILE made absolute from ``base``; any other
+    value as it is."""
+    name, _, rest = value.partition(":") if isinstance(value, str) else ("", "", "")
+    if key not in SIZE_SETTINGS or name.strip().lower() != "table" or not rest.strip():
+        return value
+    return f"table:{_input_path(rest.strip(), base)}"
 
 
 def _input_path(value: str, base: Path, recipe: bool = False) -> Path | None:

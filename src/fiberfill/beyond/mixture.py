@@ -19,8 +19,14 @@ A recipe names one or more ``[[kind]]`` tables; each becomes a ``FiberKind``::
     proportion = 0.2
     crimp = "t1g"
     length = [20.0, 40.0]            # uniform between min and max; or one number
-    radius = 0.04
+    radius = "normal:0.04:0.005"     # any size distribution (``sizes.FORMS``)
     color = [0.08, 0.05, 0.03]
+
+A length or a radius is a number, ``[min, max]`` (uniform), a text form
+(``"lognormal:MEDIAN:SIGMA"``, ``"normal:MEAN:SD"``, ``"uniform:MIN:MAX"``,
+``"table:FILE.csv"`` with the file found beside the recipe), a log-normal
+``{median, sigma, min, max}``, a normal ``{mean, sd, min, max}`` or a table
+``{values = [...], weights = [...]}`` (docs/materials.md, "Size distributions").
 
 Recipes shipped with fiberfill live in ``fiberfill/recipes/`` and are named by their file
 stem (``house-dust``, ``cotton-ball``, ``wool-tuft``, ``hair-clump``). Every error names
