@@ -354,3 +354,20 @@ def test_a_batch_job_reads_its_table_beside_the_jobs_file(tmp_path, monkeypatch)
     assert job.settings["radius"] == f"table:{(folder / 'radii.csv').resolve()}"
     args = settings.parser("fill").parse_args(settings.argv(job.settings))
     assert args.radius.values == (0.03, 0.06) and args.length == [Sizes("normal", 8.0, 1.0)]
+
+
+def test_per_fiber_radii_reach_no_overlap_and_the_exports(tmp_path):
+    """Thick and thin fibers side by side: --no-overlap keeps each pair apart by the sum of
+    its own radii, and the exports carry each fiber's radius."""
+    from fiberfill.beyond.contact import contact_state
+
+    hair, npy = tmp_path / "a.hair", tmp_path / "a.npy"
+    agg = _fill(tmp_path, "-n", "300", "--length", "4", "--radius", "uniform:0.1:0.4",
+                "--no-overlap", "--voxel-size", "0.25", "-o", str(hair),
+                "-o", str(npy))  # fmt: skip
+    assert agg.radii.max() > 2 * agg.radii.min()
+    overlap, _ = contact_state(agg.points, agg.counts, agg.radii)
+    assert overlap.max() == 0.0
+    assert np.allclose(ff.read(hair).radii, agg.radii, rtol=1e-6)
+    image = np.load(npy)
+    assert image.any()

@@ -200,7 +200,10 @@ def crimped_fibers(
 class FiberKind:
     """One kind of fiber in an aggregate: its crimp, lengths, vertex count, radius, colour.
 
-    ``proportion`` is its share of the fibers in a mixture (normalised over the kinds).
+    ``length`` is a ``Lengths`` (``sizes.Sizes``), a number, ``(min, max)`` or a text form
+    (``"lognormal:10:0.3"``); ``radius`` a number (kept as it is) or any of those, drawn
+    per fiber (``radius_sizes``). ``proportion`` is its share of the fibers in a mixture
+    (normalised over the kinds).
     """
 
     crimp: Crimp = PRESETS["t2d"]

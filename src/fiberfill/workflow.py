@@ -75,8 +75,8 @@ def fill_kwargs(args, kinds=None) -> dict:
         n = len(args.length)
         if n > 2 or (n == 2 and not all(isinstance(v, float | int) for v in args.length)):
             raise FiberfillError(
-                f"--length takes L, MIN MAX or one distribution (lognormal:MEDIAN:SIGMA, ...), "
-                f"got {' '.join(str(v) for v in args.length)!r}"
+                f"--length takes 1 or 2 values (L or MIN MAX) or one distribution "
+                f"(lognormal:MEDIAN:SIGMA, ...), got {' '.join(str(v) for v in args.length)!r}"
             )
         length = Lengths.of(args.length[0] if n == 1 else tuple(args.length))
     fit = {

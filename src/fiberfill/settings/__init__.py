@@ -203,6 +203,10 @@ def values(command: str = "fill", given: Mapping | None = None, **more) -> argpa
 
 
 def _text(value, name) -> str:
+    from ..sizes import Sizes
+
+    if isinstance(value, Sizes) and value.text:  # a size distribution given as one
+        return value.text
     if isinstance(value, bool):
         raise FiberfillError(f"{name} is {value!r}; give a number or a word, not true/false")
     if isinstance(value, float):
