@@ -153,7 +153,7 @@ class Sizes:
         """A text form: ``10``, ``uniform:5:15``, ``lognormal:10:0.3``, ``normal:10:1`` or
         ``table:FILE.csv`` (the file is read now)."""
         name, _, rest = text.strip().partition(":")
-        name = name.lower()
+        name = name.strip().lower()
         if not rest:
             try:
                 return cls("constant", float(text), what=what)
