@@ -298,9 +298,15 @@ def test_ks_distance_matches_a_brute_force_sup_for_atoms():
         assert ks_distance(x, dist) == pytest.approx(brute, abs=1e-12)
     assert ks_distance([3.0, 3.0], Sizes.of(3.0)) == 0.0
     assert ks_distance([3.0, 4.0], Sizes.of(3.0)) == 0.5
+    assert ks_distance([5.0] * 3, Sizes.of("uniform:5:5")) == 0.0
+    # A long table against many fibers: no (values x fibers) matrix.
+    big = Sizes("table", values=tuple(range(1, 100_001)), weights=(1.0,) * 100_000)
+    assert ks_distance(big.sample(200_000, rng), big) < 0.01
 
 
 def test_moments_bounds_and_scaling():
+    with pytest.raises(ff.FiberfillError, match="holds no size"):
+        Sizes("normal", 10.0, 1.0, lo=15.0)
     n = Sizes.of("normal:10:2")
     assert (n.min, n.max, n.mean, n.mean_square) == (2.0, 18.0, 10.0, 104.0)
     u = Sizes.of("uniform:1:3")

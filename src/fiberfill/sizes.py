@@ -107,6 +107,11 @@ class Sizes:
                 raise FiberfillError(f"{w} clip {key} is {v!r}; it must be a finite number")
         if self.lo is not None and self.hi is not None and not (0 < self.lo <= self.hi):
             raise FiberfillError(f"{w} clip range is [{self.lo}, {self.hi}]; it needs 0 < lo <= hi")
+        if self.kind == "normal" and self.min > self.max:
+            raise FiberfillError(
+                f"normal {w} clipped to [{self.min:g}, {self.max:g}] (4 SD and min, max) holds "
+                "no size; it needs min <= max"
+            )
 
     def _check_table(self):
         w = self.what
@@ -268,13 +273,16 @@ class Sizes:
         x = np.asarray(x, float)
         below = np.less if left else np.less_equal
         if self.kind == "constant":
-            return (self.a <= x if not left else self.a < x).astype(float)
+            return below(self.a, x).astype(float)
         if self.kind == "table":
-            v = np.asarray(self.values)
-            p = self._table_p()
-            return (below(v[:, None], x.ravel()[None, :]) * p[:, None]).sum(0).reshape(x.shape)
-        if self.kind == "uniform":
+            order = np.argsort(self.values, kind="stable")
+            v, cum = np.asarray(self.values)[order], np.cumsum(self._table_p()[order])
+            n = np.searchsorted(v, x, side="left" if left else "right")  # values counted
+            return np.where(n > 0, cum[np.maximum(n - 1, 0)], 0.0)
+        if self.kind == "uniform" and self.b > self.a:
             return np.clip((x - self.a) / (self.b - self.a), 0.0, 1.0)
+        if self.kind == "uniform":  # MIN = MAX: every size is MIN
+            return below(self.a, x).astype(float)
         lo = self.min if self.kind == "normal" else (self.lo or 0.0)
         hi = self.max
         if self.kind == "normal":
@@ -285,7 +293,7 @@ class Sizes:
             inner = ndtr(z / self.b) if self.b > 0 else (z >= 0) * 1.0
         out = np.where(x <= lo if left else x < lo, 0.0, inner)
         # The clip's atoms: everything below lo sits at lo, everything above hi at hi.
-        return np.where(below(hi, x) if not left else hi < x, 1.0, out)
+        return np.where(below(hi, x), 1.0, out)
 
     def scaled(self, factor: float) -> Sizes:
         """The same distribution of sizes multiplied by ``factor`` (> 0): a log-normal's
