@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._util import MAX_RADIUS, FiberfillError, as_rng
+from .beyond.orientation import Orientation
 from .kernels import fit as _kernels
 from .sizes import MAX_SIGMA, Sizes
 
@@ -198,12 +199,14 @@ def crimped_fibers(
 
 @dataclass(frozen=True)
 class FiberKind:
-    """One kind of fiber in an aggregate: its crimp, lengths, vertex count, radius, colour.
+    """One kind of fiber in an aggregate: its crimp, lengths, vertex count, radius, colour
+    and orientation.
 
     ``length`` is a ``Lengths`` (``sizes.Sizes``), a number, ``(min, max)`` or a text form
     (``"lognormal:10:0.3"``); ``radius`` a number (kept as it is) or any of those, drawn
     per fiber (``radius_sizes``). ``proportion`` is its share of the fibers in a mixture
-    (normalised over the kinds).
+    (normalised over the kinds); ``orientation`` an ``Orientation`` or its text
+    (``"planar:z"``; default isotropic).
     """
 
     crimp: Crimp = PRESETS["t2d"]
@@ -213,8 +216,10 @@ class FiberKind:
     color: tuple[float, float, float] | None = None
     proportion: float = 1.0
     name: str = "fiber"
+    orientation: Orientation = Orientation()
 
     def __post_init__(self):
+        object.__setattr__(self, "orientation", Orientation.parse(self.orientation))
         if isinstance(self.crimp, str):
             object.__setattr__(self, "crimp", preset(self.crimp))
         object.__setattr__(self, "length", Lengths.of(self.length))
@@ -276,6 +281,7 @@ class FiberKind:
             "radius": self.radius.as_dict() if isinstance(self.radius, Sizes) else self.radius,
             "color": list(self.color) if self.color else None,
             "proportion": self.proportion,
+            "orientation": self.orientation.as_dict(),
         }
 
 

@@ -21,6 +21,8 @@ A recipe names one or more ``[[kind]]`` tables; each becomes a ``FiberKind``::
     length = [20.0, 40.0]            # uniform between min and max; or one number
     radius = "normal:0.04:0.005"     # any size distribution (``sizes.FORMS``)
     color = [0.08, 0.05, 0.03]
+    orientation = "axis:z:20"        # --orientation's text (docs/materials.md); a field
+                                     # file is read beside the recipe
 
 A length or a radius is a number, ``[min, max]`` (uniform), a text form
 (``"lognormal:MEDIAN:SIGMA"``, ``"normal:MEAN:SD"``, ``"uniform:MIN:MAX"``,
@@ -29,8 +31,8 @@ A length or a radius is a number, ``[min, max]`` (uniform), a text form
 ``{values = [...], weights = [...]}`` (docs/materials.md, "Size distributions").
 
 Recipes shipped with fiberfill live in ``fiberfill/recipes/`` and are named by their file
-stem (``house-dust``, ``cotton-ball``, ``wool-tuft``, ``hair-clump``). Every error names
-the file and the line of the offending key.
+stem (``house-dust``, ``cotton-ball``, ``wool-tuft``, ``wool-lock``, ``hair-clump``). Every
+error names the file and the line of the offending key.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ from .._util import FiberfillError, check_regular
 from ..crimp import Crimp, FiberKind, preset
 from ..settings import RECIPE_KIND_KEYS
 from ..sizes import Sizes
+from .orientation import Orientation
 
 __all__ = ["Recipe", "load_recipe", "parse_recipe", "recipe_names", "size_entry"]
 
@@ -108,7 +111,7 @@ def load_recipe(recipe: str | Path) -> Recipe:
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
             raise FiberfillError(f"cannot read recipe {str(path)!r}: {exc}") from None
-        return parse_recipe(text, source=str(path), default_name=path.stem, folder=path.parent)
+        return parse_recipe(text, source=str(path), default_name=path.stem)
     if os.path.lexists(path) and not path.is_dir():  # a device, a FIFO, a link to one
         check_regular(path, "recipe")
     name = str(recipe)
@@ -122,12 +125,8 @@ def load_recipe(recipe: str | Path) -> Recipe:
     )
 
 
-def parse_recipe(
-    text: str, *, source: str = "<recipe>", default_name: str = "recipe", folder=None
-) -> Recipe:
-    """Parse recipe TOML ``text`` into a Recipe (see the module notes for the format);
-    ``folder``: where a ``table:FILE.csv`` size's file is looked for (default: the
-    current folder).
+def parse_recipe(text: str, *, source: str = "<recipe>", default_name: str = "recipe") -> Recipe:
+    """Parse recipe TOML ``text`` into a Recipe (see the module notes for the format).
 
     Raises
     ------
@@ -170,7 +169,7 @@ def parse_recipe(
         fail(f"{len(raw)} kinds; a recipe has at most {MAX_KINDS}", "kind")
     kinds = []
     for i, table in enumerate(raw):
-        kinds.append(_kind(table, i, fail, folder))
+        kinds.append(_kind(table, i, fail, Path(source).parent))
     seen = set()
     for i, k in enumerate(kinds):
         if k.name in seen:
@@ -185,7 +184,7 @@ def _number(value, what, key, index, fail):
     return float(value)
 
 
-def _kind(table, i, fail, folder=None) -> FiberKind:
+def _kind(table, i, fail, folder) -> FiberKind:
     label = f"kind {i + 1}"
     if not isinstance(table, dict):
         fail(f"{label} is not a table", None, i)
@@ -227,12 +226,29 @@ def _kind(table, i, fail, folder=None) -> FiberKind:
         if not isinstance(c, list) or len(c) != 3:
             fail(f"{label}: color is {c!r}; give [r, g, b] in [0, 1] (linear RGB)", "color", i)
         kw["color"] = tuple(_number(x, f"{label}: color", "color", i, fail) for x in c)
+    if "orientation" in table:
+        given = table["orientation"]
+        kw["orientation"] = guard(
+            "orientation", lambda: _orientation(given, label, i, fail, folder)
+        )
     # FiberKind checks each value's range; name the key that carried it.
     for key, field in (("proportion", "proportion"), ("radius", "radius"),
                        ("vertices", "n_vertices"), ("color", "color")):  # fmt: skip
         if field in kw:
             guard(key, lambda f=field: FiberKind(**{f: kw[f], "name": name}))
     return FiberKind(**kw)
+
+
+def _orientation(value, label, i, fail, folder) -> Orientation:
+    """A kind's ``orientation``: ``--orientation``'s text; a field's file is read beside the
+    recipe where its path is relative."""
+    if not isinstance(value, str):
+        fail(f"{label}: orientation is {value!r}; give its text, e.g. \"planar:z\"",
+             "orientation", i)  # fmt: skip
+    o = Orientation.parse(value)
+    if o.mode == "field" and not Path(o.field).is_absolute():
+        o = Orientation("field", field=str(folder / o.field))
+    return o
 
 
 def _crimp(value, label, i, fail) -> Crimp:
@@ -274,8 +290,8 @@ def _sizes(value, key, label, i, fail, folder) -> Sizes:
         return Sizes.of((lo, hi), what)
     if isinstance(value, str):
         name, _, rest = value.partition(":")
-        if name.strip().lower() == "table" and folder is not None:
-            value = f"table:{Path(folder) / rest.strip()}"  # an absolute path stays as it is
+        if name.strip().lower() == "table":  # beside the recipe; an absolute path stays
+            value = f"table:{Path(folder) / rest.strip()}"
         return Sizes.parse(value, what)
     if not isinstance(value, dict):
         return Sizes.of(_number(value, f"{label}: {key}", key, i, fail), what)
