@@ -167,7 +167,10 @@ def test_fill_fraction_with_distributions_is_reached(tmp_path):
     reached = float(np.sum(agg.lengths * np.pi * agg.radii**2)) / ff.builtin("sphere").exact_volume
     assert reached == pytest.approx(0.05, rel=0.1)
     kind = ff.FiberKind(length="normal:5:1", radius="lognormal:0.2:0.5")
-    per = 5.0 * math.pi * 0.2**2 * math.exp(2 * 0.5**2)
+    # E[r^2] of the log-normal clipped at 4 sigma: a hair under 0.2^2 exp(2 0.5^2).
+    square = kind.radius_sizes.mean_square
+    assert square == pytest.approx(0.2**2 * math.exp(2 * 0.5**2), rel=2e-3)
+    per = 5.0 * math.pi * square
     assert count_for(1000.0, [kind], fill_fraction=0.05) == round(0.05 * 1000.0 / per)
     assert agg.n_fibers == count_for(ff.builtin("sphere").exact_volume, [kind], fill_fraction=0.05)
 
@@ -308,7 +311,15 @@ def test_moments_bounds_and_scaling():
     with pytest.raises(ff.FiberfillError, match="holds no size"):
         Sizes("normal", 10.0, 1.0, lo=15.0)
     n = Sizes.of("normal:10:2")
-    assert (n.min, n.max, n.mean, n.mean_square) == (2.0, 18.0, 10.0, 104.0)
+    assert (n.min, n.max) == (2.0, 18.0)
+    assert n.mean == pytest.approx(10.0) and n.mean_square == pytest.approx(104.0, rel=1e-3)
+    # Moments with the clips' atoms, against draws (4 million: errors of about 0.05 %).
+    for d in (Sizes("normal", 10.0, 2.0, 9.0, 11.0), Sizes("lognormal", 6.0, 0.5, 2.0, 20.0),
+              Sizes("lognormal", 5.0, 0.5, None, 6.0)):  # fmt: skip
+        x = d.sample(4_000_000, np.random.default_rng(2))
+        assert d.mean_square == pytest.approx(np.mean(x**2), rel=2e-3), d
+        if d.kind == "normal":
+            assert d.mean == pytest.approx(np.mean(x), rel=2e-3)
     u = Sizes.of("uniform:1:3")
     assert u.mean_square == pytest.approx(np.mean(np.linspace(1, 3, 200001) ** 2), rel=1e-6)
     ln = Sizes.of("lognormal:2:0.5")

@@ -226,7 +226,8 @@ class Sizes:
 
     @property
     def mean(self) -> float:
-        """The expected size (a log-normal's, as unclipped: ``a exp(b^2 / 2)``)."""
+        """The expected size, clips included; a log-normal's as unclipped,
+        ``a exp(b^2 / 2)`` (what the count of ``--fill`` has always used for lengths)."""
         if self.kind == "constant":
             return self.a
         if self.kind == "uniform":
@@ -234,22 +235,44 @@ class Sizes:
         if self.kind == "table":
             return float(self._table_p() @ np.asarray(self.values))
         if self.kind == "normal":
-            return self.a
+            return self._clipped_moment(1)
         return self.a * math.exp(0.5 * self.b**2)
 
     @property
     def mean_square(self) -> float:
-        """The expected square of the size, ``E[x^2]`` (a tube's cross-section is
-        ``pi E[r^2]``); unclipped for the log-normal and the normal."""
+        """The expected square of the size, ``E[x^2]``, clips included (a tube's
+        cross-section is ``pi E[r^2]``)."""
         if self.kind == "constant":
             return self.a**2
         if self.kind == "uniform":
             return (self.a**2 + self.a * self.b + self.b**2) / 3.0
         if self.kind == "table":
             return float(self._table_p() @ np.square(self.values))
-        if self.kind == "normal":
-            return self.a**2 + self.b**2
-        return self.a**2 * math.exp(2.0 * self.b**2)
+        return self._clipped_moment(2)
+
+    def _clipped_moment(self, k: int) -> float:
+        """``E[x^k]`` (k = 1, 2) of a normal or log-normal clipped to ``[min, max]``: the
+        clips' atoms ``lo^k F(lo) + hi^k (1 - F(hi))`` plus the partial moment between."""
+        if self.b == 0:
+            return self.a**k
+        lo = self.min if self.kind == "normal" else (self.lo or 0.0)
+        hi = self.max
+        if self.kind == "lognormal":
+            m, s = math.log(self.a), self.b
+            al = (math.log(lo) - m) / s if lo > 0 else -math.inf
+            be = (math.log(hi) - m) / s
+            inner = math.exp(k * m + 0.5 * (k * s) ** 2) * (_phi(be - k * s) - _phi(al - k * s))
+        else:
+            mu, s = self.a, self.b
+            al, be = (lo - mu) / s, (hi - mu) / s
+            dens_a, dens_b = _density(al), _density(be)
+            mass = _phi(be) - _phi(al)
+            if k == 1:
+                inner = mu * mass + s * (dens_a - dens_b)
+            else:
+                inner = mu**2 * mass + 2 * mu * s * (dens_a - dens_b)
+                inner += s**2 * (mass + al * dens_a - be * dens_b)
+        return lo**k * _phi(al) + inner + hi**k * (1.0 - _phi(be))
 
     def sample(self, count: int, rng: np.random.Generator) -> np.ndarray:
         """Draw ``count`` sizes, shape ``(count,)``; a constant draws no random number."""
@@ -324,6 +347,16 @@ class Sizes:
         if self.kind == "table":
             return {"kind": "table", "values": list(self.values), "weights": list(self.weights)}
         return {"kind": self.kind, "a": self.a, "b": self.b, "lo": self.lo, "hi": self.hi}
+
+
+def _phi(z: float) -> float:
+    """The standard normal CDF."""
+    return 0.5 * (1.0 + math.erf(z / math.sqrt(2.0)))
+
+
+def _density(z: float) -> float:
+    """The standard normal density (0 at an infinite ``z``)."""
+    return math.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi) if math.isfinite(z) else 0.0
 
 
 def read_table(path: str | Path, what: str = "fiber length") -> tuple[tuple, tuple]:
