@@ -103,7 +103,7 @@ def fiber_kinds(
     crimp: _crimp.Crimp | str | None = None,
     length: _crimp.Lengths | float | tuple[float, float] | None = None,
     n_vertices: int | None = None,
-    radius: float | None = None,
+    radius: float | str | _crimp.Sizes | None = None,
     color: tuple[float, float, float] | None = None,
     orientation: Orientation | str | None = None,
 ) -> list[FiberKind]:
@@ -236,7 +236,7 @@ def make_fibers(
         parts.append(pts)
         lengths.append(lens)
         counts.append(np.full(c, k.n_vertices, np.int64))
-        radii.append(np.full(c, k.radius))
+        radii.append(k.radius_sizes.sample(c, rng))  # a constant draws nothing
         colors.append((k.color, c))
         kind_ids.append(np.full(c, i, np.int32))
     if any(color and c for color, c in colors):  # uncoloured kinds are grey beside them
@@ -352,7 +352,7 @@ def fill(
     crimp: _crimp.Crimp | str | None = None,
     length: _crimp.Lengths | float | tuple[float, float] | None = None,
     n_vertices: int | None = None,
-    radius: float | None = None,
+    radius: float | str | _crimp.Sizes | None = None,
     color: tuple[float, float, float] | None = None,
     orientation: Orientation | str | None = None,
     fit_params: FitParams | None = None,
@@ -384,8 +384,9 @@ def fill(
     kinds : sequence of FiberKind, optional
         A mixture; the count is split over the kinds by their proportions, exactly.
     crimp, length, n_vertices, radius, color, orientation : optional
-        The settings of one ``FiberKind`` instead of ``kinds`` (the others at its
-        defaults: preset t2d, length 10, 32 vertices, radius 0.05, no colour, isotropic).
+        One ``FiberKind``'s settings instead of ``kinds`` (the rest at its defaults: t2d,
+        length 10, 32 vertices, radius 0.05, no colour, isotropic); length and radius
+        take ``sizes`` forms (``"lognormal:10:0.3"``).
         ``orientation`` (beyond the paper): how the fibers' axes are drawn, an
         ``Orientation`` or its text (``"planar:z"``, ``"axis:x:15"``, ``"beta:0.5"``,
         ``"tensor:0.6,0.3,0.1"``, ``"field:dirs.npy"``, ``"surface"``; see

@@ -19,10 +19,16 @@ A recipe names one or more ``[[kind]]`` tables; each becomes a ``FiberKind``::
     proportion = 0.2
     crimp = "t1g"
     length = [20.0, 40.0]            # uniform between min and max; or one number
-    radius = 0.04
+    radius = "normal:0.04:0.005"     # any size distribution (``sizes.FORMS``)
     color = [0.08, 0.05, 0.03]
     orientation = "axis:z:20"        # --orientation's text (docs/materials.md); a field
                                      # file is read beside the recipe
+
+A length or a radius is a number, ``[min, max]`` (uniform), a text form
+(``"lognormal:MEDIAN:SIGMA"``, ``"normal:MEAN:SD"``, ``"uniform:MIN:MAX"``,
+``"table:FILE.csv"`` with the file found beside the recipe), a log-normal
+``{median, sigma, min, max}``, a normal ``{mean, sd, min, max}`` or a table
+``{values = [...], weights = [...]}`` (docs/materials.md, "Size distributions").
 
 Recipes shipped with fiberfill live in ``fiberfill/recipes/`` and are named by their file
 stem (``house-dust``, ``cotton-ball``, ``wool-tuft``, ``wool-lock``, ``hair-clump``). Every
@@ -40,11 +46,12 @@ from pathlib import Path
 
 from .._toml import key_lines
 from .._util import FiberfillError, check_regular
-from ..crimp import Crimp, FiberKind, Lengths, preset
+from ..crimp import Crimp, FiberKind, preset
 from ..settings import RECIPE_KIND_KEYS
+from ..sizes import Sizes
 from .orientation import Orientation
 
-__all__ = ["Recipe", "load_recipe", "parse_recipe", "recipe_names"]
+__all__ = ["Recipe", "load_recipe", "parse_recipe", "recipe_names", "size_entry"]
 
 _TOP_KEYS = ("name", "description", "kind")
 #: The most kinds in one recipe, and the largest recipe file read (bytes).
@@ -201,12 +208,14 @@ def _kind(table, i, fail, folder) -> FiberKind:
     if "crimp" in table:
         kw["crimp"] = guard("crimp", lambda: _crimp(table["crimp"], label, i, fail))
     if "length" in table:
-        kw["length"] = guard("length", lambda: _length(table["length"], label, i, fail))
+        kw["length"] = guard("length", lambda: _sizes(table["length"], "length", label, i, fail,
+                                                      folder))  # fmt: skip
     if "proportion" in table:
         kw["proportion"] = _number(table["proportion"], f"{label}: proportion", "proportion",
                                    i, fail)  # fmt: skip
     if "radius" in table:
-        kw["radius"] = _number(table["radius"], f"{label}: radius", "radius", i, fail)
+        kw["radius"] = guard("radius", lambda: _sizes(table["radius"], "radius", label, i, fail,
+                                                      folder))  # fmt: skip
     if "vertices" in table:
         v = table["vertices"]
         if isinstance(v, bool) or not isinstance(v, int):
@@ -262,20 +271,66 @@ def _crimp(value, label, i, fail) -> Crimp:
     return Crimp(out["phi"][0], out["phi"][1], out["theta"][0], out["theta"][1], name="recipe")
 
 
-def _length(value, label, i, fail) -> Lengths:
+_DICT_FORMS = {
+    "lognormal": ({"median"}, {"median", "sigma", "min", "max"}),
+    "normal": ({"mean", "sd"}, {"mean", "sd", "min", "max"}),
+    "table": ({"values", "weights"}, {"values", "weights"}),
+}
+
+
+def _sizes(value, key, label, i, fail, folder) -> Sizes:
+    """A length or radius of a recipe: a number, ``[min, max]``, a text form
+    (``sizes.FORMS``; a table's file relative to the recipe) or a table of a distribution."""
+    what = f"fiber {key}"
     if isinstance(value, list):
         if len(value) != 2:
-            fail(f"{label}: length is {value!r}; give L, [min, max] or a table", "length", i)
-        lo, hi = (_number(x, f"{label}: length", "length", i, fail) for x in value)
-        return Lengths.of((lo, hi))
-    if isinstance(value, dict):
-        extra = set(value) - {"median", "sigma", "min", "max"}
-        if extra:
-            fail(f"{label}: length has unknown key(s) {sorted(extra)}; a log-normal length "
-                 "has median, sigma, min, max", "length", i)  # fmt: skip
-        if "median" not in value:
-            fail(f"{label}: a log-normal length needs a median", "length", i)
-        num = {k: _number(v, f"{label}: length {k}", "length", i, fail) for k, v in value.items()}
-        return Lengths("lognormal", num["median"], num.get("sigma", 0.0), num.get("min"),
-                       num.get("max"))  # fmt: skip
-    return Lengths.of(_number(value, f"{label}: length", "length", i, fail))
+            fail(f"{label}: {key} is {value!r}; give a number, [min, max], a text form such as "
+                 '"normal:10:1" or a table', key, i)  # fmt: skip
+        lo, hi = (_number(x, f"{label}: {key}", key, i, fail) for x in value)
+        return Sizes.of((lo, hi), what)
+    if isinstance(value, str):
+        name, _, rest = value.partition(":")
+        if name.strip().lower() == "table":  # beside the recipe; an absolute path stays
+            value = f"table:{Path(folder) / rest.strip()}"
+        return Sizes.parse(value, what)
+    if not isinstance(value, dict):
+        return Sizes.of(_number(value, f"{label}: {key}", key, i, fail), what)
+    forms = "a log-normal has median, sigma, min, max; a normal mean, sd, min, max; a table "
+    forms += "values and weights"
+    extra = set(value) - set().union(*(keys for _, keys in _DICT_FORMS.values()))
+    if extra:
+        fail(f"{label}: {key} has unknown key(s) {sorted(extra)}; {forms}", key, i)
+    form = next((f for f, (need, _) in _DICT_FORMS.items() if need <= set(value)), None)
+    if form is None or set(value) - _DICT_FORMS[form][1]:
+        fail(f"{label}: {key} has keys {sorted(value)}, which make no distribution; {forms}",
+             key, i)  # fmt: skip
+    if form == "table":
+        values, weights = value["values"], value["weights"]
+        if not (isinstance(values, list) and isinstance(weights, list)):
+            fail(f"{label}: {key} table's values and weights must be lists", key, i)
+        return Sizes("table", values=tuple(_number(x, f"{label}: {key} values", key, i, fail)
+                                           for x in values),
+                     weights=tuple(_number(x, f"{label}: {key} weights", key, i, fail)
+                                   for x in weights), what=what)  # fmt: skip
+    num = {k: _number(v, f"{label}: {key} {k}", key, i, fail) for k, v in value.items()}
+    if form == "lognormal":
+        a, b = num["median"], num.get("sigma", 0.0)
+    else:
+        a, b = num["mean"], num["sd"]
+    return Sizes(form, a, b, num.get("min"), num.get("max"), what=what)
+
+
+def size_entry(sizes: Sizes | float):
+    """A recipe's value of a length or radius (what ``_sizes`` reads back): a number,
+    ``[min, max]`` or a small table."""
+    if not isinstance(sizes, Sizes):
+        return sizes
+    if sizes.kind == "constant":
+        return sizes.a
+    if sizes.kind == "uniform":
+        return [sizes.a, sizes.b]
+    if sizes.kind == "table":
+        return {"values": list(sizes.values), "weights": list(sizes.weights)}
+    names = ("median", "sigma") if sizes.kind == "lognormal" else ("mean", "sd")
+    clip = {k: v for k, v in (("min", sizes.lo), ("max", sizes.hi)) if v is not None}
+    return {names[0]: sizes.a, names[1]: sizes.b} | clip
