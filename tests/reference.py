@@ -334,14 +334,14 @@ def joint_angles(x):
 def flex_energy(x, rest, k_bend, k_twist):
     """The elastic energy of polyline ``x`` against its rest shape ``rest`` (both (n, 3)):
     ``k_bend sum_j (theta_j - rest theta_j)^2 + k_twist sum_j w_j d(psi_j)^2`` with
-    ``d`` the twist's difference wrapped to (-pi, pi] and ``w_j = sin(rest theta_j)
-    sin(rest theta_{j+1})`` (a straight rest has no bending plane and no twist)."""
+    ``d`` the twist's difference wrapped to (-pi, pi] and ``w_j = (sin(rest theta_j)
+    sin(rest theta_{j+1}))^2`` (a straight rest has no bending plane and no twist)."""
     th, ps = joint_angles(x)
     th0, ps0 = joint_angles(rest)
     n = len(x)
     e = k_bend * sum((th[j] - th0[j]) ** 2 for j in range(1, n - 1))
     for j in range(1, n - 2):
-        w = np.sin(th0[j]) * np.sin(th0[j + 1])
+        w = (np.sin(th0[j]) * np.sin(th0[j + 1])) ** 2
         d = (ps[j] - ps0[j] + np.pi) % (2 * np.pi) - np.pi
         e += k_twist * w * d * d
     return e

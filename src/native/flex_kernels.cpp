@@ -5,7 +5,8 @@
 // inner vertex j the bend theta_j (the angle between the segments into and out of it) and
 // at each pair of bends the twist psi_j (the signed dihedral angle between their planes):
 //   E = k_bend sum_j (theta_j - rest_j)^2 + k_twist sum_j w_j wrap(psi_j - rest_j)^2,
-// w_j = sin(rest theta_j) sin(rest theta_{j+1}) (tests/reference.py: flex_energy). A step
+// w_j = (sin(rest theta_j) sin(rest theta_{j+1}))^2 (tests/reference.py: flex_energy; the
+// square keeps the twist no stiffer than a bend where a joint is nearly straight). A step
 // adds the contacts (each pair of segments of two fibers closer than r_f + r_g + gap costs
 // (depth / r)^2) and gravity (weight * height / r a vertex), moves by heavy-ball gradient
 // descent, then keeps every segment at its rest length and every vertex inside the wall by
@@ -155,7 +156,8 @@ void flex_rest(CF64 points, CI64 offsets, F64 rest_theta, F64 rest_psi, F64 twis
                 sub3(x + 3 * (j + 1), x + 3 * j, b);
                 sub3(x + 3 * (j + 2), x + 3 * (j + 1), c);
                 rp[s + j] = twist(a, b, c, nullptr);
-                tw[s + j] = std::sin(rt[s + j]) * std::sin(rt[s + j + 1]);
+                const double w = std::sin(rt[s + j]) * std::sin(rt[s + j + 1]);
+                tw[s + j] = w * w;
             }
         }
     });
@@ -223,14 +225,20 @@ inline double keep_inside(double* y, int64_t n, const Grid<T>& sdf, double margi
 // Add the contact energy's gradient of fiber f (vertices s .. e of the snapshot P) to g;
 // returns the largest depth.
 inline double contact_gradient(const double* P, const double* md, const Hash& H, int64_t f,
-                               int64_t s, int64_t e, const double* rad, double gap, double* g) {
+                               int64_t s, int64_t e, const double* rad, double gap, double extra,
+                               double* g) {
     double worst = 0.0;
-    const double pf = H.pad[f] + gap;
+    const double pf = H.pad[f] + gap + extra;
     const double q = pf + H.pad_max;
     for (int64_t v = s; v < e - 1; ++v) {
-        for_near(H, md[3 * v], md[3 * v + 1], md[3 * v + 2], q, [&](int64_t k) {
+        const double mx = md[3 * v], my = md[3 * v + 1], mz = md[3 * v + 2];
+        for_near(H, mx, my, mz, q, [&](int64_t k) {
             const int64_t gf = H.fib[k];
             if (gf == f) return;
+            const double* dk = H.dat + 4 * k;  // the other segment's midpoint and reach
+            const double lim = pf + dk[3];
+            const double dx = mx - dk[0], dy = my - dk[1], dz = mz - dk[2];
+            if (dx * dx + dy * dy + dz * dz >= lim * lim) return;
             const int64_t u = H.seg[k];
             const double* pv = P + 3 * v;
             const double* pu = P + 3 * u;
@@ -242,7 +250,7 @@ inline double contact_gradient(const double* P, const double* md, const Hash& H,
                 nrm[k3] = (pv[k3] + sp * (pv[3 + k3] - pv[k3])) -
                           (pu[k3] + tq * (pu[3 + k3] - pu[k3]));
             const double d = std::sqrt(dot3(nrm, nrm));
-            const double dmin = rad[f] + rad[gf] + gap;
+            const double dmin = rad[f] + rad[gf] + gap + extra;
             if (d >= dmin) return;
             if (d > 1e-12) {
                 for (int k3 = 0; k3 < 3; ++k3) nrm[k3] /= d;
@@ -261,7 +269,7 @@ inline double contact_gradient(const double* P, const double* md, const Hash& H,
                 for (int k3 = 0; k3 < 3; ++k3) nrm[k3] /= nn;
             }
             const double over = dmin - d;
-            worst = std::max(worst, over);
+            worst = std::max(worst, over - extra);
             const double rb = 0.5 * (rad[f] + rad[gf]);
             const double k2 = -2.0 * over / (rb * rb);  // dE/dd times d(d)/dp = n
             const int64_t i = v - s;
@@ -273,9 +281,10 @@ inline double contact_gradient(const double* P, const double* md, const Hash& H,
 }
 
 template <class T>
-void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CF64 mids, CI64 start, CI64 seg,
+void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 mids, CI64 start,
+               CI64 seg,
                CI64 fib, CF64 dat, CF64 lo, double cell, CI64 dims, CF64 pad, CF64 radii,
-               double gap, bool contacts, CF64 margins, Arr<const T> values, F64 origin,
+               double gap, double extra, bool contacts, CF64 margins, Arr<const T> values, F64 origin,
                double h, CF64 rest_theta, CF64 rest_psi, CF64 twist_w, CF64 seg_len, double kb,
                double kt, CF64 gravity, CF64 eta, double beta, int64_t sweeps, F64 energy,
                F64 over_out, F64 prot_out, F64 moved_out, int threads) {
@@ -290,17 +299,18 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CF64 mids, CI64 st
     const double* rad = radii.data();
     const double* mg = margins.data();
     const double* gv = gravity.data();
-    const int64_t nf = int64_t(offsets.shape(0)) - 1;
-    parallel_for(nf, 16, threads, [&](int64_t lo_, int64_t hi_) {
+    const int64_t* wh = which.data();
+    parallel_for(int64_t(which.shape(0)), 16, threads, [&](int64_t lo_, int64_t hi_) {
         std::vector<double> g;
-        for (int64_t f = lo_; f < hi_; ++f) {
+        for (int64_t t = lo_; t < hi_; ++t) {
+            const int64_t f = wh[t];
             const int64_t s = off[f], e = off[f + 1], n = e - s;
             g.assign(size_t(3 * n), 0.0);
             const double* x = P + 3 * s;
-            energy.data()[f] = elastic(x, n, rest_theta.data() + s, rest_psi.data() + s,
+            energy.data()[t] = elastic(x, n, rest_theta.data() + s, rest_psi.data() + s,
                                        twist_w.data() + s, kb, kt, g.data());
-            over_out.data()[f] =
-                contacts ? contact_gradient(P, md, H, f, s, e, rad, gap, g.data()) : 0.0;
+            over_out.data()[t] =
+                contacts ? contact_gradient(P, md, H, f, s, e, rad, gap, extra, g.data()) : 0.0;
             double* y = O + 3 * s;
             const double cap = 0.5 * rad[f] + 1e-12;  // at most half a radius a step
             double moved = 0.0;
@@ -320,8 +330,8 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CF64 mids, CI64 st
                 keep_lengths(y, n, seg_len.data()[f], int(sweeps));
                 prot = keep_inside(y, n, sdf, mg[f], eh);
             }
-            prot_out.data()[f] = prot;
-            moved_out.data()[f] = moved;
+            prot_out.data()[t] = prot;
+            moved_out.data()[t] = moved;
         }
     });
 }

@@ -10,14 +10,14 @@ import numpy as np
 
 from .. import _core
 from .._threads import threads
-from .contact import _F64, _hash, _inplace, _offsets, _rows, _vec
+from .contact import _F64, _below, _hash, _index, _inplace, _offsets, _rows, _vec
 from .fit import _grid_args
 
 
 def flex_rest(points, offsets):
     """The rest angles of each fiber of ``points (V, 3)``: ``(theta, psi, w)``, each
     ``(V,)`` indexed by vertex: the bend at each inner vertex, the twist between the bends
-    at j and j + 1 (at j), and the twist's weight ``sin(theta_j) sin(theta_{j+1})``; 0 at
+    at j and j + 1 (at j), and the twist's weight ``(sin(theta_j) sin(theta_{j+1}))^2``; 0 at
     the vertices that have none."""
     points = _rows(points, "points")
     offsets, _, _ = _offsets(offsets, points.shape[0])
@@ -40,17 +40,20 @@ def flex_energy(points, offsets, rest, k_bend, k_twist):
     return energy, grad
 
 
-def flex_step(points, prev, out, offsets, mids, start, seg, fib, dat, lo, cell, dims, pad, radii,
-              gap, contacts, margins, values, origin, h, rest, seg_len, k_bend, k_twist, gravity,
-              eta, beta, sweeps):  # fmt: skip
-    """One step of every fiber (Jacobi: each reads the snapshot ``points`` and writes only
-    its own vertices of ``out``): the heavy-ball step ``beta (x - prev) - eta[f] grad``
+def flex_step(points, prev, out, offsets, which, mids, start, seg, fib, dat, lo, cell, dims,
+              pad, radii, gap, extra, contacts, margins, values, origin, h, rest, seg_len,
+              k_bend, k_twist, gravity, eta, beta, sweeps):  # fmt: skip
+    """One step of the fibers ``which`` (Jacobi: each reads the snapshot ``points`` and
+    writes only its own vertices of ``out``; the others' rows of ``out`` are left as they
+    are): the heavy-ball step ``beta (x - prev) - eta[f] grad``
     of the elastic energy against ``rest``, the contacts with the other fibers of the
     snapshot's hash (where ``contacts``: ``(depth / r)^2`` a pair of segments closer than
-    ``r_f + r_g + gap``) and gravity (``gravity (3,)`` over the radius, a vertex), at most
+    ``r_f + r_g + gap + extra``, the extra clearance aimed at so that the contacts open for
+    good; the depth reported is beyond ``r_f + r_g + gap``) and gravity (``gravity (3,)``
+    over the radius, a vertex), at most
     half a radius a vertex; then the segments kept at ``seg_len[f]`` (``sweeps`` sweeps)
     and the vertices inside by ``margins[f]``, by turns. Returns ``(energy, depth,
-    protrusion, moved)``, each ``(F,)``: the elastic energy before the step, the deepest
+    protrusion, moved)``, each ``(len(which),)``: the elastic energy before the step, the deepest
     contact, the largest ``sdf + margin`` after it and the largest move of a vertex."""
     points = _rows(points, "points")
     n = points.shape[0]
@@ -59,6 +62,8 @@ def flex_step(points, prev, out, offsets, mids, start, seg, fib, dat, lo, cell, 
     if np.may_share_memory(out, points) or np.may_share_memory(out, prev):
         raise ValueError("out must not share memory with points or prev")
     offsets, nf, _ = _offsets(offsets, n)
+    which = _index(which, "which")
+    _below(which, nf, "which", "fibers")
     mids = _rows(mids, "mids", n)
     hsh = _hash(start, seg, fib, dat, lo, cell, dims, pad, n, nf)
     radii = _vec(radii, "radii", nf)
@@ -70,8 +75,9 @@ def flex_step(points, prev, out, offsets, mids, start, seg, fib, dat, lo, cell, 
     seg_len = _vec(seg_len, "seg_len", nf)
     gravity = _vec(gravity, "gravity", 3)
     eta = _vec(eta, "eta", nf)
-    outs = [np.empty(nf) for _ in range(4)]
-    _core.flex_step(points, prev, out, offsets, mids, *hsh, radii, float(gap), bool(contacts),
+    outs = [np.empty(which.shape[0]) for _ in range(4)]
+    _core.flex_step(points, prev, out, offsets, which, mids, *hsh, radii, float(gap), float(extra),
+                    bool(contacts),
                     margins, values, origin, h, theta, psi, w, seg_len, float(k_bend),
                     float(k_twist), gravity, eta, float(beta), int(sweeps), *outs,
                     threads())  # fmt: skip

@@ -1,0 +1,255 @@
+"""Fibers that bend (beyond the paper: ``--flex``, ``--settle``; docs/flex.md).
+
+The paper ends with its next step: taking into account how fibers deform where they touch
+would let the method form more kinds of aggregate, such as noodles. After the rigid fit,
+``relax`` treats each fiber as a discrete elastic rod: inextensible (its segments keep
+their lengths), with an elastic energy measured against its own crimped rest shape (the
+bend at each inner vertex and the twist between consecutive bends, ``kernels/flex.py``),
+held inside by the shape's signed distance grid, pushed apart where it overlaps another
+fiber (with ``contacts``) and, with ``settle``, pulled down by gravity so that fibers pile
+up and bend over the ones below. The energy is in units where an overlap of one fiber
+radius costs 1: ``stiffness`` is what bending a joint by one radian costs.
+
+Every step is Jacobi (each fiber moves against a snapshot of the others), so the same seed
+gives the same bytes on any thread count.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._util import FiberfillError
+from ..aggregate import fiber_offsets
+from ..kernels import flex as _fk
+from .contact_pass import segment_lengths, snapshot
+
+__all__ = ["FlexParams", "FlexResult", "relax", "parse_up", "TWIST_RATIO"]
+
+log = logging.getLogger(__name__)
+
+#: Twist stiffness over bending stiffness: ``G J / E I = 1 / (1 + nu)`` for a round rod,
+#: 0.77 at a Poisson ratio of 0.3.
+TWIST_RATIO = 0.77
+#: Contacts aim at this much more clearance than needed, in fiber radii, so that the soft
+#: contacts' equilibrium leaves none overlapping.
+_EXTRA = 0.05
+#: Every this many steps a step looks at every fiber; between, only at those still moving
+#: or touching.
+REFRESH = 10
+_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+
+
+def parse_up(text) -> tuple[float, float, float]:
+    """``--settle``'s axis: the up direction (fibers fall down it): ``x``, ``y``, ``z``
+    (``-x`` ... for the other way) or a unit vector ``a,b,c`` (within 1e-3)."""
+    if isinstance(text, str):
+        t = text.strip().lower()
+        sign = -1.0 if t.startswith("-") else 1.0
+        if t.lstrip("+-") in _AXES:
+            return tuple(sign * v for v in _AXES[t.lstrip("+-")])
+        try:
+            v = np.array([float(p) for p in t.split(",")])
+        except ValueError:
+            v = np.zeros(0)
+    else:
+        v = np.asarray(text, float).ravel()
+    if v.shape != (3,) or not np.isfinite(v).all() or abs(np.linalg.norm(v) - 1) > 1e-3:
+        raise FiberfillError(
+            f"settle axis {text!r} is not x, y, z (or -x, -y, -z) or a unit vector a,b,c"
+        )
+    return tuple(float(c) for c in v / np.linalg.norm(v))
+
+
+@dataclass(frozen=True)
+class FlexParams:
+    """Settings of the flexible relaxation.
+
+    Parameters
+    ----------
+    stiffness : float
+        Bending stiffness ``k``: bending a joint by one radian from its rest costs ``k``
+        times an overlap of one fiber radius (twist: ``TWIST_RATIO k``). Small: floppy
+        (noodles); large: springy.
+    up : (3,) float or None
+        With gravity (``--settle``): the up direction, fibers fall down it. None: no gravity.
+    weight : float
+        Gravity's pull on a vertex, in the same units (an overlap of ``weight / 2`` radii
+        holds one vertex up).
+    iterations : int
+        The most steps.
+    momentum : float
+        The heavy ball's ``beta`` in [0, 1).
+    tolerance : float
+        Converged when no vertex moved more than this many radii in a step and no contact
+        is deeper than it.
+    allowance : float
+        Degrees a joint may bend beyond its crimp's range (``measures["flex_bend_max_deg"]``
+        reports the largest change from rest).
+    """
+
+    stiffness: float = 1.0
+    up: tuple | None = None
+    weight: float = 0.02
+    iterations: int = 2000
+    momentum: float = 0.8
+    tolerance: float = 2e-3
+    allowance: float = 45.0
+
+    def __post_init__(self):
+        k = self.stiffness
+        if not (isinstance(k, int | float) and not isinstance(k, bool) and math.isfinite(k)
+                and k > 0):  # fmt: skip
+            raise FiberfillError(f"flex stiffness is {k!r}; it must be a finite number > 0")
+        if self.up is not None:
+            object.__setattr__(self, "up", parse_up(self.up))
+        for key, lo, hi in (("weight", 0.0, 1e3), ("momentum", 0.0, 0.99),
+                            ("tolerance", 1e-9, 1.0), ("allowance", 0.0, 180.0)):  # fmt: skip
+            v = getattr(self, key)
+            if not (isinstance(v, int | float) and math.isfinite(v) and lo <= v <= hi):
+                raise FiberfillError(f"flex {key} is {v!r}; it must be in [{lo:g}, {hi:g}]")
+        if not isinstance(self.iterations, int) or self.iterations < 1:
+            raise FiberfillError(
+                f"flex iterations is {self.iterations!r}; need a whole number >= 1"
+            )
+
+    def as_dict(self) -> dict:
+        return {"stiffness": self.stiffness, "up": None if self.up is None else list(self.up),
+                "weight": self.weight, "iterations": self.iterations,
+                "momentum": self.momentum, "tolerance": self.tolerance,
+                "allowance": self.allowance}  # fmt: skip
+
+
+@dataclass
+class FlexResult:
+    """What the relaxation did.
+
+    Attributes
+    ----------
+    points : (V, 3) float64
+    steps : int
+    converged : bool
+    energy : (F,) float64
+        Each fiber's elastic energy at the end.
+    bend_change_deg : (F,) float64
+        Each fiber's largest change of a joint's bend from its rest, in degrees.
+    stretch : (F,) float64
+        Each fiber's largest relative change of a segment's length.
+    depth, protrusion : (F,) float64
+        The deepest contact (where contacts counted) and the largest ``sdf + margin``.
+    seconds : float
+    """
+
+    points: np.ndarray
+    steps: int
+    converged: bool
+    energy: np.ndarray
+    bend_change_deg: np.ndarray
+    stretch: np.ndarray
+    depth: np.ndarray
+    protrusion: np.ndarray
+    seconds: float
+
+    def measures(self) -> dict:
+        return {
+            "flex_steps": self.steps,
+            "flex_converged": self.converged,
+            "flex_bend_max_deg": float(self.bend_change_deg.max(initial=0.0)),
+            "flex_bend_mean_deg": float(self.bend_change_deg.mean()) if len(self.energy) else 0.0,
+            "flex_stretch_max": float(self.stretch.max(initial=0.0)),
+            "flex_energy_mean": float(self.energy.mean()) if len(self.energy) else 0.0,
+            "flex_seconds": self.seconds,
+        }
+
+
+def _steps(radii, seg_len, k_bend, k_twist):
+    """Each fiber's gradient step: half the inverse of a bound on a vertex's curvature of
+    the energy (contacts ``4 / r^2``, bends and twists ``12 (k_b + k_t) / s^2``)."""
+    return 0.5 / (4.0 / radii**2 + 12.0 * (k_bend + k_twist) / np.maximum(seg_len, 1e-12) ** 2)
+
+
+def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=False,
+          gap=0.0, progress=None) -> FlexResult:  # fmt: skip
+    """Relax fibers as elastic rods from their rest shape ``points (V, 3)`` (see the
+    module notes); ``margins (F,)``: how deep inside each vertex must stay."""
+    t0 = time.perf_counter()
+    counts = np.asarray(counts, np.int64)
+    offsets = fiber_offsets(counts)
+    x = np.array(points, np.float64, order="C")
+    radii = np.ascontiguousarray(radii, np.float64)
+    if len(radii) and radii.min() <= 0:
+        raise FiberfillError("--flex needs fibers of radius > 0 (they touch by their radii)")
+    rest = _fk.flex_rest(x, offsets)
+    seg_len = _rest_lengths(x, offsets)
+    kb, kt = params.stiffness, TWIST_RATIO * params.stiffness
+    eta = _steps(radii, seg_len, kb, kt)
+    gravity = np.zeros(3) if params.up is None else -params.weight * np.asarray(params.up)
+    extra = _EXTRA * float(radii.mean()) if len(radii) else 0.0
+    pad = radii + 0.5 * segment_lengths(x, offsets) + extra
+    cell = float(2 * radii.max() + gap + 2 * seg_len.max()) if len(radii) else 1.0
+    prev, out = x.copy(), np.empty_like(x)
+    if not contacts:
+        mids, hsh = snapshot(x, offsets, pad, cell)  # the kernel reads no contact
+    tol = params.tolerance * float(radii.min()) if len(radii) else 0.0
+    converged, step = False, 0
+    everyone = np.arange(len(counts), dtype=np.int64)
+    which = everyone
+    depth_all, prot_all = np.zeros(len(counts)), np.zeros(len(counts))
+    for step in range(1, params.iterations + 1):
+        # Every REFRESH steps all fibers, between them only those still moving or touching.
+        full = step % REFRESH == 1 or REFRESH == 1
+        if full:
+            which = everyone
+        if contacts:
+            mids, hsh = snapshot(x, offsets, pad, cell)
+        out[...] = x
+        _, depth, prot, moved = _fk.flex_step(
+            x, prev, out, offsets, which, mids, *hsh.args(), radii, gap, extra, contacts,
+            margins, grid.values, grid.origin, float(grid.h), rest, seg_len, kb, kt, gravity,
+            eta, params.momentum, 4,
+        )  # fmt: skip
+        prev[...] = x
+        x, out = out, x
+        depth_all[which], prot_all[which] = depth, prot
+        busy = (moved >= tol) | (depth >= tol)
+        if full and not busy.any():
+            converged = True
+            break
+        which = which[busy]
+        if progress is not None and step % 50 == 0:
+            progress(step / params.iterations)
+    energy, _ = _fk.flex_energy(x, offsets, rest, kb, kt)
+    theta_now = _fk.flex_rest(x, offsets)[0]
+    change = np.degrees(np.abs(theta_now - rest[0]))
+    bend = np.maximum.reduceat(change, offsets[:-1]) if len(counts) else np.zeros(0)
+    stretch = _stretch(x, offsets, seg_len)
+    seconds = time.perf_counter() - t0
+    log.info("flex: %d fibers, %d steps (%s), largest bend change %.1f deg, stretch %.2g, "
+             "%.2f s", len(counts), step, "converged" if converged else "not converged",
+             bend.max(initial=0.0), stretch.max(initial=0.0), seconds)  # fmt: skip
+    return FlexResult(x, step, converged, energy, bend, stretch, depth_all, prot_all, seconds)
+
+
+def _segments(points, offsets):
+    """``(V,)``: the length of the segment from each vertex to the next of its fiber (0 at a
+    fiber's last vertex)."""
+    seg = np.append(np.linalg.norm(np.diff(points, axis=0), axis=1), 0.0)
+    seg[offsets[1:] - 1] = 0.0
+    return seg
+
+
+def _rest_lengths(points, offsets):
+    """Each fiber's mean segment length ``(F,)`` (a crimped fiber's are all equal)."""
+    return np.add.reduceat(_segments(points, offsets), offsets[:-1]) / (np.diff(offsets) - 1)
+
+
+def _stretch(points, offsets, seg_len):
+    """Each fiber's largest ``abs(segment length / rest length - 1)``."""
+    fiber = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    rel = np.abs(_segments(points, offsets) / seg_len[fiber] - 1.0)
+    rel[offsets[1:] - 1] = 0.0
+    return np.maximum.reduceat(rel, offsets[:-1])
