@@ -17,7 +17,7 @@ log = logging.getLogger("fiberfill.pipeline")
 
 
 def fill_measures(shape, fibers, grid, volume, kinds, result, t1, contact, gen, *,
-                   fill_fraction, density, measures) -> dict:  # fmt: skip
+                   fill_fraction, density, measures, flexed=None) -> dict:  # fmt: skip
     """A fill's measures: counts, timings, the volume fraction and the fit measures (SPEC
     §7) at ``measures``' level, read with ``gen`` (after the fit and contact pass drew)."""
     fiber_volumes = fibers.lengths * np.pi * fibers.radii**2
@@ -39,6 +39,9 @@ def fill_measures(shape, fibers, grid, volume, kinds, result, t1, contact, gen, 
         "fill_seconds": t1 + result.seconds + result.replace_seconds,
         "volume_fraction": float(np.sum(fiber_volumes) / volume),
     }
+    if flexed is not None:
+        out.update(flexed.measures())
+        out["fill_seconds"] += flexed.seconds
     if contact is not None:
         out.update(contact.measures())
         out["fill_seconds"] += contact.seconds

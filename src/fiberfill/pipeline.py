@@ -23,7 +23,8 @@ from ._threads import with_threads
 from ._util import FiberfillError, as_rng, available_memory, small_pages
 from .aggregate import Aggregate
 from .beyond.contact import ContactParams, resolve_contacts
-from .beyond.count import check_reachable, count_for
+from .beyond.count import check_reachable, check_settle_capacity, count_for
+from .beyond.flex import FlexParams, flex_fibers, flex_params
 from .beyond.orientation import Kept, Orientation, Orienter, fiber_axes
 from .crimp import FiberKind, crimped_fibers, split_count
 from .fill_record import fill_measures, fill_params
@@ -171,15 +172,16 @@ def fiber_count(
     density: float | None = None,
     no_overlap: bool = False,
     gap: float = 0.0,
+    flex: FlexParams | None = None,
 ) -> int:
     """How many fibers: ``count``, or the count of a fill fraction or a density, or
-    ``DEFAULT_COUNT``; checked."""
+    ``DEFAULT_COUNT``; checked (with ``flex`` settling, against what the shape holds)."""
     given = [n for n, v in (("count", count), ("fill_fraction", fill_fraction),
                             ("density", density)) if v is not None]  # fmt: skip
     if len(given) > 1:
         raise FiberfillError(f"give one of count, fill_fraction and density; got {given}")
     if fill_fraction is not None and no_overlap:
-        check_reachable(fill_fraction, kinds, gap)
+        check_reachable(fill_fraction, kinds, gap, flex=flex is not None)
     if fill_fraction is not None or density is not None:
         count = count_for(volume, kinds, fill_fraction=fill_fraction, density=density)
     count = DEFAULT_COUNT if count is None else count
@@ -190,6 +192,8 @@ def fiber_count(
             "" if given in ([], ["count"]) else f" (from {given[0]} {fill_fraction or density:g})"
         )
         raise FiberfillError(f"fiber count is {count}{made}; the largest is {MAX_COUNT}")
+    if flex is not None and flex.up is not None:
+        check_settle_capacity(int(count), volume, kinds, gap)
     return int(count)
 
 
@@ -372,6 +376,8 @@ def fill(
     fuzz: tuple[float, float] | None = None,
     density_field=None,
     threads: int | None = None,
+    flex: float | FlexParams | None = None,
+    settle=None,
 ) -> Aggregate:
     """Fill ``shape`` with crimped fibers.
 
@@ -440,6 +446,15 @@ def fill(
     threads : int, optional
         Worker threads of the kernels for this call (default: ``FIBERFILL_THREADS``, else
         every core). The result is the same on any count.
+    flex : float or FlexParams, optional
+        Fibers that bend (beyond the paper, ``beyond/flex.py``): after the fit they relax as
+        inextensible elastic rods of this bending stiffness against their crimped rest
+        shape, bending at the wall and, with ``no_overlap``, where they touch. Fibers that
+        still stick out then follow ``fit_params.misfit``.
+    settle : str or (3,) float, optional
+        Gravity along this up direction (``"y"``, ``"-z"``, a unit vector): fibers fall and
+        pile up, bending over the ones below and never crossing (``no_overlap`` is implied;
+        ``flex`` sets the stiffness, default ``FlexParams()``'s).
 
     Returns
     -------
@@ -456,13 +471,15 @@ def fill(
     kinds = fiber_kinds(kinds, crimp=crimp, length=length, n_vertices=n_vertices,
                         radius=radius, color=color, orientation=orientation)  # fmt: skip
     fit_params, fuzz, cp = _checked(shape, fit_params, fuzz, contact_params, gap, density_field)
+    flexp = flex_params(flex, settle)
+    no_overlap = bool(no_overlap or (flexp is not None and flexp.up is not None))  # settling
     # The signed distance grid (§3.2), built once; the volume, read once.
     t_start = time.perf_counter()
     grid = shape_grid(shape, kinds, grid=grid, resolution=resolution, sdf_method=sdf_method,
                       sdf_cache=sdf_cache, progress=progress)  # fmt: skip
     volume = shape.exact_volume or grid.inside_volume()
     count = fiber_count(count, volume, kinds, fill_fraction=fill_fraction, density=density,
-                        no_overlap=no_overlap, gap=cp.gap)  # fmt: skip
+                        no_overlap=no_overlap, gap=cp.gap, flex=flexp)  # fmt: skip
     per_kind = _per_kind(count, kinds)
     seed, gen = _seed(rng)
 
@@ -476,28 +493,25 @@ def fill(
 
     # Adjustment (§3.2.2).
     margins = _fit_margins(fibers, fit_params, fuzz, gen)
-    result = fit(fibers.points, fibers.counts, fibers.lengths, grid, fit_params, rng=gen,
+    # With flex, a fiber that does not fit bends first; the misfit policy comes after.
+    first = fit_params if flexp is None else dataclasses.replace(fit_params, misfit="keep")
+    result = fit(fibers.points, fibers.counts, fibers.lengths, grid, first, rng=gen,
                  margins=margins, bounds=shape.bounds, copy=False, density=density_field,
                  orient=fibers.orient,
                  progress=None if progress is None else (lambda f: progress("fit", f)))  # fmt: skip
     fibers = fibers.subset(result.keep, result.points)
 
-    # Beyond the paper: fibers that touch but do not cross.
-    contact = None
-    if no_overlap:
-        contact = _no_overlap(fibers, grid, cp, fit_params, result, margins, shape, gen,
-                              density_field, progress)  # fmt: skip
-        fibers = fibers.subset(contact.keep, contact.points)
-
+    # Beyond the paper: fibers that bend, fibers that touch but do not cross.
+    fibers, contact, flexed = _after_fit(fibers, grid, cp, fit_params, flexp, result,
+                                         margins, shape, gen, density_field, progress,
+                                         no_overlap)  # fmt: skip
     out = fill_measures(shape, fibers, grid, volume, kinds, result, t1, contact, gen,
-                         fill_fraction=fill_fraction, density=density,
-                         measures=measures)  # fmt: skip
+                        fill_fraction=fill_fraction, density=density, measures=measures,
+                        flexed=flexed)  # fmt: skip
     out["total_seconds"] = time.perf_counter() - t_start
     params = fill_params(shape, count, kinds, fit_params, grid, seed, cp if no_overlap else None,
-                          fill_fraction, density, fuzz, density_field)  # fmt: skip
-    if orienter is not None:  # what the axes were asked to follow, for stats
-        asked = orienter.asked(fibers.kinds, fibers.lengths)
-        params["orientation_asked"] = None if asked is None else asked.tolist()
+                         fill_fraction, density, fuzz, density_field)  # fmt: skip
+    _record_beyond(params, flexp, orienter, fibers)
     return Aggregate(points=fibers.points, counts=fibers.counts, radii=fibers.radii,
                      lengths=fibers.lengths, colors=fibers.colors, kinds=fibers.kinds,
                      params=params, measures=out, convergence=result.convergence)  # fmt: skip
@@ -541,12 +555,42 @@ def _check_against_size(shape, margin, gap) -> None:
         )
 
 
-def _no_overlap(fibers, grid, cp, fit_params, result, margins, shape, gen, density_field,
+def _record_beyond(params, flexp, orienter, fibers) -> None:
+    """Add to ``params`` the flexible relaxation's settings and the axis tensor the
+    orientations asked for (for stats)."""
+    if flexp is not None:
+        params["flex"] = flexp.as_dict()
+    if orienter is not None:
+        asked = orienter.asked(fibers.kinds, fibers.lengths)
+        params["orientation_asked"] = None if asked is None else asked.tolist()
+
+
+def _after_fit(fibers, grid, cp, fit_params, flexp, result, margins, shape, gen, density_field,
+               progress, no_overlap):  # fmt: skip
+    """Beyond the paper, on the fitted fibers: the flexible relaxation, then the contact
+    pass; returns ``(fibers, contact, flexed)``."""
+    must_fit, margins = result.fits[result.keep], margins[result.keep]
+    flexed = None
+    if flexp is not None:
+        flexed, keep, points = flex_fibers(fibers, grid, flexp, margins, no_overlap, cp.gap,
+                                           fit_params, gen, shape.bounds, density_field,
+                                           progress)  # fmt: skip
+        fibers = fibers.subset(keep, points)
+        must_fit, margins = np.ones(int(keep.sum()), bool), margins[keep]
+    contact = None
+    if no_overlap:
+        contact = _no_overlap(fibers, grid, cp, fit_params, must_fit, margins, shape, gen,
+                              density_field, progress)  # fmt: skip
+        fibers = fibers.subset(contact.keep, contact.points)
+    return fibers, contact, flexed
+
+
+def _no_overlap(fibers, grid, cp, fit_params, must_fit, margins, shape, gen, density_field,
                 progress):  # fmt: skip
     """The contact pass on the fitted fibers (beyond the paper)."""
     return resolve_contacts(
         fibers.points, fibers.counts, fibers.lengths, fibers.radii, grid, cp, fit_params,
-        rng=gen, must_fit=result.fits[result.keep], margins=margins[result.keep],
+        rng=gen, must_fit=must_fit, margins=margins,
         bounds=shape.bounds, density=density_field, orient=fibers.orient,
         progress=None if progress is None else (lambda f: progress("contact", f)),
     )  # fmt: skip

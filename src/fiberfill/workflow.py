@@ -107,6 +107,8 @@ def fill_kwargs(args, kinds=None) -> dict:
         density=args.density,
         fuzz=None if args.fuzz is None else tuple(args.fuzz),
         measures=args.measures,
+        flex=args.flex,
+        settle=args.settle,
     )
 
 

@@ -8,7 +8,7 @@
 // w_j = (sin(rest theta_j) sin(rest theta_{j+1}))^2 (tests/reference.py: flex_energy; the
 // square keeps the twist no stiffer than a bend where a joint is nearly straight). A step
 // adds the contacts (each pair of segments of two fibers closer than r_f + r_g + gap costs
-// (depth / r)^2) and gravity (weight * height / r a vertex), moves by heavy-ball gradient
+// c_f (depth / r)^2, c_f >= 1 raised where a contact lasts) and gravity (weight * height / r a vertex), moves by heavy-ball gradient
 // descent, then keeps every segment at its rest length and every vertex inside the wall by
 // projection. Each fiber reads the snapshot and writes only its own vertices (Jacobi), so
 // the result does not depend on the thread count.
@@ -226,7 +226,7 @@ inline double keep_inside(double* y, int64_t n, const Grid<T>& sdf, double margi
 // returns the largest depth.
 inline double contact_gradient(const double* P, const double* md, const Hash& H, int64_t f,
                                int64_t s, int64_t e, const double* rad, double gap, double extra,
-                               double* g) {
+                               double weight, double* g) {
     double worst = 0.0;
     const double pf = H.pad[f] + gap + extra;
     const double q = pf + H.pad_max;
@@ -271,7 +271,7 @@ inline double contact_gradient(const double* P, const double* md, const Hash& H,
             const double over = dmin - d;
             worst = std::max(worst, over - extra);
             const double rb = 0.5 * (rad[f] + rad[gf]);
-            const double k2 = -2.0 * over / (rb * rb);  // dE/dd times d(d)/dp = n
+            const double k2 = -2.0 * weight * over / (rb * rb);  // dE/dd times d(d)/dp = n
             const int64_t i = v - s;
             axpy(k2 * (1.0 - sp), nrm, g + 3 * i);
             axpy(k2 * sp, nrm, g + 3 * (i + 1));
@@ -286,7 +286,8 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
                CI64 fib, CF64 dat, CF64 lo, double cell, CI64 dims, CF64 pad, CF64 radii,
                double gap, double extra, bool contacts, CF64 margins, Arr<const T> values, F64 origin,
                double h, CF64 rest_theta, CF64 rest_psi, CF64 twist_w, CF64 seg_len, double kb,
-               double kt, CF64 gravity, CF64 eta, double beta, int64_t sweeps, F64 energy,
+               double kt, CF64 gravity, CF64 eta, CF64 contact_w, double beta, int64_t sweeps,
+               F64 energy,
                F64 over_out, F64 prot_out, F64 moved_out, int threads) {
     const Hash H = make_hash(start, seg, fib, dat, lo, cell, dims, pad);
     const Grid<T> sdf = make_grid(values, origin, h);
@@ -310,7 +311,9 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
             energy.data()[t] = elastic(x, n, rest_theta.data() + s, rest_psi.data() + s,
                                        twist_w.data() + s, kb, kt, g.data());
             over_out.data()[t] =
-                contacts ? contact_gradient(P, md, H, f, s, e, rad, gap, extra, g.data()) : 0.0;
+                contacts ? contact_gradient(P, md, H, f, s, e, rad, gap, extra,
+                                            contact_w.data()[f], g.data())
+                         : 0.0;
             double* y = O + 3 * s;
             const double cap = 0.5 * rad[f] + 1e-12;  // at most half a radius a step
             double moved = 0.0;

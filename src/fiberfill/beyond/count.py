@@ -96,20 +96,52 @@ def count_for(
 #: 5.4 / aspect ratio (the random contact equation; Philipse 1996). Asking for more
 #: with ``no_overlap`` can never succeed, and would only run for a long time.
 _RANDOM_ROD_CONTACTS = 5.4
+#: Flexible fibers (``--flex``) pack this much denser than rigid ones, as measured on the
+#: bunny and the box (BENCHMARKS.md, "Flexible fibers").
+FLEX_PACKING = 2.0
 
 
-def check_reachable(fill_fraction, kinds, gap):
-    """Refuse a non-overlapping fill fraction beyond what random rod packings reach."""
+def packing_bound(kinds, gap, *, flex=False) -> tuple[float, float]:
+    """``(bound, aspect)``: the largest fill fraction fibers of ``kinds`` reach without
+    overlap (rigid: 5.4 / aspect, random rod packing; with ``flex``, ``FLEX_PACKING`` times
+    that, as flexible fibers were measured to reach) and their mean aspect ratio."""
     weights = np.array([k.proportion for k in kinds], float)
     weights /= weights.sum()
     thick = np.array([2 * k.radius_sizes.mean + gap for k in kinds])
     if np.any(thick <= 0):
-        return
+        return 1.0, math.inf
     aspect = float(np.sum(weights * np.array([k.length.mean for k in kinds]) / thick))
-    bound = min(1.0, _RANDOM_ROD_CONTACTS / max(aspect, 1.0))
+    factor = FLEX_PACKING if flex else 1.0
+    return min(1.0, factor * _RANDOM_ROD_CONTACTS / max(aspect, 1.0)), aspect
+
+
+def check_reachable(fill_fraction, kinds, gap, *, flex=False):
+    """Refuse a non-overlapping fill fraction beyond what random rod packings reach (with
+    ``flex``, what flexible fibers were measured to reach)."""
+    bound, aspect = packing_bound(kinds, gap, flex=flex)
     if fill_fraction > bound:
+        how = (f"flexible fibers of aspect ratio {aspect:.0f} were measured to reach (about "
+               f"{FLEX_PACKING:g} x 5.4 / aspect = {bound:.3g})" if flex else
+               f"random packings of fibers of aspect ratio {aspect:.0f} reach (about 5.4 / "
+               f"aspect = {bound:.3g})")  # fmt: skip
         raise FiberfillError(
-            f"fill fraction {fill_fraction:g} with --no-overlap is beyond what random packings "
-            f"of fibers of aspect ratio {aspect:.0f} reach (about 5.4 / aspect = {bound:.3g}); "
-            "ask for less, use thicker or shorter fibers, or drop --no-overlap"
+            f"fill fraction {fill_fraction:g} with --no-overlap is beyond what {how}; ask for "
+            "less, use thicker or shorter fibers, or drop --no-overlap"
+        )
+
+
+def check_settle_capacity(count, volume, kinds, gap) -> None:
+    """Refuse to settle more fibers than the shape's inside holds when they pile up without
+    overlap (``packing_bound`` with ``flex``): say how many fit."""
+    bound, _ = packing_bound(kinds, gap, flex=True)
+    weights = np.array([k.proportion for k in kinds], float)
+    weights /= weights.sum()
+    each = float(np.sum(weights * np.array([k.length.mean * math.pi * k.radius_sizes.mean**2
+                                            for k in kinds])))  # fmt: skip
+    most = int(bound * volume / each) if each > 0 else count
+    if count > most:
+        raise FiberfillError(
+            f"--settle with {count} fibers: the shape's inside (volume {volume:.4g}) holds "
+            f"about {most} of them piled without overlap (fill {bound:.3g}); ask for at most "
+            f"{most}"
         )

@@ -16,6 +16,7 @@ gives the same bytes on any thread count.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -28,7 +29,15 @@ from ..aggregate import fiber_offsets
 from ..kernels import flex as _fk
 from .contact_pass import segment_lengths, snapshot
 
-__all__ = ["FlexParams", "FlexResult", "relax", "parse_up", "TWIST_RATIO"]
+__all__ = [
+    "FlexParams",
+    "FlexResult",
+    "relax",
+    "parse_up",
+    "flex_params",
+    "flex_fibers",
+    "TWIST_RATIO",
+]
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +50,10 @@ _EXTRA = 0.05
 #: Every this many steps a step looks at every fiber; between, only at those still moving
 #: or touching.
 REFRESH = 10
+#: The most a lasting contact's weight grows to (doubling at each step that looks at every
+#: fiber): a soft contact balanced against a bend or the wall leaves some overlap, a stiff
+#: one less.
+_MOST_WEIGHT = 256.0
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
 
@@ -85,8 +98,9 @@ class FlexParams:
     momentum : float
         The heavy ball's ``beta`` in [0, 1).
     tolerance : float
-        Converged when no vertex moved more than this many radii in a step and no contact
-        is deeper than it.
+        Converged when no two fibers overlap and, under gravity, no vertex moved more than
+        this many radii in a step; a fiber that moves less and touches nothing rests until
+        the next step that looks at every fiber.
     allowance : float
         Degrees a joint may bend beyond its crimp's range (``measures["flex_bend_max_deg"]``
         reports the largest change from rest).
@@ -95,9 +109,9 @@ class FlexParams:
     stiffness: float = 1.0
     up: tuple | None = None
     weight: float = 0.02
-    iterations: int = 2000
+    iterations: int = 600
     momentum: float = 0.8
-    tolerance: float = 2e-3
+    tolerance: float = 1e-2
     allowance: float = 45.0
 
     def __post_init__(self):
@@ -166,10 +180,11 @@ class FlexResult:
         }
 
 
-def _steps(radii, seg_len, k_bend, k_twist):
+def _steps(radii, seg_len, k_bend, k_twist, contact_w=1.0):
     """Each fiber's gradient step: half the inverse of a bound on a vertex's curvature of
-    the energy (contacts ``4 / r^2``, bends and twists ``12 (k_b + k_t) / s^2``)."""
-    return 0.5 / (4.0 / radii**2 + 12.0 * (k_bend + k_twist) / np.maximum(seg_len, 1e-12) ** 2)
+    the energy (contacts ``4 c / r^2``, bends and twists ``12 (k_b + k_t) / s^2``)."""
+    return 0.5 / (4.0 * contact_w / radii**2
+                  + 12.0 * (k_bend + k_twist) / np.maximum(seg_len, 1e-12) ** 2)  # fmt: skip
 
 
 def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=False,
@@ -196,6 +211,7 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
         mids, hsh = snapshot(x, offsets, pad, cell)  # the kernel reads no contact
     tol = params.tolerance * float(radii.min()) if len(radii) else 0.0
     converged, step = False, 0
+    weight = np.ones(len(counts))
     everyone = np.arange(len(counts), dtype=np.int64)
     which = everyone
     depth_all, prot_all = np.zeros(len(counts)), np.zeros(len(counts))
@@ -210,15 +226,21 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
         _, depth, prot, moved = _fk.flex_step(
             x, prev, out, offsets, which, mids, *hsh.args(), radii, gap, extra, contacts,
             margins, grid.values, grid.origin, float(grid.h), rest, seg_len, kb, kt, gravity,
-            eta, params.momentum, 4,
+            eta, weight, params.momentum, 4,
         )  # fmt: skip
         prev[...] = x
         x, out = out, x
         depth_all[which], prot_all[which] = depth, prot
-        busy = (moved >= tol) | (depth >= tol)
-        if full and not busy.any():
+        # Done when nothing overlaps and, under gravity, nothing moves any more.
+        touching = depth > 0.0
+        busy = (moved >= tol) | touching
+        if full and not touching.any() and (params.up is None or not busy.any()):
             converged = True
             break
+        if full:  # a contact that lasts grows stiffer (and its fiber's step shorter)
+            weight = np.where(depth > 0.0, np.minimum(2.0 * weight, _MOST_WEIGHT),
+                              np.maximum(1.0, 0.5 * weight))  # fmt: skip
+            eta = _steps(radii, seg_len, kb, kt, weight)
         which = which[busy]
         if progress is not None and step % 50 == 0:
             progress(step / params.iterations)
@@ -253,3 +275,49 @@ def _stretch(points, offsets, seg_len):
     rel = np.abs(_segments(points, offsets) / seg_len[fiber] - 1.0)
     rel[offsets[1:] - 1] = 0.0
     return np.maximum.reduceat(rel, offsets[:-1])
+
+
+def flex_params(flex, settle) -> FlexParams | None:
+    """``fill``'s ``flex`` (a stiffness or FlexParams) and ``settle`` (an up direction, or
+    True for y) as one FlexParams; None where neither is given."""
+    if flex is None and settle in (None, False):
+        return None
+    if isinstance(flex, FlexParams):
+        p = flex
+    elif flex is None:
+        p = FlexParams()
+    else:
+        p = FlexParams(stiffness=flex)
+    if settle not in (None, False):
+        p = dataclasses.replace(p, up=parse_up("y" if settle is True else settle))
+    return p
+
+
+def flex_fibers(fibers, grid, params, margins, contacts, gap, fit_params, rng, bounds, density,
+                progress=None):  # fmt: skip
+    """``pipeline.fill``'s flexible step: ``relax`` the fitted fibers, then the misfit
+    policy on those that still stick out (``drop``: removed; ``replace``: re-placed by the
+    rigid fit, bent as they are). Returns ``(FlexResult, keep (F,) bool, points)``, the
+    points of the fibers kept."""
+    from ..aggregate import vertex_index
+    from ..fit import fit
+
+    r = relax(fibers.points, fibers.counts, fibers.radii, grid, margins, params,
+              contacts=contacts, gap=gap,
+              progress=None if progress is None else (lambda f: progress("flex", f)))  # fmt: skip
+    points, counts = r.points, fibers.counts
+    offsets = fiber_offsets(counts)
+    worst = grid.fiber_worst(points, offsets, margins)[0]
+    out = worst > 1e-6 * fibers.radii
+    keep = np.ones(len(counts), bool)
+    if out.any() and fit_params.misfit == "drop":
+        keep = ~out
+    elif out.any() and fit_params.misfit == "replace":
+        bad = np.flatnonzero(out)
+        rows = vertex_index(offsets, counts, bad)
+        again = fit(points[rows], counts[bad], fibers.lengths[bad], grid, fit_params, rng=rng,
+                    margins=margins[bad], bounds=bounds, density=density)  # fmt: skip
+        points[rows] = again.points
+    log.info("flex: %d of %d fibers still stick out (%s)", int(out.sum()), len(counts),
+             fit_params.misfit)  # fmt: skip
+    return r, keep, points[np.repeat(keep, counts)]

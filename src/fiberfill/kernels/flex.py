@@ -42,12 +42,13 @@ def flex_energy(points, offsets, rest, k_bend, k_twist):
 
 def flex_step(points, prev, out, offsets, which, mids, start, seg, fib, dat, lo, cell, dims,
               pad, radii, gap, extra, contacts, margins, values, origin, h, rest, seg_len,
-              k_bend, k_twist, gravity, eta, beta, sweeps):  # fmt: skip
+              k_bend, k_twist, gravity, eta, contact_w, beta, sweeps):  # fmt: skip
     """One step of the fibers ``which`` (Jacobi: each reads the snapshot ``points`` and
     writes only its own vertices of ``out``; the others' rows of ``out`` are left as they
     are): the heavy-ball step ``beta (x - prev) - eta[f] grad``
     of the elastic energy against ``rest``, the contacts with the other fibers of the
-    snapshot's hash (where ``contacts``: ``(depth / r)^2`` a pair of segments closer than
+    snapshot's hash (where ``contacts``: ``contact_w[f] (depth / r)^2`` a pair of segments
+    closer than
     ``r_f + r_g + gap + extra``, the extra clearance aimed at so that the contacts open for
     good; the depth reported is beyond ``r_f + r_g + gap``) and gravity (``gravity (3,)``
     over the radius, a vertex), at most
@@ -75,10 +76,11 @@ def flex_step(points, prev, out, offsets, which, mids, start, seg, fib, dat, lo,
     seg_len = _vec(seg_len, "seg_len", nf)
     gravity = _vec(gravity, "gravity", 3)
     eta = _vec(eta, "eta", nf)
+    contact_w = _vec(contact_w, "contact_w", nf)
     outs = [np.empty(which.shape[0]) for _ in range(4)]
     _core.flex_step(points, prev, out, offsets, which, mids, *hsh, radii, float(gap), float(extra),
                     bool(contacts),
                     margins, values, origin, h, theta, psi, w, seg_len, float(k_bend),
-                    float(k_twist), gravity, eta, float(beta), int(sweeps), *outs,
+                    float(k_twist), gravity, eta, contact_w, float(beta), int(sweeps), *outs,
                     threads())  # fmt: skip
     return tuple(outs)

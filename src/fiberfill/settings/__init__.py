@@ -154,6 +154,8 @@ def _add(g, s: Setting) -> None:
         kw["type"] = functools.partial(size_value, what=f"fiber {s.name}")
     if s.nargs is not None:
         kw["nargs"] = s.nargs
+    if s.const is not None:
+        kw["const"] = s.const
     if s.metavar is not None:
         kw["metavar"] = s.metavar
     if s.type == "choice":

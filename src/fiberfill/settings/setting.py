@@ -112,8 +112,9 @@ class Setting:
     parse_default
         What argparse stores when the option is absent (None: "not given" reaches the
         library, which applies ``default``).
-    nargs, metavar, choices
-        As argparse's; ``choices`` may be a callable (read when the parser is built).
+    nargs, metavar, choices, const
+        As argparse's; ``choices`` may be a callable (read when the parser is built);
+        ``const`` is the value of an option given bare (``nargs="?"``).
     replaces : tuple of str
         Settings this one sets itself: giving both is an error.
     conflicts : tuple of str
@@ -138,6 +139,7 @@ class Setting:
     nargs: int | str | None = None
     metavar: str | tuple | None = None
     choices: tuple | Callable | None = None
+    const: Any = None
     replaces: tuple[str, ...] = ()
     conflicts: tuple[str, ...] = ()
     studio: bool = False

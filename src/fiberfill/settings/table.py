@@ -148,6 +148,17 @@ ALL = [
     Setting("density", ("--density",), "number", "choose the count: N fibers per unit volume",
             "contact and count", unit="fibers per unit volume", low=0, metavar="N",
             conflicts=("count", "fill"), studio=True),
+    # fill: flexible fibers
+    Setting("flex", ("--flex",), "number", "fibers that bend: after the fit they relax as "
+            "inextensible elastic rods of this bending stiffness, against their own crimp, "
+            "bending where they touch (with --no-overlap) and at the wall (a joint bent by one "
+            "radian costs as much as an overlap of one fiber radius: 0.1 floppy, 10 springy; "
+            "docs/flex.md)", "flexible fibers", metavar="STIFFNESS", low=0, studio=True),
+    Setting("settle", ("--settle",), "text", "fibers fall under gravity and pile up in the "
+            "shape, bending over the ones below, touching but not crossing: down AXIS, the up "
+            "direction (x, y, z, -x, -y, -z or a unit vector a,b,c; y when given bare); "
+            "--flex sets their stiffness (default 1)", "flexible fibers", nargs="?", const="y",
+            metavar="AXIS", studio=True),
     Setting("strict", ("--strict",), "flag", "exit with code 3, writing no output, when the "
             "--fill fraction cannot be reached without overlap", "contact and count"),
     Setting("fuzz", ("--fuzz",), "numbers", "let this share of the fibers stick out of the "
@@ -315,6 +326,7 @@ ALL = [
 GROUP_TITLES = {
     "contact and count": "contact and count (beyond the paper)",
     "density in space": "density in space (beyond the paper: uniform by default)",
+    "flexible fibers": "flexible fibers (beyond the paper: rigid by default)",
     "looks": "looks (defaults come from the look; see docs/render.md)",
 }
 #: The keys of a recipe's ``[[kind]]``: the fiber settings a recipe may set, its name, its
