@@ -430,6 +430,7 @@ def run(case, up):
         f"{e['rms']:.3f} / {e['max']:.3f}",
         tips,
         f"{res.steps} ({'yes' if res.converged else 'no'})",
+        f"{res.stretch.max():.1e}",
         f"{res.seconds:.2f}",
         f"{info['time']:.0f} ({info['steps']})",
         f"{info['speed']:.1e}",
@@ -456,11 +457,12 @@ tenths of r): their rest is not a strict minimum without friction (the pair can 
 about the vertical), PyElastica had not stopped within 60 time units (its rods still
 vibrate against each other at about 1e-3 of a length), and the upper fiber's sag over
 the lower one depends on the soft contacts. Twist plays no part here (every fiber stays
-in a plane), nor do shear and stretch (PyElastica's stretch column; fiberfill's is below
-1e-5). Timings: fiberfill's gradient descent needs tens of thousands of steps for a
-stiff fiber (its step is bounded by the bending stiffness, its pull by gravity is not),
-as long as PyElastica's damped dynamics or longer for one fiber; with several fibers in
-contact PyElastica's pairwise contact makes it the slower."""
+in a plane), nor do shear and stretch (the stretch columns: a few 1e-3 at most).
+Timings: fiberfill's gradient descent needs tens of thousands of steps for a stiff fiber
+(its step is bounded by the bending stiffness, its pull by gravity is not), two to four
+times PyElastica's damped dynamics for one fiber (whose first case also holds numba's
+compilation); with several fibers in contact PyElastica's pairwise contacts make it the
+slower."""
 
 
 def main():
@@ -517,6 +519,7 @@ def main():
             "+ end loads",
             "first vertex",
             "fiberfill steps (converged)",
+            "fiberfill stretch",
             "fiberfill (s)",
             "PyElastica time (steps)",
             "PyElastica speed",
