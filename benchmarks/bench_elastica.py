@@ -444,7 +444,7 @@ VERDICT = """How close, and why they differ. The rest shapes agree to a few hund
 radius to a few tenths, with the mapping of gamma derived, not fitted. Where the shape is
 the elastic law's alone (drape-10, two free cantilevers), fiberfill's ends hang lower
 than PyElastica's by about a third of a radius; adding half a segment's weight to
-PyElastica's end nodes (`+ end loads`) takes the difference to about 0.02 r: the two
+PyElastica's end nodes (`+ end loads`) takes it to about 0.03 r at most: the two
 discrete rods bend alike, and the difference is fiberfill's lumping of gravity (every
 vertex weighs the same; its n-vertex fiber is n / (n - 1) too heavy, the extra at the
 ends). Where the ends touch the floor (drape-50) the largest difference is at the end
@@ -459,7 +459,7 @@ vibrate against each other at about 1e-3 of a length), and the upper fiber's sag
 the lower one depends on the soft contacts. Twist plays no part here (every fiber stays
 in a plane), nor do shear and stretch (the stretch columns: a few 1e-3 at most).
 Timings: fiberfill's gradient descent needs tens of thousands of steps for a stiff fiber
-(its step is bounded by the bending stiffness, its pull by gravity is not), two to four
+(its step is bounded by the bending stiffness, its pull by gravity is not), up to 2.5
 times PyElastica's damped dynamics for one fiber (whose first case also holds numba's
 compilation); with several fibers in contact PyElastica's pairwise contacts make it the
 slower."""
