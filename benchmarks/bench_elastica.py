@@ -455,7 +455,7 @@ sinking (about 1 % of r under a segment, more where the ridge carries the fiber)
 fiberfill's 5 % aimed clearance between fibers. The crossing fibers differ most (a few
 tenths of r): their rest is not a strict minimum without friction (the pair can turn
 about the vertical), PyElastica had not stopped within 60 time units (its rods still
-vibrate against each other at about 1e-3 of a length), and the upper fiber's sag over
+vibrate against each other, by a few thousandths), and the upper fiber's sag over
 the lower one depends on the soft contacts. Twist plays no part here (every fiber stays
 in a plane), nor do shear and stretch (the stretch columns: a few 1e-3 at most).
 Timings: fiberfill's gradient descent needs tens of thousands of steps for a stiff fiber
