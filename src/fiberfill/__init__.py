@@ -32,6 +32,7 @@ from .pipeline import fill
 from .sdf import SDFGrid, sdf_grid
 from .shapes import (
     Blob,
+    Bowl,
     Box,
     Capsule,
     Ellipsoid,
@@ -53,6 +54,7 @@ __all__ = [
     "Aggregate",
     "Blob",
     "Box",
+    "Bowl",
     "Capsule",
     "ContactParams",
     "Crimp",

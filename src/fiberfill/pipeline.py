@@ -579,7 +579,11 @@ def _after_fit(fibers, grid, cp, fit_params, flexp, result, margins, shape, gen,
         must_fit, margins = np.ones(int(keep.sum()), bool), margins[keep]
     contact = None
     if no_overlap:
-        contact = _no_overlap(fibers, grid, cp, fit_params, must_fit, margins, shape, gen,
+        # A settled pile keeps its place: what the contact pass cannot free is dropped, not
+        # re-placed somewhere in the air.
+        settled = flexp is not None and flexp.up is not None and fit_params.misfit == "replace"
+        policy = dataclasses.replace(fit_params, misfit="drop") if settled else fit_params
+        contact = _no_overlap(fibers, grid, cp, policy, must_fit, margins, shape, gen,
                               density_field, progress)  # fmt: skip
         fibers = fibers.subset(contact.keep, contact.points)
     return fibers, contact, flexed

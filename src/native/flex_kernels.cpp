@@ -316,7 +316,6 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
                          : 0.0;
             double* y = O + 3 * s;
             const double cap = 0.5 * rad[f] + 1e-12;  // at most half a radius a step
-            double moved = 0.0;
             for (int64_t i = 0; i < n; ++i) {
                 double d[3];
                 for (int k = 0; k < 3; ++k)
@@ -325,7 +324,6 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
                 const double dn = std::sqrt(dot3(d, d));
                 const double sc = dn > cap ? cap / dn : 1.0;
                 for (int k = 0; k < 3; ++k) y[3 * i + k] = x[3 * i + k] + sc * d[k];
-                moved = std::max(moved, sc * dn);
             }
             // The segments' lengths and the wall, by turns; the wall last (it is hard).
             double prot = 0.0;
@@ -333,8 +331,14 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
                 keep_lengths(y, n, seg_len.data()[f], int(sweeps));
                 prot = keep_inside(y, n, sdf, mg[f], eh);
             }
+            double moved = 0.0;  // where the step, the lengths and the wall took it
+            for (int64_t i = 0; i < n; ++i) {
+                double d[3];
+                sub3(y + 3 * i, x + 3 * i, d);
+                moved = std::max(moved, dot3(d, d));
+            }
             prot_out.data()[t] = prot;
-            moved_out.data()[t] = moved;
+            moved_out.data()[t] = std::sqrt(moved);
         }
     });
 }

@@ -54,6 +54,9 @@ REFRESH = 10
 #: fiber): a soft contact balanced against a bend or the wall leaves some overlap, a stiff
 #: one less.
 _MOST_WEIGHT = 256.0
+#: Steps without gravity after settling: the pile's weight presses its fibers into one
+#: another; without it they part.
+SETTLED_STEPS = 300
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
 
@@ -91,8 +94,8 @@ class FlexParams:
     up : (3,) float or None
         With gravity (``--settle``): the up direction, fibers fall down it. None: no gravity.
     weight : float
-        Gravity's pull on a vertex, in the same units (an overlap of ``weight / 2`` radii
-        holds one vertex up).
+        Gravity's pull on a vertex, in the same units: moving a vertex down by one radius
+        gains ``weight`` (with ``stiffness`` 1 a fiber drapes over what it lies on).
     iterations : int
         The most steps.
     momentum : float
@@ -108,8 +111,8 @@ class FlexParams:
 
     stiffness: float = 1.0
     up: tuple | None = None
-    weight: float = 0.02
-    iterations: int = 600
+    weight: float = 1.0
+    iterations: int = 1500
     momentum: float = 0.8
     tolerance: float = 1e-2
     allowance: float = 45.0
@@ -190,70 +193,105 @@ def _steps(radii, seg_len, k_bend, k_twist, contact_w=1.0):
 def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=False,
           gap=0.0, progress=None) -> FlexResult:  # fmt: skip
     """Relax fibers as elastic rods from their rest shape ``points (V, 3)`` (see the
-    module notes); ``margins (F,)``: how deep inside each vertex must stay."""
+    module notes); ``margins (F,)``: how deep inside each vertex must stay. Under gravity
+    the fibers fall and settle for ``params.iterations`` steps at most, then relax without
+    it for up to ``SETTLED_STEPS`` more, so that the pile's weight leaves no overlap."""
     t0 = time.perf_counter()
-    counts = np.asarray(counts, np.int64)
-    offsets = fiber_offsets(counts)
-    x = np.array(points, np.float64, order="C")
     radii = np.ascontiguousarray(radii, np.float64)
     if len(radii) and radii.min() <= 0:
         raise FiberfillError("--flex needs fibers of radius > 0 (they touch by their radii)")
-    rest = _fk.flex_rest(x, offsets)
-    seg_len = _rest_lengths(x, offsets)
-    kb, kt = params.stiffness, TWIST_RATIO * params.stiffness
-    eta = _steps(radii, seg_len, kb, kt)
-    gravity = np.zeros(3) if params.up is None else -params.weight * np.asarray(params.up)
-    extra = _EXTRA * float(radii.mean()) if len(radii) else 0.0
-    pad = radii + 0.5 * segment_lengths(x, offsets) + extra
-    cell = float(2 * radii.max() + gap + 2 * seg_len.max()) if len(radii) else 1.0
-    prev, out = x.copy(), np.empty_like(x)
-    if not contacts:
-        mids, hsh = snapshot(x, offsets, pad, cell)  # the kernel reads no contact
-    tol = params.tolerance * float(radii.min()) if len(radii) else 0.0
-    converged, step = False, 0
-    weight = np.ones(len(counts))
-    everyone = np.arange(len(counts), dtype=np.int64)
-    which = everyone
-    depth_all, prot_all = np.zeros(len(counts)), np.zeros(len(counts))
-    for step in range(1, params.iterations + 1):
-        # Every REFRESH steps all fibers, between them only those still moving or touching.
-        full = step % REFRESH == 1 or REFRESH == 1
-        if full:
-            which = everyone
-        if contacts:
-            mids, hsh = snapshot(x, offsets, pad, cell)
-        out[...] = x
-        _, depth, prot, moved = _fk.flex_step(
-            x, prev, out, offsets, which, mids, *hsh.args(), radii, gap, extra, contacts,
-            margins, grid.values, grid.origin, float(grid.h), rest, seg_len, kb, kt, gravity,
-            eta, weight, params.momentum, 4,
-        )  # fmt: skip
-        prev[...] = x
-        x, out = out, x
-        depth_all[which], prot_all[which] = depth, prot
-        # Done when nothing overlaps and, under gravity, nothing moves any more.
-        touching = depth > 0.0
-        busy = (moved >= tol) | touching
-        if full and not touching.any() and (params.up is None or not busy.any()):
-            converged = True
-            break
-        if full:  # a contact that lasts grows stiffer (and its fiber's step shorter)
-            weight = np.where(depth > 0.0, np.minimum(2.0 * weight, _MOST_WEIGHT),
-                              np.maximum(1.0, 0.5 * weight))  # fmt: skip
-            eta = _steps(radii, seg_len, kb, kt, weight)
-        which = which[busy]
-        if progress is not None and step % 50 == 0:
-            progress(step / params.iterations)
-    energy, _ = _fk.flex_energy(x, offsets, rest, kb, kt)
-    theta_now = _fk.flex_rest(x, offsets)[0]
-    change = np.degrees(np.abs(theta_now - rest[0]))
-    bend = np.maximum.reduceat(change, offsets[:-1]) if len(counts) else np.zeros(0)
+    run = _Relaxation(points, counts, radii, grid, margins, params, contacts, gap)
+    converged, steps = run.steps(params.iterations, params.up, progress)
+    if params.up is not None:
+        run.prev[...] = run.x  # at rest
+        converged, more = run.steps(SETTLED_STEPS, None, None)
+        steps += more
+    x, offsets, rest, seg_len = run.x, run.offsets, run.rest, run.seg_len
+    energy, _ = _fk.flex_energy(x, offsets, rest, run.kb, run.kt)
+    change = np.degrees(np.abs(_fk.flex_rest(x, offsets)[0] - rest[0]))
+    bend = np.maximum.reduceat(change, offsets[:-1]) if len(radii) else np.zeros(0)
     stretch = _stretch(x, offsets, seg_len)
     seconds = time.perf_counter() - t0
     log.info("flex: %d fibers, %d steps (%s), largest bend change %.1f deg, stretch %.2g, "
-             "%.2f s", len(counts), step, "converged" if converged else "not converged",
+             "%.2f s", len(radii), steps, "converged" if converged else "not converged",
              bend.max(initial=0.0), stretch.max(initial=0.0), seconds)  # fmt: skip
-    return FlexResult(x, step, converged, energy, bend, stretch, depth_all, prot_all, seconds)
+    return FlexResult(x, steps, converged, energy, bend, stretch, run.depth, run.prot, seconds)
+
+
+class _Relaxation:
+    """The state of one ``relax``: the fibers, their rest, the steps and the weights."""
+
+    def __init__(self, points, counts, radii, grid, margins, params, contacts, gap):
+        self.counts = np.asarray(counts, np.int64)
+        self.offsets = offsets = fiber_offsets(self.counts)
+        self.x = np.array(points, np.float64, order="C")
+        self.radii, self.grid, self.margins, self.params = radii, grid, margins, params
+        self.contacts, self.gap = contacts, gap
+        self.rest = _fk.flex_rest(self.x, offsets)
+        self.seg_len = _rest_lengths(self.x, offsets)
+        self.kb, self.kt = params.stiffness, TWIST_RATIO * params.stiffness
+        self.extra = _EXTRA * float(radii.mean()) if len(radii) else 0.0
+        self.pad = radii + 0.5 * segment_lengths(self.x, offsets) + self.extra
+        self.cell = float(2 * radii.max() + gap + 2 * self.seg_len.max()) if len(radii) else 1.0
+        self.prev, self.out = self.x.copy(), np.empty_like(self.x)
+        self.tol = params.tolerance * float(radii.min()) if len(radii) else 0.0
+        self.weight = np.ones(len(self.counts))
+        self.depth, self.prot = np.zeros(len(self.counts)), np.zeros(len(self.counts))
+
+    def steps(self, iterations, up, progress) -> tuple[bool, int]:
+        """Up to ``iterations`` steps, with gravity down ``up`` (None: none); returns
+        ``(converged, steps)``."""
+        p, radii = self.params, self.radii
+        # The gradient of gravity's energy weight * height / r: the kernel steps against it.
+        gravity = np.zeros(3) if up is None else p.weight * np.asarray(up)
+        eta = _steps(radii, self.seg_len, self.kb, self.kt, self.weight)
+        still = _still(self.tol, eta, radii, p, up)
+        everyone = np.arange(len(self.counts), dtype=np.int64)
+        which = everyone
+        mids, hsh = snapshot(self.x, self.offsets, self.pad, self.cell)
+        for step in range(1, iterations + 1):
+            # Every REFRESH steps all fibers, between them only those still moving or touching.
+            full = step % REFRESH == 1 or REFRESH == 1
+            if full:
+                which = everyone
+            if self.contacts and step > 1:
+                mids, hsh = snapshot(self.x, self.offsets, self.pad, self.cell)
+            self.out[...] = self.x
+            _, depth, prot, moved = _fk.flex_step(
+                self.x, self.prev, self.out, self.offsets, which, mids, *hsh.args(), radii,
+                self.gap, self.extra, self.contacts, self.margins, self.grid.values,
+                self.grid.origin, float(self.grid.h), self.rest, self.seg_len, self.kb,
+                self.kt, gravity, eta, self.weight, p.momentum, 4,
+            )  # fmt: skip
+            self.prev[...] = self.x
+            self.x, self.out = self.out, self.x
+            self.depth[which], self.prot[which] = depth, prot
+            # Done when nothing overlaps and, under gravity, nothing moves any more: no
+            # fiber moves a tenth of what it would falling freely (or ``tolerance`` radii).
+            touching = depth > 0.0
+            busy = (moved >= still[which]) | touching
+            # Under gravity a fiber starts at rest: give it REFRESH steps to gather speed.
+            settled = up is None or (step > 2 * REFRESH and not busy.any())
+            if full and not touching.any() and settled:
+                return True, step
+            if full:  # a contact that lasts grows stiffer (and its fiber's step shorter)
+                self.weight = np.where(depth > 0.0, np.minimum(2.0 * self.weight, _MOST_WEIGHT),
+                                       np.maximum(1.0, 0.5 * self.weight))  # fmt: skip
+                eta = _steps(radii, self.seg_len, self.kb, self.kt, self.weight)
+                still = _still(self.tol, eta, radii, p, up)
+            which = which[busy]
+            if progress is not None and step % 50 == 0:
+                progress(step / iterations)
+        return False, iterations
+
+
+def _still(tol, eta, radii, params, up):
+    """Each fiber's largest move in a step ``(F,)`` that counts as resting: ``tol``, and
+    under gravity at most a tenth of its free fall's (``eta weight / r / (1 - beta)``)."""
+    if up is None:
+        return np.full(len(radii), tol)
+    fall = eta * params.weight / radii / (1.0 - params.momentum)
+    return np.minimum(tol, 0.1 * fall)
 
 
 def _segments(points, offsets):

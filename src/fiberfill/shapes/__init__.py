@@ -7,7 +7,7 @@ distance takes the unsigned distance to its triangles and the sign from the gene
 winding number, which stays right on meshes with holes (the scanned bunny's base).
 """
 
-from .analytic import Blob, Box, Capsule, Ellipsoid, Sphere, Torus
+from .analytic import Blob, Bowl, Box, Capsule, Ellipsoid, Sphere, Torus
 from .base import MESH_SUFFIXES, SIZE_RANGE, Shape, check_extent
 from .load import (
     BUILTIN_SIZE,
@@ -33,6 +33,7 @@ __all__ = [
     "Ellipsoid",
     "Box",
     "Torus",
+    "Bowl",
     "Capsule",
     "Blob",
     "Mesh",

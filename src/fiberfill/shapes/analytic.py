@@ -139,6 +139,56 @@ class Capsule(Shape):
         return math.pi * self.radius**2 * (h + 4.0 / 3.0 * self.radius)
 
 
+@dataclass(frozen=True)
+class Bowl(Shape):
+    """The closed inside of a bowl: a ball of ``radius`` about ``center`` below the plane
+    ``y = rim`` (the rim at the centre's height: a hemisphere, open to +y, which is up).
+    Its distance is exact: inside, to the nearer of the sphere and the plane; outside, to
+    the spherical cap, the flat top or the rim's circle."""
+
+    radius: float = 25.0
+    center: tuple[float, float, float] = (0.0, 10.0, 0.0)
+    rim: float = 10.0
+    name: str = "bowl"
+
+    def __post_init__(self):
+        if not abs(self.rim - self.center[1]) < self.radius:
+            raise FiberfillError(
+                f"bowl rim at y = {self.rim:g} misses its sphere (centre y = "
+                f"{self.center[1]:g}, radius {self.radius:g})"
+            )
+
+    def sdf(self, points):
+        p = np.asarray(points, float) - self.center
+        h = self.rim - self.center[1]  # the rim plane, relative to the centre
+        r = _norm(p)
+        ring = math.sqrt(self.radius**2 - h * h)  # the rim circle's radius
+        flat = np.hypot(p[..., 0], p[..., 2])
+        to_rim = np.hypot(flat - ring, p[..., 1] - h)
+        sphere, plane = r - self.radius, p[..., 1] - h
+        inside = np.maximum(sphere, plane)
+        # Outside: the cap where the radial projection lies below the rim, the flat top
+        # where the projection up or down onto the plane lies within the rim, else the rim.
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cap_y = np.where(r > 0, p[..., 1] * self.radius / r, -self.radius)
+        out = np.where((sphere > 0) & (cap_y <= h), sphere, to_rim)
+        out = np.where((plane > 0) & (flat <= ring), np.maximum(plane, sphere), out)
+        return np.where((sphere <= 0) & (plane <= 0), inside, out)
+
+    @property
+    def bounds(self):
+        c = np.asarray(self.center, float)
+        lo = c - self.radius
+        hi = c + self.radius
+        hi[1] = self.rim
+        return lo, hi
+
+    @property
+    def exact_volume(self):
+        h = self.rim - self.center[1] + self.radius  # the cap's depth
+        return math.pi * h * h * (3 * self.radius - h) / 3.0
+
+
 def _blob_spheres():
     # A fixed, hand-checked layout: a core and lumps around it, like a dust clump.
     centers = np.array(

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .._util import FiberfillError, check_finite, check_regular
-from .analytic import Blob, Box, Capsule, Ellipsoid, Sphere, Torus
+from .analytic import Blob, Bowl, Box, Capsule, Ellipsoid, Sphere, Torus
 from .base import MESH_SUFFIXES, Shape
 from .surface import Mesh, PointCloud
 
@@ -44,6 +44,7 @@ BUILTINS: dict[str, Callable[[], Shape]] = {
     "box": Box,
     "torus": Torus,
     "capsule": Capsule,
+    "bowl": Bowl,
     "spot": _spot,
 }
 
@@ -265,7 +266,7 @@ def shape_from_spec(
 
 
 #: The analytic shapes by ``describe()["type"]``: rebuilt from their recorded fields.
-_ANALYTIC = {c.__name__: c for c in (Sphere, Ellipsoid, Box, Torus, Capsule, Blob)}
+_ANALYTIC = {c.__name__: c for c in (Sphere, Ellipsoid, Box, Torus, Capsule, Bowl, Blob)}
 
 
 def shape_from_description(desc: dict) -> Shape | None:
