@@ -12,11 +12,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import bench_elastica as be  # noqa: E402
 
 
-@pytest.mark.xfail(
-    reason="relax's gravity pulls fibers up `up`, not down it (beyond/flex.py: "
-    "gravity = -weight * up, which the kernel adds to the energy's gradient)",
-    strict=False,
-)
 def test_gravity_pulls_fibers_down_up():
     assert be.fiberfill_up() == "y"
 

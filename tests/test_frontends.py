@@ -27,7 +27,7 @@ else:
 #: The settings every front-end gets: small, so that the matrix costs seconds.
 SETTINGS = {"count": 40, "length": 3.0, "resolution": 24, "seed": 5, "measures": "none",
             "orientation": "beta:0.5:x"}  # fmt: skip
-BUILTINS = ["blob", "sphere", "ellipsoid", "box", "torus", "capsule", "spot"]
+BUILTINS = ["blob", "sphere", "ellipsoid", "box", "torus", "capsule", "bowl", "spot"]
 MESH_SUFFIXES = [".obj", ".ply", ".stl", ".off", ".glb"]
 
 
