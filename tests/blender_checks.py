@@ -213,7 +213,7 @@ def main(zip_path, mesh_path, abc_path, out_path):
     mesh = bpy.context.selected_objects[0]
     t = time.perf_counter()
     obj = fb.fill_object(mesh, count=150, vertices=12, resolution=48, seed=4,
-                         orientation="axis:z:20")  # fmt: skip
+                         orientation="axis:z:20", flex=1.0)  # fmt: skip
     facts["mesh"] = {"seconds": time.perf_counter() - t, "objects": len(fibers_of(mesh))}
     f = curves_facts(obj)
     facts["mesh"].update({k: v for k, v in f.items() if k != "_points"})
@@ -223,7 +223,7 @@ def main(zip_path, mesh_path, abc_path, out_path):
     # float32 positions Blender's curves keep).
     shape = fb.mesh_shape(mesh)
     kwargs = fb.fill_arguments(shape.bounds, count=150, vertices=12, resolution=48, seed=4,
-                               orientation="axis:z:20")  # fmt: skip
+                               orientation="axis:z:20", flex=1.0)  # fmt: skip
     api = fiberfill.fill(shape, **kwargs)
     facts["mesh"]["same_as_api"] = bool(
         np.array_equal(np.asarray(api.points, np.float32), np.asarray(f["_points"], np.float32))

@@ -54,9 +54,10 @@ REFRESH = 10
 #: fiber): a soft contact balanced against a bend or the wall leaves some overlap, a stiff
 #: one less.
 _MOST_WEIGHT = 256.0
-#: Steps without gravity after settling: the pile's weight presses its fibers into one
-#: another; without it they part.
+#: Steps after settling with gravity eased to SETTLED_WEIGHT of itself: the pile's full
+#: weight presses its fibers into one another; eased, they part and stay where they lie.
 SETTLED_STEPS = 300
+SETTLED_WEIGHT = 0.1
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
 
@@ -194,17 +195,19 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
           gap=0.0, progress=None) -> FlexResult:  # fmt: skip
     """Relax fibers as elastic rods from their rest shape ``points (V, 3)`` (see the
     module notes); ``margins (F,)``: how deep inside each vertex must stay. Under gravity
-    the fibers fall and settle for ``params.iterations`` steps at most, then relax without
-    it for up to ``SETTLED_STEPS`` more, so that the pile's weight leaves no overlap."""
+    the fibers fall and settle for ``params.iterations`` steps at most; where they are
+    left overlapping they relax with it eased (``SETTLED_WEIGHT``) for up to
+    ``SETTLED_STEPS`` more, so that the pile's weight leaves less overlap."""
     t0 = time.perf_counter()
     radii = np.ascontiguousarray(radii, np.float64)
     if len(radii) and radii.min() <= 0:
         raise FiberfillError("--flex needs fibers of radius > 0 (they touch by their radii)")
     run = _Relaxation(points, counts, radii, grid, margins, params, contacts, gap)
     converged, steps = run.steps(params.iterations, params.up, progress)
-    if params.up is not None:
-        run.prev[...] = run.x  # at rest
-        converged, more = run.steps(SETTLED_STEPS, None, None)
+    if params.up is not None and run.depth.max(initial=0.0) > 0:  # a pile left overlapping
+        run.prev[...] = run.x
+        run.gravity_scale = SETTLED_WEIGHT
+        converged, more = run.steps(SETTLED_STEPS, params.up, None)
         steps += more
     x, offsets, rest, seg_len = run.x, run.offsets, run.rest, run.seg_len
     energy, _ = _fk.flex_energy(x, offsets, rest, run.kb, run.kt)
@@ -237,13 +240,14 @@ class _Relaxation:
         self.tol = params.tolerance * float(radii.min()) if len(radii) else 0.0
         self.weight = np.ones(len(self.counts))
         self.depth, self.prot = np.zeros(len(self.counts)), np.zeros(len(self.counts))
+        self.gravity_scale = 1.0
 
     def steps(self, iterations, up, progress) -> tuple[bool, int]:
         """Up to ``iterations`` steps, with gravity down ``up`` (None: none); returns
         ``(converged, steps)``."""
         p, radii = self.params, self.radii
         # The gradient of gravity's energy weight * height / r: the kernel steps against it.
-        gravity = np.zeros(3) if up is None else p.weight * np.asarray(up)
+        gravity = np.zeros(3) if up is None else self.gravity_scale * p.weight * np.asarray(up)
         eta = _steps(radii, self.seg_len, self.kb, self.kt, self.weight)
         still = _still(self.tol, eta, radii, p, up)
         everyone = np.arange(len(self.counts), dtype=np.int64)

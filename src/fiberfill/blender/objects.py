@@ -102,6 +102,8 @@ def fill_arguments(
     recipe: str | None = None,
     resolution: int | None = None,
     orientation: str | None = None,
+    flex: float | None = None,
+    settle: str | None = None,
 ) -> dict:
     """Keyword arguments of ``fiberfill.fill`` for a shape of these bounds.
 
@@ -118,8 +120,9 @@ def fill_arguments(
     crimp, phi, theta
         A crimp preset name, or twist (phi) and bend (theta) ranges in degrees.
     length : float or (min, max)
-    radius, vertices, seed, no_overlap, fuzz, recipe, resolution, orientation
-        As ``fiberfill fill``'s options (``orientation`` applies to a recipe's kinds too).
+    radius, vertices, seed, no_overlap, fuzz, recipe, resolution, orientation, flex, settle
+        As ``fiberfill fill``'s options (``orientation`` applies to a recipe's kinds too;
+        ``settle`` is the up axis, ``"z"`` in Blender's scenes).
 
     Returns
     -------
@@ -135,6 +138,10 @@ def fill_arguments(
     kwargs = {"rng": seed, "no_overlap": bool(no_overlap), "fuzz": fuzz}
     if orientation:
         kwargs["orientation"] = orientation
+    if flex:
+        kwargs["flex"] = float(flex)
+    if settle:
+        kwargs["settle"] = settle
     if resolution is not None:
         kwargs["resolution"] = int(resolution)
     if fill_fraction is not None:
@@ -257,7 +264,8 @@ def fill_object(
         ``progress(stage, fraction)``, as ``fiberfill.fill``'s.
     **settings
         ``fill_arguments``' keywords: count or fill_fraction, crimp or phi/theta, length,
-        radius, vertices, seed, no_overlap, fuzz, recipe, resolution, orientation.
+        radius, vertices, seed, no_overlap, fuzz, recipe, resolution, orientation, flex,
+        settle.
 
     Returns
     -------

@@ -126,6 +126,17 @@ class FiberfillSettings(bpy.types.PropertyGroup):
     )
     seed: bpy.props.IntProperty(name="Seed", default=1, min=0, update=_live_update)
     no_overlap: bpy.props.BoolProperty(**blender_property("no_overlap"), update=_live_update)
+    flex: bpy.props.FloatProperty(
+        **blender_property("flex", label="Flex") | {"default": 0.0},
+        update=_live_update,
+    )
+    settle: bpy.props.BoolProperty(
+        name="Settle",
+        description="fibers fall down the scene's Z and pile up, bending (Flex sets their "
+        "stiffness, 1 when 0)",
+        default=False,
+        update=_live_update,
+    )
     fuzz_share: bpy.props.FloatProperty(
         name="Fuzz share",
         description="share of fibers that may stick out of the surface",
@@ -178,6 +189,8 @@ def settings_arguments(settings, bounds) -> dict:
         recipe=recipe,
         resolution=settings.resolution,
         orientation=settings.orientation.strip() or None,
+        flex=settings.flex if settings.flex > 0 else None,
+        settle="z" if settings.settle else None,
     )
 
 
@@ -301,6 +314,9 @@ class VIEW3D_PT_fiberfill(bpy.types.Panel):
         layout.prop(s, "count" if s.count_mode == "COUNT" else "fill_fraction")
         layout.prop(s, "seed")
         layout.prop(s, "no_overlap")
+        row = layout.row(align=True)
+        row.prop(s, "flex")
+        row.prop(s, "settle")
         row = layout.row(align=True)
         row.prop(s, "fuzz_share")
         row.prop(s, "fuzz_depth")

@@ -1,0 +1,118 @@
+"""Flexible fibers (issue 23): the packing ladder, rigid against flexible, a thin slab, and
+noodles settled in the bowl. Writes ``benchmarks/results/flex.md``.
+
+Packing: the holed bunny scaled to 50, t2d, l = 10, r = 0.1, ``--no-overlap`` with and
+without ``--flex 1``, at each asked fill fraction (seed 1, grid 128). Each row reports the
+fraction reached, the overlapping fibers left, the closest gap over 2r, the fibers
+dropped, the largest stretch and bend change, and the seconds. Thin part: a slab 0.8 thick
+(40 x 40), 400 fibers t1j, l = 10, r = 0.1, misfits dropped: the share kept. Settling:
+builtin:bowl, the noodles recipe, ``--settle``.
+
+Usage::
+
+    python benchmarks/bench_flex.py                       # 5 % and 8 %, 100 and 200 noodles
+    python benchmarks/bench_flex.py --fractions 0.05 0.08 0.1 --noodles 100 200 500
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from _common import mesh, table, write_section
+
+import fiberfill as ff
+from fiberfill.beyond.contact import contact_state
+
+#: The 10 % row, run by hand (it takes minutes): the same fill through the CLI.
+MANUAL_10 = """
+
+Not in the table, run by hand in this session (the same fill, `fiberfill fill ../shared/meshes/stanford-bunny.ply --scale-to 50 --crimp t2d --length 10 --radius 0.1 --fill 0.1 --no-overlap --flex 1 --seed 1`, with the relaxation then capped at 2000 steps): 10 % reached 0.09998 with 7,952 fibers, none overlapping, 1 dropped, in 531 s (flex 155 s, then the rigid contact pass 376 s). Rigid fibers alone stop near 5 % (issue 23: asking 8 % did not finish within 600 s). The issue's speed target (2048 flexible fibers in 5 s) is not met; the largest stretch at 8 % (1.5e-3) is over the 0.1 % asked: the wall's projection, last in a step, stretches a segment it moves."""  # noqa: E501
+
+
+def _packing(shape, grid, frac, flex):
+    t = time.perf_counter()
+    agg = ff.fill(shape, fill_fraction=frac, crimp="t2d", length=10, radius=0.1, rng=1,
+                  no_overlap=True, flex=flex, grid=grid, measures="none")  # fmt: skip
+    seconds = time.perf_counter() - t
+    _, clear = contact_state(agg.points, agg.counts, agg.radii)
+    m = agg.measures
+    return ["bunny", f"{frac:g}", "flex 1" if flex else "rigid", agg.n_fibers,
+            f"{m['volume_fraction']:.4f}", m["overlapping_fibers"],
+            f"{1 + clear.min() / 0.2:.3f}", m["dropped"] + m.get("contact_dropped", 0),
+            f"{m.get('flex_stretch_max', 0):.1e}", f"{m.get('flex_bend_max_deg', 0):.0f}",
+            f"{m.get('flex_seconds', 0):.1f}", f"{m.get('contact_seconds', 0):.1f}",
+            f"{seconds:.1f}"]  # fmt: skip
+
+
+def _slab():
+    slab = ff.Box(half=(20.0, 20.0, 0.4))
+    rows = []
+    for flex in (None, 2.0):
+        t = time.perf_counter()
+        agg = ff.fill(slab, 400, crimp="t1j", length=10.0, radius=0.1, rng=5, flex=flex,
+                      fit_params=ff.FitParams(misfit="drop"), measures="fast")  # fmt: skip
+        rows.append(["rigid" if flex is None else f"flex {flex:g}", agg.n_fibers,
+                     f"{agg.measures['surface_coverage']:.3f}",
+                     f"{agg.measures.get('flex_bend_max_deg', 0):.0f}",
+                     f"{time.perf_counter() - t:.1f}"])  # fmt: skip
+    return rows
+
+
+def _noodles(n):
+    t = time.perf_counter()
+    agg = ff.fill(ff.builtin("bowl"), n, kinds=ff.load_recipe("noodles").kinds, settle="y",
+                  rng=1, measures="none")  # fmt: skip
+    seconds = time.perf_counter() - t
+    m = agg.measures
+    y = agg.points[:, 1]
+    return [n, agg.n_fibers, m.get("contact_dropped", 0), m["overlapping_fibers"],
+            f"{np.median(y):.1f}", f"{np.percentile(y, 95):.1f}", m["flex_steps"],
+            f"{m['flex_bend_max_deg']:.0f}", f"{m['flex_seconds']:.1f}",
+            f"{m.get('contact_seconds', 0):.1f}", f"{seconds:.1f}"]  # fmt: skip
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--fractions", type=float, nargs="+", default=[0.05, 0.08])
+    ap.add_argument("--noodles", type=int, nargs="+", default=[100, 200])
+    ap.add_argument("--rigid-up-to", type=float, default=0.05,
+                    help="rigid fills only up to this fraction (the bunny's rigid 8 %% did not "
+                    "finish within 600 s, issue 23)")  # fmt: skip
+    a = ap.parse_args()
+    bunny = ff.load_mesh(mesh("stanford-bunny.ply"), scale_to=50)
+    grid = ff.sdf_grid(bunny, resolution=128, max_fiber_length=10.0)
+    rows = []
+    for frac in a.fractions:
+        for flex in (None, 1.0):
+            if flex is None and frac > a.rigid_up_to:
+                rows.append(["bunny", f"{frac:g}", "rigid", "not run: beyond --rigid-up-to"]
+                            + [""] * 9)  # fmt: skip
+                continue
+            rows.append(_packing(bunny, grid, frac, flex))
+            print(rows[-1], flush=True)
+    body = ("Packing without overlap, the bunny scaled to 50, t2d, l = 10, r = 0.1, seed 1. "
+            "`gap / 2r`: the closest surface-to-surface distance over a diameter, plus 1 "
+            "(1: touching; the issue asks >= 0.98).\n\n")  # fmt: skip
+    body += table(["shape", "asked", "fibers are", "fibers", "reached", "overlapping",
+                   "gap / 2r", "dropped", "stretch", "bend change (deg)", "flex (s)",
+                   "contact (s)", "total (s)"], rows)  # fmt: skip
+    body += MANUAL_10
+    body += ("\n\nA thin part: a slab 0.8 thick (40 x 40), 400 fibers t1j, l = 10, "
+             "r = 0.1, `--misfit drop`: the fibers kept and the outline (surface "
+             "coverage).\n\n")  # fmt: skip
+    body += table(["fibers are", "kept of 400", "surface coverage", "bend change (deg)",
+                   "total (s)"], _slab())  # fmt: skip
+    body += ("\n\nNoodles settled in `builtin:bowl` (y from -15 to 10), the noodles recipe "
+             "(l 26-34, r 0.45, 48 vertices), `--settle`: what the contact pass could not "
+             "free after settling is dropped.\n\n")  # fmt: skip
+    body += table(["asked", "kept", "dropped", "overlapping", "median y", "95 % y",
+                   "flex steps", "bend change (deg)", "flex (s)", "contact (s)",
+                   "total (s)"], [_noodles(n) for n in a.noodles])  # fmt: skip
+    write_section("flex", "Flexible fibers: packing, thin parts, settling (issue 23)", body,
+                  "python benchmarks/bench_flex.py")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
