@@ -16,8 +16,10 @@ Writes the images and their captions in ``docs/gallery/captions.json`` / ``READM
 ``wool_lock.jpg``: the wool-lock recipe beside the same fibers drawn isotropically, in the
 studio look (Mitsuba).
 
+``noodles_felt.jpg``: noodles settled in the bowl beside a felt layer laid down in a box.
+
 Usage: ``python scripts/gallery_materials.py`` (a few minutes on 2 cores), or
-``python scripts/gallery_materials.py wool-lock`` for that image alone.
+``python scripts/gallery_materials.py wool-lock`` (or ``noodles``) for that image alone.
 """
 
 from __future__ import annotations
@@ -229,10 +231,55 @@ def wool_lock(width=560, height=400, samples=32, count=1500):
     print(f"wrote {OUT / name} ({seconds:.1f} s)")
 
 
+def noodles_and_felt(width=560, height=420, samples=32):
+    """``noodles_felt.jpg``: noodles settled in builtin:bowl beside a felt layer laid down in
+    builtin:box (``--settle``), in the studio look."""
+    from PIL import Image
+
+    from fiberfill.render.look_render import render_look
+
+    fills = [("noodles", dict(shape=ff.builtin("bowl"), count=200,
+                              kinds=ff.load_recipe("noodles").kinds)),
+             ("felt", dict(shape=ff.builtin("box"), count=300, crimp="t1e", length=20.0,
+                           radius=0.25, color=(0.55, 0.5, 0.45)))]  # fmt: skip
+    panels, rows, seconds = [], [], 0.0
+    for label, kw in fills:
+        t = time.perf_counter()
+        agg = ff.fill(kw.pop("shape"), kw.pop("count"), settle="y", rng=SEED, measures="none",
+                      **kw)  # fmt: skip
+        fill_s = time.perf_counter() - t
+        result = render_look(agg, "studio", width=width, height=height, samples=samples,
+                             view="iso")  # fmt: skip
+        seconds += result.seconds
+        panels.append(result.image)
+        m = agg.measures
+        rows.append({"panel": "left" if not rows else "right", "what": label,
+                     "fibers kept": f"{agg.n_fibers} (dropped {m.get('contact_dropped', 0)})",
+                     "settle (s)": f"{fill_s:.0f}"})  # fmt: skip
+    name = "noodles_felt.jpg"
+    Image.fromarray(np.concatenate(panels, axis=1)).save(OUT / name, quality=90, optimize=True)
+    _caption(name, {
+        "title": "Fibers that bend and settle: noodles in a bowl, a felt layer in a box "
+                 "(beyond the paper: the paper's next step)",
+        "panels": rows,
+        "note": f"`fiberfill fill builtin:bowl --recipe noodles --settle -n 200 --seed {SEED}` "
+                "(left) and `fiberfill fill builtin:box --crimp t1e --length 20 --radius 0.25 "
+                f"--settle -n 300 --seed {SEED}` (right), each `fiberfill render ... --look "
+                f"studio --view iso --width {width} --height {height} --samples {samples}`; "
+                f"Mitsuba `{result.variant}`, {seconds:.0f} s to render both on the shared "
+                "2-core machine. Fibers fall down y, bend over the ones below and touch "
+                "without crossing; what the contact pass could not free after settling is "
+                "dropped (docs/flex.md). Made by `scripts/gallery_materials.py`.",
+    })  # fmt: skip
+    print(f"wrote {OUT / name} ({seconds:.1f} s)")
+
+
 if __name__ == "__main__":
-    if sys.argv[1:] == ["wool-lock"]:
-        wool_lock()
+    one = {"wool-lock": wool_lock, "noodles": noodles_and_felt}
+    if len(sys.argv) == 2 and sys.argv[1] in one:
+        one[sys.argv[1]]()
         sys.exit()
     main()
     two_parts()
     wool_lock()
+    noodles_and_felt()

@@ -8,9 +8,10 @@
 // w_j = (sin(rest theta_j) sin(rest theta_{j+1}))^2 (tests/reference.py: flex_energy; the
 // square keeps the twist no stiffer than a bend where a joint is nearly straight). A step
 // adds the contacts (each pair of segments of two fibers closer than r_f + r_g + gap costs
-// c_f (depth / r)^2, c_f >= 1 raised where a contact lasts) and gravity (weight * height / r a vertex), moves by heavy-ball gradient
-// descent, then keeps every segment at its rest length and every vertex inside the wall by
-// projection. Each fiber reads the snapshot and writes only its own vertices (Jacobi), so
+// c_f (depth / r)^2, c_f >= 1 raised where a contact lasts) and gravity (c_f weight height
+// / r a vertex: its fall keeps its speed as c_f shortens the step), moves by heavy-ball
+// gradient descent, then keeps every segment at its rest length and every vertex inside the
+// wall by projection. Each fiber reads the snapshot and writes only its own vertices (Jacobi), so
 // the result does not depend on the thread count.
 #include "contact_common.hpp"
 
@@ -300,6 +301,9 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
     const double* rad = radii.data();
     const double* mg = margins.data();
     const double* gv = gravity.data();
+    // Gravity scales with the contact weight: a fiber's shorter step where its contacts grew
+    // stiffer does not slow its fall (it would hang in the air beside a falling neighbour).
+    const double* cw = contact_w.data();
     const int64_t* wh = which.data();
     parallel_for(int64_t(which.shape(0)), 16, threads, [&](int64_t lo_, int64_t hi_) {
         std::vector<double> g;
@@ -320,7 +324,7 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
                 double d[3];
                 for (int k = 0; k < 3; ++k)
                     d[k] = beta * (x[3 * i + k] - Q[3 * (s + i) + k]) -
-                           eta.data()[f] * (g[size_t(3 * i + k)] + gv[k] / rad[f]);
+                           eta.data()[f] * (g[size_t(3 * i + k)] + cw[f] * gv[k] / rad[f]);
                 const double dn = std::sqrt(dot3(d, d));
                 const double sc = dn > cap ? cap / dn : 1.0;
                 for (int k = 0; k < 3; ++k) y[3 * i + k] = x[3 * i + k] + sc * d[k];
