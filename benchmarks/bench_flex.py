@@ -28,7 +28,7 @@ from fiberfill.beyond.contact import contact_state
 #: The 10 % row, run by hand (it takes minutes): the same fill through the CLI.
 MANUAL_10 = """
 
-Not in the table, run by hand in this session (the same fill, `fiberfill fill ../shared/meshes/stanford-bunny.ply --scale-to 50 --crimp t2d --length 10 --radius 0.1 --fill 0.1 --no-overlap --flex 1 --seed 1`, with the relaxation then capped at 2000 steps): 10 % reached 0.09998 with 7,952 fibers, none overlapping, 1 dropped, in 531 s (flex 155 s, then the rigid contact pass 376 s). Rigid fibers alone stop near 5 % (issue 23: asking 8 % did not finish within 600 s). The issue's speed target (2048 flexible fibers in 5 s) is not met; the largest stretch at 8 % (1.5e-3) is over the 0.1 % asked: the wall's projection, last in a step, stretches a segment it moves."""  # noqa: E501
+Not in the table, run by hand in this session (the same fill, `fiberfill fill ../shared/meshes/stanford-bunny.ply --scale-to 50 --crimp t2d --length 10 --radius 0.1 --fill 0.1 --no-overlap --flex 1 --seed 1`, with the relaxation then capped at 2000 steps): 10 % reached 0.09998 with 7,952 fibers, none overlapping, 1 dropped, in 531 s (flex 155 s, then the rigid contact pass 376 s). Rigid fibers alone stop near 5 % (issue 23: asking 8 % did not finish within 600 s). The issue's speed target (2048 flexible fibers in 5 s) is not met. With three rounds of lengths and wall a step, the largest stretch at 8 % was 1.5e-3, over the 0.1 % asked; five rounds (now) keep it under."""  # noqa: E501
 
 
 def _packing(shape, grid, frac, flex):

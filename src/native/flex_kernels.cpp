@@ -329,9 +329,10 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
                 const double sc = dn > cap ? cap / dn : 1.0;
                 for (int k = 0; k < 3; ++k) y[3 * i + k] = x[3 * i + k] + sc * d[k];
             }
-            // The segments' lengths and the wall, by turns; the wall last (it is hard).
+            // The segments' lengths and the wall, by turns, the wall last (it is hard): five
+            // rounds keep the stretch under 0.1 % at the bunny's 8 % (three left 0.15 %).
             double prot = 0.0;
-            for (int rep = 0; rep < 3; ++rep) {
+            for (int rep = 0; rep < 5; ++rep) {
                 keep_lengths(y, n, seg_len.data()[f], int(sweeps));
                 prot = keep_inside(y, n, sdf, mg[f], eh);
             }
