@@ -191,87 +191,89 @@ def two_parts():
     print(f"wrote {OUT / 'two_part_mixture.png'} ({agg.n_fibers} fibers, {seconds:.1f} s)")
 
 
+def _side_by_side(name, aggs, rows, title, note, **look):
+    """Render ``aggs`` in the studio look side by side into ``OUT / name`` and caption it:
+    ``rows`` describe the panels (left, right), ``note(variant, seconds)`` says how it was
+    made from the Mitsuba variant and the seconds both renders took."""
+    from PIL import Image
+
+    from fiberfill.render.look_render import render_look
+
+    results = [render_look(agg, "studio", **look) for agg in aggs]
+    seconds = sum(r.seconds for r in results)
+    image = np.concatenate([r.image for r in results], axis=1)
+    Image.fromarray(image).save(OUT / name, quality=90, optimize=True)
+    panels = [{"panel": side, **row} for side, row in zip(("left", "right"), rows, strict=True)]
+    _caption(name, {"title": title, "panels": panels,
+                    "note": note(results[-1].variant, seconds)})  # fmt: skip
+    print(f"wrote {OUT / name} ({seconds:.1f} s)")
+
+
 def wool_lock(width=560, height=400, samples=32, count=1500):
     """``wool_lock.jpg``: the wool-lock recipe (combed along the shape's long axis) beside
     the same fibers drawn isotropically, in the studio look."""
     import dataclasses
 
-    from PIL import Image
-
     from fiberfill.beyond.orientation import axis_tensor, fiber_axes
-    from fiberfill.render.look_render import render_look
 
     shape = ff.builtin("ellipsoid")
     kinds = ff.load_recipe("wool-lock").kinds
-    panels, rows, seconds = [], [], 0.0
     tuft = [dataclasses.replace(k, orientation="isotropic") for k in kinds]
+    aggs, rows = [], []
     for label, ks in (("wool-lock (axis:long:8)", kinds), ("the same fibers, isotropic", tuft)):
         agg = ff.fill(shape, count, kinds=ks, rng=SEED, measures="none")
         a = axis_tensor(fiber_axes(agg.points, agg.counts), agg.lengths)
-        result = render_look(agg, "studio", width=width, height=height, samples=samples)
-        seconds += result.seconds
-        panels.append(result.image)
+        aggs.append(agg)
         diag = f"{a[0, 0]:.2f} {a[1, 1]:.2f} {a[2, 2]:.2f}"
-        rows.append({"panel": "left" if not rows else "right", "what": label,
-                     "axis tensor A11 A22 A33": diag})  # fmt: skip
-    name = "wool_lock.jpg"
-    Image.fromarray(np.concatenate(panels, axis=1)).save(OUT / name, quality=90, optimize=True)
-    _caption(name, {
-        "title": "Orientation: a combed wool lock beside a random tuft of the same fibers "
-                 "(beyond the paper)",
-        "panels": rows,
-        "note": f"`fiberfill fill builtin:ellipsoid --recipe wool-lock -n {count} --seed "
-                f"{SEED} -o lock.npz` (left) and the same with `--orientation isotropic` "
-                f"(right), each `fiberfill render ... --look studio --width {width} --height "
-                f"{height} --samples {samples}`; Mitsuba `{result.variant}`, {seconds:.0f} s "
-                "for both on the shared 2-core machine. The recipe's fibers (t1j and t1e "
-                "crimp, 15-40 long) keep their axes within 8 degrees of the ellipsoid's long "
-                "axis through the fit. Made by `scripts/gallery_materials.py`.",
-    })  # fmt: skip
-    print(f"wrote {OUT / name} ({seconds:.1f} s)")
+        rows.append({"what": label, "axis tensor A11 A22 A33": diag})
+    _side_by_side(
+        "wool_lock.jpg", aggs, rows,
+        "Orientation: a combed wool lock beside a random tuft of the same fibers (beyond the "
+        "paper)",
+        lambda variant, seconds: (
+            f"`fiberfill fill builtin:ellipsoid --recipe wool-lock -n {count} --seed {SEED} -o "
+            "lock.npz` (left) and the same with `--orientation isotropic` (right), each "
+            f"`fiberfill render ... --look studio --width {width} --height {height} --samples "
+            f"{samples}`; Mitsuba `{variant}`, {seconds:.0f} s for both on the shared 2-core "
+            "machine. The recipe's fibers (t1j and t1e crimp, 15-40 long) keep their axes "
+            "within 8 degrees of the ellipsoid's long axis through the fit. Made by "
+            "`scripts/gallery_materials.py`."),
+        width=width, height=height, samples=samples,
+    )  # fmt: skip
 
 
 def noodles_and_felt(width=560, height=420, samples=32):
     """``noodles_felt.jpg``: noodles settled in builtin:bowl beside a felt layer laid down in
     builtin:box (``--settle``), in the studio look."""
-    from PIL import Image
-
-    from fiberfill.render.look_render import render_look
-
     fills = [("noodles", dict(shape=ff.builtin("bowl"), count=200,
                               kinds=ff.load_recipe("noodles").kinds)),
              ("felt", dict(shape=ff.builtin("box"), count=300, crimp="t1e", length=20.0,
                            radius=0.25, color=(0.55, 0.5, 0.45)))]  # fmt: skip
-    panels, rows, seconds = [], [], 0.0
+    aggs, rows = [], []
     for label, kw in fills:
         t = time.perf_counter()
         agg = ff.fill(kw.pop("shape"), kw.pop("count"), settle="y", rng=SEED, measures="none",
                       **kw)  # fmt: skip
-        fill_s = time.perf_counter() - t
-        result = render_look(agg, "studio", width=width, height=height, samples=samples,
-                             view="iso")  # fmt: skip
-        seconds += result.seconds
-        panels.append(result.image)
-        m = agg.measures
-        rows.append({"panel": "left" if not rows else "right", "what": label,
-                     "fibers kept": f"{agg.n_fibers} (dropped {m.get('contact_dropped', 0)})",
-                     "settle (s)": f"{fill_s:.0f}"})  # fmt: skip
-    name = "noodles_felt.jpg"
-    Image.fromarray(np.concatenate(panels, axis=1)).save(OUT / name, quality=90, optimize=True)
-    _caption(name, {
-        "title": "Fibers that bend and settle: noodles in a bowl, a felt layer in a box "
-                 "(beyond the paper: the paper's next step)",
-        "panels": rows,
-        "note": f"`fiberfill fill builtin:bowl --recipe noodles --settle -n 200 --seed {SEED}` "
-                "(left) and `fiberfill fill builtin:box --crimp t1e --length 20 --radius 0.25 "
-                f"--settle -n 300 --seed {SEED}` (right), each `fiberfill render ... --look "
-                f"studio --view iso --width {width} --height {height} --samples {samples}`; "
-                f"Mitsuba `{result.variant}`, {seconds:.0f} s to render both on the shared "
-                "2-core machine. Fibers fall down y, bend over the ones below and touch "
-                "without crossing; what the contact pass could not free after settling is "
-                "dropped (docs/flex.md). Made by `scripts/gallery_materials.py`.",
-    })  # fmt: skip
-    print(f"wrote {OUT / name} ({seconds:.1f} s)")
+        aggs.append(agg)
+        rows.append({"what": label,
+                     "fibers kept": f"{agg.n_fibers} (dropped "
+                                    f"{agg.measures.get('contact_dropped', 0)})",
+                     "settle (s)": f"{time.perf_counter() - t:.0f}"})  # fmt: skip
+    _side_by_side(
+        "noodles_felt.jpg", aggs, rows,
+        "Fibers that bend and settle: noodles in a bowl, a felt layer in a box (beyond the "
+        "paper: the paper's next step)",
+        lambda variant, seconds: (
+            f"`fiberfill fill builtin:bowl --recipe noodles --settle -n 200 --seed {SEED}` "
+            "(left) and `fiberfill fill builtin:box --crimp t1e --length 20 --radius 0.25 "
+            f"--settle -n 300 --seed {SEED}` (right), each `fiberfill render ... --look studio "
+            f"--view iso --width {width} --height {height} --samples {samples}`; Mitsuba "
+            f"`{variant}`, {seconds:.0f} s to render both on the shared 2-core machine. "
+            "Fibers fall down y, bend over the ones below and touch without crossing; what "
+            "the contact pass could not free after settling is dropped (docs/flex.md). Made "
+            "by `scripts/gallery_materials.py`."),
+        width=width, height=height, samples=samples, view="iso",
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

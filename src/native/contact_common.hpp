@@ -118,6 +118,76 @@ inline void for_near(const Hash& H, double mx, double my, double mz, double q, F
     }
 }
 
+// fn(v, g, pu, sp, p, pq, d) for each segment v of fiber f (vertices s .. e of P) and each
+// segment pu (its first vertex's row of P) of another fiber g whose hashed midpoint lies
+// within reach of v's (md: the midpoints; reach: H.pad[f] + slack + the other's pad): sp is
+// the parameter of the closest point p on v, pq the vector to p from the other segment's
+// closest point and d its length.
+template <class Fn>
+inline void for_segment_pairs(const Hash& H, const double* P, const double* md, int64_t f,
+                              int64_t s, int64_t e, double slack, Fn&& fn) {
+    const double pf = H.pad[f] + slack;
+    const double q = pf + H.pad_max;
+    for (int64_t v = s; v < e - 1; ++v) {
+        const double mx = md[3 * v], my = md[3 * v + 1], mz = md[3 * v + 2];
+        for_near(H, mx, my, mz, q, [&](int64_t k) {
+            const int64_t g = H.fib[k];
+            if (g == f) return;
+            const double* dk = H.dat + 4 * k;  // the other segment's midpoint and reach
+            const double lim = pf + dk[3];
+            const double dx = mx - dk[0], dy = my - dk[1], dz = mz - dk[2];
+            if (dx * dx + dy * dy + dz * dz >= lim * lim) return;
+            const double* pv = P + 3 * v;
+            const double* pu = P + 3 * H.seg[k];
+            double sp, tq;
+            seg_closest(pv[0], pv[1], pv[2], pv[3], pv[4], pv[5], pu[0], pu[1], pu[2], pu[3],
+                        pu[4], pu[5], sp, tq);
+            const double p[3] = {pv[0] + sp * (pv[3] - pv[0]), pv[1] + sp * (pv[4] - pv[1]),
+                                 pv[2] + sp * (pv[5] - pv[2])};
+            const double pq[3] = {p[0] - (pu[0] + tq * (pu[3] - pu[0])),
+                                  p[1] - (pu[1] + tq * (pu[4] - pu[1])),
+                                  p[2] - (pu[2] + tq * (pu[5] - pu[2]))};
+            const double d = std::sqrt(pq[0] * pq[0] + pq[1] * pq[1] + pq[2] * pq[2]);
+            fn(v, g, pu, sp, p, pq, d);
+        });
+    }
+}
+
+// The unit normal n of a contact between segment v of fiber f and segment u of fiber g
+// (rows of P), pq and d from for_segment_pairs: pq / d; where the axes meet, across both
+// segments (the lower fiber index one way), or across v alone where they are parallel.
+inline void contact_normal(const double* pq, double d, const double* pv, const double* pu,
+                           bool f_above_g, double* n) {
+    if (d > 1e-12) {
+        n[0] = pq[0] / d;
+        n[1] = pq[1] / d;
+        n[2] = pq[2] / d;
+        return;
+    }
+    const double ux = pv[3] - pv[0], uy = pv[4] - pv[1], uz = pv[5] - pv[2];
+    const double wx = pu[3] - pu[0], wy = pu[4] - pu[1], wz = pu[5] - pu[2];
+    n[0] = uy * wz - uz * wy;
+    n[1] = uz * wx - ux * wz;
+    n[2] = ux * wy - uy * wx;
+    double nn = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    if (nn < 1e-12) {
+        n[0] = -uy;
+        n[1] = ux;
+        n[2] = 0.0;
+        nn = std::sqrt(ux * ux + uy * uy);
+    }
+    if (nn < 1e-12) {
+        n[0] = 1.0;
+        n[1] = 0.0;
+        n[2] = 0.0;
+        nn = 1.0;
+    }
+    if (f_above_g) nn = -nn;
+    n[0] = n[0] / nn;
+    n[1] = n[1] / nn;
+    n[2] = n[2] / nn;
+}
+
 // Vertices of the fibers which[0 .. m) (how much work a search kernel has).
 inline int64_t vertices_of(const int64_t* off, const int64_t* which, int64_t m) {
     int64_t n = 0;

@@ -718,72 +718,22 @@ void relax_step(CF64 points, F64 out, CI64 offsets, CI64 mid_index, CI64 which, 
             double b[6] = {0.0};
             double en = 0.0;
             bool real = false;
-            const double pf = H.pad[f] + gap + extra;
-            const double q = pf + H.pad_max;
-            for (int64_t v = s; v < e - 1; ++v) {
-                const double mx = md[3 * v], my = md[3 * v + 1], mz = md[3 * v + 2];
-                for_near(H, mx, my, mz, q, [&](int64_t k) {
-                    const int64_t g = H.fib[k];
-                    if (g == f) return;
-                    const double* dk = H.dat + 4 * k;
-                    const double lim = pf + dk[3];
-                    const double dx = mx - dk[0], dy = my - dk[1], dz = mz - dk[2];
-                    if (dx * dx + dy * dy + dz * dz >= lim * lim) return;
-                    const int64_t u = H.seg[k];
-                    const double* pv = P + 3 * v;
-                    const double* pu = P + 3 * u;
-                    double sp, tq;
-                    seg_closest(pv[0], pv[1], pv[2], pv[3], pv[4], pv[5], pu[0], pu[1], pu[2],
-                                pu[3], pu[4], pu[5], sp, tq);
-                    const double px = pv[0] + sp * (pv[3] - pv[0]);
-                    const double py = pv[1] + sp * (pv[4] - pv[1]);
-                    const double pz = pv[2] + sp * (pv[5] - pv[2]);
-                    const double qx = pu[0] + tq * (pu[3] - pu[0]);
-                    const double qy = pu[1] + tq * (pu[4] - pu[1]);
-                    const double qz = pu[2] + tq * (pu[5] - pu[2]);
-                    double nxx = px - qx, nyy = py - qy, nzz = pz - qz;
-                    const double d = std::sqrt(nxx * nxx + nyy * nyy + nzz * nzz);
-                    const double base = rad[f] + rad[g] + gap;
-                    const double dmin = scale * (rad[f] + rad[g]) + gap + extra;
-                    if (d >= dmin) return;
-                    if (d < base) real = true;
-                    set_flag(ht + f);
-                    set_flag(ht + g);
-                    if (d > 1e-12) {
-                        nxx = nxx / d;
-                        nyy = nyy / d;
-                        nzz = nzz / d;
-                    } else {
-                        // Axes that meet: push apart across both directions.
-                        const double ux = pv[3] - pv[0], uy = pv[4] - pv[1], uz = pv[5] - pv[2];
-                        const double wx = pu[3] - pu[0], wy = pu[4] - pu[1], wz = pu[5] - pu[2];
-                        nxx = uy * wz - uz * wy;
-                        nyy = uz * wx - ux * wz;
-                        nzz = ux * wy - uy * wx;
-                        double nn = std::sqrt(nxx * nxx + nyy * nyy + nzz * nzz);
-                        if (nn < 1e-12) {
-                            nxx = -uy;
-                            nyy = ux;
-                            nzz = 0.0;
-                            nn = std::sqrt(ux * ux + uy * uy);
-                        }
-                        if (nn < 1e-12) {
-                            nxx = 1.0;
-                            nyy = 0.0;
-                            nzz = 0.0;
-                            nn = 1.0;
-                        }
-                        if (f > g) nn = -nn;
-                        nxx = nxx / nn;
-                        nyy = nyy / nn;
-                        nzz = nzz / nn;
-                    }
-                    const double over = dmin - d;
-                    en += over * over;
-                    add_row(A, b, nxx, nyy, nzz, px - cx, py - cy, pz - cz, inv_len, 0.5 * over,
-                            1.0);
-                });
-            }
+            for_segment_pairs(H, P, md, f, s, e, gap + extra,
+                              [&](int64_t v, int64_t g, const double* pu, double,
+                                  const double* p, const double* pq, double d) {
+                const double base = rad[f] + rad[g] + gap;
+                const double dmin = scale * (rad[f] + rad[g]) + gap + extra;
+                if (d >= dmin) return;
+                if (d < base) real = true;
+                set_flag(ht + f);
+                set_flag(ht + g);
+                double n[3];
+                contact_normal(pq, d, P + 3 * v, pu, f > g, n);
+                const double over = dmin - d;
+                en += over * over;
+                add_row(A, b, n[0], n[1], n[2], p[0] - cx, p[1] - cy, p[2] - cz, inv_len,
+                        0.5 * over, 1.0);
+            });
             if (mf[f]) {
                 const double mgf = mg_[f];
                 for (int64_t i = s; i < e; ++i) {

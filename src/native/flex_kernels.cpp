@@ -229,55 +229,21 @@ inline double contact_gradient(const double* P, const double* md, const Hash& H,
                                int64_t s, int64_t e, const double* rad, double gap, double extra,
                                double weight, double* g) {
     double worst = 0.0;
-    const double pf = H.pad[f] + gap + extra;
-    const double q = pf + H.pad_max;
-    for (int64_t v = s; v < e - 1; ++v) {
-        const double mx = md[3 * v], my = md[3 * v + 1], mz = md[3 * v + 2];
-        for_near(H, mx, my, mz, q, [&](int64_t k) {
-            const int64_t gf = H.fib[k];
-            if (gf == f) return;
-            const double* dk = H.dat + 4 * k;  // the other segment's midpoint and reach
-            const double lim = pf + dk[3];
-            const double dx = mx - dk[0], dy = my - dk[1], dz = mz - dk[2];
-            if (dx * dx + dy * dy + dz * dz >= lim * lim) return;
-            const int64_t u = H.seg[k];
-            const double* pv = P + 3 * v;
-            const double* pu = P + 3 * u;
-            double sp, tq;
-            seg_closest(pv[0], pv[1], pv[2], pv[3], pv[4], pv[5], pu[0], pu[1], pu[2], pu[3],
-                        pu[4], pu[5], sp, tq);
-            double nrm[3];
-            for (int k3 = 0; k3 < 3; ++k3)
-                nrm[k3] = (pv[k3] + sp * (pv[3 + k3] - pv[k3])) -
-                          (pu[k3] + tq * (pu[3 + k3] - pu[k3]));
-            const double d = std::sqrt(dot3(nrm, nrm));
-            const double dmin = rad[f] + rad[gf] + gap + extra;
-            if (d >= dmin) return;
-            if (d > 1e-12) {
-                for (int k3 = 0; k3 < 3; ++k3) nrm[k3] /= d;
-            } else {  // axes that meet: apart across both, the lower fiber index one way
-                double a[3], b[3];
-                sub3(pv + 3, pv, a);
-                sub3(pu + 3, pu, b);
-                cross3(a, b, nrm);
-                double nn = std::sqrt(dot3(nrm, nrm));
-                if (nn < 1e-12) {
-                    nrm[0] = 1.0;
-                    nrm[1] = nrm[2] = 0.0;
-                    nn = 1.0;
-                }
-                if (f > gf) nn = -nn;
-                for (int k3 = 0; k3 < 3; ++k3) nrm[k3] /= nn;
-            }
-            const double over = dmin - d;
-            worst = std::max(worst, over - extra);
-            const double rb = 0.5 * (rad[f] + rad[gf]);
-            const double k2 = -2.0 * weight * over / (rb * rb);  // dE/dd times d(d)/dp = n
-            const int64_t i = v - s;
-            axpy(k2 * (1.0 - sp), nrm, g + 3 * i);
-            axpy(k2 * sp, nrm, g + 3 * (i + 1));
-        });
-    }
+    for_segment_pairs(H, P, md, f, s, e, gap + extra,
+                      [&](int64_t v, int64_t gf, const double* pu, double sp, const double*,
+                          const double* pq, double d) {
+        const double dmin = rad[f] + rad[gf] + gap + extra;
+        if (d >= dmin) return;
+        double nrm[3];
+        contact_normal(pq, d, P + 3 * v, pu, f > gf, nrm);
+        const double over = dmin - d;
+        worst = std::max(worst, over - extra);
+        const double rb = 0.5 * (rad[f] + rad[gf]);
+        const double k2 = -2.0 * weight * over / (rb * rb);  // dE/dd times d(d)/dp = n
+        const int64_t i = v - s;
+        axpy(k2 * (1.0 - sp), nrm, g + 3 * i);
+        axpy(k2 * sp, nrm, g + 3 * (i + 1));
+    });
     return worst;
 }
 

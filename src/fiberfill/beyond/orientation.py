@@ -95,9 +95,10 @@ def _check_tensor(values, text) -> np.ndarray:
         _fail(text, "the tensor is not symmetric")
     if abs(np.trace(a) - 1) > TENSOR_TOL:
         _fail(text, f"the tensor's trace is {np.trace(a):.9g}; it must be 1 (within 1e-6)")
-    if np.linalg.eigvalsh(a).min() < -TENSOR_TOL:
-        _fail(text, f"the tensor has eigenvalue {np.linalg.eigvalsh(a).min():.6g} < 0; it "
-                    "must be positive semi-definite")  # fmt: skip
+    least = np.linalg.eigvalsh(a).min()
+    if least < -TENSOR_TOL:
+        _fail(text, f"the tensor has eigenvalue {least:.6g} < 0; it must be positive "
+                    "semi-definite")  # fmt: skip
     return 0.5 * (a + a.T)
 
 
@@ -304,8 +305,9 @@ def _acg_for(eigenvalues: np.ndarray) -> np.ndarray:
 def expected_tensor(o: Orientation, axis=None) -> np.ndarray | None:
     """``E[d d^T]`` of the mode's directions (None for ``field`` and ``surface``, which
     depend on where the fibers are); ``axis``: the resolved axis for ``long``."""
-    ax = np.asarray(axis if axis is not None else o.axis, float) if o.axis != "long" or \
-        axis is not None else None  # fmt: skip
+    if axis is None and o.axis != "long":
+        axis = o.axis
+    ax = None if axis is None else np.asarray(axis, float)
     if o.mode == "isotropic":
         return np.eye(3) / 3
     if o.mode == "tensor":
