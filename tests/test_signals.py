@@ -125,3 +125,75 @@ def test_a_cache_write_leaves_a_whole_grid_or_none(tmp_path, sig, monkeypatch):
     for entry in entries:  # a whole grid or parsed mesh: its checksum holds
         load = cache.load_mesh if entry in meshes else cache.load_grid
         assert load(entry.name.removesuffix(entry.suffix)) is not None
+
+
+# --------------------------------------------------------------------- stopping a kernel
+
+
+def test_stop_when_is_looked_at_inside_kernels_and_stops_them():
+    """A fill with no progress callback: every call of ``stop_when``'s check comes from the
+    kernels themselves, between their chunks of work (before, it was never called). Once
+    it raises, the running kernel stops and the call raises that exception at once."""
+    import threading
+
+    class Stop(Exception):
+        pass
+
+    calls = []
+    asked = threading.Event()
+
+    def check():
+        calls.append(time.perf_counter())
+        if asked.is_set():
+            raise Stop
+
+    def fill(n):
+        return ff.fill(ff.Sphere(25.0), n, n_vertices=16, resolution=32, rng=1,
+                       measures="none", threads=1)  # fmt: skip
+
+    with ff.stop_when(check):
+        t0 = time.perf_counter()
+        fill(150_000)
+        whole = time.perf_counter() - t0
+    assert len(calls) >= 5, (len(calls), whole)  # one look every 20 ms at most
+    assert np.diff(calls).min() >= 0.019
+    calls.clear()
+    timer = threading.Timer(whole / 2, asked.set)
+    timer.start()
+    t0 = time.perf_counter()
+    with pytest.raises(Stop), ff.stop_when(check):
+        fill(150_000)
+    stopped = time.perf_counter() - t0
+    timer.join()
+    assert stopped < whole / 2 + 0.25, (stopped, whole)
+    # Outside the block nothing is looked at, and what a fill makes does not change.
+    assert np.array_equal(fill(2000).points, ff.fill(ff.Sphere(25.0), 2000, n_vertices=16,
+                          resolution=32, rng=1, measures="none").points)  # fmt: skip
+
+
+#: A grid build of about 9 s here on one thread: from 3 s on, scipy's distance transform
+#: (one call of 2.5 s, waited for by _threads.interruptible) and the far field's kernel.
+VICTIM_GRID = ["fill", "builtin:spot", "--length", "0.5", "--resolution", "300", "--no-cache",
+               "-n", "10", "--threads", "1", "-o", "out.npz"]  # fmt: skip
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_stops_a_running_kernel_within_a_second(tmp_path, sig):
+    """Ctrl-C or SIGTERM while a kernel runs on the main thread: the kernel looks for the
+    signal between its chunks of work, so the command ends within a second (it used to end
+    only when the kernel returned), with the old output kept."""
+    (tmp_path / "out.npz").write_bytes(b"old")
+    proc = subprocess.Popen([sys.executable, "-m", "fiberfill.cli", *VICTIM_GRID],
+                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            env=os.environ | {cache.ENV: str(tmp_path / "cache")})  # fmt: skip
+    time.sleep(3.0)  # start-up and the mesh: then in the grid build (its distance transform)
+    assert proc.poll() is None, proc.stderr.read()
+    t = time.perf_counter()
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    latency = time.perf_counter() - t
+    assert proc.returncode == CODES[sig], err
+    assert latency < 1.0, (latency, err)
+    assert err.decode().strip() in ("fiberfill: interrupted", "fiberfill: terminated")
+    assert (tmp_path / "out.npz").read_bytes() == b"old"
+    assert _temporaries(tmp_path) == []

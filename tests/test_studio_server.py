@@ -453,6 +453,28 @@ def test_a_newer_change_supersedes_the_running_fill(client):
     assert header["type"] == "geometry" and header["id"] == 2 and header["fibers"] == 64
 
 
+def test_a_newer_change_stops_a_long_contact_pass_within_a_second(client):
+    """Superseded in the middle of a no-overlap fill: the kernels look at the page's newest
+    change between their chunks of work (``fiberfill.stop_when``), so the newer fill's
+    fibers come within a second, not when the contact pass ends."""
+    import time
+
+    long = settings(count=3000, no_overlap=True, radius="0.3")  # about 16 s in all
+    with client.websocket_connect("/ws", headers=ORIGIN) as ws:
+        ws.send_text(json.dumps({"type": "fill", "id": 1, "settings": long}))
+        while True:  # wait until the contact pass runs
+            out = json.loads(ws.receive()["text"])
+            assert out["type"] == "progress", out
+            if out["stage"] == "contact" and out["fraction"] > 0:
+                break
+        t = time.perf_counter()
+        ws.send_text(json.dumps({"type": "fill", "id": 2, "settings": settings(count=64)}))
+        header = receive(ws)
+        waited = time.perf_counter() - t
+    assert header["type"] == "geometry" and header["id"] == 2
+    assert waited < 1.0, waited
+
+
 def test_the_fibers_come_first_then_the_measures(client):
     """One binary message with the fibers, then the measures: they never delay the redraw."""
 

@@ -14,6 +14,7 @@ True
 """
 
 from . import _threads  # first: it checks FIBERFILL_THREADS  # noqa: F401
+from ._threads import stop_when
 from ._util import FiberfillError
 from .aggregate import Aggregate
 from .batch import batch
@@ -90,6 +91,7 @@ __all__ = [
     "sdf_grid",
     "shape_from_spec",
     "stats",
+    "stop_when",
     "size_distributions",
     "Sizes",
     "voxelize",

@@ -110,6 +110,56 @@ def with_threads(func):
     return wrapper
 
 
+@contextmanager
+def stop_when(check) -> Iterator[None]:
+    """Within the block, a kernel called from this thread calls ``check()`` between its
+    chunks of work, at most every 20 ms, and stops once it raises: the kernel's call then
+    raises that exception (a superseded studio fill, a cancelled Blender fill). Without it a
+    kernel can still be stopped by a signal (Ctrl-C, SIGTERM) in the main thread.
+
+    ``check`` runs with the GIL, in the thread that called the kernel; it must be quick.
+    """
+    previous = getattr(_local, "stop", None)
+    _local.stop = check
+    try:
+        yield
+    finally:
+        _local.stop = previous
+
+
+def poll() -> None:
+    """Called by the compiled kernels (``Interrupt`` in ``native/common.hpp``): this
+    thread's ``stop_when`` check, if any."""
+    check = getattr(_local, "stop", None)
+    if check is not None:
+        check()
+
+
+def interruptible(func, *args, **kwargs):
+    """``func(*args, **kwargs)`` on a helper thread while this one waits, looking every
+    20 ms for a signal (in the main thread) and at ``stop_when``'s check: for one library
+    call of seconds that cannot look itself (scipy's distance transform in a fine grid).
+
+    A stop raises here at once; the helper runs on to its end in the background and its
+    result is dropped."""
+    box = {}
+
+    def run():
+        try:
+            box["value"] = func(*args, **kwargs)
+        except BaseException as exc:  # raised again in the waiting thread
+            box["error"] = exc
+
+    helper = threading.Thread(target=run, name="fiberfill-helper", daemon=True)
+    helper.start()
+    while helper.is_alive():
+        helper.join(0.02)  # a signal's handler runs here, in the main thread
+        poll()
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
 # A bad FIBERFILL_THREADS is dropped when the package loads (``fiberfill/__init__`` imports
 # this module first) and the CLI reports it as one line.
 ENV_PROBLEM = env_problem()

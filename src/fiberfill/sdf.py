@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import _threads
 from . import cache as _cache
 from ._util import FiberfillError
 from .kernels import fit as _kernels
@@ -385,7 +386,8 @@ def _exact_values(mesh, origin, h, dims, info, progress):
     dist2, tri = _sdf_kernels.band_distance(V, F, origin, float(h), dims, float(radius))
     band = dist2 <= radius * radius
     # Nearest band node of every node: its triangle is (almost always) the nearest one.
-    ix, iy, iz = ndimage.distance_transform_edt(~band, return_distances=False, return_indices=True)
+    edt = ndimage.distance_transform_edt  # seconds in a fine grid: Ctrl-C need not wait
+    ix, iy, iz = _threads.interruptible(edt, ~band, return_distances=False, return_indices=True)
     udf = _sdf_kernels.far_distance(
         V, F, origin, float(h), dist2, tri, float(radius * radius), ix, iy, iz
     )

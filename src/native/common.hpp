@@ -12,6 +12,8 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
+#include <exception>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -38,29 +40,95 @@ using Bool = Arr<bool>;
 // How many chunks a thread takes in parallel_for, so that a thread that drew easy items
 // takes more of them (the Python in_threads did the same).
 constexpr int64_t CHUNKS_PER_THREAD = 8;
+// At least this many chunks in a long loop, so that the calling thread looks for a stop
+// (Interrupt) often enough: a 10 s kernel stops within about 0.2 s.
+constexpr int64_t MIN_CHUNKS = 64;
+
+// Stopping a kernel early: Ctrl-C, SIGTERM, or a fill its caller no longer wants (a
+// superseded studio fill). The thread that called the kernel from Python looks between its
+// chunks of work, at most every POLL_SECONDS, whether Python has a signal to deliver
+// (PyErr_CheckSignals runs the handlers, which raise KeyboardInterrupt or the CLI's
+// Terminated) or whether fiberfill._threads.poll() raises (the check of _threads.stop_when).
+// The exception is kept, the other threads take no new chunk, and once they have joined it
+// is thrown to the kernel's caller, where nanobind raises it again in Python. Short loops
+// never look: they end first. A kernel's partial output is never returned.
+class Interrupt {
+  public:
+    static constexpr double POLL_SECONDS = 0.02;
+
+    Interrupt() : last_(std::chrono::steady_clock::now()) {}
+
+    // Only the calling thread looks (a worker thread is unknown to Python).
+    static bool on_worker() { return worker_flag(); }
+    static void mark_worker() { worker_flag() = true; }
+
+    bool stopped() const { return stop_.load(std::memory_order_relaxed); }
+
+    // On the calling thread, between chunks: look at most every POLL_SECONDS.
+    void poll() {
+        if (on_worker() || stopped()) return;
+        auto now = std::chrono::steady_clock::now();
+        if (std::chrono::duration<double>(now - last_).count() < POLL_SECONDS) return;
+        last_ = now;
+        nb::gil_scoped_acquire gil;
+        try {
+            if (PyErr_CheckSignals() != 0) throw nb::python_error();
+            nb::module_::import_("fiberfill._threads").attr("poll")();
+        } catch (...) {
+            error_ = std::current_exception();
+            stop_.store(true);
+        }
+    }
+
+    // After every thread has joined: the kept exception, thrown.
+    void rethrow() {
+        if (error_) std::rethrow_exception(error_);
+    }
+
+  private:
+    static bool& worker_flag() {
+        thread_local bool worker = false;
+        return worker;
+    }
+    std::atomic<bool> stop_{false};
+    std::exception_ptr error_;
+    std::chrono::steady_clock::time_point last_;
+};
 
 // Run fn(lo, hi) over the items 0 .. count in contiguous chunks on `threads` threads, the
 // calling one among them; on the calling thread alone when count < serial_below or
 // threads <= 1. Items must be independent, so the result never depends on the thread
-// count. Threads are started for the call and joined before it returns: no pool lives on
-// (nothing to forget in a forked child), and starting two threads costs about 0.1 ms.
-// The caller has released the GIL.
+// count (nor on the chunks). Threads are started for the call and joined before it
+// returns: no pool lives on (nothing to forget in a forked child), and starting two threads
+// costs about 0.1 ms. The caller has released the GIL (or holds it: Interrupt takes it
+// again either way). A stop (Interrupt) is thrown once every thread has joined.
 template <class F>
 void parallel_for(int64_t count, int64_t serial_below, int threads, F&& fn) {
     int64_t n = std::min<int64_t>(threads, count);
     if (count <= 0) return;
-    if (count < serial_below || n <= 1) {
+    if (count < serial_below) {
         fn(int64_t(0), count);
         return;
     }
-    const int64_t chunks = n * CHUNKS_PER_THREAD;
+    if (n < 1) n = 1;
+    const int64_t chunks = std::min(count, std::max(n * CHUNKS_PER_THREAD, MIN_CHUNKS));
+    Interrupt stop;
+    if (n == 1) {
+        for (int64_t c = 0; c < chunks && !stop.stopped(); ++c) {
+            fn(count * c / chunks, count * (c + 1) / chunks);
+            stop.poll();
+        }
+        stop.rethrow();
+        return;
+    }
     std::atomic<int64_t> next{0};
     auto work = [&]() {
-        for (;;) {
+        while (!stop.stopped()) {
             int64_t c = next.fetch_add(1);
             if (c >= chunks) return;
             int64_t lo = count * c / chunks, hi = count * (c + 1) / chunks;
             if (lo < hi) fn(lo, hi);
+            stop.poll();
         }
     };
     std::vector<std::thread> pool;
@@ -69,13 +137,17 @@ void parallel_for(int64_t count, int64_t serial_below, int threads, F&& fn) {
         // A thread the system will not start is work for the others (chunks are taken as
         // threads come free), never a std::terminate from a half-built pool.
         try {
-            pool.emplace_back(work);
+            pool.emplace_back([&work] {
+                Interrupt::mark_worker();
+                work();
+            });
         } catch (const std::system_error&) {
             break;
         }
     }
     work();
     for (auto& t : pool) t.join();
+    stop.rethrow();
 }
 
 // A node grid as the trilinear sample reads it: values (nx, ny, nz) C-ordered, its origin,

@@ -510,6 +510,8 @@ class Team {
         if (count <= 0) return;
         if (n <= 1) {
             fn(int64_t(0), count, 0);
+            interrupt_.poll();
+            interrupt_.rethrow();
             return;
         }
         std::function<void(int64_t, int64_t, int)> job = std::forward<F>(fn);
@@ -528,21 +530,26 @@ class Team {
         }
         start_.notify_all();
         chunks(0);
-        std::unique_lock<std::mutex> lock(m_);
-        done_.wait(lock, [this] { return busy_ == 0; });
-        job_ = nullptr;
+        {
+            std::unique_lock<std::mutex> lock(m_);
+            done_.wait(lock, [this] { return busy_ == 0; });
+            job_ = nullptr;
+        }
+        interrupt_.rethrow();  // the workers wait for the next loop, or for ~Team
     }
 
   private:
     void chunks(int slot) {
-        for (;;) {
+        while (!interrupt_.stopped()) {
             const int64_t c = next_.fetch_add(1);
             if (c >= chunks_) return;
             const int64_t lo = count_ * c / chunks_, hi = count_ * (c + 1) / chunks_;
             if (lo < hi) (*job_)(lo, hi, slot);
+            if (slot == 0) interrupt_.poll();
         }
     }
     void serve(int slot) {
+        Interrupt::mark_worker();
         uint64_t seen = 0;
         for (;;) {
             {
@@ -567,6 +574,7 @@ class Team {
     const std::function<void(int64_t, int64_t, int)>* job_ = nullptr;
     int64_t count_ = 0, chunks_ = 0;
     std::atomic<int64_t> next_{0};
+    Interrupt interrupt_;  // the calling thread (slot 0) looks; a stop ends every loop
 };
 
 template <class T>

@@ -1,7 +1,8 @@
 """A fill in a worker thread, with its progress and a cancel flag (no Blender needed).
 
 The modal operator starts one, reads ``stage`` and ``fraction`` on each timer tick and
-calls ``cancel()`` on Esc; the fill stops at its next progress report.
+calls ``cancel()`` on Esc; the fill stops at its next progress report, or inside a kernel
+between its chunks of work (``fiberfill.stop_when``).
 """
 
 from __future__ import annotations
@@ -40,14 +41,18 @@ class FillJob:
         self._cancel = threading.Event()
         self._thread = threading.Thread(target=self._work, name="fiberfill", daemon=True)
 
-    def _progress(self, stage, fraction):
-        self.stage, self.fraction = stage, float(fraction)
+    def _check(self):
         if self._cancel.is_set():
             raise _Cancelled
 
+    def _progress(self, stage, fraction):
+        self.stage, self.fraction = stage, float(fraction)
+        self._check()
+
     def _work(self):
         try:
-            self.result = ff.fill(self.shape, progress=self._progress, **self.kwargs)
+            with ff.stop_when(self._check):
+                self.result = ff.fill(self.shape, progress=self._progress, **self.kwargs)
         except _Cancelled:
             self.cancelled = True
         except BaseException as exc:  # reported on Blender's thread by the operator
@@ -58,7 +63,7 @@ class FillJob:
         return self
 
     def cancel(self) -> None:
-        """Ask the fill to stop at its next progress report; ``join()`` waits for it."""
+        """Ask the fill to stop (within a kernel's chunk of work); ``join()`` waits for it."""
         self._cancel.set()
 
     def join(self, timeout: float | None = None) -> None:

@@ -7,6 +7,7 @@ import hashlib
 
 import numpy as np
 
+from .. import _threads
 from .._util import FiberfillError, check_finite
 from .base import Shape, _scaled_about_centre, check_extent
 
@@ -92,6 +93,7 @@ class Mesh(Shape):
         tree, bvh = self._trees()
         out = np.empty(len(points))
         for s in range(0, len(points), chunk):
+            _threads.poll()  # a superseded studio fill stops here (stop_when)
             p = points[s : s + chunk]
             d = np.sqrt(tree.squared_distance(self.vertices, self.faces, p)[0])
             w = bvh.winding_number(p)
@@ -105,6 +107,7 @@ class Mesh(Shape):
         bvh = self._trees()[1]
         out = np.empty(len(points))
         for s in range(0, len(points), IGL_CHUNK):
+            _threads.poll()
             out[s : s + IGL_CHUNK] = bvh.winding_number(points[s : s + IGL_CHUNK])
         return out
 

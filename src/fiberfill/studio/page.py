@@ -10,6 +10,7 @@ import time
 
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
+from .. import stop_when
 from .._util import FiberfillError, json_safe
 from . import _library as lib
 
@@ -82,8 +83,12 @@ class Page:
                 self.wake.set()
 
     def job(self, fill_id, req, progress):
-        """The fill and its geometry message, in the fill worker (None when superseded)."""
-        agg, shape, grid = self.studio.aggregate(req, progress)
+        """The fill and its geometry message, in the fill worker (None when superseded).
+
+        A newer change stops it within a kernel too: the kernels call ``progress.check``
+        between their chunks of work (``fiberfill.stop_when``)."""
+        with stop_when(progress.check):
+            agg, shape, grid = self.studio.aggregate(req, progress)
         if self.latest != fill_id:
             return None
         return agg, shape, grid, self.studio.geometry(fill_id, req, agg, shape, grid)
@@ -104,11 +109,16 @@ class Page:
         raises ``_Superseded`` once a newer fill is asked for."""
         # A fill that ends within 0.1 s sends no progress: its fibers come next.
         last = [time.monotonic(), False]
+        stage_now = [None]
+
+        def check():
+            # A grid is built once and serves the next settings too: let it finish.
+            if self.latest != fill_id and stage_now[0] != "grid":
+                raise _Superseded
 
         def progress(stage, fraction):
-            # A grid is built once and serves the next settings too: let it finish.
-            if self.latest != fill_id and stage != "grid":
-                raise _Superseded
+            stage_now[0] = stage
+            check()
             now = time.monotonic()
             if now - last[0] > 0.1 or (fraction >= 1 and last[1]):
                 last[0], last[1] = now, True
@@ -116,6 +126,7 @@ class Page:
                     self.ws.send_json({"type": "progress", "id": fill_id, "stage": stage,
                                        "fraction": float(fraction)}), self.loop)  # fmt: skip
 
+        progress.check = check
         return progress
 
     async def work(self) -> None:
