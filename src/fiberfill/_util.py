@@ -341,7 +341,12 @@ class WriteGroup:
 
     def commit(self) -> None:
         """Rename every temporary file onto its target, with SIGINT and SIGTERM held back
-        so that an interrupt finds all old files or all new ones."""
+        so that an interrupt finds all old files or all new ones.
+
+        The hook of :func:`before_commit` runs first: if it raises, nothing is renamed."""
+        hook = _before_commit.get()
+        if hook is not None and self.pending:
+            hook()
         with _signals_held():
             while self.pending:
                 tmp, target = self.pending[0]
@@ -354,6 +359,24 @@ class WriteGroup:
             with contextlib.suppress(OSError):
                 tmp.unlink()
         self.pending = []
+
+
+#: Called by every write group just before it renames its files (see before_commit).
+_before_commit: contextvars.ContextVar = contextvars.ContextVar("before_commit", default=None)
+
+
+@contextlib.contextmanager
+def before_commit(hook) -> Iterator[None]:
+    """Run ``hook()`` in the block whenever a write group is about to replace its targets.
+
+    The CLI flushes its report there: a standard output that cannot take it (a full disk,
+    ``/dev/full``) then fails the command with every old output kept.
+    """
+    token = _before_commit.set(hook)
+    try:
+        yield
+    finally:
+        _before_commit.reset(token)
 
 
 @contextlib.contextmanager

@@ -75,6 +75,25 @@ def cache_dir() -> Path:
     return Path(platformdirs.user_cache_dir("fiberfill")) / "sdf"
 
 
+_unusable: set[Path] = set()
+
+
+def _usable_folder() -> bool:
+    """Whether the cache folder is a folder, or can be made one; a path that is a file (or
+    lies under one) is said once, in one line, and the cache is then not used."""
+    folder = cache_dir()
+    if folder.is_dir():
+        return True
+    parent = next((p for p in (folder, *folder.parents) if os.path.lexists(p)), None)
+    if parent is None or parent.is_dir():
+        return True  # made on the first write
+    if folder not in _unusable:
+        _unusable.add(folder)
+        log.warning("the cache folder %s is not a folder (%s is a file); grids are built "
+                    "and not kept: set %s to a folder", folder, parent, ENV)  # fmt: skip
+    return False
+
+
 def grid_key(*parts: object) -> str:
     """SHA-256 hex digest of ``parts``: arrays by dtype, shape and bytes, the rest by repr."""
     digest = hashlib.sha256()
@@ -96,7 +115,7 @@ def _write(path: Path, header: dict, payloads) -> Path | None:
     """One cache file: magic, the JSON header (with the payload's size and SHA-256), then
     the ``payloads`` (buffers) end to end, written atomically; None where the folder is
     not writable."""
-    if path in _refused:  # not a regular file: reported once when it was read, left alone
+    if path in _refused or not _usable_folder():  # said once already, left alone
         return None
     digest = hashlib.sha256()
     for part in payloads:
@@ -129,6 +148,8 @@ def _read(path: Path, key: str, what: str) -> tuple[dict, memoryview] | None:
     unreadable, key or size mismatch, payload hash mismatch) is logged, deleted and
     reported as a miss, so the caller rebuilds it.
     """
+    if not _usable_folder():
+        return None
     try:
         st = os.stat(path)
     except FileNotFoundError:

@@ -384,12 +384,14 @@ def _checked_before_work(args, kinds) -> tuple:
     return options, plan
 
 
-def run_fill(args, progress=None) -> FillRun:
+def run_fill(args, progress=None, report=None) -> FillRun:
     """Fill as ``fiberfill fill`` does and write its outputs: every check before the work,
     then all outputs written or none (``io._atomic``).
 
     ``args``: the ``fill`` settings (``settings.values`` or a parsed command line).
     ``progress``: ``progress(stage, fraction)``, as ``pipeline.fill``'s.
+    ``report``: ``report(run)``, called with the finished run after its outputs are written
+    and before they replace the old ones (an exception there keeps every old file).
     """
     from . import _threads
     from .crimp import FiberKind
@@ -430,7 +432,9 @@ def run_fill(args, progress=None) -> FillRun:
                 preview(agg, args.preview, view=args.preview_view)
             if args.profile is not None:
                 result.notes[:0] = _profile_notes(agg, shape, args)
-        result.written = [str(t) for t in written.targets]
+            result.written = [str(t) for t in written.targets]
+            if report is not None:
+                report(result)
     return result
 
 

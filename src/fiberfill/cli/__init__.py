@@ -253,23 +253,29 @@ def cmd_fill(args) -> int:
     from ..workflow import run_fill
 
     progress = _Progress(sys.stderr.isatty() and not args.quiet and not args.json)
+
+    def report(run) -> None:
+        # Printed before the outputs replace the old ones (see _flush_report).
+        progress.close()
+        agg = run.aggregate
+        if args.json:
+            outputs = {"measures": agg.measures, "params": agg.params, "outputs": run.written}
+            print(json_text(outputs))
+        elif not args.quiet:
+            seed = agg.params["seed"]
+            print(f"filled {run.shape.name} with {agg.n_fibers} fibers (seed {seed})")
+            _print_measures(agg.measures)
+            _print_written(run.written)
+            for note in run.notes:
+                print(note if note.startswith("profile:") else f"note: {note}")
+
     try:
-        run = run_fill(args, progress=progress)
+        run = run_fill(args, progress=progress, report=report)
     finally:
         progress.close()
     if run.refused:
         print(f"fiberfill: error: {run.refused}", file=sys.stderr)
         return 3
-    agg = run.aggregate
-    if args.json:
-        print(json_text({"measures": agg.measures, "params": agg.params, "outputs": run.written}))
-        return 0
-    if not args.quiet:
-        print(f"filled {run.shape.name} with {agg.n_fibers} fibers (seed {agg.params['seed']})")
-        _print_measures(agg.measures)
-        _print_written(run.written)
-        for note in run.notes:
-            print(note if note.startswith("profile:") else f"note: {note}")
     return 0
 
 
@@ -354,14 +360,17 @@ def cmd_convert(args) -> int:
     with writing(plan) as written:
         for out in args.outputs:
             write_output(agg, out, args, shape)
-    if not args.quiet:
-        _print_written(written.targets)
+        if not args.quiet:
+            _print_written(written.targets)
     return 0
 
 
 def cmd_cache(args) -> int:
     from .. import cache
 
+    folder = cache.cache_dir()
+    if os.path.lexists(folder) and not folder.is_dir():
+        raise FiberfillError(f"the cache folder {folder} is not a folder; set {cache.ENV} to one")
     if args.action == "clear":
         files, nbytes = cache.clear()
         print(
@@ -426,6 +435,55 @@ def _warnings_as_lines(quiet: bool = False) -> None:
     logger.addHandler(handler)
 
 
+class _Stdout:
+    """Standard output for one command: a reader that has gone (``| head``) makes the rest
+    of the report vanish, and a stream that cannot take it (a full disk, ``/dev/full``)
+    is one line. The report is flushed before outputs replace the old ones
+    (``_util.before_commit``), so a report that cannot be written keeps every old file."""
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+    def _guarded(self, call, *args):
+        try:
+            return call(*args)
+        except BrokenPipeError:
+            with contextlib.suppress(OSError):  # Python's own last flush must not fail
+                null = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(null, self.stream.fileno())
+                os.close(null)
+            self.stream = open(os.devnull, "w")  # noqa: SIM115 (lives as long as the command)
+            return None
+        except OSError as exc:
+            raise FiberfillError(
+                f"cannot write to standard output ({exc.strerror or exc}); "
+                "no output file was replaced"
+            ) from None
+
+    def write(self, text):
+        return self._guarded(self.stream.write, text)
+
+    def flush(self):
+        return self._guarded(self.stream.flush)
+
+
+@contextlib.contextmanager
+def _guarded_stdout():
+    from .._util import before_commit
+
+    real = sys.stdout
+    sys.stdout = guarded = _Stdout(real)
+    try:
+        with before_commit(guarded.flush):
+            yield
+            guarded.flush()
+    finally:
+        sys.stdout = real
+
+
 def _first_line(exc) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else ""
@@ -467,7 +525,7 @@ def _main(argv) -> int:
     try:
         if ENV_PROBLEM:
             raise FiberfillError(ENV_PROBLEM)
-        with sigterm_raises():
+        with sigterm_raises(), _guarded_stdout():
             return args.func(args)
     except FiberfillError as exc:
         print(f"fiberfill: error: {exc}", file=sys.stderr)
