@@ -82,10 +82,12 @@ class Sizes:
         if self.kind == "table":
             self._check_table()
             return
-        for key in ("a", "b"):
+        names = {"constant": ("value", "value"), "uniform": ("min", "max"),
+                 "lognormal": ("median", "sigma"), "normal": ("mean", "SD")}[self.kind]  # fmt: skip
+        for key, name in zip(("a", "b"), names, strict=True):
             v = getattr(self, key)
             if not _finite(v):
-                raise FiberfillError(f"{w} {key} is {v!r}; it must be a finite number")
+                raise FiberfillError(f"{w} {name} is {v!r}; it must be a finite number")
         # A constant radius of 0 is a line (nothing to export as a tube); lengths are > 0.
         zero_ok = self.kind == "constant" and self.what == "fiber radius"
         if self.kind == "uniform" and not (0 < self.a <= self.b):

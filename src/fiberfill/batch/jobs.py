@@ -381,8 +381,7 @@ class _Expansion:
             try:
                 args = settings.parser("fill").parse_args([*job.argv(), "-q"])
                 options = check_fill_settings(args, recipe_kinds(args))
-                if args.shape.startswith("builtin:"):  # a mesh is read by its job only
-                    _check_grid(args, options, shapes)
+                _check_grid(args, options, shapes)
             except FiberfillError as exc:
                 line = f"{self.source}:{job.line}: " if job.line else f"{self.source}: "
                 raise FiberfillError(f"{line}job {job.name!r}: {exc}") from None
@@ -441,8 +440,10 @@ class _Expansion:
 
 
 def _check_grid(args, options, shapes: dict) -> None:
-    """The grid cap of a job on a shipped shape (``sdf.check_grid_nodes``): length = 1e30
-    is refused at expansion, as ``fill`` refuses it before any grid."""
+    """The grid cap of a job (``sdf.check_grid_nodes``): length = 1e30, or an unscaled
+    mesh in millimetres beside 10-unit fibers, is refused at expansion, as ``fill`` refuses
+    it before any grid. Each shape is read once (a mesh through the parsed-mesh cache), so a
+    missing or broken mesh is refused here too."""
     from ..pipeline import fiber_kinds
     from ..sdf import check_grid_nodes
     from ..shapes import shape_from_spec

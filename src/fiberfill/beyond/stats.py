@@ -441,6 +441,9 @@ def depth_profile(
 MAX_CELLS = 256
 #: The most random probes of the porosity (``stats(probes=)``; 240 MB of points).
 MAX_PROBES = 10_000_000
+#: The local fill grid's cells on the longest side, the porosity's random points and their
+#: seed (a fixed one: the same aggregate gives the same statistics).
+DEFAULT_CELLS, DEFAULT_PROBES, DEFAULT_SEED = 16, 200_000, 0
 
 
 def stats(
@@ -448,9 +451,9 @@ def stats(
     *,
     shape: Shape | None = None,
     contact_gap: float | None = None,
-    cells: int = 16,
-    probes: int = 200_000,
-    rng: np.random.Generator | int | None = 0,
+    cells: int = DEFAULT_CELLS,
+    probes: int = DEFAULT_PROBES,
+    rng: np.random.Generator | int | None = DEFAULT_SEED,
 ) -> dict:
     """Describe ``agg`` as a fibrous material.
 

@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 
+from .. import settings
 from .._util import FiberfillError, json_text
 
 
@@ -23,19 +24,7 @@ def add_parser(sub) -> None:
         "contacts per fiber (coordination number), the local fill fraction on a grid, the "
         "depth below the surface and the porosity of the shape.",
     )
-    p.add_argument("file", help="aggregate (.npz)")
-    p.add_argument("--json", action="store_true", help="print everything as JSON")
-    p.add_argument("--plot", metavar="PNG", help="draw the statistics (.png/.jpg/.svg/.pdf)")
-    p.add_argument(
-        "--contact-gap",
-        type=float,
-        metavar="G",
-        help="surfaces closer than G touch (default: a tenth of the mean radius + the fill's "
-        "--gap)",
-    )
-    p.add_argument("--cells", type=int, default=16, help="fill grid cells on the longest side")
-    p.add_argument("--probes", type=int, default=200_000, help="random points for the porosity")
-    p.add_argument("--seed", type=int, default=0, help="seed of the probes (0)")
+    settings.add_arguments(p, "stats")
     p.set_defaults(func=run)
 
 
@@ -70,8 +59,9 @@ def run(args) -> int:
                 f"output folder {str(Path(args.plot).parent)!r} does not exist; create it first"
             )
     agg = io.read(args.file)
-    s = stats(agg, contact_gap=args.contact_gap, cells=args.cells, probes=args.probes,
-              rng=args.seed)  # fmt: skip
+    given = {"cells": args.cells, "probes": args.probes, "rng": args.seed}
+    given = {k: v for k, v in given.items() if v is not None}  # the rest: the library's
+    s = stats(agg, contact_gap=args.contact_gap, **given)
     s["sizes"] = size_distributions(agg)
     if args.plot:
         from ..render.material_plots import plot_stats

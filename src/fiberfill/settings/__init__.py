@@ -79,7 +79,7 @@ del _s, _c
 #: The settings of ``fill`` (and the export settings it shares with ``convert``) by name.
 SETTINGS: dict[str, Setting] = {s.name: s for s in _ALL if "fill" in s.commands}
 #: The commands the schema describes.
-COMMANDS = ("fill", "convert", "render", "batch", "job")
+COMMANDS = ("fill", "convert", "render", "stats", "batch", "job")
 
 
 def setting(name: str, command: str = "fill") -> Setting:
@@ -129,7 +129,8 @@ def add_arguments(target, command: str, groups: Iterable[str] | None = None) -> 
         if groups is not None and s.group not in groups:
             continue
         if s.group not in made:
-            titled = s.group not in ("shape", "render", "batch") and target.description is not None
+            own = ("shape", "render", "stats", "batch")
+            titled = s.group not in own and target.description is not None
             title = GROUP_TITLES.get(s.group, s.group)
             made[s.group] = target.add_argument_group(title) if titled else target
         _add(made[s.group], s)

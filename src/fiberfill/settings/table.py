@@ -312,6 +312,23 @@ ALL = [
             "installed, else csv)", "batch", commands=("batch",), choices=("parquet", "csv")),
     Setting("quiet", ("-q", "--quiet"), "flag", "print nothing but errors", "batch",
             commands=("batch",)),
+    # stats: describe a saved aggregate as a material
+    Setting("file", (), "file", "aggregate (.npz)", "stats", commands=("stats",), batch=False),
+    Setting("json", ("--json",), "flag", "print everything as JSON", "stats",
+            commands=("stats",), batch=False),
+    Setting("plot", ("--plot",), "output", "draw the statistics (.png/.jpg/.svg/.pdf)", "stats",
+            commands=("stats",), metavar="PNG", batch=False),
+    Setting("contact_gap", ("--contact-gap",), "number", "surfaces closer than G touch "
+            "(default: a tenth of the mean radius + the fill's --gap)", "stats",
+            commands=("stats",), unit="shape units", low=0, metavar="G", batch=False),
+    Setting("cells", ("--cells",), "count", "local fill grid cells on the longest side (2 to "
+            "256)", "stats", commands=("stats",), unit="cells", low=2, high=256,
+            default=_constant("beyond.stats", "DEFAULT_CELLS"), batch=False),
+    Setting("probes", ("--probes",), "count", "random points for the porosity (100 to 10^7)",
+            "stats", commands=("stats",), low=100, high=10_000_000,
+            default=_constant("beyond.stats", "DEFAULT_PROBES"), batch=False),
+    Setting("seed", ("--seed",), "seed", "seed of the probes", "stats", commands=("stats",),
+            default=_constant("beyond.stats", "DEFAULT_SEED"), batch=False),
     # a batch job's own keys
     Setting("name", (), "text", "the job's folder under OUTDIR (letters, digits, . _ + -)", "job",
             commands=("job",)),
