@@ -634,7 +634,7 @@ ROUND3 = [
      {"j.toml": b"[sweep]\nseeds = '0..999999999'\n"}, FAIL, "j.toml:2: ", None),
     # Numbers: one line, exit 2, before any array is sized by them.
     ("r3-stats-seed-negative", ["stats", "a.npz", "--seed", "-1"], {"a.npz": NPZ}, FAIL,
-     "seed is -1", None),
+     "-1 must be in [0, 2^128)", None),
     ("r3-stats-cells-2000", ["stats", "a.npz", "--cells", "2000"], {"a.npz": NPZ}, FAIL,
      "from 2 to 256", None),
     ("r3-stats-probes-1e10", ["stats", "a.npz", "--probes", "10000000000"], {"a.npz": NPZ},
@@ -670,17 +670,117 @@ ROUND3 = [
 ]  # fmt: skip
 
 
-def round3_cases(rng: random.Random) -> list[Case]:
+def _csv(text):
+    return {"t.csv": text.encode()}
+
+
+def _field(vectors, bounds=True):
+    out = {"f.npy": _npy(np.asarray(vectors, float))}
+    if bounds:
+        out["f.json"] = b'{"bounds": [[-30, -30, -30], [30, 30, 30]]}'
+    return out
+
+
+ONES = np.ones((4, 4, 4, 3))
+#: Round 4 (issue 25's follow-up): the options added since round 3 (--flex, --settle,
+#: --orientation, size distributions) and what round 3 left (a cache path that is a file).
+#: One line a case: id, argv, files, exit codes, the message's phrase, special.
+ROUND4 = [
+    ("r4-flex-0", ["fill", *SMALL, "--flex", "0"], {}, FAIL, "finite number > 0", None),
+    ("r4-flex-negative", ["fill", *SMALL, "--flex", "-1"], {}, FAIL, "> 0", None),
+    ("r4-flex-nan", ["fill", *SMALL, "--flex", "nan"], {}, FAIL, "not a finite number", None),
+    ("r4-flex-inf", ["fill", *SMALL, "--flex", "inf"], {}, FAIL, "not a finite number", None),
+    ("r4-flex-1e400", ["fill", *SMALL, "--flex", "1e400"], {}, FAIL, "finite", None),
+    ("r4-flex-text", ["fill", *SMALL, "--flex", "abc"], {}, FAIL, "not a number", None),
+    ("r4-settle-letter", ["fill", *SMALL, "--settle", "q"], {}, FAIL, "unit vector", None),
+    ("r4-settle-zero", ["fill", *SMALL, "--settle", "0,0,0"], {}, FAIL, "unit vector", None),
+    ("r4-settle-two", ["fill", *SMALL, "--settle", "1,1"], {}, FAIL, "unit vector", None),
+    ("r4-settle-nan", ["fill", *SMALL, "--settle", "nan,0,0"], {}, FAIL, "unit vector", None),
+    ("r4-settle-not-unit", ["fill", *SMALL, "--settle", "1,2,3"], {}, FAIL, "unit vector",
+     None),
+    ("r4-settle-too-many", ["fill", "builtin:sphere", "--resolution", "16", "-n", "100000",
+                            "--settle"], {}, FAIL, "holds about", None),
+    ("r4-orientation-unknown", ["fill", *SMALL, "--orientation", "bogus"], {}, FAIL,
+     "is unknown", None),
+    ("r4-orientation-axis", ["fill", *SMALL, "--orientation", "axis:q"], {}, FAIL,
+     "axis 'q'", None),
+    ("r4-orientation-spread", ["fill", *SMALL, "--orientation", "axis:z:1000"], {}, FAIL,
+     "[0, 90]", None),
+    ("r4-orientation-beta-0", ["fill", *SMALL, "--orientation", "beta:0"], {}, FAIL, "> 0",
+     None),
+    ("r4-orientation-beta-nan", ["fill", *SMALL, "--orientation", "beta:nan"], {}, FAIL,
+     "finite", None),
+    ("r4-orientation-trace", ["fill", *SMALL, "--orientation", "tensor:1,1,1"], {}, FAIL,
+     "trace", None),
+    ("r4-orientation-not-psd", ["fill", *SMALL, "--orientation", "tensor:1,0,0,5,5,5"], {},
+     FAIL, "semi-definite", None),
+    ("r4-orientation-field-missing", ["fill", *SMALL, "--orientation", "field:f.npy"], {},
+     FAIL, "does not exist", None),
+    ("r4-orientation-field-no-bounds", ["fill", *SMALL, "--orientation", "field:f.npy"],
+     _field(ONES, bounds=False), FAIL, "beside it", None),
+    ("r4-orientation-field-nan", ["fill", *SMALL, "--orientation", "field:f.npy"],
+     _field(np.full((4, 4, 4, 3), np.nan)), FAIL, "nan or infinite", None),
+    ("r4-orientation-field-zero", ["fill", *SMALL, "--orientation", "field:f.npy"],
+     _field(np.zeros((4, 4, 4, 3))), FAIL, "zero vectors", None),
+    ("r4-orientation-field-fifo", ["fill", *SMALL, "--orientation", "field:f.npy"], {},
+     FAIL, "f.npy", "fifo:f.npy"),
+    ("r4-length-lognormal-0", ["fill", *SMALL, "--length", "lognormal:0:1"], {}, FAIL,
+     "must be > 0", None),
+    ("r4-length-sigma", ["fill", *SMALL, "--length", "lognormal:5:100"], {}, FAIL, "[0, 10]",
+     None),
+    ("r4-length-normal-sd", ["fill", *SMALL, "--length", "normal:5:-1"], {}, FAIL, "SD", None),
+    ("r4-length-uniform-order", ["fill", *SMALL, "--length", "uniform:5:1"], {}, FAIL,
+     "0 < min <= max", None),
+    ("r4-length-huge", ["fill", *SMALL, "--length", "lognormal:1e300:1"], {}, FAIL,
+     "grid would have", None),
+    ("r4-radius-nan-median", ["fill", *SMALL, "--radius", "lognormal:nan:1"], {}, FAIL,
+     "median is nan", None),
+    ("r4-radius-nan-sd", ["fill", *SMALL, "--radius", "normal:1:nan"], {}, FAIL, "SD is nan",
+     None),
+    ("r4-table-missing", ["fill", *SMALL, "--length", "table:t.csv"], {}, FAIL,
+     "does not exist", None),
+    ("r4-table-empty", ["fill", *SMALL, "--length", "table:t.csv"], _csv(""), FAIL, "no rows",
+     None),
+    ("r4-table-text", ["fill", *SMALL, "--length", "table:t.csv"], _csv("a,b\n"), FAIL,
+     "no rows", None),
+    ("r4-table-negative-weight", ["fill", *SMALL, "--length", "table:t.csv"],
+     _csv("1,-1\n2,1\n"), FAIL, "weights finite and >= 0", None),
+    ("r4-table-zero-weights", ["fill", *SMALL, "--length", "table:t.csv"], _csv("1,0\n2,0\n"),
+     FAIL, "all 0", None),
+    ("r4-table-nan", ["fill", *SMALL, "--length", "table:t.csv"], _csv("5,1\nnan,1\n"), FAIL,
+     "row 2", None),
+    ("r4-table-big", ["fill", *SMALL, "--length", "table:t.csv"], _csv("1,1\n" * 300_000),
+     FAIL, "the limit is", None),
+    ("r4-table-zero-link", ["fill", *SMALL, "--length", "table:t.csv"], {}, FAIL, "t.csv",
+     "devzero:t.csv"),
+    # A batch job on a mesh through the grid cap and the mesh's own checks, at expansion.
+    ("r4-batch-unscaled-mesh", ["batch", "j.toml", "-o", "OUT"],
+     {"j.toml": b"[[job]]\nshape = 't.obj'\ncount = 4\n", "t.obj": _tet()}, FAIL,
+     "j.toml:1: job 'job': the signed distance grid would have", None),
+    ("r4-batch-missing-mesh", ["batch", "j.toml", "-o", "OUT"],
+     {"j.toml": b"[[job]]\nshape = 'gone.obj'\n"}, FAIL, "does not exist", None),
+    ("r4-batch-broken-mesh", ["batch", "j.toml", "-o", "OUT"],
+     {"j.toml": b"[[job]]\nshape = 'b.obj'\n", "b.obj": b"v 0 0 0\nf 1 2 3\n"}, FAIL,
+     "j.toml:1:", None),
+    # A cache path that is a file: one warning line, the fill done, nothing cached.
+    ("r4-cache-is-a-file", ["fill", *SMALL, "-o", "x.npz"], {}, {0}, None, "cacheisfile"),
+    ("r4-cache-info-on-a-file", ["cache", "info"], {}, FAIL, "is not a folder", "cacheisfile"),
+    ("r4-cache-clear-on-a-file", ["cache", "clear"], {}, FAIL, "is not a folder",
+     "cacheisfile"),
+]  # fmt: skip
+
+
+def table_cases(rng: random.Random) -> list[Case]:
     del rng
     return [Case(i, argv, dict(files), set(expect), special, says)
-            for i, argv, files, expect, says, special in ROUND3]  # fmt: skip
+            for i, argv, files, expect, says, special in ROUND3 + ROUND4]  # fmt: skip
 
 
 def all_cases() -> list[Case]:
     rng = random.Random(11)
     return (mesh_cases(rng) + argv_cases(rng) + recipe_cases(rng) + npz_cases(rng)
             + hair_cases(rng) + output_cases(rng) + cache_cases(rng)
-            + round3_cases(rng))  # fmt: skip
+            + table_cases(rng))  # fmt: skip
 
 
 CASES = all_cases()
@@ -699,6 +799,8 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
 
 
 def _temporaries(folder: Path) -> list[str]:
+    if not folder.is_dir():
+        return []
     return [str(p) for p in folder.rglob("*") if ".tmp-" in p.name]
 
 
@@ -748,6 +850,8 @@ def _prepare(case: Case, folder: Path, cache: Path) -> None:
         (cache / f"{'cd' * 32}.sdfgrid").write_bytes(b"FFSDF1\n")  # one counted entry
     elif kind == "badcache":
         _plant_bad_cache(folder, cache, arg)
+    elif kind == "cacheisfile":
+        cache.write_bytes(b"not a folder")
 
 
 def _dead_pid() -> int:
@@ -890,6 +994,41 @@ def test_fuzz_subprocess(tmp_path, env, args, says):
     assert run.returncode == 2, run.stderr
     assert len(run.stderr.strip().splitlines()) == 1 and says in run.stderr, run.stderr
     assert _snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("args", [["fill", *SMALL, "-o", "a.npz", "-o", "a.obj"],
+                                  ["fill", *SMALL, "-o", "a.npz", "--json"],
+                                  ["convert", "in.npz", "a.npz", "a.obj"]],
+                         ids=["fill", "fill-json", "convert"])  # fmt: skip
+def test_a_full_standard_output_replaces_no_output(tmp_path, args):
+    """``> /dev/full``: the report cannot be written, so the command fails in one line and
+    every old output stays (the report is flushed before the outputs are renamed)."""
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full on this system")
+    (tmp_path / "in.npz").write_bytes(NPZ)
+    for name in ("a.npz", "a.obj"):
+        (tmp_path / name).write_bytes(b"old")
+    before = _snapshot(tmp_path)
+    with open("/dev/full", "w") as full:
+        run = subprocess.run([sys.executable, "-m", "fiberfill.cli", *args], cwd=tmp_path,
+                             stdout=full, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    assert run.returncode == 2, run.stderr
+    assert run.stderr.strip() == ("fiberfill: error: cannot write to standard output (No space "
+                                  "left on device); no output file was replaced")  # fmt: skip
+    assert _snapshot(tmp_path) == before and _temporaries(tmp_path) == []
+
+
+def test_a_reader_that_leaves_costs_no_output(tmp_path):
+    """``| head -0``, a reader gone before the report: it goes nowhere, the outputs are
+    written all the same, exit 0."""
+    (tmp_path / "a.npz").write_bytes(b"old")
+    proc = subprocess.Popen([sys.executable, "-m", "fiberfill.cli", "fill", *SMALL, "-o",
+                             "a.npz"], cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)  # fmt: skip
+    proc.stdout.close()
+    err = proc.stderr.read()
+    assert proc.wait(timeout=60) == 0, err
+    assert err == b"" and ff.read(tmp_path / "a.npz").n_fibers == 4
 
 
 def test_unicode_output_name_on_an_ascii_terminal(tmp_path):
