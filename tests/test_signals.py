@@ -155,8 +155,8 @@ def test_stop_when_is_looked_at_inside_kernels_and_stops_them():
         t0 = time.perf_counter()
         fill(150_000)
         whole = time.perf_counter() - t0
-    assert len(calls) >= 5, (len(calls), whole)  # one look every 20 ms at most
-    assert np.diff(calls).min() >= 0.019
+    assert len(calls) >= 5, (len(calls), whole)  # one look every 50 ms at most
+    assert np.diff(calls).min() >= 0.049
     calls.clear()
     timer = threading.Timer(whole / 2, asked.set)
     timer.start()

@@ -113,7 +113,7 @@ def with_threads(func):
 @contextmanager
 def stop_when(check) -> Iterator[None]:
     """Within the block, a kernel called from this thread calls ``check()`` between its
-    chunks of work, at most every 20 ms, and stops once it raises: the kernel's call then
+    chunks of work, at most every 50 ms, and stops once it raises: the kernel's call then
     raises that exception (a superseded studio fill, a cancelled Blender fill). Without it a
     kernel can still be stopped by a signal (Ctrl-C, SIGTERM) in the main thread.
 

@@ -41,7 +41,7 @@ using Bool = Arr<bool>;
 // takes more of them (the Python in_threads did the same).
 constexpr int64_t CHUNKS_PER_THREAD = 8;
 // At least this many chunks in a long loop, so that the calling thread looks for a stop
-// (Interrupt) often enough: a 10 s kernel stops within about 0.2 s.
+// (Interrupt) often enough: a 10 s kernel stops within about 0.25 s.
 constexpr int64_t MIN_CHUNKS = 64;
 
 // Stopping a kernel early: Ctrl-C, SIGTERM, or a fill its caller no longer wants (a
@@ -54,7 +54,7 @@ constexpr int64_t MIN_CHUNKS = 64;
 // never look: they end first. A kernel's partial output is never returned.
 class Interrupt {
   public:
-    static constexpr double POLL_SECONDS = 0.02;
+    static constexpr double POLL_SECONDS = 0.05;
 
     Interrupt() : last_(std::chrono::steady_clock::now()) {}
 

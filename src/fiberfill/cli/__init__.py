@@ -443,6 +443,7 @@ class _Stdout:
 
     def __init__(self, stream):
         self.stream = stream
+        self.replaced = False  # whether a write group has gone on to rename its files
 
     def __getattr__(self, name):
         return getattr(self.stream, name)
@@ -458,9 +459,9 @@ class _Stdout:
             self.stream = open(os.devnull, "w")  # noqa: SIM115 (lives as long as the command)
             return None
         except OSError as exc:
+            done = "the outputs were written" if self.replaced else "no output file was replaced"
             raise FiberfillError(
-                f"cannot write to standard output ({exc.strerror or exc}); "
-                "no output file was replaced"
+                f"cannot write to standard output ({exc.strerror or exc}); {done}"
             ) from None
 
     def write(self, text):
@@ -468,6 +469,10 @@ class _Stdout:
 
     def flush(self):
         return self._guarded(self.stream.flush)
+
+    def before_commit(self):
+        self.flush()
+        self.replaced = True
 
 
 @contextlib.contextmanager
@@ -477,7 +482,7 @@ def _guarded_stdout():
     real = sys.stdout
     sys.stdout = guarded = _Stdout(real)
     try:
-        with before_commit(guarded.flush):
+        with before_commit(guarded.before_commit):
             yield
             guarded.flush()
     finally:
