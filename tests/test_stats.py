@@ -327,3 +327,23 @@ def test_kernels_take_non_finite_points_without_crashing():
     seg_off = np.arange(0, len(starts) + 1, 4)
     fib = np.repeat(np.arange(30), 4)
     mk.contact_pairs(pts, starts, seg_off, fib, rs, 0.0, lo, cell, dims)
+
+
+def test_stats_of_a_settled_flexible_fill(tmp_path, capsys):
+    """Fibers settled on a box's floor: every cell wholly inside is empty (no CV, which
+    crashed the printed table), and the fill's measures of deformation are shown."""
+    from fiberfill import cli
+
+    path = tmp_path / "felt.npz"
+    assert cli.main(["fill", "builtin:box", "-n", "30", "--vertices", "16", "--flex", "1",
+                     "--settle", "--resolution", "32", "--seed", "2", "-o", str(path),
+                     "-q"]) == 0  # fmt: skip
+    s = ff.stats(ff.read(path), probes=2000)
+    assert s["fill_grid"]["cv"] is None and s["fill_grid"]["mean"] == 0.0
+    d = s["deformation"]
+    assert d["flex_bend_max_deg"] >= d["flex_bend_mean_deg"] > 0 and d["flex_stretch_max"] < 1e-3
+    assert cli.main(["stats", str(path), "--probes", "2000"]) == 0
+    out = capsys.readouterr().out
+    assert "(CV -)" in out and "flex: bend change (deg)" in out and "largest stretch" in out
+    rigid = ff.fill(ff.builtin("sphere"), 16, rng=1, measures="none")
+    assert ff.stats(rigid, probes=2000)["deformation"] is None

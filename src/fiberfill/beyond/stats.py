@@ -446,6 +446,18 @@ MAX_PROBES = 10_000_000
 DEFAULT_CELLS, DEFAULT_PROBES, DEFAULT_SEED = 16, 200_000, 0
 
 
+#: The flexible fibers' measures of deformation, as the fill recorded them (against each
+#: fiber's own crimped rest shape, which the saved aggregate no longer holds).
+DEFORMATION_KEYS = ("flex_bend_max_deg", "flex_bend_mean_deg", "flex_stretch_max",
+                    "flex_energy_mean", "flex_steps", "flex_converged")  # fmt: skip
+
+
+def _deformation(agg: Aggregate) -> dict | None:
+    """``--flex``'s bend, stretch and energy from the fill's measures; None for rigid fibers."""
+    got = {k: agg.measures[k] for k in DEFORMATION_KEYS if agg.measures.get(k) is not None}
+    return got or None
+
+
 def stats(
     agg: Aggregate,
     *,
@@ -480,6 +492,8 @@ def stats(
         ``eigenvectors`` (3, 3) as rows), ``axes`` (``axes_stats``: the fibers' axes
         against the ``--orientation`` asked), ``crimp`` (one entry per kind), ``length``,
         ``contacts`` (``coordination_number``: mean number of fibers each fiber touches),
+        ``deformation`` (``--flex``'s largest and mean bend change, largest stretch and
+        mean elastic energy, as the fill measured them; None for rigid fibers),
         ``fill_grid``, ``depth``, ``porosity``, ``seconds``.
 
     Examples
@@ -528,6 +542,7 @@ def stats(
     t = time.perf_counter()
     out["contacts"] = _contact_stats(agg, contact_gap)
     seconds["contacts"] = time.perf_counter() - t
+    out["deformation"] = _deformation(agg)
 
     out.update(fill_grid=None, depth=None, porosity=None, shape_note=None)
     if shape is None:

@@ -102,11 +102,21 @@ def run(args) -> int:
     c = s["contacts"]
     print(_line("coordination number", f"{c['coordination_number']:.3f} (gap {c['gap']:.3g}, "
                 f"{c['pairs']} touching pairs)"), file=out)  # fmt: skip
+    if s["deformation"]:
+        d = s["deformation"]
+        print(_line("flex: bend change (deg)", f"largest {d['flex_bend_max_deg']:.2f}, mean per "
+                    f"fiber {d['flex_bend_mean_deg']:.2f}"), file=out)  # fmt: skip
+        print(_line("flex: stretch, energy", f"largest stretch {d['flex_stretch_max']:.2e}, "
+                    f"mean elastic energy {d['flex_energy_mean']:.4g}"), file=out)  # fmt: skip
     if s["fill_grid"]:
         g = s["fill_grid"]
-        print(_line("local fill fraction", f"mean {100 * g['mean']:.3f} %, std "
-                    f"{100 * g['std']:.3f} % (CV {g['cv']:.3f}) over {g['cells_inside']} cells "
-                    f"of {g['cell']:.3g}"), file=out)  # fmt: skip
+        if g["mean"] is None:  # no cell wholly inside the shape
+            text = f"no cell of {g['cell']:.3g} lies wholly inside the shape (try more --cells)"
+        else:  # CV: none where every inner cell is empty (fibers settled along the walls)
+            cv = "-" if g["cv"] is None else f"{g['cv']:.3f}"
+            text = (f"mean {100 * g['mean']:.3f} %, std {100 * g['std']:.3f} % (CV {cv}) over "
+                    f"{g['cells_inside']} cells of {g['cell']:.3g}")  # fmt: skip
+        print(_line("local fill fraction", text), file=out)
     if s["depth"]:
         d = s["depth"]
         print(_line("mean depth", f"{d['vertices_mean']:.3g} (uniform fill "
