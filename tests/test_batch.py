@@ -133,7 +133,11 @@ def cluster(tmp_path_factory):
 
 
 def _jobs_file(folder: Path, torus_crimp="t1h") -> Path:
-    (folder / "broken.obj").write_text("v 0 0 0\nthis is not a mesh\nf 1 2 9\n")
+    # An open sheet: read, sized and checked at expansion like any mesh, it fails in its
+    # worker, where the grid finds no inside (a file that cannot be read is refused before
+    # any job starts: test_fuzz's r4-batch-broken-mesh).
+    (folder / "broken.obj").write_text("v 0 0 0\nv 40 0 0\nv 40 40 0\nv 0 40 40\nf 1 2 3\n"
+                                       "f 1 3 4\n")  # fmt: skip
     text = (
         CLUSTER
         + f"""
@@ -240,7 +244,8 @@ def test_batch_on_a_scheduler_with_two_workers(cluster, tmp_path):
     assert len(rows) == 37
     failed = [r for r in rows.values() if r["status"] != "done"]
     assert [r["job"] for r in failed] == ["broken"]
-    assert "broken.obj" in failed[0]["error"] and "\n" not in failed[0]["error"]
+    assert "mesh 'broken' encloses no volume" in failed[0]["error"]
+    assert "\n" not in failed[0]["error"]
     assert "job broken failed" in err and "Traceback" not in err
     assert not (out / "broken" / "broken.npz").exists()
     # Its folder keeps the command, the error and the whole traceback.
@@ -593,7 +598,7 @@ def test_relative_mesh_paths_are_read_from_the_jobs_folder(tmp_path):
     (tmp_path / "m").mkdir()
     (tmp_path / "m" / "spot.obj").write_bytes(mesh_path("spot.obj").read_bytes())
     path = tmp_path / "jobs.toml"
-    path.write_text("[[job]]\nshape = 'm/spot.obj'\nseed = 1\n")
+    path.write_text("[[job]]\nshape = 'm/spot.obj'\nscale_to = 40\nseed = 1\n")
     (job,) = load_jobs(path)
     assert job.settings["shape"] == str(tmp_path / "m" / "spot.obj")
     first = job.settings_hash
@@ -624,6 +629,11 @@ def test_docs_example_expands_and_every_job_parses(tmp_path):
 
     from fiberfill import settings
 
+    if not MESHES.is_dir():
+        pytest.skip(f"test meshes absent ({MESHES})")
+    # The example's mesh beside its jobs file: expansion reads every job's shape.
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "stanford-bunny.ply").symlink_to(mesh_path("stanford-bunny.ply"))
     text = (Path(__file__).resolve().parents[1] / "docs" / "batch.md").read_text()
     toml = re.search(r"```toml\n(.*?)```", text, re.S).group(1)
     jobs = expand_jobs(toml, base=tmp_path)
