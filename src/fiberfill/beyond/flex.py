@@ -36,6 +36,8 @@ __all__ = [
     "parse_up",
     "flex_params",
     "flex_fibers",
+    "deformation",
+    "DEFORMATION_KEYS",
     "TWIST_RATIO",
 ]
 
@@ -317,6 +319,19 @@ def _stretch(points, offsets, seg_len):
     rel = np.abs(_segments(points, offsets) / seg_len[fiber] - 1.0)
     rel[offsets[1:] - 1] = 0.0
     return np.maximum.reduceat(rel, offsets[:-1])
+
+
+#: The measures of deformation a flexible fill records (against each fiber's own crimped
+#: rest shape, which a saved aggregate no longer holds): ``stats``' ``deformation``.
+DEFORMATION_KEYS = ("flex_bend_max_deg", "flex_bend_mean_deg", "flex_stretch_max",
+                    "flex_energy_mean", "flex_steps", "flex_converged")  # fmt: skip
+
+
+def deformation(measures: dict) -> dict | None:
+    """The bend, stretch and energy of a flexible fill from its ``measures``; None for rigid
+    fibers."""
+    got = {k: measures[k] for k in DEFORMATION_KEYS if measures.get(k) is not None}
+    return got or None
 
 
 def flex_params(flex, settle) -> FlexParams | None:

@@ -22,6 +22,7 @@ from .._util import FiberfillError, as_rng
 from ..aggregate import Aggregate, segment_pairs
 from ..kernels import material as _mk
 from ..shapes import Shape
+from .flex import deformation
 from .orientation import axes_stats
 from .voxel import ShapeTest
 
@@ -446,18 +447,6 @@ MAX_PROBES = 10_000_000
 DEFAULT_CELLS, DEFAULT_PROBES, DEFAULT_SEED = 16, 200_000, 0
 
 
-#: The flexible fibers' measures of deformation, as the fill recorded them (against each
-#: fiber's own crimped rest shape, which the saved aggregate no longer holds).
-DEFORMATION_KEYS = ("flex_bend_max_deg", "flex_bend_mean_deg", "flex_stretch_max",
-                    "flex_energy_mean", "flex_steps", "flex_converged")  # fmt: skip
-
-
-def _deformation(agg: Aggregate) -> dict | None:
-    """``--flex``'s bend, stretch and energy from the fill's measures; None for rigid fibers."""
-    got = {k: agg.measures[k] for k in DEFORMATION_KEYS if agg.measures.get(k) is not None}
-    return got or None
-
-
 def stats(
     agg: Aggregate,
     *,
@@ -542,7 +531,7 @@ def stats(
     t = time.perf_counter()
     out["contacts"] = _contact_stats(agg, contact_gap)
     seconds["contacts"] = time.perf_counter() - t
-    out["deformation"] = _deformation(agg)
+    out["deformation"] = deformation(agg.measures)
 
     out.update(fill_grid=None, depth=None, porosity=None, shape_note=None)
     if shape is None:

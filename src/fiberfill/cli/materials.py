@@ -70,9 +70,16 @@ def run(args) -> int:
     if args.json:
         print(json_text(s))
         return 0
-    out = sys.stdout
+    _print_stats(args.file, s, sys.stdout)
+    if args.plot:
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _print_stats(name, s, out) -> None:
+    """``fiberfill stats``' table of ``s`` (``stats.stats`` with ``sizes``)."""
     ev = s["orientation"]["eigenvalues"]
-    print(f"{args.file}: {s['fibers']} fibers, {s['segments']} segments", file=out)
+    print(f"{name}: {s['fibers']} fibers, {s['segments']} segments", file=out)
     print(_line("orientation eigenvalues", " ".join(f"{v:.3f}" for v in ev)), file=out)
     _print_axes(s["axes"], out)
     for e in s["crimp"]:
@@ -130,9 +137,6 @@ def run(args) -> int:
                     f"(nominal {100 * p['porosity_nominal']:.3f} %)"), file=out)  # fmt: skip
     else:
         print(_line("shape", f"not found: {s['shape_note']}"), file=out)
-    if args.plot:
-        print(f"wrote {args.plot}", file=out)
-    return 0
 
 
 def _print_axes(axes, out) -> None:

@@ -181,10 +181,9 @@ def _material_panels(fig, axes, summary) -> None:
         ext = [x0, x0 + g["cell"] * img.shape[0], y0, y0 + g["cell"] * img.shape[1]]
         im = ax.imshow(100 * img.T, origin="lower", extent=ext, cmap="viridis")
         fig.colorbar(im, ax=ax, shrink=0.8, label="fill fraction (%)")
-        ax.set_title(
-            f"local fill, z = {g['slice_z']:.3g}: mean {100 * g['mean']:.3g} %, CV {g['cv']:.2f}",
-            fontsize=9,
-        )
+        mean = "-" if g["mean"] is None else f"{100 * g['mean']:.3g} %"
+        cv = "-" if g["cv"] is None else f"{g['cv']:.2f}"  # every inner cell empty
+        ax.set_title(f"local fill, z = {g['slice_z']:.3g}: mean {mean}, CV {cv}", fontsize=9)
     else:
         ax.text(0.5, 0.5, "no shape", ha="center", va="center")
         ax.set_axis_off()
