@@ -2,9 +2,10 @@
 
 ``scenes(folder)`` renders each case with a stand-in for Mitsuba that keeps the scene XML
 it is handed (and the SHA-256 of every file beside it: curves, ghost) instead of tracing
-it; ``tests/data/mitsuba_scenes.json`` holds what the code gave before the two scene
-writers became one builder. Run ``python tests/_scene_cases.py`` to rewrite that file
-(only when a scene is meant to change).
+it; ``tests/data/mitsuba_scenes.json`` holds what the code gave when the scenes last
+changed on purpose (the two scene writers joined; issue 28's framing, box filter and guide
+passes). Run ``python tests/_scene_cases.py`` to rewrite that file (only when a scene is
+meant to change).
 """
 
 from __future__ import annotations
@@ -33,11 +34,18 @@ class _Mitsuba:
             for p in sorted(path.parent.iterdir())
             if p != path
         }
-        self.seen.append({"xml": path.read_text(), "files": files})
-        return None
+        xml = path.read_text()
+        self.seen.append({"xml": xml, "files": files})
+        return xml
 
     def render(self, scene, spp, seed):
-        return np.zeros((2, 2, 4), np.float32)
+        """Zeros of the film's size, with its channels (RGB, RGBA or the aovs')."""
+        import re
+
+        size = [int(re.search(f'name="{k}" value="(\\d+)"', scene)[1]) for k in ("height", "width")]
+        aovs = re.search(r'name="aovs" value="([^"]*)"', scene)
+        channels = 6 if aovs else 4 if 'value="rgba"' in scene else 3
+        return np.zeros((*size, channels), np.float32)
 
 
 def _aggregates(folder: Path):
@@ -112,12 +120,12 @@ def scenes(folder: Path, monkeypatch=None) -> dict:
     """``{case: [{"xml": text, "files": {name: sha256[:16]}}, ...]}`` for every case, and
     ``{"write-<material>": ...}`` for the scene files ``fiberfill.write`` puts beside."""
     import fiberfill as ff
-    from fiberfill.render import look_render
     from fiberfill.render import mitsuba as render_mitsuba
+    from fiberfill.render import scene as look_scene
 
     fake = _Mitsuba()
-    patches = [(look_render, "_import_mitsuba", lambda: fake),
-               (look_render, "choose_variant", str),
+    patches = [(look_scene, "_import_mitsuba", lambda: fake),
+               (look_scene, "choose_variant", str),
                (render_mitsuba, "_import_mitsuba", lambda: fake),
                (render_mitsuba, "choose_variant", str)]  # fmt: skip
     saved = [(m, k, getattr(m, k)) for m, k, _ in patches]

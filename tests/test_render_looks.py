@@ -40,13 +40,16 @@ def test_each_look_renders_and_is_not_blank(ball, name):
     assert result.image.shape == (48, 64, 3) and result.image.dtype == np.uint8
     lum = luminance(result.image)
     assert lum.std() > 8  # something is drawn, not one colour
-    # The fibers sit where the camera projects them: the middle differs from the corners.
-    corner = np.median(np.concatenate([lum[:4, :4].ravel(), lum[:4, -4:].ravel()]))
-    assert abs(np.median(lum[18:30, 26:38]) - corner) > 10
+    # The fibers sit where the camera projects them: the middle differs from the corners
+    # (macro's close-up fills the frame, corners included).
+    assert result.coverage[18:30, 26:38].mean() > 0.5
+    if name != "macro":
+        corner = np.median(np.concatenate([lum[:4, :4].ravel(), lum[:4, -4:].ravel()]))
+        assert abs(np.median(lum[18:30, 26:38]) - corner) > 10
 
 
 def test_floor_look_casts_a_shadow_under_the_aggregate(ball):
-    settings = look("floor", samples=24)
+    settings = look("floor", samples=24, floor_color=(0.3, 0.3, 0.3), exposure=1.0)
     cam = look_camera(ball, settings, width=128, height=64)
     res = render_look(ball, settings, camera=cam)
     lum = luminance(res.linear)
@@ -83,13 +86,16 @@ def test_camera_and_light_overrides(ball):
     cam = look_camera(ball, look("studio", fov=20), width=64, height=48, origin=(0, 10, 120),
                       target=(0, 5, 0))  # fmt: skip
     assert cam.origin == (0.0, 10.0, 120.0) and cam.target == (0.0, 5.0, 0.0) and cam.fov == 20
-    dim = render_look(ball, "studio", width=48, height=36, samples=4, key=0.2, fill=0, rim=0)
-    bright = render_look(ball, "studio", width=48, height=36, samples=4)
+    fixed = {"width": 48, "height": 36, "samples": 4, "exposure": 1.0, "background": (0, 0, 0)}
+    dim = render_look(ball, "studio", key=0.2, fill=0, rim=0, **fixed)
+    bright = render_look(ball, "studio", **fixed)
     assert dim.linear.mean() < bright.linear.mean()
     with pytest.raises(ff.FiberfillError, match="flat look .* has no background"):
         render_look(ball, "flat", width=48, height=36, samples=4, background=(1, 0, 0))
     back = render_look(ball, "studio", width=48, height=36, samples=4, background=(0.8, 0, 0))
-    assert back.linear[0, 0, 0] > 0.5 > back.linear[0, 0, 2] + 0.4  # the backdrop shows
+    behind = back.linear[back.coverage < 0.02]
+    assert len(behind) > 50 and back.background == (0.8, 0, 0)
+    assert np.median(behind[:, 0]) > 0.5 > np.median(behind[:, 2]) + 0.4  # the backdrop shows
 
 
 def test_per_kind_hair_materials(ball):

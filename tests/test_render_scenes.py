@@ -15,7 +15,8 @@ def test_every_scene_is_the_one_written_before_the_builders_were_joined(tmp_path
 
 
 def test_the_flat_look_is_one_look_of_look_scene_xml(tmp_path):
-    """``look_scene_xml`` with ``look("flat")`` is the scene ``render.mitsuba`` writes."""
+    """``look_scene_xml`` with ``look("flat")`` is the scene ``render.mitsuba`` writes, but
+    for the film's one-pixel box filter (the denoiser's)."""
     from _io_cases import helix_aggregate
 
     from fiberfill.io import mitsuba as mitsuba_io
@@ -27,4 +28,7 @@ def test_the_flat_look_is_one_look_of_look_scene_xml(tmp_path):
     options = mitsuba_io.SceneOptions(width=40, height=30, samples=7, max_depth=flat.max_depth)
     mitsuba_io.write_scene(agg, tmp_path / "scene.xml", options, camera=camera)
     _, curves, _ = mitsuba_io.scene_files(agg, "scene", options, camera)
-    assert look_scene_xml(agg, camera, flat, curves) == (tmp_path / "scene.xml").read_text()
+    written = (tmp_path / "scene.xml").read_text()
+    assert '<rfilter type="gaussian"/>' in written
+    box = written.replace('<rfilter type="gaussian"/>', '<rfilter type="box"/>')
+    assert look_scene_xml(agg, camera, flat, curves) == box

@@ -47,6 +47,9 @@ def cmd_render(args) -> int:
                 f"the flat look is plain white geometry and takes no {', '.join(given)}; use "
                 "--look studio, floor or macro for lights, a backdrop and a lens"
             )
+    from ..camera import check_image_size
+
+    check_image_size(args.width, args.height)  # before the aggregate is read
     turntable = args.turntable is not None
     look_render.check_output_path(args.output, turntable=turntable)
     if args.preview:
@@ -61,6 +64,8 @@ def cmd_render(args) -> int:
         aperture=args.aperture,
         focus_distance=args.focus,
         exposure=args.exposure,
+        fit=args.fit,
+        denoise=args.denoise == "on",
     )
     settings = looks.look(args.look, **overrides)
     overrides |= _light_overrides(args, lambda: settings)
@@ -101,11 +106,7 @@ def _render(args, agg, settings, looks) -> int:
         if not args.quiet:
             print(f"wrote {args.preview} (preview of the same framing)")
     if turntable:
-        bar = None
-        if sys.stderr.isatty() and not args.quiet:
-            from tqdm import tqdm
-
-            bar = tqdm(total=args.turntable, desc="turntable", unit="frame", leave=False)
+        bar = _progress_bar(args, args.turntable, "turntable", "frame")
         try:
             result = look_render.render_turntable(
                 agg,
@@ -126,10 +127,30 @@ def _render(args, agg, settings, looks) -> int:
                 f"{result.seconds:.1f} s)"
             )
         return 0
-    result = look_render.render_look_file(agg, args.output, look_name=settings, **common)
+    bar = _progress_bar(args, settings.samples, "render", "sample")
+    try:
+        result = look_render.render_look_file(
+            agg, args.output, look_name=settings,
+            progress=(lambda done, total: bar.update(done - bar.n)) if bar else None, **common,
+        )  # fmt: skip
+    finally:
+        if bar is not None:
+            bar.close()
     if not args.quiet:
+        denoised = ", denoised" if result.denoised else ""
         print(
-            f"wrote {args.output} ({args.width}x{args.height}, {settings.samples} spp, "
-            f"look {settings.name}, Mitsuba {result.variant}, {result.seconds:.2f} s)"
+            f"wrote {args.output} ({args.width}x{args.height}, {settings.samples} spp{denoised}, "
+            f"look {settings.name}, exposure {result.exposure:.3g}, Mitsuba {result.variant}, "
+            f"{result.seconds:.2f} s)"
         )
     return 0
+
+
+def _progress_bar(args, total: int, what: str, unit: str):
+    """A progress bar with the time left on stderr, shown once a render has run 2 s (on a
+    terminal, unless --quiet)."""
+    if args.quiet or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=what, unit=unit, leave=False, delay=2.0)

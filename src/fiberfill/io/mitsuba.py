@@ -223,6 +223,8 @@ def scene_document(
     hide_emitters: bool = False,
     pixel_format: str = "rgb",
     lens: tuple[float, float] | None = None,
+    aovs: str | None = None,
+    pixel_filter: str = "gaussian",
 ) -> str:
     """The Mitsuba 3 scene XML: the one builder of every scene fiberfill writes (the flat
     scene of ``render.mitsuba`` and the export, and each look of ``render.looks``).
@@ -251,17 +253,28 @@ def scene_document(
         ``"rgb"`` or ``"rgba"`` (the looks composite a backdrop behind the alpha).
     lens : (aperture_radius, focus_distance), optional
         A thin lens instead of a pinhole.
+    aovs : str, optional
+        Render these Mitsuba ``aov`` channels of the first hits instead of the path
+        tracer's light (``"al:albedo,nn:sh_normal"``: the denoiser's guides).
+    pixel_filter : str
+        The film's reconstruction filter: ``"gaussian"`` (smooth), or ``"box"`` (one
+        pixel: the noise of neighbouring pixels stays apart, as a denoiser needs).
     """
     from xml.sax.saxutils import quoteattr  # here: it imports urllib and http (20 ms)
 
     dist = float(np.linalg.norm(np.subtract(camera.target, camera.origin)))
     hide = '<boolean name="hide_emitters" value="true"/>' if hide_emitters else ""
+    path = f'<integer name="max_depth" value="{max_depth}"/>{hide}'
+    if aovs:  # alone: an aov integrator around a path tracer takes twice as long
+        aov = f'<string name="aovs" value={quoteattr(aovs)}/>'
+        integrator = f'  <integrator type="aov">{aov}</integrator>'
+    else:
+        integrator = f'  <integrator type="path">{path}</integrator>'
     parts = [
         '<?xml version="1.0" encoding="utf-8"?>',
         f"<!-- written by fiberfill: {comment} -->",
         '<scene version="3.0.0">',
-        f'  <integrator type="path"><integer name="max_depth" value="{max_depth}"/>{hide}'
-        "</integrator>",
+        integrator,
         f'  <sensor type="{"thinlens" if lens else "perspective"}">',
         f'    <float name="fov" value="{camera.fov:.7g}"/>',
         '    <string name="fov_axis" value="y"/>',
@@ -283,7 +296,7 @@ def scene_document(
         '    <film type="hdrfilm">',
         f'      <integer name="width" value="{camera.width}"/>',
         f'      <integer name="height" value="{camera.height}"/>',
-        '      <rfilter type="gaussian"/>',
+        f'      <rfilter type="{pixel_filter}"/>',
         f'      <string name="pixel_format" value="{pixel_format}"/>',
         "    </film>",
         "  </sensor>",
@@ -346,9 +359,12 @@ def flat_scene_xml(
     samples: int,
     extent: float = 50.0,
     ghost_file: str | None = None,
+    aovs: str | None = None,
+    pixel_filter: str = "gaussian",
 ) -> str:
     """The flat scene (the ``flat`` look, ``render.mitsuba``, the ``.xml`` export): a
-    white environment and one soft key light; ``curves`` as for ``scene_document``."""
+    white environment and one soft key light; ``curves``, ``aovs`` and ``pixel_filter``
+    as for ``scene_document``."""
     return scene_document(
         camera,
         comment="fibers as linear curves",
@@ -359,6 +375,8 @@ def flat_scene_xml(
         shapes=[_key_light_sphere(camera)],
         curves=curves,
         ghost=None if ghost_file is None else (ghost_file, *_FLAT_GHOST),
+        aovs=aovs,
+        pixel_filter=pixel_filter,
     )
 
 

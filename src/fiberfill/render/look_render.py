@@ -1,5 +1,6 @@
-"""Rendering a look: the Mitsuba scene of ``looks`` written and rendered, its line preview,
-turntables and their videos (``fiberfill render``)."""
+"""Rendering a look: the camera and settings checked, the scene (``scene.LookScene``)
+rendered and developed, its line preview, turntables and their videos (``fiberfill
+render``)."""
 
 from __future__ import annotations
 
@@ -7,10 +8,8 @@ import logging
 import math
 import os
 import tempfile
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import numpy as np
 
@@ -18,17 +17,16 @@ from .._util import MAX_RADIUS, FiberfillError, atomic_path
 from ..aggregate import Aggregate
 from ..camera import Camera
 from ..io import mitsuba as mitsuba_io
+from .look_camera import turned
 from .looks import (
     Look,
     _up_vector,
-    fiber_materials,
-    focus_distance,
     look,
     look_camera,
-    look_scene_xml,
 )
-from .mitsuba import RenderResult, _import_mitsuba, choose_variant
+from .mitsuba import RenderResult
 from .preview import _to_srgb8, check_image_path, preview_image, save_png
+from .scene import LookScene
 
 __all__ = [
     "VIDEO_SUFFIXES",
@@ -46,23 +44,6 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
-def _write_curves(aggregate, folder: Path, settings: Look, camera: Camera, color, radius):
-    """Curve files for the fibers, one per material: ``[(filename, bsdf xml), ...]``."""
-    radii = aggregate.radii if radius is None else np.full(aggregate.n_fibers, float(radius))
-    if settings.min_pixel_width > 0:
-        radii = np.maximum(radii, 0.5 * settings.min_pixel_width / camera.pixels_per_unit_at_target)
-    groups = fiber_materials(aggregate, color, settings.material, settings.matte)
-    fiber_of_vertex = np.repeat(np.arange(aggregate.n_fibers), aggregate.counts)
-    out = []
-    for i, (idx, bsdf) in enumerate(groups):
-        keep = np.isin(fiber_of_vertex, idx)
-        name = f"curves_{i}.txt"
-        text = mitsuba_io.curves_text(aggregate.points[keep], aggregate.counts[idx], radii[idx])
-        (folder / name).write_text(text)
-        out.append((name, bsdf))
-    return out
-
-
 def _check_common(aggregate: Aggregate, color, radius) -> None:
     if aggregate.n_fibers == 0:
         raise FiberfillError("the aggregate has no fibers; there is nothing to render")
@@ -78,89 +59,42 @@ def _check_common(aggregate: Aggregate, color, radius) -> None:
         )
 
 
-class _Scene:
-    """A look's scene, written to a temporary folder; ``render(camera)`` path-traces it.
-
-    The curve files are written once; each camera gets its own scene file (the lights
-    follow the camera), so a turntable keeps the light on the aggregate's front.
-    """
-
-    def __init__(self, aggregate, settings, *, up, color, radius, ghost, variant, camera):
-        self.aggregate, self.settings, self.up = aggregate, settings, up
-        self.mi = _import_mitsuba()
-        self.variant = choose_variant(variant)
-        self._tmp = tempfile.TemporaryDirectory(prefix="fiberfill-look-")
-        self.folder = Path(self._tmp.name)
-        mesh = mitsuba_io.ghost_mesh(aggregate) if ghost else None
-        if ghost and mesh is None:
+def _settings_and_camera(
+    aggregate, look_name, overrides, width, height, up, origin, target, ghost, turns=1
+):
+    """The look's settings and its camera, framing the fibers, the ghost when drawn, and
+    for a turntable of ``turns`` frames every turned copy of them."""
+    if isinstance(look_name, Look):
+        if overrides:
+            raise FiberfillError(f"settings {sorted(overrides)} given beside a Look; set them "
+                                 "in look() instead")  # fmt: skip
+        settings = look_name
+    else:
+        settings = look(look_name, **overrides)
+    pts = [aggregate.points[:: max(1, len(aggregate.points) // 20_000)]]
+    if ghost:
+        mesh = mitsuba_io.ghost_mesh(aggregate)
+        if mesh is None:
             raise FiberfillError(mitsuba_io.NO_GHOST)
-        if settings.name == "flat":
-            # The flat look is render.mitsuba's scene: its curve files (by colour, its
-            # materials, widened for each camera) are written with the scene, per camera.
-            self.flat = mitsuba_io.SceneOptions(
-                view=settings.view,
-                up=up if isinstance(up, str) else "y",
-                width=camera.width,
-                height=camera.height,
-                samples=settings.samples,
-                material=settings.material,
-                color=color,
-                radius=radius,
-                min_pixel_width=settings.min_pixel_width,
-                ghost=ghost,
-                fov=settings.fov,
-                max_depth=settings.max_depth,
-            )
-            self.mesh = mesh
-        else:
-            self.curves = _write_curves(aggregate, self.folder, settings, camera, color, radius)
-            self.ghost = None
-            if mesh is not None:
-                import trimesh
-
-                self.ghost = "ghost.ply"
-                data = trimesh.Trimesh(mesh[0], mesh[1], process=False).export(file_type="ply")
-                (self.folder / self.ghost).write_bytes(data)
-
-    def close(self):
-        self._tmp.cleanup()
-
-    def render(self, camera: Camera, seed: int = 0) -> tuple[np.ndarray, float]:
-        """Linear RGB ``(H, W, 3)`` float32 of the scene seen by ``camera``, and seconds."""
-        mi, s = self.mi, self.settings
-        path = self.folder / "scene.xml"
-        t0 = time.perf_counter()
-        if s.name == "flat":
-            files, self.curves, self.ghost = mitsuba_io.scene_files(
-                self.aggregate, path.stem, self.flat, camera, self.mesh
-            )
-            for name, data in files.items():
-                if isinstance(data, str):
-                    (self.folder / name).write_text(data)
-                else:
-                    (self.folder / name).write_bytes(data)
-        focus = s.focus_distance
-        if s.aperture > 0 and focus is None and s.name != "flat":  # flat has no lens
-            focus = focus_distance(self.aggregate, camera)
-        xml = look_scene_xml(
-            self.aggregate, camera, s, self.curves, up=self.up, focus=focus, ghost=self.ghost
-        )
-        path.write_text(xml)
-        scene = mi.load_file(str(path))
-        raw = np.array(mi.render(scene, spp=s.samples, seed=seed), dtype=np.float32)
-        seconds = time.perf_counter() - t0
-        rgb = raw[..., :3]
-        if raw.shape[-1] >= 4 and s.name != "flat":
-            alpha = np.clip(raw[..., 3:4], 0.0, 1.0)
-            rgb = rgb + (1.0 - alpha) * np.asarray(s.background, np.float32)
-        return rgb * np.float32(s.exposure), seconds
-
-
-def _settings_and_camera(aggregate, look_name, overrides, width, height, up, origin, target):
-    settings = look_name if isinstance(look_name, Look) else look(look_name, **overrides)
+        pts.append(mesh[0])
+    pts = np.concatenate(pts)
+    also = pts
+    if turns > 1 and origin is None and target is None:
+        lo, hi = aggregate.bounds()
+        c = 0.5 * (np.asarray(lo, float) + np.asarray(hi, float))
+        u = _up_vector(up)
+        angles = np.linspace(0.0, 2.0 * math.pi, min(turns, 32), endpoint=False)
+        also = np.concatenate([c + turned(pts - c, u, a) for a in angles])
     camera = look_camera(
-        aggregate, settings, width=width, height=height, up=up, origin=origin, target=target
-    )
+        aggregate, settings, width=width, height=height, up=up, origin=origin, target=target,
+        also=also,
+    )  # fmt: skip
+    if turns > 1 and origin is None and target is None:
+        # The target on the turn's axis, so that the aggregate's centre stays put.
+        tgt = np.asarray(camera.target, float)
+        shift = c + float((tgt - c) @ u) * u - tgt
+        camera = replace(camera, target=tuple(float(x) for x in tgt + shift),
+                         origin=tuple(float(x) for x in np.add(camera.origin, shift)))  # fmt: skip
     return settings, camera
 
 
@@ -179,9 +113,14 @@ def render_look(
     ghost: bool = False,
     variant: str = "auto",
     seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
     **overrides,
 ) -> RenderResult:
-    """Path-trace ``aggregate`` in a look.
+    """Path-trace ``aggregate`` in a look and develop the picture.
+
+    The camera frames the fibers and the ghost (when drawn); the exposure puts the
+    aggregate's median at mid-grey unless given, the backdrop is chosen against it unless
+    given, and the denoiser cleans the render unless ``denoise=False`` (``develop``).
 
     Parameters
     ----------
@@ -206,8 +145,10 @@ def render_look(
         Mitsuba variant (``render.choose_variant``).
     seed : int
         Sampler seed.
+    progress : callable, optional
+        ``progress(samples done, samples)`` after each of up to 8 passes.
     **overrides
-        Fields of ``Look`` (samples, fov, view, key, key_color, background, ...).
+        Fields of ``Look`` (samples, fov, view, fit, exposure, denoise, background, ...).
 
     Returns
     -------
@@ -215,10 +156,10 @@ def render_look(
     """
     _check_common(aggregate, color, radius)
     settings, cam = _settings_and_camera(
-        aggregate, look_name, overrides, width, height, up, origin, target
+        aggregate, look_name, overrides, width, height, up, origin, target, ghost
     )
     camera = camera or cam
-    scene = _Scene(
+    scene = LookScene(
         aggregate,
         settings,
         up=up,
@@ -229,19 +170,22 @@ def render_look(
         camera=camera,
     )
     try:
-        linear, seconds = scene.render(camera, seed)
+        out = scene.render(camera, seed, progress)
     finally:
         scene.close()
     log.info(
-        "rendered look %s %dx%d at %d spp with %s in %.2f s",
+        "rendered look %s %dx%d at %d spp with %s in %.2f s (exposure %.3g%s)",
         settings.name,
         camera.width,
         camera.height,
         settings.samples,
         scene.variant,
-        seconds,
+        out["seconds"],
+        out["exposure"],
+        ", denoised" if out["denoised"] else "",
     )
-    return RenderResult(_to_srgb8(linear), linear, scene.variant, seconds, camera)
+    linear = out.pop("linear")
+    return RenderResult(_to_srgb8(linear), linear, scene.variant, camera=camera, **out)
 
 
 def look_preview(aggregate: Aggregate, camera: Camera, color=None) -> np.ndarray:
@@ -428,13 +372,13 @@ def render_turntable(
         raise FiberfillError(f"frames per second is {fps!r}; it must be in (0, 120]")
     _check_common(aggregate, color, radius)
     settings, camera = _settings_and_camera(
-        aggregate, look_name, overrides, width, height, up, origin, target
+        aggregate, look_name, overrides, width, height, up, origin, target, ghost, turns=frames
     )
     check_turntable_cost(frames, width, height, settings.samples)
     lo, hi = aggregate.bounds()
     cameras = turntable_cameras(camera, frames, up, center=0.5 * (np.asarray(lo) + np.asarray(hi)))
     iio = _import_imageio(suffix)
-    scene = _Scene(
+    scene = LookScene(
         aggregate,
         settings,
         up=up,
@@ -447,9 +391,9 @@ def render_turntable(
     images, total = [], 0.0
     try:
         for i, cam in enumerate(cameras):
-            linear, seconds = scene.render(cam, seed + i)
-            images.append(_to_srgb8(linear))
-            total += seconds
+            out = scene.render(cam, seed + i)
+            images.append(_to_srgb8(out["linear"]))
+            total += out["seconds"]
             if progress is not None:
                 progress(i + 1, len(cameras))
     finally:

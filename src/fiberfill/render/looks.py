@@ -34,25 +34,35 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .._util import MAX_COORDINATE, FiberfillError
+from .._util import FiberfillError
 from ..aggregate import Aggregate
-from ..camera import _UP, Camera, check_image_size, framing_camera, view_direction
+from ..camera import Camera, view_direction
 from ..io import mitsuba as mitsuba_io
+from .fiber_materials import fiber_colors, fiber_materials, mean_albedo
+from .look_camera import FIT_MARGINS, _up_vector, floor_height, focus_distance, look_camera
+
+_vec = mitsuba_io._vec  # one number format in every scene
 
 __all__ = [
     "LOOKS",
     "Look",
+    "fiber_colors",
     "fiber_materials",
+    "floor_albedo",
     "floor_height",
     "focus_distance",
     "look",
     "look_camera",
     "look_scene_xml",
+    "mean_albedo",
 ]
 
 log = logging.getLogger(__name__)
 
 RGB = tuple[float, float, float]
+#: Samples per pixel of every look: with the denoiser, within 2 grey levels RMS of a
+#: 512-sample render (BENCHMARKS.md, "Render looks").
+DEFAULT_SAMPLES = 16
 
 
 @dataclass(frozen=True)
@@ -64,21 +74,28 @@ class Look:
     name : str
         ``"studio"``, ``"floor"``, ``"macro"`` or ``"flat"``.
     view : str or (3,) float
-        A named view (``render.VIEWS``) or a direction from the aggregate to the camera.
+        A named view (``render.VIEWS``), a direction from the aggregate to the camera, or
+        ``"auto"``: the look's own direction (``LOOK_VIEWS``) turned about the up axis by
+        the multiple of 45 degrees that shows the aggregate largest (a cow from the side,
+        not head on); the look's own unless another shows it 15 % larger.
     fov : float
         Vertical field of view, degrees.
     zoom : float
         1 frames the whole aggregate; ``k`` moves the camera ``k`` times closer (macro).
     lift : float
-        Shift of the default target up the image, as a fraction of the framed half-height:
-        the macro look aims at the aggregate's upper edge, where fibers stand out
-        against the backdrop.
-    margin : float
-        Empty border around the framed aggregate, a fraction of the image half-size.
+        Shift of the default target up the image, as a fraction of the framed half-height.
+    fit : str
+        ``"tight"`` (the aggregate and its ghost fill the frame, a thin border) or
+        ``"loose"`` (room around them): the margin, unless ``margin`` is given.
+    margin : float or None
+        Empty border around what is drawn (the aggregate and the ghost), a fraction of
+        the image half-size; None: the fit's (``FIT_MARGINS``, plus ``floor_margin``).
     samples : int
         Samples per pixel.
-    background : (3,) float
-        Linear RGB seen behind the fibers (not a light).
+    background : (3,) float or None
+        Linear RGB seen behind the fibers (not a light); None: chosen against the
+        aggregate once it is exposed (``develop.backdrop_for``), dark behind a light
+        aggregate, light behind a dark one.
     environment : (3,) float
         Linear RGB radiance of the uniform environment light (the fill from all around).
     key, fill, rim : float
@@ -90,15 +107,21 @@ class Look:
         Side of the (square) key light, in units of the aggregate's size: larger is softer.
     floor : bool
         Put a floor under the aggregate at its lowest point.
-    floor_color : (3,) float
-        Linear RGB albedo of the floor.
+    floor_color : (3,) float or None
+        Linear RGB albedo of the floor; None: a dark floor under light fibers, a light
+        one under dark fibers (``floor_albedo``).
     aperture : float
         Lens radius as a fraction of the focus distance; 0 is a pinhole (all sharp).
     focus_distance : float or None
         Distance from the camera to the sharp plane; None: the fibers nearest the image
         centre (the macro look's focus).
-    exposure : float
-        Linear scale of the image before the sRGB conversion.
+    exposure : float or None
+        Linear scale of the image before the sRGB conversion; None: automatic, the
+        aggregate's median luminance to ``develop.TARGET_MEDIAN`` with at most 1 % of its
+        pixels clipped (the flat look's default is 1: white stays white).
+    denoise : bool
+        Denoise the render with Intel Open Image Denoise (``pyoidn``), guided by its albedo
+        and normal; where pyoidn is missing or fails, the plain render, said once.
     min_pixel_width : float
         Fibers are drawn at least this many pixels wide; 0: their real radius.
     max_depth : int
@@ -111,13 +134,14 @@ class Look:
     """
 
     name: str
-    view: str | tuple[float, float, float] = "front"
+    view: str | tuple[float, float, float] = "auto"
     fov: float = 30.0
     zoom: float = 1.0
     lift: float = 0.0
-    margin: float = 0.06
-    samples: int = 64
-    background: RGB = (1.0, 1.0, 1.0)
+    fit: str = "tight"
+    margin: float | None = None
+    samples: int = DEFAULT_SAMPLES
+    background: RGB | None = None
     environment: RGB = (0.25, 0.25, 0.25)
     key: float = 1.0
     key_color: RGB = (1.0, 0.97, 0.92)
@@ -127,10 +151,11 @@ class Look:
     rim_color: RGB = (1.0, 1.0, 1.0)
     key_size: float = 0.8
     floor: bool = False
-    floor_color: RGB = (0.3, 0.3, 0.3)
+    floor_color: RGB | None = None
     aperture: float = 0.0
     focus_distance: float | None = None
-    exposure: float = 1.0
+    exposure: float | None = None
+    denoise: bool = True
     min_pixel_width: float = 0.5
     max_depth: int = 12
     material: str = "hair"
@@ -139,7 +164,8 @@ class Look:
     def __post_init__(self):
         if self.name not in LOOKS:
             raise FiberfillError(f"look is {self.name!r}; use one of {', '.join(LOOKS)}")
-        view_direction(self.view)
+        if not (isinstance(self.view, str) and self.view == "auto"):
+            view_direction(self.view)
         if not 1.0 <= self.fov <= 150.0:
             raise FiberfillError(f"field of view is {self.fov} degrees; it must be in [1, 150]")
         s = self.samples
@@ -147,6 +173,8 @@ class Look:
             raise FiberfillError(f"samples per pixel is {s!r}; it must be a whole number >= 1")
         for key in ("zoom", "key_size", "exposure"):
             v = getattr(self, key)
+            if key == "exposure" and v is None:
+                continue
             if not (math.isfinite(v) and v > 0):
                 raise FiberfillError(f"{key.replace('_', ' ')} is {v!r}; it must be > 0")
         for key in ("key", "fill", "rim", "aperture", "min_pixel_width"):
@@ -155,17 +183,23 @@ class Look:
                 raise FiberfillError(f"{key.replace('_', ' ')} is {v!r}; it must be >= 0")
         if not 0 <= self.matte <= 1:
             raise FiberfillError(f"matte is {self.matte!r}; it must be in [0, 1]")
-        if not 0 <= self.margin < 0.9:
+        if self.fit not in FIT_MARGINS:
+            raise FiberfillError(f"fit is {self.fit!r}; use one of {', '.join(FIT_MARGINS)}")
+        if self.margin is not None and not 0 <= self.margin < 0.9:
             raise FiberfillError(f"margin is {self.margin!r}; it must be in [0, 0.9)")
+        if not isinstance(self.denoise, bool | np.bool_):
+            raise FiberfillError(f"denoise is {self.denoise!r}; it must be True or False")
         for key in ("background", "environment", "key_color", "fill_color", "rim_color",
                     "floor_color"):  # fmt: skip
+            if getattr(self, key) is None and key in ("background", "floor_color"):
+                continue
             c = np.asarray(getattr(self, key), float)
             if c.shape != (3,) or not np.all(np.isfinite(c) & (c >= 0)):
                 raise FiberfillError(
                     f"{key.replace('_', ' ')} is {getattr(self, key)!r}; give three numbers "
                     ">= 0 (linear RGB)"
                 )
-        if max(self.floor_color) > 1:
+        if self.floor_color is not None and max(self.floor_color) > 1:
             raise FiberfillError(f"floor colour is {self.floor_color!r}; albedo must be <= 1")
         if self.focus_distance is not None and not (
             math.isfinite(self.focus_distance) and self.focus_distance > 0
@@ -178,9 +212,20 @@ class Look:
                 f"material is {self.material!r}; choose one of {', '.join(mitsuba_io.MATERIALS)}"
             )
 
+    @property
+    def framing_margin(self) -> float:
+        """The margin used: ``margin``, or the fit's (a floor look keeps room for its
+        shadow)."""
+        if self.margin is not None:
+            return self.margin
+        return FIT_MARGINS[self.fit]
+
 
 #: The shipped looks, by name; ``flat`` is ``render.mitsuba``'s scene.
 LOOKS = ("studio", "floor", "macro", "flat")
+#: The lit looks' fiber colour where neither the aggregate nor the user gives one: a
+#: light undyed wool, which reads against the dark backdrop and shows its shading.
+LIT_FIBER_COLOR = (0.62, 0.52, 0.40)
 #: The settings of a look that the flat look (render.mitsuba's plain scene) has not.
 FLAT_IGNORES = frozenset(
     {"background", "environment", "key", "fill", "rim", "key_color", "fill_color",
@@ -189,34 +234,22 @@ FLAT_IGNORES = frozenset(
 
 _LOOKS: dict[str, dict] = {
     "studio": dict(
-        view=(0.35, 0.25, 1.0),
-        samples=64,
-        background=(0.05, 0.05, 0.055),
         environment=(0.14, 0.14, 0.15),
         key=1.3,
         fill=0.35,
         rim=1.2,
     ),
     "floor": dict(
-        view=(0.3, 0.55, 1.0),
-        margin=0.22,
-        samples=64,
-        background=(0.5, 0.5, 0.5),
         environment=(0.16, 0.17, 0.19),
         key=1.4,
         key_size=1.6,
         fill=0.25,
         rim=0.5,
         floor=True,
-        floor_color=(0.28, 0.19, 0.12),
     ),
     "macro": dict(
-        view=(0.25, 0.15, 1.0),
         fov=25.0,
         zoom=2.2,
-        lift=0.62,
-        samples=64,
-        background=(0.02, 0.02, 0.025),
         environment=(0.05, 0.05, 0.055),
         key=1.5,
         key_size=0.5,
@@ -224,7 +257,7 @@ _LOOKS: dict[str, dict] = {
         rim=1.5,
         aperture=0.03,
     ),
-    "flat": dict(samples=64, max_depth=8, min_pixel_width=0.8),
+    "flat": dict(max_depth=8, min_pixel_width=0.8, matte=0.0, exposure=1.0),
 }
 
 
@@ -266,195 +299,12 @@ def look(name: str = "studio", **overrides) -> Look:
     return Look(name=name, **(_LOOKS[name] | given))
 
 
-def _up_vector(up) -> np.ndarray:
-    if isinstance(up, str):
-        if up.lower() not in _UP:
-            raise FiberfillError(f"up axis is {up!r}; use x, y or z")
-        return np.array(_UP[up.lower()])
-    v = np.asarray(up, float)
-    return v / np.linalg.norm(v)
-
-
-def floor_height(aggregate: Aggregate, up="y") -> float:
-    """Height along ``up`` of the floor the aggregate rests on: its lowest point.
-
-    The lowest of the fibers' vertices (less their radius) and of the shape's recorded
-    bounds, so that no fiber pokes through the floor.
-    """
-    u = _up_vector(up)
-    pts = np.asarray(aggregate.points, float)
-    h = float(np.min(pts @ u)) - float(np.max(aggregate.radii, initial=0.0))
-    bounds = (aggregate.params or {}).get("shape", {}).get("bounds")
-    if bounds is not None:
-        lo, hi = np.asarray(bounds[0], float), np.asarray(bounds[1], float)
-        corners = np.array([[(lo, hi)[(i >> k) & 1][k] for k in range(3)] for i in range(8)])
-        h = min(h, float(np.min(corners @ u)))
-    return h
-
-
-def look_camera(
-    aggregate: Aggregate,
-    settings: Look,
-    *,
-    width: int = 800,
-    height: int = 600,
-    up="y",
-    origin=None,
-    target=None,
-) -> Camera:
-    """The camera of a look: framing the aggregate from the look's view, or where told.
-
-    Parameters
-    ----------
-    aggregate : Aggregate
-    settings : Look
-    width, height : int
-        Image size in pixels.
-    up : str or (3,) float
-        The world axis shown upwards.
-    origin, target : (3,) float, optional
-        Camera position and the point it looks at; default: the look's framing (target:
-        the centre of the aggregate's framing).
-
-    Returns
-    -------
-    Camera
-    """
-    check_image_size(width, height)
-    base = framing_camera(
-        aggregate.points,
-        view=settings.view,
-        up=up,
-        width=width,
-        height=height,
-        fov=settings.fov,
-        margin=settings.margin,
-    )
-    if target is None:
-        half = base.height / (2.0 * base.pixels_per_unit_at_target)
-        tgt = np.asarray(base.target, float) + settings.lift * half * np.asarray(base.up, float)
-    else:
-        tgt = np.asarray(target, float)
-    if origin is None:
-        back = np.subtract(base.origin, base.target)
-        eye = tgt + back / settings.zoom
-    else:
-        eye = np.asarray(origin, float)
-    for what, v in (("camera target", tgt), ("camera position", eye)):
-        if v.shape != (3,) or not np.isfinite(v).all():
-            raise FiberfillError(f"{what} is {v.tolist()!r}; give three finite numbers")
-        # Beyond it, the framing's offset is lost to rounding (position == target).
-        if not np.abs(v).max() <= MAX_COORDINATE:
-            raise FiberfillError(
-                f"{what} is {v.tolist()!r}; give coordinates of at most {MAX_COORDINATE:g}"
-            )
-    d = tgt - eye
-    if not np.linalg.norm(d) > 1e-9:
-        raise FiberfillError("camera position and target are the same point; move one")
-    up_v = _up_vector(up)
-    if abs(float(np.dot(up_v, d))) > 0.99 * np.linalg.norm(d):
-        up_v = np.asarray(base.up, float)
-        if abs(float(np.dot(up_v, d))) > 0.99 * np.linalg.norm(d):
-            up_v = np.roll(up_v, 1)
-    return Camera(
-        origin=tuple(float(x) for x in eye),
-        target=tuple(float(x) for x in tgt),
-        up=tuple(float(x) for x in up_v),
-        fov=settings.fov,
-        width=int(width),
-        height=int(height),
-    )
-
-
-def focus_distance(aggregate: Aggregate, camera: Camera) -> float:
-    """Distance to the fibers nearest the camera around the image centre.
-
-    The 10th percentile of the depth of the vertices that project into the central fifth
-    of the image; the target's distance where none does.
-    """
-    uv, depth = camera.project(aggregate.points)
-    cx, cy = 0.5 * camera.width, 0.5 * camera.height
-    r = 0.1 * min(camera.width, camera.height)
-    near = (np.abs(uv[:, 0] - cx) < 2 * r) & (np.abs(uv[:, 1] - cy) < r) & (depth > 0)
-    if near.sum() < 8:
-        return float(np.linalg.norm(np.subtract(camera.target, camera.origin)))
-    return float(np.percentile(depth[near], 10))
-
-
-_vec = mitsuba_io._vec  # one number format in every scene
-
-
-def _hair_xml(color=None, melanin=None, matte: float = 0.0) -> str:
-    """A hair BSDF coloured by linear RGB ``color`` or by ``melanin`` (eu, pheo), blended
-    with a share ``matte`` of diffuse reflection in ``color``."""
-    if melanin is not None:
-        eu, pheo = melanin
-        absorb = (
-            f'<float name="eumelanin" value="{eu:.6g}"/>'
-            f'<float name="pheomelanin" value="{pheo:.6g}"/>'
-        )
-    else:
-        s = _vec(mitsuba_io._hair_sigma_a(color))
-        absorb = f'<rgb name="sigma_a" value="{s}"/>'
-    hair = (
-        f'<bsdf type="hair">{absorb}'
-        '<float name="longitudinal_roughness" value="0.3"/>'
-        '<float name="azimuthal_roughness" value="0.35"/></bsdf>'
-    )
-    if matte <= 0 or color is None:
-        return hair
-    # Textile fibers are rough ribbons, not glossy hair: part of the light comes back
-    # diffusely from the surface, in the fiber's colour.
-    return (
-        f'<bsdf type="blendbsdf"><float name="weight" value="{matte:.4g}"/>{hair}'
-        f'<bsdf type="diffuse"><rgb name="reflectance" value="{_vec(color)}"/></bsdf></bsdf>'
-    )
-
-
-def _kind_melanin(kind: dict):
-    """``(eumelanin, pheomelanin)`` from a recipe kind's dict, or None when it has none."""
-    m = kind.get("melanin")
-    if m is None and ("eumelanin" in kind or "pheomelanin" in kind):
-        m = (kind.get("eumelanin", 0.0), kind.get("pheomelanin", 0.0))
-    if m is None:
-        return None
-    m = np.atleast_1d(np.asarray(m, float))
-    return (float(m[0]), float(m[1]) if len(m) > 1 else 0.0)
-
-
-def fiber_materials(
-    aggregate: Aggregate, color=None, material="hair", matte: float = 0.0
-) -> list[tuple]:
-    """Fibers split by material: ``[(fiber indices (k,), bsdf xml), ...]``.
-
-    One group per recipe kind (its colour, or its melanin), else per colour; ``color``
-    overrides all of them.
-    """
-    kinds = (aggregate.params or {}).get("kinds") or []
-    if color is None and aggregate.kinds is not None and len(kinds) > 1:
-        groups = []
-        for k, kind in enumerate(kinds):
-            idx = np.flatnonzero(aggregate.kinds == k)
-            if len(idx) == 0:
-                continue
-            rgb = kind.get("color")
-            if rgb is None and aggregate.colors is not None:
-                rgb = aggregate.colors[idx[0]]
-            rgb = tuple(float(x) for x in (rgb if rgb is not None else (0.3, 0.3, 0.3)))
-            groups.append((idx, rgb, _kind_melanin(kind)))
-    else:
-        opts = mitsuba_io.SceneOptions(material=material, color=color, width=8, height=8)
-        groups = [(idx, rgb, None) for idx, rgb in mitsuba_io.fiber_groups(aggregate, opts)]
-        if len(kinds) == 1 and color is None:
-            groups = [(g[0], g[1], _kind_melanin(kinds[0])) for g in groups]
-    out = []
-    for idx, rgb, mel in groups:
-        if material == "diffuse":
-            xml = f'<bsdf type="diffuse"><rgb name="reflectance" value="{_vec(rgb)}"/></bsdf>'
-        else:
-            xml = _hair_xml(rgb, mel, matte)
-        out.append((idx, xml))
-    return out
+def floor_albedo(fiber_albedo: float) -> RGB:
+    """The automatic floor under fibers of mean albedo ``fiber_albedo``: a dark warm
+    floor under light fibers, a light one under dark fibers (16 times apart: thin fibers
+    send back less of the light than a floor of their albedo)."""
+    a = fiber_albedo / 16.0 if fiber_albedo >= 0.2 else min(0.7, 8.0 * fiber_albedo + 0.1)
+    return (a * 1.15, a, a * 0.82)
 
 
 def _frame(camera: Camera, up) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -494,10 +344,11 @@ def look_scene_xml(
     *,
     up="y",
     focus: float | None = None,
-    ghost: str | None = None,
+    aovs: str | None = None,
 ) -> str:
     """The Mitsuba 3 scene of a look (``io.mitsuba.scene_document``; ``flat`` is the
-    scene of ``render.mitsuba``, ``io.mitsuba.flat_scene_xml``).
+    scene of ``render.mitsuba``, ``io.mitsuba.flat_scene_xml``). The ghost is not in it:
+    ``look_render`` lays it over the render (``develop.ghost_over``).
 
     Parameters
     ----------
@@ -510,13 +361,16 @@ def look_scene_xml(
     up : str or (3,) float
     focus : float, optional
         Focus distance of the thin lens (used when ``settings.aperture > 0``).
-    ghost : str, optional
-        A PLY mesh of the shape, drawn as a faint ghost.
+    aovs : str, optional
+        Mitsuba ``aov`` channels instead of the light (the denoiser's albedo and normal).
+
+    The film's filter is a one-pixel box, as the denoiser needs (a wider filter spreads
+    each sample's noise over its neighbours, where the denoiser takes it for detail).
     """
     if settings.name == "flat":
         return mitsuba_io.flat_scene_xml(
             camera, curve_files, max_depth=settings.max_depth, samples=settings.samples,
-            extent=mitsuba_io.scene_extent(aggregate), ghost_file=ghost,
+            extent=mitsuba_io.scene_extent(aggregate), aovs=aovs, pixel_filter="box",
         )  # fmt: skip
     pts = np.asarray(aggregate.points, float)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
@@ -546,6 +400,8 @@ def look_scene_xml(
         radiance = np.asarray(color, float) * strength * math.pi * d**2 / s**2
         shapes.append(_light_xml(c, center, s, radiance, u))
     if settings.floor:
+        if settings.floor_color is None:
+            raise FiberfillError("the floor's colour is not chosen yet (look_render does it)")
         h = floor_height(aggregate, up)
         fc = center - (float(center @ u) - h) * u
         half = 60.0 * (dist + size)
@@ -566,13 +422,9 @@ def look_scene_xml(
         environment=settings.environment,
         shapes=shapes,
         curves=curve_files,
-        ghost=None if ghost is None else (ghost, *_LOOK_GHOST),
         hide_emitters=True,
         pixel_format="rgba",
         lens=lens,
+        aovs=aovs,
+        pixel_filter="box",
     )
-
-
-#: The looks' ghost: a little more opaque and greyer than the flat scene's, against their
-#: darker backdrops.
-_LOOK_GHOST = (0.08, (0.5, 0.5, 0.5))

@@ -53,6 +53,14 @@ class RenderResult:
     seconds : float
         Scene load and render time.
     camera : Camera
+    coverage : (H, W) float32 or None
+        The fibers' own coverage of each pixel (a look's render; None for ``render``).
+    exposure : float
+        The exposure applied (chosen, or given).
+    background : (3,) float or None
+        The backdrop composited behind the fibers (a lit look's).
+    denoised : bool
+        Whether the denoiser ran.
     """
 
     image: np.ndarray
@@ -60,6 +68,10 @@ class RenderResult:
     variant: str
     seconds: float
     camera: Camera
+    coverage: np.ndarray | None = None
+    exposure: float = 1.0
+    background: tuple | None = None
+    denoised: bool = False
 
 
 def _import_mitsuba():

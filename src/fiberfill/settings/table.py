@@ -256,8 +256,8 @@ ALL = [
             low=1, parse_default=800),
     Setting("height", ("--height",), "count", "image height", "render", commands=R, unit="pixels",
             low=1, parse_default=600),
-    Setting("samples", ("--samples",), "count", "samples per pixel (default: the look's)",
-            "render", commands=R, low=1),
+    Setting("samples", ("--samples",), "count", "samples per pixel (default: the look's, "
+            "16, denoised)", "render", commands=R, low=1),
     Setting("material", ("--material",), "choice", "fiber material (default: the look's)",
             "render", commands=R, choices=("hair", "diffuse")),
     Setting("color", ("--color",), "numbers", "fiber colour, linear RGB in [0, 1]", "render",
@@ -284,16 +284,25 @@ ALL = [
             commands=R, low=0, metavar="K"),
     Setting("light_color", ("--light-color",), "numbers", "key light colour", "looks", commands=R,
             nargs=3, metavar=("R", "G", "B")),
-    Setting("background", ("--background",), "numbers", "backdrop, linear RGB", "looks",
+    Setting("background", ("--background",), "numbers", "backdrop, linear RGB (default: dark "
+            "behind a light aggregate, light behind a dark one)", "looks",
             commands=R, nargs=3, metavar=("R", "G", "B")),
-    Setting("floor_color", ("--floor-color",), "numbers", "floor albedo", "looks", commands=R,
+    Setting("floor_color", ("--floor-color",), "numbers", "floor albedo (default: set apart "
+            "from the fibers' albedo)", "looks", commands=R,
             nargs=3, metavar=("R", "G", "B")),
     Setting("aperture", ("--aperture",), "number", "lens radius / focus distance (0: all sharp)",
             "looks", commands=R, low=0),
     Setting("focus", ("--focus",), "number", "focus distance from the camera", "looks", commands=R,
             unit="shape units", low=0, metavar="D"),
-    Setting("exposure", ("--exposure",), "number", "image brightness factor (1)", "looks",
+    Setting("exposure", ("--exposure",), "number", "image brightness factor (default: auto, "
+            "the aggregate's median to mid-grey with under 1 % of it clipped; flat: 1)", "looks",
             commands=R, low=0),
+    Setting("fit", ("--fit",), "choice", "framing: tight (the aggregate and its ghost fill the "
+            "frame; a few stray fiber ends may cross its edge) or loose (room around them)",
+            "looks", commands=R, choices=("tight", "loose"), parse_default="tight"),
+    Setting("denoise", ("--denoise",), "choice", "denoise the render with Intel Open Image "
+            "Denoise (pyoidn), guided by Mitsuba's albedo and normal", "looks", commands=R,
+            choices=("on", "off"), parse_default="on"),
     Setting("preview", ("--preview",), "output", "first draw the fast line preview with the "
             "same camera (seconds, not minutes)", "looks", commands=R, metavar="PNG"),
     Setting("turntable", ("--turntable",), "count", "render N frames around the aggregate; -o "
