@@ -12,7 +12,7 @@ Usage::
     python scripts/gallery.py                 # everything (several minutes on 2 cores)
     python scripts/gallery.py --only fig7     # one figure
     python scripts/gallery.py --samples 16    # quicker, noisier renders
-    python scripts/gallery.py --only looks    # the looks row: floor, studio, macro, turntable
+    python scripts/gallery.py --only looks    # the looks row, from the default commands
 
 Aggregates are cached in out/gallery-cache/ so that re-rendering does not refill.
 """
@@ -312,8 +312,8 @@ def dust(args):
     }
 
 
-#: The looks row (issue 13): (file, title, fill command, render command). The fills are
-#: the library calls these commands make; the renders use the same settings.
+#: The aggregates of issue 13's looks (bench_looks.py measures their convergence): (fill
+#: command, the library call it makes).
 LOOK_SHOTS = {
     "dust": (
         "../shared/meshes/stanford-bunny.ply --scale-to 50 --recipe house-dust -n 4000 "
@@ -329,9 +329,6 @@ LOOK_SHOTS = {
         dict(shape="builtin:ellipsoid", recipe="wool-tuft", count=5000, no_overlap=False),
     ),
 }
-LOOK_SIZE = (720, 480)  # pixels of a looks still
-LOOK_SAMPLES = 64  # samples per pixel of a looks still (BENCHMARKS.md: converged)
-TURNTABLE = dict(frames=24, width=320, height=240, samples=32, fps=12)
 
 
 def look_aggregate(key):
@@ -359,58 +356,69 @@ def look_aggregate(key):
     return agg
 
 
+#: The looks row (issue 28): the commands a user types, with every default, on the shipped
+#: cow and on the bunny: (file, fill command, render options, what it shows).
+DEFAULT_SHOTS = [
+    ("looks_spot_studio.jpg", "builtin:spot -n 2048 --seed 1", [], "Spot, the studio look"),
+    (
+        "looks_bunny_studio.jpg",
+        "../shared/meshes/stanford-bunny.ply --scale-to 50 -n 2048 --seed 1",
+        [],
+        "the bunny, the studio look (the default)",
+    ),  # fmt: skip
+    ("looks_bunny_macro.jpg", None, ["--look", "macro"], "the bunny close up, depth of field"),
+    ("looks_bunny_floor.jpg", None, ["--look", "floor"], "the bunny resting on a floor"),
+    ("looks_bunny_ghost.jpg", None, ["--ghost"], "the bunny with its mesh as a ghost"),
+]
+
+
+def _cli(*args) -> str:
+    """Run ``fiberfill ARGS`` as a user would, from the repository root; its output."""
+    import subprocess
+
+    cmd = [sys.executable, "-m", "fiberfill.cli", *map(str, args)]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True)
+    return (done.stdout.strip().splitlines() or [""])[-1]
+
+
 def looks(args):
-    """Beyond the paper: photographic looks (studio, floor, macro) and a turntable."""
-    from PIL import Image
-
-    from fiberfill.render.looks import render_look, render_turntable
-
-    samples = args.look_samples
-    w, h = LOOK_SIZE
-    shots = [
-        ("looks_dust_floor.jpg", "dust", "floor", "a house-dust bunny on a wooden floor"),
-        ("looks_cotton_ball.jpg", "cotton", "studio", "a cotton ball in the studio look"),
-        ("looks_wool_macro.jpg", "wool", "macro", "a wool tuft close up, depth of field"),
-    ]
-    for name, key, look_name, what in shots:
-        agg = look_aggregate(key)
-        result = render_look(agg, look_name, width=w, height=h, samples=samples)
-        path = OUT / name
-        Image.fromarray(result.image).save(path, quality=90, optimize=True)
-        log.info("wrote %s in %.1f s (%d kB)", name, result.seconds, path.stat().st_size // 1024)
-        fill_cmd, _ = LOOK_SHOTS[key]
+    """Beyond the paper: the looks from the default commands (issue 28), and a turntable."""
+    CACHE.mkdir(parents=True, exist_ok=True)
+    fill_cmd = None
+    for name, fill, options, what in DEFAULT_SHOTS:
+        if fill is not None:
+            fill_cmd = fill
+            npz = CACHE / f"looks-{Path(name).stem.split('_')[1]}.npz"
+            _cli("fill", *fill.split(), "-o", npz, "-q")
+        said = _cli("render", npz, "-o", OUT / name, *options)
+        log.info("%s: %s", name, said)
+        render_cmd = " ".join(["fiberfill render", f"{npz.stem[6:]}.npz", "-o", name, *options])
         CAPTIONS[name] = {
-            "title": f"Looks: {what} (`--look {look_name}`)",
-            "note": f"`fiberfill fill {fill_cmd} -o {key}.npz` then `fiberfill render "
-            f"{key}.npz -o {name} --look {look_name} --width {w} --height {h} --samples "
-            f"{samples}`: {agg.n_fibers} fibers with the recipe's radii (drawn at least half a "
-            f"pixel wide), hair BSDF per kind in its recipe colour. Mitsuba "
-            f"`{result.variant}`, {result.seconds:.0f} s on the shared 2-core machine "
+            "title": f"Looks: {what}",
+            "note": f"`fiberfill fill {fill_cmd} -o {npz.stem[6:]}.npz` then `{render_cmd}`: "
+            "every other setting the default (800x600, 16 samples per pixel denoised, "
+            "framing, exposure, fiber colour and backdrop chosen from the aggregate). It "
+            f"printed: {said.split('(', 1)[1].rstrip(')')}, on the shared 2-core machine "
             f"(load average {os.getloadavg()[0]:.0f} when it finished).",
         }
-    t = TURNTABLE
-    agg = look_aggregate("dust")
-    name = "looks_dust_turntable.gif"
-    res = render_turntable(
-        agg,
-        OUT / name,
-        t["frames"],
-        "floor",
-        fps=t["fps"],
-        width=t["width"],
-        height=t["height"],
-        samples=t["samples"],
-    )
-    size = (OUT / name).stat().st_size
-    log.info("wrote %s in %.1f s (%d kB)", name, res.seconds, size // 1024)
+    name = "looks_bunny_turntable.gif"
+    opts = ["--turntable", "24", "--width", "320", "--height", "240"]
+    said = _cli("render", npz, "-o", OUT / name, *opts)
+    log.info("%s: %s", name, said)
     CAPTIONS[name] = {
-        "title": "Looks: a turntable of the house-dust bunny (`--turntable 24`)",
-        "note": f"`fiberfill render dust.npz -o {name} --look floor --turntable {t['frames']} "
-        f"--fps {t['fps']} --width {t['width']} --height {t['height']} --samples "
-        f"{t['samples']}` (the dust bunny above): the camera and its lights turn about the "
-        f"vertical axis, the floor stays. {res.seconds:.0f} s for {t['frames']} frames "
-        f"(load average {os.getloadavg()[0]:.0f}).",
+        "title": "Looks: a turntable of the bunny (`--turntable 24`)",
+        "note": f"`fiberfill render bunny.npz -o {name} {' '.join(opts)}` (the bunny above): "
+        "the camera and its lights turn about the vertical axis through the aggregate's "
+        "centre, which stays put; the framing holds every frame. It printed: "
+        f"{said.split('(', 1)[1].rstrip(')')} (load average {os.getloadavg()[0]:.0f}).",
     }
+    for old in ("looks_dust_floor.jpg", "looks_cotton_ball.jpg", "looks_wool_macro.jpg",
+                "looks_dust_turntable.gif"):  # fmt: skip
+        RETIRED.add(old)
+
+
+#: Gallery images no longer made (their captions are dropped from captions.json).
+RETIRED: set = set()
 
 
 def render_note(result, ghost=False):
@@ -441,6 +449,8 @@ def write_readme():
     index = OUT / "captions.json"
     old = json.loads(index.read_text()) if index.is_file() else {}
     old.update(CAPTIONS)
+    for name in RETIRED:
+        old.pop(name, None)
     index.write_text(json.dumps(old, indent=1) + "\n")
     lines = [
         "# Gallery: the paper's figures reproduced",
@@ -469,10 +479,12 @@ def write_readme():
         "fig8_length_bunny.jpg",
         "fig9_count_bunny.jpg",
         "dust_bunny.jpg",
-        "looks_dust_floor.jpg",
-        "looks_cotton_ball.jpg",
-        "looks_wool_macro.jpg",
-        "looks_dust_turntable.gif",
+        "looks_spot_studio.jpg",
+        "looks_bunny_studio.jpg",
+        "looks_bunny_macro.jpg",
+        "looks_bunny_floor.jpg",
+        "looks_bunny_ghost.jpg",
+        "looks_bunny_turntable.gif",
     ]
     for name in sorted(old, key=lambda n: order.index(n) if n in order else len(order)):
         c = old[name]
@@ -509,7 +521,6 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--only", choices=list(FIGURES), action="append")
     parser.add_argument("--samples", type=int, default=64)
-    parser.add_argument("--look-samples", type=int, default=LOOK_SAMPLES)
     ARGS = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     OUT.mkdir(parents=True, exist_ok=True)

@@ -122,7 +122,8 @@ def test_ghost_is_faint_edge_lit_and_shows_on_dark_and_light(aggregates):
         assert veil.sum() > 100, background  # the ghost shows beside the fibers
         veil = ndimage.binary_erosion(veil)  # not its silhouette's partly covered pixels
         colour = develop.ghost_color(back)
-        opacity = (ghost.linear[veil] - back) / (np.asarray(colour, np.float32) - back)
+        under = bare.linear[veil]  # the veil is laid over the developed picture
+        opacity = (ghost.linear[veil] - under) / (np.asarray(colour, np.float32) - under)
         opacity = opacity.mean(axis=1)
         # 8-25 %, but where the ghost only partly covers a pixel (its inner outlines).
         assert 0.08 < np.median(opacity) < 0.25
@@ -185,3 +186,26 @@ def test_cli_bad_render_input_is_one_line_and_writes_nothing(aggregates, tmp_pat
                  "--width", "48", "--height", "36", "--samples", "2")  # fmt: skip
     assert ok.returncode == 0, ok.stderr
     assert "look studio" in ok.stdout and "denoised" not in ok.stdout
+
+
+def test_macro_focus_is_sharp_against_the_blurred_rest(aggregates):
+    """Gradient energy (squared luminance gradient over squared mean) where the fibers lie
+    at the focus distance, against where they lie far behind it."""
+    from fiberfill.render import looks
+
+    agg = aggregates("bunny")
+    res = render_look(agg, "macro", width=320, height=240, samples=8)
+    cam = res.camera
+    focus = looks.focus_distance(agg, cam)
+    uv, depth = cam.project(agg.points)
+    ok = (depth > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < 320) & (uv[:, 1] >= 0) & (uv[:, 1] < 240)
+    near = np.full((240, 320), np.inf)  # the nearest vertex's depth in each pixel
+    np.minimum.at(near, (uv[ok, 1].astype(int), uv[ok, 0].astype(int)), depth[ok])
+    near = ndimage.grey_erosion(near, size=5)  # also fill the gaps along the fibers
+    lum = develop.luminance(res.linear)
+    grad = ndimage.sobel(lum, 0) ** 2 + ndimage.sobel(lum, 1) ** 2
+    sharp = np.abs(near - focus) < 0.05 * focus
+    blurred = np.isfinite(near) & (near > 1.3 * focus)
+    assert sharp.sum() > 200 and blurred.sum() > 200
+    energy = [grad[m].mean() / lum[m].mean() ** 2 for m in (sharp, blurred)]
+    assert energy[0] > 1.15 * energy[1], energy  # 1.4 here; 0.3 with aperture=0 (all sharp)

@@ -94,12 +94,13 @@ class LookScene:
     def close(self):
         self._tmp.cleanup()
 
-    def _trace(self, xml: str, samples: int, seed: int, progress=None) -> np.ndarray:
-        """Load ``xml`` and render it in up to 8 passes (progress between them)."""
+    def _trace(self, xml: str, samples: int, seed: int, progress=None, passes=1) -> np.ndarray:
+        """Load ``xml`` and render it in ``passes`` passes (progress after each); the same
+        passes with or without progress, so that the image does not depend on it."""
         path = self.folder / "scene.xml"
         path.write_text(xml)
         scene = self.mi.load_file(str(path))
-        passes = min(samples, 8 if progress is not None else 1)
+        passes = min(samples, passes)
         done, total = 0, None
         for i in range(passes):
             n = samples * (i + 1) // passes - done
@@ -142,7 +143,7 @@ class LookScene:
             focus = focus_distance(self.aggregate, camera)
         lens = (s.aperture * focus, focus) if s.aperture > 0 and s.name != "flat" else None
         xml = look_scene_xml(self.aggregate, camera, s, self.curves, up=self.up, focus=focus)
-        raw = self._trace(xml, s.samples, seed, progress)
+        raw = self._trace(xml, s.samples, seed, progress, passes=8)
         lit = s.name != "flat"
         rgb = raw[..., :3]
         alpha = np.clip(raw[..., 3], 0.0, 1.0) if lit else np.ones(rgb.shape[:2], np.float32)

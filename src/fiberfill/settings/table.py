@@ -248,7 +248,8 @@ ALL = [
             "depth reached against the one asked", "density in space", metavar="PNG"),
     # render: the camera and the fibers
     Setting("view", ("--view",), "text", "front, back, left, right, top, bottom, iso, or a "
-            "direction x,y,z from the object to the camera (default: the look's)", "render",
+            "direction x,y,z from the object to the camera (default: the look's, turned to the "
+            "side that shows the aggregate largest)", "render",
             commands=R),
     Setting("up", ("--up",), "choice", "up axis", "render", commands=R, choices=("x", "y", "z"),
             parse_default="y"),
@@ -273,7 +274,7 @@ ALL = [
             choices=("auto", "scalar_rgb", "llvm_ad_rgb")),
     Setting("quiet", ("-q", "--quiet"), "flag", "print nothing but errors", "render", commands=R),
     # render: the look
-    Setting("look", ("--look",), "text", "studio (key, fill and rim light, dark backdrop), "
+    Setting("look", ("--look",), "text", "studio (key, fill and rim light, a backdrop), "
             "floor (resting on a floor, contact shadows), macro (close-up, depth of field) or "
             "flat (white, the plain geometry render)", "looks", commands=R, parse_default="studio"),
     Setting("camera", ("--camera",), "numbers", "eye position", "looks", commands=R, nargs=3,
