@@ -104,7 +104,7 @@ def schema() -> dict:
     from .. import io
     from ..beyond.mixture import recipe_names
     from ..crimp import PRESETS
-    from ..render.looks import LOOKS
+    from ..render.looks import DEFAULT_SAMPLES, LOOKS
     from ..shapes import BUILTINS
 
     return {
@@ -117,6 +117,7 @@ def schema() -> dict:
         "builtins": sorted(BUILTINS),
         "formats": dict(io.FORMATS),
         "looks": list(LOOKS),  # the render's looks, the CLI's default first
+        "look_samples": DEFAULT_SAMPLES,  # the looks' samples per pixel (denoised)
         "limits": LIMITS,
     }
 

@@ -223,15 +223,15 @@ class HttpRoutes:
     async def api_render(self, request: Request):
         """Mitsuba's render of the current view: ``{settings, camera, width, height, samples}``."""
         from ..render.camera import Camera
-        from ..render.looks import LOOKS
+        from ..render.looks import DEFAULT_SAMPLES, LOOKS
 
         if self.rendering:
             return _error_json("a render is running; wait for it to finish", 429)
         try:
             data = await self._json(request)
             req = self.request(data.get("settings"))
-            w, h, spp = (_whole(data.get(k, d), k) for k, d in
-                         (("width", 640), ("height", 480), ("samples", 32)))  # fmt: skip
+            sizes = (("width", 640), ("height", 480), ("samples", DEFAULT_SAMPLES))
+            w, h, spp = (_whole(data.get(k, d), k) for k, d in sizes)
             if w * h > lib.LIMITS["render_pixels"] or spp > lib.LIMITS["render_samples"]:
                 raise FiberfillError(
                     f"render of {w}x{h} at {spp} samples; the studio renders at most "

@@ -727,6 +727,7 @@ viewEl.addEventListener('drop', (ev) => { ev.preventDefault(); $('drop').hidden 
   readURL();
   for (const [suffix, what] of Object.entries(state.schema.formats)) $('format').appendChild(new Option(`${suffix}  ${what}`, suffix));
   for (const name of state.schema.looks) $('look').appendChild(new Option(name, name));
+  $('samples').value = state.schema.look_samples;
   buildShapes(); buildPanel(); buildMixture(); markFiberFields();
   resize();
   connect();
