@@ -320,6 +320,19 @@ def _same(a, b):
     assert a.params["seed"] == b.params["seed"]
 
 
+#: Measures that time the run or say where the grid came from, not what was filled.
+RUN_FACTS = {"t1", "t2", "grid_cached"}
+
+
+def _same_measures(studio, cli_measures):
+    """The studio's measures are the command line's to the last digit (timings aside)."""
+    keep = lambda m: {k: v for k, v in m.items()  # noqa: E731
+                      if k not in RUN_FACTS and not k.endswith("_seconds")}  # fmt: skip
+    a, b = keep(studio), keep(cli_measures)
+    assert "vertex_containment" in a and "uniformity_cv" in a and "surface_coverage" in a
+    assert a == b, {k: (a.get(k), b.get(k)) for k in a.keys() | b.keys() if a.get(k) != b.get(k)}
+
+
 @pytest.mark.parametrize(
     "case",
     [
@@ -375,7 +388,29 @@ def test_command_line_gives_the_same_aggregate_bit_for_bit(client, tmp_path, cas
         (tmp_path / cmd["recipe_file"]).write_bytes(toml.content)
         argv = [str(tmp_path / a) if a == cmd["recipe_file"] else a for a in argv]
     assert cli.main([*argv[1:], "-q", "-o", str(tmp_path / "cli.npz")]) == 0
-    _same(studio_agg, ff.read(tmp_path / "cli.npz"))
+    cli_agg = ff.read(tmp_path / "cli.npz")
+    _same(studio_agg, cli_agg)
+    _same_measures(studio_agg.measures, cli_agg.measures)
+
+
+def test_measures_over_the_websocket_are_the_command_lines(client, studio, tmp_path):
+    """A mesh (fast measures read its fitting grid) and a built-in shape (exact distance):
+    the measures the page shows are what ``fiberfill fill`` prints, digit for digit."""
+    r = client.post("/api/upload?name=bunny.off", content=mesh_path(
+        "stanford-bunny-closed-3k.off").read_bytes(), headers=ORIGIN)  # fmt: skip
+    for case in (settings(shape=r.json()["shape"], scale_to=50, resolution=48), settings()):
+        with client.websocket_connect("/ws", headers=ORIGIN) as ws:
+            ws.send_text(json.dumps({"type": "fill", "id": 1, "settings": case}))
+            while (msg := ws.receive()).get("bytes") or json.loads(msg["text"])["type"] != \
+                    "measures":  # fmt: skip
+                pass
+        shown = json.loads(msg["text"])["measures"]
+        argv = shlex.split(post(client, "/api/command", {"settings": case}).json()["command"])
+        if argv[2] == "bunny.off":
+            argv[2] = str(mesh_path("stanford-bunny-closed-3k.off"))
+        out = tmp_path / "cli.npz"
+        assert cli.main([*argv[1:], "-q", "-o", str(out)]) == 0
+        _same_measures(shown, ff.read(out).measures)
 
 
 def test_recipe_toml_loads_back_to_the_same_aggregate(client, tmp_path):

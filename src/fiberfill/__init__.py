@@ -47,6 +47,7 @@ from .shapes import (
     shape_from_spec,
 )
 from .sizes import Sizes
+from .staged import fill_staged
 
 __version__ = "0.1.0"
 
@@ -78,6 +79,7 @@ __all__ = [
     "count_for",
     "crimped_fibers",
     "fill",
+    "fill_staged",
     "fit_measures",
     "load_density_volume",
     "load_mesh",

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextvars
 import logging
 import time
 
@@ -11,9 +12,13 @@ import numpy as np
 from .beyond.count import fill_fraction_note, fraction_tolerance
 from .measure import fit_measures
 
-__all__ = ["fill_measures", "fill_params"]
+__all__ = ["LATER", "fill_measures", "fill_params"]
 
 log = logging.getLogger("fiberfill.pipeline")
+
+#: Set by ``staged.fill_staged``: a list that takes the fill's fit measures as a callable
+#: instead of their values, so that they can be read after the fibers are shown.
+LATER: contextvars.ContextVar[list | None] = contextvars.ContextVar("fiberfill_later", default=None)
 
 
 def fill_measures(shape, fibers, grid, volume, kinds, result, t1, contact, gen, *,
@@ -57,10 +62,19 @@ def fill_measures(shape, fibers, grid, volume, kinds, result, t1, contact, gen, 
     if density is not None:
         out["density_target"] = float(density)
     if measures != "none":
-        t_m = time.perf_counter()
-        out.update(fit_measures(shape, fibers.points, fibers.counts, fibers.lengths, rng=gen,
-                                level=measures, grid=grid))  # fmt: skip
-        out["measure_seconds"] = time.perf_counter() - t_m
+
+        def measure() -> dict:  # the same generator, in the same state, now or later
+            t_m = time.perf_counter()
+            got = fit_measures(shape, fibers.points, fibers.counts, fibers.lengths, rng=gen,
+                               level=measures, grid=grid)  # fmt: skip
+            got["measure_seconds"] = time.perf_counter() - t_m
+            return got
+
+        later = LATER.get()
+        if later is None:
+            out.update(measure())
+        else:
+            later.append(measure)
     return out
 
 

@@ -147,8 +147,8 @@ class HttpRoutes:
             if suffix in ff_io.TUBE_SUFFIXES:  # the tube mesh's memory, before the fill
                 workflow.check_tube_cost(req["args"], req["kwargs"]["kinds"])
             async with self._http_job():
-                agg, shape, grid = await self._run(self.fills, self.aggregate, req)
-                await self._run(self.measurer, self.measures, req, agg, shape, grid)
+                agg, shape, _, measure = await self._run(self.fills, self.aggregate, req)
+                await self._run(self.measurer, measure)
                 opts = lib.export_options(suffix, req["args"], shape)
                 folder = Path(tempfile.mkdtemp(prefix="export-", dir=self.folder))
                 stem = f"fiberfill-{Path(req['spec']).stem.replace('builtin:', '')}"
@@ -255,7 +255,7 @@ class HttpRoutes:
                 raise FiberfillError(msg) from None
             if not all(np.isfinite(camera.origin + camera.target + camera.up + (camera.fov,))):
                 raise FiberfillError("camera values must be finite numbers")
-            agg, shape, _ = await self._run(self.fills, self.aggregate, req)
+            agg, *_ = await self._run(self.fills, self.aggregate, req)
             self.rendering = True
             try:
                 png = await self._run(self.renders, _render_png, agg, camera, spp,

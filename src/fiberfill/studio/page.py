@@ -83,18 +83,17 @@ class Page:
 
     def job(self, fill_id, req, progress):
         """The fill and its geometry message, in the fill worker (None when superseded)."""
-        agg, shape, grid = self.studio.aggregate(req, progress)
+        agg, shape, grid, measure = self.studio.aggregate(req, progress)
         if self.latest != fill_id:
             return None
-        return agg, shape, grid, self.studio.geometry(fill_id, req, agg, shape, grid)
+        return agg, measure, self.studio.geometry(fill_id, req, agg, shape, grid)
 
-    async def measure(self, fill_id, req, agg, shape, grid) -> None:
+    async def measure(self, fill_id, measure) -> None:
         """Measures after the redraw, in their own worker; a newer fill drops them."""
         await asyncio.sleep(0)
         if self.latest != fill_id:
             return
-        measures = await self.loop.run_in_executor(self.studio.measurer, self.studio.measures,
-                                                   req, agg, shape, grid)  # fmt: skip
+        measures = await self.loop.run_in_executor(self.studio.measurer, measure)
         if self.latest == fill_id:
             await self.ws.send_json({"type": "measures", "id": fill_id,
                                      "measures": json_safe(measures)})  # fmt: skip
@@ -146,6 +145,6 @@ class Page:
                                                self.progress_of(fill_id))  # fmt: skip
         if done is None or self.latest != fill_id:
             return  # superseded while it ran: never shown late
-        agg, shape, grid, data = done
+        _, measure, data = done
         await self.ws.send_bytes(data)
-        self.measuring = asyncio.ensure_future(self.measure(fill_id, req, agg, shape, grid))
+        self.measuring = asyncio.ensure_future(self.measure(fill_id, measure))

@@ -16,7 +16,6 @@ import shutil
 import struct
 import tempfile
 import threading
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -110,7 +109,7 @@ class Studio(HttpRoutes):
         self.uploads: _LRU = _LRU(8)  # token -> (path, name)
         self.shapes: _LRU = _LRU(4)
         self.grids: _LRU = _LRU(4)
-        self.results: _LRU = _LRU(4)  # settings key -> (aggregate, shape)
+        self.results: _LRU = _LRU(4)  # settings key -> (aggregate, shape, grid, measure)
         self.lock = threading.Lock()  # one fill at a time: each uses every core
         self.fills = ThreadPoolExecutor(1, thread_name_prefix="studio-fill")
         self.renders = ThreadPoolExecutor(1, thread_name_prefix="studio-render")
@@ -188,22 +187,24 @@ class Studio(HttpRoutes):
         return self.shapes.get((spec, scale_to), lambda: shape_from_spec(spec, scale_to=scale_to))
 
     def _grid(self, shape, spec, kwargs, progress):
-        """The grid ``fill`` would build for these settings, built once per studio."""
-        from ..sdf import sdf_grid
+        """The grid ``fill`` would build for these settings (``pipeline.shape_grid``, the
+        fill's own, padded for the longest fiber), built once per studio."""
+        from ..pipeline import shape_grid
 
-        longest = max(k.length.max for k in lib.fill_kinds(kwargs))
+        kinds = lib.fill_kinds(kwargs)
+        longest = max(k.length.max for k in kinds)  # only the cache key: shape_grid pads
         bounds = tuple(np.asarray(shape.bounds, float).ravel().tolist())  # repr: 2 ms a fill
         key = (spec, bounds, kwargs["resolution"], kwargs["sdf_method"], longest)
         return self.grids.get(
             key,
-            lambda: sdf_grid(
+            lambda: shape_grid(
                 shape,
+                kinds,
                 resolution=kwargs["resolution"],
-                method=kwargs["sdf_method"],
-                cache=kwargs["sdf_cache"],
-                max_fiber_length=longest,
-                progress=lambda f: progress("grid", f),
-            ),
+                sdf_method=kwargs["sdf_method"],
+                sdf_cache=kwargs["sdf_cache"],
+                progress=progress,
+            ),  # fmt: skip
         )
 
     def _check_size(self, req, shape, grid):
@@ -222,8 +223,11 @@ class Studio(HttpRoutes):
             )
 
     def aggregate(self, req, progress=lambda stage, f: None):
-        """Fill for a checked request (cached per settings); returns (aggregate, shape, grid)."""
-        from ..pipeline import fill
+        """Fill for a checked request (cached per settings): (aggregate, shape, grid,
+        measure). The fill is ``fill_staged``, the command line's fill with its fit
+        measures left for ``measure()`` (in the measure worker, after the fibers are sent):
+        exactly the measures ``fiberfill fill`` prints for the same settings."""
+        from ..staged import fill_staged
 
         found = self.results.get(req["key"])
         if found is not None:
@@ -232,23 +236,8 @@ class Studio(HttpRoutes):
             shape = self._shape(req["spec"], req["args"].scale_to)
             grid = self._grid(shape, req["spec"], req["kwargs"], progress)
             self._check_size(req, shape, grid)
-            kwargs = req["kwargs"] | {"measures": "none"}  # measured beside, in measures()
-            agg = fill(shape, **kwargs, grid=grid, progress=progress)
-        return self.results.get(req["key"], lambda: (agg, shape, grid))
-
-    def measures(self, req, agg, shape, grid) -> dict:
-        """The measures of SPEC §7 at the command line's default level (``fast``: exact
-        where cheap, by the fill's ``grid`` where not), added to the aggregate's own."""
-        from ..measure import fit_measures
-
-        if "vertex_containment" not in agg.measures:
-            t0 = time.perf_counter()
-            rng = np.random.default_rng(agg.params["seed"])
-            extra = fit_measures(shape, agg.points, agg.counts, agg.lengths, level="fast",
-                                 grid=grid, rng=rng)  # fmt: skip
-            extra["measure_seconds"] = time.perf_counter() - t0
-            agg.measures.update(extra)
-        return agg.measures
+            agg, measure = fill_staged(shape, **req["kwargs"], grid=grid, progress=progress)
+        return self.results.get(req["key"], lambda: (agg, shape, grid, measure))
 
     # ---- wire format -----------------------------------------------------------------
 
