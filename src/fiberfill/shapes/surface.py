@@ -3,7 +3,9 @@ oriented point cloud (the paper's own input, its nearest-vertex distance)."""
 
 from __future__ import annotations
 
+import atexit
 import hashlib
+import weakref
 
 import numpy as np
 
@@ -15,6 +17,19 @@ from .base import Shape, _scaled_about_centre, check_extent
 #: chunks of this many points each wait is a few milliseconds. Each point's answer is its
 #: own, so the chunking changes no result.
 IGL_CHUNK = 4096
+
+#: Meshes holding libigl's trees. Trees still alive when the interpreter tears down igl's
+#: module make nanobind print "leaked instances" lines (a studio stopped by Ctrl-C held
+#: its meshes to the end): they are dropped at exit, before that teardown.
+_WITH_TREES: weakref.WeakSet = weakref.WeakSet()
+
+
+@atexit.register
+def release_trees() -> None:
+    """Drop every mesh's libigl trees (rebuilt if a mesh is asked for a distance again)."""
+    for mesh in list(_WITH_TREES):
+        mesh._tree_cache = None
+    _WITH_TREES.clear()
 
 
 class Mesh(Shape):
@@ -122,6 +137,7 @@ class Mesh(Shape):
             bvh = igl.FastWindingNumberBVH()
             bvh.init(self.vertices, self.faces)
             self._tree_cache = (tree, bvh)
+            _WITH_TREES.add(self)
         return self._tree_cache
 
     def digest(self) -> str:

@@ -128,6 +128,8 @@ class Studio(HttpRoutes):
         self.fills.shutdown(wait=False, cancel_futures=True)
         self.renders.shutdown(wait=False, cancel_futures=True)
         self.measurer.shutdown(wait=False, cancel_futures=True)
+        for cache in (self.results, self.grids, self.shapes, self.uploads):
+            cache.clear()  # the meshes (and their libigl trees) go now, not at teardown
         shutil.rmtree(self.folder, ignore_errors=True)
 
     # ---- settings -> aggregate -------------------------------------------------------
