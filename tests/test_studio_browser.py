@@ -1,7 +1,6 @@
 """fiberfill studio in a real browser: Playwright driving Debian's chromium."""
 
 import io
-import json
 import re
 import signal
 import subprocess
@@ -106,7 +105,7 @@ def test_canvas_shows_fibers_and_ghost(page):
     img = canvas_pixels(page)
     dark = (img.sum(axis=2) < 450).mean()  # fiber pixels (grey-brown), not white or ghost
     assert 0.02 < dark < 0.6, dark
-    page.uncheck("#ghost")
+    page.get_by_label("ghost", exact=True).uncheck()
     page.wait_for_timeout(300)
     no_ghost = canvas_pixels(page)
 
@@ -120,14 +119,14 @@ def test_changing_count_and_crimp_redraws_and_remeasures(page):
     first = page.evaluate("window.studio.drawn")
     m0 = measures(page, lambda m: m["fibers"] == 2048)
     before = canvas_pixels(page)
-    page.fill("#opt-count", "400")
+    page.get_by_label("-n/--count").fill("400")
     d = drawn(page, lambda d: d["fibers"] == 400)
     assert d["checksum"] != first["checksum"] and "--count 400" in d["command"]
     m1 = measures(page, lambda m: m["fibers"] == 400)
     assert m1["volume_fraction"] < m0["volume_fraction"] / 4
     after = canvas_pixels(page)
     assert (before.sum(axis=2) < 450).mean() > 2 * (after.sum(axis=2) < 450).mean()
-    page.select_option("#opt-crimp", "t1a")  # straight fibers
+    page.get_by_label("--crimp").select_option("t1a")  # straight fibers
     d2 = drawn(page, lambda x: "--crimp t1a" in x["command"])
     assert d2["fibers"] == 400 and d2["checksum"] != d["checksum"]
     m2 = measures(page, lambda m: m["fibers"] == 400 and m != m1)
@@ -142,7 +141,7 @@ def test_a_new_fill_redraws_only_the_fibers_layer(page):
     page.wait_for_function("window.studio.ghost !== null")
     page.wait_for_timeout(300)
     before = page.evaluate("[window.studio.draws, window.studio.allocations]")
-    page.fill("#opt-seed", "12")
+    page.get_by_label("--seed").fill("12")
     drawn(page, lambda d: d["seed"] == 12)
     draws, allocations = page.evaluate("[window.studio.draws, window.studio.allocations]")
     assert draws["flat"] == before[0]["flat"] + 1 and draws["gl"] == before[0]["gl"]
@@ -175,7 +174,7 @@ def test_webgl_lines_and_the_pages_own_lines_agree(page, browser, server):
 
     assert near(own, gl) > 0.9 and near(gl, own) > 0.9, (near(own, gl), near(gl, own))
     allocations = pg.evaluate("window.studio.allocations.lines")
-    pg.fill("#opt-seed", "12")
+    pg.get_by_label("--seed").fill("12")
     drawn(pg, lambda d: d["seed"] == 12)
     assert pg.evaluate("window.studio.allocations.lines") == allocations
     assert pg.evaluate("window.studio.latencies.at(-1).mode") == "webgl"
@@ -185,7 +184,7 @@ def test_webgl_lines_and_the_pages_own_lines_agree(page, browser, server):
 def test_export_obj_and_npz(page, tmp_path):
     d = page.evaluate("window.studio.drawn")
     for suffix in (".npz", ".obj"):
-        page.select_option("#format", suffix)
+        page.get_by_label("format", exact=True).select_option(suffix)
         with page.expect_download() as dl:
             page.click("#export")
         path = tmp_path / dl.value.suggested_filename
@@ -207,7 +206,7 @@ def test_load_a_recipe_file(page, tmp_path):
         'length = 8.0\ncolor = [0.8, 0.1, 0.1]\n\n[[kind]]\nname = "blue"\nproportion = 1\n'
         'crimp = "t1a"\nlength = [4.0, 12.0]\ncolor = [0.1, 0.1, 0.8]\n'
     )
-    page.set_input_files("#load-recipe", str(recipe))
+    page.get_by_label("load recipe .toml").set_input_files(str(recipe))
     d = drawn(page, lambda x: "--recipe studio-mixture-" in x["command"])
     assert d["fibers"] == 2048
     assert page.locator("#mixture .kind").count() == 2
@@ -224,8 +223,8 @@ def test_load_a_recipe_file(page, tmp_path):
 
 
 def test_reloading_the_shared_url_gives_the_same_aggregate(page, browser):
-    page.fill("#opt-count", "777")
-    page.fill("#opt-length", "6 14")
+    page.get_by_label("-n/--count").fill("777")
+    page.get_by_label("--length").fill("6 14")
     page.click("#new-seed")
     d = drawn(page, lambda x: x["fibers"] == 777 and "--length 6 14" in x["command"])
     url = page.url
@@ -238,13 +237,13 @@ def test_reloading_the_shared_url_gives_the_same_aggregate(page, browser):
 
 
 def test_bad_value_shows_the_one_line_message(page):
-    page.fill("#opt-count", "12abc")
+    page.get_by_label("-n/--count").fill("12abc")
     page.wait_for_selector("#error:not([hidden])")
     text = page.inner_text("#error")
     assert text == "fiberfill: error: argument -n/--count: '12abc' is not a whole number"
-    page.fill("#opt-count", "300000")
+    page.get_by_label("-n/--count").fill("300000")
     page.wait_for_function("document.getElementById('error').textContent.includes('at most')")
-    page.fill("#opt-count", "100")
+    page.get_by_label("-n/--count").fill("100")
     drawn(page, lambda x: x["fibers"] == 100)
     assert page.locator("#error").is_hidden()
 
@@ -275,10 +274,10 @@ def test_a_foreign_page_cannot_use_the_studio(browser, server):
 
 def test_render_button_shows_a_mitsuba_image(page):
     pytest.importorskip("mitsuba", reason="mitsuba is not installed")
-    page.fill("#opt-count", "300")
+    page.get_by_label("-n/--count").fill("300")
     drawn(page, lambda x: x["fibers"] == 300)
-    page.fill("#samples", "4")
-    page.click("#render")
+    page.get_by_label("samples").fill("4")
+    page.get_by_role("button", name="render view").click()
     done = "document.getElementById('render-status').textContent"
     page.wait_for_function(f"{done}.startsWith('rendered') || {done}.includes('error')",
                            timeout=60_000)  # fmt: skip
@@ -286,16 +285,23 @@ def test_render_button_shows_a_mitsuba_image(page):
     size = page.evaluate("[document.getElementById('render-img').naturalWidth, "
                          "document.getElementById('render-img').naturalHeight]")  # fmt: skip
     assert size[0] == 640 and size[1] > 100
-    json.dumps(size)
+    # The image shows over the view, inside the window: where the person is looking.
+    img, view = page.locator("#render-img").bounding_box(), page.locator("#view").bounding_box()
+    assert view["x"] <= img["x"] and img["x"] + img["width"] <= view["x"] + view["width"] + 1
+    assert view["y"] <= img["y"] and img["y"] + img["height"] <= 760
+    page.get_by_role("button", name="close").click()
+    assert page.locator("#render-view").is_hidden()
 
 
 def test_colour_by_depth_and_misfit(page):
-    page.select_option("#colour", "depth")
+    page.get_by_label("colour by").select_option("depth")
     page.wait_for_timeout(300)
     img = canvas_pixels(page)
     green = ((img[..., 1] - img[..., 2] > 40) & (img[..., 1] > 120)).mean()  # the ramp's greens
     assert green > 0.01, green
-    page.select_option("#colour", "misfit")  # every fiber fits: all light grey, no red
+    page.get_by_label("colour by").select_option(
+        "misfit"
+    )  # every fiber fits: all light grey, no red
     page.wait_for_timeout(300)
     img = canvas_pixels(page)
     assert ((img[..., 0] - img[..., 1]) > 80).mean() < 0.001
@@ -305,9 +311,78 @@ def test_upload_a_mesh_and_fill_it(page):
     from conftest import mesh_path
 
     mesh = mesh_path("stanford-bunny-closed-3k.off")
-    page.fill("#opt-resolution", "64")
+    page.get_by_label("--resolution").fill("64")
     drawn(page, lambda x: "--resolution 64" in x["command"])
-    page.set_input_files("#upload", str(mesh))
+    page.get_by_label("upload mesh").set_input_files(str(mesh))
     d = drawn(page, lambda x: x["command"].startswith(f"fiberfill fill {mesh.name}"))
     assert "--scale-to 50" in d["command"] and d["fibers"] == 2048
     page.wait_for_function("window.studio.ghost && window.studio.ghost.triangles === 6966")
+
+
+def test_every_control_is_labelled_and_axe_finds_nothing_serious(page):
+    """Every control has a label tied to it (for= or nesting, or an aria-label), and an
+    axe-core scan of the page, with a recipe's kinds in the editor, reports no serious or
+    critical violation."""
+    axe = pytest.importorskip(
+        "axe_playwright_python.sync_playwright", reason="no axe-playwright-python"
+    )
+    page.get_by_label("--recipe").select_option("house-dust")
+    drawn(page, lambda d: "--recipe house-dust" in d["command"])
+    unnamed = page.evaluate("""[...document.querySelectorAll('input, select, textarea')]
+        .filter((e) => !e.labels.length && !e.getAttribute('aria-label')).map((e) => e.id)""")
+    assert unnamed == []
+    found = axe.Axe().run(page).response["violations"]
+    bad = [(v["id"], [n["target"] for n in v["nodes"]]) for v in found
+           if v["impact"] in ("serious", "critical")]  # fmt: skip
+    assert bad == []
+
+
+def test_labels_focus_their_controls_and_the_keyboard_reaches_every_one(page):
+    page.click('label[for="opt-count"]')
+    assert page.evaluate("document.activeElement.id") == "opt-count"
+    reached = set()
+    page.locator("#shape").focus()
+    for _ in range(120):
+        page.keyboard.press("Tab")
+        reached.add(page.evaluate("document.activeElement.id || document.activeElement.tagName"))
+    wanted = ["upload", "opt-count", "count-slider", "opt-seed", "new-seed", "opt-recipe"]
+    wanted += ["load-recipe", "canvas", "ghost", "colour", "format", "render", "samples"]
+    for control in wanted:
+        assert control in reached, control
+    # The focused view answers the keyboard: shift+arrow orbits, and the view redraws.
+    page.locator("#canvas").focus()
+    before = page.evaluate("window.studio.draws.flat")
+    page.keyboard.press("Shift+ArrowLeft")
+    page.wait_for_function(f"window.studio.draws.flat > {before}")
+
+
+def test_the_count_slider_stops_where_a_person_aims_and_the_box_takes_any_count(page):
+    slider = page.get_by_label("fiber count, in steps")
+    box = slider.bounding_box()
+    counts = []
+    for at in (0.25, 0.5):
+        page.mouse.click(box["x"] + at * box["width"], box["y"] + box["height"] / 2)
+        counts.append(int(page.get_by_label("-n/--count").input_value()))
+    assert 70 <= counts[0] <= 200 and 700 <= counts[1] <= 2000, counts
+    drawn(page, lambda d: d["fibers"] == counts[1])
+    slider.press("ArrowRight")  # one stop up: 1000 -> 1500, 1500 -> 2000
+    up = int(page.get_by_label("-n/--count").input_value())
+    assert counts[1] < up <= 2 * counts[1]
+    page.get_by_label("-n/--count").fill("2047")
+    drawn(page, lambda d: d["fibers"] == 2047)
+    assert slider.get_attribute("aria-valuetext") == "2047 fibers"
+
+
+def test_a_headless_screenshot_with_wait_frame_shows_the_fibers(server, tmp_path):
+    """docs/studio.md's recipe: ``?wait=frame`` holds the load event until the first fibers
+    are drawn, so chromium's own --screenshot captures them."""
+    from PIL import Image
+
+    png = tmp_path / "shot.png"
+    subprocess.run([str(CHROMIUM), *ARGS, "--hide-scrollbars", "--window-size=1200,760",
+                    f"--screenshot={png}", server + "?wait=frame&count=2048&seed=3"],
+                   capture_output=True, timeout=120, check=True)  # fmt: skip
+    img = np.asarray(Image.open(png).convert("RGB"), np.int16)
+    assert img.shape == (760, 1200, 3)
+    view = img[80:700, 330:900]  # the view, between the panel and the measures
+    assert (view.sum(axis=2) < 450).mean() > 0.02

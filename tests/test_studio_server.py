@@ -255,17 +255,32 @@ def test_render_size_beyond_the_limit_is_refused(client):
     assert r.status_code == 400 and "at most" in r.json()["error"]
 
 
-def test_render_takes_the_clis_looks(client):
-    """The render button renders in the CLI's looks (the studio look by default), not a
-    scene of its own; the schema lists them."""
-    assert client.get("/api/schema").json()["looks"][0] == "studio"
+def test_render_is_fiberfill_renders_default(client, tmp_path):
+    """The render button, no look or samples given, renders as ``fiberfill render`` does by
+    default (its look, the look's samples, the library's one scene builder): the same
+    pixels for the same aggregate and camera."""
+    assert client.get("/api/schema").json()["render"]["look"] == ff.settings.default(
+        "look", "render"
+    )
     cam = {"origin": [0, 0, 100], "target": [0, 0, 0], "up": [0, 1, 0], "fov": 30}
     body = {"settings": settings(count=16), "camera": cam, "width": 32, "height": 24}
     bad = post(client, "/api/render", body | {"look": "bogus"})
     assert bad.status_code == 400 and "the studio renders studio, floor, macro, flat" in bad.text
     pytest.importorskip("mitsuba")
-    ok = post(client, "/api/render", body | {"look": "floor", "samples": 2})
+    ok = post(client, "/api/render", body)
     assert ok.status_code == 200 and ok.content[:4] == b"\x89PNG"
+    npz = tmp_path / "a.npz"
+    npz.write_bytes(post(client, "/api/export", body | {"format": ".npz"}).content)
+    png = tmp_path / "cli.png"
+    argv = ["render", str(npz), "-o", str(png), "--width", "32", "--height", "24", "-q",
+            "--camera", "0", "0", "100", "--target", "0", "0", "0", "--fov", "30"]  # fmt: skip
+    assert cli.main(argv) == 0
+    from PIL import Image
+
+    studio_img = np.asarray(Image.open(io.BytesIO(ok.content)).convert("RGB"), np.int16)
+    cli_img = np.asarray(Image.open(png).convert("RGB"), np.int16)
+    assert studio_img.shape == cli_img.shape and studio_img.std() > 1
+    assert np.abs(studio_img - cli_img).max() <= 1
 
 
 # ---- the panel comes from the parser ------------------------------------------------

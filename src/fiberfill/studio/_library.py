@@ -104,7 +104,7 @@ def schema() -> dict:
     from .. import io
     from ..beyond.mixture import recipe_names
     from ..crimp import PRESETS
-    from ..render.looks import LOOKS
+    from ..render import LOOKS, look
     from ..shapes import BUILTINS
 
     return {
@@ -116,7 +116,12 @@ def schema() -> dict:
         "recipes": {n: _recipe_table(n) for n in recipe_names()},
         "builtins": sorted(BUILTINS),
         "formats": dict(io.FORMATS),
-        "looks": list(LOOKS),  # the render's looks, the CLI's default first
+        "looks": list(LOOKS),
+        # fiberfill render's defaults: its look, and each look's samples
+        "render": {
+            "look": settings.default("look", "render"),
+            "samples": {n: look(n).samples for n in LOOKS},
+        },  # fmt: skip
         "limits": LIMITS,
     }
 

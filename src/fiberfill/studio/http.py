@@ -33,6 +33,21 @@ STATIC = Path(__file__).parent / "static"
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb")
 
 
+#: How long ``?wait=frame``'s image waits for the first frame before it gives up.
+FRAME_WAIT_SECONDS = 120
+#: A 1x1 transparent GIF: the answer to that image.
+_PIXEL = bytes.fromhex(
+    "47494638396101000100800000000000ffffff21f90401000000002c000000000100010000020144003b"
+)
+
+
+def _frame_token(value) -> str:
+    if not (isinstance(value, str) and 16 <= len(value) <= 64 and value.isalnum()
+            and all(c in "0123456789abcdef" for c in value)):  # fmt: skip
+        raise FiberfillError(f"frame token {str(value)[:80]!r} is not 16 to 64 hex digits")
+    return value
+
+
 def _error_json(message: str, status: int = 400) -> JSONResponse:
     return JSONResponse({"error": f"fiberfill: error: {message}"}, status_code=status)
 
@@ -64,6 +79,28 @@ class HttpRoutes:
         except FiberfillError as exc:
             return _refused(exc)
         return Response(data, media_type="application/octet-stream")
+
+    async def api_frame_wait(self, request: Request):
+        """``?wait=frame``: the page adds an image of this URL before its load event, and
+        the answer comes once the page says its first frame is drawn (``api_frame_drawn``),
+        so the load event, and ``chromium --headless --screenshot``, wait for the fibers."""
+        try:
+            event = self.frame_waits.get(_frame_token(request.query_params.get("token")),
+                                         asyncio.Event)  # fmt: skip
+        except FiberfillError as exc:
+            return _refused(exc)
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(event.wait(), FRAME_WAIT_SECONDS)
+        return Response(_PIXEL, media_type="image/gif", headers={"cache-control": "no-store"})
+
+    async def api_frame_drawn(self, request: Request):
+        """The page's first frame is drawn: the image of ``api_frame_wait`` loads."""
+        try:
+            token = _frame_token((await self._json(request)).get("token"))
+        except FiberfillError as exc:
+            return _refused(exc)
+        self.frame_waits.get(token, asyncio.Event).set()  # the image may ask after this
+        return Response(status_code=204)
 
     async def _json(self, request: Request) -> dict:
         """The body as a JSON object, its size checked as it is read (413 beyond the
@@ -222,24 +259,26 @@ class HttpRoutes:
 
     async def api_render(self, request: Request):
         """Mitsuba's render of the current view: ``{settings, camera, width, height, samples}``."""
-        from ..render.camera import Camera
-        from ..render.looks import LOOKS
+        from .. import settings
+        from ..render import LOOKS, Camera, look
 
         if self.rendering:
             return _error_json("a render is running; wait for it to finish", 429)
         try:
             data = await self._json(request)
             req = self.request(data.get("settings"))
-            w, h, spp = (_whole(data.get(k, d), k) for k, d in
-                         (("width", 640), ("height", 480), ("samples", 32)))  # fmt: skip
+            name = data.get("look") or settings.default("look", "render")
+            if name not in LOOKS:
+                raise FiberfillError(f"look is {name!r}; the studio renders {', '.join(LOOKS)}")
+            # Empty samples: the look's own, as fiberfill render takes them.
+            samples = data.get("samples") or look(name).samples
+            w, h, spp = (_whole(data.get(k) or d, k) for k, d in
+                         (("width", 640), ("height", 480), ("samples", samples)))  # fmt: skip
             if w * h > lib.LIMITS["render_pixels"] or spp > lib.LIMITS["render_samples"]:
                 raise FiberfillError(
                     f"render of {w}x{h} at {spp} samples; the studio renders at most "
                     f"{lib.LIMITS['render_pixels']} pixels at {lib.LIMITS['render_samples']}"
                 )
-            look = data.get("look") or "studio"
-            if look not in LOOKS:
-                raise FiberfillError(f"look is {look!r}; the studio renders {', '.join(LOOKS)}")
             cam = data.get("camera") or {}
             try:
                 camera = Camera(
@@ -259,7 +298,7 @@ class HttpRoutes:
             self.rendering = True
             try:
                 png = await self._run(self.renders, _render_png, agg, camera, spp,
-                                      bool(data.get("ghost")), look)  # fmt: skip
+                                      bool(data.get("ghost")), name)  # fmt: skip
             finally:
                 self.rendering = False
         except FiberfillError as exc:
@@ -277,12 +316,13 @@ def _whole(value, what) -> int:
     return out
 
 
-def _render_png(agg, camera, samples, ghost, look="studio") -> bytes:
-    """The view rendered in a look (``render.look_render``, as ``fiberfill render``)."""
+def _render_png(agg, camera, samples, ghost, look) -> bytes:
+    """The view rendered in a look by the library's render entry point
+    (``render.render_look``, the scene builder ``fiberfill render`` uses)."""
     from PIL import Image
 
     from ..io.mitsuba import ghost_mesh
-    from ..render.look_render import render_look
+    from ..render import render_look
 
     ghost = ghost and ghost_mesh(agg) is not None  # built-in shapes have no mesh to show
     result = render_look(agg, look, camera=camera, samples=samples, ghost=ghost)

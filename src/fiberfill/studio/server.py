@@ -109,6 +109,7 @@ class Studio(HttpRoutes):
         self.uploads: _LRU = _LRU(8)  # token -> (path, name)
         self.shapes: _LRU = _LRU(4)
         self.grids: _LRU = _LRU(4)
+        self.frame_waits: _LRU = _LRU(lib.LIMITS["clients"])  # ?wait=frame: token -> Event
         self.results: _LRU = _LRU(4)  # settings key -> (aggregate, shape, grid, measure)
         self.lock = threading.Lock()  # one fill at a time: each uses every core
         self.fills = ThreadPoolExecutor(1, thread_name_prefix="studio-fill")
@@ -328,6 +329,8 @@ class Studio(HttpRoutes):
             Route("/api/recipe-table", self.api_recipe_table, methods=["POST"]),
             Route("/api/upload", self.api_upload, methods=["POST"]),
             Route("/api/render", self.api_render, methods=["POST"]),
+            Route("/api/frame-wait", self.api_frame_wait),
+            Route("/api/frame-drawn", self.api_frame_drawn, methods=["POST"]),
             WebSocketRoute("/ws", self.ws_fill),
             Mount("/static", StaticFiles(directory=STATIC), name="static"),
         ]

@@ -12,6 +12,25 @@ const state = {
 // What tests and benchmarks read: the latest drawn fill and its latency.
 window.studio = { ghost: null, drawn: null, latencies: [], measures: null, errors: [] };
 
+// ?wait=frame holds the load event until the first fibers and the ghost are on screen, so
+// that `chromium --headless --screenshot URL` captures them: the page adds an image that
+// the server answers only once the page tells it (api_frame_wait, api_frame_drawn).
+const frameToken = new URLSearchParams(location.search).get('wait') === 'frame' ? holdLoad() : null;
+function holdLoad() {
+  const token = Array.from(crypto.getRandomValues(new Uint8Array(16)), (b) => b.toString(16).padStart(2, '0')).join('');
+  const img = new Image(); img.alt = ''; img.hidden = true;
+  img.src = '/api/frame-wait?token=' + token;
+  document.body.appendChild(img);
+  return token;
+}
+function releaseLoad() {
+  if (!frameToken || state.loadReleased) return;
+  state.loadReleased = true;
+  Promise.resolve(state.ghostDone).then(() => requestAnimationFrame(() => requestAnimationFrame(() => {
+    fetch('/api/frame-drawn', { method: 'POST', body: JSON.stringify({ token: frameToken }) });
+  })));
+}
+
 // ---------- the view ----------
 // Two layers: a 2D canvas (#flat, white) under the WebGL canvas (#canvas, transparent).
 // With a GPU, WebGL draws everything and #flat stays white. With software WebGL (headless
@@ -38,6 +57,7 @@ const scene = new THREE.Scene();
 const camera = new THREE.PerspectiveCamera(30, 1, 0.1, 10000);
 const controls = new OrbitControls(camera, canvas);
 controls.addEventListener('change', () => draw({ view: true }));
+controls.listenToKeyEvents(canvas);  // the focused view: arrows pan, shift+arrows orbit
 scene.add(new THREE.HemisphereLight(0xffffff, 0x888888, 2.0));
 const sun = new THREE.DirectionalLight(0xffffff, 1.5);
 sun.position.set(1, 2, 3);
@@ -340,7 +360,7 @@ function showGeometry(buffer, t0, tRecv) {
   if (ribbons) { if (fibers === ribbons) { scene.remove(ribbons); fibers = null; } ribbons.geometry.dispose(); ribbons = null; }
   const shapeKey = JSON.stringify([state.settings.shape, state.settings.args.scale_to || '']);
   if (state.framed !== shapeKey) { state.framed = shapeKey; frame(header.bounds); }
-  loadGhost();
+  state.ghostDone = loadGhost();
   $('command').value = header.command + (header.recipe_file ? `\n# ${header.recipe_file}: the "recipe .toml" download` : '');
   const id = header.id, tBuilt = performance.now();
   // Drawn at once, not at the next animation frame: the draw overlaps the wait for it.
@@ -360,6 +380,7 @@ function showGeometry(buffer, t0, tRecv) {
       if (window.studio.latencies.length > 500) window.studio.latencies.shift();
       window.studio.drawn = { id, fibers: F, vertices: V, seed: header.seed, checksum: checksum(points), command: header.command };
       $('latency').textContent = `${F} fibers drawn ${ms.toFixed(0)} ms after the change`;
+      releaseLoad();
     });
   });
 }
@@ -501,6 +522,7 @@ function fieldElement(f) {
   div.className = 'field'; div.dataset.dest = f.dest; div.title = f.help;
   const label = document.createElement('label');
   label.textContent = f.label + (f.metavar ? ' ' + [].concat(f.metavar).join(' ') : '');
+  label.htmlFor = 'opt-' + f.dest;  // a click on the flag focuses its control; readers say it
   div.appendChild(label);
   let input;
   const value = state.settings.args[f.dest];
@@ -521,23 +543,50 @@ function fieldElement(f) {
     input = document.createElement('input'); input.type = 'text';
     input.placeholder = f.default == null ? '(default)' : [].concat(f.default).join(' ');
     input.value = value ?? '';
+    if (f.kind === 'int') input.inputMode = 'numeric';
     div.appendChild(input);
     if (f.dest === 'seed') {
       const b = document.createElement('button'); b.type = 'button'; b.textContent = 'new seed'; b.id = 'new-seed';
       b.onclick = (ev) => { input.value = String(newSeed()); changed(f, input, ev); };
       div.appendChild(b);
     }
-    if (f.dest === 'count') {
-      const r = document.createElement('input'); r.type = 'range'; r.min = 0; r.max = Math.log10(state.schema.limits.fibers); r.step = 0.01;
-      r.value = Math.log10(Number(value) || f.default); r.id = 'count-slider';
-      r.oninput = (ev) => { input.value = String(Math.round(10 ** Number(r.value))); changed(f, input, ev); };
-      div.appendChild(r);
-    }
+    if (f.dest === 'count') countSlider(f, input, div);
   }
   input.name = f.dest; input.id = 'opt-' + f.dest;
+  input.setAttribute('aria-describedby', 'help-' + f.dest);
   input.addEventListener(f.kind === 'flag' || input.tagName === 'SELECT' ? 'change' : 'input', (ev) => changed(f, input, ev));
-  const help = document.createElement('small'); help.textContent = f.help; div.appendChild(help);
+  const help = document.createElement('small'); help.textContent = f.help; help.id = 'help-' + f.dest;
+  div.appendChild(help);
   return div;
+}
+
+// The count slider stops at counts a person asks for: 10, 15, 20, 30, 50, 70 in every
+// decade up to the studio's limit (a quarter of the way is 100, half 1000); the box
+// beside it takes any count. Arrow keys step one stop.
+function countStops(limit) {
+  const out = [];
+  for (let d = 10; d <= limit; d *= 10) for (const m of [1, 1.5, 2, 3, 5, 7]) if (m * d <= limit) out.push(m * d);
+  if (out.at(-1) !== limit) out.push(limit);
+  return out;
+}
+function countSlider(f, input, div) {
+  const stops = countStops(state.schema.limits.fibers);
+  const r = document.createElement('input'); r.type = 'range'; r.id = 'count-slider';
+  r.min = 0; r.max = stops.length - 1; r.step = 1;
+  r.setAttribute('aria-label', 'fiber count, in steps');
+  const nearest = () => {  // the stop nearest the box's count, on a log scale
+    const n = Number(input.value || f.default);
+    if (!(n > 0)) return;
+    let best = 0;
+    for (let i = 0; i < stops.length; i++) if (Math.abs(Math.log(stops[i] / n)) < Math.abs(Math.log(stops[best] / n))) best = i;
+    r.value = best; r.setAttribute('aria-valuetext', `${n} fibers`);
+  };
+  r.oninput = (ev) => { input.value = String(stops[Number(r.value)]); r.setAttribute('aria-valuetext', `${input.value} fibers`); changed(f, input, ev); };
+  input.addEventListener('input', nearest);
+  nearest();
+  const row = document.createElement('div'); row.className = 'count-row';
+  input.replaceWith(row); row.append(input, r);
+  div.appendChild(row);
 }
 
 function changed(f, input, ev) {
@@ -671,9 +720,12 @@ async function download(url, body, fallback) {
 $('export').onclick = () => download('/api/export', { settings: payload(), format: $('format').value }, 'fiberfill' + $('format').value);
 $('recipe').onclick = () => download('/api/recipe', { settings: payload() }, 'studio-recipe.toml');
 $('copy').onclick = () => { navigator.clipboard?.writeText($('command').value.split('\n')[0]); };
+$('render-close').onclick = () => { $('render-view').hidden = true; };
+// The image shows over the view it renders (same camera), where the person is looking.
 $('render').onclick = async () => {
   const w = 640, h = Math.round(640 * canvas.clientHeight / Math.max(canvas.clientWidth, 1));
   const t0 = performance.now();
+  $('render-img').removeAttribute('src'); $('render-view').hidden = false;
   const tick = setInterval(() => { $('render-status').textContent = `rendering… ${((performance.now() - t0) / 1000).toFixed(0)} s`; }, 250);
   $('render-status').textContent = 'rendering…';
   try {
@@ -685,7 +737,7 @@ $('render').onclick = async () => {
     });
     if (!r.ok) { $('render-status').textContent = (await r.json()).error; return; }
     const url = URL.createObjectURL(await r.blob());
-    $('render-img').src = url; $('render-link').href = url; $('render-link').hidden = false;
+    $('render-img').src = url; $('render-link').href = url;
     $('render-status').textContent = `rendered in ${((performance.now() - t0) / 1000).toFixed(1)} s (click to download)`;
   } finally { clearInterval(tick); }
 };
@@ -727,6 +779,9 @@ viewEl.addEventListener('drop', (ev) => { ev.preventDefault(); $('drop').hidden 
   readURL();
   for (const [suffix, what] of Object.entries(state.schema.formats)) $('format').appendChild(new Option(`${suffix}  ${what}`, suffix));
   for (const name of state.schema.looks) $('look').appendChild(new Option(name, name));
+  $('look').value = state.schema.render.look;  // fiberfill render's defaults
+  $('samples').placeholder = `${state.schema.render.samples[$('look').value]}`;
+  $('look').onchange = () => { $('samples').placeholder = `${state.schema.render.samples[$('look').value]}`; };
   buildShapes(); buildPanel(); buildMixture(); markFiberFields();
   resize();
   connect();
