@@ -48,6 +48,7 @@ from .shapes import (
 )
 from .sizes import Sizes
 from .staged import fill_staged
+from .viewer import view
 
 __version__ = "0.1.0"
 
@@ -92,6 +93,7 @@ __all__ = [
     "sdf_grid",
     "shape_from_spec",
     "stats",
+    "view",
     "size_distributions",
     "Sizes",
     "voxelize",

@@ -86,6 +86,20 @@ class Aggregate:
                 parts.append(f"{label} {m[key]:.4g}")
         return f"Aggregate({', '.join(parts)})"
 
+    def _repr_mimebundle_(self, include=None, exclude=None) -> dict:
+        """Jupyter's display: in a kernel with the ``notebook`` extra, the studio's viewer
+        (``fiberfill.view``) beside the summary; elsewhere the summary alone."""
+        text = {"text/plain": repr(self)}
+        try:
+            from IPython import get_ipython
+
+            from .viewer.widget import Viewer
+        except (ImportError, FiberfillError):
+            return text
+        if getattr(get_ipython(), "kernel", None) is None:  # a terminal: no page to draw in
+            return text
+        return Viewer(self)._repr_mimebundle_(include=include, exclude=exclude) | text
+
     @property
     def n_fibers(self) -> int:
         return len(self.counts)

@@ -13,7 +13,6 @@ import hashlib
 import json
 import logging
 import shutil
-import struct
 import tempfile
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -27,6 +26,8 @@ from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket
 
 from .._util import FiberfillError
+from ..viewer import STATIC as VIEWER_STATIC
+from ..viewer.wire import geometry_message, ghost_message
 from . import _library as lib
 from .http import STATIC, HttpRoutes
 from .page import Page
@@ -245,45 +246,11 @@ class Studio(HttpRoutes):
     # ---- wire format -----------------------------------------------------------------
 
     def geometry(self, fill_id, req, agg, shape, grid) -> bytes:
-        """One binary message: a JSON header, then float32/int32 arrays, 4-byte aligned.
-
-        Arrays: points (V, 3) f32, counts (F,) i32, kinds (F,) i32, radii (F,) f32,
-        depth (V,) f32 (signed distance to the surface on the grid; < 0 inside).
-        """
-        sd = grid.sample(agg.points)
-        kinds_meta = [
-            {"name": k["name"], "color": k["color"], "radius": k["radius"]}
-            for k in agg.params["kinds"]
-        ]
-        lo, hi = (np.asarray(b, float).tolist() for b in shape.bounds)
-        header = {
-            "type": "geometry",
-            "id": fill_id,
-            "fibers": int(agg.n_fibers),
-            "vertices": int(len(agg.points)),
-            "kinds": kinds_meta,
-            "bounds": [lo, hi],
-            "seed": agg.params["seed"],
-            "command": req["command"],
-            "recipe_file": req["recipe_file"],
-            "timings": {k: agg.measures.get(k) for k in ("t1", "t2", "I", "fill_seconds")},
-        }
-        text = json.dumps(header).encode()
-        text += b" " * (-(len(text) + 4) % 4)
-        V, F = len(agg.points), agg.n_fibers
-        kinds = agg.kinds if agg.kinds is not None else np.zeros(F, np.int32)
-        # One buffer, each array converted straight into its place, then one copy into the
-        # bytes ASGI asks for (100k fibers are 52 MB).
-        out = np.empty(4 + len(text) + 4 * (3 * V + 3 * F + V), np.uint8)
-        out[:4] = np.frombuffer(struct.pack("<I", len(text)), np.uint8)
-        out[4 : 4 + len(text)] = np.frombuffer(text, np.uint8)
-        at = 4 + len(text)
-        for arr, dtype in ((agg.points, np.float32), (agg.counts, np.int32), (kinds, np.int32),
-                           (agg.radii, np.float32), (sd, np.float32)):  # fmt: skip
-            n = np.size(arr)
-            out[at : at + 4 * n].view(dtype)[:] = np.ravel(arr)
-            at += 4 * n
-        return out.tobytes()
+        """The viewer's geometry message (``wire.geometry_message``); depth on the grid."""
+        return geometry_message(agg, grid.sample(agg.points), shape.bounds, id=fill_id,
+                                command=req["command"], recipe_file=req["recipe_file"],
+                                timings={k: agg.measures.get(k)
+                                         for k in ("t1", "t2", "I", "fill_seconds")})  # fmt: skip
 
     def ghost(self, key: str, scale_to: str = "") -> bytes:
         """The shape as triangles: ``[nv u32][nf u32] vertices f32 (V,3) faces u32 (F,3)``."""
@@ -294,26 +261,7 @@ class Studio(HttpRoutes):
         return self._ghost(spec, size)
 
     def _ghost(self, spec, scale_to):
-        from ..shapes import Mesh
-
-        shape = self._shape(spec, scale_to)
-        if isinstance(shape, Mesh):
-            v, f = shape.vertices, shape.faces
-        elif hasattr(shape, "vertices"):
-            return struct.pack("<II", 0, 0)
-        else:
-            import igl
-
-            lo, hi = (np.asarray(b, float) for b in shape.bounds)
-            pad = 0.05 * (hi - lo).max()
-            n = 48
-            axes = [np.linspace(lo[i] - pad, hi[i] + pad, n) for i in range(3)]
-            gz, gy, gx = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
-            pts = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
-            v, f, _ = igl.marching_cubes(np.asarray(shape.sdf(pts), float), pts, n, n, n, 0.0)
-        v = np.ascontiguousarray(v, np.float32)
-        f = np.ascontiguousarray(f, np.uint32)
-        return struct.pack("<II", len(v), len(f)) + v.tobytes() + f.tobytes()
+        return ghost_message(self._shape(spec, scale_to))
 
     # ---- the app ---------------------------------------------------------------------
 
@@ -333,6 +281,8 @@ class Studio(HttpRoutes):
             Route("/api/frame-drawn", self.api_frame_drawn, methods=["POST"]),
             WebSocketRoute("/ws", self.ws_fill),
             Mount("/static", StaticFiles(directory=STATIC), name="static"),
+            # viewer.js and three.js, shared with the notebook widget (fiberfill.viewer)
+            Mount("/viewer", StaticFiles(directory=VIEWER_STATIC), name="viewer"),
         ]
         return Guard(Starlette(routes=routes), lambda: self.hosts)
 

@@ -1,0 +1,149 @@
+"""``fiberfill.view`` in a notebook: the studio's viewer as an anywidget.
+
+One end-to-end test in real JupyterLab (started on loopback here, driven by Playwright in
+Debian's chromium): a cell fills and views, and the canvas draws the fibers. The others
+check the widget's comm without a browser: what it sends, and only its own aggregate.
+"""
+
+import io
+import json
+import os
+import secrets
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("anywidget", reason="the notebook extra (anywidget) is not installed")
+import fiberfill as ff  # noqa: E402
+
+CHROMIUM = Path("/usr/bin/chromium")
+
+
+def _sent(viewer, message):
+    """What ``viewer`` sends back for the page's ``message``: [(content, buffers)]."""
+    out = []
+    viewer.send = lambda content, buffers=None: out.append((content, buffers or []))
+    viewer._answer(viewer, message, [])
+    return out
+
+
+@pytest.fixture(scope="module")
+def two():
+    a = ff.fill(ff.builtin("sphere"), 50, rng=1, resolution=32, measures="none")
+    b = ff.fill(ff.builtin("box"), 70, rng=2, resolution=32, measures="none")
+    return a, b
+
+
+def test_the_widget_sends_the_studios_messages(two):
+    agg, _ = two
+    v = ff.view(agg, colour="depth")
+    (geometry, ghost) = _sent(v, {"type": "ready", "modules": True})
+    assert set(geometry[0]["modules"]) == {"three", "orbit", "viewer"}
+    assert "export function createViewer" in geometry[0]["modules"]["viewer"]
+    data = bytes(geometry[1][0])
+    head = json.loads(data[4 : 4 + int.from_bytes(data[:4], "little")])
+    assert (head["fibers"], head["vertices"], head["depth"]) == (50, len(agg.points), False)
+    assert len(data) == 4 + int.from_bytes(data[:4], "little") + 4 * (3 * len(agg.points) + 150)
+    nv, nf = np.frombuffer(bytes(ghost[1][0])[:8], np.uint32)
+    assert ghost[0]["type"] == "ghost" and nf > 500  # marching cubes of the sphere
+    # A second widget on the page has viewer.js already: no modules again.
+    assert _sent(ff.view(agg), {"type": "ready", "modules": False})[0][0]["modules"] is None
+    ((depth, (buf,)),) = _sent(v, {"type": "depth"})
+    d = np.frombuffer(bytes(buf), np.float32)
+    assert np.allclose(d, ff.builtin("sphere").sdf(agg.points), atol=1e-4) and d.max() < 0.5
+
+
+def test_a_widget_answers_only_with_its_own_aggregate(two):
+    """Nothing the page sends reaches another widget's aggregate: requests name no widget,
+    file or path, and any key naming one is ignored."""
+    a, b = two
+    va, vb = ff.view(a), ff.view(b)
+    for message in ({"type": "ready", "modules": False, "model_id": vb.model_id},
+                    {"type": "depth", "widget": vb.model_id, "path": "/etc/passwd"}):  # fmt: skip
+        for content, buffers in _sent(va, message):
+            assert "box" not in json.dumps(content)
+            if content["type"] == "geometry":
+                head = bytes(buffers[0])
+                assert json.loads(head[4 : 4 + int.from_bytes(head[:4], "little")])["fibers"] == 50
+            if content["type"] == "depth":
+                assert len(bytes(buffers[0])) == 4 * len(a.points) != 4 * len(b.points)
+    assert _sent(va, {"type": "aggregate", "of": vb.model_id}) == []
+    assert _sent(va, ["not", "an", "object"]) == []
+
+
+def test_bad_arguments_are_one_line(two):
+    with pytest.raises(ff.FiberfillError, match="colour is 'red'; the viewer colours by"):
+        ff.view(two[0], colour="red")
+    with pytest.raises(ff.FiberfillError, match="view takes an Aggregate, not list"):
+        ff.view([1, 2])
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_jupyterlab_cell_views_a_fill_and_the_canvas_draws_fibers(tmp_path):
+    if not CHROMIUM.exists():
+        pytest.skip("Debian's chromium is absent (apt-get install chromium; .ci/run installs it)")
+    pytest.importorskip("jupyterlab", reason="the notebook extra (jupyterlab) is not installed")
+    pytest.importorskip("playwright", reason="the playwright package is not installed")
+    from PIL import Image
+    from playwright.sync_api import sync_playwright
+
+    cell = "import fiberfill as ff\nagg = ff.fill(ff.builtin('blob'), 2048, rng=1)\nff.view(agg)"
+    nb = {"cells": [{"cell_type": "code", "source": cell, "metadata": {}, "outputs": [],
+                     "execution_count": None}],
+          "metadata": {"kernelspec": {"name": "python3", "display_name": "Python 3",
+                                      "language": "python"}},
+          "nbformat": 4, "nbformat_minor": 5}  # fmt: skip
+    (tmp_path / "view.ipynb").write_text(json.dumps(nb))
+    token, port = secrets.token_hex(16), _free_port()
+    home = {k: str(tmp_path / k.lower()) for k in ("JUPYTER_CONFIG_DIR", "JUPYTER_RUNTIME_DIR",
+                                                     "IPYTHONDIR")}  # fmt: skip
+    src = str(Path(ff.__file__).parents[1])  # the kernel imports this fiberfill
+    env = (
+        os.environ | home | {"PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
+    )
+    lab = subprocess.Popen(
+        [sys.executable, "-m", "jupyterlab", "--no-browser", "--ip=127.0.0.1", f"--port={port}",
+         f"--IdentityProvider.token={token}", f"--ServerApp.root_dir={tmp_path}",
+         "--LabApp.news_url=", "--LabServerApp.workspaces_dir=" + str(tmp_path / "ws")],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
+    )  # fmt: skip
+    try:
+        base = f"http://127.0.0.1:{port}"
+        for _ in range(120):
+            try:
+                urllib.request.urlopen(f"{base}/api/status?token={token}", timeout=2)
+                break
+            except OSError:
+                time.sleep(0.5)
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=["--headless",
+                                         "--no-sandbox", "--disable-gpu"])  # fmt: skip
+            page = browser.new_page(viewport={"width": 1280, "height": 900})
+            page.goto(f"{base}/lab/tree/view.ipynb?token={token}")
+            page.locator(".jp-Cell .cm-content").first.click(timeout=120_000)
+            page.keyboard.press("Shift+Enter")
+            view = page.locator("[data-fibers]")
+            view.wait_for(timeout=180_000)
+            assert view.get_attribute("data-fibers") == "2048"
+            page.wait_for_timeout(500)
+            png = page.locator(".ff-view").screenshot()
+            browser.close()
+    finally:
+        lab.terminate()
+        lab.wait(timeout=30)
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), np.int16)
+    below_bar = img[40:]
+    dark = (below_bar.sum(axis=2) < 450).mean()  # fibers, where an empty view is all white
+    assert 0.02 < dark < 0.7, dark
