@@ -14,7 +14,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ORDER = (
     "fit core warm_fill outline command paper baselines scaling fit_params sdf io render contact "
-    "packing flex batch looks alembic materials orientation elastica porespy studio"
+    "packing flex batch looks alembic materials orientation elastica porespy studio notebook"
 ).split()
 
 INTRO = """# fiberfill benchmarks

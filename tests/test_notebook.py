@@ -113,11 +113,12 @@ def test_jupyterlab_cell_views_a_fill_and_the_canvas_draws_fibers(tmp_path):
     env = (
         os.environ | home | {"PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
     )
+    log = (tmp_path / "lab.log").open("w")  # JupyterLab's log (a pipe could fill and stall it)
     lab = subprocess.Popen(
         [sys.executable, "-m", "jupyterlab", "--no-browser", "--ip=127.0.0.1", f"--port={port}",
          f"--IdentityProvider.token={token}", f"--ServerApp.root_dir={tmp_path}",
-         "--LabApp.news_url=", "--LabServerApp.workspaces_dir=" + str(tmp_path / "ws")],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
+         "--LabApp.news_url=", "--allow-root", f"--LabServerApp.workspaces_dir={tmp_path}/ws"],
+        stdout=subprocess.DEVNULL, stderr=log, env=env, cwd=tmp_path,
     )  # fmt: skip
     try:
         base = f"http://127.0.0.1:{port}"
@@ -139,11 +140,29 @@ def test_jupyterlab_cell_views_a_fill_and_the_canvas_draws_fibers(tmp_path):
             assert view.get_attribute("data-fibers") == "2048"
             page.wait_for_timeout(500)
             png = page.locator(".ff-view").screenshot()
+            # Colour by depth: the depth comes over the comm, the fibers turn to the ramp.
+            page.locator(".ff-view select").select_option("depth")
+            page.wait_for_timeout(3000)
+            depth = page.locator(".ff-view").screenshot()
+            # Orbit: a drag on the view turns it.
+            box = page.locator(".ff-gl").bounding_box()
+            page.mouse.move(box["x"] + 300, box["y"] + 200)
+            page.mouse.down()
+            page.mouse.move(box["x"] + 420, box["y"] + 230, steps=5)
+            page.mouse.up()
+            page.wait_for_timeout(500)
+            turned = page.locator(".ff-view").screenshot()
             browser.close()
     finally:
         lab.terminate()
         lab.wait(timeout=30)
+        log.close()
+    (tmp_path / "view.png").write_bytes(png)  # kept by pytest's tmp_path, to look at
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), np.int16)
     below_bar = img[40:]
     dark = (below_bar.sum(axis=2) < 450).mean()  # fibers, where an empty view is all white
     assert 0.02 < dark < 0.7, dark
+    rgb = lambda b: np.asarray(Image.open(io.BytesIO(b)).convert("RGB"), np.int16)[40:]  # noqa: E731
+    d = rgb(depth)
+    assert ((d[..., 1] - d[..., 2] > 40) & (d[..., 1] > 120)).mean() > 0.005  # the ramp's greens
+    assert (np.abs(rgb(turned) - d).sum(axis=2) > 60).mean() > 0.01  # turned

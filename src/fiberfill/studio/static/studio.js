@@ -114,9 +114,10 @@ function connect() {
       state.measures = msg.measures; window.studio.measures = msg.measures; window.studio.measuresId = msg.id; showMeasures();
     } else if (msg.type === 'error') {
       busy(false); showError(msg.message);
+      releaseLoad();  // ?wait=frame: the screenshot shows the message rather than wait
     }
   };
-  ws.onclose = () => { $('status').textContent = 'disconnected: is the studio still running?'; };
+  ws.onclose = () => { $('status').textContent = 'disconnected: is the studio still running?'; releaseLoad(); };
 }
 
 // The indicator shows only for a fill that takes a while: for a quick one it would flash,
