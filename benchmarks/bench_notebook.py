@@ -70,8 +70,8 @@ def main() -> None:
     read = f"import fiberfill as ff\naggs = {{n: ff.read(f'{{n}}.npz') for n in {SIZES!r}}}"
     cells = [read + "\nprint('read', len(aggs))"]
     cells += [f"ff.view(aggs[{n}])" for n in SIZES for _ in range(REPEATS)]
-    nb = {"cells": [{"cell_type": "code", "source": c, "metadata": {}, "outputs": [],
-                     "execution_count": None} for c in cells],
+    nb = {"cells": [{"cell_type": "code", "id": f"c{i}", "source": c, "metadata": {},
+                     "outputs": [], "execution_count": None} for i, c in enumerate(cells)],
           "metadata": {"kernelspec": {"name": "python3", "display_name": "Python 3",
                                       "language": "python"}},
           "nbformat": 4, "nbformat_minor": 5}  # fmt: skip

@@ -91,7 +91,7 @@ def _free_port():
 
 
 @pytest.mark.slow
-def test_jupyterlab_cell_views_a_fill_and_the_canvas_draws_fibers(tmp_path):
+def test_jupyterlab_shows_a_fill_in_the_viewer_and_the_canvas_draws_fibers(tmp_path):
     if not CHROMIUM.exists():
         pytest.skip("Debian's chromium is absent (apt-get install chromium; .ci/run installs it)")
     pytest.importorskip("jupyterlab", reason="the notebook extra (jupyterlab) is not installed")
@@ -99,9 +99,10 @@ def test_jupyterlab_cell_views_a_fill_and_the_canvas_draws_fibers(tmp_path):
     from PIL import Image
     from playwright.sync_api import sync_playwright
 
-    cell = "import fiberfill as ff\nagg = ff.fill(ff.builtin('blob'), 2048, rng=1)\nff.view(agg)"
-    nb = {"cells": [{"cell_type": "code", "source": cell, "metadata": {}, "outputs": [],
-                     "execution_count": None}],
+    # The aggregate as the cell's last line: its own display is the viewer (ff.view's).
+    cell = "import fiberfill as ff\nagg = ff.fill(ff.builtin('blob'), 2048, rng=1)\nagg"
+    nb = {"cells": [{"cell_type": "code", "id": "view", "source": cell, "metadata": {},
+                     "outputs": [], "execution_count": None}],
           "metadata": {"kernelspec": {"name": "python3", "display_name": "Python 3",
                                       "language": "python"}},
           "nbformat": 4, "nbformat_minor": 5}  # fmt: skip

@@ -86,7 +86,7 @@ class Aggregate:
                 parts.append(f"{label} {m[key]:.4g}")
         return f"Aggregate({', '.join(parts)})"
 
-    def _repr_mimebundle_(self, include=None, exclude=None) -> dict:
+    def _repr_mimebundle_(self, include=None, exclude=None):
         """Jupyter's display: in a kernel with the ``notebook`` extra, the studio's viewer
         (``fiberfill.view``) beside the summary; elsewhere the summary alone."""
         text = {"text/plain": repr(self)}
@@ -98,7 +98,10 @@ class Aggregate:
             return text
         if getattr(get_ipython(), "kernel", None) is None:  # a terminal: no page to draw in
             return text
-        return Viewer(self)._repr_mimebundle_(include=include, exclude=exclude) | text
+        bundle = Viewer(self)._repr_mimebundle_(include=include, exclude=exclude)
+        if isinstance(bundle, tuple):  # (data, metadata), as ipywidgets 8 answers
+            return bundle[0] | text, bundle[1]
+        return bundle | text
 
     @property
     def n_fibers(self) -> int:

@@ -89,6 +89,9 @@ class Viewer(anywidget.AnyWidget):
         self._depth = None
         self.on_msg(self._answer)
 
+    def __repr__(self) -> str:
+        return f"view of {self._aggregate!r}"
+
     def _shape_of(self):
         if self._shape is None:
             from ..shapes import shape_from_description
