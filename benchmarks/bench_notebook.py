@@ -27,8 +27,8 @@ from _common import table, write_section  # noqa: E402
 
 SIZES = (2048, 20_000, 100_000)
 REPEATS = 3
-if os.environ.get("QUICK"):
-    SIZES, REPEATS = (2048,), 1
+if os.environ.get("QUICK"):  # QUICK=N: one view of N fibers
+    SIZES, REPEATS = (int(os.environ["QUICK"]),), 1
 
 
 def _lab(folder: Path):
@@ -80,6 +80,7 @@ def main() -> None:
     proc, url = _lab(folder)
     times: dict[int, list[float]] = {n: [] for n in SIZES}
     page_ms: dict[int, list[float]] = {n: [] for n in SIZES}
+    parts: dict[int, list[dict]] = {n: [] for n in SIZES}
     try:
         with sync_playwright() as pw:
             args = ["--headless", "--no-sandbox", "--disable-gpu"]
@@ -103,11 +104,13 @@ def main() -> None:
                     raise
                 times[n].append(time.perf_counter() - t0)
                 page_ms[n].append(float(view.get_attribute("data-open-ms")))
+                parts[n].append(json.loads(view.get_attribute("data-times")))
             browser.close()
     finally:
         proc.terminate()
         proc.wait(30)
     load.append(os.getloadavg()[0])
+    print(json.dumps(parts))
     rows = [[n, REPEATS, statistics.median(times[n]), min(times[n]),
              statistics.median(page_ms[n]) / 1000] for n in SIZES]  # fmt: skip
     body = table(["fibers", "views", "run to first frame (s)", "best (s)",

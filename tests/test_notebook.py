@@ -43,9 +43,9 @@ def two():
 def test_the_widget_sends_the_studios_messages(two):
     agg, _ = two
     v = ff.view(agg, colour="depth")
-    (geometry, ghost) = _sent(v, {"type": "ready", "modules": True})
-    assert set(geometry[0]["modules"]) == {"three", "orbit", "viewer"}
-    assert "export function createViewer" in geometry[0]["modules"]["viewer"]
+    (modules, geometry, ghost) = _sent(v, {"type": "ready", "modules": True})
+    assert set(modules[0]["modules"]) == {"three", "orbit", "viewer"}
+    assert "export function createViewer" in modules[0]["modules"]["viewer"]
     data = bytes(geometry[1][0])
     head = json.loads(data[4 : 4 + int.from_bytes(data[:4], "little")])
     assert (head["fibers"], head["vertices"], head["depth"]) == (50, len(agg.points), False)
@@ -53,7 +53,8 @@ def test_the_widget_sends_the_studios_messages(two):
     nv, nf = np.frombuffer(bytes(ghost[1][0])[:8], np.uint32)
     assert ghost[0]["type"] == "ghost" and nf > 500  # marching cubes of the sphere
     # A second widget on the page has viewer.js already: no modules again.
-    assert _sent(ff.view(agg), {"type": "ready", "modules": False})[0][0]["modules"] is None
+    again = _sent(ff.view(agg), {"type": "ready", "modules": False})
+    assert [c["type"] for c, _ in again] == ["geometry", "ghost"]
     ((depth, (buf,)),) = _sent(v, {"type": "depth"})
     d = np.frombuffer(bytes(buf), np.float32)
     assert np.allclose(d, ff.builtin("sphere").sdf(agg.points), atol=1e-4) and d.max() < 0.5

@@ -115,10 +115,12 @@ class Viewer(anywidget.AnyWidget):
         widget's own aggregate."""
         kind = content.get("type") if isinstance(content, dict) else None
         if kind == "ready":
-            agg = self._aggregate
-            modules = _modules() if content.get("modules") is True else None
-            self.send({"type": "geometry", "modules": modules},
-                      [geometry_message(agg, None, self._bounds())])  # fmt: skip
+            # viewer.js first, on its own: the page compiles it while the fibers come.
+            if content.get("modules") is True:
+                self.send({"type": "modules", "modules": _modules()})
+            self.send(
+                {"type": "geometry"}, [geometry_message(self._aggregate, None, self._bounds())]
+            )
             self.send({"type": "ghost"}, [ghost_message(self._shape_of())])
         elif kind == "depth":
             self.send({"type": "depth"}, [self._depth_bytes()])

@@ -49,15 +49,22 @@ function render({ model, el }) {
     if (ui.colour.value !== 'kind' && !depthAsked) { depthAsked = true; model.send({ type: 'depth' }); }
   };
   const onMessage = async (msg, buffers) => {
-    if (msg.type === 'geometry') {
-      const mod = await viewerModule(key, msg.modules);
+    if (msg.type === 'modules') {
+      viewerModule(key, msg.modules);  // compiled while the fibers come
+    } else if (msg.type === 'geometry') {
+      const times = { asked: tAsked - t0, arrived: performance.now() - t0 };
+      const mod = await viewerModule(key, null);
+      times.module = performance.now() - t0;
       if (!view) {
         view = mod.createViewer(ui.gl, ui.flat, { colourBy: () => ui.colour.value, ghostVisible: () => ui.ghost.checked, stats: {} });
       }
       const g = mod.parseGeometry(arrayBuffer(buffers[0]));
       view.setGeometry(g, true);
+      times.built = performance.now() - t0;
       view.draw({ fibers: true, now: true });
+      times.drawn = performance.now() - t0;
       requestAnimationFrame(() => {
+        el.dataset.times = JSON.stringify(times);  // ms from the widget's render call
         el.dataset.fibers = g.header.fibers;
         el.dataset.openMs = (performance.now() - t0).toFixed(0);
         ui.status.textContent = `${g.header.fibers} fibers`;
@@ -74,6 +81,7 @@ function render({ model, el }) {
   ui.reset.onclick = () => { if (view?.geometry) { view.frame(view.geometry.header.bounds); view.draw(); } };
   ui.ghost.onchange = () => { model.set('ghost', ui.ghost.checked); model.save_changes(); view?.showGhost(ui.ghost.checked); };
   ui.colour.onchange = () => { model.set('colour', ui.colour.value); model.save_changes(); needDepth(); view?.recolour(); };
+  const tAsked = performance.now();
   model.send({ type: 'ready', modules: !globalThis.__fiberfillViewer?.[key] });
   return () => { model.off('msg:custom', handler); };
 }
