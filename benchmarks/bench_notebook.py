@@ -122,6 +122,9 @@ def main() -> None:
         "comm, the page's draw; the first view of the page also gets viewer.js and three.js); "
         "*widget shown to first frame*: from the widget's render call in the page.\n"
     )
+    if os.environ.get("QUICK"):  # a look, not the section
+        print(body)
+        return
     write_section("notebook", "Notebook: `fiberfill.view` opening in JupyterLab (issue 27)", body,
                   "python benchmarks/bench_notebook.py")  # fmt: skip
 

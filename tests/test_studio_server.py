@@ -75,7 +75,7 @@ def post(client, url, body, **kw):
 # ---- Host and Origin ---------------------------------------------------------------
 
 
-@pytest.mark.parametrize("url", ["/", "/api/schema", "/static/studio.js"])
+@pytest.mark.parametrize("url", ["/", "/api/schema", "/static/studio.js", "/viewer/viewer.js"])
 def test_own_host_is_served_and_a_foreign_host_gets_403(client, url):
     assert client.get(url).status_code == 200
     assert client.get(url, headers={"host": "evil.example:8765"}).status_code == 403
@@ -411,18 +411,16 @@ def test_command_line_gives_the_same_aggregate_bit_for_bit(client, tmp_path, cas
 def test_measures_over_the_websocket_are_the_command_lines(client, studio, tmp_path):
     """A mesh (fast measures read its fitting grid) and a built-in shape (exact distance):
     the measures the page shows are what ``fiberfill fill`` prints, digit for digit."""
-    r = client.post("/api/upload?name=bunny.off", content=mesh_path(
-        "stanford-bunny-closed-3k.off").read_bytes(), headers=ORIGIN)  # fmt: skip
+    bunny = mesh_path("stanford-bunny-closed-3k.off")
+    r = client.post("/api/upload?name=bunny.off", content=bunny.read_bytes(), headers=ORIGIN)
     for case in (settings(shape=r.json()["shape"], scale_to=50, resolution=48), settings()):
         with client.websocket_connect("/ws", headers=ORIGIN) as ws:
             ws.send_text(json.dumps({"type": "fill", "id": 1, "settings": case}))
-            while (msg := ws.receive()).get("bytes") or json.loads(msg["text"])["type"] != \
-                    "measures":  # fmt: skip
+            while "measures" not in (msg := ws.receive()).get("text", ""):
                 pass
         shown = json.loads(msg["text"])["measures"]
         argv = shlex.split(post(client, "/api/command", {"settings": case}).json()["command"])
-        if argv[2] == "bunny.off":
-            argv[2] = str(mesh_path("stanford-bunny-closed-3k.off"))
+        argv[2] = str(bunny) if argv[2] == "bunny.off" else argv[2]
         out = tmp_path / "cli.npz"
         assert cli.main([*argv[1:], "-q", "-o", str(out)]) == 0
         _same_measures(shown, ff.read(out).measures)

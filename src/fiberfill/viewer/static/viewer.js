@@ -286,7 +286,12 @@ function draw(what = { view: true }) {
   drawQueued = true;
   requestAnimationFrame(() => { drawQueued = false; render(); });
 }
-new ResizeObserver(() => draw()).observe(canvas);
+// Redrawn when its own size changes (a notebook's other outputs moving it are no reason).
+let shownSize = '';
+new ResizeObserver(() => {
+  const size = `${canvas.clientWidth}x${canvas.clientHeight}`;
+  if (size !== shownSize) { shownSize = size; draw(); }
+}).observe(canvas);
 // For benchmarks: the time of one draw of both layers, read back to be sure it ran.
 stats.timeDraw = () => {
   const t = performance.now(), px = new Uint8Array(4), gl = renderer.getContext();

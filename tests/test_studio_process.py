@@ -1,5 +1,6 @@
-"""``fiberfill studio`` stops cleanly: Ctrl-C or SIGTERM of the real server process, after
-it has filled a mesh (libigl's trees alive), prints no leak report and no traceback."""
+"""The real ``fiberfill studio`` process: ``?wait=frame``'s image answered once the page
+has drawn, and a clean stop: Ctrl-C or SIGTERM, after it has filled a mesh (libigl's
+trees alive), prints no leak report and no traceback."""
 
 import json
 import os
@@ -7,6 +8,7 @@ import re
 import signal
 import subprocess
 import sys
+import urllib.error
 import urllib.request
 
 import pytest
@@ -38,6 +40,7 @@ def test_stopping_the_studio_prints_nothing_but_its_line(tmp_path, sig, code, sa
         with urllib.request.urlopen(request, timeout=120) as r:
             assert r.status == 200 and len(r.read()) > 1000
         assert list(tmp_path.glob("fiberfill-studio-*"))  # its private folder, while it runs
+        _frame_wait(url, host)
         proc.send_signal(sig)
         out, err = proc.communicate(timeout=60)
     finally:
@@ -45,3 +48,21 @@ def test_stopping_the_studio_prints_nothing_but_its_line(tmp_path, sig, code, sa
     assert "leaked" not in err and "Traceback" not in err, err
     assert err == said and proc.returncode == code, (proc.returncode, err)
     assert not list(tmp_path.glob("fiberfill-studio-*"))  # removed on the way out
+
+
+def _frame_wait(url, host):
+    """``?wait=frame``: the image waits for the page's word; a bad token is one line."""
+    token = "ab" * 16
+    drawn = urllib.request.Request(url + "api/frame-drawn", data=json.dumps({"token": token})
+                                   .encode(), headers={"Host": host})  # fmt: skip
+    with urllib.request.urlopen(drawn, timeout=10) as r:
+        assert r.status == 204
+    wait = urllib.request.Request(url + f"api/frame-wait?token={token}", headers={"Host": host})
+    with urllib.request.urlopen(wait, timeout=10) as r:  # told already: at once
+        assert r.headers["content-type"] == "image/gif" and r.read()[:6] == b"GIF89a"
+    bad = urllib.request.Request(url + "api/frame-wait?token=../x", headers={"Host": host})
+    try:
+        urllib.request.urlopen(bad, timeout=10)
+        raise AssertionError("a bad token was taken")
+    except urllib.error.HTTPError as exc:
+        assert exc.code == 400 and "is not 16 to 64 hex digits" in exc.read().decode()
