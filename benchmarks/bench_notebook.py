@@ -88,12 +88,15 @@ def main() -> None:
             page = browser.new_page(viewport={"width": 1280, "height": 900})
             page.goto(url)
             editors = page.locator(".jp-Cell .cm-content")
+            # The kernel connected and idle first: a cell run before may be lost.
+            idle = "document.body.innerText.includes('(ipykernel) | Idle')"
+            page.wait_for_function(idle, timeout=120_000)
             editors.first.click(timeout=120_000)
             page.keyboard.press("Shift+Enter")
             page.get_by_text(f"read {len(SIZES)}").wait_for(timeout=120_000)
             for i, n in enumerate(c for c in SIZES for _ in range(REPEATS)):
                 editors.nth(i + 1).click()
-                t0 = time.perf_counter()
+                t0, pressed = time.perf_counter(), page.evaluate("Date.now()")
                 page.keyboard.press("Shift+Enter")
                 view = page.locator(".jp-Cell").nth(i + 1).locator(f"[data-fibers='{n}']")
                 try:
@@ -102,9 +105,15 @@ def main() -> None:
                     page.screenshot(path=str(folder / "failed.png"))
                     print("screenshot", folder / "failed.png")
                     raise
-                times[n].append(time.perf_counter() - t0)
+                seen = time.perf_counter() - t0
+                # The page's own clock: key press to the frame (Playwright sees the
+                # attribute only when the page's main thread is free again, seconds
+                # later for 100k fibers, while it draws the ghost that came next).
+                times[n].append((float(view.get_attribute("data-frame-at")) - pressed) / 1000)
                 page_ms[n].append(float(view.get_attribute("data-open-ms")))
                 parts[n].append(json.loads(view.get_attribute("data-times")))
+                parts[n][-1]["render"] = float(view.get_attribute("data-render-at")) - pressed
+                parts[n][-1]["seen"] = 1000 * seen
             browser.close()
     finally:
         proc.terminate()
@@ -118,8 +127,9 @@ def main() -> None:
     body += (
         f"\n\nLoad average {load[0]:.1f} at the start and {load[1]:.1f} at the end, on this "
         "shared machine. Medians. *run to first frame*: from the key press that runs the "
-        "`ff.view(agg)` cell to the frame that shows the fibers (the kernel's message, the "
-        "comm, the page's draw; the first view of the page also gets viewer.js and three.js); "
+        "`ff.view(agg)` cell to the frame that shows the fibers, by the page's clock (the "
+        "kernel's message, the comm, the page's draw; the first view of the page also gets "
+        "viewer.js and three.js); "
         "*widget shown to first frame*: from the widget's render call in the page.\n"
     )
     if os.environ.get("QUICK"):  # a look, not the section

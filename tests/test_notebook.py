@@ -49,7 +49,12 @@ def test_the_widget_sends_the_studios_messages(two):
     data = bytes(geometry[1][0])
     head = json.loads(data[4 : 4 + int.from_bytes(data[:4], "little")])
     assert (head["fibers"], head["vertices"], head["depth"]) == (50, len(agg.points), False)
-    assert len(data) == 4 + int.from_bytes(data[:4], "little") + 4 * (3 * len(agg.points) + 150)
+    # Points as uint16 steps across their box (half the bytes over the comm), to 1/65535.
+    at, V = 4 + int.from_bytes(data[:4], "little"), len(agg.points)
+    assert len(data) == at + 2 * 3 * V + 4 * 150  # 3V is even here: no padding
+    lo, hi = (np.array(b) for b in head["quantised"])
+    q = np.frombuffer(data[at : at + 6 * V], np.uint16).reshape(V, 3)
+    assert np.abs(lo + q * (hi - lo) / 65535 - agg.points).max() <= (hi - lo).max() / 65535
     nv, nf = np.frombuffer(bytes(ghost[1][0])[:8], np.uint32)
     assert ghost[0]["type"] == "ghost" and nf > 500  # marching cubes of the sphere
     # A second widget on the page has viewer.js already: no modules again.
@@ -135,6 +140,9 @@ def test_jupyterlab_shows_a_fill_in_the_viewer_and_the_canvas_draws_fibers(tmp_p
                                          "--no-sandbox", "--disable-gpu"])  # fmt: skip
             page = browser.new_page(viewport={"width": 1280, "height": 900})
             page.goto(f"{base}/lab/tree/view.ipynb?token={token}")
+            # The kernel connected and idle first: a cell run before may be lost.
+            idle = "document.body.innerText.includes('(ipykernel) | Idle')"
+            page.wait_for_function(idle, timeout=120_000)
             page.locator(".jp-Cell .cm-content").first.click(timeout=120_000)
             page.keyboard.press("Shift+Enter")
             view = page.locator("[data-fibers]")

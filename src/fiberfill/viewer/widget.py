@@ -118,9 +118,8 @@ class Viewer(anywidget.AnyWidget):
             # viewer.js first, on its own: the page compiles it while the fibers come.
             if content.get("modules") is True:
                 self.send({"type": "modules", "modules": _modules()})
-            self.send(
-                {"type": "geometry"}, [geometry_message(self._aggregate, None, self._bounds())]
-            )
+            message = geometry_message(self._aggregate, None, self._bounds(), quantised=True)
+            self.send({"type": "geometry"}, [message])
             self.send({"type": "ghost"}, [ghost_message(self._shape_of())])
         elif kind == "depth":
             self.send({"type": "depth"}, [self._depth_bytes()])

@@ -13,7 +13,9 @@ import numpy as np
 __all__ = ["geometry_message", "ghost_message"]
 
 
-def geometry_message(agg, depth: np.ndarray | None, bounds, **header) -> bytes:
+def geometry_message(
+    agg, depth: np.ndarray | None, bounds, *, quantised: bool = False, **header
+) -> bytes:
     """One binary message: a JSON header, then float32/int32 arrays, 4-byte aligned.
 
     Parameters
@@ -24,6 +26,10 @@ def geometry_message(agg, depth: np.ndarray | None, bounds, **header) -> bytes:
         None leaves it out (the header says ``"depth": false``; it can follow alone).
     bounds : ((3,) float, (3,) float)
         The shape's box: the view frames it.
+    quantised : bool
+        Points as uint16 steps across their own box (the header's ``"quantised": [lo,
+        hi]``; a step is 1/65535 of the box, under a thousandth of a unit for a 50-unit
+        shape): half the bytes, for the notebook's comm. Otherwise float32.
     **header
         More header entries (the studio's fill id, command line, ...).
 
@@ -46,12 +52,19 @@ def geometry_message(agg, depth: np.ndarray | None, bounds, **header) -> bytes:
         "seed": agg.params.get("seed"),
         "depth": depth is not None,
     } | header
+    points = np.asarray(agg.points)
+    if quantised:  # (V, 3) uint16 across the points' box, padded to 4 bytes
+        plo, phi = points.min(axis=0), points.max(axis=0)
+        scale = 65535.0 / np.maximum(phi - plo, 1e-30)
+        q = np.rint((points - plo) * scale).astype(np.uint16).ravel()
+        points = np.concatenate([q, np.zeros(len(q) % 2, np.uint16)]).view(np.float32)
+        head["quantised"] = [plo.tolist(), phi.tolist()]
     text = json.dumps(head).encode()
     text += b" " * (-(len(text) + 4) % 4)
     kinds = agg.kinds if agg.kinds is not None else np.zeros(agg.n_fibers, np.int32)
     # One buffer, each array converted straight into its place, then one copy into the
     # bytes asked for (100k fibers are 52 MB).
-    arrays = [(agg.points, np.float32), (agg.counts, np.int32), (kinds, np.int32),
+    arrays = [(points, np.float32), (agg.counts, np.int32), (kinds, np.int32),
               (agg.radii, np.float32)]  # fmt: skip
     arrays += [] if depth is None else [(depth, np.float32)]
     out = np.empty(4 + len(text) + 4 * sum(np.size(a) for a, _ in arrays), np.uint8)

@@ -40,6 +40,7 @@ function layout(el, height) {
 
 function render({ model, el }) {
   const t0 = performance.now();
+  el.dataset.renderAt = Date.now();  // the page's clock, for benchmarks
   const ui = layout(el, model.get('height'));
   ui.ghost.checked = model.get('ghost');
   ui.colour.value = model.get('colour');
@@ -65,6 +66,7 @@ function render({ model, el }) {
       times.drawn = performance.now() - t0;
       requestAnimationFrame(() => {
         el.dataset.times = JSON.stringify(times);  // ms from the widget's render call
+        el.dataset.frameAt = Date.now();  // the first frame with the fibers, page's clock
         el.dataset.fibers = g.header.fibers;
         el.dataset.openMs = (performance.now() - t0).toFixed(0);
         ui.status.textContent = `${g.header.fibers} fibers`;

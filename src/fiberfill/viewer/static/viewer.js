@@ -17,8 +17,8 @@ function softwareGL() {
 export const SOFTWARE = softwareGL();
 
 // The studio's geometry message: [header length u32] header JSON (padded to 4 bytes),
-// points (V, 3) f32, counts (F,) i32, kinds (F,) i32, radii (F,) f32, depth (V,) f32
-// (wire.geometry_message).
+// points (V, 3) f32 (or u16 steps across the header's "quantised" box), counts (F,) i32,
+// kinds (F,) i32, radii (F,) f32, depth (V,) f32 (wire.geometry_message).
 export function parseGeometry(buffer) {
   const view = new DataView(buffer);
   const hlen = view.getUint32(0, true);
@@ -26,7 +26,17 @@ export function parseGeometry(buffer) {
   let at = 4 + hlen;
   const V = header.vertices, F = header.fibers;
   const take = (Type, n) => { const a = new Type(buffer, at, n); at += n * 4; return a; };
-  const points = take(Float32Array, 3 * V), counts = take(Int32Array, F), kinds = take(Int32Array, F);
+  let points;
+  if (header.quantised) {  // uint16 steps across the points' box (the notebook's comm)
+    const q = new Uint16Array(buffer, at, 3 * V), [lo, hi] = header.quantised;
+    at += 4 * Math.ceil(3 * V / 2);
+    points = new Float32Array(3 * V);
+    const s = [0, 1, 2].map((k) => (hi[k] - lo[k]) / 65535);
+    for (let i = 0; i < 3 * V; i += 3) {
+      points[i] = lo[0] + q[i] * s[0]; points[i + 1] = lo[1] + q[i + 1] * s[1]; points[i + 2] = lo[2] + q[i + 2] * s[2];
+    }
+  } else points = take(Float32Array, 3 * V);
+  const counts = take(Int32Array, F), kinds = take(Int32Array, F);
   // Without depth (the notebook sends it later, when colour by depth asks for it): zeros.
   const radii = take(Float32Array, F), depth = header.depth === false ? new Float32Array(V) : take(Float32Array, V);
   return { header, points, counts, kinds, radii, depth };
