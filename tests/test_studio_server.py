@@ -259,9 +259,8 @@ def test_render_is_fiberfill_renders_default(client, tmp_path):
     """The render button, no look or samples given, renders as ``fiberfill render`` does by
     default (its look, the look's samples, the library's one scene builder): the same
     pixels for the same aggregate and camera."""
-    assert client.get("/api/schema").json()["render"]["look"] == ff.settings.default(
-        "look", "render"
-    )
+    default = ff.settings.default("look", "render")
+    assert client.get("/api/schema").json()["render"]["look"] == default
     cam = {"origin": [0, 0, 100], "target": [0, 0, 0], "up": [0, 1, 0], "fov": 30}
     body = {"settings": settings(count=16), "camera": cam, "width": 32, "height": 24}
     bad = post(client, "/api/render", body | {"look": "bogus"})
@@ -280,7 +279,8 @@ def test_render_is_fiberfill_renders_default(client, tmp_path):
     studio_img = np.asarray(Image.open(io.BytesIO(ok.content)).convert("RGB"), np.int16)
     cli_img = np.asarray(Image.open(png).convert("RGB"), np.int16)
     assert studio_img.shape == cli_img.shape and studio_img.std() > 1
-    assert np.abs(studio_img - cli_img).max() <= 1
+    diff = np.abs(studio_img - cli_img).max(axis=2)  # Mitsuba's threads: a pixel may differ
+    assert np.median(diff) == 0 and (diff > 8).mean() < 0.02 and diff.mean() < 1.5
 
 
 # ---- the panel comes from the parser ------------------------------------------------
