@@ -75,7 +75,7 @@ def post(client, url, body, **kw):
 # ---- Host and Origin ---------------------------------------------------------------
 
 
-@pytest.mark.parametrize("url", ["/", "/api/schema", "/static/studio.js"])
+@pytest.mark.parametrize("url", ["/", "/api/schema", "/static/studio.js", "/viewer/viewer.js"])
 def test_own_host_is_served_and_a_foreign_host_gets_403(client, url):
     assert client.get(url).status_code == 200
     assert client.get(url, headers={"host": "evil.example:8765"}).status_code == 403
@@ -255,17 +255,32 @@ def test_render_size_beyond_the_limit_is_refused(client):
     assert r.status_code == 400 and "at most" in r.json()["error"]
 
 
-def test_render_takes_the_clis_looks(client):
-    """The render button renders in the CLI's looks (the studio look by default), not a
-    scene of its own; the schema lists them."""
-    assert client.get("/api/schema").json()["looks"][0] == "studio"
+def test_render_is_fiberfill_renders_default(client, tmp_path):
+    """The render button, no look or samples given, renders as ``fiberfill render`` does by
+    default (its look, the look's samples, the library's one scene builder): the same
+    pixels for the same aggregate and camera."""
+    default = ff.settings.default("look", "render")
+    assert client.get("/api/schema").json()["render"]["look"] == default
     cam = {"origin": [0, 0, 100], "target": [0, 0, 0], "up": [0, 1, 0], "fov": 30}
     body = {"settings": settings(count=16), "camera": cam, "width": 32, "height": 24}
     bad = post(client, "/api/render", body | {"look": "bogus"})
     assert bad.status_code == 400 and "the studio renders studio, floor, macro, flat" in bad.text
     pytest.importorskip("mitsuba")
-    ok = post(client, "/api/render", body | {"look": "floor", "samples": 2})
+    ok = post(client, "/api/render", body)
     assert ok.status_code == 200 and ok.content[:4] == b"\x89PNG"
+    npz = tmp_path / "a.npz"
+    npz.write_bytes(post(client, "/api/export", body | {"format": ".npz"}).content)
+    png = tmp_path / "cli.png"
+    argv = ["render", str(npz), "-o", str(png), "--width", "32", "--height", "24", "-q",
+            "--camera", "0", "0", "100", "--target", "0", "0", "0", "--fov", "30"]  # fmt: skip
+    assert cli.main(argv) == 0
+    from PIL import Image
+
+    studio_img = np.asarray(Image.open(io.BytesIO(ok.content)).convert("RGB"), np.int16)
+    cli_img = np.asarray(Image.open(png).convert("RGB"), np.int16)
+    assert studio_img.shape == cli_img.shape and studio_img.std() > 1
+    diff = np.abs(studio_img - cli_img).max(axis=2)  # Mitsuba's threads: a pixel may differ
+    assert np.median(diff) == 0 and (diff > 8).mean() < 0.02 and diff.mean() < 1.5
 
 
 # ---- the panel comes from the parser ------------------------------------------------
@@ -318,6 +333,19 @@ def _same(a, b):
         if x is not None:
             assert x.dtype == y.dtype and np.array_equal(x, y), name
     assert a.params["seed"] == b.params["seed"]
+
+
+#: Measures that time the run or say where the grid came from, not what was filled.
+RUN_FACTS = {"t1", "t2", "grid_cached"}
+
+
+def _same_measures(studio, cli_measures):
+    """The studio's measures are the command line's to the last digit (timings aside)."""
+    keep = lambda m: {k: v for k, v in m.items()  # noqa: E731
+                      if k not in RUN_FACTS and not k.endswith("_seconds")}  # fmt: skip
+    a, b = keep(studio), keep(cli_measures)
+    assert "vertex_containment" in a and "uniformity_cv" in a and "surface_coverage" in a
+    assert a == b, {k: (a.get(k), b.get(k)) for k in a.keys() | b.keys() if a.get(k) != b.get(k)}
 
 
 @pytest.mark.parametrize(
@@ -375,7 +403,27 @@ def test_command_line_gives_the_same_aggregate_bit_for_bit(client, tmp_path, cas
         (tmp_path / cmd["recipe_file"]).write_bytes(toml.content)
         argv = [str(tmp_path / a) if a == cmd["recipe_file"] else a for a in argv]
     assert cli.main([*argv[1:], "-q", "-o", str(tmp_path / "cli.npz")]) == 0
-    _same(studio_agg, ff.read(tmp_path / "cli.npz"))
+    cli_agg = ff.read(tmp_path / "cli.npz")
+    _same(studio_agg, cli_agg)
+    _same_measures(studio_agg.measures, cli_agg.measures)
+
+
+def test_measures_over_the_websocket_are_the_command_lines(client, studio, tmp_path):
+    """A mesh (fast measures read its fitting grid) and a built-in shape (exact distance):
+    the measures the page shows are what ``fiberfill fill`` prints, digit for digit."""
+    bunny = mesh_path("stanford-bunny-closed-3k.off")
+    r = client.post("/api/upload?name=bunny.off", content=bunny.read_bytes(), headers=ORIGIN)
+    for case in (settings(shape=r.json()["shape"], scale_to=50, resolution=48), settings()):
+        with client.websocket_connect("/ws", headers=ORIGIN) as ws:
+            ws.send_text(json.dumps({"type": "fill", "id": 1, "settings": case}))
+            while "measures" not in (msg := ws.receive()).get("text", ""):
+                pass
+        shown = json.loads(msg["text"])["measures"]
+        argv = shlex.split(post(client, "/api/command", {"settings": case}).json()["command"])
+        argv[2] = str(bunny) if argv[2] == "bunny.off" else argv[2]
+        out = tmp_path / "cli.npz"
+        assert cli.main([*argv[1:], "-q", "-o", str(out)]) == 0
+        _same_measures(shown, ff.read(out).measures)
 
 
 def test_recipe_toml_loads_back_to_the_same_aggregate(client, tmp_path):

@@ -48,6 +48,8 @@ from .shapes import (
     shape_from_spec,
 )
 from .sizes import Sizes
+from .staged import fill_staged
+from .viewer import view
 
 __version__ = "0.1.0"
 
@@ -79,6 +81,7 @@ __all__ = [
     "count_for",
     "crimped_fibers",
     "fill",
+    "fill_staged",
     "fit_measures",
     "load_density_volume",
     "load_mesh",
@@ -92,6 +95,7 @@ __all__ = [
     "shape_from_spec",
     "stats",
     "stop_when",
+    "view",
     "size_distributions",
     "Sizes",
     "voxelize",

@@ -13,10 +13,8 @@ import hashlib
 import json
 import logging
 import shutil
-import struct
 import tempfile
 import threading
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -28,6 +26,8 @@ from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket
 
 from .._util import FiberfillError
+from ..viewer import STATIC as VIEWER_STATIC
+from ..viewer.wire import geometry_message, ghost_message
 from . import _library as lib
 from .http import STATIC, HttpRoutes
 from .page import Page
@@ -110,7 +110,8 @@ class Studio(HttpRoutes):
         self.uploads: _LRU = _LRU(8)  # token -> (path, name)
         self.shapes: _LRU = _LRU(4)
         self.grids: _LRU = _LRU(4)
-        self.results: _LRU = _LRU(4)  # settings key -> (aggregate, shape)
+        self.frame_waits: _LRU = _LRU(lib.LIMITS["clients"])  # ?wait=frame: token -> Event
+        self.results: _LRU = _LRU(4)  # settings key -> (aggregate, shape, grid, measure)
         self.lock = threading.Lock()  # one fill at a time: each uses every core
         self.fills = ThreadPoolExecutor(1, thread_name_prefix="studio-fill")
         self.renders = ThreadPoolExecutor(1, thread_name_prefix="studio-render")
@@ -129,6 +130,8 @@ class Studio(HttpRoutes):
         self.fills.shutdown(wait=False, cancel_futures=True)
         self.renders.shutdown(wait=False, cancel_futures=True)
         self.measurer.shutdown(wait=False, cancel_futures=True)
+        for cache in (self.results, self.grids, self.shapes, self.uploads):
+            cache.clear()  # the meshes (and their libigl trees) go now, not at teardown
         shutil.rmtree(self.folder, ignore_errors=True)
 
     # ---- settings -> aggregate -------------------------------------------------------
@@ -188,22 +191,24 @@ class Studio(HttpRoutes):
         return self.shapes.get((spec, scale_to), lambda: shape_from_spec(spec, scale_to=scale_to))
 
     def _grid(self, shape, spec, kwargs, progress):
-        """The grid ``fill`` would build for these settings, built once per studio."""
-        from ..sdf import sdf_grid
+        """The grid ``fill`` would build for these settings (``pipeline.shape_grid``, the
+        fill's own, padded for the longest fiber), built once per studio."""
+        from ..pipeline import shape_grid
 
-        longest = max(k.length.max for k in lib.fill_kinds(kwargs))
+        kinds = lib.fill_kinds(kwargs)
+        longest = max(k.length.max for k in kinds)  # only the cache key: shape_grid pads
         bounds = tuple(np.asarray(shape.bounds, float).ravel().tolist())  # repr: 2 ms a fill
         key = (spec, bounds, kwargs["resolution"], kwargs["sdf_method"], longest)
         return self.grids.get(
             key,
-            lambda: sdf_grid(
+            lambda: shape_grid(
                 shape,
+                kinds,
                 resolution=kwargs["resolution"],
-                method=kwargs["sdf_method"],
-                cache=kwargs["sdf_cache"],
-                max_fiber_length=longest,
-                progress=lambda f: progress("grid", f),
-            ),
+                sdf_method=kwargs["sdf_method"],
+                sdf_cache=kwargs["sdf_cache"],
+                progress=progress,
+            ),  # fmt: skip
         )
 
     def _check_size(self, req, shape, grid):
@@ -222,8 +227,11 @@ class Studio(HttpRoutes):
             )
 
     def aggregate(self, req, progress=lambda stage, f: None):
-        """Fill for a checked request (cached per settings); returns (aggregate, shape, grid)."""
-        from ..pipeline import fill
+        """Fill for a checked request (cached per settings): (aggregate, shape, grid,
+        measure). The fill is ``fill_staged``, the command line's fill with its fit
+        measures left for ``measure()`` (in the measure worker, after the fibers are sent):
+        exactly the measures ``fiberfill fill`` prints for the same settings."""
+        from ..staged import fill_staged
 
         found = self.results.get(req["key"])
         if found is not None:
@@ -232,66 +240,17 @@ class Studio(HttpRoutes):
             shape = self._shape(req["spec"], req["args"].scale_to)
             grid = self._grid(shape, req["spec"], req["kwargs"], progress)
             self._check_size(req, shape, grid)
-            kwargs = req["kwargs"] | {"measures": "none"}  # measured beside, in measures()
-            agg = fill(shape, **kwargs, grid=grid, progress=progress)
-        return self.results.get(req["key"], lambda: (agg, shape, grid))
-
-    def measures(self, req, agg, shape, grid) -> dict:
-        """The measures of SPEC §7 at the command line's default level (``fast``: exact
-        where cheap, by the fill's ``grid`` where not), added to the aggregate's own."""
-        from ..measure import fit_measures
-
-        if "vertex_containment" not in agg.measures:
-            t0 = time.perf_counter()
-            rng = np.random.default_rng(agg.params["seed"])
-            extra = fit_measures(shape, agg.points, agg.counts, agg.lengths, level="fast",
-                                 grid=grid, rng=rng)  # fmt: skip
-            extra["measure_seconds"] = time.perf_counter() - t0
-            agg.measures.update(extra)
-        return agg.measures
+            agg, measure = fill_staged(shape, **req["kwargs"], grid=grid, progress=progress)
+        return self.results.get(req["key"], lambda: (agg, shape, grid, measure))
 
     # ---- wire format -----------------------------------------------------------------
 
     def geometry(self, fill_id, req, agg, shape, grid) -> bytes:
-        """One binary message: a JSON header, then float32/int32 arrays, 4-byte aligned.
-
-        Arrays: points (V, 3) f32, counts (F,) i32, kinds (F,) i32, radii (F,) f32,
-        depth (V,) f32 (signed distance to the surface on the grid; < 0 inside).
-        """
-        sd = grid.sample(agg.points)
-        kinds_meta = [
-            {"name": k["name"], "color": k["color"], "radius": k["radius"]}
-            for k in agg.params["kinds"]
-        ]
-        lo, hi = (np.asarray(b, float).tolist() for b in shape.bounds)
-        header = {
-            "type": "geometry",
-            "id": fill_id,
-            "fibers": int(agg.n_fibers),
-            "vertices": int(len(agg.points)),
-            "kinds": kinds_meta,
-            "bounds": [lo, hi],
-            "seed": agg.params["seed"],
-            "command": req["command"],
-            "recipe_file": req["recipe_file"],
-            "timings": {k: agg.measures.get(k) for k in ("t1", "t2", "I", "fill_seconds")},
-        }
-        text = json.dumps(header).encode()
-        text += b" " * (-(len(text) + 4) % 4)
-        V, F = len(agg.points), agg.n_fibers
-        kinds = agg.kinds if agg.kinds is not None else np.zeros(F, np.int32)
-        # One buffer, each array converted straight into its place, then one copy into the
-        # bytes ASGI asks for (100k fibers are 52 MB).
-        out = np.empty(4 + len(text) + 4 * (3 * V + 3 * F + V), np.uint8)
-        out[:4] = np.frombuffer(struct.pack("<I", len(text)), np.uint8)
-        out[4 : 4 + len(text)] = np.frombuffer(text, np.uint8)
-        at = 4 + len(text)
-        for arr, dtype in ((agg.points, np.float32), (agg.counts, np.int32), (kinds, np.int32),
-                           (agg.radii, np.float32), (sd, np.float32)):  # fmt: skip
-            n = np.size(arr)
-            out[at : at + 4 * n].view(dtype)[:] = np.ravel(arr)
-            at += 4 * n
-        return out.tobytes()
+        """The viewer's geometry message (``wire.geometry_message``); depth on the grid."""
+        return geometry_message(agg, grid.sample(agg.points), shape.bounds, id=fill_id,
+                                command=req["command"], recipe_file=req["recipe_file"],
+                                timings={k: agg.measures.get(k)
+                                         for k in ("t1", "t2", "I", "fill_seconds")})  # fmt: skip
 
     def ghost(self, key: str, scale_to: str = "") -> bytes:
         """The shape as triangles: ``[nv u32][nf u32] vertices f32 (V,3) faces u32 (F,3)``."""
@@ -302,26 +261,7 @@ class Studio(HttpRoutes):
         return self._ghost(spec, size)
 
     def _ghost(self, spec, scale_to):
-        from ..shapes import Mesh
-
-        shape = self._shape(spec, scale_to)
-        if isinstance(shape, Mesh):
-            v, f = shape.vertices, shape.faces
-        elif hasattr(shape, "vertices"):
-            return struct.pack("<II", 0, 0)
-        else:
-            import igl
-
-            lo, hi = (np.asarray(b, float) for b in shape.bounds)
-            pad = 0.05 * (hi - lo).max()
-            n = 48
-            axes = [np.linspace(lo[i] - pad, hi[i] + pad, n) for i in range(3)]
-            gz, gy, gx = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
-            pts = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
-            v, f, _ = igl.marching_cubes(np.asarray(shape.sdf(pts), float), pts, n, n, n, 0.0)
-        v = np.ascontiguousarray(v, np.float32)
-        f = np.ascontiguousarray(f, np.uint32)
-        return struct.pack("<II", len(v), len(f)) + v.tobytes() + f.tobytes()
+        return ghost_message(self._shape(spec, scale_to))
 
     # ---- the app ---------------------------------------------------------------------
 
@@ -337,8 +277,12 @@ class Studio(HttpRoutes):
             Route("/api/recipe-table", self.api_recipe_table, methods=["POST"]),
             Route("/api/upload", self.api_upload, methods=["POST"]),
             Route("/api/render", self.api_render, methods=["POST"]),
+            Route("/api/frame-wait", self.api_frame_wait),
+            Route("/api/frame-drawn", self.api_frame_drawn, methods=["POST"]),
             WebSocketRoute("/ws", self.ws_fill),
             Mount("/static", StaticFiles(directory=STATIC), name="static"),
+            # viewer.js and three.js, shared with the notebook widget (fiberfill.viewer)
+            Mount("/viewer", StaticFiles(directory=VIEWER_STATIC), name="viewer"),
         ]
         return Guard(Starlette(routes=routes), lambda: self.hosts)
 
