@@ -13,9 +13,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ORDER = (
-    "fit core warm_fill outline command paper baselines scaling fit_params sdf io render contact "
-    "packing flex batch looks denoise alembic materials orientation elastica porespy studio "
-    "studio27 notebook"
+    "fit core core_targets warm_fill outline command paper baselines scaling fit_params sdf io "
+    "render contact packing flex batch looks denoise alembic materials orientation elastica "
+    "porespy studio studio27 notebook"
 ).split()
 
 INTRO = """# fiberfill benchmarks
