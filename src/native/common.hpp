@@ -13,9 +13,9 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
-#include <exception>
 #include <cmath>
 #include <cstdint>
+#include <exception>
 #include <limits>
 #include <system_error>
 #include <thread>
