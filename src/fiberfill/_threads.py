@@ -83,19 +83,25 @@ def set_threads(n: int | None) -> None:
 
 
 @contextmanager
+def _local_setting(name: str, value) -> Iterator[None]:
+    """This thread's setting ``name`` is ``value`` in the block, then what it was."""
+    previous = getattr(_local, name, None)
+    setattr(_local, name, value)
+    try:
+        yield
+    finally:
+        setattr(_local, name, previous)
+
+
+@contextmanager
 def using_threads(n: int | None) -> Iterator[None]:
     """Within the block, kernels called from this thread use ``n`` threads (None: no
     change)."""
     if n is None:
         yield
         return
-    n = check_threads(n)
-    previous = getattr(_local, "n", None)
-    _local.n = n
-    try:
+    with _local_setting("n", check_threads(n)):
         yield
-    finally:
-        _local.n = previous
 
 
 def with_threads(func):
@@ -119,12 +125,8 @@ def stop_when(check) -> Iterator[None]:
 
     ``check`` runs with the GIL, in the thread that called the kernel; it must be quick.
     """
-    previous = getattr(_local, "stop", None)
-    _local.stop = check
-    try:
+    with _local_setting("stop", check):
         yield
-    finally:
-        _local.stop = previous
 
 
 def poll() -> None:
