@@ -75,22 +75,30 @@ def cache_dir() -> Path:
     return Path(platformdirs.user_cache_dir("fiberfill")) / "sdf"
 
 
-_unusable: set[Path] = set()
+_unusable: set[str] = set()
+
+
+def folder_problem() -> str | None:
+    """What keeps the cache folder from being used, in words: it is a file, or lies under
+    one; None where it is a folder or can be made one."""
+    folder = cache_dir()
+    if folder.is_dir():
+        return None
+    parent = next((p for p in (folder, *folder.parents) if os.path.lexists(p)), None)
+    if parent is None or parent.is_dir():
+        return None  # made on the first write
+    return f"the cache folder {folder} is not a folder ({parent} is a file)"
 
 
 def _usable_folder() -> bool:
-    """Whether the cache folder is a folder, or can be made one; a path that is a file (or
-    lies under one) is said once, in one line, and the cache is then not used."""
-    folder = cache_dir()
-    if folder.is_dir():
+    """Whether the cache can be used; its folder's problem is said once, in one line, and
+    grids are then built and not kept."""
+    problem = folder_problem()
+    if problem is None:
         return True
-    parent = next((p for p in (folder, *folder.parents) if os.path.lexists(p)), None)
-    if parent is None or parent.is_dir():
-        return True  # made on the first write
-    if folder not in _unusable:
-        _unusable.add(folder)
-        log.warning("the cache folder %s is not a folder (%s is a file); grids are built "
-                    "and not kept: set %s to a folder", folder, parent, ENV)  # fmt: skip
+    if problem not in _unusable:
+        _unusable.add(problem)
+        log.warning("%s; grids are built and not kept: set %s to a folder", problem, ENV)
     return False
 
 

@@ -368,9 +368,9 @@ def cmd_convert(args) -> int:
 def cmd_cache(args) -> int:
     from .. import cache
 
-    folder = cache.cache_dir()
-    if os.path.lexists(folder) and not folder.is_dir():
-        raise FiberfillError(f"the cache folder {folder} is not a folder; set {cache.ENV} to one")
+    problem = cache.folder_problem()
+    if problem is not None:
+        raise FiberfillError(f"{problem}; set {cache.ENV} to a folder")
     if args.action == "clear":
         files, nbytes = cache.clear()
         print(
