@@ -255,7 +255,7 @@ def cmd_fill(args) -> int:
     progress = _Progress(sys.stderr.isatty() and not args.quiet and not args.json)
 
     def report(run) -> None:
-        # Printed before the outputs replace the old ones (see _flush_report).
+        # Printed before the outputs replace the old ones (_Stdout.before_commit).
         progress.close()
         agg = run.aggregate
         if args.json:
