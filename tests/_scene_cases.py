@@ -27,7 +27,7 @@ class _Mitsuba:
     def __init__(self):
         self.seen = []
 
-    def load_file(self, path):
+    def load_file(self, path, **_options):
         path = Path(path)
         files = {
             p.name: hashlib.sha256(p.read_bytes()).hexdigest()[:16]

@@ -180,3 +180,26 @@ def test_the_scalar_fallback_says_once_why_what_it_costs_and_the_fix(monkeypatch
     text = record.getMessage()
     assert "libLLVM 15.0.0 is older than 19" in text and "1.4x" in text
     assert "apt-get install libllvm19" in text
+
+
+def test_a_scene_with_several_lights_loads_the_same_every_time(tmp_path):
+    """``load_scene`` keeps the lights in the file's order on every load. Mitsuba's mesh
+    merging grouped them in a table keyed by object addresses, so their order, and with it
+    which light a sample picks, changed from one load to the next (about one in fifteen
+    here, after other allocations): the same seed then gave another image."""
+    from fiberfill.render.mitsuba import load_scene
+
+    choose_variant("scalar_rgb")
+    lights = "".join(
+        f'<shape type="rectangle"><transform name="to_world"><translate y="{y}"/></transform>'
+        f'<emitter type="area"><rgb name="radiance" value="{y}"/></emitter></shape>'
+        for y in (3, 1, 2)
+    )
+    path = tmp_path / "lights.xml"
+    path.write_text(f'<scene version="3.0.0">{lights}</scene>')
+    orders, churn = set(), []
+    for i in range(60):
+        scene = load_scene(mi, path)
+        orders.add(tuple(round(float(s.bbox().center()[1])) for s in scene.shapes()))
+        churn.append(np.ones(1000 + 997 * i % 50000))  # other work's allocations between
+    assert orders == {(3, 1, 2)}

@@ -279,12 +279,11 @@ def test_render_is_fiberfill_renders_default(client, tmp_path):
     studio_img = np.asarray(Image.open(io.BytesIO(ok.content)).convert("RGB"), np.int16)
     cli_img = np.asarray(Image.open(png).convert("RGB"), np.int16)
     assert studio_img.shape == cli_img.shape and studio_img.std() > 1
-    # Mostly the same pixels, but not always: in about one run of four the fibers' pixels
-    # come out apart (6 % of the frame over 8 levels, the rest a level or so; seen in CI and
-    # here, not tied to PYTHONHASHSEED; not explained yet). Another look, backdrop or camera
-    # would put most of the frame tens of levels apart.
+    # The same pixels. (Before render.mitsuba.load_scene turned Mitsuba's mesh merging off,
+    # its lights came in an order that changed between loads, and in about one run of ten
+    # the fibers' pixels differed.)
     diff = np.abs(studio_img - cli_img).max(axis=2)
-    assert np.median(diff) <= 1 and (diff > 8).mean() < 0.1 and diff.mean() < 3, diff.mean()
+    assert diff.max() <= 1, (diff.max(), (diff > 1).mean())
 
 
 # ---- the panel comes from the parser ------------------------------------------------

@@ -84,6 +84,15 @@ def _import_mitsuba():
     return mitsuba
 
 
+def load_scene(mi, path) -> object:
+    """Load a scene file the same way every time: without Mitsuba's mesh merging, whose
+    groups come out in the order of a table keyed by object addresses, so that with
+    several area lights the lights' order, and with it which light a sample picks,
+    changed from one load to the next (about one render in ten differed for the same
+    seed). The scenes here hold a few shapes, so merging saved nothing."""
+    return mi.load_file(str(path), optimize=False)
+
+
 def choose_variant(variant: str = "auto") -> str:
     """Set and return the Mitsuba variant: LLVM where it works, else scalar.
 
@@ -187,7 +196,7 @@ def render_image(
         with outside_write_group():  # a private scratch file, not one of the outputs
             mitsuba_io.write_scene(aggregate, scene_path, opts, camera=camera)
         t0 = time.perf_counter()
-        scene = mi.load_file(str(scene_path))
+        scene = load_scene(mi, scene_path)
         linear = np.array(mi.render(scene, spp=opts.samples, seed=seed), dtype=np.float32)
         seconds = time.perf_counter() - t0
     linear = linear[..., :3]

@@ -24,7 +24,7 @@ from .looks import (
     look_scene_xml,
     mean_albedo,
 )
-from .mitsuba import _import_mitsuba, choose_variant
+from .mitsuba import _import_mitsuba, choose_variant, load_scene
 
 __all__ = ["LookScene"]
 
@@ -99,7 +99,7 @@ class LookScene:
         passes with or without progress, so that the image does not depend on it."""
         path = self.folder / "scene.xml"
         path.write_text(xml)
-        scene = self.mi.load_file(str(path))
+        scene = load_scene(self.mi, path)
         passes = min(samples, passes)
         done, total = 0, None
         for i in range(passes):
