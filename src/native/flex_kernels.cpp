@@ -6,13 +6,17 @@
 // at each pair of bends the twist psi_j (the signed dihedral angle between their planes):
 //   E = k_bend sum_j (theta_j - rest_j)^2 + k_twist sum_j w_j wrap(psi_j - rest_j)^2,
 // w_j = (sin(rest theta_j) sin(rest theta_{j+1}))^2 (tests/reference.py: flex_energy; the
-// square keeps the twist no stiffer than a bend where a joint is nearly straight). A step
-// adds the contacts (each pair of segments of two fibers closer than r_f + r_g + gap costs
-// c_f (depth / r)^2, c_f >= 1 raised where a contact lasts) and gravity (c_f weight height
-// / r a vertex: its fall keeps its speed as c_f shortens the step), moves by heavy-ball
-// gradient descent, then keeps every segment at its rest length and every vertex inside the
-// wall by projection. Each fiber reads the snapshot and writes only its own vertices (Jacobi), so
-// the result does not depend on the thread count.
+// square keeps the twist no stiffer than a bend where a joint is nearly straight), plus the
+// bend allowance's barrier k_limit,f sum_j max(0, |theta_j - rest_j| - allow)^2 (k_limit,f
+// per fiber: beyond/flex.py raises it where a bend stays beyond). A step adds the contacts
+// (each pair of segments of two fibers closer than r_f + r_g + gap costs c_f (depth / r)^2,
+// c_f >= 1 raised where a contact lasts) and gravity (c_f weight height / r a vertex: its
+// fall keeps its speed as c_f shortens the step), moves by heavy-ball gradient descent, then
+// keeps every segment at its rest length and every vertex inside the wall by projection, by
+// turns, the wall last; with `project`, every joint's bend is first turned back within
+// rest_j +- allow too (the wall wins, then the lengths, then the allowance). Each fiber reads
+// the snapshot and writes only its own vertices (Jacobi), so the result does not depend on
+// the thread count.
 #include "contact_common.hpp"
 
 #include <cmath>
@@ -100,9 +104,10 @@ inline double wrap(double d) {
 }
 
 // The elastic energy of the n vertices x against the rest angles rt, rp (indexed by vertex)
-// and twist weights tw, and with g (n, 3) its gradient added in.
+// and twist weights tw, with the barrier kl max(0, |theta - rest| - allow)^2 of each bend,
+// and with g (n, 3) its gradient added in.
 double elastic(const double* x, int64_t n, const double* rt, const double* rp, const double* tw,
-               double kb, double kt, double* g) {
+               double kb, double kt, double kl, double allow, double* g) {
     double e = 0.0;
     double a[3], b[3], c[3], ga[3], gb[3], gt[12];
     for (int64_t j = 1; j + 1 < n; ++j) {
@@ -110,8 +115,11 @@ double elastic(const double* x, int64_t n, const double* rt, const double* rp, c
         sub3(x + 3 * (j + 1), x + 3 * j, b);
         const double d = bend(a, b, g ? ga : nullptr, g ? gb : nullptr) - rt[j];
         e += kb * d * d;
+        const double ex = std::abs(d) - allow;
+        if (ex > 0.0) e += kl * ex * ex;
         if (g) {
-            const double k = 2.0 * kb * d;
+            double k = 2.0 * kb * d;
+            if (ex > 0.0) k += (d > 0.0 ? 2.0 : -2.0) * kl * ex;
             axpy(-k, ga, g + 3 * (j - 1));
             axpy(k, ga, g + 3 * j);
             axpy(-k, gb, g + 3 * j);
@@ -165,7 +173,8 @@ void flex_rest(CF64 points, CI64 offsets, F64 rest_theta, F64 rest_psi, F64 twis
 }
 
 void flex_energy(CF64 points, CI64 offsets, CF64 rest_theta, CF64 rest_psi, CF64 twist_w,
-                 double kb, double kt, F64 energy, F64 grad, int threads) {
+                 double kb, double kt, double kl, double allow, F64 energy, F64 grad,
+                 int threads) {
     const double* p = points.data();
     const int64_t* off = offsets.data();
     double* e = energy.data();
@@ -176,7 +185,7 @@ void flex_energy(CF64 points, CI64 offsets, CF64 rest_theta, CF64 rest_psi, CF64
             const int64_t s = off[f], n = off[f + 1] - s;
             for (int64_t i = 3 * s; i < 3 * (s + n); ++i) g[i] = 0.0;
             e[f] = elastic(p + 3 * s, n, rest_theta.data() + s, rest_psi.data() + s,
-                           twist_w.data() + s, kb, kt, g + 3 * s);
+                           twist_w.data() + s, kb, kt, kl, allow, g + 3 * s);
         }
     });
 }
@@ -194,6 +203,48 @@ inline void keep_lengths(double* y, int64_t n, double L, int sweeps) {
             const double k = 0.5 * (l - L) / l;
             axpy(k, d, y + 3 * i);
             axpy(-k, d, y + 3 * (i + 1));
+        }
+    }
+}
+
+// Keep each joint's bend theta_j within rt[j] +- allow, locally: where it is beyond, turn its
+// two segments about the joint, in their plane, by half the excess each (towards or away
+// from each other), and shift the three vertices back to where their centroid was. The two
+// segments keep their lengths (keep_lengths restores those beside them, whose bends change
+// by a share of the excess). Local, it puts little into the heavy ball's momentum and moves
+// nothing far into the wall or another fiber (turning a whole side about the joint would
+// hold every other bend too, but levers the fiber's far end through the wall, whose
+// projection then folds it again).
+inline void keep_bends(double* y, int64_t n, const double* rt, double allow) {
+    double a[3], b[3], cr[3], na[3], nb[3];
+    for (int64_t j = 1; j + 1 < n; ++j) {
+        double* p = y + 3 * (j - 1);
+        double* q = y + 3 * j;
+        double* r = y + 3 * (j + 1);
+        sub3(q, p, a);
+        sub3(r, q, b);
+        cross3(a, b, cr);
+        const double s = std::sqrt(dot3(cr, cr)), c = dot3(a, b);
+        const double th = std::atan2(s, c);
+        const double hi = rt[j] + allow, lo = rt[j] - allow;
+        const double d = th > hi ? th - hi : (th < lo ? th - lo : 0.0);
+        if (d == 0.0 || s <= 1e-12 * std::sqrt(s * s + c * c)) continue;
+        const double nn[3] = {cr[0] / s, cr[1] / s, cr[2] / s};
+        cross3(nn, a, na);  // a turned a quarter towards b
+        cross3(nn, b, nb);  // b turned a quarter away from a
+        const double ch = std::cos(0.5 * d), sh = std::sin(0.5 * d);
+        double t[3];
+        for (int k = 0; k < 3; ++k) {
+            const double pk = q[k] - (a[k] * ch + na[k] * sh);
+            const double rk = q[k] + (b[k] * ch - nb[k] * sh);
+            t[k] = (pk - p[k] + rk - r[k]) / 3.0;
+            p[k] = pk;
+            r[k] = rk;
+        }
+        for (int k = 0; k < 3; ++k) {
+            p[k] -= t[k];
+            q[k] -= t[k];
+            r[k] -= t[k];
         }
     }
 }
@@ -253,9 +304,9 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
                CI64 fib, CF64 dat, CF64 lo, double cell, CI64 dims, CF64 pad, CF64 radii,
                double gap, double extra, bool contacts, CF64 margins, Arr<const T> values, F64 origin,
                double h, CF64 rest_theta, CF64 rest_psi, CF64 twist_w, CF64 seg_len, double kb,
-               double kt, CF64 gravity, CF64 eta, CF64 contact_w, double beta, int64_t sweeps,
-               F64 energy,
-               F64 over_out, F64 prot_out, F64 moved_out, int threads) {
+               double kt, CF64 k_limit, double allow, CF64 gravity, CF64 eta, CF64 contact_w,
+               double beta, int64_t sweeps, bool project, F64 energy, F64 over_out, F64 prot_out,
+               F64 moved_out, F64 strain_out, F64 excess_out, int threads) {
     const Hash H = make_hash(start, seg, fib, dat, lo, cell, dims, pad);
     const Grid<T> sdf = make_grid(values, origin, h);
     const double eh = 0.5 * h;
@@ -279,7 +330,8 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
             g.assign(size_t(3 * n), 0.0);
             const double* x = P + 3 * s;
             energy.data()[t] = elastic(x, n, rest_theta.data() + s, rest_psi.data() + s,
-                                       twist_w.data() + s, kb, kt, g.data());
+                                       twist_w.data() + s, kb, kt, k_limit.data()[f], allow,
+                                       g.data());
             over_out.data()[t] =
                 contacts ? contact_gradient(P, md, H, f, s, e, rad, gap, extra,
                                             contact_w.data()[f], g.data())
@@ -295,10 +347,12 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
                 const double sc = dn > cap ? cap / dn : 1.0;
                 for (int k = 0; k < 3; ++k) y[3 * i + k] = x[3 * i + k] + sc * d[k];
             }
-            // The segments' lengths and the wall, by turns, the wall last (it is hard): five
-            // rounds keep the stretch under 0.1 % at the bunny's 8 % (three left 0.15 %).
+            // The bends' allowance (with project), the segments' lengths and the wall, by
+            // turns, the wall last (it is hard): five rounds keep the stretch under 0.1 % at
+            // the bunny's 8 % (three left 0.15 %). An allowance of pi or more holds nothing.
             double prot = 0.0;
             for (int rep = 0; rep < 5; ++rep) {
+                if (project && allow < PI) keep_bends(y, n, rest_theta.data() + s, allow);
                 keep_lengths(y, n, seg_len.data()[f], int(sweeps));
                 prot = keep_inside(y, n, sdf, mg[f], eh);
             }
@@ -310,6 +364,22 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
             }
             prot_out.data()[t] = prot;
             moved_out.data()[t] = std::sqrt(moved);
+            // What the projections left: the largest change of a segment's length (relative)
+            // and the largest bend beyond the allowance (the wall went last; this may be > 0).
+            double strain = 0.0, excess = 0.0, a[3], b[3];
+            const double L = seg_len.data()[f];
+            for (int64_t i = 0; i + 1 < n; ++i) {
+                sub3(y + 3 * (i + 1), y + 3 * i, a);
+                strain = std::max(strain, std::abs(std::sqrt(dot3(a, a)) / L - 1.0));
+            }
+            for (int64_t j = 1; allow < PI && j + 1 < n; ++j) {
+                sub3(y + 3 * j, y + 3 * (j - 1), a);
+                sub3(y + 3 * (j + 1), y + 3 * j, b);
+                const double d = bend(a, b, nullptr, nullptr) - rest_theta.data()[s + j];
+                excess = std::max(excess, std::abs(d) - allow);
+            }
+            strain_out.data()[t] = strain;
+            excess_out.data()[t] = excess;
         }
     });
 }

@@ -43,6 +43,15 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+#: The bend allowance's barrier: ``LIMIT_RATIO k w max(0, |theta - rest| - allowance)^2`` a
+#: joint, ``w`` the fiber's barrier weight, 0 until one of its bends goes beyond the
+#: allowance, then doubled (from 1, up to LIMIT_MOST) at each step that looks at every fiber
+#: while one stays beyond, and halved (down to 1) while none does; the fiber's step shortens
+#: with it (``_steps``), as with a lasting contact. A stiffer barrier (256) held the bends
+#: no better and slowed the fibers it held so much that a settled pile was left overlapping
+#: (12 of 30 noodles dropped against 1); projecting the bends back in every step did the same.
+LIMIT_RATIO = 2.0
+LIMIT_MOST = 16.0
 #: Twist stiffness over bending stiffness: ``G J / E I = 1 / (1 + nu)`` for a round rod,
 #: 0.77 at a Poisson ratio of 0.3.
 TWIST_RATIO = 0.77
@@ -59,7 +68,15 @@ _MOST_WEIGHT = 256.0
 #: Steps after settling with gravity eased to SETTLED_WEIGHT of itself: the pile's full
 #: weight presses its fibers into one another; eased, they part and stay where they lie.
 SETTLED_STEPS = 300
+#: The most calls of the projections alone (each five rounds) after a relaxation that did
+#: not converge, first with the allowance, then without it (``_Relaxation.repair``).
+REPAIRS = 1000
 SETTLED_WEIGHT = 0.1
+#: A fiber keeps stepping while a segment's length is off by more than this (relative: the
+#: issue's 0.1 %) or a bend is beyond the allowance by more than BEND_SLACK (radians), even
+#: when it touches nothing: one step's projections, the wall last, can leave either.
+STRETCH_LIMIT = 1e-3
+BEND_SLACK = math.radians(0.1)
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
 
@@ -108,8 +125,12 @@ class FlexParams:
         this many radii in a step; a fiber that moves less and touches nothing rests until
         the next step that looks at every fiber.
     allowance : float
-        Degrees a joint may bend beyond its crimp's range (``measures["flex_bend_max_deg"]``
-        reports the largest change from rest).
+        Degrees a joint's bend may change from its rest, in [0, 180]: each step keeps every
+        bend within ``rest +- allowance`` (within the crimp's theta range widened by it),
+        after a barrier ``LIMIT_RATIO k max(0, |theta - rest| - allowance)^2`` in the
+        energy. Where the wall and the segments' lengths leave no room the wall wins, then
+        the lengths: ``measures["flex_bend_excess_deg"]`` reports what is left over. 180:
+        no limit.
     """
 
     stiffness: float = 1.0
@@ -157,6 +178,8 @@ class FlexResult:
         Each fiber's elastic energy at the end.
     bend_change_deg : (F,) float64
         Each fiber's largest change of a joint's bend from its rest, in degrees.
+    allowance : float
+        The allowance it was held to, in degrees.
     stretch : (F,) float64
         Each fiber's largest relative change of a segment's length.
     depth, protrusion : (F,) float64
@@ -173,6 +196,12 @@ class FlexResult:
     depth: np.ndarray
     protrusion: np.ndarray
     seconds: float
+    allowance: float = 180.0
+
+    @property
+    def bend_excess_deg(self) -> np.ndarray:
+        """Each fiber's largest bend change beyond the allowance ``(F,)``, degrees (0 within)."""
+        return np.maximum(self.bend_change_deg - self.allowance, 0.0)
 
     def measures(self) -> dict:
         return {
@@ -180,17 +209,19 @@ class FlexResult:
             "flex_converged": self.converged,
             "flex_bend_max_deg": float(self.bend_change_deg.max(initial=0.0)),
             "flex_bend_mean_deg": float(self.bend_change_deg.mean()) if len(self.energy) else 0.0,
+            "flex_bend_excess_deg": float(self.bend_excess_deg.max(initial=0.0)),
             "flex_stretch_max": float(self.stretch.max(initial=0.0)),
             "flex_energy_mean": float(self.energy.mean()) if len(self.energy) else 0.0,
             "flex_seconds": self.seconds,
         }
 
 
-def _steps(radii, seg_len, k_bend, k_twist, contact_w=1.0):
+def _steps(radii, seg_len, k_bend, k_twist, contact_w=1.0, k_limit=0.0):
     """Each fiber's gradient step: half the inverse of a bound on a vertex's curvature of
-    the energy (contacts ``4 c / r^2``, bends and twists ``12 (k_b + k_t) / s^2``)."""
-    return 0.5 / (4.0 * contact_w / radii**2
-                  + 12.0 * (k_bend + k_twist) / np.maximum(seg_len, 1e-12) ** 2)  # fmt: skip
+    the energy (contacts ``4 c / r^2``, bends, twists and the allowance's barrier
+    ``12 (k_b + k_t + k_l) / s^2``)."""
+    bends = 12.0 * (k_bend + k_twist + k_limit) / np.maximum(seg_len, 1e-12) ** 2
+    return 0.5 / (4.0 * contact_w / radii**2 + bends)
 
 
 def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=False,
@@ -199,7 +230,11 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
     module notes); ``margins (F,)``: how deep inside each vertex must stay. Under gravity
     the fibers fall and settle for ``params.iterations`` steps at most; where they are
     left overlapping they relax with it eased (``SETTLED_WEIGHT``) for up to
-    ``SETTLED_STEPS`` more, so that the pile's weight leaves less overlap."""
+    ``SETTLED_STEPS`` more, so that the pile's weight leaves less overlap. A relaxation
+    that did not converge ends with the projections alone (``_Relaxation.repair``) on the
+    fibers left bent beyond ``params.allowance`` or stretched: the wall wins, then the
+    segments' lengths, then the allowance (``FlexResult.bend_excess_deg`` says by how
+    much it is missed)."""
     t0 = time.perf_counter()
     radii = np.ascontiguousarray(radii, np.float64)
     if len(radii) and radii.min() <= 0:
@@ -211,16 +246,22 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
         run.gravity_scale = SETTLED_WEIGHT
         converged, more = run.steps(SETTLED_STEPS, params.up, None)
         steps += more
+    if not converged:  # the projections alone, then without the allowance: lengths first
+        if run.allow < math.pi:
+            run.repair(REPAIRS, run.allow)
+        run.repair(REPAIRS, math.pi)
     x, offsets, rest, seg_len = run.x, run.offsets, run.rest, run.seg_len
-    energy, _ = _fk.flex_energy(x, offsets, rest, run.kb, run.kt)
+    energy, _ = _fk.flex_energy(x, offsets, rest, run.kb, run.kt, run.kl, run.allow)
     change = np.degrees(np.abs(_fk.flex_rest(x, offsets)[0] - rest[0]))
     bend = np.maximum.reduceat(change, offsets[:-1]) if len(radii) else np.zeros(0)
     stretch = _stretch(x, offsets, seg_len)
     seconds = time.perf_counter() - t0
-    log.info("flex: %d fibers, %d steps (%s), largest bend change %.1f deg, stretch %.2g, "
-             "%.2f s", len(radii), steps, "converged" if converged else "not converged",
-             bend.max(initial=0.0), stretch.max(initial=0.0), seconds)  # fmt: skip
-    return FlexResult(x, steps, converged, energy, bend, stretch, run.depth, run.prot, seconds)
+    log.info("flex: %d fibers, %d steps (%s), largest bend change %.1f deg (allowance %g), "
+             "stretch %.2g, %.2f s", len(radii), steps,
+             "converged" if converged else "not converged", bend.max(initial=0.0),
+             params.allowance, stretch.max(initial=0.0), seconds)  # fmt: skip
+    return FlexResult(x, steps, converged, energy, bend, stretch, run.depth, run.prot, seconds,
+                      params.allowance)  # fmt: skip
 
 
 class _Relaxation:
@@ -235,6 +276,11 @@ class _Relaxation:
         self.rest = _fk.flex_rest(self.x, offsets)
         self.seg_len = _rest_lengths(self.x, offsets)
         self.kb, self.kt = params.stiffness, TWIST_RATIO * params.stiffness
+        self.kl, self.allow = LIMIT_RATIO * params.stiffness, math.radians(params.allowance)
+        # Each fiber's barrier weight: 0 until a bend goes beyond the allowance, then doubled
+        # at each step that looks at every fiber while one stays beyond (up to _MOST_WEIGHT),
+        # halved (down to 1) while none does; its step shortens with it, as with contacts.
+        self.limit_w = np.zeros(len(self.counts))
         self.extra = _EXTRA * float(radii.mean()) if len(radii) else 0.0
         self.pad = radii + 0.5 * segment_lengths(self.x, offsets) + self.extra
         self.cell = float(2 * radii.max() + gap + 2 * self.seg_len.max()) if len(radii) else 1.0
@@ -250,7 +296,7 @@ class _Relaxation:
         p, radii = self.params, self.radii
         # The gradient of gravity's energy weight * height / r: the kernel steps against it.
         gravity = np.zeros(3) if up is None else self.gravity_scale * p.weight * np.asarray(up)
-        eta = _steps(radii, self.seg_len, self.kb, self.kt, self.weight)
+        eta = _steps(radii, self.seg_len, self.kb, self.kt, self.weight, self.kl * self.limit_w)
         still = _still(self.tol, eta, radii, p, up)
         everyone = np.arange(len(self.counts), dtype=np.int64)
         which = everyone
@@ -263,11 +309,12 @@ class _Relaxation:
             if self.contacts and step > 1:
                 mids, hsh = snapshot(self.x, self.offsets, self.pad, self.cell)
             self.out[...] = self.x
-            _, depth, prot, moved = _fk.flex_step(
+            _, depth, prot, moved, strain, excess = _fk.flex_step(
                 self.x, self.prev, self.out, self.offsets, which, mids, *hsh.args(), radii,
                 self.gap, self.extra, self.contacts, self.margins, self.grid.values,
                 self.grid.origin, float(self.grid.h), self.rest, self.seg_len, self.kb,
-                self.kt, gravity, eta, self.weight, p.momentum, 4,
+                self.kt, self.kl * self.limit_w, self.allow, gravity, eta, self.weight,
+                p.momentum, 4, False,
             )  # fmt: skip
             self.prev[...] = self.x
             self.x, self.out = self.out, self.x
@@ -275,20 +322,48 @@ class _Relaxation:
             # Done when nothing overlaps and, under gravity, nothing moves any more: no
             # fiber moves a tenth of what it would falling freely (or ``tolerance`` radii).
             touching = depth > 0.0
-            busy = (moved >= still[which]) | touching
+            strained = (strain > STRETCH_LIMIT) | (excess > BEND_SLACK)
+            busy = (moved >= still[which]) | touching | strained
             # Under gravity a fiber starts at rest: give it REFRESH steps to gather speed.
             settled = up is None or (step > 2 * REFRESH and not busy.any())
-            if full and not touching.any() and settled:
+            if full and not touching.any() and not strained.any() and settled:
                 return True, step
             if full:  # a contact that lasts grows stiffer (and its fiber's step shorter)
                 self.weight = np.where(depth > 0.0, np.minimum(2.0 * self.weight, _MOST_WEIGHT),
                                        np.maximum(1.0, 0.5 * self.weight))  # fmt: skip
-                eta = _steps(radii, self.seg_len, self.kb, self.kt, self.weight)
+                w = self.limit_w
+                self.limit_w = np.where(excess > BEND_SLACK, np.clip(2.0 * w, 1.0, LIMIT_MOST),
+                                        np.where(w > 1.0, 0.5 * w, w))  # fmt: skip
+                eta = _steps(radii, self.seg_len, self.kb, self.kt, self.weight,
+                             self.kl * self.limit_w)  # fmt: skip
                 still = _still(self.tol, eta, radii, p, up)
             which = which[busy]
             if progress is not None and step % 50 == 0:
                 progress(step / iterations)
         return False, iterations
+
+    def repair(self, most, allow) -> None:
+        """Up to ``most`` calls of the step's projections alone (no descent, no momentum,
+        no contacts) on the fibers the steps left stretched or bent beyond ``allow``
+        (radians; pi: the lengths and the wall alone): with nothing pushing, the bends, the
+        lengths and the wall settle on a shape that honours all three where there is one."""
+        which = np.arange(len(self.counts), dtype=np.int64)
+        mids, hsh = snapshot(self.x, self.offsets, self.pad, self.cell)
+        none = np.zeros(len(self.counts))
+        for _ in range(most):
+            self.out[...] = self.x
+            _, _, prot, _, strain, excess = _fk.flex_step(
+                self.x, self.prev, self.out, self.offsets, which, mids, *hsh.args(), self.radii,
+                self.gap, self.extra, False, self.margins, self.grid.values, self.grid.origin,
+                float(self.grid.h), self.rest, self.seg_len, self.kb, self.kt, none, allow,
+                np.zeros(3), none, self.weight, 0.0, 4, True,
+            )  # fmt: skip
+            self.x, self.out = self.out, self.x
+            self.prot[which] = prot
+            which = which[(strain > STRETCH_LIMIT) | (excess > BEND_SLACK)]
+            if not len(which):
+                break
+        self.prev[...] = self.x
 
 
 def _still(tol, eta, radii, params, up):
@@ -323,8 +398,9 @@ def _stretch(points, offsets, seg_len):
 
 #: The measures of deformation a flexible fill records (against each fiber's own crimped
 #: rest shape, which a saved aggregate no longer holds): ``stats``' ``deformation``.
-DEFORMATION_KEYS = ("flex_bend_max_deg", "flex_bend_mean_deg", "flex_stretch_max",
-                    "flex_energy_mean", "flex_steps", "flex_converged")  # fmt: skip
+DEFORMATION_KEYS = ("flex_bend_max_deg", "flex_bend_mean_deg", "flex_bend_excess_deg",
+                    "flex_stretch_max", "flex_energy_mean", "flex_steps",
+                    "flex_converged")  # fmt: skip
 
 
 def deformation(measures: dict) -> dict | None:

@@ -27,35 +27,42 @@ def flex_rest(points, offsets):
     return theta, psi, w
 
 
-def flex_energy(points, offsets, rest, k_bend, k_twist):
+def flex_energy(points, offsets, rest, k_bend, k_twist, k_limit=0.0, allowance=np.pi):
     """Each fiber's elastic energy ``(F,)`` against ``rest`` (``flex_rest``'s output) and its
-    gradient ``(V, 3)``: ``k_bend sum (theta - rest)^2 + k_twist sum w wrap(psi - rest)^2``."""
+    gradient ``(V, 3)``: ``k_bend sum (theta - rest)^2 + k_twist sum w wrap(psi - rest)^2``
+    ``+ k_limit sum max(0, |theta - rest| - allowance)^2`` (``allowance`` in radians)."""
     points = _rows(points, "points")
     offsets, nf, _ = _offsets(offsets, points.shape[0])
     theta, psi, w = (_vec(r, name, points.shape[0]) for r, name in zip(rest, ("theta", "psi", "w")))
     energy = np.empty(nf)
     grad = np.empty_like(points)
-    _core.flex_energy(points, offsets, theta, psi, w, float(k_bend), float(k_twist), energy, grad,
-                      threads())  # fmt: skip
+    _core.flex_energy(points, offsets, theta, psi, w, float(k_bend), float(k_twist),
+                      float(k_limit), float(allowance), energy, grad, threads())  # fmt: skip
     return energy, grad
 
 
 def flex_step(points, prev, out, offsets, which, mids, start, seg, fib, dat, lo, cell, dims,
               pad, radii, gap, extra, contacts, margins, values, origin, h, rest, seg_len,
-              k_bend, k_twist, gravity, eta, contact_w, beta, sweeps):  # fmt: skip
+              k_bend, k_twist, k_limit, allowance, gravity, eta, contact_w, beta,
+              sweeps, project=True):  # fmt: skip
     """One step of the fibers ``which`` (Jacobi: each reads the snapshot ``points`` and
     writes only its own vertices of ``out``; the others' rows of ``out`` are left as they
     are): the heavy-ball step ``beta (x - prev) - eta[f] grad``
-    of the elastic energy against ``rest``, the contacts with the other fibers of the
+    of the elastic energy against ``rest`` (with the barrier ``k_limit[f]`` on a bend beyond
+    ``rest +- allowance``, radians), the contacts with the other fibers of the
     snapshot's hash (where ``contacts``: ``contact_w[f] (depth / r)^2`` a pair of segments
     closer than
     ``r_f + r_g + gap + extra``, the extra clearance aimed at so that the contacts open for
     good; the depth reported is beyond ``r_f + r_g + gap``) and gravity (``gravity (3,)``
     over the radius, a vertex), at most
-    half a radius a vertex; then the segments kept at ``seg_len[f]`` (``sweeps`` sweeps)
-    and the vertices inside by ``margins[f]``, by turns. Returns ``(energy, depth,
-    protrusion, moved)``, each ``(len(which),)``: the elastic energy before the step, the deepest
-    contact, the largest ``sdf + margin`` after it and the largest move of a vertex."""
+    half a radius a vertex; then, by turns, with ``project`` each bend turned back within
+    ``rest +- allowance`` (none at ``allowance >= pi``), the segments kept at ``seg_len[f]``
+    (``sweeps`` sweeps) and the vertices inside by ``margins[f]``. ``k_limit (F,)``: each
+    fiber's barrier stiffness. Returns ``(energy, depth,
+    protrusion, moved, strain, excess)``, each ``(len(which),)``: the elastic energy before
+    the step, the deepest contact, the largest ``sdf + margin`` after it, the largest move of
+    a vertex, the largest ``abs(segment length / seg_len - 1)`` and the largest bend beyond
+    the allowance (radians; 0 within it, or at ``allowance >= pi``)."""
     points = _rows(points, "points")
     n = points.shape[0]
     prev = _rows(prev, "prev", n)
@@ -77,10 +84,12 @@ def flex_step(points, prev, out, offsets, which, mids, start, seg, fib, dat, lo,
     gravity = _vec(gravity, "gravity", 3)
     eta = _vec(eta, "eta", nf)
     contact_w = _vec(contact_w, "contact_w", nf)
-    outs = [np.empty(which.shape[0]) for _ in range(4)]
+    k_limit = _vec(k_limit, "k_limit", nf)
+    outs = [np.empty(which.shape[0]) for _ in range(6)]
     _core.flex_step(points, prev, out, offsets, which, mids, *hsh, radii, float(gap), float(extra),
                     bool(contacts),
                     margins, values, origin, h, theta, psi, w, seg_len, float(k_bend),
-                    float(k_twist), gravity, eta, contact_w, float(beta), int(sweeps), *outs,
+                    float(k_twist), k_limit, float(allowance), gravity, eta, contact_w, float(beta),
+                    int(sweeps), bool(project), *outs,
                     threads())  # fmt: skip
     return tuple(outs)
