@@ -331,15 +331,17 @@ def joint_angles(x):
     return theta, psi
 
 
-def flex_energy(x, rest, k_bend, k_twist):
+def flex_energy(x, rest, k_bend, k_twist, k_limit=0.0, allowance=np.pi):
     """The elastic energy of polyline ``x`` against its rest shape ``rest`` (both (n, 3)):
     ``k_bend sum_j (theta_j - rest theta_j)^2 + k_twist sum_j w_j d(psi_j)^2`` with
     ``d`` the twist's difference wrapped to (-pi, pi] and ``w_j = (sin(rest theta_j)
-    sin(rest theta_{j+1}))^2`` (a straight rest has no bending plane and no twist)."""
+    sin(rest theta_{j+1}))^2`` (a straight rest has no bending plane and no twist), plus the
+    allowance's barrier ``k_limit sum_j max(0, |theta_j - rest theta_j| - allowance)^2``."""
     th, ps = joint_angles(x)
     th0, ps0 = joint_angles(rest)
     n = len(x)
     e = k_bend * sum((th[j] - th0[j]) ** 2 for j in range(1, n - 1))
+    e += k_limit * sum(max(0.0, abs(th[j] - th0[j]) - allowance) ** 2 for j in range(1, n - 1))
     for j in range(1, n - 2):
         w = (np.sin(th0[j]) * np.sin(th0[j + 1])) ** 2
         d = (ps[j] - ps0[j] + np.pi) % (2 * np.pi) - np.pi
@@ -347,7 +349,7 @@ def flex_energy(x, rest, k_bend, k_twist):
     return e
 
 
-def flex_gradient(x, rest, k_bend, k_twist, h=1e-6):
+def flex_gradient(x, rest, k_bend, k_twist, k_limit=0.0, allowance=np.pi, h=1e-6):
     """``flex_energy``'s gradient ``(n, 3)`` by central differences."""
     g = np.zeros_like(x)
     for i in range(len(x)):
@@ -355,6 +357,49 @@ def flex_gradient(x, rest, k_bend, k_twist, h=1e-6):
             up, down = x.copy(), x.copy()
             up[i, k] += h
             down[i, k] -= h
-            g[i, k] = (flex_energy(up, rest, k_bend, k_twist)
-                       - flex_energy(down, rest, k_bend, k_twist)) / (2 * h)  # fmt: skip
+            e = [flex_energy(y, rest, k_bend, k_twist, k_limit, allowance) for y in (up, down)]
+            g[i, k] = (e[0] - e[1]) / (2 * h)
     return g
+
+
+def keep_bends(x, rest_theta, allowance):
+    """One sweep of the bend allowance's projection over polyline ``x (n, 3)`` (a copy),
+    joint by joint from the first: where ``theta_j`` is beyond ``rest_theta[j] +-
+    allowance``, its two segments turn about the joint, in their plane, by half the excess
+    each, and the three vertices shift back to where their centroid was."""
+    y = np.array(x, float)
+    for j in range(1, len(y) - 1):
+        a, b = y[j] - y[j - 1], y[j + 1] - y[j]
+        cr = np.cross(a, b)
+        s, c = np.linalg.norm(cr), a @ b
+        th = np.arctan2(s, c)
+        hi, lo = rest_theta[j] + allowance, rest_theta[j] - allowance
+        d = th - hi if th > hi else (th - lo if th < lo else 0.0)
+        if d == 0.0 or s <= 1e-12 * np.hypot(s, c):
+            continue
+        n = cr / s
+        turn = np.cos(d / 2), np.sin(d / 2)
+        p = y[j] - (a * turn[0] + np.cross(n, a) * turn[1])  # a turned towards b by d / 2
+        r = y[j] + (b * turn[0] - np.cross(n, b) * turn[1])  # b turned towards a
+        shift = (p - y[j - 1] + r - y[j + 1]) / 3
+        y[j - 1], y[j + 1] = p - shift, r - shift
+        y[j] -= shift
+    return y
+
+
+def keep_lengths(x, length, sweeps):
+    """``sweeps`` sweeps (forward, then back, by turns) of pairwise corrections that bring
+    each segment of polyline ``x (n, 3)`` (a copy) to ``length``."""
+    y = np.array(x, float)
+    n = len(y)
+    for sw in range(sweeps):
+        for t in range(n - 1):
+            i = t if sw % 2 == 0 else n - 2 - t
+            d = y[i + 1] - y[i]
+            ln = np.linalg.norm(d)
+            if ln <= 1e-300:
+                continue
+            k = 0.5 * (ln - length) / ln
+            y[i] += k * d
+            y[i + 1] -= k * d
+    return y

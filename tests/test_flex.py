@@ -3,7 +3,7 @@ gradient against the plain reference, and the relaxation's rules."""
 
 import numpy as np
 import pytest
-from reference import flex_energy, flex_gradient, joint_angles
+from reference import flex_energy, flex_gradient, joint_angles, keep_bends, keep_lengths
 
 from fiberfill.crimp import crimped_fibers
 from fiberfill.kernels import flex as fk
@@ -30,6 +30,63 @@ def test_the_energy_and_its_gradient_are_the_references(crimp):
                                        atol=1e-6)  # fmt: skip
     energy, grad = fk.flex_energy(rest, off, angles, 1.0, 1.0)  # at rest: nothing to undo
     assert np.abs(energy).max() < 1e-20 and np.abs(grad).max() < 1e-9
+
+
+def _bent(n_fibers, crimp, n, noise, seed):
+    """Crimped fibers ``(rest, x, offsets)``, x the rest moved by ``noise``."""
+    rng = np.random.default_rng(seed)
+    rest, _ = crimped_fibers(n_fibers, crimp, 5.0, n_vertices=n, rng=rng)
+    return rest, rest + rng.normal(0, noise, rest.shape), np.arange(n_fibers + 1) * n
+
+
+@pytest.mark.parametrize("crimp", ["t2d", "helix"])
+def test_the_allowance_barrier_and_its_gradient_are_the_references(crimp):
+    rest, x, off = _bent(3, crimp, 9, 0.08, 2)
+    angles = fk.flex_rest(rest, off)
+    change = np.abs(joint_angles(x[:9])[0] - joint_angles(rest[:9])[0])[1:-1]
+    allow = float(np.sort(change)[2:4].mean())  # joints on both sides, none at its kink
+    for kb, kt, kl in ((0.0, 0.0, 3.0), (1.0, 0.77, 2.0)):
+        energy, grad = fk.flex_energy(x, off, angles, kb, kt, kl, allow)
+        for f in range(3):
+            rows = slice(9 * f, 9 * f + 9)
+            want = flex_energy(x[rows], rest[rows], kb, kt, kl, allow)
+            assert energy[f] == pytest.approx(want, abs=1e-12) and want > 0
+            np.testing.assert_allclose(grad[rows], flex_gradient(x[rows], rest[rows], kb, kt, kl,
+                                                                 allow), atol=1e-6)  # fmt: skip
+    # no barrier where nothing is beyond: an allowance of pi is the plain energy
+    np.testing.assert_array_equal(fk.flex_energy(x, off, angles, 1.0, 0.5, 9.0, np.pi)[0],
+                                  fk.flex_energy(x, off, angles, 1.0, 0.5)[0])  # fmt: skip
+
+
+def test_the_step_projections_are_the_references():
+    # No descent (eta 0), no momentum, no wall (a margin far inside out): the step is five
+    # rounds of the bend allowance's projection and the lengths' sweeps.
+    from fiberfill.beyond.contact_pass import segment_lengths, snapshot
+
+    rest, x, off = _bent(3, "t2d", 12, 0.1, 4)
+    angles = fk.flex_rest(rest, off)
+    seg = np.linalg.norm(np.diff(rest[:12], axis=0), axis=1).mean() * np.ones(3)
+    grid = ff.sdf_grid(ff.Box(half=(50.0, 50.0, 50.0)), resolution=16)
+    radii, allow = np.full(3, 0.1), np.radians(10.0)
+    mids, hsh = snapshot(x, off, radii + 0.5 * segment_lengths(x, off), 5.0)
+    out, zero = x.copy(), np.zeros(3)
+    _, _, _, _, strain, excess = fk.flex_step(
+        x, x, out, off, np.arange(3), mids, *hsh.args(), radii, 0.0, 0.0, False, np.full(3, -1e3),
+        grid.values, grid.origin, grid.h, angles, seg, 1.0, 0.77, zero, allow, zero, zero,
+        np.ones(3), 0.0, 4, True,
+    )  # fmt: skip
+    for f in range(3):
+        rows = slice(12 * f, 12 * f + 12)
+        th0 = joint_angles(rest[rows])[0]
+        y = x[rows]
+        assert (np.abs(joint_angles(y)[0] - th0) > allow).any()  # something to project
+        for _ in range(5):
+            y = keep_lengths(keep_bends(y, th0, allow), seg[f], 4)
+        np.testing.assert_allclose(out[rows], y, atol=1e-9)
+        lengths = np.linalg.norm(np.diff(y, axis=0), axis=1)
+        assert strain[f] == pytest.approx(np.abs(lengths / seg[f] - 1).max(), abs=1e-9)
+        beyond = max(0.0, (np.abs(joint_angles(y)[0] - th0) - allow)[1:-1].max())
+        assert excess[f] == pytest.approx(beyond, abs=1e-9) and excess[f] < np.radians(1.0)
 
 
 import fiberfill as ff  # noqa: E402
@@ -92,7 +149,33 @@ def test_thin_parts_keep_more_fibers_when_they_bend():
         agg = ff.fill(slab, 400, crimp="t1j", length=10.0, radius=0.1, rng=5, flex=flex,
                       fit_params=ff.FitParams(misfit="drop"), measures="none")  # fmt: skip
         kept[flex] = agg.n_fibers
-    assert kept[2.0] > 2 * kept[None], kept  # measured: 347 against 103
+    assert kept[2.0] > 2 * kept[None], kept  # measured: 397 against 103
+    # Flattened within the allowance (45 degrees) and inextensible: before it was held, one
+    # step's wall projection left bends 67 degrees from rest and segments 17 % long.
+    m = agg.measures
+    assert m["flex_bend_max_deg"] <= 45.1 and m["flex_bend_excess_deg"] <= 0.1
+    assert m["flex_stretch_max"] < 1e-3 and agg.params["flex"]["allowance"] == 45.0
+
+
+def test_a_tight_allowance_is_honoured_in_a_thin_slab():
+    # The fitted fibers that stick out of the slab bend in, each joint within 5 degrees of
+    # its rest (checked here against the reference's angles), every segment within 0.1 %.
+    slab = ff.Box(half=(20.0, 20.0, 0.4))
+    agg = ff.fill(slab, 60, crimp="t1j", length=10.0, radius=0.1, rng=5,
+                  fit_params=ff.FitParams(misfit="keep"), measures="none")  # fmt: skip
+    grid = ff.sdf_grid(slab, resolution=128, max_fiber_length=10.0)
+    before = grid.fiber_worst(agg.points, agg.offsets, agg.radii)[0]
+    assert (before > 1e-3).sum() > 10  # many stick out as fitted
+    r = relax(agg.points, agg.counts, agg.radii, grid, agg.radii.copy(),
+              FlexParams(stiffness=2.0, allowance=5.0))  # fmt: skip
+    assert r.converged and r.bend_excess_deg.max() <= 0.1 and r.stretch.max() < 1e-3
+    assert grid.fiber_worst(r.points, agg.offsets, agg.radii)[0].max() <= 1e-6
+    worst = 0.0
+    for f in range(agg.n_fibers):
+        rows = slice(agg.offsets[f], agg.offsets[f + 1])
+        change = np.abs(joint_angles(r.points[rows])[0] - joint_angles(agg.points[rows])[0])
+        worst = max(worst, np.degrees(change.max()))
+    assert 4.0 < worst <= 5.1 and worst == pytest.approx(r.bend_change_deg.max(), abs=1e-6)
 
 
 def test_a_fiber_settles_on_the_floor():
@@ -122,6 +205,8 @@ def test_cli_settles_noodles_in_the_bowl(tmp_path):
     agg = ff.read(out)
     assert agg.params["flex"]["up"] == [0.0, 1.0, 0.0]
     assert agg.measures["overlapping_fibers"] == 0
+    # A noodle folded flat (180 degrees from its rest) before the allowance was held.
+    assert agg.measures["flex_bend_max_deg"] <= 45.2 and agg.measures["flex_stretch_max"] < 1e-3
     assert np.median(agg.points[:, 1]) < -8  # they lie at the bottom (it spans -15 to 10)
 
 
@@ -140,6 +225,10 @@ def _code(argv):
     (["--settle", "up"], "not x, y, z"),
     (["--settle", "1,1,0"], "not x, y, z"),
     (["--settle", "-n", "100000", "--length", "20", "--radius", "0.5"], "holds about"),
+    (["--flex", "1", "--flex-allowance", "200"], "allowance is 200.0; it must be in [0, 180]"),
+    (["--flex", "1", "--flex-allowance", "-1"], "allowance is -1.0; it must be in [0, 180]"),
+    (["--settle", "--flex-allowance", "nan"], "not a finite number"),
+    (["--flex-allowance", "10"], "applies to fibers that bend"),
 ])  # fmt: skip
 def test_cli_refuses_bad_flex_settings_in_one_line_and_writes_nothing(tmp_path, capsys, args,
                                                                       words):  # fmt: skip

@@ -342,10 +342,12 @@ def test_stats_of_a_settled_flexible_fill(tmp_path, capsys):
     assert s["fill_grid"]["cv"] is None and s["fill_grid"]["mean"] == 0.0
     d = s["deformation"]
     assert d["flex_bend_max_deg"] >= d["flex_bend_mean_deg"] > 0 and d["flex_stretch_max"] < 1e-3
+    assert 0 <= d["flex_bend_excess_deg"] <= 0.2 and d["flex_bend_max_deg"] <= 45.2
     png = tmp_path / "felt.png"
     assert cli.main(["stats", str(path), "--probes", "2000", "--plot", str(png)]) == 0
     assert png.stat().st_size > 20_000
     out = capsys.readouterr().out
     assert "(CV -)" in out and "flex: bend change (deg)" in out and "largest stretch" in out
+    assert "beyond the allowance" in out
     rigid = ff.fill(ff.builtin("sphere"), 16, rng=1, measures="none")
     assert ff.stats(rigid, probes=2000)["deformation"] is None

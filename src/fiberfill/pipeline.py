@@ -378,6 +378,7 @@ def fill(
     threads: int | None = None,
     flex: float | FlexParams | None = None,
     settle=None,
+    flex_allowance: float | None = None,
 ) -> Aggregate:
     """Fill ``shape`` with crimped fibers.
 
@@ -455,6 +456,8 @@ def fill(
         Gravity along this up direction (``"y"``, ``"-z"``, a unit vector): fibers fall and
         pile up, bending over the ones below and never crossing (``no_overlap`` is implied;
         ``flex`` sets the stiffness, default ``FlexParams()``'s).
+    flex_allowance : float, optional
+        With ``flex`` or ``settle``: the degrees a bend may change from rest (``FlexParams``).
 
     Returns
     -------
@@ -471,7 +474,7 @@ def fill(
     kinds = fiber_kinds(kinds, crimp=crimp, length=length, n_vertices=n_vertices,
                         radius=radius, color=color, orientation=orientation)  # fmt: skip
     fit_params, fuzz, cp = _checked(shape, fit_params, fuzz, contact_params, gap, density_field)
-    flexp = flex_params(flex, settle)
+    flexp = flex_params(flex, settle, flex_allowance)
     no_overlap = bool(no_overlap or (flexp is not None and flexp.up is not None))  # settling
     # The signed distance grid (§3.2), built once; the volume, read once.
     t_start = time.perf_counter()
@@ -539,9 +542,8 @@ def _checked(shape, fit_params, fuzz, contact_params, gap, density_field):
 
 
 def _check_against_size(shape, margin, gap) -> None:
-    """Refuse a gap wider than the shape's largest side (no two fibers could keep it; the
-    contact pass would search without end) and a fit margin deeper than half that side
-    (no point of the shape is that deep: no fiber could fit)."""
+    """Refuse a gap wider than the shape's largest side (no two fibers could keep it: the
+    contact pass would search forever) and a margin deeper than half of it (none could fit)."""
     lo, hi = (np.asarray(b, float) for b in shape.bounds)
     side = float(np.max(hi - lo))
     if gap is not None and gap > side:
@@ -556,8 +558,7 @@ def _check_against_size(shape, margin, gap) -> None:
 
 
 def _record_beyond(params, flexp, orienter, fibers) -> None:
-    """Add to ``params`` the flexible relaxation's settings and the axis tensor the
-    orientations asked for (for stats)."""
+    """Add the flex settings and the asked orientations' axis tensor (for stats) to params."""
     if flexp is not None:
         params["flex"] = flexp.as_dict()
     if orienter is not None:
@@ -567,8 +568,7 @@ def _record_beyond(params, flexp, orienter, fibers) -> None:
 
 def _after_fit(fibers, grid, cp, fit_params, flexp, result, margins, shape, gen, density_field,
                progress, no_overlap):  # fmt: skip
-    """Beyond the paper, on the fitted fibers: the flexible relaxation, then the contact
-    pass; returns ``(fibers, contact, flexed)``."""
+    """Beyond the paper: flex, then the contact pass; returns ``(fibers, contact, flexed)``."""
     must_fit, margins = result.fits[result.keep], margins[result.keep]
     flexed = None
     if flexp is not None:

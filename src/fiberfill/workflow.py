@@ -109,6 +109,7 @@ def fill_kwargs(args, kinds=None) -> dict:
         measures=args.measures,
         flex=args.flex,
         settle=args.settle,
+        flex_allowance=args.flex_allowance,
     )
 
 
@@ -351,10 +352,12 @@ def check_fill_settings(args, kinds=None) -> dict:
     each other and the library's checks of the fiber kinds and their parameters (a
     radius < 0, a length of 0). Returns ``fill_kwargs``. A batch runs it for every job
     before any worker starts."""
+    from .beyond.flex import flex_params
     from .pipeline import fiber_kinds
 
     _check_part_recipes(args)
     options = fill_kwargs(args, kinds)  # checks the settings against each other
+    flex_params(options["flex"], options["settle"], options["flex_allowance"])
     if args.strict and args.fill is None:
         raise FiberfillError("--strict applies to --fill; give --fill FRACTION too")
     _check_density(args)

@@ -410,10 +410,17 @@ def deformation(measures: dict) -> dict | None:
     return got or None
 
 
-def flex_params(flex, settle) -> FlexParams | None:
-    """``fill``'s ``flex`` (a stiffness or FlexParams) and ``settle`` (an up direction, or
-    True for y) as one FlexParams; None where neither is given."""
+def flex_params(flex, settle, allowance=None) -> FlexParams | None:
+    """``fill``'s ``flex`` (a stiffness or FlexParams), ``settle`` (an up direction, or
+    True for y) and ``flex_allowance`` (degrees, or None for FlexParams' own) as one
+    FlexParams; None where neither ``flex`` nor ``settle`` is given (an allowance alone is
+    refused: it applies to fibers that bend)."""
     if flex is None and settle in (None, False):
+        if allowance is not None:
+            raise FiberfillError(
+                f"flex allowance {allowance!r} applies to fibers that bend; give --flex "
+                "STIFFNESS or --settle too"
+            )
         return None
     if isinstance(flex, FlexParams):
         p = flex
@@ -423,6 +430,8 @@ def flex_params(flex, settle) -> FlexParams | None:
         p = FlexParams(stiffness=flex)
     if settle not in (None, False):
         p = dataclasses.replace(p, up=parse_up("y" if settle is True else settle))
+    if allowance is not None:
+        p = dataclasses.replace(p, allowance=allowance)
     return p
 
 

@@ -481,8 +481,9 @@ def stats(
         ``eigenvectors`` (3, 3) as rows), ``axes`` (``axes_stats``: the fibers' axes
         against the ``--orientation`` asked), ``crimp`` (one entry per kind), ``length``,
         ``contacts`` (``coordination_number``: mean number of fibers each fiber touches),
-        ``deformation`` (``--flex``'s largest and mean bend change, largest stretch and
-        mean elastic energy, as the fill measured them; None for rigid fibers),
+        ``deformation`` (``--flex``'s largest and mean bend change, the largest beyond
+        its allowance, largest stretch and mean elastic energy, as the fill measured them;
+        None for rigid fibers),
         ``fill_grid``, ``depth``, ``porosity``, ``seconds``.
 
     Examples

@@ -104,6 +104,7 @@ def fill_arguments(
     orientation: str | None = None,
     flex: float | None = None,
     settle: str | None = None,
+    flex_allowance: float | None = None,
 ) -> dict:
     """Keyword arguments of ``fiberfill.fill`` for a shape of these bounds.
 
@@ -120,9 +121,11 @@ def fill_arguments(
     crimp, phi, theta
         A crimp preset name, or twist (phi) and bend (theta) ranges in degrees.
     length : float or (min, max)
-    radius, vertices, seed, no_overlap, fuzz, recipe, resolution, orientation, flex, settle
+    radius, vertices, seed, no_overlap, fuzz, recipe, resolution, orientation, flex, settle,
+    flex_allowance
         As ``fiberfill fill``'s options (``orientation`` applies to a recipe's kinds too;
-        ``settle`` is the up axis, ``"z"`` in Blender's scenes).
+        ``settle`` is the up axis, ``"z"`` in Blender's scenes; ``flex_allowance`` applies
+        with ``flex`` or ``settle``).
 
     Returns
     -------
@@ -142,6 +145,8 @@ def fill_arguments(
         kwargs["flex"] = float(flex)
     if settle:
         kwargs["settle"] = settle
+    if (flex or settle) and flex_allowance is not None:
+        kwargs["flex_allowance"] = float(flex_allowance)
     if resolution is not None:
         kwargs["resolution"] = int(resolution)
     if fill_fraction is not None:
@@ -265,7 +270,7 @@ def fill_object(
     **settings
         ``fill_arguments``' keywords: count or fill_fraction, crimp or phi/theta, length,
         radius, vertices, seed, no_overlap, fuzz, recipe, resolution, orientation, flex,
-        settle.
+        settle, flex_allowance.
 
     Returns
     -------

@@ -137,6 +137,9 @@ class FiberfillSettings(bpy.types.PropertyGroup):
         default=False,
         update=_live_update,
     )
+    flex_allowance: bpy.props.FloatProperty(
+        **blender_property("flex_allowance", label="Flex allowance"), update=_live_update
+    )
     fuzz_share: bpy.props.FloatProperty(
         name="Fuzz share",
         description="share of fibers that may stick out of the surface",
@@ -191,6 +194,7 @@ def settings_arguments(settings, bounds) -> dict:
         orientation=settings.orientation.strip() or None,
         flex=settings.flex if settings.flex > 0 else None,
         settle="z" if settings.settle else None,
+        flex_allowance=settings.flex_allowance,
     )
 
 
@@ -317,6 +321,7 @@ class VIEW3D_PT_fiberfill(bpy.types.Panel):
         row = layout.row(align=True)
         row.prop(s, "flex")
         row.prop(s, "settle")
+        layout.prop(s, "flex_allowance")
         row = layout.row(align=True)
         row.prop(s, "fuzz_share")
         row.prop(s, "fuzz_depth")

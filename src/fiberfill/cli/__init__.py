@@ -196,6 +196,7 @@ _MEASURE_ROWS = [
     ("  converged", "flex_converged"),
     ("largest bend change", "flex_bend_max_deg"),
     ("  mean per fiber", "flex_bend_mean_deg"),
+    ("  beyond the allowance", "flex_bend_excess_deg"),
     ("largest stretch", "flex_stretch_max"),
     ("elastic energy", "flex_energy_mean"),
     ("flex (s)", "flex_seconds"),

@@ -111,8 +111,11 @@ def _print_stats(name, s, out) -> None:
                 f"{c['pairs']} touching pairs)"), file=out)  # fmt: skip
     if s["deformation"]:
         d = s["deformation"]
+        beyond = d.get("flex_bend_excess_deg")  # absent from fills saved before it was kept
         print(_line("flex: bend change (deg)", f"largest {d['flex_bend_max_deg']:.2f}, mean per "
-                    f"fiber {d['flex_bend_mean_deg']:.2f}"), file=out)  # fmt: skip
+                    f"fiber {d['flex_bend_mean_deg']:.2f}"
+                    + ("" if beyond is None else f", beyond the allowance {beyond:.2f}")),
+              file=out)  # fmt: skip
         print(_line("flex: stretch, energy", f"largest stretch {d['flex_stretch_max']:.2e}, "
                     f"mean elastic energy {d['flex_energy_mean']:.4g}"), file=out)  # fmt: skip
     if s["fill_grid"]:

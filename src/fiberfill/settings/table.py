@@ -159,6 +159,12 @@ ALL = [
             "direction (x, y, z, -x, -y, -z or a unit vector a,b,c; y when given bare); "
             "--flex sets their stiffness (default 1)", "flexible fibers", nargs="?", const="y",
             metavar="AXIS", studio=True),
+    Setting("flex_allowance", ("--flex-allowance",), "number", "with --flex or --settle: how "
+            "far a joint may bend from its crimped rest, so that it stays within the crimp's "
+            "theta range widened by this; what the wall leaves beyond it is reported "
+            "(flex_bend_excess_deg); 180: no limit", "flexible fibers", unit="degrees", low=0,
+            high=180, default=_dataclass_default("beyond.flex", "FlexParams", "allowance"),
+            metavar="DEG", studio=True),
     Setting("strict", ("--strict",), "flag", "exit with code 3, writing no output, when the "
             "--fill fraction cannot be reached without overlap", "contact and count"),
     Setting("fuzz", ("--fuzz",), "numbers", "let this share of the fibers stick out of the "
