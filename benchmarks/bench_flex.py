@@ -42,8 +42,13 @@ def _packing(shape, grid, frac, flex):
             f"{m['volume_fraction']:.4f}", m["overlapping_fibers"],
             f"{1 + clear.min() / 0.2:.3f}", m["dropped"] + m.get("contact_dropped", 0),
             f"{m.get('flex_stretch_max', 0):.1e}", f"{m.get('flex_bend_max_deg', 0):.0f}",
-            f"{m.get('flex_seconds', 0):.1f}", f"{m.get('contact_seconds', 0):.1f}",
+            _beyond(m), f"{m.get('flex_seconds', 0):.1f}", f"{m.get('contact_seconds', 0):.1f}",
             f"{seconds:.1f}"]  # fmt: skip
+
+
+def _beyond(m):
+    """The largest bend beyond the allowance (45 degrees), "-" for rigid fibers."""
+    return "-" if "flex_bend_excess_deg" not in m else f"{m['flex_bend_excess_deg']:.2f}"
 
 
 def _slab():
@@ -55,7 +60,8 @@ def _slab():
                       fit_params=ff.FitParams(misfit="drop"), measures="fast")  # fmt: skip
         rows.append(["rigid" if flex is None else f"flex {flex:g}", agg.n_fibers,
                      f"{agg.measures['surface_coverage']:.3f}",
-                     f"{agg.measures.get('flex_bend_max_deg', 0):.0f}",
+                     f"{agg.measures.get('flex_bend_max_deg', 0):.0f}", _beyond(agg.measures),
+                     f"{agg.measures.get('flex_stretch_max', 0):.1e}",
                      f"{time.perf_counter() - t:.1f}"])  # fmt: skip
     return rows
 
@@ -69,7 +75,8 @@ def _noodles(n):
     y = agg.points[:, 1]
     return [n, agg.n_fibers, m.get("contact_dropped", 0), m["overlapping_fibers"],
             f"{np.median(y):.1f}", f"{np.percentile(y, 95):.1f}", m["flex_steps"],
-            f"{m['flex_bend_max_deg']:.0f}", f"{m['flex_seconds']:.1f}",
+            f"{m['flex_bend_max_deg']:.0f}", _beyond(m), f"{m['flex_stretch_max']:.1e}",
+            f"{m['flex_seconds']:.1f}",
             f"{m.get('contact_seconds', 0):.1f}", f"{seconds:.1f}"]  # fmt: skip
 
 
@@ -88,7 +95,7 @@ def main():
         for flex in (None, 1.0):
             if flex is None and frac > a.rigid_up_to:
                 rows.append(["bunny", f"{frac:g}", "rigid", "not run: beyond --rigid-up-to"]
-                            + [""] * 9)  # fmt: skip
+                            + [""] * 10)  # fmt: skip
                 continue
             rows.append(_packing(bunny, grid, frac, flex))
             print(rows[-1], flush=True)
@@ -96,20 +103,20 @@ def main():
             "`gap / 2r`: the closest surface-to-surface distance over a diameter, plus 1 "
             "(1: touching; the issue asks >= 0.98).\n\n")  # fmt: skip
     body += table(["shape", "asked", "fibers are", "fibers", "reached", "overlapping",
-                   "gap / 2r", "dropped", "stretch", "bend change (deg)", "flex (s)",
-                   "contact (s)", "total (s)"], rows)  # fmt: skip
+                   "gap / 2r", "dropped", "stretch", "bend change (deg)", "beyond 45 (deg)",
+                   "flex (s)", "contact (s)", "total (s)"], rows)  # fmt: skip
     body += MANUAL_10
     body += ("\n\nA thin part: a slab 0.8 thick (40 x 40), 400 fibers t1j, l = 10, "
              "r = 0.1, `--misfit drop`: the fibers kept and the outline (surface "
              "coverage).\n\n")  # fmt: skip
     body += table(["fibers are", "kept of 400", "surface coverage", "bend change (deg)",
-                   "total (s)"], _slab())  # fmt: skip
+                   "beyond 45 (deg)", "stretch", "total (s)"], _slab())  # fmt: skip
     body += ("\n\nNoodles settled in `builtin:bowl` (y from -15 to 10), the noodles recipe "
              "(l 26-34, r 0.45, 48 vertices), `--settle`: what the contact pass could not "
              "free after settling is dropped.\n\n")  # fmt: skip
     body += table(["asked", "kept", "dropped", "overlapping", "median y", "95 % y",
-                   "flex steps", "bend change (deg)", "flex (s)", "contact (s)",
-                   "total (s)"], [_noodles(n) for n in a.noodles])  # fmt: skip
+                   "flex steps", "bend change (deg)", "beyond 45 (deg)", "stretch", "flex (s)",
+                   "contact (s)", "total (s)"], [_noodles(n) for n in a.noodles])  # fmt: skip
     write_section("flex", "Flexible fibers: packing, thin parts, settling (issue 23)", body,
                   "python benchmarks/bench_flex.py")  # fmt: skip
 

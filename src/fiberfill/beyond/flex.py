@@ -5,6 +5,7 @@ would let the method form more kinds of aggregate, such as noodles. After the ri
 ``relax`` treats each fiber as a discrete elastic rod: inextensible (its segments keep
 their lengths), with an elastic energy measured against its own crimped rest shape (the
 bend at each inner vertex and the twist between consecutive bends, ``kernels/flex.py``),
+each bend held within ``allowance`` of its rest (``LIMIT_RATIO``, ``_Relaxation.repair``),
 held inside by the shape's signed distance grid, pushed apart where it overlaps another
 fiber (with ``contacts``) and, with ``settle``, pulled down by gravity so that fibers pile
 up and bend over the ones below. The energy is in units where an overlap of one fiber
@@ -47,9 +48,9 @@ log = logging.getLogger(__name__)
 #: joint, ``w`` the fiber's barrier weight, 0 until one of its bends goes beyond the
 #: allowance, then doubled (from 1, up to LIMIT_MOST) at each step that looks at every fiber
 #: while one stays beyond, and halved (down to 1) while none does; the fiber's step shortens
-#: with it (``_steps``), as with a lasting contact. A stiffer barrier (256) held the bends
-#: no better and slowed the fibers it held so much that a settled pile was left overlapping
-#: (12 of 30 noodles dropped against 1); projecting the bends back in every step did the same.
+#: with it (``_steps``), as with a lasting contact. A stiffer barrier (64) slowed the fibers
+#: it held so that a settled pile was left overlapping (5 of 30 noodles dropped against 1);
+#: projecting the bends back in every step too (12 dropped). docs/flex.md has the numbers.
 LIMIT_RATIO = 2.0
 LIMIT_MOST = 16.0
 #: Twist stiffness over bending stiffness: ``G J / E I = 1 / (1 + nu)`` for a round rod,
@@ -277,9 +278,6 @@ class _Relaxation:
         self.seg_len = _rest_lengths(self.x, offsets)
         self.kb, self.kt = params.stiffness, TWIST_RATIO * params.stiffness
         self.kl, self.allow = LIMIT_RATIO * params.stiffness, math.radians(params.allowance)
-        # Each fiber's barrier weight: 0 until a bend goes beyond the allowance, then doubled
-        # at each step that looks at every fiber while one stays beyond (up to _MOST_WEIGHT),
-        # halved (down to 1) while none does; its step shortens with it, as with contacts.
         self.limit_w = np.zeros(len(self.counts))
         self.extra = _EXTRA * float(radii.mean()) if len(radii) else 0.0
         self.pad = radii + 0.5 * segment_lengths(self.x, offsets) + self.extra
@@ -288,6 +286,8 @@ class _Relaxation:
         self.tol = params.tolerance * float(radii.min()) if len(radii) else 0.0
         self.weight = np.ones(len(self.counts))
         self.depth, self.prot = np.zeros(len(self.counts)), np.zeros(len(self.counts))
+        # What each fiber's last step left: its largest stretch and bend beyond the allowance.
+        self.strain, self.excess = np.zeros(len(self.counts)), np.zeros(len(self.counts))
         self.gravity_scale = 1.0
 
     def steps(self, iterations, up, progress) -> tuple[bool, int]:
@@ -319,8 +319,10 @@ class _Relaxation:
             self.prev[...] = self.x
             self.x, self.out = self.out, self.x
             self.depth[which], self.prot[which] = depth, prot
-            # Done when nothing overlaps and, under gravity, nothing moves any more: no
-            # fiber moves a tenth of what it would falling freely (or ``tolerance`` radii).
+            self.strain[which], self.excess[which] = strain, excess
+            # Done when nothing overlaps, is stretched or bent beyond the allowance and, under
+            # gravity, nothing moves any more: no fiber moves a tenth of what it would
+            # falling freely (or ``tolerance`` radii).
             touching = depth > 0.0
             strained = (strain > STRETCH_LIMIT) | (excess > BEND_SLACK)
             busy = (moved >= still[which]) | touching | strained
@@ -347,10 +349,11 @@ class _Relaxation:
         no contacts) on the fibers the steps left stretched or bent beyond ``allow``
         (radians; pi: the lengths and the wall alone): with nothing pushing, the bends, the
         lengths and the wall settle on a shape that honours all three where there is one."""
-        which = np.arange(len(self.counts), dtype=np.int64)
+        bends = allow < math.pi
+        which = np.flatnonzero((self.strain > STRETCH_LIMIT) | bends & (self.excess > BEND_SLACK))
         mids, hsh = snapshot(self.x, self.offsets, self.pad, self.cell)
         none = np.zeros(len(self.counts))
-        for _ in range(most):
+        for _ in range(most if len(which) else 0):
             self.out[...] = self.x
             _, _, prot, _, strain, excess = _fk.flex_step(
                 self.x, self.prev, self.out, self.offsets, which, mids, *hsh.args(), self.radii,
@@ -359,8 +362,10 @@ class _Relaxation:
                 np.zeros(3), none, self.weight, 0.0, 4, True,
             )  # fmt: skip
             self.x, self.out = self.out, self.x
-            self.prot[which] = prot
-            which = which[(strain > STRETCH_LIMIT) | (excess > BEND_SLACK)]
+            self.prot[which], self.strain[which] = prot, strain
+            if bends:
+                self.excess[which] = excess
+            which = which[(strain > STRETCH_LIMIT) | bends & (excess > BEND_SLACK)]
             if not len(which):
                 break
         self.prev[...] = self.x
