@@ -61,6 +61,10 @@ def _materials(aggregate, settings: Look, color):
 
 
 _GUIDES = "al:albedo,nn:sh_normal"  # the denoiser's guides, as Mitsuba's aov names them
+#: Samples per pixel of the denoiser's guides: first hits only, so they cost little, and
+#: enough that the denoiser may take them as clean where there is no lens blur (16
+#: samples denoised are then worth 51 plain samples; with 8 prefiltered guides, 32).
+GUIDE_SAMPLES = 32
 
 
 class LookScene:
@@ -159,15 +163,18 @@ class LookScene:
             rgb = rgb + (1.0 - alpha[..., None]) * np.asarray(background, np.float32)
         denoised = False
         if s.denoise:
-            # The denoiser's guides: the first hits' albedo and normal, 8 samples (fewer
-            # leave the fibers' edges noisy in the guides, which the denoiser then keeps).
-            xml = look_scene_xml(self.aggregate, camera, replace(s, samples=8), self.curves,
+            # The denoiser's guides: the first hits' albedo and normal (fewer samples leave
+            # the fibers' edges noisy in the guides, which the denoiser then keeps).
+            guides = replace(s, samples=GUIDE_SAMPLES)
+            xml = look_scene_xml(self.aggregate, camera, guides, self.curves,
                                  up=self.up, focus=focus, aovs=_GUIDES)  # fmt: skip
-            aux = self._trace(xml, 8, seed)
+            aux = self._trace(xml, GUIDE_SAMPLES, seed)
             albedo = aux[..., :3]
             if lit:
                 albedo = albedo + (1.0 - alpha[..., None]) * np.asarray(background, np.float32)
-            clean = develop.denoise(rgb, albedo, aux[..., 3:6])
+            # Sharp guides are taken as clean; through a lens their blur is noisy, and
+            # the denoiser's own prefilter then does better (bench_denoise, macro).
+            clean = develop.denoise(rgb, albedo, aux[..., 3:6], clean_aux=lens is None)
             if clean is not None:
                 rgb, denoised = clean, True
         if self.ghost is not None:
