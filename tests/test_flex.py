@@ -92,7 +92,14 @@ def test_thin_parts_keep_more_fibers_when_they_bend():
         agg = ff.fill(slab, 400, crimp="t1j", length=10.0, radius=0.1, rng=5, flex=flex,
                       fit_params=ff.FitParams(misfit="drop"), measures="none")  # fmt: skip
         kept[flex] = agg.n_fibers
-    assert kept[2.0] > 2 * kept[None], kept  # measured: 347 against 103
+    assert kept[2.0] > 3 * kept[None], kept  # measured: 394 against 103
+    # and not by stretching them: before, this stopped after one step, 17 % stretched
+    m = agg.measures
+    assert m["flex_stretch_max"] <= 1e-3 and m["flex_converged"] and m["flex_steps"] > 10
+    seg = np.linalg.norm(np.diff(agg.points, axis=0), axis=1)
+    inner = np.ones(len(seg), bool)
+    inner[np.cumsum(agg.counts)[:-1] - 1] = False  # not the gaps between fibers
+    assert np.ptp(seg[inner]) <= 2e-3 * seg[inner].max()  # t1j: one segment length
 
 
 def test_a_fiber_settles_on_the_floor():
@@ -104,6 +111,8 @@ def test_a_fiber_settles_on_the_floor():
     r = relax(x, np.array([21]), np.array([0.5]), grid, np.array([0.5]), FlexParams(up="-x"),
               contacts=True)  # fmt: skip
     assert r.points[:, 0].max() <= 25 - 0.5 + 1e-6 and r.points[:, 0].max() > 24.0
+    # standing on its end, its full length (its weight squeezed it 8 % before ``finish``)
+    assert r.stretch.max() <= 1e-3 and np.ptp(r.points[:, 0]) > 10 * (1 - 1e-3)
 
 
 def test_the_bowl_and_the_noodles():

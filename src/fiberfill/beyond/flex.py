@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._util import FiberfillError
-from ..aggregate import fiber_offsets
+from ..aggregate import fiber_offsets, vertex_index
 from ..kernels import flex as _fk
 from .contact_pass import segment_lengths, snapshot
 
@@ -56,6 +56,12 @@ REFRESH = 10
 #: fiber): a soft contact balanced against a bend or the wall leaves some overlap, a stiff
 #: one less.
 _MOST_WEIGHT = 256.0
+#: Inextensible: no segment's length may change by more than this share (issue 23's 0.1 %).
+#: The relaxation is not converged before; a fiber still stretched more at the iteration
+#: cap is not written bent: it keeps the rigid fit's shape (``flex_reverted``).
+STRETCH_LIMIT = 1e-3
+#: The most rounds of projections alone that give squeezed segments their lengths back.
+FINISH_ROUNDS = 200
 #: Steps after settling with gravity eased to SETTLED_WEIGHT of itself: the pile's full
 #: weight presses its fibers into one another; eased, they part and stay where they lie.
 SETTLED_STEPS = 300
@@ -162,6 +168,9 @@ class FlexResult:
     depth, protrusion : (F,) float64
         The deepest contact (where contacts counted) and the largest ``sdf + margin``.
     seconds : float
+    reverted : int
+        Fibers still stretched beyond ``STRETCH_LIMIT`` at the iteration cap, put back in
+        their rest shape where they started (``relax``).
     """
 
     points: np.ndarray
@@ -173,6 +182,7 @@ class FlexResult:
     depth: np.ndarray
     protrusion: np.ndarray
     seconds: float
+    reverted: int = 0
 
     def measures(self) -> dict:
         return {
@@ -183,6 +193,7 @@ class FlexResult:
             "flex_stretch_max": float(self.stretch.max(initial=0.0)),
             "flex_energy_mean": float(self.energy.mean()) if len(self.energy) else 0.0,
             "flex_seconds": self.seconds,
+            "flex_reverted": self.reverted,
         }
 
 
@@ -211,16 +222,26 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
         run.gravity_scale = SETTLED_WEIGHT
         converged, more = run.steps(SETTLED_STEPS, params.up, None)
         steps += more
+    converged = run.finish(FINISH_ROUNDS) and converged
     x, offsets, rest, seg_len = run.x, run.offsets, run.rest, run.seg_len
     energy, _ = _fk.flex_energy(x, offsets, rest, run.kb, run.kt)
     change = np.degrees(np.abs(_fk.flex_rest(x, offsets)[0] - rest[0]))
     bend = np.maximum.reduceat(change, offsets[:-1]) if len(radii) else np.zeros(0)
     stretch = _stretch(x, offsets, seg_len)
+    # Never written stretched: a fiber the cap left longer or shorter goes back to the
+    # shape it came in with (the misfit policy then takes it if it sticks out).
+    over = np.flatnonzero(stretch > STRETCH_LIMIT)
+    if len(over):
+        rows = vertex_index(offsets, run.counts, over)
+        x[rows] = np.asarray(points, np.float64)[rows]
+        stretch[over], bend[over], energy[over] = 0.0, 0.0, 0.0
+        log.info("flex: %d fibers still stretched at the cap keep their rigid shape", len(over))
     seconds = time.perf_counter() - t0
     log.info("flex: %d fibers, %d steps (%s), largest bend change %.1f deg, stretch %.2g, "
              "%.2f s", len(radii), steps, "converged" if converged else "not converged",
              bend.max(initial=0.0), stretch.max(initial=0.0), seconds)  # fmt: skip
-    return FlexResult(x, steps, converged, energy, bend, stretch, run.depth, run.prot, seconds)
+    return FlexResult(x, steps, converged, energy, bend, stretch, run.depth, run.prot, seconds,
+                      reverted=len(over))  # fmt: skip
 
 
 class _Relaxation:
@@ -243,6 +264,33 @@ class _Relaxation:
         self.weight = np.ones(len(self.counts))
         self.depth, self.prot = np.zeros(len(self.counts)), np.zeros(len(self.counts))
         self.gravity_scale = 1.0
+
+    def lengths_kept(self) -> bool:
+        """Every segment within ``STRETCH_LIMIT`` of its rest length (the wall's and the
+        contacts' projections change them; the length sweeps restore them over steps)."""
+        return bool(_stretch(self.x, self.offsets, self.seg_len).max(initial=0.0)
+                    <= STRETCH_LIMIT)  # fmt: skip
+
+    def finish(self, rounds: int) -> bool:
+        """Projections alone (no step, no gravity, no contacts) until every segment keeps
+        its length: what a pile's weight or the iteration cap left squeezed; returns
+        whether they all do."""
+        mids, hsh = snapshot(self.x, self.offsets, self.pad, self.cell)
+        everyone = np.arange(len(self.counts), dtype=np.int64)
+        still = np.zeros(len(self.counts))
+        for _ in range(rounds):
+            if self.lengths_kept():
+                return True
+            self.prev[...] = self.x
+            self.out[...] = self.x
+            _fk.flex_step(
+                self.x, self.prev, self.out, self.offsets, everyone, mids, *hsh.args(),
+                self.radii, self.gap, self.extra, False, self.margins, self.grid.values,
+                self.grid.origin, float(self.grid.h), self.rest, self.seg_len, self.kb,
+                self.kt, np.zeros(3), still, self.weight, 0.0, 4,
+            )  # fmt: skip
+            self.x, self.out = self.out, self.x
+        return self.lengths_kept()
 
     def steps(self, iterations, up, progress) -> tuple[bool, int]:
         """Up to ``iterations`` steps, with gravity down ``up`` (None: none); returns
@@ -278,7 +326,10 @@ class _Relaxation:
             busy = (moved >= still[which]) | touching
             # Under gravity a fiber starts at rest: give it REFRESH steps to gather speed.
             settled = up is None or (step > 2 * REFRESH and not busy.any())
-            if full and not touching.any() and settled:
+            # Without gravity a fiber the wall squeezed is not done until its bends have
+            # given its segments back their lengths (under gravity ``finish`` does that).
+            kept = up is not None or self.lengths_kept()
+            if full and not touching.any() and settled and kept:
                 return True, step
             if full:  # a contact that lasts grows stiffer (and its fiber's step shorter)
                 self.weight = np.where(depth > 0.0, np.minimum(2.0 * self.weight, _MOST_WEIGHT),
@@ -356,7 +407,6 @@ def flex_fibers(fibers, grid, params, margins, contacts, gap, fit_params, rng, b
     policy on those that still stick out (``drop``: removed; ``replace``: re-placed by the
     rigid fit, bent as they are). Returns ``(FlexResult, keep (F,) bool, points)``, the
     points of the fibers kept."""
-    from ..aggregate import vertex_index
     from ..fit import fit
 
     r = relax(fibers.points, fibers.counts, fibers.radii, grid, margins, params,

@@ -197,6 +197,7 @@ _MEASURE_ROWS = [
     ("largest bend change", "flex_bend_max_deg"),
     ("  mean per fiber", "flex_bend_mean_deg"),
     ("largest stretch", "flex_stretch_max"),
+    ("  kept rigid (stretched)", "flex_reverted"),
     ("elastic energy", "flex_energy_mean"),
     ("flex (s)", "flex_seconds"),
     ("overlapping fibers", "overlapping_fibers"),
