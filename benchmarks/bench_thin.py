@@ -41,7 +41,7 @@ from fiberfill.measure import coverage_distance, surface_points
 
 MESHES = (("bunny", "stanford-bunny.ply", "ears, open base's rim"),
           ("fertility", "fertility.off", "a handle, base's edge"),
-          ("armadillo", "armadillo.obj", "ears, hands, feet"))  # fmt: skip
+          ("armadillo", "armadillo.obj", "ears, hands, feet, tail"))  # fmt: skip
 RADIUS, SAMPLES, CRIMP, REACH, THIN_SHARE = 0.1, 20_000, "t1j", 20.0, 0.15
 LENGTHS = (10.0, 25.0)
 
@@ -94,7 +94,8 @@ def figure(path):
         order = np.argsort(surface[:, 2])  # far points first
         colour = np.where(thin[order, None], [[0.85, 0.1, 0.1]], [[0.7, 0.7, 0.7]])
         ax.scatter(surface[order, i], surface[order, j], s=1, c=colour)
-        ax.set_title(f"{name}: thin ({what}), thickness <= {local[thin].max():.1f}")
+        ax.set_title(f"{name}\nthin: {what}\n(thickness up to {local[thin].max():.1f})",
+                     fontsize=10)  # fmt: skip
         ax.set_aspect("equal")
         ax.axis("off")
     fig.tight_layout()
