@@ -548,6 +548,77 @@ def test_the_fibers_come_first_then_the_measures(client):
         assert messages(ws, 6) == [("geometry", 6), ("measures", 6)]
 
 
+def test_a_page_that_acks_gets_the_depth_and_measures_after_its_frame(client, studio):
+    """``depth: false, ack: true`` (the page's fill): the fibers come quantised and without
+    depth; nothing more until the page says it drew them, then the depth (the grid's, to
+    the float32 bit) and the measures with the server's times."""
+    from fiberfill.viewer.wire import geometry_message
+
+    def binary_header(data):
+        return json.loads(data[4 : 4 + int.from_bytes(data[:4], "little")])
+
+    with client.websocket_connect("/ws", headers=ORIGIN) as ws:
+        fill = {"type": "fill", "id": 9, "settings": settings(seed=9), "depth": False, "ack": True}
+        ws.send_text(json.dumps(fill))
+        msg = ws.receive()
+        while not msg.get("bytes"):  # progress only
+            assert json.loads(msg["text"])["type"] == "progress"
+            msg = ws.receive()
+        geometry = msg["bytes"]
+        head = binary_header(geometry)
+        assert (head["type"], head["id"], head["depth"]) == ("geometry", 9, False)
+        assert "quantised" in head
+        req = studio.request(settings(seed=9))
+        agg, shape, grid, _ = studio.aggregate(req)
+        assert len(geometry) == len(geometry_message(agg, None, shape.bounds, quantised=True,
+                                                     **{k: head[k] for k in
+                                                        ("id", "command", "recipe_file",
+                                                         "timings")}))  # fmt: skip
+        time.sleep(0.3)
+        ws.send_text(json.dumps({"type": "drawn", "id": 9}))
+        depth = ws.receive()["bytes"]
+        dhead = binary_header(depth)
+        assert (dhead["type"], dhead["id"], dhead["vertices"]) == ("depth", 9, len(agg.points))
+        at = 4 + int.from_bytes(depth[:4], "little")
+        got = np.frombuffer(depth, np.float32, len(agg.points), at)
+        assert np.array_equal(got, grid.sample(agg.points).astype(np.float32))
+        out = json.loads(ws.receive()["text"])
+        assert (out["type"], out["id"]) == ("measures", 9)
+        server = out["server"]
+        assert set(server) == {"queued", "fill", "message", "sent"}
+        assert 0 <= server["queued"] + server["fill"] + server["message"] <= server["sent"]
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 5, 1000])
+def test_quantised_points_are_the_plain_numpy_rounding(n):
+    """``wire._quantised`` (column by column, for speed) gives the steps of the one-line
+    numpy formula, bit for bit, padded to a whole float32."""
+    from fiberfill.viewer.wire import _quantised
+
+    points = np.random.default_rng(n).normal(size=(n, 3)) * [30, 1, 1e-3] + [0, 5, -7]
+    got, lo, hi = _quantised(points)
+    assert got.dtype == np.float32 and got.size == (3 * n + 1) // 2
+    if n:
+        assert np.array_equal(lo, points.min(axis=0)) and np.array_equal(hi, points.max(axis=0))
+        want = np.rint((points - lo) * (65535.0 / np.maximum(hi - lo, 1e-30))).astype(np.uint16)
+        assert np.array_equal(got.view(np.uint16)[: 3 * n], want.ravel())
+
+
+def test_a_page_that_never_says_drawn_still_gets_its_measures(client, monkeypatch):
+    """A hidden page draws no frames: the measures wait for its "drawn" a while only."""
+    from fiberfill.studio import page
+
+    monkeypatch.setattr(page, "DRAWN_WAIT_SECONDS", 0.2)
+    with client.websocket_connect("/ws", headers=ORIGIN) as ws:
+        fill = {"type": "fill", "id": 3, "settings": settings(seed=3), "ack": True}
+        ws.send_text(json.dumps(fill))
+        seen = []
+        while "measures" not in seen:
+            msg = ws.receive()
+            seen.append("binary" if msg.get("bytes") else json.loads(msg["text"])["type"])
+    assert [t for t in seen if t != "progress"] == ["binary", "measures"]  # depth included
+
+
 def _serve(tmp_path):
     env = os.environ | {"TMPDIR": str(tmp_path)}
     proc = subprocess.Popen(

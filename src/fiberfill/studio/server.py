@@ -27,7 +27,7 @@ from starlette.websockets import WebSocket
 
 from .._util import FiberfillError
 from ..viewer import STATIC as VIEWER_STATIC
-from ..viewer.wire import geometry_message, ghost_message
+from ..viewer.wire import depth_message, geometry_message, ghost_message
 from . import _library as lib
 from .http import STATIC, HttpRoutes
 from .page import Page
@@ -245,12 +245,19 @@ class Studio(HttpRoutes):
 
     # ---- wire format -----------------------------------------------------------------
 
-    def geometry(self, fill_id, req, agg, shape, grid) -> bytes:
-        """The viewer's geometry message (``wire.geometry_message``); depth on the grid."""
-        return geometry_message(agg, grid.sample(agg.points), shape.bounds, id=fill_id,
-                                command=req["command"], recipe_file=req["recipe_file"],
+    def geometry(self, fill_id, req, agg, shape, grid, *, depth=True) -> bytes:
+        """The viewer's geometry message (``wire.geometry_message``), its points quantised
+        to 16 bits (for display only: exports and renders read the aggregate); with the
+        depth on the grid, or without it (``depth()`` makes its own message)."""
+        return geometry_message(agg, grid.sample(agg.points) if depth else None, shape.bounds,
+                                quantised=True, id=fill_id, command=req["command"],
+                                recipe_file=req["recipe_file"],
                                 timings={k: agg.measures.get(k)
                                          for k in ("t1", "t2", "I", "fill_seconds")})  # fmt: skip
+
+    def depth(self, fill_id, agg, grid) -> bytes:
+        """The depth message of a fill whose geometry went without it (``wire``)."""
+        return depth_message(grid.sample(agg.points), id=fill_id)
 
     def ghost(self, key: str, scale_to: str = "") -> bytes:
         """The shape as triangles: ``[nv u32][nf u32] vertices f32 (V,3) faces u32 (F,3)``."""

@@ -1,7 +1,7 @@
 // fiberfill studio: the page. Every setting and default comes from /api/schema (fiberfill.settings);
 // a change sends the settings over the websocket, the newest fill wins, and its fibers are
 // drawn as one-pixel lines, or, zoomed in, as camera-facing ribbons of their radius.
-import { createViewer, parseGeometry, srgb } from '/viewer/viewer.js';
+import { createViewer, parseDepth, parseGeometry, parseHeader, srgb } from '/viewer/viewer.js';
 
 const $ = (id) => document.getElementById(id);
 const state = {
@@ -39,20 +39,22 @@ const view = createViewer(canvas, $('flat'), {
 const { camera, controls } = view;
 $('reset').onclick = () => { if (view.geometry) view.frame(view.geometry.header.bounds); view.draw(); };
 $('ghost').onchange = () => view.showGhost($('ghost').checked);
-$('colour').onchange = () => view.recolour();
+// Colour by depth or misfit reads the depth, which follows the fibers (then it recolours).
+$('colour').onchange = () => { if (view.geometry?.hasDepth || $('colour').value === 'kind') view.recolour(); };
 
-function showGeometry(buffer, t0, tRecv) {
-  const g = parseGeometry(buffer), header = g.header, V = header.vertices, F = header.fibers;
+function showGeometry(buffer, parsed, t0, tRecv) {
+  const g = parseGeometry(buffer, parsed), header = g.header, V = header.vertices, F = header.fibers;
+  if (state.depth?.header.id === header.id) Object.assign(g, { depth: state.depth.depth, hasDepth: true });
   const shapeKey = JSON.stringify([state.settings.shape, state.settings.args.scale_to || '']);
   const reframe = state.framed !== shapeKey;
   state.framed = shapeKey;
   view.setGeometry(g, reframe);
   state.ghostDone = loadGhost();
-  $('command').value = header.command + (header.recipe_file ? `\n# ${header.recipe_file}: the "recipe .toml" download` : '');
+  setValue($('command'), header.command + (header.recipe_file ? `\n# ${header.recipe_file}: the "recipe .toml" download` : ''));
   const id = header.id, tBuilt = performance.now();
   // Drawn at once, not at the next animation frame: the draw overlaps the wait for it.
   view.draw({ fibers: true, now: true });
-  const tRender = view.renderAt;
+  const tRender = view.renderAt, tRendered = performance.now();
   requestAnimationFrame(() => {
     // This frame shows the fibers drawn above; take the time at the next one, when this
     // one is on screen.
@@ -63,20 +65,30 @@ function showGeometry(buffer, t0, tRecv) {
       window.studio.latencies.push({
         id, ms, t0, fibers: F, vertices: V, answer: tRecv - t0, build: tBuilt - tRecv,
         wait: tRender - tBuilt, draw: performance.now() - tRender, mode: view.mode,
+        render: tRendered - tRender,  // server: its times, with the measures
       });
       if (window.studio.latencies.length > 500) window.studio.latencies.shift();
-      window.studio.drawn = { id, fibers: F, vertices: V, seed: header.seed, checksum: checksum(g.points), command: header.command };
+      writeURL();  // now, not beside the fill: replaceState takes about 10 ms
+      window.studio.drawn = { id, fibers: F, vertices: V, seed: header.seed, command: header.command };
+      // Read by the tests only: summed when read, not on every fill's frame.
+      Object.defineProperty(window.studio.drawn, 'checksum', { enumerable: true, get: () => checksum(g.points) });
       $('latency').textContent = `${F} fibers drawn ${ms.toFixed(0)} ms after the change`;
+      // On screen: the server may now read the depth and the measures (page.py's "ack").
+      if (ws && ws.readyState === 1) ws.send(JSON.stringify({ type: 'drawn', id }));
       releaseLoad();
     });
   });
 }
 
-function checksum(a) {  // order-sensitive sum over the float32 coordinates
-  let s = 0;
-  for (let i = 0; i < a.length; i++) s = (s + a[i] * ((i % 7) + 1)) % 1e9;
-  return s;
+function checksum(a) {  // an order-sensitive hash of the float32 coordinates' bits
+  const bits = new Int32Array(a.buffer, a.byteOffset, a.length);
+  let h = 0;
+  for (let i = 0; i < bits.length; i++) h = (Math.imul(h, 31) + bits[i]) | 0;
+  return h;
 }
+// A control's value or a text, set only when it changes (a change costs a layout).
+function setValue(el, v) { if (el.value !== v) el.value = v; }
+function setText(el, v) { if (el.textContent !== v) el.textContent = v; }
 
 async function loadGhost() {
   const key = JSON.stringify([state.settings.shape, state.settings.args.scale_to || '']);
@@ -97,11 +109,16 @@ function connect() {
   ws.onopen = () => refill();
   ws.onmessage = (ev) => {
     if (ev.data instanceof ArrayBuffer) {
-      const id = new DataView(ev.data).getUint32(0, true) && JSON.parse(new TextDecoder().decode(new Uint8Array(ev.data, 4, new DataView(ev.data).getUint32(0, true)))).id;
-      if (id !== state.fillId) return;  // superseded: never shown late
+      const tRecv = performance.now(), parsed = parseHeader(ev.data), header = parsed.header;
+      if (header.id !== state.fillId) return;  // superseded: never shown late
+      if (header.type === 'depth') {  // the depth of the fibers shown (or about to be)
+        state.depth = parseDepth(ev.data);
+        if (view.geometry?.header.id === header.id) view.setDepth(state.depth.depth);
+        return;
+      }
       busy(false);
       showError(null);
-      showGeometry(ev.data, state.sentAt.get(id), performance.now());
+      showGeometry(ev.data, parsed, state.sentAt.get(header.id), tRecv);
       return;
     }
     const msg = JSON.parse(ev.data);
@@ -111,9 +128,11 @@ function connect() {
       $('progress').hidden = false; $('progress').value = msg.fraction;
       $('status').textContent = `${msg.stage} ${Math.round(100 * msg.fraction)} %`;
     } else if (msg.type === 'measures') {
+      const seen = window.studio.latencies.findLast((x) => x.id === msg.id);
+      if (seen) seen.server = msg.server;  // the server's part of that change (page.py)
       state.measures = msg.measures; window.studio.measures = msg.measures; window.studio.measuresId = msg.id; showMeasures();
     } else if (msg.type === 'error') {
-      busy(false); showError(msg.message);
+      busy(false); showError(msg.message); writeURL();
       releaseLoad();  // ?wait=frame: the screenshot shows the message rather than wait
     }
   };
@@ -131,12 +150,13 @@ function busy(on) {
       $('progress').hidden = false; $('status').textContent = 'filling…'; $('progress').removeAttribute('value');
     }, 250);
   } else {
-    $('progress').hidden = true; $('status').textContent = '';
+    if (!$('progress').hidden) $('progress').hidden = true;
+    setText($('status'), '');
   }
 }
 function showError(text) {
-  $('error').hidden = !text;
-  $('error').textContent = text || '';
+  if ($('error').hidden !== !text) $('error').hidden = !text;
+  setText($('error'), text || '');
   if (text) window.studio.errors.push(text);
 }
 
@@ -145,8 +165,11 @@ function refill(t0 = performance.now()) {
   state.fillId += 1;
   state.sentAt.set(state.fillId, t0);
   if (state.sentAt.size > 200) state.sentAt.delete(state.sentAt.keys().next().value);
-  ws.send(JSON.stringify({ type: 'fill', id: state.fillId, settings: payload() }));
-  writeURL();  // after the send: the fill need not wait for it
+  // depth: false while colouring by kind (the depth follows the fibers); ack: the page
+  // says when the fibers are drawn, and only then does the server read depth and measures.
+  const depth = $('colour').value !== 'kind';
+  ws.send(JSON.stringify({ type: 'fill', id: state.fillId, settings: payload(), depth, ack: true }));
+  // The URL is written when the fibers are drawn (or the error shown), not beside the fill.
   busy(true);
 }
 

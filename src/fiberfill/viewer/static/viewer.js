@@ -16,14 +16,20 @@ function softwareGL() {
 
 export const SOFTWARE = softwareGL();
 
+// A binary message's JSON header (wire.py: [header length u32] header JSON, padded to 4
+// bytes) and where its arrays start.
+export function parseHeader(buffer) {
+  const hlen = new DataView(buffer).getUint32(0, true);
+  return { header: JSON.parse(new TextDecoder().decode(new Uint8Array(buffer, 4, hlen))), at: 4 + hlen };
+}
+
 // The studio's geometry message: [header length u32] header JSON (padded to 4 bytes),
 // points (V, 3) f32 (or u16 steps across the header's "quantised" box), counts (F,) i32,
-// kinds (F,) i32, radii (F,) f32, depth (V,) f32 (wire.geometry_message).
-export function parseGeometry(buffer) {
-  const view = new DataView(buffer);
-  const hlen = view.getUint32(0, true);
-  const header = JSON.parse(new TextDecoder().decode(new Uint8Array(buffer, 4, hlen)));
-  let at = 4 + hlen;
+// kinds (F,) i32, radii (F,) f32, depth (V,) f32 (wire.geometry_message; without depth
+// when the header says "depth": false, then g.hasDepth is false and the depth zeros).
+export function parseGeometry(buffer, parsed = parseHeader(buffer)) {
+  const header = parsed.header;
+  let at = parsed.at;
   const V = header.vertices, F = header.fibers;
   const take = (Type, n) => { const a = new Type(buffer, at, n); at += n * 4; return a; };
   let points;
@@ -31,15 +37,23 @@ export function parseGeometry(buffer) {
     const q = new Uint16Array(buffer, at, 3 * V), [lo, hi] = header.quantised;
     at += 4 * Math.ceil(3 * V / 2);
     points = new Float32Array(3 * V);
-    const s = [0, 1, 2].map((k) => (hi[k] - lo[k]) / 65535);
+    const l0 = lo[0], l1 = lo[1], l2 = lo[2];
+    const s0 = (hi[0] - l0) / 65535, s1 = (hi[1] - l1) / 65535, s2 = (hi[2] - l2) / 65535;
     for (let i = 0; i < 3 * V; i += 3) {
-      points[i] = lo[0] + q[i] * s[0]; points[i + 1] = lo[1] + q[i + 1] * s[1]; points[i + 2] = lo[2] + q[i + 2] * s[2];
+      points[i] = l0 + q[i] * s0; points[i + 1] = l1 + q[i + 1] * s1; points[i + 2] = l2 + q[i + 2] * s2;
     }
   } else points = take(Float32Array, 3 * V);
   const counts = take(Int32Array, F), kinds = take(Int32Array, F);
   // Without depth (the notebook sends it later, when colour by depth asks for it): zeros.
-  const radii = take(Float32Array, F), depth = header.depth === false ? new Float32Array(V) : take(Float32Array, V);
-  return { header, points, counts, kinds, radii, depth };
+  const radii = take(Float32Array, F), hasDepth = header.depth !== false;
+  const depth = hasDepth ? take(Float32Array, V) : new Float32Array(V);
+  return { header, points, counts, kinds, radii, depth, hasDepth };
+}
+
+// A fill's depth sent after its fibers (wire.depth_message): header, then depth (V,) f32.
+export function parseDepth(buffer) {
+  const { header, at } = parseHeader(buffer);
+  return { header, depth: new Float32Array(buffer, at, header.vertices) };
 }
 
 export function srgb(c) { return c <= 0.0031308 ? 12.92 * c : 1.055 * Math.pow(c, 1 / 2.4) - 0.055; }
@@ -261,8 +275,11 @@ export function createViewer(canvas, flat, opts) {
     raster.drawn = false;
   }
 
+  // The canvas's CSS size, from the ResizeObserver below: read in a draw, clientWidth would
+  // force a layout of the page (after a fill changes its text) in the middle of the draw.
+  let cssSize = null;
   function resize() {
-    const w = canvas.clientWidth, h = canvas.clientHeight;
+    const [w, h] = cssSize || [canvas.clientWidth, canvas.clientHeight];
     if (canvas.width !== Math.floor(w * renderer.getPixelRatio()) || canvas.height !== Math.floor(h * renderer.getPixelRatio())) {
       renderer.setSize(w, h, false);
       camera.aspect = w / Math.max(h, 1);
@@ -297,8 +314,9 @@ export function createViewer(canvas, flat, opts) {
   }
   // Redrawn when its own size changes (a notebook's other outputs moving it are no reason).
   let shownSize = '';
-  new ResizeObserver(() => {
-    const size = `${canvas.clientWidth}x${canvas.clientHeight}`;
+  new ResizeObserver((entries) => {
+    const box = entries.at(-1).contentRect, size = `${box.width}x${box.height}`;
+    cssSize = [box.width, box.height];
     if (size !== shownSize) { shownSize = size; draw(); }
   }).observe(canvas);
   // For benchmarks: the time of one draw of both layers, read back to be sure it ran.
@@ -386,7 +404,12 @@ export function createViewer(canvas, flat, opts) {
     get renderAt() { return vs.renderAt; },
     get mode() { return dirty.mode; },
     recolour() { if (vs.geometry) { recolour(); draw({ fibers: true }); } },
-    setDepth(depth) { if (vs.geometry) { vs.geometry.depth = depth; this.recolour(); } },
+    // The depth of the fibers shown, come later: recoloured only if the colours read it.
+    setDepth(depth) {
+      if (!vs.geometry) return;
+      Object.assign(vs.geometry, { depth, hasDepth: true });
+      if (opts.colourBy() !== 'kind') this.recolour();
+    },
     showGhost(on) { if (ghost) ghost.visible = on; draw(); },
   };
 }
