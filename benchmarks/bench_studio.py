@@ -7,6 +7,8 @@ draws with software WebGL (SwiftShader), the hard case: there the page rasterise
 fibers itself (``window.studio.thin`` is ``cpu``); with a GPU WebGL draws them.
 ``--src DIR`` measures another checkout's ``src`` (an older commit; ``--src-name`` says
 which) too, in alternating rounds of the same run, so that both see the same load.
+The server's part is its own clock's (``page.py`` sends it with the measures): from the
+page's message to the fibers' message handed to the socket.
 Memory: the studio process's resident set before and after 200 changes of the count and
 seed over one websocket, each waited for.
 """
@@ -74,9 +76,11 @@ def changes(page, url, count, repeats, seed):
             f"window.studio.drawn.seed === {seed + k} && window.studio.latencies.length > {before}",
             timeout=600_000,
         )
+        done = page.evaluate("window.studio.latencies.at(-1).id")
+        # Let the measures of this fill finish so they do not compete with the next (they
+        # bring the server's part, where the tree sends it).
+        page.wait_for_function(f"window.studio.measuresId === {done}", timeout=600_000)
         last = page.evaluate("window.studio.latencies.at(-1)")
-        # Let the measures of this fill finish so they do not compete with the next.
-        page.wait_for_function(f"window.studio.measuresId === {last['id']}", timeout=600_000)
         last["fill"] = 1000 * page.evaluate("window.studio.measures.fill_seconds")
         out.append(last)
         page.wait_for_timeout(300)
@@ -111,8 +115,10 @@ def latencies(trees):
         ms = [x["ms"] for x in runs]
         parts = [statistics.median(x[p] for x in runs) for p in PARTS]
         modes = "/".join(sorted({str(x.get("mode", "webgl")) for x in runs}))
+        sent = [x["server"]["sent"] for x in runs if x.get("server")]
         rows.append([count, name, modes, len(runs), statistics.median(ms), min(ms),
-                     statistics.median(x["fill"] for x in runs), *parts])  # fmt: skip
+                     statistics.median(x["fill"] for x in runs),
+                     statistics.median(sent) if sent else "-", *parts])  # fmt: skip
     return rows
 
 
@@ -138,12 +144,19 @@ def memory(port, pid, changes=200):
     return early, rss_mib(pid), time.perf_counter() - t0
 
 
+def _option(argv, flag, default):
+    return argv[argv.index(flag) + 1] if flag in argv else default
+
+
 def main(argv):
     trees = {"now": None}
     if "--src" in argv:
         trees = {"before": Path(argv[argv.index("--src") + 1]).resolve(), "now": None}
     # What the older src is, for the note (a commit, say): --src-name TEXT.
-    name = argv[argv.index("--src-name") + 1] if "--src-name" in argv else str(trees.get("before"))
+    name = _option(argv, "--src-name", str(trees.get("before")))
+    # Which section of BENCHMARKS.md it writes (--section NAME --title TEXT).
+    section = _option(argv, "--section", "studio")
+    title = _option(argv, "--title", "Studio: change to frame in the browser (issue 16)")
     load = os.getloadavg()[0]
     rows = latencies(trees)
     load_end = os.getloadavg()[0]
@@ -154,7 +167,8 @@ def main(argv):
         stop(proc)
     small = next(r for r in rows if r[0] == 2048 and r[1] == "now")
     head = ["fibers", "tree", "thin fibers", "changes", "change to frame (ms)", "best (ms)",
-            "fill (ms)", "fibers arrive (ms)", "build (ms)", "draw to 2nd frame (ms)"]  # fmt: skip
+            "fill (ms)", "server's part (ms)", "fibers arrive (ms)", "build (ms)",
+            "draw to 2nd frame (ms)"]  # fmt: skip
     note = ""
     if "before" in trees:
         note = f"*before*: {name}; *now*: this commit; in alternating rounds. "
@@ -166,14 +180,17 @@ def main(argv):
         "latencies, on 2 cores (the machine is shared). Medians. "
         + note
         + "*thin fibers*: who drew them (`cpu`: the page's own rasteriser; `webgl`). "
-        "*fill*: the library's t1 + fit time; *fibers arrive*: input event to the binary "
+        "*fill*: the library's t1 + fit time; *server's part*: from the page's message to "
+        "the fibers' message handed to the socket, by the server's clock (`-`: a tree that "
+        "does not send it); *fibers arrive*: input event to the binary "
         "message in the page (the server's whole fill, its grid sample and the send); "
         "*build*: the message to arrays; *draw to 2nd frame*: the draw until the "
         "animation frame after the one that shows it (at least one frame, 16.7 ms). "
         f"For 2048 fibers the change is on screen {small[4]:.0f} ms after the input "
         f"({'within' if small[4] <= 100 else 'over'} the issue's 100 ms), of which the "
-        f"fill itself is {small[6]:.0f} ms and the draw to the second frame "
-        f"{small[9]:.0f} ms. A browser with a GPU draws faster still; these figures do "
+        f"fill itself is {small[6]:.0f} ms, the server's part {small[7]:.0f} ms and the "
+        f"draw to the second frame {small[10]:.0f} ms. A browser with a GPU draws faster "
+        "still; these figures do "
         "not rely on one.\n\n"
         f"Server memory, after the page's fills above: {before:.0f} MiB resident after 20 "
         f"changes over one websocket, {after:.0f} MiB after 200 ({seconds:.0f} s, 500 to "
@@ -181,8 +198,9 @@ def main(argv):
         "and four grids, so it does not grow with the number of changes.\n"
     )
     write_section(
-        "studio", "Studio: change to frame in the browser (issue 16)", body,
-        "python benchmarks/bench_studio.py [--src OLD/src [--src-name TEXT]]",
+        section, title, body,
+        "python benchmarks/bench_studio.py [--src OLD/src [--src-name TEXT]] "
+        "[--section NAME --title TEXT]",
     )  # fmt: skip
 
 
