@@ -27,27 +27,35 @@ export function parseHeader(buffer) {
 // points (V, 3) f32 (or u16 steps across the header's "quantised" box), counts (F,) i32,
 // kinds (F,) i32, radii (F,) f32, depth (V,) f32 (wire.geometry_message; without depth
 // when the header says "depth": false, then g.hasDepth is false and the depth zeros).
+// Quantised points stay steps (g.steps, g.box: lo and step (3,)), read so by the page's
+// rasteriser; g.points (float32) is made from them when first read (WebGL, tests).
 export function parseGeometry(buffer, parsed = parseHeader(buffer)) {
   const header = parsed.header;
   let at = parsed.at;
   const V = header.vertices, F = header.fibers;
   const take = (Type, n) => { const a = new Type(buffer, at, n); at += n * 4; return a; };
-  let points;
-  if (header.quantised) {  // uint16 steps across the points' box (the notebook's comm)
-    const q = new Uint16Array(buffer, at, 3 * V), [lo, hi] = header.quantised;
+  const g = { header };
+  if (header.quantised) {  // uint16 steps across the points' box
+    const [lo, hi] = header.quantised;
+    g.steps = new Uint16Array(buffer, at, 3 * V);
+    g.box = { lo, step: [0, 1, 2].map((k) => (hi[k] - lo[k]) / 65535) };
     at += 4 * Math.ceil(3 * V / 2);
-    points = new Float32Array(3 * V);
-    const l0 = lo[0], l1 = lo[1], l2 = lo[2];
-    const s0 = (hi[0] - l0) / 65535, s1 = (hi[1] - l1) / 65535, s2 = (hi[2] - l2) / 65535;
-    for (let i = 0; i < 3 * V; i += 3) {
-      points[i] = l0 + q[i] * s0; points[i + 1] = l1 + q[i + 1] * s1; points[i + 2] = l2 + q[i + 2] * s2;
-    }
-  } else points = take(Float32Array, 3 * V);
-  const counts = take(Int32Array, F), kinds = take(Int32Array, F);
+    let points = null;
+    Object.defineProperty(g, 'points', { enumerable: true, get: () => (points ||= stepsToPoints(g.steps, g.box)) });
+  } else g.points = take(Float32Array, 3 * V);
+  g.counts = take(Int32Array, F); g.kinds = take(Int32Array, F);
   // Without depth (the notebook sends it later, when colour by depth asks for it): zeros.
-  const radii = take(Float32Array, F), hasDepth = header.depth !== false;
-  const depth = hasDepth ? take(Float32Array, V) : new Float32Array(V);
-  return { header, points, counts, kinds, radii, depth, hasDepth };
+  g.radii = take(Float32Array, F); g.hasDepth = header.depth !== false;
+  g.depth = g.hasDepth ? take(Float32Array, V) : new Float32Array(V);
+  return g;
+}
+
+function stepsToPoints(q, box) {
+  const points = new Float32Array(q.length), [l0, l1, l2] = box.lo, [s0, s1, s2] = box.step;
+  for (let i = 0; i < q.length; i += 3) {
+    points[i] = l0 + q[i] * s0; points[i + 1] = l1 + q[i + 1] * s1; points[i + 2] = l2 + q[i + 2] * s2;
+  }
+  return points;
 }
 
 // A fill's depth sent after its fibers (wire.depth_message): header, then depth (V,) f32.
@@ -177,7 +185,7 @@ export function createViewer(canvas, flat, opts) {
       off += g.counts[f];
     }
     const pos = geo.attributes.position, col = geo.attributes.color;
-    pos.array.set(g.points); col.array.set(g.colour);
+    pos.array.set(g.points); col.array.set(rgbColours(g));
     for (const [a, n] of [[pos, 3 * V], [col, 3 * V], [geo.index, nIndex]]) {
       a.clearUpdateRanges(); a.addUpdateRange(0, n); a.needsUpdate = true;
     }
@@ -192,8 +200,10 @@ export function createViewer(canvas, flat, opts) {
     const buf = new THREE.InstancedInterleavedBuffer(g.points, 3, 1);
     geo.setAttribute('instanceStart', new THREE.InterleavedBufferAttribute(buf, 3, 0));
     geo.setAttribute('instanceEnd', new THREE.InterleavedBufferAttribute(buf, 3, 3));
-    geo.setAttribute('instanceColor', new THREE.InstancedBufferAttribute(g.colour, 3, true));
-    geo.setAttribute('instanceRadius', new THREE.InstancedBufferAttribute(g.radius, 1));
+    geo.setAttribute('instanceColor', new THREE.InstancedBufferAttribute(rgbColours(g), 3, true));
+    const radius = new Float32Array(V), F = g.counts.length;  // per segment start; 0 across fibers
+    for (let f = 0, off = 0; f < F; off += g.counts[f], f++) radius.fill(g.radii[f], off, off + g.counts[f] - 1);
+    geo.setAttribute('instanceRadius', new THREE.InstancedBufferAttribute(radius, 1));
     geo.instanceCount = Math.max(V - 1, 0);
     const obj = new THREE.Mesh(geo, ribbonMaterial);
     obj.frustumCulled = false;
@@ -220,10 +230,12 @@ export function createViewer(canvas, flat, opts) {
       const cap = Math.ceil(V * 1.25);
       r.sx = new Float32Array(cap); r.sy = new Float32Array(cap); r.sz = new Float32Array(cap);
     }
-    const sx = r.sx, sy = r.sy, sz = r.sz, p = g.points, colour = g.colour32;
+    const sx = r.sx, sy = r.sy, sz = r.sz, p = g.steps || g.points, colour = g.colour32;
     camera.updateMatrixWorld();
-    const m = new THREE.Matrix4().multiplyMatrices(camera.projectionMatrix, camera.matrixWorldInverse).elements;
-    const near = camera.near;
+    const mat = new THREE.Matrix4().multiplyMatrices(camera.projectionMatrix, camera.matrixWorldInverse);
+    // Quantised points are read as steps: the step and the box's corner go into the matrix.
+    if (g.steps) mat.multiply(new THREE.Matrix4().makeTranslation(...g.box.lo).scale(new THREE.Vector3(...g.box.step)));
+    const m = mat.elements, near = camera.near;
     for (let v = 0; v < V; v++) {
       const x = p[3 * v], y = p[3 * v + 1], z = p[3 * v + 2];
       const w = m[3] * x + m[7] * y + m[11] * z + m[15];
@@ -340,39 +352,49 @@ export function createViewer(canvas, flat, opts) {
     camera.updateProjectionMatrix();
     controls.update();
   }
-  // Per-vertex colours: RGB bytes for WebGL (g.colour) and packed RGBA for the rasteriser.
+  // Per-vertex colours, packed RGBA (g.colour32, the rasteriser's); the RGB bytes WebGL
+  // reads (g.colour) are unpacked from them when it first needs them (rgbColours).
   function recolour() {
     const g = vs.geometry, mode = opts.colourBy();
-    const col = g.colour, col32 = g.colour32, V = g.header.vertices;
+    const col32 = g.colour32, V = g.header.vertices, depth = g.depth;
     let off = 0;
-    const kindRGB = g.header.kinds.map((k, i) => (k.color ? k.color.map(srgb) : PALETTE[i % PALETTE.length]));
+    const pack = (c) => (0xff000000 | ((c[2] * 255) << 16) | ((c[1] * 255) << 8) | (c[0] * 255)) >>> 0;
+    const kind32 = g.header.kinds.map((k, i) => pack(k.color ? k.color.map(srgb) : PALETTE[i % PALETTE.length]));
+    const [red, orange, grey] = [[0.85, 0.1, 0.1], [0.95, 0.6, 0.2], [0.75, 0.75, 0.75]].map(pack);
     let deepest = 1e-9;
-    if (mode === 'depth') for (let v = 0; v < V; v++) deepest = Math.max(deepest, -g.depth[v]);
+    if (mode === 'depth') for (let v = 0; v < V; v++) deepest = Math.max(deepest, -depth[v]);
     for (let f = 0; f < g.counts.length; f++) {
-      const n = g.counts[f], rgb = kindRGB[g.kinds[f]] || PALETTE[0];
-      let outside = false;
-      if (mode === 'misfit') for (let v = off; v < off + n; v++) if (g.depth[v] > 0) { outside = true; break; }
-      for (let v = off; v < off + n; v++) {
-        let c = rgb;
-        if (mode === 'depth') c = ramp(1 - Math.max(-g.depth[v], 0) / deepest);
-        else if (mode === 'misfit') c = g.depth[v] > 0 ? [0.85, 0.1, 0.1] : (outside ? [0.95, 0.6, 0.2] : [0.75, 0.75, 0.75]);
-        const r = c[0] * 255, gr = c[1] * 255, b = c[2] * 255;
-        col[3 * v] = r; col[3 * v + 1] = gr; col[3 * v + 2] = b;
-        col32[v] = (0xff000000 | (col[3 * v + 2] << 16) | (col[3 * v + 1] << 8) | col[3 * v]) >>> 0;
-      }
+      const n = g.counts[f];
+      if (mode === 'depth') {
+        for (let v = off; v < off + n; v++) col32[v] = pack(ramp(1 - Math.max(-depth[v], 0) / deepest));
+      } else if (mode === 'misfit') {
+        let outside = false;
+        for (let v = off; v < off + n; v++) if (depth[v] > 0) { outside = true; break; }
+        for (let v = off; v < off + n; v++) col32[v] = depth[v] > 0 ? red : (outside ? orange : grey);
+      } else col32.fill(kind32[g.kinds[f]] ?? pack(PALETTE[0]), off, off + n);
       off += n;
     }
+    g.rgbCurrent = false;
     if (lines) lines.userData.current = false;  // refilled from g when next drawn
-    if (ribbons) ribbons.geometry.attributes.instanceColor.needsUpdate = true;
+    if (ribbons) { rgbColours(g); ribbons.geometry.attributes.instanceColor.needsUpdate = true; }
+  }
+  function rgbColours(g) {
+    if (!g.rgbCurrent) {
+      const col = g.colour, col32 = g.colour32;
+      for (let v = 0; v < col32.length; v++) {
+        const c = col32[v];
+        col[3 * v] = c & 255; col[3 * v + 1] = (c >>> 8) & 255; col[3 * v + 2] = (c >>> 16) & 255;
+      }
+      g.rgbCurrent = true;
+    }
+    return g.colour;
   }
 
-  // A fill's arrays (parseGeometry's) to the view's: per-vertex radius and colours; framed
-  // on its bounds when ``reframe``. Drawn by the next draw().
+  // A fill's arrays (parseGeometry's) to the view's: per-vertex colours; framed on its
+  // bounds when ``reframe``. Drawn by the next draw().
   function setGeometry(g, reframe) {
-    const V = g.header.vertices, F = g.header.fibers, radius = new Float32Array(V);
-    let off = 0;
-    for (let f = 0; f < F; f++) { radius.fill(g.radii[f], off, off + g.counts[f] - 1); off += g.counts[f]; }
-    vs.geometry = Object.assign(g, { radius, colour: new Uint8Array(3 * V), colour32: new Uint32Array(V) });
+    const V = g.header.vertices;
+    vs.geometry = Object.assign(g, { colour: new Uint8Array(3 * V), colour32: new Uint32Array(V) });
     vs.geometry.maxRadius = g.radii.reduce((a, b) => Math.max(a, b), 0);
     recolour();
     // Ribbons are built from a fill's own arrays when first needed (zoomed in).
