@@ -307,6 +307,21 @@ def test_colour_by_depth_and_misfit(page):
     assert ((img[..., 0] - img[..., 1]) > 80).mean() < 0.001
 
 
+def test_colour_by_is_in_the_url_and_a_page_opened_from_it_starts_so(page, browser):
+    """The view's colour goes in the URL; a page opened from it asks for the depth with
+    its first fibers (``"depth": true``) and draws the ramp."""
+    page.get_by_label("colour by").select_option("depth")
+    page.wait_for_function("location.search.includes('colour=depth')")
+    other = browser.new_page(viewport={"width": 1200, "height": 760})
+    other.goto(page.url)
+    drawn(other, lambda d: d["fibers"] == 2048)
+    assert other.get_by_label("colour by").input_value() == "depth"
+    other.wait_for_timeout(200)
+    img = canvas_pixels(other)
+    assert ((img[..., 1] - img[..., 2] > 40) & (img[..., 1] > 120)).mean() > 0.01
+    other.close()
+
+
 def test_upload_a_mesh_and_fill_it(page):
     from conftest import mesh_path
 

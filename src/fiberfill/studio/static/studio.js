@@ -40,7 +40,10 @@ const { camera, controls } = view;
 $('reset').onclick = () => { if (view.geometry) view.frame(view.geometry.header.bounds); view.draw(); };
 $('ghost').onchange = () => view.showGhost($('ghost').checked);
 // Colour by depth or misfit reads the depth, which follows the fibers (then it recolours).
-$('colour').onchange = () => { if (view.geometry?.hasDepth || $('colour').value === 'kind') view.recolour(); };
+$('colour').onchange = () => {
+  if (view.geometry?.hasDepth || $('colour').value === 'kind') view.recolour();
+  writeURL();
+};
 
 function showGeometry(buffer, parsed, t0, tRecv) {
   const g = parseGeometry(buffer, parsed), header = g.header, V = header.vertices, F = header.fibers;
@@ -187,6 +190,7 @@ function writeURL() {
   q.set('shape', state.settings.shape);
   for (const [k, v] of Object.entries(payload().args)) q.set(k, v === true ? '1' : String(v));
   if (state.settings.mixture) q.set('mixture', JSON.stringify(state.settings.mixture));
+  if ($('colour').value !== 'kind') q.set('colour', $('colour').value);  // the view's, not the fill's
   history.replaceState(null, '', '?' + q.toString());
 }
 function readURL() {
@@ -197,6 +201,7 @@ function readURL() {
     if (f) state.settings.args[k] = f.kind === 'flag' ? v === '1' : v;
   }
   if (q.get('mixture')) try { state.settings.mixture = JSON.parse(q.get('mixture')); } catch { /* left out */ }
+  if ([...$('colour').options].some((o) => o.value === q.get('colour'))) $('colour').value = q.get('colour');
   if (!state.settings.args.seed) state.settings.args.seed = String(newSeed());
 }
 function newSeed() { return Math.floor(Math.random() * 2 ** 31); }
