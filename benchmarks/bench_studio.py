@@ -183,7 +183,7 @@ def main(argv):
         "*fill*: the library's t1 + fit time; *server's part*: from the page's message to "
         "the fibers' message handed to the socket, by the server's clock (`-`: a tree that "
         "does not send it); *fibers arrive*: input event to the binary "
-        "message in the page (the server's whole fill, its grid sample and the send); "
+        "message in the page (the server's whole fill, its message and the send); "
         "*build*: the message to arrays; *draw to 2nd frame*: the draw until the "
         "animation frame after the one that shows it (at least one frame, 16.7 ms). "
         f"For 2048 fibers the change is on screen {small[4]:.0f} ms after the input "
