@@ -388,6 +388,29 @@ def test_the_count_slider_stops_where_a_person_aims_and_the_box_takes_any_count(
     assert slider.get_attribute("aria-valuetext") == "2047 fibers"
 
 
+def test_flex_is_a_toggle_and_a_slider_and_the_fill_bends(page):
+    """The schema's ``slider`` field: --flex is off until toggled; on, the slider sets the
+    stiffness on a log scale, the box beside it takes any value, and the fill relaxes."""
+    toggle, slider = page.get_by_label("--flex on"), page.get_by_label("--flex, from 0.1")
+    box = page.get_by_label("--flex STIFFNESS")
+    assert not toggle.is_checked() and slider.is_disabled() and box.input_value() == ""
+    page.get_by_label("-n/--count").fill("300")
+    drawn(page, lambda d: d["fibers"] == 300)
+    assert "flex_steps" not in page.evaluate("window.studio.measures || {}")
+    toggle.check()
+    assert box.input_value() == "1" and not slider.is_disabled()  # the middle of 0.1..10
+    measures(page, lambda m: m.get("flex_steps", 0) > 0)
+    assert "--flex 1" in drawn(page, lambda d: "--flex" in d["command"])["command"]
+    slider.press("ArrowRight")  # one of 40 steps up: 10 ** 0.05
+    assert box.input_value() == "1.1"
+    box.fill("3")
+    assert slider.get_attribute("aria-valuetext") == "--flex 3"
+    drawn(page, lambda d: "--flex 3" in d["command"])
+    toggle.uncheck()
+    assert box.input_value() == "" and slider.is_disabled()
+    drawn(page, lambda d: "--flex" not in d["command"])
+
+
 def test_a_headless_screenshot_with_wait_frame_shows_the_fibers(server, tmp_path):
     """docs/studio.md's recipe: ``?wait=frame`` holds the load event until the first fibers
     are drawn, so chromium's own --screenshot captures them."""

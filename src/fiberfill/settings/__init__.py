@@ -326,6 +326,7 @@ def panel() -> list[dict]:
                 "group": s.group,
                 "replaces": list(s.replaces),
                 "conflicts": list(s.conflicts),
+                "slider": list(s.slider) if s.slider else None,
             }
         )
     return out

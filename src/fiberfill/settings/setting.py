@@ -121,6 +121,9 @@ class Setting:
         Settings that cannot be given with it.
     studio : bool
         Shown in the studio's panel.
+    slider : (low, high) or None
+        The studio shows the field off until toggled on, with a slider over this range on
+        a log scale (the box beside it takes any value).
     batch : bool
         A key of a batch job.
     """
@@ -143,6 +146,7 @@ class Setting:
     replaces: tuple[str, ...] = ()
     conflicts: tuple[str, ...] = ()
     studio: bool = False
+    slider: tuple[float, float] | None = None
     batch: bool = True
 
     @property

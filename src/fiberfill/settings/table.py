@@ -153,7 +153,8 @@ ALL = [
             "inextensible elastic rods of this bending stiffness, against their own crimp, "
             "bending where they touch (with --no-overlap) and at the wall (a joint bent by one "
             "radian costs as much as an overlap of one fiber radius: 0.1 floppy, 10 springy; "
-            "docs/flex.md)", "flexible fibers", metavar="STIFFNESS", low=0, studio=True),
+            "docs/flex.md)", "flexible fibers", metavar="STIFFNESS", low=0, studio=True,
+            slider=(0.1, 10.0)),
     Setting("settle", ("--settle",), "text", "fibers fall under gravity and pile up in the "
             "shape, bending over the ones below, touching but not crossing: down AXIS, the up "
             "direction (x, y, z, -x, -y, -z or a unit vector a,b,c; y when given bare); "

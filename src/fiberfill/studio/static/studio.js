@@ -253,6 +253,7 @@ function fieldElement(f) {
       div.appendChild(b);
     }
     if (f.dest === 'count') countSlider(f, input, div);
+    else if (f.slider) toggleSlider(f, input, div);
   }
   input.name = f.dest; input.id = 'opt-' + f.dest;
   input.setAttribute('aria-describedby', 'help-' + f.dest);
@@ -288,6 +289,32 @@ function countSlider(f, input, div) {
   nearest();
   const row = document.createElement('div'); row.className = 'count-row';
   input.replaceWith(row); row.append(input, r);
+  div.appendChild(row);
+}
+
+// A setting that is off until toggled on (--flex), with a slider over the schema's range
+// on a log scale (40 steps: 0.1 to 10 puts 1 in the middle); the box takes any value.
+function toggleSlider(f, input, div) {
+  const [lo, hi] = f.slider, steps = 40;
+  const on = document.createElement('input'); on.type = 'checkbox'; on.id = 'toggle-' + f.dest;
+  const onLabel = document.createElement('label'); onLabel.htmlFor = on.id; onLabel.textContent = 'on';
+  on.setAttribute('aria-label', `${f.label} on`);
+  const r = document.createElement('input'); r.type = 'range'; r.id = 'slider-' + f.dest;
+  r.min = 0; r.max = steps; r.step = 1; r.value = String(steps / 2);
+  r.setAttribute('aria-label', `${f.label}, from ${lo} to ${hi} on a log scale`);
+  const value = (i) => String(+(lo * (hi / lo) ** (i / steps)).toPrecision(2));
+  const sync = () => {  // the toggle and the slider follow the box
+    const v = Number(input.value);
+    on.checked = input.value.trim() !== ''; r.disabled = !on.checked;
+    if (v > 0) r.value = String(Math.min(steps, Math.max(0, Math.round(steps * Math.log(v / lo) / Math.log(hi / lo)))));
+    r.setAttribute('aria-valuetext', on.checked ? `${f.label} ${input.value}` : 'off');
+  };
+  on.onchange = (ev) => { input.value = on.checked ? value(Number(r.value)) : ''; sync(); changed(f, input, ev); };
+  r.oninput = (ev) => { input.value = value(Number(r.value)); sync(); changed(f, input, ev); };
+  input.addEventListener('input', sync);
+  sync();
+  const row = document.createElement('div'); row.className = 'count-row';
+  input.replaceWith(row); row.append(on, onLabel, r, input);
   div.appendChild(row);
 }
 
