@@ -307,6 +307,21 @@ def test_colour_by_depth_and_misfit(page):
     assert ((img[..., 0] - img[..., 1]) > 80).mean() < 0.001
 
 
+def test_colour_by_is_in_the_url_and_a_page_opened_from_it_starts_so(page, browser):
+    """The view's colour goes in the URL; a page opened from it asks for the depth with
+    its first fibers (``"depth": true``) and draws the ramp."""
+    page.get_by_label("colour by").select_option("depth")
+    page.wait_for_function("location.search.includes('colour=depth')")
+    other = browser.new_page(viewport={"width": 1200, "height": 760})
+    other.goto(page.url)
+    drawn(other, lambda d: d["fibers"] == 2048)
+    assert other.get_by_label("colour by").input_value() == "depth"
+    other.wait_for_timeout(200)
+    img = canvas_pixels(other)
+    assert ((img[..., 1] - img[..., 2] > 40) & (img[..., 1] > 120)).mean() > 0.01
+    other.close()
+
+
 def test_upload_a_mesh_and_fill_it(page):
     from conftest import mesh_path
 
@@ -371,6 +386,29 @@ def test_the_count_slider_stops_where_a_person_aims_and_the_box_takes_any_count(
     page.get_by_label("-n/--count").fill("2047")
     drawn(page, lambda d: d["fibers"] == 2047)
     assert slider.get_attribute("aria-valuetext") == "2047 fibers"
+
+
+def test_flex_is_a_toggle_and_a_slider_and_the_fill_bends(page):
+    """The schema's ``slider`` field: --flex is off until toggled; on, the slider sets the
+    stiffness on a log scale, the box beside it takes any value, and the fill relaxes."""
+    toggle, slider = page.get_by_label("--flex on"), page.get_by_label("--flex, from 0.1")
+    box = page.get_by_label("--flex STIFFNESS")
+    assert not toggle.is_checked() and slider.is_disabled() and box.input_value() == ""
+    page.get_by_label("-n/--count").fill("300")
+    drawn(page, lambda d: d["fibers"] == 300)
+    assert "flex_steps" not in page.evaluate("window.studio.measures || {}")
+    toggle.check()
+    assert box.input_value() == "1" and not slider.is_disabled()  # the middle of 0.1..10
+    measures(page, lambda m: m.get("flex_steps", 0) > 0)
+    assert "--flex 1" in drawn(page, lambda d: "--flex" in d["command"])["command"]
+    slider.press("ArrowRight")  # one of 40 steps up: 10 ** 0.05
+    assert box.input_value() == "1.1"
+    box.fill("3")
+    assert slider.get_attribute("aria-valuetext") == "--flex 3"
+    drawn(page, lambda d: "--flex 3" in d["command"])
+    toggle.uncheck()
+    assert box.input_value() == "" and slider.is_disabled()
+    drawn(page, lambda d: "--flex" not in d["command"])
 
 
 def test_a_headless_screenshot_with_wait_frame_shows_the_fibers(server, tmp_path):

@@ -5,7 +5,7 @@ would let the method form more kinds of aggregate, such as noodles. After the ri
 ``relax`` treats each fiber as a discrete elastic rod: inextensible (its segments keep
 their lengths), with an elastic energy measured against its own crimped rest shape (the
 bend at each inner vertex and the twist between consecutive bends, ``kernels/flex.py``),
-each bend held within ``allowance`` of its rest (``LIMIT_RATIO``, ``_Relaxation.repair``),
+each bend held within ``allowance`` of its rest (``LIMIT_RATIO``, ``_Relaxation.finish``),
 held inside by the shape's signed distance grid, pushed apart where it overlaps another
 fiber (with ``contacts``) and, with ``settle``, pulled down by gravity so that fibers pile
 up and bend over the ones below. The energy is in units where an overlap of one fiber
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._util import FiberfillError
-from ..aggregate import fiber_offsets
+from ..aggregate import fiber_offsets, vertex_index
 from ..kernels import flex as _fk
 from .contact_pass import segment_lengths, snapshot
 
@@ -66,17 +66,22 @@ REFRESH = 10
 #: fiber): a soft contact balanced against a bend or the wall leaves some overlap, a stiff
 #: one less.
 _MOST_WEIGHT = 256.0
+#: Inextensible: no segment's length may change by more than this share (issue 23's 0.1 %).
+#: The relaxation is not converged before; a fiber still stretched more at the iteration
+#: cap is not written bent: it keeps the rigid fit's shape (``flex_reverted``).
+STRETCH_LIMIT = 1e-3
+#: The most calls of the projections alone (each five rounds, on the fibers still stretched
+#: or beyond the allowance) that give squeezed segments their lengths back and bring bends
+#: back within the allowance (``_Relaxation.finish``; 200 left 30 settled noodles' bends
+#: 0.45 degrees beyond).
+FINISH_ROUNDS = 1000
 #: Steps after settling with gravity eased to SETTLED_WEIGHT of itself: the pile's full
 #: weight presses its fibers into one another; eased, they part and stay where they lie.
 SETTLED_STEPS = 300
-#: The most calls of the projections alone (each five rounds) after a relaxation that did
-#: not converge, first with the allowance, then without it (``_Relaxation.repair``).
-REPAIRS = 1000
 SETTLED_WEIGHT = 0.1
-#: A fiber keeps stepping while a segment's length is off by more than this (relative: the
-#: issue's 0.1 %) or a bend is beyond the allowance by more than BEND_SLACK (radians), even
-#: when it touches nothing: one step's projections, the wall last, can leave either.
-STRETCH_LIMIT = 1e-3
+#: A fiber keeps stepping while a bend is beyond the allowance by more than this (radians),
+#: even when it touches nothing (and, without gravity, while it is stretched beyond
+#: STRETCH_LIMIT): the relaxation is not converged before.
 BEND_SLACK = math.radians(0.1)
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
@@ -186,6 +191,9 @@ class FlexResult:
     depth, protrusion : (F,) float64
         The deepest contact (where contacts counted) and the largest ``sdf + margin``.
     seconds : float
+    reverted : int
+        Fibers still stretched beyond ``STRETCH_LIMIT`` at the iteration cap, put back in
+        their rest shape where they started (``relax``).
     """
 
     points: np.ndarray
@@ -197,6 +205,7 @@ class FlexResult:
     depth: np.ndarray
     protrusion: np.ndarray
     seconds: float
+    reverted: int = 0
     allowance: float = 180.0
 
     @property
@@ -214,6 +223,7 @@ class FlexResult:
             "flex_stretch_max": float(self.stretch.max(initial=0.0)),
             "flex_energy_mean": float(self.energy.mean()) if len(self.energy) else 0.0,
             "flex_seconds": self.seconds,
+            "flex_reverted": self.reverted,
         }
 
 
@@ -231,11 +241,10 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
     module notes); ``margins (F,)``: how deep inside each vertex must stay. Under gravity
     the fibers fall and settle for ``params.iterations`` steps at most; where they are
     left overlapping they relax with it eased (``SETTLED_WEIGHT``) for up to
-    ``SETTLED_STEPS`` more, so that the pile's weight leaves less overlap. A relaxation
-    that did not converge ends with the projections alone (``_Relaxation.repair``) on the
-    fibers left bent beyond ``params.allowance`` or stretched: the wall wins, then the
-    segments' lengths, then the allowance (``FlexResult.bend_excess_deg`` says by how
-    much it is missed)."""
+    ``SETTLED_STEPS`` more, so that the pile's weight leaves less overlap. It ends with the
+    projections alone (``_Relaxation.finish``) on the fibers left bent beyond
+    ``params.allowance`` or stretched: the wall wins, then the segments' lengths, then the
+    allowance (``FlexResult.bend_excess_deg`` says by how much it is missed)."""
     t0 = time.perf_counter()
     radii = np.ascontiguousarray(radii, np.float64)
     if len(radii) and radii.min() <= 0:
@@ -247,22 +256,30 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
         run.gravity_scale = SETTLED_WEIGHT
         converged, more = run.steps(SETTLED_STEPS, params.up, None)
         steps += more
-    if not converged:  # the projections alone, then without the allowance: lengths first
-        if run.allow < math.pi:
-            run.repair(REPAIRS, run.allow)
-        run.repair(REPAIRS, math.pi)
+    converged = run.finish(FINISH_ROUNDS) and converged
     x, offsets, rest, seg_len = run.x, run.offsets, run.rest, run.seg_len
     energy, _ = _fk.flex_energy(x, offsets, rest, run.kb, run.kt, run.kl, run.allow)
     change = np.degrees(np.abs(_fk.flex_rest(x, offsets)[0] - rest[0]))
     bend = np.maximum.reduceat(change, offsets[:-1]) if len(radii) else np.zeros(0)
     stretch = _stretch(x, offsets, seg_len)
+    # Never written stretched: a fiber the cap left longer or shorter goes back to the
+    # shape it came in with (the misfit policy then takes it if it sticks out).
+    over = np.flatnonzero(stretch > STRETCH_LIMIT)
+    if len(over):
+        rows = vertex_index(offsets, run.counts, over)
+        x[rows] = np.asarray(points, np.float64)[rows]
+        stretch[over], bend[over], energy[over] = 0.0, 0.0, 0.0
+        log.info("flex: %d fibers still stretched at the cap keep their rigid shape", len(over))
+    # Converged: the bends within the allowance too (where the wall left some beyond, no).
+    beyond = bend.max(initial=0.0) - params.allowance
+    converged = converged and (params.allowance >= 180.0 or beyond <= math.degrees(BEND_SLACK))
     seconds = time.perf_counter() - t0
     log.info("flex: %d fibers, %d steps (%s), largest bend change %.1f deg (allowance %g), "
              "stretch %.2g, %.2f s", len(radii), steps,
              "converged" if converged else "not converged", bend.max(initial=0.0),
              params.allowance, stretch.max(initial=0.0), seconds)  # fmt: skip
     return FlexResult(x, steps, converged, energy, bend, stretch, run.depth, run.prot, seconds,
-                      params.allowance)  # fmt: skip
+                      reverted=len(over), allowance=params.allowance)  # fmt: skip
 
 
 class _Relaxation:
@@ -289,6 +306,23 @@ class _Relaxation:
         # What each fiber's last step left: its largest stretch and bend beyond the allowance.
         self.strain, self.excess = np.zeros(len(self.counts)), np.zeros(len(self.counts))
         self.gravity_scale = 1.0
+
+    def lengths_kept(self) -> bool:
+        """Every segment within ``STRETCH_LIMIT`` of its rest length (the wall's and the
+        contacts' projections change them; the length sweeps restore them over steps)."""
+        return bool(_stretch(self.x, self.offsets, self.seg_len).max(initial=0.0)
+                    <= STRETCH_LIMIT)  # fmt: skip
+
+    def finish(self, rounds: int) -> bool:
+        """Projections alone (no step, no gravity, no contacts) on the fibers the steps left
+        stretched or bent beyond the allowance: what a pile's weight or the iteration cap
+        left squeezed or bent. First the bends, the lengths and the wall by turns, then the
+        lengths and the wall alone, so that the wall wins, then the lengths, then the
+        allowance; returns whether every segment keeps its length."""
+        if self.allow < math.pi:
+            self._project(rounds, self.allow)
+        self._project(rounds, math.pi)
+        return self.lengths_kept()
 
     def steps(self, iterations, up, progress) -> tuple[bool, int]:
         """Up to ``iterations`` steps, with gravity down ``up`` (None: none); returns
@@ -324,7 +358,10 @@ class _Relaxation:
             # gravity, nothing moves any more: no fiber moves a tenth of what it would
             # falling freely (or ``tolerance`` radii).
             touching = depth > 0.0
-            strained = (strain > STRETCH_LIMIT) | (excess > BEND_SLACK)
+            # Without gravity a fiber the wall squeezed is not done until its bends have
+            # given its segments back their lengths (under gravity ``finish`` does that),
+            # nor one bent beyond the allowance until the barrier has brought it back.
+            strained = (excess > BEND_SLACK) | (up is None) & (strain > STRETCH_LIMIT)
             busy = (moved >= still[which]) | touching | strained
             # Under gravity a fiber starts at rest: give it REFRESH steps to gather speed.
             settled = up is None or (step > 2 * REFRESH and not busy.any())
@@ -344,7 +381,7 @@ class _Relaxation:
                 progress(step / iterations)
         return False, iterations
 
-    def repair(self, most, allow) -> None:
+    def _project(self, most, allow) -> None:
         """Up to ``most`` calls of the step's projections alone (no descent, no momentum,
         no contacts) on the fibers the steps left stretched or bent beyond ``allow``
         (radians; pi: the lengths and the wall alone): with nothing pushing, the bends, the
@@ -446,7 +483,6 @@ def flex_fibers(fibers, grid, params, margins, contacts, gap, fit_params, rng, b
     policy on those that still stick out (``drop``: removed; ``replace``: re-placed by the
     rigid fit, bent as they are). Returns ``(FlexResult, keep (F,) bool, points)``, the
     points of the fibers kept."""
-    from ..aggregate import vertex_index
     from ..fit import fit
 
     r = relax(fibers.points, fibers.counts, fibers.radii, grid, margins, params,

@@ -198,6 +198,7 @@ _MEASURE_ROWS = [
     ("  mean per fiber", "flex_bend_mean_deg"),
     ("  beyond the allowance", "flex_bend_excess_deg"),
     ("largest stretch", "flex_stretch_max"),
+    ("  kept rigid (stretched)", "flex_reverted"),
     ("elastic energy", "flex_energy_mean"),
     ("flex (s)", "flex_seconds"),
     ("overlapping fibers", "overlapping_fibers"),

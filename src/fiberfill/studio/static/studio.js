@@ -1,7 +1,7 @@
 // fiberfill studio: the page. Every setting and default comes from /api/schema (fiberfill.settings);
 // a change sends the settings over the websocket, the newest fill wins, and its fibers are
 // drawn as one-pixel lines, or, zoomed in, as camera-facing ribbons of their radius.
-import { createViewer, parseGeometry, srgb } from '/viewer/viewer.js';
+import { createViewer, parseDepth, parseGeometry, parseHeader, srgb } from '/viewer/viewer.js';
 
 const $ = (id) => document.getElementById(id);
 const state = {
@@ -39,20 +39,25 @@ const view = createViewer(canvas, $('flat'), {
 const { camera, controls } = view;
 $('reset').onclick = () => { if (view.geometry) view.frame(view.geometry.header.bounds); view.draw(); };
 $('ghost').onchange = () => view.showGhost($('ghost').checked);
-$('colour').onchange = () => view.recolour();
+// Colour by depth or misfit reads the depth, which follows the fibers (then it recolours).
+$('colour').onchange = () => {
+  if (view.geometry?.hasDepth || $('colour').value === 'kind') view.recolour();
+  writeURL();
+};
 
-function showGeometry(buffer, t0, tRecv) {
-  const g = parseGeometry(buffer), header = g.header, V = header.vertices, F = header.fibers;
+function showGeometry(buffer, parsed, t0, tRecv) {
+  const g = parseGeometry(buffer, parsed), header = g.header, V = header.vertices, F = header.fibers;
+  if (state.depth?.header.id === header.id) Object.assign(g, { depth: state.depth.depth, hasDepth: true });
   const shapeKey = JSON.stringify([state.settings.shape, state.settings.args.scale_to || '']);
   const reframe = state.framed !== shapeKey;
   state.framed = shapeKey;
   view.setGeometry(g, reframe);
   state.ghostDone = loadGhost();
-  $('command').value = header.command + (header.recipe_file ? `\n# ${header.recipe_file}: the "recipe .toml" download` : '');
+  setValue($('command'), header.command + (header.recipe_file ? `\n# ${header.recipe_file}: the "recipe .toml" download` : ''));
   const id = header.id, tBuilt = performance.now();
   // Drawn at once, not at the next animation frame: the draw overlaps the wait for it.
   view.draw({ fibers: true, now: true });
-  const tRender = view.renderAt;
+  const tRender = view.renderAt, tRendered = performance.now();
   requestAnimationFrame(() => {
     // This frame shows the fibers drawn above; take the time at the next one, when this
     // one is on screen.
@@ -63,20 +68,30 @@ function showGeometry(buffer, t0, tRecv) {
       window.studio.latencies.push({
         id, ms, t0, fibers: F, vertices: V, answer: tRecv - t0, build: tBuilt - tRecv,
         wait: tRender - tBuilt, draw: performance.now() - tRender, mode: view.mode,
+        render: tRendered - tRender,  // server: its times, with the measures
       });
       if (window.studio.latencies.length > 500) window.studio.latencies.shift();
-      window.studio.drawn = { id, fibers: F, vertices: V, seed: header.seed, checksum: checksum(g.points), command: header.command };
+      writeURL();  // now, not beside the fill: replaceState takes about 10 ms
+      window.studio.drawn = { id, fibers: F, vertices: V, seed: header.seed, command: header.command };
+      // Read by the tests only: summed when read, not on every fill's frame.
+      Object.defineProperty(window.studio.drawn, 'checksum', { enumerable: true, get: () => checksum(g.points) });
       $('latency').textContent = `${F} fibers drawn ${ms.toFixed(0)} ms after the change`;
+      // On screen: the server may now read the depth and the measures (page.py's "ack").
+      if (ws && ws.readyState === 1) ws.send(JSON.stringify({ type: 'drawn', id }));
       releaseLoad();
     });
   });
 }
 
-function checksum(a) {  // order-sensitive sum over the float32 coordinates
-  let s = 0;
-  for (let i = 0; i < a.length; i++) s = (s + a[i] * ((i % 7) + 1)) % 1e9;
-  return s;
+function checksum(a) {  // an order-sensitive hash of the float32 coordinates' bits
+  const bits = new Int32Array(a.buffer, a.byteOffset, a.length);
+  let h = 0;
+  for (let i = 0; i < bits.length; i++) h = (Math.imul(h, 31) + bits[i]) | 0;
+  return h;
 }
+// A control's value or a text, set only when it changes (a change costs a layout).
+function setValue(el, v) { if (el.value !== v) el.value = v; }
+function setText(el, v) { if (el.textContent !== v) el.textContent = v; }
 
 async function loadGhost() {
   const key = JSON.stringify([state.settings.shape, state.settings.args.scale_to || '']);
@@ -97,11 +112,16 @@ function connect() {
   ws.onopen = () => refill();
   ws.onmessage = (ev) => {
     if (ev.data instanceof ArrayBuffer) {
-      const id = new DataView(ev.data).getUint32(0, true) && JSON.parse(new TextDecoder().decode(new Uint8Array(ev.data, 4, new DataView(ev.data).getUint32(0, true)))).id;
-      if (id !== state.fillId) return;  // superseded: never shown late
+      const tRecv = performance.now(), parsed = parseHeader(ev.data), header = parsed.header;
+      if (header.id !== state.fillId) return;  // superseded: never shown late
+      if (header.type === 'depth') {  // the depth of the fibers shown (or about to be)
+        state.depth = parseDepth(ev.data);
+        if (view.geometry?.header.id === header.id) view.setDepth(state.depth.depth);
+        return;
+      }
       busy(false);
       showError(null);
-      showGeometry(ev.data, state.sentAt.get(id), performance.now());
+      showGeometry(ev.data, parsed, state.sentAt.get(header.id), tRecv);
       return;
     }
     const msg = JSON.parse(ev.data);
@@ -111,9 +131,11 @@ function connect() {
       $('progress').hidden = false; $('progress').value = msg.fraction;
       $('status').textContent = `${msg.stage} ${Math.round(100 * msg.fraction)} %`;
     } else if (msg.type === 'measures') {
+      const seen = window.studio.latencies.findLast((x) => x.id === msg.id);
+      if (seen) seen.server = msg.server;  // the server's part of that change (page.py)
       state.measures = msg.measures; window.studio.measures = msg.measures; window.studio.measuresId = msg.id; showMeasures();
     } else if (msg.type === 'error') {
-      busy(false); showError(msg.message);
+      busy(false); showError(msg.message); writeURL();
       releaseLoad();  // ?wait=frame: the screenshot shows the message rather than wait
     }
   };
@@ -131,12 +153,13 @@ function busy(on) {
       $('progress').hidden = false; $('status').textContent = 'filling…'; $('progress').removeAttribute('value');
     }, 250);
   } else {
-    $('progress').hidden = true; $('status').textContent = '';
+    if (!$('progress').hidden) $('progress').hidden = true;
+    setText($('status'), '');
   }
 }
 function showError(text) {
-  $('error').hidden = !text;
-  $('error').textContent = text || '';
+  if ($('error').hidden !== !text) $('error').hidden = !text;
+  setText($('error'), text || '');
   if (text) window.studio.errors.push(text);
 }
 
@@ -145,8 +168,11 @@ function refill(t0 = performance.now()) {
   state.fillId += 1;
   state.sentAt.set(state.fillId, t0);
   if (state.sentAt.size > 200) state.sentAt.delete(state.sentAt.keys().next().value);
-  ws.send(JSON.stringify({ type: 'fill', id: state.fillId, settings: payload() }));
-  writeURL();  // after the send: the fill need not wait for it
+  // depth: false while colouring by kind (the depth follows the fibers); ack: the page
+  // says when the fibers are drawn, and only then does the server read depth and measures.
+  const depth = $('colour').value !== 'kind';
+  ws.send(JSON.stringify({ type: 'fill', id: state.fillId, settings: payload(), depth, ack: true }));
+  // The URL is written when the fibers are drawn (or the error shown), not beside the fill.
   busy(true);
 }
 
@@ -164,6 +190,7 @@ function writeURL() {
   q.set('shape', state.settings.shape);
   for (const [k, v] of Object.entries(payload().args)) q.set(k, v === true ? '1' : String(v));
   if (state.settings.mixture) q.set('mixture', JSON.stringify(state.settings.mixture));
+  if ($('colour').value !== 'kind') q.set('colour', $('colour').value);  // the view's, not the fill's
   history.replaceState(null, '', '?' + q.toString());
 }
 function readURL() {
@@ -174,6 +201,7 @@ function readURL() {
     if (f) state.settings.args[k] = f.kind === 'flag' ? v === '1' : v;
   }
   if (q.get('mixture')) try { state.settings.mixture = JSON.parse(q.get('mixture')); } catch { /* left out */ }
+  if ([...$('colour').options].some((o) => o.value === q.get('colour'))) $('colour').value = q.get('colour');
   if (!state.settings.args.seed) state.settings.args.seed = String(newSeed());
 }
 function newSeed() { return Math.floor(Math.random() * 2 ** 31); }
@@ -225,6 +253,7 @@ function fieldElement(f) {
       div.appendChild(b);
     }
     if (f.dest === 'count') countSlider(f, input, div);
+    else if (f.slider) toggleSlider(f, input, div);
   }
   input.name = f.dest; input.id = 'opt-' + f.dest;
   input.setAttribute('aria-describedby', 'help-' + f.dest);
@@ -260,6 +289,32 @@ function countSlider(f, input, div) {
   nearest();
   const row = document.createElement('div'); row.className = 'count-row';
   input.replaceWith(row); row.append(input, r);
+  div.appendChild(row);
+}
+
+// A setting that is off until toggled on (--flex), with a slider over the schema's range
+// on a log scale (40 steps: 0.1 to 10 puts 1 in the middle); the box takes any value.
+function toggleSlider(f, input, div) {
+  const [lo, hi] = f.slider, steps = 40;
+  const on = document.createElement('input'); on.type = 'checkbox'; on.id = 'toggle-' + f.dest;
+  const onLabel = document.createElement('label'); onLabel.htmlFor = on.id; onLabel.textContent = 'on';
+  on.setAttribute('aria-label', `${f.label} on`);
+  const r = document.createElement('input'); r.type = 'range'; r.id = 'slider-' + f.dest;
+  r.min = 0; r.max = steps; r.step = 1; r.value = String(steps / 2);
+  r.setAttribute('aria-label', `${f.label}, from ${lo} to ${hi} on a log scale`);
+  const value = (i) => String(+(lo * (hi / lo) ** (i / steps)).toPrecision(2));
+  const sync = () => {  // the toggle and the slider follow the box
+    const v = Number(input.value);
+    on.checked = input.value.trim() !== ''; r.disabled = !on.checked;
+    if (v > 0) r.value = String(Math.min(steps, Math.max(0, Math.round(steps * Math.log(v / lo) / Math.log(hi / lo)))));
+    r.setAttribute('aria-valuetext', on.checked ? `${f.label} ${input.value}` : 'off');
+  };
+  on.onchange = (ev) => { input.value = on.checked ? value(Number(r.value)) : ''; sync(); changed(f, input, ev); };
+  r.oninput = (ev) => { input.value = value(Number(r.value)); sync(); changed(f, input, ev); };
+  input.addEventListener('input', sync);
+  sync();
+  const row = document.createElement('div'); row.className = 'count-row';
+  input.replaceWith(row); row.append(on, onLabel, r, input);
   div.appendChild(row);
 }
 
