@@ -73,7 +73,7 @@ def test_the_step_projections_are_the_references():
     _, _, _, _, strain, excess = fk.flex_step(
         x, x, out, off, np.arange(3), mids, *hsh.args(), radii, 0.0, 0.0, False, np.full(3, -1e3),
         grid.values, grid.origin, grid.h, angles, seg, 1.0, 0.77, zero, allow, zero, zero,
-        np.ones(3), 0.0, 4, True,
+        np.ones(3), zero, 0.0, 4, True,
     )  # fmt: skip
     for f in range(3):
         rows = slice(12 * f, 12 * f + 12)

@@ -10,8 +10,8 @@
 // bend allowance's barrier k_limit,f sum_j max(0, |theta_j - rest_j| - allow)^2 (k_limit,f
 // per fiber: beyond/flex.py raises it where a bend stays beyond). A step adds the contacts
 // (each pair of segments of two fibers closer than r_f + r_g + gap costs c_f (depth / r)^2,
-// c_f >= 1 raised where a contact lasts) and gravity (c_f weight height / r a vertex: its
-// fall keeps its speed as c_f shortens the step), moves by heavy-ball gradient descent, then
+// c_f >= 1 raised where a contact lasts) and gravity (fall_f weight height / r a vertex:
+// fall_f undoes what c_f and k_limit,f take off the step, so the fall keeps its speed), moves by heavy-ball gradient descent, then
 // keeps every segment at its rest length and every vertex inside the wall by projection, by
 // turns, the wall last; with `project`, every joint's bend is first turned back within
 // rest_j +- allow too (the wall wins, then the lengths, then the allowance). Each fiber reads
@@ -305,6 +305,7 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
                double gap, double extra, bool contacts, CF64 margins, Arr<const T> values, F64 origin,
                double h, CF64 rest_theta, CF64 rest_psi, CF64 twist_w, CF64 seg_len, double kb,
                double kt, CF64 k_limit, double allow, CF64 gravity, CF64 eta, CF64 contact_w,
+               CF64 fall_w,
                double beta, int64_t sweeps, bool project, F64 energy, F64 over_out, F64 prot_out,
                F64 moved_out, F64 strain_out, F64 excess_out, int threads) {
     const Hash H = make_hash(start, seg, fib, dat, lo, cell, dims, pad);
@@ -318,9 +319,11 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
     const double* rad = radii.data();
     const double* mg = margins.data();
     const double* gv = gravity.data();
-    // Gravity scales with the contact weight: a fiber's shorter step where its contacts grew
-    // stiffer does not slow its fall (it would hang in the air beside a falling neighbour).
-    const double* cw = contact_w.data();
+    // Gravity scales with fall_w (beyond/flex.py: the step's shortening by the contact weight
+    // and the allowance's barrier, undone): a fiber's shorter step where its contacts or its
+    // barrier grew stiffer does not slow its fall (it would hang in the air beside a falling
+    // neighbour).
+    const double* cw = fall_w.data();
     const int64_t* wh = which.data();
     parallel_for(int64_t(which.shape(0)), 16, threads, [&](int64_t lo_, int64_t hi_) {
         std::vector<double> g;

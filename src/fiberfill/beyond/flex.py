@@ -331,6 +331,7 @@ class _Relaxation:
         # The gradient of gravity's energy weight * height / r: the kernel steps against it.
         gravity = np.zeros(3) if up is None else self.gravity_scale * p.weight * np.asarray(up)
         eta = _steps(radii, self.seg_len, self.kb, self.kt, self.weight, self.kl * self.limit_w)
+        fall = self._fall(eta)
         still = _still(self.tol, eta, radii, p, up)
         everyone = np.arange(len(self.counts), dtype=np.int64)
         which = everyone
@@ -347,7 +348,7 @@ class _Relaxation:
                 self.x, self.prev, self.out, self.offsets, which, mids, *hsh.args(), radii,
                 self.gap, self.extra, self.contacts, self.margins, self.grid.values,
                 self.grid.origin, float(self.grid.h), self.rest, self.seg_len, self.kb,
-                self.kt, self.kl * self.limit_w, self.allow, gravity, eta, self.weight,
+                self.kt, self.kl * self.limit_w, self.allow, gravity, eta, self.weight, fall,
                 p.momentum, 4, False,
             )  # fmt: skip
             self.prev[...] = self.x
@@ -375,11 +376,18 @@ class _Relaxation:
                                         np.where(w > 1.0, 0.5 * w, w))  # fmt: skip
                 eta = _steps(radii, self.seg_len, self.kb, self.kt, self.weight,
                              self.kl * self.limit_w)  # fmt: skip
+                fall = self._fall(eta)
                 still = _still(self.tol, eta, radii, p, up)
             which = which[busy]
             if progress is not None and step % 50 == 0:
                 progress(step / iterations)
         return False, iterations
+
+    def _fall(self, eta):
+        """Gravity's weight on each fiber ``(F,)``: its contact weight, times what its
+        barrier took off its step ``eta``, so that a fiber held at its allowance falls as
+        fast as one that is not (1 where the barrier is off)."""
+        return self.weight * (_steps(self.radii, self.seg_len, self.kb, self.kt, self.weight) / eta)
 
     def _project(self, most, allow) -> None:
         """Up to ``most`` calls of the step's projections alone (no descent, no momentum,
@@ -396,7 +404,7 @@ class _Relaxation:
                 self.x, self.prev, self.out, self.offsets, which, mids, *hsh.args(), self.radii,
                 self.gap, self.extra, False, self.margins, self.grid.values, self.grid.origin,
                 float(self.grid.h), self.rest, self.seg_len, self.kb, self.kt, none, allow,
-                np.zeros(3), none, self.weight, 0.0, 4, True,
+                np.zeros(3), none, self.weight, none, 0.0, 4, True,
             )  # fmt: skip
             self.x, self.out = self.out, self.x
             self.prot[which], self.strain[which] = prot, strain

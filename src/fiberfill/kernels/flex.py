@@ -43,7 +43,7 @@ def flex_energy(points, offsets, rest, k_bend, k_twist, k_limit=0.0, allowance=n
 
 def flex_step(points, prev, out, offsets, which, mids, start, seg, fib, dat, lo, cell, dims,
               pad, radii, gap, extra, contacts, margins, values, origin, h, rest, seg_len,
-              k_bend, k_twist, k_limit, allowance, gravity, eta, contact_w, beta,
+              k_bend, k_twist, k_limit, allowance, gravity, eta, contact_w, fall_w, beta,
               sweeps, project=True):  # fmt: skip
     """One step of the fibers ``which`` (Jacobi: each reads the snapshot ``points`` and
     writes only its own vertices of ``out``; the others' rows of ``out`` are left as they
@@ -53,8 +53,8 @@ def flex_step(points, prev, out, offsets, which, mids, start, seg, fib, dat, lo,
     snapshot's hash (where ``contacts``: ``contact_w[f] (depth / r)^2`` a pair of segments
     closer than
     ``r_f + r_g + gap + extra``, the extra clearance aimed at so that the contacts open for
-    good; the depth reported is beyond ``r_f + r_g + gap``) and gravity (``gravity (3,)``
-    over the radius, a vertex), at most
+    good; the depth reported is beyond ``r_f + r_g + gap``) and gravity (``fall_w[f]
+    gravity (3,)`` over the radius, a vertex), at most
     half a radius a vertex; then, by turns, with ``project`` each bend turned back within
     ``rest +- allowance`` (none at ``allowance >= pi``), the segments kept at ``seg_len[f]``
     (``sweeps`` sweeps) and the vertices inside by ``margins[f]``. ``k_limit (F,)``: each
@@ -85,11 +85,13 @@ def flex_step(points, prev, out, offsets, which, mids, start, seg, fib, dat, lo,
     eta = _vec(eta, "eta", nf)
     contact_w = _vec(contact_w, "contact_w", nf)
     k_limit = _vec(k_limit, "k_limit", nf)
+    fall_w = _vec(fall_w, "fall_w", nf)
     outs = [np.empty(which.shape[0]) for _ in range(6)]
     _core.flex_step(points, prev, out, offsets, which, mids, *hsh, radii, float(gap), float(extra),
                     bool(contacts),
                     margins, values, origin, h, theta, psi, w, seg_len, float(k_bend),
-                    float(k_twist), k_limit, float(allowance), gravity, eta, contact_w, float(beta),
+                    float(k_twist), k_limit, float(allowance), gravity, eta, contact_w, fall_w,
+                    float(beta),
                     int(sweeps), bool(project), *outs,
                     threads())  # fmt: skip
     return tuple(outs)
