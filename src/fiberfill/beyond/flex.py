@@ -47,10 +47,11 @@ log = logging.getLogger(__name__)
 #: The bend allowance's barrier: ``LIMIT_RATIO k w max(0, |theta - rest| - allowance)^2`` a
 #: joint, ``w`` the fiber's barrier weight, 0 until one of its bends goes beyond the
 #: allowance, then doubled (from 1, up to LIMIT_MOST) at each step that looks at every fiber
-#: while one stays beyond, and halved (down to 1) while none does; the fiber's step shortens
-#: with it (``_steps``), as with a lasting contact. A stiffer barrier (64) slowed the fibers
-#: it held so that a settled pile was left overlapping (5 of 30 noodles dropped against 1);
-#: projecting the bends back in every step too (12 dropped). docs/flex.md has the numbers.
+#: while one stays beyond, and halved while none does, off (0) again after 1, so that a
+#: bend that went beyond for a moment does not slow its fiber for good; the fiber's step
+#: shortens with it (``_steps``), as with a lasting contact. A stiffer barrier (64) slowed
+#: the fibers it held so that a settled pile was left overlapping (5 of 30 noodles dropped
+#: against 1); projecting the bends back in every step too (12). docs/flex.md: the numbers.
 LIMIT_RATIO = 2.0
 LIMIT_MOST = 16.0
 #: Twist stiffness over bending stiffness: ``G J / E I = 1 / (1 + nu)`` for a round rod,
@@ -361,9 +362,11 @@ class _Relaxation:
             touching = depth > 0.0
             # Without gravity a fiber the wall squeezed is not done until its bends have
             # given its segments back their lengths (under gravity ``finish`` does that),
-            # nor one bent beyond the allowance until the barrier has brought it back.
-            strained = (excess > BEND_SLACK) | (up is None) & (strain > STRETCH_LIMIT)
-            busy = (moved >= still[which]) | touching | strained
+            # nor one bent beyond the allowance until the barrier has brought it back (which
+            # keeps it moving between the steps that look at every fiber).
+            beyond = excess > BEND_SLACK
+            strained = beyond | (up is None) & (strain > STRETCH_LIMIT)
+            busy = (moved >= still[which]) | touching | beyond
             # Under gravity a fiber starts at rest: give it REFRESH steps to gather speed.
             settled = up is None or (step > 2 * REFRESH and not busy.any())
             if full and not touching.any() and not strained.any() and settled:
@@ -373,7 +376,7 @@ class _Relaxation:
                                        np.maximum(1.0, 0.5 * self.weight))  # fmt: skip
                 w = self.limit_w
                 self.limit_w = np.where(excess > BEND_SLACK, np.clip(2.0 * w, 1.0, LIMIT_MOST),
-                                        np.where(w > 1.0, 0.5 * w, w))  # fmt: skip
+                                        np.where(w > 1.0, 0.5 * w, 0.0))  # fmt: skip
                 eta = _steps(radii, self.seg_len, self.kb, self.kt, self.weight,
                              self.kl * self.limit_w)  # fmt: skip
                 fall = self._fall(eta)
