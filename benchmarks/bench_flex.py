@@ -31,6 +31,12 @@ MANUAL_10 = """
 Not in the table, run by hand in this session (the same fill, `fiberfill fill ../shared/meshes/stanford-bunny.ply --scale-to 50 --crimp t2d --length 10 --radius 0.1 --fill 0.1 --no-overlap --flex 1 --seed 1`, with the relaxation then capped at 2000 steps): 10 % reached 0.09998 with 7,952 fibers, none overlapping, 1 dropped, in 531 s (flex 155 s, then the rigid contact pass 376 s). Rigid fibers alone stop near 5 % (issue 23: asking 8 % did not finish within 600 s). The issue's speed target (2048 flexible fibers in 5 s) is not met. With three rounds of lengths and wall a step, the largest stretch at 8 % was 1.5e-3, over the 0.1 % asked; five rounds (now) keep it under."""  # noqa: E501
 
 
+#: The bend allowance held (--flex-allowance, default 45), before and after, run by hand.
+ALLOWANCE = """
+
+The bend allowance (`--flex-allowance`, default 45 degrees) held rather than only reported: main at f4c5974 (before) and this branch (after) ran this script back to back, after at load 2.5 to 2.0, before at 2.0 to 1.7 (an earlier before run at load 3.9 to 3.8 gave the same rows, slower). Packing: the same rows within noise (5 %: bend 17 both, 1151 relaxation steps both, flex 45.8 s after against 29.5 before, which a back-to-back pair of that fill alone at load 2.9 put at 40.3 against 44.8; 8 %: bend 45, 0.02 beyond, against 44; flex 71.0 s against 68.5; gap / 2r 1.003 against 1.006). Slab: 394 kept both, 13 degrees against 12. Noodles: before they folded flat (180 degrees from rest); now within 45 (0.10 beyond, the slack), stretch 2.1e-4 and 2.7e-4; kept 82 of 100 (before 80) and 159 of 200 (152); they pile higher, median y -10.5 and 95 % -4.9 for 100 (before -13.2 and -11.2), -8.9 and -1.1 for 200 (-12.4 and -9.0); flex 24.9 s against 24.3 and 61.7 against 61.7."""  # noqa: E501
+
+
 def _packing(shape, grid, frac, flex):
     t = time.perf_counter()
     agg = ff.fill(shape, fill_fraction=frac, crimp="t2d", length=10, radius=0.1, rng=1,
@@ -117,6 +123,7 @@ def main():
     body += table(["asked", "kept", "dropped", "overlapping", "median y", "95 % y",
                    "flex steps", "bend change (deg)", "beyond 45 (deg)", "stretch", "flex (s)",
                    "contact (s)", "total (s)"], [_noodles(n) for n in a.noodles])  # fmt: skip
+    body += ALLOWANCE
     write_section("flex", "Flexible fibers: packing, thin parts, settling (issue 23)", body,
                   "python benchmarks/bench_flex.py")  # fmt: skip
 

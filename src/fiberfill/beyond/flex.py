@@ -51,7 +51,7 @@ log = logging.getLogger(__name__)
 #: bend that went beyond for a moment does not slow its fiber for good; the fiber's step
 #: shortens with it (``_steps``), as with a lasting contact. A stiffer barrier (64) slowed
 #: the fibers it held so that a settled pile was left overlapping (5 of 30 noodles dropped
-#: against 1); projecting the bends back in every step too (12). docs/flex.md: the numbers.
+#: against 1 to 3); projecting the bends back in every step too (12). docs/flex.md has more.
 LIMIT_RATIO = 2.0
 LIMIT_MOST = 16.0
 #: Twist stiffness over bending stiffness: ``G J / E I = 1 / (1 + nu)`` for a round rod,
