@@ -169,8 +169,8 @@ class FlexResult:
         The deepest contact (where contacts counted) and the largest ``sdf + margin``.
     seconds : float
     reverted : int
-        Fibers still stretched beyond ``STRETCH_LIMIT`` at the iteration cap, put back in
-        their rest shape where they started (``relax``).
+        Fibers still stretched beyond ``STRETCH_LIMIT`` at the end, put back as they came
+        in (shape and place: the rigid fit's; ``relax``).
     """
 
     points: np.ndarray
@@ -277,7 +277,7 @@ class _Relaxation:
         whether they all do."""
         mids, hsh = snapshot(self.x, self.offsets, self.pad, self.cell)
         everyone = np.arange(len(self.counts), dtype=np.int64)
-        still = np.zeros(len(self.counts))
+        no_step = np.zeros(len(self.counts))  # eta: the gradient moves nothing
         for _ in range(rounds):
             if self.lengths_kept():
                 return True
@@ -287,7 +287,7 @@ class _Relaxation:
                 self.x, self.prev, self.out, self.offsets, everyone, mids, *hsh.args(),
                 self.radii, self.gap, self.extra, False, self.margins, self.grid.values,
                 self.grid.origin, float(self.grid.h), self.rest, self.seg_len, self.kb,
-                self.kt, np.zeros(3), still, self.weight, 0.0, 4,
+                self.kt, np.zeros(3), no_step, self.weight, 0.0, 4,
             )  # fmt: skip
             self.x, self.out = self.out, self.x
         return self.lengths_kept()
