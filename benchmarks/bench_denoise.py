@@ -116,8 +116,8 @@ def main(argv=None):
               "alone (reference's noise removed)", "seconds"]  # fmt: skip
     body = f"""
 Mitsuba variant `{default.variant}`, Intel Open Image Denoise through pyoidn (albedo and
-normal guides from Mitsuba's aov integrator, {GUIDE_SAMPLES} samples, taken as clean: the
-studio look has no lens blur).
+normal guides from Mitsuba's aov integrator, {GUIDE_SAMPLES} samples, prefiltered by the
+denoiser).
 {size[0]}x{size[1]}, studio look, the bunny with {agg.n_fibers} fibers (default recipe).
 Reference: {reference} samples per pixel, plain, {ref.seconds:.1f} s; its own noise is
 about {math.sqrt(own):.2f} levels RMS (plain noise a = {math.sqrt(a2):.1f} / sqrt(N)

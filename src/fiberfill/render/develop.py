@@ -100,9 +100,7 @@ def _say_once(message: str) -> None:
         log.warning(message)
 
 
-def denoise(
-    rgb: np.ndarray, albedo: np.ndarray, normal: np.ndarray, clean_aux: bool = False
-) -> np.ndarray | None:
+def denoise(rgb: np.ndarray, albedo: np.ndarray, normal: np.ndarray) -> np.ndarray | None:
     """Intel Open Image Denoise (``pyoidn``) of a linear HDR render, guided by its
     albedo and normal; None, said once in one line, where pyoidn is missing or fails.
 
@@ -110,9 +108,6 @@ def denoise(
     ----------
     rgb, albedo, normal : (H, W, 3) float
         Linear RGB (any exposure), albedo in [0, 1], normals in [-1, 1].
-    clean_aux : bool
-        The guides are clean enough to take as they are (not prefiltered by the
-        denoiser): sharp first hits, no lens blur.
 
     Returns
     -------
@@ -131,7 +126,6 @@ def denoise(
             np.ascontiguousarray(np.clip(albedo, 0, 1), f32),
             np.ascontiguousarray(np.clip(normal, -1, 1), f32),
             hdr=True,
-            clean_aux=clean_aux,
         )
     except Exception as exc:  # the native library's errors come as anything
         _say_once(f"denoiser failed ({str(exc).splitlines()[0][:100]}): writing the plain render")

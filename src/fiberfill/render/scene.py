@@ -61,10 +61,12 @@ def _materials(aggregate, settings: Look, color):
 
 
 _GUIDES = "al:albedo,nn:sh_normal"  # the denoiser's guides, as Mitsuba's aov names them
-#: Samples per pixel of the denoiser's guides: first hits only, so they cost little, and
-#: enough that the denoiser may take them as clean where there is no lens blur (16
-#: samples denoised are then worth 51 plain samples; with 8 prefiltered guides, 32).
-GUIDE_SAMPLES = 32
+#: Samples per pixel of the denoiser's guides, prefiltered by the denoiser. More samples
+#: taken as clean cost more than they give at 800x600 (bench_denoise): 16 samples denoised
+#: came to 9.63 levels RMS from 512 samples with 16 clean guides and 9.35 with 32, against
+#: 9.81 with these, for 14 % and 47 % more time (the guides' first hits on the curves cost
+#: about as much as the render's rays).
+GUIDE_SAMPLES = 8
 
 
 class LookScene:
@@ -172,9 +174,7 @@ class LookScene:
             albedo = aux[..., :3]
             if lit:
                 albedo = albedo + (1.0 - alpha[..., None]) * np.asarray(background, np.float32)
-            # Sharp guides are taken as clean; through a lens their blur is noisy, and
-            # the denoiser's own prefilter then does better (bench_denoise, macro).
-            clean = develop.denoise(rgb, albedo, aux[..., 3:6], clean_aux=lens is None)
+            clean = develop.denoise(rgb, albedo, aux[..., 3:6])
             if clean is not None:
                 rgb, denoised = clean, True
         if self.ghost is not None:
