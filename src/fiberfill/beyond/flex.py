@@ -193,8 +193,8 @@ class FlexResult:
         The deepest contact (where contacts counted) and the largest ``sdf + margin``.
     seconds : float
     reverted : int
-        Fibers still stretched beyond ``STRETCH_LIMIT`` at the iteration cap, put back in
-        their rest shape where they started (``relax``).
+        Fibers still stretched beyond ``STRETCH_LIMIT`` at the end, put back as they came
+        in (shape and place: the rigid fit's; ``relax``).
     """
 
     points: np.ndarray
@@ -400,7 +400,7 @@ class _Relaxation:
         bends = allow < math.pi
         which = np.flatnonzero((self.strain > STRETCH_LIMIT) | bends & (self.excess > BEND_SLACK))
         mids, hsh = snapshot(self.x, self.offsets, self.pad, self.cell)
-        none = np.zeros(len(self.counts))
+        none = np.zeros(len(self.counts))  # eta, the barrier, gravity's weight: nothing moves
         for _ in range(most if len(which) else 0):
             self.out[...] = self.x
             _, _, prot, _, strain, excess = _fk.flex_step(
