@@ -31,6 +31,12 @@ MANUAL_10 = """
 Not in the table, run by hand in this session (the same fill, `fiberfill fill ../shared/meshes/stanford-bunny.ply --scale-to 50 --crimp t2d --length 10 --radius 0.1 --fill 0.1 --no-overlap --flex 1 --seed 1`, with the relaxation then capped at 2000 steps): 10 % reached 0.09998 with 7,952 fibers, none overlapping, 1 dropped, in 531 s (flex 155 s, then the rigid contact pass 376 s). Rigid fibers alone stop near 5 % (issue 23: asking 8 % did not finish within 600 s). The issue's speed target (2048 flexible fibers in 5 s) is not met. With three rounds of lengths and wall a step, the largest stretch at 8 % was 1.5e-3, over the 0.1 % asked; five rounds (now) keep it under."""  # noqa: E501
 
 
+#: The bend allowance held (--flex-allowance, default 45), before and after, run by hand.
+ALLOWANCE = """
+
+The bend allowance (`--flex-allowance`, default 45 degrees) held rather than only reported: main at f4c5974 (before) and this branch (after) ran this script back to back, after at load 2.5 to 2.0, before at 2.0 to 1.7 (an earlier before run at load 3.9 to 3.8 gave the same rows, slower). Packing: the same rows within noise (5 %: bend 17 both, 1151 relaxation steps both, flex 45.8 s after against 29.5 before, which a back-to-back pair of that fill alone at load 2.9 put at 40.3 against 44.8; 8 %: bend 45, 0.02 beyond, against 44; flex 71.0 s against 68.5; gap / 2r 1.003 against 1.006). Slab: 394 kept both, 13 degrees against 12. Noodles: before they folded flat (180 degrees from rest); now within 45 (0.10 beyond, the slack), stretch 2.1e-4 and 2.7e-4; kept 82 of 100 (before 80) and 159 of 200 (152); they pile higher, median y -10.5 and 95 % -4.9 for 100 (before -13.2 and -11.2), -8.9 and -1.1 for 200 (-12.4 and -9.0); flex 24.9 s against 24.3 and 61.7 against 61.7."""  # noqa: E501
+
+
 def _packing(shape, grid, frac, flex):
     t = time.perf_counter()
     agg = ff.fill(shape, fill_fraction=frac, crimp="t2d", length=10, radius=0.1, rng=1,
@@ -42,8 +48,13 @@ def _packing(shape, grid, frac, flex):
             f"{m['volume_fraction']:.4f}", m["overlapping_fibers"],
             f"{1 + clear.min() / 0.2:.3f}", m["dropped"] + m.get("contact_dropped", 0),
             f"{m.get('flex_stretch_max', 0):.1e}", f"{m.get('flex_bend_max_deg', 0):.0f}",
-            f"{m.get('flex_seconds', 0):.1f}", f"{m.get('contact_seconds', 0):.1f}",
+            _beyond(m), f"{m.get('flex_seconds', 0):.1f}", f"{m.get('contact_seconds', 0):.1f}",
             f"{seconds:.1f}"]  # fmt: skip
+
+
+def _beyond(m):
+    """The largest bend beyond the allowance (45 degrees), "-" for rigid fibers."""
+    return "-" if "flex_bend_excess_deg" not in m else f"{m['flex_bend_excess_deg']:.2f}"
 
 
 def _slab():
@@ -55,7 +66,8 @@ def _slab():
                       fit_params=ff.FitParams(misfit="drop"), measures="fast")  # fmt: skip
         rows.append(["rigid" if flex is None else f"flex {flex:g}", agg.n_fibers,
                      f"{agg.measures['surface_coverage']:.3f}",
-                     f"{agg.measures.get('flex_bend_max_deg', 0):.0f}",
+                     f"{agg.measures.get('flex_bend_max_deg', 0):.0f}", _beyond(agg.measures),
+                     f"{agg.measures.get('flex_stretch_max', 0):.1e}",
                      f"{time.perf_counter() - t:.1f}"])  # fmt: skip
     return rows
 
@@ -69,7 +81,8 @@ def _noodles(n):
     y = agg.points[:, 1]
     return [n, agg.n_fibers, m.get("contact_dropped", 0), m["overlapping_fibers"],
             f"{np.median(y):.1f}", f"{np.percentile(y, 95):.1f}", m["flex_steps"],
-            f"{m['flex_bend_max_deg']:.0f}", f"{m['flex_seconds']:.1f}",
+            f"{m['flex_bend_max_deg']:.0f}", _beyond(m), f"{m['flex_stretch_max']:.1e}",
+            f"{m['flex_seconds']:.1f}",
             f"{m.get('contact_seconds', 0):.1f}", f"{seconds:.1f}"]  # fmt: skip
 
 
@@ -88,7 +101,7 @@ def main():
         for flex in (None, 1.0):
             if flex is None and frac > a.rigid_up_to:
                 rows.append(["bunny", f"{frac:g}", "rigid", "not run: beyond --rigid-up-to"]
-                            + [""] * 9)  # fmt: skip
+                            + [""] * 10)  # fmt: skip
                 continue
             rows.append(_packing(bunny, grid, frac, flex))
             print(rows[-1], flush=True)
@@ -96,20 +109,21 @@ def main():
             "`gap / 2r`: the closest surface-to-surface distance over a diameter, plus 1 "
             "(1: touching; the issue asks >= 0.98).\n\n")  # fmt: skip
     body += table(["shape", "asked", "fibers are", "fibers", "reached", "overlapping",
-                   "gap / 2r", "dropped", "stretch", "bend change (deg)", "flex (s)",
-                   "contact (s)", "total (s)"], rows)  # fmt: skip
+                   "gap / 2r", "dropped", "stretch", "bend change (deg)", "beyond 45 (deg)",
+                   "flex (s)", "contact (s)", "total (s)"], rows)  # fmt: skip
     body += MANUAL_10
     body += ("\n\nA thin part: a slab 0.8 thick (40 x 40), 400 fibers t1j, l = 10, "
              "r = 0.1, `--misfit drop`: the fibers kept and the outline (surface "
              "coverage).\n\n")  # fmt: skip
     body += table(["fibers are", "kept of 400", "surface coverage", "bend change (deg)",
-                   "total (s)"], _slab())  # fmt: skip
+                   "beyond 45 (deg)", "stretch", "total (s)"], _slab())  # fmt: skip
     body += ("\n\nNoodles settled in `builtin:bowl` (y from -15 to 10), the noodles recipe "
              "(l 26-34, r 0.45, 48 vertices), `--settle`: what the contact pass could not "
              "free after settling is dropped.\n\n")  # fmt: skip
     body += table(["asked", "kept", "dropped", "overlapping", "median y", "95 % y",
-                   "flex steps", "bend change (deg)", "flex (s)", "contact (s)",
-                   "total (s)"], [_noodles(n) for n in a.noodles])  # fmt: skip
+                   "flex steps", "bend change (deg)", "beyond 45 (deg)", "stretch", "flex (s)",
+                   "contact (s)", "total (s)"], [_noodles(n) for n in a.noodles])  # fmt: skip
+    body += ALLOWANCE
     write_section("flex", "Flexible fibers: packing, thin parts, settling (issue 23)", body,
                   "python benchmarks/bench_flex.py")  # fmt: skip
 

@@ -5,6 +5,7 @@ would let the method form more kinds of aggregate, such as noodles. After the ri
 ``relax`` treats each fiber as a discrete elastic rod: inextensible (its segments keep
 their lengths), with an elastic energy measured against its own crimped rest shape (the
 bend at each inner vertex and the twist between consecutive bends, ``kernels/flex.py``),
+each bend held within ``allowance`` of its rest (``LIMIT_RATIO``, ``_Relaxation.finish``),
 held inside by the shape's signed distance grid, pushed apart where it overlaps another
 fiber (with ``contacts``) and, with ``settle``, pulled down by gravity so that fibers pile
 up and bend over the ones below. The energy is in units where an overlap of one fiber
@@ -43,6 +44,16 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+#: The bend allowance's barrier: ``LIMIT_RATIO k w max(0, |theta - rest| - allowance)^2`` a
+#: joint, ``w`` the fiber's barrier weight, 0 until one of its bends goes beyond the
+#: allowance, then doubled (from 1, up to LIMIT_MOST) at each step that looks at every fiber
+#: while one stays beyond, and halved while none does, off (0) again after 1, so that a
+#: bend that went beyond for a moment does not slow its fiber for good; the fiber's step
+#: shortens with it (``_steps``), as with a lasting contact. A stiffer barrier (64) slowed
+#: the fibers it held so that a settled pile was left overlapping (5 of 30 noodles dropped
+#: against 1 to 3); projecting the bends back in every step too (12). docs/flex.md has more.
+LIMIT_RATIO = 2.0
+LIMIT_MOST = 16.0
 #: Twist stiffness over bending stiffness: ``G J / E I = 1 / (1 + nu)`` for a round rod,
 #: 0.77 at a Poisson ratio of 0.3.
 TWIST_RATIO = 0.77
@@ -60,12 +71,19 @@ _MOST_WEIGHT = 256.0
 #: The relaxation is not converged before; a fiber still stretched more at the iteration
 #: cap is not written bent: it keeps the rigid fit's shape (``flex_reverted``).
 STRETCH_LIMIT = 1e-3
-#: The most rounds of projections alone that give squeezed segments their lengths back.
-FINISH_ROUNDS = 200
+#: The most calls of the projections alone (each five rounds, on the fibers still stretched
+#: or beyond the allowance) that give squeezed segments their lengths back and bring bends
+#: back within the allowance (``_Relaxation.finish``; 200 left 30 settled noodles' bends
+#: 0.45 degrees beyond).
+FINISH_ROUNDS = 1000
 #: Steps after settling with gravity eased to SETTLED_WEIGHT of itself: the pile's full
 #: weight presses its fibers into one another; eased, they part and stay where they lie.
 SETTLED_STEPS = 300
 SETTLED_WEIGHT = 0.1
+#: A fiber keeps stepping while a bend is beyond the allowance by more than this (radians),
+#: even when it touches nothing (and, without gravity, while it is stretched beyond
+#: STRETCH_LIMIT): the relaxation is not converged before.
+BEND_SLACK = math.radians(0.1)
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
 
@@ -114,8 +132,12 @@ class FlexParams:
         this many radii in a step; a fiber that moves less and touches nothing rests until
         the next step that looks at every fiber.
     allowance : float
-        Degrees a joint may bend beyond its crimp's range (``measures["flex_bend_max_deg"]``
-        reports the largest change from rest).
+        Degrees a joint's bend may change from its rest, in [0, 180]: each step keeps every
+        bend within ``rest +- allowance`` (within the crimp's theta range widened by it),
+        after a barrier ``LIMIT_RATIO k max(0, |theta - rest| - allowance)^2`` in the
+        energy. Where the wall and the segments' lengths leave no room the wall wins, then
+        the lengths: ``measures["flex_bend_excess_deg"]`` reports what is left over. 180:
+        no limit.
     """
 
     stiffness: float = 1.0
@@ -163,6 +185,8 @@ class FlexResult:
         Each fiber's elastic energy at the end.
     bend_change_deg : (F,) float64
         Each fiber's largest change of a joint's bend from its rest, in degrees.
+    allowance : float
+        The allowance it was held to, in degrees.
     stretch : (F,) float64
         Each fiber's largest relative change of a segment's length.
     depth, protrusion : (F,) float64
@@ -183,6 +207,12 @@ class FlexResult:
     protrusion: np.ndarray
     seconds: float
     reverted: int = 0
+    allowance: float = 180.0
+
+    @property
+    def bend_excess_deg(self) -> np.ndarray:
+        """Each fiber's largest bend change beyond the allowance ``(F,)``, degrees (0 within)."""
+        return np.maximum(self.bend_change_deg - self.allowance, 0.0)
 
     def measures(self) -> dict:
         return {
@@ -190,6 +220,7 @@ class FlexResult:
             "flex_converged": self.converged,
             "flex_bend_max_deg": float(self.bend_change_deg.max(initial=0.0)),
             "flex_bend_mean_deg": float(self.bend_change_deg.mean()) if len(self.energy) else 0.0,
+            "flex_bend_excess_deg": float(self.bend_excess_deg.max(initial=0.0)),
             "flex_stretch_max": float(self.stretch.max(initial=0.0)),
             "flex_energy_mean": float(self.energy.mean()) if len(self.energy) else 0.0,
             "flex_seconds": self.seconds,
@@ -197,11 +228,12 @@ class FlexResult:
         }
 
 
-def _steps(radii, seg_len, k_bend, k_twist, contact_w=1.0):
+def _steps(radii, seg_len, k_bend, k_twist, contact_w=1.0, k_limit=0.0):
     """Each fiber's gradient step: half the inverse of a bound on a vertex's curvature of
-    the energy (contacts ``4 c / r^2``, bends and twists ``12 (k_b + k_t) / s^2``)."""
-    return 0.5 / (4.0 * contact_w / radii**2
-                  + 12.0 * (k_bend + k_twist) / np.maximum(seg_len, 1e-12) ** 2)  # fmt: skip
+    the energy (contacts ``4 c / r^2``, bends, twists and the allowance's barrier
+    ``12 (k_b + k_t + k_l) / s^2``)."""
+    bends = 12.0 * (k_bend + k_twist + k_limit) / np.maximum(seg_len, 1e-12) ** 2
+    return 0.5 / (4.0 * contact_w / radii**2 + bends)
 
 
 def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=False,
@@ -210,7 +242,10 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
     module notes); ``margins (F,)``: how deep inside each vertex must stay. Under gravity
     the fibers fall and settle for ``params.iterations`` steps at most; where they are
     left overlapping they relax with it eased (``SETTLED_WEIGHT``) for up to
-    ``SETTLED_STEPS`` more, so that the pile's weight leaves less overlap."""
+    ``SETTLED_STEPS`` more, so that the pile's weight leaves less overlap. It ends with the
+    projections alone (``_Relaxation.finish``) on the fibers left bent beyond
+    ``params.allowance`` or stretched: the wall wins, then the segments' lengths, then the
+    allowance (``FlexResult.bend_excess_deg`` says by how much it is missed)."""
     t0 = time.perf_counter()
     radii = np.ascontiguousarray(radii, np.float64)
     if len(radii) and radii.min() <= 0:
@@ -224,7 +259,7 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
         steps += more
     converged = run.finish(FINISH_ROUNDS) and converged
     x, offsets, rest, seg_len = run.x, run.offsets, run.rest, run.seg_len
-    energy, _ = _fk.flex_energy(x, offsets, rest, run.kb, run.kt)
+    energy, _ = _fk.flex_energy(x, offsets, rest, run.kb, run.kt, run.kl, run.allow)
     change = np.degrees(np.abs(_fk.flex_rest(x, offsets)[0] - rest[0]))
     bend = np.maximum.reduceat(change, offsets[:-1]) if len(radii) else np.zeros(0)
     stretch = _stretch(x, offsets, seg_len)
@@ -236,12 +271,16 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
         x[rows] = np.asarray(points, np.float64)[rows]
         stretch[over], bend[over], energy[over] = 0.0, 0.0, 0.0
         log.info("flex: %d fibers still stretched at the cap keep their rigid shape", len(over))
+    # Converged: the bends within the allowance too (where the wall left some beyond, no).
+    beyond = bend.max(initial=0.0) - params.allowance
+    converged = converged and (params.allowance >= 180.0 or beyond <= math.degrees(BEND_SLACK))
     seconds = time.perf_counter() - t0
-    log.info("flex: %d fibers, %d steps (%s), largest bend change %.1f deg, stretch %.2g, "
-             "%.2f s", len(radii), steps, "converged" if converged else "not converged",
-             bend.max(initial=0.0), stretch.max(initial=0.0), seconds)  # fmt: skip
+    log.info("flex: %d fibers, %d steps (%s), largest bend change %.1f deg (allowance %g), "
+             "stretch %.2g, %.2f s", len(radii), steps,
+             "converged" if converged else "not converged", bend.max(initial=0.0),
+             params.allowance, stretch.max(initial=0.0), seconds)  # fmt: skip
     return FlexResult(x, steps, converged, energy, bend, stretch, run.depth, run.prot, seconds,
-                      reverted=len(over))  # fmt: skip
+                      reverted=len(over), allowance=params.allowance)  # fmt: skip
 
 
 class _Relaxation:
@@ -256,6 +295,8 @@ class _Relaxation:
         self.rest = _fk.flex_rest(self.x, offsets)
         self.seg_len = _rest_lengths(self.x, offsets)
         self.kb, self.kt = params.stiffness, TWIST_RATIO * params.stiffness
+        self.kl, self.allow = LIMIT_RATIO * params.stiffness, math.radians(params.allowance)
+        self.limit_w = np.zeros(len(self.counts))
         self.extra = _EXTRA * float(radii.mean()) if len(radii) else 0.0
         self.pad = radii + 0.5 * segment_lengths(self.x, offsets) + self.extra
         self.cell = float(2 * radii.max() + gap + 2 * self.seg_len.max()) if len(radii) else 1.0
@@ -263,6 +304,8 @@ class _Relaxation:
         self.tol = params.tolerance * float(radii.min()) if len(radii) else 0.0
         self.weight = np.ones(len(self.counts))
         self.depth, self.prot = np.zeros(len(self.counts)), np.zeros(len(self.counts))
+        # What each fiber's last step left: its largest stretch and bend beyond the allowance.
+        self.strain, self.excess = np.zeros(len(self.counts)), np.zeros(len(self.counts))
         self.gravity_scale = 1.0
 
     def lengths_kept(self) -> bool:
@@ -272,24 +315,14 @@ class _Relaxation:
                     <= STRETCH_LIMIT)  # fmt: skip
 
     def finish(self, rounds: int) -> bool:
-        """Projections alone (no step, no gravity, no contacts) until every segment keeps
-        its length: what a pile's weight or the iteration cap left squeezed; returns
-        whether they all do."""
-        mids, hsh = snapshot(self.x, self.offsets, self.pad, self.cell)
-        everyone = np.arange(len(self.counts), dtype=np.int64)
-        no_step = np.zeros(len(self.counts))  # eta: the gradient moves nothing
-        for _ in range(rounds):
-            if self.lengths_kept():
-                return True
-            self.prev[...] = self.x
-            self.out[...] = self.x
-            _fk.flex_step(
-                self.x, self.prev, self.out, self.offsets, everyone, mids, *hsh.args(),
-                self.radii, self.gap, self.extra, False, self.margins, self.grid.values,
-                self.grid.origin, float(self.grid.h), self.rest, self.seg_len, self.kb,
-                self.kt, np.zeros(3), no_step, self.weight, 0.0, 4,
-            )  # fmt: skip
-            self.x, self.out = self.out, self.x
+        """Projections alone (no step, no gravity, no contacts) on the fibers the steps left
+        stretched or bent beyond the allowance: what a pile's weight or the iteration cap
+        left squeezed or bent. First the bends, the lengths and the wall by turns, then the
+        lengths and the wall alone, so that the wall wins, then the lengths, then the
+        allowance; returns whether every segment keeps its length."""
+        if self.allow < math.pi:
+            self._project(rounds, self.allow)
+        self._project(rounds, math.pi)
         return self.lengths_kept()
 
     def steps(self, iterations, up, progress) -> tuple[bool, int]:
@@ -298,7 +331,8 @@ class _Relaxation:
         p, radii = self.params, self.radii
         # The gradient of gravity's energy weight * height / r: the kernel steps against it.
         gravity = np.zeros(3) if up is None else self.gravity_scale * p.weight * np.asarray(up)
-        eta = _steps(radii, self.seg_len, self.kb, self.kt, self.weight)
+        eta = _steps(radii, self.seg_len, self.kb, self.kt, self.weight, self.kl * self.limit_w)
+        fall = self._fall(eta)
         still = _still(self.tol, eta, radii, p, up)
         everyone = np.arange(len(self.counts), dtype=np.int64)
         which = everyone
@@ -311,35 +345,78 @@ class _Relaxation:
             if self.contacts and step > 1:
                 mids, hsh = snapshot(self.x, self.offsets, self.pad, self.cell)
             self.out[...] = self.x
-            _, depth, prot, moved = _fk.flex_step(
+            _, depth, prot, moved, strain, excess = _fk.flex_step(
                 self.x, self.prev, self.out, self.offsets, which, mids, *hsh.args(), radii,
                 self.gap, self.extra, self.contacts, self.margins, self.grid.values,
                 self.grid.origin, float(self.grid.h), self.rest, self.seg_len, self.kb,
-                self.kt, gravity, eta, self.weight, p.momentum, 4,
+                self.kt, self.kl * self.limit_w, self.allow, gravity, eta, self.weight, fall,
+                p.momentum, 4, False,
             )  # fmt: skip
             self.prev[...] = self.x
             self.x, self.out = self.out, self.x
             self.depth[which], self.prot[which] = depth, prot
-            # Done when nothing overlaps and, under gravity, nothing moves any more: no
-            # fiber moves a tenth of what it would falling freely (or ``tolerance`` radii).
+            self.strain[which], self.excess[which] = strain, excess
+            # Done when nothing overlaps, is stretched or bent beyond the allowance and, under
+            # gravity, nothing moves any more: no fiber moves a tenth of what it would
+            # falling freely (or ``tolerance`` radii).
             touching = depth > 0.0
-            busy = (moved >= still[which]) | touching
+            # Without gravity a fiber the wall squeezed is not done until its bends have
+            # given its segments back their lengths (under gravity ``finish`` does that),
+            # nor one bent beyond the allowance until the barrier has brought it back (which
+            # keeps it moving between the steps that look at every fiber).
+            beyond = excess > BEND_SLACK
+            strained = beyond | (up is None) & (strain > STRETCH_LIMIT)
+            busy = (moved >= still[which]) | touching | beyond
             # Under gravity a fiber starts at rest: give it REFRESH steps to gather speed.
             settled = up is None or (step > 2 * REFRESH and not busy.any())
-            # Without gravity a fiber the wall squeezed is not done until its bends have
-            # given its segments back their lengths (under gravity ``finish`` does that).
-            kept = up is not None or self.lengths_kept()
-            if full and not touching.any() and settled and kept:
+            if full and not touching.any() and not strained.any() and settled:
                 return True, step
             if full:  # a contact that lasts grows stiffer (and its fiber's step shorter)
                 self.weight = np.where(depth > 0.0, np.minimum(2.0 * self.weight, _MOST_WEIGHT),
                                        np.maximum(1.0, 0.5 * self.weight))  # fmt: skip
-                eta = _steps(radii, self.seg_len, self.kb, self.kt, self.weight)
+                w = self.limit_w
+                self.limit_w = np.where(excess > BEND_SLACK, np.clip(2.0 * w, 1.0, LIMIT_MOST),
+                                        np.where(w > 1.0, 0.5 * w, 0.0))  # fmt: skip
+                eta = _steps(radii, self.seg_len, self.kb, self.kt, self.weight,
+                             self.kl * self.limit_w)  # fmt: skip
+                fall = self._fall(eta)
                 still = _still(self.tol, eta, radii, p, up)
             which = which[busy]
             if progress is not None and step % 50 == 0:
                 progress(step / iterations)
         return False, iterations
+
+    def _fall(self, eta):
+        """Gravity's weight on each fiber ``(F,)``: its contact weight, times what its
+        barrier took off its step ``eta``, so that a fiber held at its allowance falls as
+        fast as one that is not (1 where the barrier is off)."""
+        return self.weight * (_steps(self.radii, self.seg_len, self.kb, self.kt, self.weight) / eta)
+
+    def _project(self, most, allow) -> None:
+        """Up to ``most`` calls of the step's projections alone (no descent, no momentum,
+        no contacts) on the fibers the steps left stretched or bent beyond ``allow``
+        (radians; pi: the lengths and the wall alone): with nothing pushing, the bends, the
+        lengths and the wall settle on a shape that honours all three where there is one."""
+        bends = allow < math.pi
+        which = np.flatnonzero((self.strain > STRETCH_LIMIT) | bends & (self.excess > BEND_SLACK))
+        mids, hsh = snapshot(self.x, self.offsets, self.pad, self.cell)
+        none = np.zeros(len(self.counts))  # eta, the barrier, gravity's weight: nothing moves
+        for _ in range(most if len(which) else 0):
+            self.out[...] = self.x
+            _, _, prot, _, strain, excess = _fk.flex_step(
+                self.x, self.prev, self.out, self.offsets, which, mids, *hsh.args(), self.radii,
+                self.gap, self.extra, False, self.margins, self.grid.values, self.grid.origin,
+                float(self.grid.h), self.rest, self.seg_len, self.kb, self.kt, none, allow,
+                np.zeros(3), none, self.weight, none, 0.0, 4, True,
+            )  # fmt: skip
+            self.x, self.out = self.out, self.x
+            self.prot[which], self.strain[which] = prot, strain
+            if bends:
+                self.excess[which] = excess
+            which = which[(strain > STRETCH_LIMIT) | bends & (excess > BEND_SLACK)]
+            if not len(which):
+                break
+        self.prev[...] = self.x
 
 
 def _still(tol, eta, radii, params, up):
@@ -374,8 +451,9 @@ def _stretch(points, offsets, seg_len):
 
 #: The measures of deformation a flexible fill records (against each fiber's own crimped
 #: rest shape, which a saved aggregate no longer holds): ``stats``' ``deformation``.
-DEFORMATION_KEYS = ("flex_bend_max_deg", "flex_bend_mean_deg", "flex_stretch_max",
-                    "flex_energy_mean", "flex_steps", "flex_converged")  # fmt: skip
+DEFORMATION_KEYS = ("flex_bend_max_deg", "flex_bend_mean_deg", "flex_bend_excess_deg",
+                    "flex_stretch_max", "flex_energy_mean", "flex_steps",
+                    "flex_converged")  # fmt: skip
 
 
 def deformation(measures: dict) -> dict | None:
@@ -385,10 +463,17 @@ def deformation(measures: dict) -> dict | None:
     return got or None
 
 
-def flex_params(flex, settle) -> FlexParams | None:
-    """``fill``'s ``flex`` (a stiffness or FlexParams) and ``settle`` (an up direction, or
-    True for y) as one FlexParams; None where neither is given."""
+def flex_params(flex, settle, allowance=None) -> FlexParams | None:
+    """``fill``'s ``flex`` (a stiffness or FlexParams), ``settle`` (an up direction, or
+    True for y) and ``flex_allowance`` (degrees, or None for FlexParams' own) as one
+    FlexParams; None where neither ``flex`` nor ``settle`` is given (an allowance alone is
+    refused: it applies to fibers that bend)."""
     if flex is None and settle in (None, False):
+        if allowance is not None:
+            raise FiberfillError(
+                f"flex allowance {allowance!r} applies to fibers that bend; give --flex "
+                "STIFFNESS or --settle too"
+            )
         return None
     if isinstance(flex, FlexParams):
         p = flex
@@ -398,6 +483,8 @@ def flex_params(flex, settle) -> FlexParams | None:
         p = FlexParams(stiffness=flex)
     if settle not in (None, False):
         p = dataclasses.replace(p, up=parse_up("y" if settle is True else settle))
+    if allowance is not None:
+        p = dataclasses.replace(p, allowance=allowance)
     return p
 
 
