@@ -50,6 +50,11 @@ def machine() -> str:
     )
 
 
+def load_average() -> str:
+    """The 1, 5 and 15 minute load averages, ``"1.2, 1.0, 0.9"``."""
+    return ", ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
 def commit() -> str:
     try:
         return subprocess.run(

@@ -37,7 +37,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import ROOT, mesh, table, write_section
+from _common import ROOT, load_average, mesh, table, write_section
 
 #: The last commit whose kernels were numba's.
 NUMBA_COMMIT = "b9e4df9"
@@ -279,10 +279,9 @@ def main(argv):
             got = {k: _py(src, GIL, kind, bunny) for k, src in srcs.items()}
             rows.append([f"two {kind} jobs on two Python threads ÷ in a row"]
                         + [got[k] for k in srcs])  # fmt: skip
-    load = os.getloadavg()
     body = table(["", "numba (before)", "compiled core (after)"], rows) + (
         f"\n\nOld: `{old}`; new: `{new or 'the installed package'}`. Load average at the end: "
-        f"{load[0]:.1f}, {load[1]:.1f}, {load[2]:.1f}. Fills: medians of 21 fills in one "
+        f"{load_average()}. Fills: medians of 21 fills in one "
         "process, the median of 3 processes; commands: medians of 5 processes; the first-run "
         "rows: one first run (numba's cache empty) and one warm run, both with --no-cache."
     )

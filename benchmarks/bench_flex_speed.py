@@ -16,23 +16,17 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import subprocess
-import sys
 import tempfile
-import time
 
 from _common import ROOT, mesh, table, write_section
+from bench_core import _cli
 
 BUNNY = ["fill", str(mesh("stanford-bunny.ply")), "--scale-to", "50", "-n", "2048",
          "--no-overlap", "--flex", "1"]  # fmt: skip
 
 
 def wall(args, out) -> float:
-    env = os.environ | {"PYTHONPATH": str(ROOT / "src")}
-    t = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "fiberfill.cli", *args, "-o", out, "-q"], env=env,
-                   check=True)  # fmt: skip
-    return time.perf_counter() - t
+    return _cli(ROOT / "src", [*args, "-o", out, "-q"])[0]
 
 
 def main():

@@ -21,7 +21,6 @@ quiet enough that the two-thread rows can show a second core:
 from __future__ import annotations
 
 import json
-import os
 import statistics
 import subprocess
 import sys
@@ -29,7 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import mesh, table, write_section
+from _common import load_average, mesh, table, write_section
 from bench_core import GIL, _cli, _env, _py
 
 #: Two jobs in one process in a row, or one job in each of two processes started together:
@@ -100,10 +99,9 @@ def main(argv):
             procs = statistics.median(_pair(new, kind, bunny) for _ in range(reps))
             rows.append([f"two {kind} jobs on two Python threads ÷ in a row", threads, "0.6"])
             rows.append([f"two {kind} jobs as two processes ÷ in a row (no GIL)", procs, "-"])
-    load = os.getloadavg()
     body = table(["", "compiled core", "target"], rows) + (
         f"\n\nCore: `{new or 'the installed package'}`. Load average at the end: "
-        f"{load[0]:.1f}, {load[1]:.1f}, {load[2]:.1f}. The process rows are what two jobs get "
+        f"{load_average()}. The process rows are what two jobs get "
         "from the machine with no interpreter shared: where a thread row is near its "
         "process row, the GIL is not what holds the two jobs back."
     )

@@ -36,6 +36,7 @@ from _common import ROOT, mesh, table, write_section
 from scipy.spatial import cKDTree
 
 import fiberfill as ff
+from fiberfill.aggregate import fiber_offsets
 from fiberfill.kernels.fit import covered
 from fiberfill.measure import coverage_distance, surface_points
 
@@ -61,8 +62,7 @@ def thickness(grid, surface, reach: float, steps: int = 48) -> np.ndarray:
 
 def in_thin(agg, tree, thin, length) -> np.ndarray:
     """``(F,) bool``: fibers whose middle vertex's nearest surface point is thin."""
-    starts = np.concatenate([[0], np.cumsum(agg.counts)[:-1]])
-    mids = agg.points[starts + agg.counts // 2]
+    mids = agg.points[fiber_offsets(agg.counts)[:-1] + agg.counts // 2]
     dist, idx = tree.query(mids)
     return thin[idx] & (dist <= 0.5 * length)
 
