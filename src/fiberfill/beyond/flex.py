@@ -345,12 +345,9 @@ class _Relaxation:
             if self.contacts and step > 1:
                 mids, hsh = snapshot(self.x, self.offsets, self.pad, self.cell)
             self.out[...] = self.x
-            _, depth, prot, moved, strain, excess = _fk.flex_step(
-                self.x, self.prev, self.out, self.offsets, which, mids, *hsh.args(), radii,
-                self.gap, self.extra, self.contacts, self.margins, self.grid.values,
-                self.grid.origin, float(self.grid.h), self.rest, self.seg_len, self.kb,
-                self.kt, self.kl * self.limit_w, self.allow, gravity, eta, self.weight, fall,
-                p.momentum, 4, False,
+            _, depth, prot, moved, strain, excess = self._kernel(
+                which, mids, hsh, self.contacts, self.kl * self.limit_w, self.allow, gravity,
+                eta, fall, p.momentum, False,
             )  # fmt: skip
             self.prev[...] = self.x
             self.x, self.out = self.out, self.x
@@ -386,6 +383,17 @@ class _Relaxation:
                 progress(step / iterations)
         return False, iterations
 
+    def _kernel(self, which, mids, hsh, contacts, limit, allow, gravity, eta, fall, momentum,
+                project_only):  # fmt: skip
+        """One ``flex_step`` of the fibers ``which`` into ``self.out`` (4 rounds of the
+        projections), against the snapshot ``mids``, ``hsh``."""
+        return _fk.flex_step(
+            self.x, self.prev, self.out, self.offsets, which, mids, *hsh.args(), self.radii,
+            self.gap, self.extra, contacts, self.margins, self.grid.values, self.grid.origin,
+            float(self.grid.h), self.rest, self.seg_len, self.kb, self.kt, limit, allow,
+            gravity, eta, self.weight, fall, momentum, 4, project_only,
+        )  # fmt: skip
+
     def _fall(self, eta):
         """Gravity's weight on each fiber ``(F,)``: its contact weight, times what its
         barrier took off its step ``eta``, so that a fiber held at its allowance falls as
@@ -403,12 +411,9 @@ class _Relaxation:
         none = np.zeros(len(self.counts))  # eta, the barrier, gravity's weight: nothing moves
         for _ in range(most if len(which) else 0):
             self.out[...] = self.x
-            _, _, prot, _, strain, excess = _fk.flex_step(
-                self.x, self.prev, self.out, self.offsets, which, mids, *hsh.args(), self.radii,
-                self.gap, self.extra, False, self.margins, self.grid.values, self.grid.origin,
-                float(self.grid.h), self.rest, self.seg_len, self.kb, self.kt, none, allow,
-                np.zeros(3), none, self.weight, none, 0.0, 4, True,
-            )  # fmt: skip
+            _, _, prot, _, strain, excess = self._kernel(
+                which, mids, hsh, False, none, allow, np.zeros(3), none, none, 0.0, True
+            )
             self.x, self.out = self.out, self.x
             self.prot[which], self.strain[which] = prot, strain
             if bends:
