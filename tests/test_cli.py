@@ -224,9 +224,13 @@ def test_a_fill_fraction_short_says_why_once():
 def test_library_warnings_are_one_line_each_and_quiet_hides_them(tmp_path, capsys, monkeypatch):
     """A cache folder that cannot be used is said on stderr, one line a warning; -q says
     nothing; a warning whose content the command prints itself is not repeated."""
+    from fiberfill import cache
+
     blocked = tmp_path / "file"
     blocked.write_text("")
     monkeypatch.setenv("FIBERFILL_CACHE_DIR", str(blocked))
+    # Not a grid an earlier test left in this process's memory (that fill reads no cache).
+    monkeypatch.setattr(cache, "_memory", type(cache._memory)())
     argv = ["fill", "builtin:sphere", "-n", "10", "--resolution", "16", "--seed", "1"]
     assert main(argv) == 0
     err = capsys.readouterr().err.splitlines()
