@@ -24,6 +24,32 @@ def test_npz_round_trip_is_exact(agg, tmp_path):
     assert back.params == agg.params and back.measures == agg.measures
 
 
+def test_npz_members_are_np_savez_s_and_the_measures_can_come_last(agg, tmp_path, monkeypatch):
+    """The writer writes numpy's members one by one, the arrays first, so that the command
+    line can write the vertices while the measures are still read (``measured``)."""
+    from fiberfill.io import npz
+
+    order = []
+    member = npz._member
+    monkeypatch.setattr(npz, "_member", lambda zf, key, value: (order.append(key),
+                                                               member(zf, key, value)))  # fmt: skip
+    late = ff.Aggregate(**{k: getattr(agg, k) for k in ("points", "counts", "radii", "lengths",
+                           "colors", "kinds", "convergence", "params")}, measures={})  # fmt: skip
+
+    def measured():
+        order.append("measured")
+        late.measures.update(agg.measures, late=1.5)
+
+    npz.write(late, tmp_path / "a.npz", measured=measured)
+    assert order.index("measured") == order.index("params") - 1
+    assert order.index("points") < order.index("measured") < order.index("measures")
+    back = ff.read(tmp_path / "a.npz")
+    assert back.measures == {**agg.measures, "late": 1.5}
+    np.savez(tmp_path / "b.npz", points=agg.points, counts=agg.counts)
+    with np.load(tmp_path / "a.npz") as a, np.load(tmp_path / "b.npz") as b:
+        assert np.array_equal(a["points"], b["points"]) and a["points"].dtype == b["points"].dtype
+
+
 def test_mixture_counts_and_colours(agg):
     assert np.bincount(agg.kinds).tolist() == [60, 30]
     assert sorted(set(agg.counts.tolist())) == [12, 32]

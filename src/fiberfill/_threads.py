@@ -162,6 +162,70 @@ def interruptible(func, *args, **kwargs):
     return box["value"]
 
 
+class Beside:
+    """``func(*args)`` started on a thread of its own, beside what this thread does next
+    (the kernels, numpy's random draws and file writes release the GIL), with this
+    thread's kernel threads and ``stop_when`` check. ``wait()`` joins it and returns its
+    value or raises what it raised; ``cancel()`` stops it between two chunks of a kernel's
+    work (its caller failed or was interrupted: a signal reaches only the main thread) and
+    joins it.
+
+    With one kernel thread (``--threads 1``: a fill on one core) it runs at once, in this
+    thread, and ``wait()`` gives what it gave. ``alone()`` says which it will be."""
+
+    def __init__(self, func, *args):
+        self._box: dict = {}
+        self._cancelled = threading.Event()
+        self._caller_check = getattr(_local, "stop", None)
+        n = threads()
+        if n < 2:
+            try:
+                self._box["value"] = func(*args)
+            except Exception as exc:  # raised by wait(), as from a thread
+                self._box["error"] = exc
+            self._thread = None
+            return
+
+        def run():
+            try:
+                with using_threads(n), stop_when(self._check):
+                    self._box["value"] = func(*args)
+            except BaseException as exc:  # raised again in the waiting thread
+                self._box["error"] = exc
+
+        self._thread = threading.Thread(target=run, name="fiberfill-beside", daemon=True)
+        self._thread.start()
+
+    def _check(self) -> None:
+        if self._cancelled.is_set():
+            raise _Cancelled
+        if self._caller_check is not None:
+            self._caller_check()
+
+    @staticmethod
+    def alone() -> bool:
+        """Whether a ``Beside`` made now runs at once, in this thread."""
+        return threads() < 2
+
+    def wait(self):
+        if self._thread is not None:
+            self._thread.join()
+        if "error" in self._box:
+            raise self._box.pop("error")
+        return self._box.get("value")
+
+    def cancel(self, join: bool = True) -> None:
+        """Stop the work (at its kernel's next look) and, with ``join``, wait for its end."""
+        self._cancelled.set()
+        if join and self._thread is not None:
+            self._thread.join()
+            self._box.pop("error", None)
+
+
+class _Cancelled(Exception):
+    """``Beside.cancel`` stopped the work."""
+
+
 # A bad FIBERFILL_THREADS is dropped when the package loads (``fiberfill/__init__`` imports
 # this module first) and the CLI reports it as one line.
 ENV_PROBLEM = env_problem()

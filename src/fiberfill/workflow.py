@@ -16,6 +16,7 @@ from a command line), so each setting means the same everywhere.
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -185,18 +186,52 @@ def export_options(out, args, shape=None) -> dict:
     return opts
 
 
-def write_output(agg, out, args, shape) -> None:
-    """Write one output; out of memory names the output and what made it large."""
+def write_output(agg, out, args, shape, measured=None) -> None:
+    """Write one output; out of memory names the output and what made it large.
+
+    ``measured``: called before ``agg.measures`` is read (``_measured_beside``); the npz
+    writes its vertices first."""
     from . import io
 
+    measured = measured or (lambda: None)
     try:
-        io.write(agg, out, **export_options(out, args, shape))
+        opts = export_options(out, args, shape)
+        if io.suffix_of(Path(out)) == ".npz":
+            opts["measured"] = measured
+        else:
+            measured()
+        io.write(agg, out, **opts)
     except MemoryError:
         tubes = " (--tubes makes vertices times --tube-sides)" if args.tubes else ""
         raise FiberfillError(
             f"out of memory while writing {out!r}: {agg.n_fibers} fibers, "
             f"{len(agg.points)} vertices{tubes}"
         ) from None
+
+
+@contextmanager
+def _measured_beside(measure):
+    """``measured()``: the fit measures, read on a thread beside what the block does until
+    it is first called (``_threads.Beside``); a block that fails stops them."""
+    from ._threads import Beside
+
+    beside = Beside(measure)
+    done = False
+
+    def measured():
+        nonlocal done
+        if not done:
+            done = True
+            try:
+                beside.wait()
+            except MemoryError:
+                raise FiberfillError("out of memory while measuring the fill") from None
+
+    try:
+        yield measured
+    except BaseException:
+        beside.cancel()
+        raise
 
 
 def saved_shape(agg):
@@ -401,6 +436,7 @@ def run_fill(args, progress=None, report=None) -> FillRun:
     from .io._atomic import writing
     from .pipeline import fill
     from .shapes import shape_from_spec
+    from .staged import fill_staged
 
     kinds = recipe_kinds(args)
     options, plan = _checked_before_work(args, kinds)
@@ -413,7 +449,13 @@ def run_fill(args, progress=None, report=None) -> FillRun:
         check_voxel_outputs(args.output, args, *shape.bounds, radii)
         stages = _Stages(progress)
         try:
-            agg = run(shape, progress=stages, density_field=field_, **options)
+            # The fit measures come later (fill_staged), so that they are read beside
+            # the writing of the vertices; a fill of parts measures each part itself.
+            if run is fill:
+                agg, measure = fill_staged(shape, progress=stages, density_field=field_, **options)
+            else:
+                agg = run(shape, progress=stages, density_field=field_, **options)
+                measure = dict
         except MemoryError:
             where = _OUT_OF_MEMORY.get(stages.stage, stages.stage)
             raise FiberfillError(f"out of memory while {where}") from None
@@ -426,9 +468,10 @@ def run_fill(args, progress=None, report=None) -> FillRun:
                 result.refused = f"{note} (--strict: nothing written)"
                 return result
             result.notes.append(note)
-        with writing(plan) as written:
+        with writing(plan) as written, _measured_beside(measure) as measured:
             for out in args.output:
-                write_output(agg, out, args, shape)
+                write_output(agg, out, args, shape, measured)
+            measured()
             if args.preview:
                 from .render import preview
 

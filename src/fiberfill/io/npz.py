@@ -26,24 +26,40 @@ from ..aggregate import Aggregate
 FORMAT_VERSION = 1
 
 
-def write(aggregate: Aggregate, path, *, compress: bool = False) -> None:
+def write(aggregate: Aggregate, path, *, compress: bool = False, measured=None) -> None:
+    """Write ``aggregate`` to ``path`` (``compress``: deflate every member).
+
+    ``measured``: a callable run after the arrays are written and before the JSON members
+    are: the fit measures may still be computed beside the writing of the vertices
+    (the command line's ``fill``), and ``aggregate.measures`` is read only after it returns.
+    """
     arrays = {
         "format_version": np.array(FORMAT_VERSION),
         "points": aggregate.points,
         "counts": aggregate.counts,
         "radii": aggregate.radii,
         "lengths": aggregate.lengths,
-        # Strict JSON: a NaN or infinity is stored as null, so every JSON reader loads it.
-        "params": np.array(json_text(aggregate.params)),
-        "measures": np.array(json_text(aggregate.measures)),
     }
     for key in ("colors", "kinds", "convergence"):
         value = getattr(aggregate, key)
         if value is not None:
             arrays[key] = value
-    save = np.savez_compressed if compress else np.savez
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        save(fh, **arrays)
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    # numpy's savez member by member, so that the JSON members can wait for the measures.
+    with atomic_path(path) as tmp, zipfile.ZipFile(tmp, "w", method, allowZip64=True) as zf:
+        for key, value in arrays.items():
+            _member(zf, key, value)
+        if measured is not None:
+            measured()
+        # Strict JSON: a NaN or infinity is stored as null, so every JSON reader loads it.
+        _member(zf, "params", np.array(json_text(aggregate.params)))
+        _member(zf, "measures", np.array(json_text(aggregate.measures)))
+
+
+def _member(zf: zipfile.ZipFile, key: str, value) -> None:
+    """One ``.npy`` member, as ``np.savez`` writes it."""
+    with zf.open(key + ".npy", "w", force_zip64=True) as fh:
+        np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
 
 
 #: Arrays of an aggregate: name -> (shape in terms of V and F, dtype kinds accepted).
