@@ -174,3 +174,76 @@ def test_crimp_kernel_refuses_bad_input():
                                   _kernels.crimp_polylines(wide[:, :3], wide[:, :3],
                                                            np.ones(3), 5))  # fmt: skip
     assert _kernels.crimp_polylines(theta[:0], theta[:0], np.ones(0), 5).shape == (0, 3)
+
+
+@pytest.mark.parametrize(
+    ("count", "crimp", "n", "gen"),
+    [
+        (3 * 2**15 + 17, "t2d", 32, np.random.PCG64),  # blocks; the twists drawn ahead
+        (40_000, "t1e", 9, np.random.PCG64),  # constant twists: nothing drawn ahead
+        (5000, "t1a", 32, np.random.PCG64),  # straight: no draws at all
+        (2**15 + 5, "t2a", 12, np.random.MT19937),  # cannot skip ahead: drawn in a row
+    ],
+)
+def test_crimp_beside_is_crimped_fibers(count, crimp, n, gen):
+    """The crimp on a thread beside the caller, its angles drawn a block at a time (the
+    twists from a generator copy skipped past the bends): the same fibers and lengths,
+    and the generator left where ``crimped_fibers`` leaves it."""
+    from fiberfill._threads import using_threads
+    from fiberfill.crimp import crimp_beside
+
+    r1 = np.random.Generator(gen(5))
+    p1, l1 = crimped_fibers(count, crimp, (5.0, 12.0), n_vertices=n, rng=r1)
+    r2 = np.random.Generator(gen(5))
+    out = np.full((count * n, 3), np.nan)  # every entry is written
+    l2, job = crimp_beside(count, crimp, (5.0, 12.0), n_vertices=n, rng=r2, out=out)
+    after = r2.random(3)  # the caller draws on while the kernel runs
+    job.wait()
+    assert np.array_equal(out, p1) and np.array_equal(l2, l1)
+    assert np.array_equal(after, r1.random(3))
+    with using_threads(1):  # one thread: all done before it returns
+        out[:] = np.nan
+        l3, job = crimp_beside(count, crimp, (5.0, 12.0), n_vertices=n,
+                               rng=np.random.Generator(gen(5)), out=out)  # fmt: skip
+        job.wait()
+        assert np.array_equal(out, p1) and np.array_equal(l3, l1)
+
+
+def test_a_generator_with_a_half_used_draw_is_not_skipped_ahead():
+    """A PCG64 holding half of a 64-bit draw (a 32-bit integer drawn before) cannot be
+    copied and moved ahead to the same numbers: the angles are drawn in a row."""
+    from fiberfill.crimp import _skips_ahead, crimp_beside
+
+    r1, r2 = np.random.default_rng(4), np.random.default_rng(4)
+    for r in (r1, r2):
+        r.integers(0, 10, dtype=np.int32)
+    assert not _skips_ahead(r2) and _skips_ahead(np.random.default_rng(4))
+    p1, _ = crimped_fibers(2**15 + 3, "t2d", 10.0, n_vertices=8, rng=r1)
+    out = np.empty(((2**15 + 3) * 8, 3))
+    _, job = crimp_beside(2**15 + 3, "t2d", 10.0, n_vertices=8, rng=r2, out=out)
+    job.wait()
+    assert np.array_equal(out, p1) and r1.random() == r2.random()
+
+
+def test_a_stop_while_the_crimp_runs_beside_ends_the_drawing_and_raises():
+    """The caller's ``stop_when`` check raising in the crimp's thread (a superseded studio
+    fill): the drawing stops at its next block, and the wait raises the check's error."""
+    from fiberfill._threads import stop_when
+    from fiberfill.crimp import CRIMP_BLOCK, crimp_beside
+
+    class Stop(Exception):
+        pass
+
+    calls = []
+
+    def check():
+        calls.append(1)
+        raise Stop
+
+    count = 40 * CRIMP_BLOCK  # about 1 s of kernel: it looks at the check every 50 ms
+    out = np.empty((count * 32, 3))
+    with stop_when(check):
+        _, job = crimp_beside(count, "t2d", 10.0, n_vertices=32, rng=1, out=out)
+    with pytest.raises(Stop):
+        job.wait()
+    assert calls

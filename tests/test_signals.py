@@ -142,8 +142,8 @@ def test_stop_when_is_looked_at_inside_kernels_and_stops_them():
     calls = []
     asked = threading.Event()
 
-    def check():
-        calls.append(time.perf_counter())
+    def check():  # the crimp's kernel runs on a thread beside the fill's (_threads.Beside)
+        calls.append((threading.get_ident(), time.perf_counter()))
         if asked.is_set():
             raise Stop
 
@@ -153,22 +153,65 @@ def test_stop_when_is_looked_at_inside_kernels_and_stops_them():
 
     with ff.stop_when(check):
         t0 = time.perf_counter()
-        fill(150_000)
+        fill(300_000)
         whole = time.perf_counter() - t0
-    assert len(calls) >= 5, (len(calls), whole)  # one look every 50 ms at most
-    assert np.diff(calls).min() >= 0.049
+    assert len(calls) >= 5, (len(calls), whole)  # one look every 50 ms at most a thread
+    for thread in {t for t, _ in calls}:
+        assert np.diff([c for t, c in calls if t == thread]).min(initial=1) >= 0.049
     calls.clear()
     timer = threading.Timer(whole / 2, asked.set)
     timer.start()
     t0 = time.perf_counter()
     with pytest.raises(Stop), ff.stop_when(check):
-        fill(150_000)
+        fill(300_000)
     stopped = time.perf_counter() - t0
     timer.join()
     assert stopped < whole / 2 + 0.25, (stopped, whole)
     # Outside the block nothing is looked at, and what a fill makes does not change.
     assert np.array_equal(fill(2000).points, ff.fill(ff.Sphere(25.0), 2000, n_vertices=16,
                           resolution=32, rng=1, measures="none").points)  # fmt: skip
+
+
+def test_beside_returns_raises_and_is_stopped_by_cancel_or_by_the_caller_s_check():
+    """``_threads.Beside``: work on a thread beside the caller, with its kernel threads
+    and its ``stop_when`` check; ``cancel`` stops a running kernel between two chunks."""
+    import threading
+
+    from fiberfill._threads import Beside, threads, using_threads
+    from fiberfill.kernels import fit as _kernels
+
+    for n in (1, 2):  # one thread: at once, in the caller's (a fill on one core)
+        with using_threads(n):
+            got, ident = Beside(lambda: (threads(), threading.get_ident())).wait()
+            assert got == n and (ident == threading.get_ident()) == (n == 1)
+            with pytest.raises(ZeroDivisionError):
+                Beside(lambda: 1 / 0).wait()
+    rng = np.random.default_rng(1)
+    count = 3_000_000  # about 1 s of crimp on two threads
+    theta, phi, seg = rng.random((count, 6)), rng.random((count, 6)), np.ones(count)
+    with using_threads(2):
+        t0 = time.perf_counter()
+        job = Beside(_kernels.crimp_polylines, theta, phi, seg, 8)
+        time.sleep(0.2)
+        job.cancel()
+        assert time.perf_counter() - t0 < 0.6 and job.wait() is None
+
+    class Stop(Exception):
+        pass
+
+    asked = threading.Event()
+
+    def check():
+        if asked.is_set():
+            raise Stop
+
+    with using_threads(2), ff.stop_when(check):
+        job = Beside(_kernels.crimp_polylines, theta, phi, seg, 8)
+    threading.Timer(0.2, asked.set).start()
+    t0 = time.perf_counter()
+    with pytest.raises(Stop):
+        job.wait()
+    assert time.perf_counter() - t0 < 0.6
 
 
 #: A grid build of about 9 s here on one thread: from 3 s on, scipy's distance transform

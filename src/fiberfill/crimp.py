@@ -19,10 +19,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import queue
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 
+from ._threads import Beside
 from ._util import MAX_RADIUS, FiberfillError, as_rng
 from .beyond.orientation import Orientation
 from .kernels import fit as _kernels
@@ -144,6 +147,92 @@ def _angles(lo_deg, hi_deg, shape, rng):
     if lo == hi:
         return np.full(shape, lo)
     return rng.uniform(lo, hi, shape)
+
+
+#: Fibers a block of ``crimp_beside``: their angles, 2 x 7.5 MB at 30 joints, are drawn
+#: while the kernel crimps the block before.
+CRIMP_BLOCK = 1 << 15
+#: The most bytes of drawn angles waiting for the kernel (a slower kernel holds the drawing
+#: back instead of growing the queue to the whole fill's angles).
+MAX_QUEUED_BYTES = 256 << 20
+
+
+def _skips_ahead(rng: np.random.Generator) -> bool:
+    """Whether a copy of ``rng``'s generator can be moved past draws it would make, to the
+    same numbers: numpy's default PCG64, with no half-used 32-bit draw kept."""
+    bg = rng.bit_generator
+    return type(bg) is np.random.PCG64 and not bg.state["has_uint32"]
+
+
+def crimp_beside(count, crimp, length, *, n_vertices, rng, out):
+    """``crimped_fibers`` into ``out ((count * n_vertices, 3) float64)``, the kernel on a
+    thread beside the caller (``_threads.Beside``); the same numbers from ``rng``, which
+    is left where ``crimped_fibers`` leaves it.
+
+    The angles are drawn a block of fibers at a time, the twists from a copy of the
+    generator moved past the bends' draws (``_skips_ahead``; else they are all drawn
+    first), and each block is crimped while the next is drawn: a million fibers' 500 MB
+    of angles are never held at once, and what the caller draws next (the placement)
+    runs beside the kernel's last blocks.
+
+    Returns ``(lengths (count,), pending)``: ``pending.wait()`` returns once ``out`` holds
+    the fibers; ``pending.cancel()`` stops the kernel. With one kernel thread it is all
+    done before this returns.
+    """
+    crimp = preset(crimp) if isinstance(crimp, str) else crimp
+    rng = as_rng(rng)
+    n = int(n_vertices)
+    lengths = Lengths.of(length).sample(count, rng)
+    seg = lengths / (n - 1)
+    joints = n - 2
+    blocks = queue.Queue(max(1, MAX_QUEUED_BYTES // (16 * joints * CRIMP_BLOCK + 1)))
+
+    failed = threading.Event()
+
+    def crimp_blocks():
+        try:
+            while (block := blocks.get()) is not None:
+                _kernels.crimp_polylines(*block)
+        except BaseException:  # a stop: the drawing ends at its next block
+            failed.set()
+            while blocks.get() is not None:
+                pass
+            raise
+
+    theta_lo, theta_hi = crimp.theta_min, crimp.theta_max
+    phi_lo, phi_hi = crimp.phi_min, crimp.phi_max
+    if Beside.alone():  # one thread: the angles, then the kernel, as crimped_fibers
+        theta = _angles(theta_lo, theta_hi, (count, joints), rng)
+        phi = _angles(phi_lo, phi_hi, (count, joints), rng)
+        return lengths, Beside(_kernels.crimp_polylines, theta, phi, seg, n, out)
+    pending = Beside(crimp_blocks)
+    try:
+        if _skips_ahead(rng):
+            bends = count * joints if math.radians(theta_lo) != math.radians(theta_hi) else 0
+            twists = count * joints if math.radians(phi_lo) != math.radians(phi_hi) else 0
+            ahead = np.random.PCG64()
+            ahead.state = rng.bit_generator.state
+            ahead.advance(bends)
+            twister = np.random.Generator(ahead)
+            for lo in range(0, count, CRIMP_BLOCK):
+                if failed.is_set():  # pending.wait() raises why
+                    break
+                hi = min(count, lo + CRIMP_BLOCK)
+                theta = _angles(theta_lo, theta_hi, (hi - lo, joints), rng)
+                phi = _angles(phi_lo, phi_hi, (hi - lo, joints), twister)
+                blocks.put((theta, phi, seg[lo:hi], n, out[lo * n : hi * n]))
+            rng.bit_generator.advance(twists)
+        else:
+            theta = _angles(theta_lo, theta_hi, (count, joints), rng)
+            phi = _angles(phi_lo, phi_hi, (count, joints), rng)
+            blocks.put((theta, phi, seg, n, out))
+        blocks.put(None)
+    except BaseException:
+        pending.cancel(join=False)
+        blocks.put(None)  # the worker takes blocks until it (stopped, it drops them)
+        pending.cancel()
+        raise
+    return lengths, pending
 
 
 def crimped_fibers(

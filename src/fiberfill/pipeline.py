@@ -25,12 +25,12 @@ from .aggregate import Aggregate
 from .beyond.contact import ContactParams, resolve_contacts
 from .beyond.count import check_reachable, check_settle_capacity, count_for
 from .beyond.flex import FlexParams, flex_fibers, flex_params
-from .beyond.orientation import Kept, Orientation, Orienter, fiber_axes
-from .crimp import FiberKind, crimped_fibers, split_count
+from .beyond.orientation import Orientation, Orienter
+from .crimp import FiberKind, split_count
+from .fibers import Fibers, make_fibers, place_fibers
 from .fill_record import fill_measures, fill_params
 from .fit import FitParams, fit
 from .measure import MEASURE_LEVELS
-from .place import interior_points, placement, random_rotations
 from .sdf import SDFGrid, sdf_grid
 from .shapes import Shape
 
@@ -53,9 +53,6 @@ log = logging.getLogger(__name__)
 DEFAULT_COUNT = 2048
 #: The largest fiber count (the kernels index fibers with 32-bit integers).
 MAX_COUNT = 2**31 - 1
-
-#: The grey of uncoloured kinds in a mixture where some kinds have colours (linear RGB).
-UNCOLORED_GREY = 0.35
 
 #: Bytes of working memory per fiber vertex during a fill (local, posed and fitted copies
 #: of the points, their samples and the measures' share), measured on 1M fibers.
@@ -195,96 +192,6 @@ def fiber_count(
     if flex is not None and flex.up is not None:
         check_settle_capacity(int(count), volume, kinds, gap)
     return int(count)
-
-
-@dataclasses.dataclass
-class Fibers:
-    """Fibers of a fill with their per-fiber data, before and while they are posed.
-
-    Attributes
-    ----------
-    points : (V, 3) float64
-        Local frames (from ``make_fibers``), then posed, then fitted vertices.
-    counts : (F,) int64
-    lengths, radii : (F,) float64
-    colors : (F, 3) float32 or None
-    kinds : (F,) int32
-    orient : Kept or None
-        The axis each fiber keeps, where a kind is not isotropic (``orientation.py``).
-    """
-
-    points: np.ndarray
-    counts: np.ndarray
-    lengths: np.ndarray
-    radii: np.ndarray
-    colors: np.ndarray | None
-    kinds: np.ndarray
-    orient: Kept | None = None
-
-    def subset(self, keep: np.ndarray, points: np.ndarray) -> Fibers:
-        """The fibers ``keep (F,) bool`` with their vertices ``points`` (already taken)."""
-        colors = None if self.colors is None else self.colors[keep]
-        orient = None if self.orient is None else self.orient.subset(keep)
-        return Fibers(points, self.counts[keep], self.lengths[keep], self.radii[keep], colors,
-                      self.kinds[keep], orient)  # fmt: skip
-
-
-def make_fibers(
-    kinds: Sequence[FiberKind], per_kind: Sequence[int], rng: np.random.Generator
-) -> Fibers:
-    """Crimped fibers in their local frames (§3.1), kind after kind."""
-    parts, lengths, counts, radii, colors, kind_ids = [], [], [], [], [], []
-    for i, (k, c) in enumerate(zip(kinds, per_kind, strict=True)):
-        c = int(c)
-        pts, lens = crimped_fibers(c, k.crimp, k.length, n_vertices=k.n_vertices, rng=rng)
-        parts.append(pts)
-        lengths.append(lens)
-        counts.append(np.full(c, k.n_vertices, np.int64))
-        radii.append(k.radius_sizes.sample(c, rng))  # a constant draws nothing
-        colors.append((k.color, c))
-        kind_ids.append(np.full(c, i, np.int32))
-    if any(color and c for color, c in colors):  # uncoloured kinds are grey beside them
-        colors = _joined(
-            [
-                np.tile(np.asarray(color if color else (UNCOLORED_GREY,) * 3, np.float32), (c, 1))
-                for color, c in colors
-            ]
-        )
-    else:
-        colors = None
-    return Fibers(_joined(parts), _joined(counts), _joined(lengths), _joined(radii), colors,
-                  _joined(kind_ids))  # fmt: skip
-
-
-def _joined(arrays):
-    """The arrays end to end; one kind's own array, not a copy of it (a million fibers'
-    vertices are 800 MB)."""
-    return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
-
-
-def place_fibers(
-    fibers: Fibers,
-    grid: SDFGrid,
-    bounds: tuple[np.ndarray, np.ndarray],
-    rng,
-    density=None,
-    out=None,
-    orienter: Orienter | None = None,
-) -> np.ndarray:
-    """Initial placement (§3.2.1): ``(V, 3)`` posed vertices, each fiber's middle vertex at
-    a uniform random point inside (or following a ``density`` field of ``density.py``), in
-    a uniform random orientation (or one drawn by ``orienter``, beyond the paper, which
-    then sets ``fibers.orient``: the axis each fiber keeps); written into ``out`` where
-    given (``fibers.points`` itself may be it)."""
-    lo, hi = (np.asarray(b, float) for b in bounds)
-    centers = interior_points(grid, lo, hi, len(fibers.counts), rng, density=density)
-    if orienter is None:
-        rotations = random_rotations(len(fibers.counts), rng)
-    else:
-        local_axes = fiber_axes(fibers.points, fibers.counts)
-        rotations, spin = orienter.poses(local_axes, fibers.kinds, centers, rng)
-        fibers.orient = Kept(orienter, fibers.kinds.copy(), spin)
-    return placement(fibers.points, fibers.counts, centers, rotations, out=out)
 
 
 def _seed(rng):
@@ -487,12 +394,12 @@ def fill(
     seed, gen = _seed(rng)
 
     # Fibers in their local frames (§3.1), then the initial placement (§3.2.1).
-    fibers = make_fibers(kinds, per_kind, gen)
     orienter = Orienter.of([k.orientation for k in kinds], grid, shape)
+    fibers = make_fibers(kinds, per_kind, gen, beside=True)
     t0 = time.perf_counter()
     fibers.points = place_fibers(fibers, grid, shape.bounds, gen, density_field,
-                                 out=fibers.points, orienter=orienter)  # fmt: skip
-    t1 = time.perf_counter() - t0
+                                 orienter=orienter, in_place=True)  # fmt: skip
+    t1 = time.perf_counter() - t0 - fibers.waited  # not the crimp's last blocks
 
     # Adjustment (§3.2.2).
     margins = _fit_margins(fibers, fit_params, fuzz, gen)

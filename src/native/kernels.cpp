@@ -421,7 +421,7 @@ void pose_fibers(CF64 local, CI64 offsets, CI64 mids, CF64 centers, CF64 rotatio
 
 // ---- crimp_polylines (_crimp_range) ---------------------------------------------------------
 
-// out (F * n, 3), zeroed by the caller: theta, phi (F, J) with J >= n - 2, seg (F,), n >= 2.
+// out (F * n, 3), every entry written: theta, phi (F, J) with J >= n - 2, seg (F,), n >= 2.
 void crimp_polylines(CF64 theta, CF64 phi, CF64 seg, int64_t n, F64 out, int64_t serial_below,
                      int threads) {
     const double* th = theta.data();
@@ -437,7 +437,10 @@ void crimp_polylines(CF64 theta, CF64 phi, CF64 seg, int64_t n, F64 out, int64_t
             double c0 = 0.0, c1 = 0.0, c2 = 1.0;
             const int64_t base = f * n;
             const double s = sg[f];
+            o[3 * base] = o[3 * base + 1] = o[3 * base + 2] = 0.0;
+            o[3 * (base + 1)] = 0.0;
             o[3 * (base + 1) + 1] = s;
+            o[3 * (base + 1) + 2] = 0.0;
             for (int64_t j = 0; j < n - 2; ++j) {
                 const double ct = std::cos(th[f * J + j]), st = std::sin(th[f * J + j]);
                 const double cp = std::cos(ph[f * J + j]), sp = std::sin(ph[f * J + j]);

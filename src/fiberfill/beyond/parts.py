@@ -115,7 +115,7 @@ def fill_parts(
 
 
 def _joined(mesh, parts, recipes, aggs, seed, vols) -> Aggregate:
-    from ..pipeline import UNCOLORED_GREY
+    from ..fibers import UNCOLORED_GREY
 
     kinds, ids, colors = [], [], []
     for agg in aggs:

@@ -243,10 +243,11 @@ def pose_fibers(local, offsets, mids, centers, rotations, out=None):
     return out
 
 
-def crimp_polylines(theta, phi, seg, n):
+def crimp_polylines(theta, phi, seg, n, out=None):
     """Fibers in their local frames, ``(F * n, 3)``: vertex 0 at the origin, first segment
     on +y, then at joint j the frame turns by ``R_y(phi[f, j]) R_z(theta[f, j])`` (radians)
-    and the next vertex is one segment ``seg[f]`` along the frame's y axis."""
+    and the next vertex is one segment ``seg[f]`` along the frame's y axis. Written into
+    ``out`` where given (every entry: it need not be zeroed)."""
     if isinstance(n, bool) or int(n) != n or n < 2:
         raise ValueError(f"vertices per fiber is {n!r}; a whole number >= 2 is required")
     n = int(n)
@@ -255,7 +256,12 @@ def crimp_polylines(theta, phi, seg, n):
         raise ValueError(f"theta has shape {theta.shape}; (F, >= {n - 2}) is required")
     phi = _floats(phi, theta.shape, "phi")
     seg = _floats(seg, (theta.shape[0],), "seg")
-    out = np.zeros((theta.shape[0] * n, 3))
+    shape = (theta.shape[0] * n, 3)
+    if out is None:
+        out = np.empty(shape)
+    elif not (isinstance(out, np.ndarray) and out.shape == shape and out.dtype == np.float64
+              and out.flags.c_contiguous and out.flags.writeable):  # fmt: skip
+        raise ValueError(f"out must be a writable C-contiguous float64 array of shape {shape}")
     # On one thread below SERIAL_BELOW vertices: 2048 fibers of 31 vertices take 1.4 ms
     # alone and up to 16 ms on two threads of a busy 2-core machine (waiting for the
     # descheduled one).
