@@ -137,3 +137,25 @@ def test_measure_and_measures_are_never_one_silently_over_the_other():
     assert caught[0].filename == __file__  # points at the caller, past the decorators
     assert "vertex_containment" not in agg.measures
     assert ff.fill(shape, 8, resolution=16, rng=1).measures["measures_level"] == "fast"
+
+
+def test_measures_later_are_a_plain_fill_s_and_the_command_line_writes_them(tmp_path):
+    """``fill_staged`` (the studio) and ``fiberfill fill`` (which reads the measures while
+    it writes the vertices) give a plain fill's measures, to the last digit; their whole
+    time counts the measures, as a plain fill's does."""
+    from fiberfill.cli import main
+
+    timing = ("seconds", "t1", "t2", "grid_cached")
+    plain = ff.fill(ff.builtin("blob"), 300, rng=4, resolution=32).measures
+    agg, measure = ff.fill_staged(ff.builtin("blob"), 300, rng=4, resolution=32)
+    before = agg.measures["total_seconds"]
+    later = measure()
+    assert later["total_seconds"] == before + later["measure_seconds"]
+    assert main(["fill", "builtin:blob", "-n", "300", "--seed", "4", "--resolution", "32",
+                 "-o", str(tmp_path / "a.npz"), "-q"]) == 0  # fmt: skip
+    written = ff.read(tmp_path / "a.npz").measures
+    for got in (later, written):
+        assert got.keys() == plain.keys()
+        assert {k: v for k, v in got.items() if not k.endswith(timing)} == {
+            k: v for k, v in plain.items() if not k.endswith(timing)
+        }

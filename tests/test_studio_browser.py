@@ -411,6 +411,28 @@ def test_flex_is_a_toggle_and_a_slider_and_the_fill_bends(page):
     drawn(page, lambda d: "--flex" not in d["command"])
 
 
+def test_the_flex_allowance_is_a_toggle_and_a_slider_off_at_its_default(page):
+    """--flex-allowance, a setting with a default, through the same ``slider`` field:
+    off, it says the default it leaves in place; on, the slider's middle is 13 degrees
+    (1 to 180 on a log scale) and the command carries it."""
+    toggle = page.get_by_label("--flex-allowance on")
+    slider = page.get_by_label("--flex-allowance, from 1 to 180")
+    box = page.get_by_label("--flex-allowance DEG")
+    assert not toggle.is_checked() and slider.is_disabled() and box.input_value() == ""
+    assert slider.get_attribute("aria-valuetext") == "off: the default, 45 degrees"
+    page.get_by_label("-n/--count").fill("300")
+    page.get_by_label("--flex on").check()
+    toggle.check()
+    assert box.input_value() == "13" and not slider.is_disabled()
+    assert (
+        "--flex-allowance 13"
+        in drawn(page, lambda d: "--flex-allowance" in d["command"])["command"]
+    )
+    measures(page, lambda m: m.get("flex_steps", 0) > 0)
+    toggle.uncheck()
+    drawn(page, lambda d: "--flex-allowance" not in d["command"])
+
+
 def test_a_headless_screenshot_with_wait_frame_shows_the_fibers(server, tmp_path):
     """docs/studio.md's recipe: ``?wait=frame`` holds the load event until the first fibers
     are drawn, so chromium's own --screenshot captures them."""

@@ -55,7 +55,11 @@ def fill_staged(shape, count=None, **kwargs) -> tuple[Aggregate, Callable[[], di
 
     def measure() -> dict:
         while pending:
-            agg.measures.update(pending.pop()())
+            got = pending.pop()()
+            agg.measures.update(got)
+            # The fill's whole time counts its measures, as a plain fill's does.
+            if "total_seconds" in agg.measures:
+                agg.measures["total_seconds"] += got.get("measure_seconds", 0.0)
         return agg.measures
 
     return agg, measure

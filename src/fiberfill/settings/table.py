@@ -165,7 +165,7 @@ ALL = [
             "theta range widened by this; what the wall leaves beyond it is reported "
             "(flex_bend_excess_deg); 180: no limit", "flexible fibers", unit="degrees", low=0,
             high=180, default=_dataclass_default("beyond.flex", "FlexParams", "allowance"),
-            metavar="DEG", studio=True),
+            metavar="DEG", studio=True, slider=(1.0, 180.0)),
     Setting("strict", ("--strict",), "flag", "exit with code 3, writing no output, when the "
             "--fill fraction cannot be reached without overlap", "contact and count"),
     Setting("fuzz", ("--fuzz",), "numbers", "let this share of the fibers stick out of the "

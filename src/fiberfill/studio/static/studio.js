@@ -292,8 +292,9 @@ function countSlider(f, input, div) {
   div.appendChild(row);
 }
 
-// A setting that is off until toggled on (--flex), with a slider over the schema's range
-// on a log scale (40 steps: 0.1 to 10 puts 1 in the middle); the box takes any value.
+// A setting that is off until toggled on (--flex; off, one with a default has it:
+// --flex-allowance), with a slider over the schema's range on a log scale (40 steps: 0.1
+// to 10 puts 1 in the middle); the box takes any value.
 function toggleSlider(f, input, div) {
   const [lo, hi] = f.slider, steps = 40;
   const on = document.createElement('input'); on.type = 'checkbox'; on.id = 'toggle-' + f.dest;
@@ -307,7 +308,8 @@ function toggleSlider(f, input, div) {
     const v = Number(input.value);
     on.checked = input.value.trim() !== ''; r.disabled = !on.checked;
     if (v > 0) r.value = String(Math.min(steps, Math.max(0, Math.round(steps * Math.log(v / lo) / Math.log(hi / lo)))));
-    r.setAttribute('aria-valuetext', on.checked ? `${f.label} ${input.value}` : 'off');
+    const off = f.default == null ? 'off' : `off: the default, ${f.default}${f.unit ? ' ' + f.unit : ''}`;
+    r.setAttribute('aria-valuetext', on.checked ? `${f.label} ${input.value}` : off);
   };
   on.onchange = (ev) => { input.value = on.checked ? value(Number(r.value)) : ''; sync(); changed(f, input, ev); };
   r.oninput = (ev) => { input.value = value(Number(r.value)); sync(); changed(f, input, ev); };
