@@ -104,6 +104,14 @@ def test_fiber_worst_is_the_sampled_maximum(sphere_grid):
     np.testing.assert_array_equal(near, np.abs(grid.sample(points)) <= 1.5)
     np.testing.assert_array_equal(picked, grid.sample(points[pick]))
     assert grid.fiber_worst(points, offsets, margins)[0].tolist() == worst.tolist()
+    # Every vertex, without an index array of them (the fast measures).
+    every = grid.fiber_worst(points, offsets, margins, 1.5, "all")
+    np.testing.assert_array_equal(every[3], grid.sample(points))
+    listed = grid.fiber_worst(points, offsets, margins, 1.5, np.arange(len(points)))
+    np.testing.assert_array_equal(every[3], listed[3])
+    assert every[0].tolist() == worst.tolist() and np.array_equal(every[2], near)
+    with pytest.raises(ValueError):
+        grid.fiber_worst(points, offsets, margins, 1.5, "some")
 
 
 def test_fit_does_not_depend_on_the_order_of_the_fibers(sphere_grid):

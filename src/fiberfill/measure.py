@@ -323,7 +323,7 @@ def _fast_containment(shape, points, counts, grid, sub):
     offsets = fiber_offsets(counts)
     if not shape.cheap_sdf:
         near_distance = coverage_distance(shape) + grid.h
-        pick = np.arange(len(points)) if isinstance(sub, slice) else sub
+        pick = "all" if isinstance(sub, slice) else sub  # every vertex: no (V,) index array
         worst, inside, near, d = grid.fiber_worst(points, offsets, np.zeros(len(counts)),
                                                   near_distance, pick)  # fmt: skip
         vertex_containment = inside.sum() / len(points)

@@ -136,14 +136,14 @@ class SDFGrid:
         """Per fiber ``f`` (vertices ``offsets[f]:offsets[f + 1]`` of ``points (V, 3)``):
         ``(worst, inside, near_mask, picked)``, the largest ``sdf + margins[f]`` ``(F,)``,
         the vertices with ``sdf <= 0`` ``(F,)``, with ``near`` the vertices with
-        ``|sdf| <= near`` ``(V,) bool``, and with ``pick`` (sorted vertex indices) their
-        ``sdf`` ``(K,)`` (empty arrays without them). The same values as ``sample``, without
-        its ``(V,)`` array (``_kernels.fiber_worst``)."""
+        ``|sdf| <= near`` ``(V,) bool``, and with ``pick`` (sorted vertex indices, or
+        ``"all"``) their ``sdf`` ``(K,)`` (empty arrays without them). The same values as
+        ``sample``, without its ``(V,)`` array (``_kernels.fiber_worst``)."""
         points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         return _kernels.fiber_worst(
             self.values, self.origin, float(self.h), points, np.asarray(offsets, np.int64),
             np.ascontiguousarray(margins, np.float64), -1.0 if near is None else float(near),
-            None if pick is None else np.ascontiguousarray(pick, np.int64),
+            pick if pick is None or isinstance(pick, str) else np.ascontiguousarray(pick, np.int64),
         )  # fmt: skip
 
     def inside_volume(self) -> float:

@@ -83,8 +83,8 @@ inline int64_t searchsorted_left(const int64_t* a, int64_t n, int64_t key) {
 
 template <class T>
 void fiber_worst(Arr<const T> values, F64 origin, double h, CF64 points, CI64 offsets,
-                 CF64 margins, double near, CI64 pick, F64 worst, I64 inside, Bool mask,
-                 F64 picked, int64_t serial_below, int threads) {
+                 CF64 margins, double near, CI64 pick, bool pick_all, F64 worst, I64 inside,
+                 Bool mask, F64 picked, int64_t serial_below, int threads) {
     const Grid<T> g = make_grid(values, origin, h);
     const double* p = points.data();
     const int64_t* off = offsets.data();
@@ -108,7 +108,9 @@ void fiber_worst(Arr<const T> values, F64 origin, double h, CF64 points, CI64 of
                 if (d <= 0.0) ++c;
                 if (d + m > w) w = d + m;
                 if (keep) mk[v] = std::fabs(d) <= near;
-                if (j < npick && pk[j] == v) {
+                if (pick_all) {
+                    pd[v] = d;
+                } else if (j < npick && pk[j] == v) {
                     pd[j] = d;
                     ++j;
                 }

@@ -158,7 +158,7 @@ def fiber_worst(values, origin, h, points, offsets, margins, near=-1.0, pick=Non
     its vertices have ``sdf <= 0`` ``(F,) int64``, from one read of the grid a vertex and no
     ``(V,)`` temporaries; with ``near >= 0`` also which vertices have ``|sdf| <= near``
     ``(V,) bool`` (else an empty array), and the ``sdf`` of the vertices ``pick (K,)``
-    (sorted indices; else an empty array)."""
+    (sorted indices; ``"all"``: every vertex, ``(V,)``; else an empty array)."""
     values, origin, h = _grid_args(values, origin, h)
     points = _rows3(points)
     offsets = _offsets(offsets, points.shape[0])
@@ -168,11 +168,12 @@ def fiber_worst(values, origin, h, points, offsets, margins, near=-1.0, pick=Non
     worst = np.empty(nf)
     inside = np.empty(nf, np.int64)
     mask = np.empty(points.shape[0] if near >= 0 else 0, np.bool_)
-    pick = np.zeros(0, np.int64) if pick is None else _indices(pick, "pick")
-    picked = np.empty(pick.shape[0])
+    every = isinstance(pick, str) and pick == "all"
+    pick = np.zeros(0, np.int64) if pick is None or every else _indices(pick, "pick")
+    picked = np.empty(points.shape[0] if every else pick.shape[0])
     serial_below = SERIAL_BELOW * nf // max(points.shape[0], 1)  # fibers of that many points
-    _core.fiber_worst(values, origin, h, points, offsets, margins, near, pick, worst, inside,
-                      mask, picked, serial_below, threads())  # fmt: skip
+    _core.fiber_worst(values, origin, h, points, offsets, margins, near, pick, every, worst,
+                      inside, mask, picked, serial_below, threads())  # fmt: skip
     return worst, inside, mask, picked
 
 
