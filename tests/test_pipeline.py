@@ -154,7 +154,12 @@ def test_measures_later_are_a_plain_fill_s_and_the_command_line_writes_them(tmp_
     assert main(["fill", "builtin:blob", "-n", "300", "--seed", "4", "--resolution", "32",
                  "-o", str(tmp_path / "a.npz"), "-q"]) == 0  # fmt: skip
     written = ff.read(tmp_path / "a.npz").measures
-    for got in (later, written):
+    # One thread: nothing beside (the measures, then the file), the same fibers and measures.
+    assert main(["fill", "builtin:blob", "-n", "300", "--seed", "4", "--resolution", "32",
+                 "-o", str(tmp_path / "b.npz"), "-q", "--threads", "1"]) == 0  # fmt: skip
+    alone = ff.read(tmp_path / "b.npz")
+    assert np.array_equal(alone.points, ff.read(tmp_path / "a.npz").points)
+    for got in (later, written, alone.measures):
         assert got.keys() == plain.keys()
         assert {k: v for k, v in got.items() if not k.endswith(timing)} == {
             k: v for k, v in plain.items() if not k.endswith(timing)
