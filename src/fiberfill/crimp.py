@@ -185,8 +185,13 @@ def crimp_beside(count, crimp, length, *, n_vertices, rng, out):
     lengths = Lengths.of(length).sample(count, rng)
     seg = lengths / (n - 1)
     joints = n - 2
+    theta_lo, theta_hi = crimp.theta_min, crimp.theta_max
+    phi_lo, phi_hi = crimp.phi_min, crimp.phi_max
+    if Beside.alone():  # one thread: the angles, then the kernel, as crimped_fibers
+        theta = _angles(theta_lo, theta_hi, (count, joints), rng)
+        phi = _angles(phi_lo, phi_hi, (count, joints), rng)
+        return lengths, Beside(_kernels.crimp_polylines, theta, phi, seg, n, out)
     blocks = queue.Queue(max(1, MAX_QUEUED_BYTES // (16 * joints * CRIMP_BLOCK + 1)))
-
     failed = threading.Event()
 
     def crimp_blocks():
@@ -199,12 +204,6 @@ def crimp_beside(count, crimp, length, *, n_vertices, rng, out):
                 pass
             raise
 
-    theta_lo, theta_hi = crimp.theta_min, crimp.theta_max
-    phi_lo, phi_hi = crimp.phi_min, crimp.phi_max
-    if Beside.alone():  # one thread: the angles, then the kernel, as crimped_fibers
-        theta = _angles(theta_lo, theta_hi, (count, joints), rng)
-        phi = _angles(phi_lo, phi_hi, (count, joints), rng)
-        return lengths, Beside(_kernels.crimp_polylines, theta, phi, seg, n, out)
     pending = Beside(crimp_blocks)
     try:
         if _skips_ahead(rng):
