@@ -1,9 +1,10 @@
 """The whole method in one call: generate fibers, place them, adjust them, measure them.
 
 ``fill`` runs the paper's steps in order, each a function of its own here or in its
-module: ``fiber_kinds`` and ``make_fibers`` (§3.1, ``crimp.py``), ``shape_grid`` (§3.2,
-``sdf.py``), ``fiber_count`` (beyond the paper: a count from a fill fraction or a density),
-``place_fibers`` (§3.2.1, ``place.py``), ``fit`` (§3.2.2, ``fit.py``), ``resolve_contacts``
+module: ``fiber_kinds`` and ``make_fibers`` (§3.1, ``fibers.py`` and ``crimp.py``),
+``shape_grid`` (§3.2, ``sdf.py``), ``fiber_count`` (beyond the paper: a count from a fill
+fraction or a density), ``place_fibers`` (§3.2.1, ``fibers.py`` and ``place.py``), ``fit``
+(§3.2.2, ``fit.py``), ``resolve_contacts``
 (beyond the paper, ``contact.py``) and ``fit_measures`` (SPEC §7, ``measure.py``).
 """
 
