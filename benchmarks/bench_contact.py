@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import statistics
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from _common import load_average
 from _common import machine as common_machine
 
 import fiberfill as ff
@@ -102,7 +102,7 @@ def before_section(paths: list[Path]) -> list[str]:
 def machine() -> str:
     """``_common.machine()`` with the load average: this benchmark's times depend on it."""
     try:
-        load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+        load = load_average()
     except OSError:
         load = "?"
     return f"{common_machine()}; load average at start {load}"

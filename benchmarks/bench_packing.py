@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from _common import machine
+from _common import load_average, machine
 
 ROOT = Path(__file__).resolve().parents[1]
 BUNNY = ROOT.parent / "shared" / "meshes" / "stanford-bunny.ply"
@@ -126,10 +126,6 @@ def run(task, src=None):
     return json.loads(line[7:])
 
 
-def load():
-    return ", ".join(f"{x:.1f}" for x in os.getloadavg())
-
-
 def row(version, task, res, grid_volume=None):
     r = task["radius"]
     bound = 5.4 / ((10.0 if task["case"] == "bunny" else 25.0) / (2 * r))
@@ -138,7 +134,7 @@ def row(version, task, res, grid_volume=None):
         f"| {r:g} | {version} | {100 * asked:.1f} % | {res['kept']} | "
         f"{100 * res['reached']:.2f} % | {100 * res['reached'] / bound:.0f} % | "
         f"{'no' if res['short'] else 'yes'} | {res['dropped']} | {res['overlapping']} | "
-        f"{100 * res['inside']:.1f} % | {res['seconds']:.1f} | {load().split(',')[0]} |"
+        f"{100 * res['inside']:.1f} % | {res['seconds']:.1f} | {load_average().split(',')[0]} |"
     )
 
 
@@ -176,7 +172,8 @@ def main(argv=None):
     lines = [
         "## Denser packing without overlap (issue 14)",
         "",
-        f"Machine: {machine()}; load average at start {load()}. Run {started}: `{command}`.",
+        f"Machine: {machine()}; load average at start {load_average()}. "
+        f"Run {started}: `{command}`.",
         "Shared machine: the load column is the 1-minute load average after each fill.",
         f"*{versions[0][0]}* is `PYTHONPATH=<older checkout>/src`, *after* this checkout;",
         "one fill per process, a rung of the older one just before the same rung of this.",
@@ -256,7 +253,7 @@ def main(argv=None):
                         f"| {radius:g} | {version} | {100 * f:g} % | {res['kept']} | "
                         f"{100 * res['reached']:.2f} % | {res['dropped']} | "
                         f"{res['overlapping']} | {100 * res['inside']:.1f} % | {eig} | "
-                        f"{res['seconds']:.1f} | {load().split(',')[0]} |"
+                        f"{res['seconds']:.1f} | {load_average().split(',')[0]} |"
                     )
                     print(lines[-1], flush=True)
         lines += [
