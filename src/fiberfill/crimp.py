@@ -171,9 +171,9 @@ def crimp_beside(count, crimp, length, *, n_vertices, rng, out):
 
     The angles are drawn a block of fibers at a time, the twists from a copy of the
     generator moved past the bends' draws (``_skips_ahead``; else they are all drawn
-    first), and each block is crimped while the next is drawn: a million fibers' 500 MB
-    of angles are never held at once, and what the caller draws next (the placement)
-    runs beside the kernel's last blocks.
+    first and crimped at once), and each block is crimped while the next is drawn: a
+    million fibers' 500 MB of angles are never held at once, and what the caller draws next
+    (the placement) runs beside the kernel's last blocks.
 
     Returns ``(lengths (count,), pending)``: ``pending.wait()`` returns once ``out`` holds
     the fibers; ``pending.cancel()`` stops the kernel. With one kernel thread it is all
@@ -187,7 +187,9 @@ def crimp_beside(count, crimp, length, *, n_vertices, rng, out):
     joints = n - 2
     theta_lo, theta_hi = crimp.theta_min, crimp.theta_max
     phi_lo, phi_hi = crimp.phi_min, crimp.phi_max
-    if Beside.alone():  # one thread: the angles, then the kernel, as crimped_fibers
+    if Beside.alone() or not _skips_ahead(rng):
+        # The angles in a row, as crimped_fibers draws them, then the kernel (at once with
+        # one thread, else beside what the caller draws next).
         theta = _angles(theta_lo, theta_hi, (count, joints), rng)
         phi = _angles(phi_lo, phi_hi, (count, joints), rng)
         return lengths, Beside(_kernels.crimp_polylines, theta, phi, seg, n, out)
@@ -206,25 +208,20 @@ def crimp_beside(count, crimp, length, *, n_vertices, rng, out):
 
     pending = Beside(crimp_blocks)
     try:
-        if _skips_ahead(rng):
-            bends = count * joints if math.radians(theta_lo) != math.radians(theta_hi) else 0
-            twists = count * joints if math.radians(phi_lo) != math.radians(phi_hi) else 0
-            ahead = np.random.PCG64()
-            ahead.state = rng.bit_generator.state
-            ahead.advance(bends)
-            twister = np.random.Generator(ahead)
-            for lo in range(0, count, CRIMP_BLOCK):
-                if failed.is_set():  # pending.wait() raises why
-                    break
-                hi = min(count, lo + CRIMP_BLOCK)
-                theta = _angles(theta_lo, theta_hi, (hi - lo, joints), rng)
-                phi = _angles(phi_lo, phi_hi, (hi - lo, joints), twister)
-                blocks.put((theta, phi, seg[lo:hi], n, out[lo * n : hi * n]))
-            rng.bit_generator.advance(twists)
-        else:
-            theta = _angles(theta_lo, theta_hi, (count, joints), rng)
-            phi = _angles(phi_lo, phi_hi, (count, joints), rng)
-            blocks.put((theta, phi, seg, n, out))
+        bends = count * joints if math.radians(theta_lo) != math.radians(theta_hi) else 0
+        twists = count * joints if math.radians(phi_lo) != math.radians(phi_hi) else 0
+        ahead = np.random.PCG64()
+        ahead.state = rng.bit_generator.state
+        ahead.advance(bends)
+        twister = np.random.Generator(ahead)
+        for lo in range(0, count, CRIMP_BLOCK):
+            if failed.is_set():  # pending.wait() raises why
+                break
+            hi = min(count, lo + CRIMP_BLOCK)
+            theta = _angles(theta_lo, theta_hi, (hi - lo, joints), rng)
+            phi = _angles(phi_lo, phi_hi, (hi - lo, joints), twister)
+            blocks.put((theta, phi, seg[lo:hi], n, out[lo * n : hi * n]))
+        rng.bit_generator.advance(twists)
         blocks.put(None)
     except BaseException:
         pending.cancel(join=False)
