@@ -11,12 +11,12 @@
 // per fiber: beyond/flex.py raises it where a bend stays beyond). A step adds the contacts
 // (each pair of segments of two fibers closer than r_f + r_g + gap costs c_f (depth / r)^2,
 // c_f >= 1 raised where a contact lasts) and gravity (fall_f weight height / r a vertex:
-// fall_f undoes what c_f and k_limit,f take off the step, so the fall keeps its speed), moves by heavy-ball gradient descent, then
-// keeps every segment at its rest length and every vertex inside the wall by projection, by
-// turns, the wall last; with `project`, every joint's bend is first turned back within
-// rest_j +- allow too (the wall wins, then the lengths, then the allowance). Each fiber reads
-// the snapshot and writes only its own vertices (Jacobi), so the result does not depend on
-// the thread count.
+// fall_f undoes what c_f and k_limit,f take off the step, so the fall keeps its speed),
+// moves by heavy-ball gradient descent, then keeps every segment at its rest length and
+// every vertex inside the wall by projection, by turns, the wall last; with `project`,
+// every joint's bend is first turned back within rest_j +- allow too (the wall wins, then
+// the lengths, then the allowance). Each fiber reads the snapshot and writes only its own
+// vertices (Jacobi), so the result does not depend on the thread count.
 #include "contact_common.hpp"
 
 #include <cmath>
