@@ -189,18 +189,12 @@ def export_options(out, args, shape=None) -> dict:
 def write_output(agg, out, args, shape, measured=None) -> None:
     """Write one output; out of memory names the output and what made it large.
 
-    ``measured``: called before ``agg.measures`` is read (``_measured_beside``); the npz
-    writes its vertices first."""
+    ``measured``: called before ``agg.measures`` is read (``_measured_beside``; ``io.write``
+    passes it to a writer that writes the fibers first)."""
     from . import io
 
-    measured = measured or (lambda: None)
     try:
-        opts = export_options(out, args, shape)
-        if io.suffix_of(Path(out)) == ".npz":
-            opts["measured"] = measured
-        else:
-            measured()
-        io.write(agg, out, **opts)
+        io.write(agg, out, measured=measured, **export_options(out, args, shape))
     except MemoryError:
         tubes = " (--tubes makes vertices times --tube-sides)" if args.tubes else ""
         raise FiberfillError(

@@ -159,7 +159,10 @@ def suffix_of(path: str | os.PathLike) -> str:
 
 
 def write(aggregate: Aggregate, path: str | os.PathLike, **options) -> Path:
-    """Write ``aggregate`` to ``path`` in the format its suffix names."""
+    """Write ``aggregate`` to ``path`` in the format its suffix names.
+
+    ``measured`` (an option of every format): called before ``aggregate.measures`` is read,
+    by the writer itself where it takes it (the npz: after the fibers), else first."""
     path = Path(path)
     suffix = suffix_of(path)
     writer = WRITERS.get(suffix)
@@ -171,6 +174,7 @@ def write(aggregate: Aggregate, path: str | os.PathLike, **options) -> Path:
     if not (path.parent if str(path.parent) else Path(".")).is_dir():
         raise FiberfillError(f"output folder {str(path.parent)!r} does not exist; create it first")
     accepted = inspect.signature(writer).parameters
+    measured = options.pop("measured", None)
     # A writer that takes **options checks them itself (Mitsuba: SceneOptions).
     open_ended = any(p.kind is p.VAR_KEYWORD for p in accepted.values())
     unknown = [] if open_ended else sorted(k for k in options if k not in accepted)
@@ -180,6 +184,10 @@ def write(aggregate: Aggregate, path: str | os.PathLike, **options) -> Path:
             f"{suffix} output takes no option {', '.join(map(repr, unknown))}; "
             f"it takes: {', '.join(takes) or 'none'}"
         )
+    if measured is not None and "measured" in accepted:
+        options["measured"] = measured
+    elif measured is not None:
+        measured()
     writer(aggregate, path, **options)
     return path
 
