@@ -24,6 +24,7 @@ nanobind_add_module(_core NB_STATIC NOMINSIZE
   src/native/contact_kernels.cpp
   src/native/material_kernels.cpp
   src/native/flex_kernels.cpp
+  src/native/drop_kernels.cpp
   src/native/text.cpp)
 target_link_libraries(_core PRIVATE Threads::Threads)
 # Bit-identical to the numba kernels they replace: IEEE arithmetic in the written order,

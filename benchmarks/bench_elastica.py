@@ -192,8 +192,9 @@ def fiberfill_up():
     return "y" if res.points[:, 1].mean() < 0 else "-y"
 
 
-def fiberfill_settle(case, up, grid=None):
-    """``(fibers: list of (n, 3), relax's FlexResult)``."""
+def fiberfill_settle(case, up, grid=None, drop=True):
+    """``(fibers: list of (n, 3), relax's FlexResult)``: laid down one at a time (``drop``,
+    ``--settle``'s way, each fiber given the case's steps to rest) or relaxed all at once."""
     points, counts = vertices(case)
     grid = case_grid(case.where) if grid is None else grid
     radii = np.full(len(counts), R)
@@ -204,6 +205,8 @@ def fiberfill_settle(case, up, grid=None):
         iterations=case.iterations,
         momentum=case.momentum,
         tolerance=1e-6,
+        drop=drop,
+        drop_steps=case.iterations,
     )
     res = relax(points, counts, radii, grid, radii, params, contacts=len(counts) > 1)
     return np.split(res.points, np.cumsum(counts)[:-1]), res
@@ -458,11 +461,18 @@ about the vertical), PyElastica had not stopped within 60 time units (its rods s
 vibrate against each other, by a few thousandths), and the upper fiber's sag over
 the lower one depends on the soft contacts. Twist plays no part here (every fiber stays
 in a plane), nor do shear and stretch (the stretch columns: a few 1e-3 at most).
-Timings: fiberfill's gradient descent needs tens of thousands of steps for a stiff fiber
-(its step is bounded by the bending stiffness, its pull by gravity is not), up to 2.5
-times PyElastica's damped dynamics for one fiber (whose first case also holds numba's
-compilation); with several fibers in contact PyElastica's pairwise contacts make it the
-slower."""
+fiberfill runs here as `--settle` does, laying the fibers down one at a time
+(`FlexParams.drop`, docs/flex.md); one fiber rests on the same shape as when every fiber
+relaxes at once (drape-10: 2e-6 apart, `tests/test_elastica.py`). Several do not: the
+bundle's three fibers fall together in PyElastica and lie side by side at the bottom
+(relaxed at once, fiberfill had them within 0.03 of it), while laid down one after
+another the third comes to rest in the groove on top of the first two (its first vertex
+5.97 up against 4.93): a pile laid down is not one that fell at once. Timings: a stiff
+fiber needs thousands to tens of thousands of steps (the step is bounded by the bending
+stiffness, the pull by gravity is not); laid down, a fiber's steps touch only its own
+contacts with a still pile, and fiberfill takes 0.01 to 0.5 s a case, 4 to 260 times
+less than PyElastica's damped dynamics (relaxed at once: up to 2.5 times more for one
+fiber)."""
 
 
 def main():

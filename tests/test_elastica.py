@@ -35,3 +35,7 @@ def test_two_cantilevers_rest_as_pyelastica_has_them():
     assert c["rms"] < 0.15 and c["max"] < 0.3, c
     assert e["rms"] < 0.04 and e["max"] < 0.06, e
     assert c["bend"] < 0.3, c
+    # The lay-down (--settle's way) and the relaxation of every fiber at once rest on the
+    # same shape (measured: 2e-6 apart at most).
+    together, _ = be.fiberfill_settle(case, be.fiberfill_up(), grid, drop=False)
+    assert abs(together[0] - ours[0]).max() < 1e-3

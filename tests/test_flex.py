@@ -184,17 +184,71 @@ def test_a_tight_allowance_is_honoured_in_a_thin_slab():
     assert 4.0 < worst <= 5.1 and worst == pytest.approx(r.bend_change_deg.max(), abs=1e-6)
 
 
-def test_a_fiber_settles_on_the_floor():
+@pytest.mark.parametrize("drop", [True, False])
+def test_a_fiber_settles_on_the_floor(drop):
     grid = ff.sdf_grid(BOX, resolution=64, max_fiber_length=10)
     x = np.c_[np.linspace(-5, 5, 21), np.zeros(21), np.zeros(21)]
-    r = relax(x, np.array([21]), np.array([0.5]), grid, np.array([0.5]), FlexParams(up="y"),
-              contacts=True)  # fmt: skip
+    r = relax(x, np.array([21]), np.array([0.5]), grid, np.array([0.5]),
+              FlexParams(up="y", drop=drop), contacts=True)  # fmt: skip
     np.testing.assert_allclose(r.points[:, 1], -18 + 0.5, atol=0.02)  # on the floor, flat
-    r = relax(x, np.array([21]), np.array([0.5]), grid, np.array([0.5]), FlexParams(up="-x"),
-              contacts=True)  # fmt: skip
+    # (laid down, it is first laid flat: its ends level, here across the fall)
+    r = relax(x, np.array([21]), np.array([0.5]), grid, np.array([0.5]),
+              FlexParams(up="-x", drop=drop, flat=False), contacts=True)  # fmt: skip
     assert r.points[:, 0].max() <= 25 - 0.5 + 1e-6 and r.points[:, 0].max() > 24.0
     # standing on its end, its full length (its weight squeezed it 8 % before ``finish``)
     assert r.stretch.max() <= 1e-3 and np.ptp(r.points[:, 0]) > 10 * (1 - 1e-3)
+
+
+@pytest.fixture(scope="module")
+def poured():
+    """60 noodles fitted in the bowl and laid down (``--settle``'s default way)."""
+    bowl = ff.builtin("bowl")
+    kinds = ff.load_recipe("noodles").kinds
+    agg = ff.fill(bowl, 60, kinds=kinds, rng=4, measures="none")
+    grid = ff.sdf_grid(bowl, resolution=96, max_fiber_length=34.0)
+    return agg, grid
+
+
+def test_the_lay_down_piles_fibers_without_overlap_within_the_wall_and_the_allowance(poured):
+    agg, grid = poured
+    r = relax(agg.points, agg.counts, agg.radii, grid, agg.radii.copy(), FlexParams(up="y"),
+              contacts=True)  # fmt: skip
+    assert (r.depth <= 0).sum() >= 58  # measured: every one found room
+    _, clear = contact_state(r.points, agg.counts, agg.radii)
+    assert clear[r.depth <= 0].min() >= 0.0  # touching, never crossing
+    assert r.stretch.max() <= 1e-3 and r.reverted == 0
+    assert grid.fiber_worst(r.points, agg.offsets, agg.radii)[0].max() <= 1e-6
+    assert r.bend_change_deg.max() <= 45.2 and r.bend_change_deg.max() > 5.0  # they bent
+    # They fell: from all over the bowl (y -15 to 10) to its bottom half, lying flat.
+    assert np.median(r.points[:, 1]) < np.median(agg.points[:, 1]) - 5
+    assert np.median(r.points[:, 1]) < -8
+    ends = r.points[agg.offsets[1:] - 1] - r.points[agg.offsets[:-1]]
+    tilt = np.degrees(np.arcsin(np.abs(ends[:, 1]) / np.linalg.norm(ends, axis=1)))
+    assert np.median(tilt) < 30  # fitted at random, a median of 30 degrees
+
+
+def test_the_lay_down_is_the_same_on_any_thread_count(poured):
+    agg, grid = poured
+    runs = []
+    for n in (1, 2):
+        with _threads.using_threads(n):
+            runs.append(relax(agg.points, agg.counts, agg.radii, grid, agg.radii.copy(),
+                              FlexParams(up="y", drop_steps=60), contacts=True).points)  # fmt: skip
+    assert runs[0].tobytes() == runs[1].tobytes()
+
+
+def test_a_full_shape_drops_what_finds_no_room_and_says_so(caplog):
+    # A box 6 deep, 12 across: 100 fibers 10 long, 0.5 thick pile to its lid (the capacity
+    # check's bound lets them through); what finds no room is dropped, with one warning.
+    box = ff.Box(half=(6.0, 3.0, 6.0))
+    with caplog.at_level("WARNING", logger="fiberfill"):
+        agg = ff.fill(box, 100, crimp="t1e", length=10.0, radius=0.5, n_vertices=16, rng=2,
+                      settle="y", measures="none")  # fmt: skip
+    m = agg.measures
+    assert 0 < m["flex_dropped"] == 100 - agg.n_fibers
+    assert m["overlapping_fibers"] == 0 and m["contact_dropped"] == 0
+    said = [r.getMessage() for r in caplog.records if "no room" in r.getMessage()]
+    assert len(said) == 1 and f"{m['flex_dropped']} of 100 fibers" in said[0]
 
 
 def test_the_bowl_and_the_noodles():

@@ -11,8 +11,10 @@ fiber (with ``contacts``) and, with ``settle``, pulled down by gravity so that f
 up and bend over the ones below. The energy is in units where an overlap of one fiber
 radius costs 1: ``stiffness`` is what bending a joint by one radian costs.
 
-Every step is Jacobi (each fiber moves against a snapshot of the others), so the same seed
-gives the same bytes on any thread count.
+Under gravity the fibers are by default laid down one at a time (``FlexParams.drop``,
+``lay_down.py``): each falls onto the pile of those before it, which
+holds still, and bends over it. Otherwise every step is Jacobi (each fiber moves against a
+snapshot of the others). Either way the same seed gives the same bytes on any thread count.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from .._util import FiberfillError
 from ..aggregate import fiber_offsets, vertex_index
 from ..kernels import flex as _fk
 from .contact_pass import segment_lengths, snapshot
+from .lay_down import lay_down
 
 __all__ = [
     "FlexParams",
@@ -138,6 +141,21 @@ class FlexParams:
         energy. Where the wall and the segments' lengths leave no room the wall wins, then
         the lengths: ``measures["flex_bend_excess_deg"]`` reports what is left over. 180:
         no limit.
+    drop : bool
+        With gravity: lay the fibers down one at a time (``_lay_down``), each onto the wall
+        and those before it, the pile holding still (the projections keep it clear of the
+        pile; ``weight`` pulls it, ``momentum`` carries it); False: every fiber falls and
+        relaxes at once, against a snapshot of the others (``iterations`` steps).
+    friction : float
+        Laid down: the Coulomb friction of a vertex the wall or the pile pushed back (it
+        keeps none of its move along the surface within ``friction`` times that push).
+    flat : bool
+        Laid down: each fiber first turned about its centroid so that its ends lie level
+        (moved up, or across towards the middle of the shape's box, until it fits), as
+        fibers poured onto a pile land.
+    drop_steps : int
+        Laid down: the most steps a fiber takes to come to rest; it joins the pile where
+        it is then.
     """
 
     stiffness: float = 1.0
@@ -147,6 +165,10 @@ class FlexParams:
     momentum: float = 0.8
     tolerance: float = 1e-2
     allowance: float = 45.0
+    drop: bool = True
+    friction: float = 0.05
+    flat: bool = True
+    drop_steps: int = 300
 
     def __post_init__(self):
         k = self.stiffness
@@ -156,20 +178,22 @@ class FlexParams:
         if self.up is not None:
             object.__setattr__(self, "up", parse_up(self.up))
         for key, lo, hi in (("weight", 0.0, 1e3), ("momentum", 0.0, 0.99),
-                            ("tolerance", 1e-9, 1.0), ("allowance", 0.0, 180.0)):  # fmt: skip
+                            ("tolerance", 1e-9, 1.0), ("allowance", 0.0, 180.0),
+                            ("friction", 0.0, 10.0)):  # fmt: skip
             v = getattr(self, key)
             if not (isinstance(v, int | float) and math.isfinite(v) and lo <= v <= hi):
                 raise FiberfillError(f"flex {key} is {v!r}; it must be in [{lo:g}, {hi:g}]")
-        if not isinstance(self.iterations, int) or self.iterations < 1:
-            raise FiberfillError(
-                f"flex iterations is {self.iterations!r}; need a whole number >= 1"
-            )
+        for key in ("iterations", "drop_steps"):
+            v = getattr(self, key)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise FiberfillError(f"flex {key} is {v!r}; need a whole number >= 1")
 
     def as_dict(self) -> dict:
         return {"stiffness": self.stiffness, "up": None if self.up is None else list(self.up),
                 "weight": self.weight, "iterations": self.iterations,
                 "momentum": self.momentum, "tolerance": self.tolerance,
-                "allowance": self.allowance}  # fmt: skip
+                "allowance": self.allowance, "drop": self.drop, "friction": self.friction,
+                "flat": self.flat, "drop_steps": self.drop_steps}  # fmt: skip
 
 
 @dataclass
@@ -195,6 +219,11 @@ class FlexResult:
     reverted : int
         Fibers still stretched beyond ``STRETCH_LIMIT`` at the end, put back as they came
         in (shape and place: the rigid fit's; ``relax``).
+    dropped : int
+        Fibers ``flex_fibers`` removed: those that still stuck out (``misfit="drop"``) and,
+        laid down (``FlexParams.drop``), those left overlapping the pile or reverted.
+    reverted_fibers : (F,) bool
+        Which fibers were reverted.
     """
 
     points: np.ndarray
@@ -208,6 +237,8 @@ class FlexResult:
     seconds: float
     reverted: int = 0
     allowance: float = 180.0
+    dropped: int = 0
+    reverted_fibers: np.ndarray | None = None
 
     @property
     def bend_excess_deg(self) -> np.ndarray:
@@ -225,6 +256,7 @@ class FlexResult:
             "flex_energy_mean": float(self.energy.mean()) if len(self.energy) else 0.0,
             "flex_seconds": self.seconds,
             "flex_reverted": self.reverted,
+            "flex_dropped": self.dropped,
         }
 
 
@@ -251,13 +283,19 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
     if len(radii) and radii.min() <= 0:
         raise FiberfillError("--flex needs fibers of radius > 0 (they touch by their radii)")
     run = _Relaxation(points, counts, radii, grid, margins, params, contacts, gap)
-    converged, steps = run.steps(params.iterations, params.up, progress)
-    if params.up is not None and run.depth.max(initial=0.0) > 0:  # a pile left overlapping
+    if params.up is not None and params.drop:
+        # The contacts are projections: no contact stiffness shortens the step.
+        eta = _steps(radii, run.seg_len, run.kb, run.kt, 0.0)
+        converged, steps = lay_down(run, eta, _still(run.tol, eta, radii, params, params.up))
+    else:
+        converged, steps = run.steps(params.iterations, params.up, progress)
+    if params.up is not None and not params.drop and run.depth.max(initial=0.0) > 0:
         run.prev[...] = run.x
         run.gravity_scale = SETTLED_WEIGHT
         converged, more = run.steps(SETTLED_STEPS, params.up, None)
         steps += more
-    converged = run.finish(FINISH_ROUNDS) and converged
+    if params.up is None or not params.drop:  # the lay-down has kept them as it went
+        converged = run.finish(FINISH_ROUNDS) and converged
     x, offsets, rest, seg_len = run.x, run.offsets, run.rest, run.seg_len
     energy, _ = _fk.flex_energy(x, offsets, rest, run.kb, run.kt, run.kl, run.allow)
     change = np.degrees(np.abs(_fk.flex_rest(x, offsets)[0] - rest[0]))
@@ -279,8 +317,11 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
              "stretch %.2g, %.2f s", len(radii), steps,
              "converged" if converged else "not converged", bend.max(initial=0.0),
              params.allowance, stretch.max(initial=0.0), seconds)  # fmt: skip
+    reverted = np.zeros(len(radii), bool)
+    reverted[over] = True
     return FlexResult(x, steps, converged, energy, bend, stretch, run.depth, run.prot, seconds,
-                      reverted=len(over), allowance=params.allowance)  # fmt: skip
+                      reverted=len(over), allowance=params.allowance,
+                      reverted_fibers=reverted)  # fmt: skip
 
 
 class _Relaxation:
@@ -509,7 +550,16 @@ def flex_fibers(fibers, grid, params, margins, contacts, gap, fit_params, rng, b
     worst = grid.fiber_worst(points, offsets, margins)[0]
     out = worst > 1e-6 * fibers.radii
     keep = np.ones(len(counts), bool)
-    if out.any() and fit_params.misfit == "drop":
+    if params.up is not None and params.drop and fit_params.misfit != "keep":
+        # A laid-down pile keeps its place: a fiber that sticks out, or that the lay-down
+        # left overlapping the pile (squeezed in), is removed, not re-placed in the air.
+        keep = ~out & (r.depth <= 0.0) & ~r.reverted_fibers
+        r.dropped = int((~keep).sum())
+        if r.dropped:
+            log.warning("settle: %d of %d fibers found no room in the pile and were dropped "
+                        "(it reached the top of the shape, or they were squeezed in); ask for "
+                        "fewer to keep them all", r.dropped, len(counts))  # fmt: skip
+    elif out.any() and fit_params.misfit == "drop":
         keep = ~out
     elif out.any() and fit_params.misfit == "replace":
         bad = np.flatnonzero(out)
@@ -517,6 +567,8 @@ def flex_fibers(fibers, grid, params, margins, contacts, gap, fit_params, rng, b
         again = fit(points[rows], counts[bad], fibers.lengths[bad], grid, fit_params, rng=rng,
                     margins=margins[bad], bounds=bounds, density=density)  # fmt: skip
         points[rows] = again.points
+    if fit_params.misfit == "drop":
+        r.dropped = int((~keep).sum())
     log.info("flex: %d of %d fibers still stick out (%s)", int(out.sum()), len(counts),
              fit_params.misfit)  # fmt: skip
     return r, keep, points[np.repeat(keep, counts)]

@@ -199,6 +199,7 @@ _MEASURE_ROWS = [
     ("  beyond the allowance", "flex_bend_excess_deg"),
     ("largest stretch", "flex_stretch_max"),
     ("  kept rigid (stretched)", "flex_reverted"),
+    ("flex dropped", "flex_dropped"),
     ("elastic energy", "flex_energy_mean"),
     ("flex (s)", "flex_seconds"),
     ("overlapping fibers", "overlapping_fibers"),

@@ -95,3 +95,51 @@ def flex_step(points, prev, out, offsets, which, mids, start, seg, fib, dat, lo,
                     int(sweeps), bool(project), *outs,
                     threads())  # fmt: skip
     return tuple(outs)
+
+
+def flex_drop(points, offsets, order, radii, gap, extra, margins, values, origin, h, rest,
+              seg_len, k_bend, k_twist, allowance, up, weight, eta, still, beta, friction, flat,
+              most, lo, cell, dims):  # fmt: skip
+    """The lay-down (``drop_kernels.cpp``): the fibers of ``points (V, 3)`` dropped one at a
+    time in ``order`` onto the wall and those dropped before them: each rises along ``up``
+    as far as the wall lets it, falls rigid until it would touch the wall or the pile, then
+    bends over what it met by heavy-ball steps (``eta[f]``, ``beta``) of its elastic energy
+    against ``rest`` and gravity (``weight`` over the radius, a vertex), each followed by
+    rounds of projections (bends within ``rest +- allowance``, radians; lengths
+    ``seg_len[f]``; clear of the pile by ``gap + extra``; inside by ``margins[f]``; Coulomb
+    friction ``friction`` where the wall or the pile pushed a vertex back), until no
+    vertex moves more than ``still[f]`` for ten steps in a row or ``most`` steps. The pile's
+    segments are hashed in cells of ``cell`` from ``lo`` (``dims (3,)`` cells). Returns
+    ``(points, steps, depth, protrusion, strain, excess)``: the fibers as they lie (those
+    not in ``order`` as they came) and, per fiber, its steps, its deepest contact with the
+    pile (beyond ``r_f + r_g + gap``), the largest ``sdf + margin``, the largest stretch and
+    the largest bend beyond the allowance (radians)."""
+    points = _rows(points, "points")
+    n = points.shape[0]
+    offsets, nf, _ = _offsets(offsets, n)
+    order = _index(order, "order")
+    _below(order, nf, "order", "fibers")
+    if len(np.unique(order)) != len(order):
+        raise ValueError("order must not name a fiber twice")
+    radii = _vec(radii, "radii", nf)
+    if nf and radii.min() <= 0:
+        raise ValueError("flexible fibers need radii > 0")
+    margins = _vec(margins, "margins", nf)
+    values, origin, h = _grid_args(values, origin, h)
+    theta, psi, w = (_vec(r, name, n) for r, name in zip(rest, ("theta", "psi", "w")))
+    seg_len = _vec(seg_len, "seg_len", nf)
+    up = _vec(up, "up", 3)
+    eta, still = _vec(eta, "eta", nf), _vec(still, "still", nf)
+    lo = _vec(lo, "lo", 3)
+    dims = np.ascontiguousarray(dims, np.int64)
+    if dims.shape != (3,) or dims.min() < 1 or not (cell > 0 and np.isfinite(cell)):
+        raise ValueError("the pile's hash needs 3 dims >= 1 and a cell > 0")
+    out = points.copy()
+    steps = np.zeros(nf, np.int64)
+    outs = [np.zeros(nf) for _ in range(4)]
+    _core.flex_drop(points, out, offsets, order, radii, float(gap), float(extra), margins,
+                    values, origin, h, theta, psi, w, seg_len, float(k_bend), float(k_twist),
+                    float(allowance), up, float(weight), eta, still, float(beta),
+                    float(friction), bool(flat), int(most), lo,
+                    float(cell), dims, steps, *outs)  # fmt: skip
+    return (out, steps, *outs)

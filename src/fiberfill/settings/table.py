@@ -156,9 +156,10 @@ ALL = [
             "docs/flex.md)", "flexible fibers", metavar="STIFFNESS", low=0, studio=True,
             slider=(0.1, 10.0)),
     Setting("settle", ("--settle",), "text", "fibers fall under gravity and pile up in the "
-            "shape, bending over the ones below, touching but not crossing: down AXIS, the up "
-            "direction (x, y, z, -x, -y, -z or a unit vector a,b,c; y when given bare); "
-            "--flex sets their stiffness (default 1)", "flexible fibers", nargs="?", const="y",
+            "shape, laid down one at a time, each bending over the ones below, touching but "
+            "not crossing (one that finds no room is dropped): down AXIS, the up direction "
+            "(x, y, z, -x, -y, -z or a unit vector a,b,c; y when given bare); --flex sets "
+            "their stiffness (default 1)", "flexible fibers", nargs="?", const="y",
             metavar="AXIS", studio=True),
     Setting("flex_allowance", ("--flex-allowance",), "number", "with --flex or --settle: how "
             "far a joint may bend from its crimped rest, so that it stays within the crimp's "
