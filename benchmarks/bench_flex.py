@@ -1,17 +1,16 @@
-"""Flexible fibers (issue 23): the packing ladder, rigid against flexible, a thin slab, and
-noodles settled in the bowl. Writes ``benchmarks/results/flex.md``.
+"""Flexible fibers (issue 23): the packing ladder, rigid against flexible, and a thin slab
+(settling: ``bench_settle.py``). Writes ``benchmarks/results/flex.md``.
 
 Packing: the holed bunny scaled to 50, t2d, l = 10, r = 0.1, ``--no-overlap`` with and
 without ``--flex 1``, at each asked fill fraction (seed 1, grid 128). Each row reports the
 fraction reached, the overlapping fibers left, the closest gap over 2r, the fibers
 dropped, the largest stretch and bend change, and the seconds. Thin part: a slab 0.8 thick
-(40 x 40), 400 fibers t1j, l = 10, r = 0.1, misfits dropped: the share kept. Settling:
-builtin:bowl, the noodles recipe, ``--settle``.
+(40 x 40), 400 fibers t1j, l = 10, r = 0.1, misfits dropped: the share kept.
 
 Usage::
 
-    python benchmarks/bench_flex.py                       # 5 % and 8 %, 100 and 200 noodles
-    python benchmarks/bench_flex.py --fractions 0.05 0.08 0.1 --noodles 100 200 500
+    python benchmarks/bench_flex.py                       # 5 % and 8 %
+    python benchmarks/bench_flex.py --fractions 0.05 0.08 0.1
 """
 
 from __future__ import annotations
@@ -19,7 +18,6 @@ from __future__ import annotations
 import argparse
 import time
 
-import numpy as np
 from _common import mesh, table, write_section
 
 import fiberfill as ff
@@ -28,7 +26,9 @@ from fiberfill.beyond.contact import contact_state
 #: The 10 % row, run by hand (it takes minutes): the same fill through the CLI.
 MANUAL_10 = """
 
-Not in the table, run by hand in this session (the same fill, `fiberfill fill ../shared/meshes/stanford-bunny.ply --scale-to 50 --crimp t2d --length 10 --radius 0.1 --fill 0.1 --no-overlap --flex 1 --seed 1`, with the relaxation then capped at 2000 steps): 10 % reached 0.09998 with 7,952 fibers, none overlapping, 1 dropped, in 531 s (flex 155 s, then the rigid contact pass 376 s). Rigid fibers alone stop near 5 % (issue 23: asking 8 % did not finish within 600 s). The issue's speed target (2048 flexible fibers in 5 s) is not met. With three rounds of lengths and wall a step, the largest stretch at 8 % was 1.5e-3, over the 0.1 % asked; five rounds (now) keep it under."""  # noqa: E501
+Not in the table, run by hand in this session (the same fill, `fiberfill fill ../shared/meshes/stanford-bunny.ply --scale-to 50 --crimp t2d --length 10 --radius 0.1 --fill 0.1 --no-overlap --flex 1 --seed 1`, with the relaxation then capped at 2000 steps): 10 % reached 0.09998 with 7,952 fibers, none overlapping, 1 dropped, in 531 s (flex 155 s, then the rigid contact pass 376 s). Rigid fibers alone stop near 5 % (issue 23: asking 8 % did not finish within 600 s). The issue's speed target (2048 flexible fibers in 5 s) is not met. With three rounds of lengths and wall a step, the largest stretch at 8 % was 1.5e-3, over the 0.1 % asked; five rounds (now) keep it under.
+
+The box at 8 % (issue 23: `fiberfill fill builtin:box --crimp t1a --length 25 --radius 0.2 --fill 0.08 --no-overlap --flex 1 --seed 1`), rerun by hand at 9d0a00a (2026-12-25, load about 1.5): 5.01 % reached (803 fibers kept, 480 dropped by the contact pass after 1500 relaxation steps that did not converge), 86 s; the earlier figure was 4.97 % in 197 s. With `--flex-allowance 180` 4.97 % (485 dropped, 85 s), with `--flex 0.1` 4.89 % (499, 69 s), and with 5000 relaxation steps (through the API) 4.74 % (522, 131 s): neither the allowance, the stiffness nor more steps is what holds it below 8 %."""  # noqa: E501
 
 
 #: The bend allowance held (--flex-allowance, default 45), before and after, run by hand.
@@ -72,24 +72,9 @@ def _slab():
     return rows
 
 
-def _noodles(n):
-    t = time.perf_counter()
-    agg = ff.fill(ff.builtin("bowl"), n, kinds=ff.load_recipe("noodles").kinds, settle="y",
-                  rng=1, measures="none")  # fmt: skip
-    seconds = time.perf_counter() - t
-    m = agg.measures
-    y = agg.points[:, 1]
-    return [n, agg.n_fibers, m.get("contact_dropped", 0), m["overlapping_fibers"],
-            f"{np.median(y):.1f}", f"{np.percentile(y, 95):.1f}", m["flex_steps"],
-            f"{m['flex_bend_max_deg']:.0f}", _beyond(m), f"{m['flex_stretch_max']:.1e}",
-            f"{m['flex_seconds']:.1f}",
-            f"{m.get('contact_seconds', 0):.1f}", f"{seconds:.1f}"]  # fmt: skip
-
-
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--fractions", type=float, nargs="+", default=[0.05, 0.08])
-    ap.add_argument("--noodles", type=int, nargs="+", default=[100, 200])
     ap.add_argument("--rigid-up-to", type=float, default=0.05,
                     help="rigid fills only up to this fraction (the bunny's rigid 8 %% did not "
                     "finish within 600 s, issue 23)")  # fmt: skip
@@ -117,14 +102,12 @@ def main():
              "coverage).\n\n")  # fmt: skip
     body += table(["fibers are", "kept of 400", "surface coverage", "bend change (deg)",
                    "beyond 45 (deg)", "stretch", "total (s)"], _slab())  # fmt: skip
-    body += ("\n\nNoodles settled in `builtin:bowl` (y from -15 to 10), the noodles recipe "
-             "(l 26-34, r 0.45, 48 vertices), `--settle`: what the contact pass could not "
-             "free after settling is dropped.\n\n")  # fmt: skip
-    body += table(["asked", "kept", "dropped", "overlapping", "median y", "95 % y",
-                   "flex steps", "bend change (deg)", "beyond 45 (deg)", "stretch", "flex (s)",
-                   "contact (s)", "total (s)"], [_noodles(n) for n in a.noodles])  # fmt: skip
+    body += (
+        '\n\nSettling (`--settle`, noodles in the bowl): the section "Settling: the '
+        'lay-down against relaxing every fiber at once" (`bench_settle.py`).'
+    )
     body += ALLOWANCE
-    write_section("flex", "Flexible fibers: packing, thin parts, settling (issue 23)", body,
+    write_section("flex", "Flexible fibers: packing and thin parts (issue 23)", body,
                   "python benchmarks/bench_flex.py")  # fmt: skip
 
 

@@ -5,10 +5,10 @@ process each time, the grid cached by a first run), median wall seconds over thr
 
 - 2048 flexible fibers on the bunny with ``--no-overlap`` (issue 23: 5 s or less), at the
   default radius and at r = 0.1;
-- noodles settled in ``builtin:bowl`` (issue 23: 500 in 10 s or less), at a few counts, one
-  seed each (they take tens of seconds).
+- noodles settled in ``builtin:bowl`` (issue 23: 500 in 10 s or less), laid down (the
+  default), at a few counts, one seed each, with the noodles kept (the rest found no room).
 
-Usage: ``python benchmarks/bench_flex_speed.py [--noodles 50 100]``
+Usage: ``python benchmarks/bench_flex_speed.py [--noodles 100 200 500]``
 """
 
 from __future__ import annotations
@@ -21,6 +21,8 @@ import tempfile
 from _common import ROOT, mesh, table, write_section
 from bench_core import _cli
 
+import fiberfill as ff
+
 BUNNY = ["fill", str(mesh("stanford-bunny.ply")), "--scale-to", "50", "-n", "2048",
          "--no-overlap", "--flex", "1"]  # fmt: skip
 
@@ -31,7 +33,7 @@ def wall(args, out) -> float:
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--noodles", type=int, nargs="+", default=[50, 100])
+    ap.add_argument("--noodles", type=int, nargs="+", default=[100, 200, 500])
     a = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -45,7 +47,9 @@ def main():
         for n in a.noodles:
             t = wall(["fill", "builtin:bowl", "--recipe", "noodles", "--settle", "-n", str(n),
                       "--seed", "1"], out)  # fmt: skip
-            rows.append([f"bowl, {n} noodles, --settle", f"{t:.1f}", "500 in 10"])
+            kept = len(ff.read(out).counts)
+            rows.append([f"bowl, {n} noodles, --settle ({kept} kept)", f"{t:.1f}",
+                         "500 in 10"])  # fmt: skip
             print(rows[-1], flush=True)
     body = (__doc__.split("\n\n", 1)[1].rsplit("\n\nUsage", 1)[0] + "\n\n"
             + table(["fill", "whole command (s)", "issue 23 asks (s)"], rows)

@@ -14,8 +14,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ORDER = (
     "fit core core_targets warm_fill outline command paper baselines scaling fit_params sdf io "
-    "render contact packing flex batch looks denoise alembic materials orientation elastica "
-    "porespy studio studio27 notebook"
+    "render contact packing flex settle flex_speed batch looks denoise alembic materials "
+    "orientation elastica porespy studio studio27 notebook"
 ).split()
 
 INTRO = """# fiberfill benchmarks
