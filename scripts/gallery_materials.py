@@ -242,10 +242,14 @@ def wool_lock(width=560, height=400, samples=32, count=1500):
     )  # fmt: skip
 
 
+#: The noodles in the bowl: about as many as it holds laid down (500 leave some without room).
+NOODLES = 400
+
+
 def noodles_and_felt(width=560, height=420, samples=32):
     """``noodles_felt.jpg``: noodles settled in builtin:bowl beside a felt layer laid down in
     builtin:box (``--settle``), in the studio look."""
-    fills = [("noodles", dict(shape=ff.builtin("bowl"), count=200,
+    fills = [("noodles", dict(shape=ff.builtin("bowl"), count=NOODLES,
                               kinds=ff.load_recipe("noodles").kinds)),
              ("felt", dict(shape=ff.builtin("box"), count=300, crimp="t1e", length=20.0,
                            radius=0.25, color=(0.55, 0.5, 0.45)))]  # fmt: skip
@@ -256,22 +260,23 @@ def noodles_and_felt(width=560, height=420, samples=32):
                       **kw)  # fmt: skip
         aggs.append(agg)
         rows.append({"what": label,
-                     "fibers kept": f"{agg.n_fibers} (dropped "
-                                    f"{agg.measures.get('contact_dropped', 0)})",
+                     "fibers kept": f"{agg.n_fibers} (no room: "
+                                    f"{agg.measures.get('flex_dropped', 0)})",
                      "settle (s)": f"{time.perf_counter() - t:.0f}"})  # fmt: skip
     _side_by_side(
         "noodles_felt.jpg", aggs, rows,
         "Fibers that bend and settle: noodles in a bowl, a felt layer in a box (beyond the "
         "paper: the paper's next step)",
         lambda variant, seconds: (
-            f"`fiberfill fill builtin:bowl --recipe noodles --settle -n 200 --seed {SEED}` "
+            f"`fiberfill fill builtin:bowl --recipe noodles --settle -n {NOODLES} --seed "
+            f"{SEED}` "
             "(left) and `fiberfill fill builtin:box --crimp t1e --length 20 --radius 0.25 "
             f"--settle -n 300 --seed {SEED}` (right), each `fiberfill render ... --look studio "
             f"--view iso --width {width} --height {height} --samples {samples}`; Mitsuba "
             f"`{variant}`, {seconds:.0f} s to render both on the shared 2-core machine. "
-            "Fibers fall down y, bend over the ones below and touch without crossing; what "
-            "the contact pass could not free after settling is dropped (docs/flex.md). Made "
-            "by `scripts/gallery_materials.py`."),
+            "Fibers are laid down one at a time: each falls down y onto the ones below it, "
+            "bends over them and touches them without crossing; one that finds no room is "
+            "dropped (docs/flex.md). Made by `scripts/gallery_materials.py`."),
         width=width, height=height, samples=samples, view="iso",
     )  # fmt: skip
 
