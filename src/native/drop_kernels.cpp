@@ -249,22 +249,6 @@ inline double drift(const double* y, const double* a, int64_t n) {
     return std::sqrt(most);
 }
 
-// The largest abs(segment length / L - 1) of y and its largest bend beyond rt +- allow.
-inline void strained(const double* y, int64_t n, double L, const double* rt, double allow,
-                     double& strain, double& excess) {
-    double a[3], b[3];
-    strain = excess = 0.0;
-    for (int64_t i = 0; i + 1 < n; ++i) {
-        sub3(y + 3 * (i + 1), y + 3 * i, a);
-        strain = std::max(strain, std::abs(std::sqrt(dot3(a, a)) / L - 1.0));
-    }
-    for (int64_t j = 1; allow < PI && j + 1 < n; ++j) {
-        sub3(y + 3 * j, y + 3 * (j - 1), a);
-        sub3(y + 3 * (j + 1), y + 3 * j, b);
-        excess = std::max(excess, std::abs(bend(a, b, nullptr, nullptr) - rt[j]) - allow);
-    }
-}
-
 // Whether y translated by t along dir stays inside the wall (sdf + margin <= WALL_SLACK r at
 // every vertex) and, with pile, clear of the pile (y is left translated by t).
 template <class T>

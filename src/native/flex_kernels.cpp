@@ -167,18 +167,8 @@ void flex_step(CF64 points, CF64 prev, F64 out, CI64 offsets, CI64 which, CF64 m
             moved_out.data()[t] = std::sqrt(moved);
             // What the projections left: the largest change of a segment's length (relative)
             // and the largest bend beyond the allowance (the wall went last; this may be > 0).
-            double strain = 0.0, excess = 0.0, a[3], b[3];
-            const double L = seg_len.data()[f];
-            for (int64_t i = 0; i + 1 < n; ++i) {
-                sub3(y + 3 * (i + 1), y + 3 * i, a);
-                strain = std::max(strain, std::abs(std::sqrt(dot3(a, a)) / L - 1.0));
-            }
-            for (int64_t j = 1; allow < PI && j + 1 < n; ++j) {
-                sub3(y + 3 * j, y + 3 * (j - 1), a);
-                sub3(y + 3 * (j + 1), y + 3 * j, b);
-                const double d = bend(a, b, nullptr, nullptr) - rest_theta.data()[s + j];
-                excess = std::max(excess, std::abs(d) - allow);
-            }
+            double strain = 0.0, excess = 0.0;
+            strained(y, n, seg_len.data()[f], rest_theta.data() + s, allow, strain, excess);
             strain_out.data()[t] = strain;
             excess_out.data()[t] = excess;
         }

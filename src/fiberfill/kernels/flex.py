@@ -14,6 +14,18 @@ from .contact import _F64, _below, _hash, _index, _inplace, _offsets, _rows, _ve
 from .fit import _grid_args
 
 
+def _rods(radii, margins, values, origin, h, rest, seg_len, n, nf):
+    """The rods' arguments of ``flex_step`` and ``flex_drop``, checked: ``radii``,
+    ``margins``, the grid ``(values, origin, h)``, the rest ``(theta, psi, w)`` and
+    ``seg_len``."""
+    radii = _vec(radii, "radii", nf)
+    if nf and radii.min() <= 0:
+        raise ValueError("flexible fibers need radii > 0")
+    rest = tuple(_vec(r, name, n) for r, name in zip(rest, ("theta", "psi", "w")))
+    return (radii, _vec(margins, "margins", nf), _grid_args(values, origin, h), rest,
+            _vec(seg_len, "seg_len", nf))  # fmt: skip
+
+
 def flex_rest(points, offsets):
     """The rest angles of each fiber of ``points (V, 3)``: ``(theta, psi, w)``, each
     ``(V,)`` indexed by vertex: the bend at each inner vertex, the twist between the bends
@@ -74,13 +86,9 @@ def flex_step(points, prev, out, offsets, which, mids, start, seg, fib, dat, lo,
     _below(which, nf, "which", "fibers")
     mids = _rows(mids, "mids", n)
     hsh = _hash(start, seg, fib, dat, lo, cell, dims, pad, n, nf)
-    radii = _vec(radii, "radii", nf)
-    if nf and radii.min() <= 0:
-        raise ValueError("flexible fibers need radii > 0")
-    margins = _vec(margins, "margins", nf)
-    values, origin, h = _grid_args(values, origin, h)
-    theta, psi, w = (_vec(r, name, n) for r, name in zip(rest, ("theta", "psi", "w")))
-    seg_len = _vec(seg_len, "seg_len", nf)
+    radii, margins, (values, origin, h), (theta, psi, w), seg_len = _rods(
+        radii, margins, values, origin, h, rest, seg_len, n, nf
+    )
     gravity = _vec(gravity, "gravity", 3)
     eta = _vec(eta, "eta", nf)
     contact_w = _vec(contact_w, "contact_w", nf)
@@ -121,13 +129,9 @@ def flex_drop(points, offsets, order, radii, gap, extra, margins, values, origin
     _below(order, nf, "order", "fibers")
     if len(np.unique(order)) != len(order):
         raise ValueError("order must not name a fiber twice")
-    radii = _vec(radii, "radii", nf)
-    if nf and radii.min() <= 0:
-        raise ValueError("flexible fibers need radii > 0")
-    margins = _vec(margins, "margins", nf)
-    values, origin, h = _grid_args(values, origin, h)
-    theta, psi, w = (_vec(r, name, n) for r, name in zip(rest, ("theta", "psi", "w")))
-    seg_len = _vec(seg_len, "seg_len", nf)
+    radii, margins, (values, origin, h), (theta, psi, w), seg_len = _rods(
+        radii, margins, values, origin, h, rest, seg_len, n, nf
+    )
     up = _vec(up, "up", 3)
     eta, still = _vec(eta, "eta", nf), _vec(still, "still", nf)
     lo = _vec(lo, "lo", 3)
