@@ -36,12 +36,12 @@ constexpr int SWEEPS = 2;
 // off by more than STRAIN_GOAL (beyond/flex.py's STRETCH_LIMIT is twice it) and no bend is
 // beyond the allowance by more than BEND_GOAL (radians; half flex.py's BEND_SLACK).
 constexpr int POLISH = 1000;
+constexpr double STRAIN_GOAL = 5e-4;
+constexpr double BEND_GOAL = 0.5 * 0.1 * PI / 180.0;
 // A fiber left overlapping the pile is lifted by up to this many tenths of its radius.
 constexpr int64_t LIFTS = 80;
 // A vertex counts as inside the wall within this share of its radius (flex.py's misfit test).
 constexpr double WALL_SLACK = 1e-6;
-constexpr double STRAIN_GOAL = 5e-4;
-constexpr double BEND_GOAL = 0.5 * 0.1 * PI / 180.0;
 
 // The fibers laid down so far: their segments (by the row of their first vertex) in a grid
 // of cells, each a list (head, next) of the segments whose midpoint lies in it.

@@ -142,7 +142,7 @@ class FlexParams:
         the lengths: ``measures["flex_bend_excess_deg"]`` reports what is left over. 180:
         no limit.
     drop : bool
-        With gravity: lay the fibers down one at a time (``_lay_down``), each onto the wall
+        With gravity: lay the fibers down one at a time (``lay_down.py``), each onto the wall
         and those before it, the pile holding still (the projections keep it clear of the
         pile; ``weight`` pulls it, ``momentum`` carries it); False: every fiber falls and
         relaxes at once, against a snapshot of the others (``iterations`` steps).
@@ -272,6 +272,8 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
           gap=0.0, progress=None) -> FlexResult:  # fmt: skip
     """Relax fibers as elastic rods from their rest shape ``points (V, 3)`` (see the
     module notes); ``margins (F,)``: how deep inside each vertex must stay. Under gravity
+    with ``params.drop`` they are laid down one at a time (``lay_down.lay_down``, which
+    keeps the lengths, the wall and the allowance as it goes). Otherwise under gravity
     the fibers fall and settle for ``params.iterations`` steps at most; where they are
     left overlapping they relax with it eased (``SETTLED_WEIGHT``) for up to
     ``SETTLED_STEPS`` more, so that the pile's weight leaves less overlap. It ends with the
