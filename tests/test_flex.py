@@ -237,6 +237,19 @@ def test_the_lay_down_is_the_same_on_any_thread_count(poured):
     assert runs[0].tobytes() == runs[1].tobytes()
 
 
+def test_the_lay_down_in_parts_is_the_lay_down_in_one(poured, monkeypatch):
+    agg, grid = poured
+    runs, seen = [], []
+    for parts in (1, 7):
+        monkeypatch.setattr("fiberfill.beyond.lay_down.PARTS", parts)
+        p = FlexParams(up="y", drop_steps=60)
+        r = relax(agg.points, agg.counts, agg.radii, grid, agg.radii.copy(), p, contacts=True,
+                  progress=seen.append)  # fmt: skip
+        runs.append(r.points)
+    assert runs[0].tobytes() == runs[1].tobytes()
+    assert seen[0] == 1.0 and len(seen) == 8 and seen[-1] == 1.0 and seen[1] < seen[2]
+
+
 def test_a_full_shape_drops_what_finds_no_room_and_says_so(caplog):
     # A box 6 deep, 12 across: 100 fibers 10 long, 0.5 thick pile to its lid (the capacity
     # check's bound lets them through); what finds no room is dropped, with one warning.

@@ -553,7 +553,8 @@ void flex_drop(CF64 points, F64 out, CI64 offsets, CI64 order, CF64 radii, doubl
                double extra, CF64 margins, Arr<const T> values, F64 origin, double h,
                CF64 rest_theta, CF64 rest_psi, CF64 twist_w, CF64 seg_len, double kb, double kt,
                double allow, CF64 up, double weight, CF64 eta, CF64 still, double beta, double mu,
-               bool flat, int64_t most, CF64 lo, double cell, CI64 dims, I64 steps_out,
+               bool flat, int64_t most, CF64 lo, double cell, CI64 dims, int64_t first,
+               int64_t last, I64 steps_out,
                F64 over_out, F64 prot_out, F64 strain_out, F64 excess_out) {
     Drop<T> d;
     d.sdf = make_grid(values, origin, h);
@@ -606,8 +607,14 @@ void flex_drop(CF64 points, F64 out, CI64 offsets, CI64 order, CF64 radii, doubl
     }
     pile.head.assign(size_t(pile.n[0] * pile.n[1] * pile.n[2]), -1);
     pile.next.assign(size_t(nv), -1);
+    // order[:first] were laid down by an earlier call: where they lie in out, in the pile
+    // unless they found no room.
+    for (int64_t t = 0; t < first; ++t) {
+        const int64_t f = order.data()[t];
+        if (over_out.data()[f] <= 0.0) pile.add(d.off[f], d.off[f + 1], f);
+    }
     Interrupt stop;
-    for (int64_t t = 0; t < int64_t(order.shape(0)) && !stop.stopped(); ++t) {
+    for (int64_t t = first; t < last && !stop.stopped(); ++t) {
         const int64_t f = order.data()[t];
         d.start(f);
         if (!d.place()) {  // no room: reported (the caller drops it), not in the pile

@@ -288,7 +288,8 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
     if params.up is not None and params.drop:
         # The contacts are projections: no contact stiffness shortens the step.
         eta = _steps(radii, run.seg_len, run.kb, run.kt, 0.0)
-        converged, steps = lay_down(run, eta, _still(run.tol, eta, radii, params, params.up))
+        still = _still(run.tol, eta, radii, params, params.up)
+        converged, steps = lay_down(run, eta, still, progress)
     else:
         converged, steps = run.steps(params.iterations, params.up, progress)
     if params.up is not None and not params.drop and run.depth.max(initial=0.0) > 0:

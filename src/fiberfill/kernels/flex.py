@@ -107,7 +107,7 @@ def flex_step(points, prev, out, offsets, which, mids, start, seg, fib, dat, lo,
 
 def flex_drop(points, offsets, order, radii, gap, extra, margins, values, origin, h, rest,
               seg_len, k_bend, k_twist, allowance, up, weight, eta, still, beta, friction, flat,
-              most, lo, cell, dims):  # fmt: skip
+              most, lo, cell, dims, first=0, last=None, state=None):  # fmt: skip
     """The lay-down (``drop_kernels.cpp``): the fibers of ``points (V, 3)`` dropped one at a
     time in ``order`` onto the wall and those dropped before them: each rises along ``up``
     as far as the wall lets it, falls rigid until it would touch the wall or the pile, then
@@ -121,7 +121,9 @@ def flex_drop(points, offsets, order, radii, gap, extra, margins, values, origin
     ``(points, steps, depth, protrusion, strain, excess)``: the fibers as they lie (those
     not in ``order`` as they came) and, per fiber, its steps, its deepest contact with the
     pile (beyond ``r_f + r_g + gap``), the largest ``sdf + margin``, the largest stretch and
-    the largest bend beyond the allowance (radians)."""
+    the largest bend beyond the allowance (radians). In parts: ``order[first:last]`` alone,
+    ``points`` and ``state`` (the per-fiber outputs) those of the call that laid down
+    ``order[:first]`` (the same result as in one call)."""
     points = _rows(points, "points")
     n = points.shape[0]
     offsets, nf, _ = _offsets(offsets, n)
@@ -138,12 +140,22 @@ def flex_drop(points, offsets, order, radii, gap, extra, margins, values, origin
     dims = np.ascontiguousarray(dims, np.int64)
     if dims.shape != (3,) or dims.min() < 1 or not (cell > 0 and np.isfinite(cell)):
         raise ValueError("the pile's hash needs 3 dims >= 1 and a cell > 0")
+    last = len(order) if last is None else int(last)
+    if not 0 <= first <= last <= len(order):
+        raise ValueError(f"first {first} and last {last} must be within order's {len(order)}")
     out = points.copy()
-    steps = np.zeros(nf, np.int64)
-    outs = [np.zeros(nf) for _ in range(4)]
+    if state is None:
+        steps, outs = np.zeros(nf, np.int64), [np.zeros(nf) for _ in range(4)]
+    else:
+        steps, *outs = state
+        if len(outs) != 4:
+            raise ValueError("state must be an earlier call's (steps, depth, protrusion, "
+                             "strain, excess)")  # fmt: skip
+        _inplace(steps, "state's steps", np.int64, (nf,))
+        outs = [_inplace(o, "state", _F64, (nf,)) for o in outs]
     _core.flex_drop(points, out, offsets, order, radii, float(gap), float(extra), margins,
                     values, origin, h, theta, psi, w, seg_len, float(k_bend), float(k_twist),
                     float(allowance), up, float(weight), eta, still, float(beta),
                     float(friction), bool(flat), int(most), lo,
-                    float(cell), dims, steps, *outs)  # fmt: skip
+                    float(cell), dims, int(first), last, steps, *outs)  # fmt: skip
     return (out, steps, *outs)
