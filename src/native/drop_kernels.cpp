@@ -400,7 +400,7 @@ struct Drop {
         rt = rt0 + s;
         clear = gap + extra;
         q = reach[size_t(f)] + gap + extra;
-        nb.skin = r;
+        nb.skin = std::max(r, 0.5 * L);  // made again once a midpoint has moved this far
         x.assign(P0 + 3 * s, P0 + 3 * (s + n));
     }
 
