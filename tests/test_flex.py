@@ -140,6 +140,24 @@ def test_a_fill_with_flex_and_no_overlap_leaves_no_overlap(crowded):
     assert agg.measures["flex_stretch_max"] < 2e-3 and agg.params["flex"]["stiffness"] == 1.0
 
 
+def test_the_insertion_packs_the_box_at_8_percent_and_is_the_same_on_any_thread_count():
+    # Issue 23: rods 25 long, 0.2 thick in the box at 8 %; relaxed at once they kept 5 %.
+    box, runs = ff.builtin("box"), []
+    for n in (1, 2):
+        agg = ff.fill(box, fill_fraction=0.08, crimp="t1a", length=25.0, radius=0.2, rng=1,
+                      no_overlap=True, flex=1.0, threads=n, measures="none")  # fmt: skip
+        runs.append(agg.points.tobytes())
+    m = agg.measures
+    assert runs[0] == runs[1]
+    assert m["volume_fraction"] >= 0.0799 and not m["fill_fraction_short"]
+    assert m["overlapping_fibers"] == 0 and m["flex_dropped"] == 0
+    _, clear = contact_state(agg.points, agg.counts, agg.radii)
+    assert clear.min() >= 0  # touching at most (>= 0.98 x 2r asked)
+    assert m["flex_stretch_max"] <= 1e-3 and m["flex_bend_excess_deg"] <= 0.1 + 1e-9
+    grid = ff.sdf_grid(box, resolution=128, max_fiber_length=25.0)
+    assert grid.fiber_worst(agg.points, agg.offsets, agg.radii)[0].max() <= 1e-6
+
+
 def test_thin_parts_keep_more_fibers_when_they_bend():
     # A slab 0.8 thick: crimped fibers 10 long wander more than that; rigid ones that cannot
     # lie flat are dropped, flexible ones flatten in.

@@ -25,7 +25,8 @@ from ._util import FiberfillError, as_rng, available_memory, small_pages
 from .aggregate import Aggregate
 from .beyond.contact import ContactParams, resolve_contacts
 from .beyond.count import check_reachable, check_settle_capacity, count_for
-from .beyond.flex import FlexParams, flex_fibers, flex_params
+from .beyond.flex import FlexParams, flex_params
+from .beyond.flex_fill import flex_fibers
 from .beyond.orientation import Orientation, Orienter
 from .crimp import FiberKind, split_count
 from .fibers import Fibers, make_fibers, place_fibers

@@ -13,6 +13,9 @@
 // polished (the projections alone), lifted clear where it was left overlapping, and joins
 // the pile as it lies.
 //
+// Without `fall` (the insertion of --flex --no-overlap, beyond/lay_down.py) a fiber is not
+// laid flat, raised or dropped: it bends out of the still pack where it is, and is not lifted.
+//
 // One fiber at a time in a fixed order: the result is the same on any thread count.
 #include "flex_common.hpp"
 
@@ -375,7 +378,7 @@ struct Drop {
     const double *P0, *rad, *U, *mg, *seg, *rt0, *rp0, *tw0, *eta, *still;
     const int64_t* off;
     double gap, extra, kb, kt, allow, weight, beta, mu, eh;
-    bool flat;
+    bool flat, fall;
     int64_t most;
     double down[3], mid[3], reach_up;
     std::vector<int64_t> fiber;
@@ -417,6 +420,10 @@ struct Drop {
     // (no room for it here).
     bool place() {
         double* y = x.data();
+        if (!fall) {  // inserted where it is
+            nb.make(pile, y, n, q);
+            return true;
+        }
         if (flat) {
             xp = x;
             level(y, n, U);
@@ -553,7 +560,7 @@ void flex_drop(CF64 points, F64 out, CI64 offsets, CI64 order, CF64 radii, doubl
                double extra, CF64 margins, Arr<const T> values, F64 origin, double h,
                CF64 rest_theta, CF64 rest_psi, CF64 twist_w, CF64 seg_len, double kb, double kt,
                double allow, CF64 up, double weight, CF64 eta, CF64 still, double beta, double mu,
-               bool flat, int64_t most, CF64 lo, double cell, CI64 dims, int64_t first,
+               bool flat, bool fall, int64_t most, CF64 lo, double cell, CI64 dims, int64_t first,
                int64_t last, I64 steps_out,
                F64 over_out, F64 prot_out, F64 strain_out, F64 excess_out) {
     Drop<T> d;
@@ -579,6 +586,7 @@ void flex_drop(CF64 points, F64 out, CI64 offsets, CI64 order, CF64 radii, doubl
     d.mu = mu;
     d.eh = 0.5 * h;
     d.flat = flat;
+    d.fall = fall;
     d.most = most;
     const Grid<T>& g = d.sdf;
     for (int k = 0; k < 3; ++k) d.down[k] = -d.U[k];
@@ -624,7 +632,7 @@ void flex_drop(CF64 points, F64 out, CI64 offsets, CI64 order, CF64 radii, doubl
             steps_out.data()[f] = d.settle(prot);
             prot_out.data()[f] = d.polish(strain, excess);
             double over = d.depth(0.0);
-            if (over > 0.0 && d.lift()) {
+            if (over > 0.0 && fall && d.lift()) {
                 prot_out.data()[f] = d.inside();
                 over = d.depth(0.0);
             }

@@ -31,7 +31,7 @@ from .._util import FiberfillError
 from ..aggregate import fiber_offsets, vertex_index
 from ..kernels import flex as _fk
 from .contact_pass import segment_lengths, snapshot
-from .lay_down import lay_down
+from .lay_down import insert, lay_down
 
 __all__ = [
     "FlexParams",
@@ -39,7 +39,6 @@ __all__ = [
     "relax",
     "parse_up",
     "flex_params",
-    "flex_fibers",
     "deformation",
     "DEFORMATION_KEYS",
     "TWIST_RATIO",
@@ -154,8 +153,13 @@ class FlexParams:
         (moved up, or across towards the middle of the shape's box, until it fits), as
         fibers poured onto a pile land.
     drop_steps : int
-        Laid down: the most steps a fiber takes to come to rest; it joins the pile where
-        it is then.
+        Laid down or inserted: the most steps a fiber takes to come to rest; it joins the
+        pile where it is then.
+    insert : bool
+        With contacts (``--no-overlap``) and no gravity: insert the fibers one at a time
+        into the still pack of those before them, each bending out of it where it lies, and
+        give those that find no room new poses, up to ``lay_down.ROUNDS`` times
+        (``lay_down.insert``); False: every fiber relaxes at once (``iterations`` steps).
     """
 
     stiffness: float = 1.0
@@ -169,6 +173,7 @@ class FlexParams:
     friction: float = 0.05
     flat: bool = True
     drop_steps: int = 300
+    insert: bool = True
 
     def __post_init__(self):
         k = self.stiffness
@@ -193,7 +198,8 @@ class FlexParams:
                 "weight": self.weight, "iterations": self.iterations,
                 "momentum": self.momentum, "tolerance": self.tolerance,
                 "allowance": self.allowance, "drop": self.drop, "friction": self.friction,
-                "flat": self.flat, "drop_steps": self.drop_steps}  # fmt: skip
+                "flat": self.flat, "drop_steps": self.drop_steps,
+                "insert": self.insert}  # fmt: skip
 
 
 @dataclass
@@ -220,10 +226,13 @@ class FlexResult:
         Fibers still stretched beyond ``STRETCH_LIMIT`` at the end, put back as they came
         in (shape and place: the rigid fit's; ``relax``).
     dropped : int
-        Fibers ``flex_fibers`` removed: those that still stuck out (``misfit="drop"``) and,
-        laid down (``FlexParams.drop``), those left overlapping the pile or reverted.
+        Fibers ``flex_fill.flex_fibers`` removed: those that still stuck out
+        (``misfit="drop"``) and, laid down or inserted, those that found no room or were
+        reverted.
     reverted_fibers : (F,) bool
         Which fibers were reverted.
+    unplaced : (F,) bool
+        Laid down or inserted: the fibers that found no room (``lay_down.py``).
     """
 
     points: np.ndarray
@@ -239,6 +248,7 @@ class FlexResult:
     allowance: float = 180.0
     dropped: int = 0
     reverted_fibers: np.ndarray | None = None
+    unplaced: np.ndarray | None = None
 
     @property
     def bend_excess_deg(self) -> np.ndarray:
@@ -269,11 +279,13 @@ def _steps(radii, seg_len, k_bend, k_twist, contact_w=1.0, k_limit=0.0):
 
 
 def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=False,
-          gap=0.0, progress=None) -> FlexResult:  # fmt: skip
+          gap=0.0, progress=None, re_place=None) -> FlexResult:  # fmt: skip
     """Relax fibers as elastic rods from their rest shape ``points (V, 3)`` (see the
     module notes); ``margins (F,)``: how deep inside each vertex must stay. Under gravity
     with ``params.drop`` they are laid down one at a time (``lay_down.lay_down``, which
-    keeps the lengths, the wall and the allowance as it goes). Otherwise under gravity
+    keeps the lengths, the wall and the allowance as it goes); with contacts, no gravity,
+    ``params.insert`` and ``re_place(bad, points)`` (new poses for the fibers ``bad``, in
+    place) they are inserted one at a time (``lay_down.insert``). Otherwise under gravity
     the fibers fall and settle for ``params.iterations`` steps at most; where they are
     left overlapping they relax with it eased (``SETTLED_WEIGHT``) for up to
     ``SETTLED_STEPS`` more, so that the pile's weight leaves less overlap. It ends with the
@@ -285,19 +297,24 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
     if len(radii) and radii.min() <= 0:
         raise FiberfillError("--flex needs fibers of radius > 0 (they touch by their radii)")
     run = _Relaxation(points, counts, radii, grid, margins, params, contacts, gap)
-    if params.up is not None and params.drop:
-        # The contacts are projections: no contact stiffness shortens the step.
-        eta = _steps(radii, run.seg_len, run.kb, run.kt, 0.0)
-        still = _still(run.tol, eta, radii, params, params.up)
-        converged, steps = lay_down(run, eta, still, progress)
+    # The lay-down and the insertion: the contacts are projections, so no contact stiffness
+    # shortens the step.
+    eta = _steps(radii, run.seg_len, run.kb, run.kt, 0.0)
+    one_by_one = _one_by_one(params, contacts, re_place)
+    if one_by_one == "drop":
+        converged, steps = lay_down(run, eta, _still(run.tol, eta, radii, params, params.up),
+                                    progress)  # fmt: skip
+    elif one_by_one == "insert":
+        converged, steps = insert(run, eta, _still(run.tol, eta, radii, params, None),
+                                  re_place, progress)  # fmt: skip
     else:
         converged, steps = run.steps(params.iterations, params.up, progress)
-    if params.up is not None and not params.drop and run.depth.max(initial=0.0) > 0:
+    if params.up is not None and not one_by_one and run.depth.max(initial=0.0) > 0:
         run.prev[...] = run.x
         run.gravity_scale = SETTLED_WEIGHT
         converged, more = run.steps(SETTLED_STEPS, params.up, None)
         steps += more
-    if params.up is None or not params.drop:  # the lay-down has kept them as it went
+    if not one_by_one:  # the lay-down and the insertion have kept them as they went
         converged = run.finish(FINISH_ROUNDS) and converged
     x, offsets, rest, seg_len = run.x, run.offsets, run.rest, run.seg_len
     energy, _ = _fk.flex_energy(x, offsets, rest, run.kb, run.kt, run.kl, run.allow)
@@ -324,7 +341,16 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
     reverted[over] = True
     return FlexResult(x, steps, converged, energy, bend, stretch, run.depth, run.prot, seconds,
                       reverted=len(over), allowance=params.allowance,
-                      reverted_fibers=reverted)  # fmt: skip
+                      reverted_fibers=reverted, unplaced=run.unplaced)  # fmt: skip
+
+
+def _one_by_one(params, contacts, re_place):
+    """How ``relax`` moves the fibers: ``"drop"`` (laid down, under gravity with ``drop``),
+    ``"insert"`` (inserted, with contacts and no gravity, with ``insert`` and a
+    ``re_place``), or ``""`` (every fiber at once)."""
+    if params.up is not None:
+        return "drop" if params.drop else ""
+    return "insert" if contacts and params.insert and re_place is not None else ""
 
 
 class _Relaxation:
@@ -351,6 +377,8 @@ class _Relaxation:
         # What each fiber's last step left: its largest stretch and bend beyond the allowance.
         self.strain, self.excess = np.zeros(len(self.counts)), np.zeros(len(self.counts))
         self.gravity_scale = 1.0
+        # Laid down or inserted: the fibers that found no room (lay_down.py).
+        self.unplaced = np.zeros(len(self.counts), bool)
 
     def lengths_kept(self) -> bool:
         """Every segment within ``STRETCH_LIMIT`` of its rest length (the wall's and the
@@ -535,43 +563,3 @@ def flex_params(flex, settle, allowance=None) -> FlexParams | None:
     if allowance is not None:
         p = dataclasses.replace(p, allowance=allowance)
     return p
-
-
-def flex_fibers(fibers, grid, params, margins, contacts, gap, fit_params, rng, bounds, density,
-                progress=None):  # fmt: skip
-    """``pipeline.fill``'s flexible step: ``relax`` the fitted fibers, then the misfit
-    policy on those that still stick out (``drop``: removed; ``replace``: re-placed by the
-    rigid fit, bent as they are). Returns ``(FlexResult, keep (F,) bool, points)``, the
-    points of the fibers kept."""
-    from ..fit import fit
-
-    r = relax(fibers.points, fibers.counts, fibers.radii, grid, margins, params,
-              contacts=contacts, gap=gap,
-              progress=None if progress is None else (lambda f: progress("flex", f)))  # fmt: skip
-    points, counts = r.points, fibers.counts
-    offsets = fiber_offsets(counts)
-    worst = grid.fiber_worst(points, offsets, margins)[0]
-    out = worst > 1e-6 * fibers.radii
-    keep = np.ones(len(counts), bool)
-    if params.up is not None and params.drop and fit_params.misfit != "keep":
-        # A laid-down pile keeps its place: a fiber that sticks out, or that the lay-down
-        # left overlapping the pile (squeezed in), is removed, not re-placed in the air.
-        keep = ~out & (r.depth <= 0.0) & ~r.reverted_fibers
-        r.dropped = int((~keep).sum())
-        if r.dropped:
-            log.warning("settle: %d of %d fibers found no room in the pile and were dropped "
-                        "(it reached the top of the shape, or they were squeezed in); ask for "
-                        "fewer to keep them all", r.dropped, len(counts))  # fmt: skip
-    elif out.any() and fit_params.misfit == "drop":
-        keep = ~out
-    elif out.any() and fit_params.misfit == "replace":
-        bad = np.flatnonzero(out)
-        rows = vertex_index(offsets, counts, bad)
-        again = fit(points[rows], counts[bad], fibers.lengths[bad], grid, fit_params, rng=rng,
-                    margins=margins[bad], bounds=bounds, density=density)  # fmt: skip
-        points[rows] = again.points
-    if fit_params.misfit == "drop":
-        r.dropped = int((~keep).sum())
-    log.info("flex: %d of %d fibers still stick out (%s)", int(out.sum()), len(counts),
-             fit_params.misfit)  # fmt: skip
-    return r, keep, points[np.repeat(keep, counts)]

@@ -5,22 +5,38 @@ paper module lays fibers down: each is laid flat, rises out of the pile where it
 falls straight down until it would touch the wall or the pile, then bends over what it met
 (``src/native/drop_kernels.cpp``) and joins the pile as it lies. The pile holds still, so a
 fiber needs only its own steps, and one that finds no room (the pile reaches the top of the
-shape where it falls) is reported for ``flex.flex_fibers`` to drop. One fiber at a time in
+shape where it falls) is reported for ``flex_fill.flex_fibers`` to drop. One fiber at a time in
 a fixed order: the same seed gives the same bytes on any thread count.
+
+Without gravity, with contacts (``--flex --no-overlap``), the same kernel inserts the
+fibers one at a time into the still pack of those before them (``insert``): each bends out
+of the pack where it lies, and one that finds no room gets a new pose and tries again.
 """
 
 from __future__ import annotations
 
+import logging
+import math
+
 import numpy as np
 
+from ..aggregate import vertex_ranges
 from ..kernels import flex as _fk
 
-__all__ = ["lay_down"]
+__all__ = ["lay_down", "insert", "ROUNDS", "REJECT"]
+
+log = logging.getLogger(__name__)
 
 #: The most cells of the pile's hash (8 bytes a cell).
 _CELLS = 2**22
 #: The lay-down runs in this many parts, reporting its progress between them.
 PARTS = 20
+#: An insertion gives a fiber that found no room a new pose, and tries again, this many
+#: times at most.
+ROUNDS = 8
+#: An inserted fiber bent more than this many degrees beyond the allowance found no room
+#: (flex.py's BEND_SLACK; at 1 degree the bunny's 8 % ended 0.63 beyond, here 0.09, as fast).
+REJECT = 0.1
 
 
 def lay_down(run, eta, still, progress=None) -> tuple[bool, int]:
@@ -28,35 +44,98 @@ def lay_down(run, eta, still, progress=None) -> tuple[bool, int]:
     (``kernels.flex.flex_drop``) of the fibers of ``run`` (``flex._Relaxation``), dropped
     one at a time, the lowest first (by its lowest vertex), each onto the wall and those
     before it, with the steps ``eta (F,)`` and resting below ``still (F,)``; ``run``'s
-    points, depth, protrusion, strain and excess are set from it. Returns ``(every fiber
-    came to rest, the most steps one took)``; ``progress(fraction)`` is called as it goes."""
-    p, radii, x, offsets = run.params, run.radii, run.x, run.offsets
-    if not len(radii):
+    points, depth, protrusion, strain and excess are set from it, and ``run.unplaced``
+    (the fibers that found no room). Returns ``(every fiber came to rest, the most steps one
+    took)``; ``progress(fraction)`` is called as it goes."""
+    p, x = run.params, run.x
+    if not len(run.radii):
         return True, 0
     up = np.asarray(p.up, np.float64)
-    order = np.argsort(np.minimum.reduceat(x @ up, offsets[:-1]), kind="stable")
-    grid = run.grid
-    lo = np.asarray(grid.origin, np.float64)
-    hi = lo + (np.asarray(grid.values.shape) - 1) * float(grid.h)
-    cell = float(2 * radii.max() + run.seg_len.max() + run.gap + run.extra + radii.max())
-    dims = np.floor((hi - lo) / cell).astype(np.int64) + 1
-    while int(np.prod(dims)) > _CELLS:
-        cell *= 1.25
-        dims = np.floor((hi - lo) / cell).astype(np.int64) + 1
-    out, state = x, None
-    # In parts, so that a progress bar moves (the same result as in one call).
-    ends = np.unique(np.linspace(0, len(order), PARTS + 1).round().astype(np.int64))
-    for first, last in zip(ends[:-1], ends[1:]):
-        out, *state = _fk.flex_drop(
-            out, offsets, order, radii, run.gap, run.extra, run.margins, grid.values,
-            grid.origin, float(grid.h), run.rest, run.seg_len, run.kb, run.kt, run.allow, up,
-            p.weight, eta, still, p.momentum, p.friction, p.flat, p.drop_steps, lo, cell, dims,
-            first=int(first), last=int(last), state=state,
-        )  # fmt: skip
-        if progress is not None:
-            progress(float(last) / len(order))
-    steps, depth, prot, strain, excess = state
+    order = np.argsort(np.minimum.reduceat(x @ up, run.offsets[:-1]), kind="stable")
+    kernel = _Kernel(run, eta, still, up, p.weight, p.friction, p.flat, True)
+    out, state = kernel.parts(x, order, 0, None, progress)
+    _keep(run, out, state, state[1] > 0.0)
+    return bool((state[0] < p.drop_steps).all()), int(state[0].max())
+
+
+def insert(run, eta, still, re_place, progress=None) -> tuple[bool, int]:
+    """``flex.relax`` with contacts and no gravity, with ``params.insert``: the fibers of
+    ``run`` inserted one at a time, in their order, into the still pack of those before
+    them: each bends out of the pack where it lies (``flex_drop`` without its fall: no
+    gravity, no friction). One that ends overlapping, or bent more than ``REJECT`` degrees
+    beyond the allowance, gets a new pose (``re_place(bad, points)``, in place: from its
+    rest shape, rigid, where it overlaps the pack least) and is inserted again, up to
+    ``ROUNDS`` times; those left are ``run.unplaced``. Returns ``(every fiber inserted and at
+    rest, the most steps one took)``."""
+    p, x, n = run.params, run.x, len(run.radii)
+    if not n:
+        return True, 0
+    kernel = _Kernel(run, eta, still, np.array([0.0, 1.0, 0.0]), 0.0, 0.0, False, False)
+    order = np.arange(n, dtype=np.int64)
+    out, state = kernel.parts(x, order, 0, None, progress)
+    for _ in range(ROUNDS):
+        bad = _failed(run, state)
+        if not bad.any():
+            break
+        again = np.flatnonzero(bad)
+        points = out.copy()
+        rows = vertex_ranges(run.offsets[again], run.counts[again])
+        points[rows] = x[rows]  # from the rest shapes
+        re_place(again, points)
+        for a in state:
+            a[again] = 0
+        order = np.concatenate([np.flatnonzero(~bad), again])
+        out, state = kernel.parts(points, order, n - len(again), state, None)
+        log.info("flex: %d fibers inserted again", len(again))
+    bad = _failed(run, state)
+    _keep(run, out, state, bad)
+    return bool(not bad.any() and (state[0] < p.drop_steps).all()), int(state[0].max())
+
+
+def _failed(run, state):
+    """The fibers an insertion left overlapping, or bent beyond the allowance by REJECT."""
+    return (state[1] > 0.0) | (state[4] > math.radians(REJECT))
+
+
+def _keep(run, out, state, unplaced):
+    """Set ``run``'s points and per-fiber figures from a kernel's ``out`` and ``state``."""
     run.x[...] = out
     run.prev[...] = out
-    run.depth, run.prot, run.strain, run.excess = depth, prot, strain, excess
-    return bool((steps < p.drop_steps).all()), int(steps.max())
+    _, run.depth, run.prot, run.strain, run.excess = state
+    run.unplaced = unplaced
+
+
+class _Kernel:
+    """``flex_drop`` with the settings of one lay-down or insertion, run in parts."""
+
+    def __init__(self, run, eta, still, up, weight, friction, flat, fall):
+        self.run, self.eta, self.still, self.up = run, eta, still, up
+        self.weight, self.friction, self.flat, self.fall = weight, friction, flat, fall
+        radii, grid = run.radii, run.grid
+        self.lo = np.asarray(grid.origin, np.float64)
+        hi = self.lo + (np.asarray(grid.values.shape) - 1) * float(grid.h)
+        cell = float(2 * radii.max() + run.seg_len.max() + run.gap + run.extra + radii.max())
+        dims = np.floor((hi - self.lo) / cell).astype(np.int64) + 1
+        while int(np.prod(dims)) > _CELLS:
+            cell *= 1.25
+            dims = np.floor((hi - self.lo) / cell).astype(np.int64) + 1
+        self.cell, self.dims = cell, dims
+
+    def parts(self, points, order, first, state, progress):
+        """Lay down ``order[first:]`` onto ``order[:first]`` (``state``: the call's that
+        laid those) in PARTS parts, so that a progress bar moves (the same result as in one
+        call); returns ``(points, state)``."""
+        run, p, grid = self.run, self.run.params, self.run.grid
+        ends = np.unique(np.linspace(first, len(order), PARTS + 1).round().astype(np.int64))
+        out = points
+        for a, b in zip(ends[:-1], ends[1:]):
+            out, *state = _fk.flex_drop(
+                out, run.offsets, order, run.radii, run.gap, run.extra, run.margins,
+                grid.values, grid.origin, float(grid.h), run.rest, run.seg_len, run.kb, run.kt,
+                run.allow, self.up, self.weight, self.eta, self.still, p.momentum,
+                self.friction, self.flat, p.drop_steps, self.lo, self.cell, self.dims,
+                first=int(a), last=int(b), state=state, fall=self.fall,
+            )  # fmt: skip
+            if progress is not None:
+                progress(float(b) / len(order))
+        return out, state

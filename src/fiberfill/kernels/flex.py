@@ -107,7 +107,7 @@ def flex_step(points, prev, out, offsets, which, mids, start, seg, fib, dat, lo,
 
 def flex_drop(points, offsets, order, radii, gap, extra, margins, values, origin, h, rest,
               seg_len, k_bend, k_twist, allowance, up, weight, eta, still, beta, friction, flat,
-              most, lo, cell, dims, first=0, last=None, state=None):  # fmt: skip
+              most, lo, cell, dims, first=0, last=None, state=None, fall=True):  # fmt: skip
     """The lay-down (``drop_kernels.cpp``): the fibers of ``points (V, 3)`` dropped one at a
     time in ``order`` onto the wall and those dropped before them: each rises along ``up``
     as far as the wall lets it, falls rigid until it would touch the wall or the pile, then
@@ -123,7 +123,8 @@ def flex_drop(points, offsets, order, radii, gap, extra, margins, values, origin
     pile (beyond ``r_f + r_g + gap``), the largest ``sdf + margin``, the largest stretch and
     the largest bend beyond the allowance (radians). In parts: ``order[first:last]`` alone,
     ``points`` and ``state`` (the per-fiber outputs) those of the call that laid down
-    ``order[:first]`` (the same result as in one call)."""
+    ``order[:first]`` (the same result as in one call). Without ``fall`` a fiber is not laid
+    flat, raised, dropped or lifted: it bends out of the pile where it is (an insertion)."""
     points = _rows(points, "points")
     n = points.shape[0]
     offsets, nf, _ = _offsets(offsets, n)
@@ -156,6 +157,6 @@ def flex_drop(points, offsets, order, radii, gap, extra, margins, values, origin
     _core.flex_drop(points, out, offsets, order, radii, float(gap), float(extra), margins,
                     values, origin, h, theta, psi, w, seg_len, float(k_bend), float(k_twist),
                     float(allowance), up, float(weight), eta, still, float(beta),
-                    float(friction), bool(flat), int(most), lo,
+                    float(friction), bool(flat), bool(fall), int(most), lo,
                     float(cell), dims, int(first), last, steps, *outs)  # fmt: skip
     return (out, steps, *outs)
