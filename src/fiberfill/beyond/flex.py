@@ -283,7 +283,8 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
     """Relax fibers as elastic rods from their rest shape ``points (V, 3)`` (see the
     module notes); ``margins (F,)``: how deep inside each vertex must stay. Under gravity
     with ``params.drop`` they are laid down one at a time (``lay_down.lay_down``, which
-    keeps the lengths, the wall and the allowance as it goes); with contacts, no gravity,
+    keeps the lengths, the wall and the allowance as it goes, and with ``re_place`` lays
+    down again from new poses those that found no room); with contacts, no gravity,
     ``params.insert`` and ``re_place(bad, points)`` (new poses for the fibers ``bad``, in
     place) they are inserted one at a time (``lay_down.insert``). Otherwise under gravity
     the fibers fall and settle for ``params.iterations`` steps at most; where they are
@@ -303,7 +304,7 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
     one_by_one = _one_by_one(params, contacts, re_place)
     if one_by_one == "drop":
         converged, steps = lay_down(run, eta, _still(run.tol, eta, radii, params, params.up),
-                                    progress)  # fmt: skip
+                                    progress, re_place)  # fmt: skip
     elif one_by_one == "insert":
         converged, steps = insert(run, eta, _still(run.tol, eta, radii, params, None),
                                   re_place, progress)  # fmt: skip

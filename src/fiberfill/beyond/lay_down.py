@@ -31,22 +31,24 @@ log = logging.getLogger(__name__)
 _CELLS = 2**22
 #: The lay-down runs in this many parts, reporting its progress between them.
 PARTS = 20
-#: An insertion gives a fiber that found no room a new pose, and tries again, this many
-#: times at most.
+#: An insertion or a lay-down gives a fiber that found no room a new pose, and tries again,
+#: this many times at most.
 ROUNDS = 8
 #: An inserted fiber bent more than this many degrees beyond the allowance found no room
 #: (flex.py's BEND_SLACK; at 1 degree the bunny's 8 % ended 0.63 beyond, here 0.09, as fast).
 REJECT = 0.1
 
 
-def lay_down(run, eta, still, progress=None) -> tuple[bool, int]:
+def lay_down(run, eta, still, progress=None, re_place=None) -> tuple[bool, int]:
     """``flex.relax`` under gravity with ``params.drop``: the lay-down
     (``kernels.flex.flex_drop``) of the fibers of ``run`` (``flex._Relaxation``), dropped
     one at a time, the lowest first (by its lowest vertex), each onto the wall and those
-    before it, with the steps ``eta (F,)`` and resting below ``still (F,)``; ``run``'s
-    points, depth, protrusion, strain and excess are set from it, and ``run.unplaced``
-    (the fibers that found no room). Returns ``(every fiber came to rest, the most steps one
-    took)``; ``progress(fraction)`` is called as it goes."""
+    before it, with the steps ``eta (F,)`` and resting below ``still (F,)``. With
+    ``re_place(bad, points)`` (new poses for the fibers ``bad``, in place), one that found
+    no room is laid down again from a new pose, up to ``ROUNDS`` times. ``run``'s points,
+    depth, protrusion, strain and excess are set from it, and ``run.unplaced`` (the fibers
+    that found no room). Returns ``(every fiber came to rest, the most steps one took)``;
+    ``progress(fraction)`` is called as it goes."""
     p, x = run.params, run.x
     if not len(run.radii):
         return True, 0
@@ -54,6 +56,7 @@ def lay_down(run, eta, still, progress=None) -> tuple[bool, int]:
     order = np.argsort(np.minimum.reduceat(x @ up, run.offsets[:-1]), kind="stable")
     kernel = _Kernel(run, eta, still, up, p.weight, p.friction, p.flat, True)
     out, state = kernel.parts(x, order, 0, None, progress)
+    out, state = _again(run, kernel, out, state, lambda st: st[1] > 0.0, re_place)
     _keep(run, out, state, state[1] > 0.0)
     return bool((state[0] < p.drop_steps).all()), int(state[0].max())
 
@@ -71,28 +74,35 @@ def insert(run, eta, still, re_place, progress=None) -> tuple[bool, int]:
     if not n:
         return True, 0
     kernel = _Kernel(run, eta, still, np.array([0.0, 1.0, 0.0]), 0.0, 0.0, False, False)
-    order = np.arange(n, dtype=np.int64)
-    out, state = kernel.parts(x, order, 0, None, progress)
-    for _ in range(ROUNDS):
-        bad = _failed(run, state)
+    out, state = kernel.parts(x, np.arange(n, dtype=np.int64), 0, None, progress)
+    out, state = _again(run, kernel, out, state, _failed, re_place)
+    bad = _failed(state)
+    _keep(run, out, state, bad)
+    return bool(not bad.any() and (state[0] < p.drop_steps).all()), int(state[0].max())
+
+
+def _again(run, kernel, out, state, failed, re_place):
+    """Up to ROUNDS times (none without ``re_place``): the fibers ``failed(state)`` get new
+    poses from their rest shapes and go again, onto the others; returns ``(out, state)``."""
+    x, n = run.x, len(run.radii)
+    for _ in range(ROUNDS if re_place is not None else 0):
+        bad = failed(state)
         if not bad.any():
             break
         again = np.flatnonzero(bad)
         points = out.copy()
         rows = vertex_ranges(run.offsets[again], run.counts[again])
-        points[rows] = x[rows]  # from the rest shapes
+        points[rows] = x[rows]
         re_place(again, points)
         for a in state:
             a[again] = 0
         order = np.concatenate([np.flatnonzero(~bad), again])
         out, state = kernel.parts(points, order, n - len(again), state, None)
-        log.info("flex: %d fibers inserted again", len(again))
-    bad = _failed(run, state)
-    _keep(run, out, state, bad)
-    return bool(not bad.any() and (state[0] < p.drop_steps).all()), int(state[0].max())
+        log.info("flex: %d fibers with no room placed again", len(again))
+    return out, state
 
 
-def _failed(run, state):
+def _failed(state):
     """The fibers an insertion left overlapping, or bent beyond the allowance by REJECT."""
     return (state[1] > 0.0) | (state[4] > math.radians(REJECT))
 
