@@ -242,8 +242,8 @@ def wool_lock(width=560, height=400, samples=32, count=1500):
     )  # fmt: skip
 
 
-#: The noodles in the bowl: about as many as it holds laid down (500 leave some without room).
-NOODLES = 400
+#: The noodles in the bowl: about as many as it holds laid down (issue 23's 500).
+NOODLES = 500
 
 
 def noodles_and_felt(width=560, height=420, samples=32):
@@ -276,7 +276,8 @@ def noodles_and_felt(width=560, height=420, samples=32):
             f"`{variant}`, {seconds:.0f} s to render both on the shared 2-core machine. "
             "Fibers are laid down one at a time: each falls down y onto the ones below it, "
             "bends over them and touches them without crossing; one that finds no room is "
-            "dropped (docs/flex.md). Made by `scripts/gallery_materials.py`."),
+            "laid down again from a new pose (docs/flex.md). Made by "
+            "`scripts/gallery_materials.py`."),
         width=width, height=height, samples=samples, view="iso",
     )  # fmt: skip
 
