@@ -43,12 +43,14 @@ def lay_down(run, eta, still, progress=None, re_place=None) -> tuple[bool, int]:
     """``flex.relax`` under gravity with ``params.drop``: the lay-down
     (``kernels.flex.flex_drop``) of the fibers of ``run`` (``flex._Relaxation``), dropped
     one at a time, the lowest first (by its lowest vertex), each onto the wall and those
-    before it, with the steps ``eta (F,)`` and resting below ``still (F,)``. With
-    ``re_place(bad, points)`` (new poses for the fibers ``bad``, in place), one that found
-    no room is laid down again from a new pose, up to ``ROUNDS`` times. ``run``'s points,
-    depth, protrusion, strain and excess are set from it, and ``run.unplaced`` (the fibers
-    that found no room). Returns ``(every fiber came to rest, the most steps one took)``;
-    ``progress(fraction)`` is called as it goes."""
+    before it, with the steps ``eta (F,)`` and resting below ``still (F,)``. One that found
+    no room is, with ``re_place(bad, points)`` (new poses for the fibers ``bad``, in place),
+    laid down again from a new pose, up to ``ROUNDS`` times; one still without is
+    ``run.unplaced``. (One bent beyond the allowance stays, its excess reported: laid down
+    again, those of a 5-degree allowance in the bowl ended further beyond, 12.9 against 9.6
+    degrees, and took ten times as long.) ``run``'s points, depth, protrusion, strain and
+    excess are set from it. Returns ``(every fiber came to rest, the most steps one
+    took)``; ``progress(fraction)`` is called as it goes."""
     p, x = run.params, run.x
     if not len(run.radii):
         return True, 0
@@ -68,17 +70,17 @@ def insert(run, eta, still, re_place, progress=None) -> tuple[bool, int]:
     gravity, no friction). One that ends overlapping, or bent more than ``REJECT`` degrees
     beyond the allowance, gets a new pose (``re_place(bad, points)``, in place: from its
     rest shape, rigid, where it overlaps the pack least) and is inserted again, up to
-    ``ROUNDS`` times; those left are ``run.unplaced``. Returns ``(every fiber inserted and at
-    rest, the most steps one took)``."""
+    ``ROUNDS`` times; those left overlapping are ``run.unplaced`` (one still bent beyond
+    stays, its excess reported). Returns ``(every fiber inserted and at rest, the most
+    steps one took)``."""
     p, x, n = run.params, run.x, len(run.radii)
     if not n:
         return True, 0
     kernel = _Kernel(run, eta, still, np.array([0.0, 1.0, 0.0]), 0.0, 0.0, False, False)
     out, state = kernel.parts(x, np.arange(n, dtype=np.int64), 0, None, progress)
     out, state = _again(run, kernel, out, state, _failed, re_place)
-    bad = _failed(state)
-    _keep(run, out, state, bad)
-    return bool(not bad.any() and (state[0] < p.drop_steps).all()), int(state[0].max())
+    _keep(run, out, state, state[1] > 0.0)
+    return bool(not _failed(state).any() and (state[0] < p.drop_steps).all()), int(state[0].max())
 
 
 def _again(run, kernel, out, state, failed, re_place):
@@ -103,7 +105,8 @@ def _again(run, kernel, out, state, failed, re_place):
 
 
 def _failed(state):
-    """The fibers an insertion left overlapping, or bent beyond the allowance by REJECT."""
+    """The fibers an insertion left overlapping, or bent beyond the allowance by more than
+    REJECT degrees."""
     return (state[1] > 0.0) | (state[4] > math.radians(REJECT))
 
 
