@@ -109,8 +109,11 @@ def flex_drop(points, offsets, order, radii, gap, extra, margins, values, origin
               seg_len, k_bend, k_twist, allowance, up, weight, eta, still, beta, friction, flat,
               most, lo, cell, dims, first=0, last=None, state=None, fall=True):  # fmt: skip
     """The lay-down (``drop_kernels.cpp``): the fibers of ``points (V, 3)`` dropped one at a
-    time in ``order`` onto the wall and those dropped before them: each rises along ``up``
-    as far as the wall lets it, falls rigid until it would touch the wall or the pile, then
+    time in ``order`` onto the wall and those dropped before them: each (with ``flat``
+    first turned about its centroid so that its ends lie level, and moved up or across
+    until it fits inside, where it does) rises along ``up`` out of the pile to the first
+    place clear of it (where the wall stops it first it finds no room: a depth > 0), falls
+    rigid until it would touch the wall or the pile, then
     bends over what it met by heavy-ball steps (``eta[f]``, ``beta``) of its elastic energy
     against ``rest`` and gravity (``weight`` over the radius, a vertex), each followed by
     rounds of projections (bends within ``rest +- allowance``, radians; lengths
