@@ -12,8 +12,9 @@ up and bend over the ones below. The energy is in units where an overlap of one 
 radius costs 1: ``stiffness`` is what bending a joint by one radian costs.
 
 Under gravity the fibers are by default laid down one at a time (``FlexParams.drop``,
-``lay_down.py``): each falls onto the pile of those before it, which
-holds still, and bends over it. Otherwise every step is Jacobi (each fiber moves against a
+``lay_down.py``): each falls onto the pile of those before it, which holds still, and
+bends over it; with contacts and no gravity they are inserted one at a time into the still
+pack (``FlexParams.insert``). Otherwise every step is Jacobi (each fiber moves against a
 snapshot of the others). Either way the same seed gives the same bytes on any thread count.
 """
 
