@@ -341,8 +341,7 @@ bool lay_flat(double* y, int64_t n, const double* U, const double* mid, double r
     for (int64_t i = 0; i < n; ++i) axpy(1.0 / double(n), y + 3 * i, c);
     sub3(mid, c, d);
     axpy(-dot3(d, U), U, d);
-    const double far = std::min(std::sqrt(dot3(d, d)), most);
-    const double dn = std::sqrt(dot3(d, d));
+    const double dn = std::sqrt(dot3(d, d)), far = std::min(dn, most);
     double moved = 0.0;
     while (true) {
         if (rise_to_fit(y, n, U, r, most, sdf, margin, r)) return true;
@@ -455,9 +454,10 @@ struct Drop {
             // The pairs near: gathered within PAIR_MARGIN r, again once a vertex has moved
             // (PAIR_MARGIN - ROUND_MARGIN) r since, so that none that the rounds could bring
             // within ROUND_MARGIN r of touching is missed.
-            if (nb.stale(yn.data(), n) || step == 1 ||
+            const bool stale = nb.stale(yn.data(), n);
+            if (stale || step == 1 ||
                 drift(yn.data(), at.data(), n) > (PAIR_MARGIN - ROUND_MARGIN) * r) {
-                if (nb.stale(yn.data(), n)) nb.make(pile, yn.data(), n, q);
+                if (stale) nb.make(pile, yn.data(), n, q);
                 gather(yn.data(), n, nb, pile, rad, r, clear, PAIR_MARGIN * r, act);
                 at = yn;
             }

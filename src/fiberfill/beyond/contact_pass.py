@@ -21,6 +21,7 @@ from .orientation import Kept
 __all__ = [
     "Pass",
     "SHED_ROUNDS",
+    "hash_cells",
     "largest_free_set",
     "re_place",
     "relax",
@@ -42,11 +43,7 @@ class _Hash:
         # At most about two cells a segment: emptier cells cost more to build and clear
         # than they save in a query.
         n_seg = int(offsets[-1]) - (len(offsets) - 1)
-        most = min(_MAX_CELLS, max(4096, 2 * n_seg))
-        dims = np.floor((hi - lo) / cell).astype(np.int64) + 1
-        while int(np.prod(dims)) > most:
-            cell *= 1.25
-            dims = np.floor((hi - lo) / cell).astype(np.int64) + 1
+        cell, dims = hash_cells(lo, hi, cell, min(_MAX_CELLS, max(4096, 2 * n_seg)))
         self.lo, self.cell, self.dims, self.pad = lo, float(cell), dims, pad
         self.start, self.seg, self.fib, self.dat = _ck.segment_hash(
             mids, offsets, pad, lo, self.cell, dims
@@ -56,6 +53,16 @@ class _Hash:
         """The hash as the kernels take it: ``start, seg, fib, dat, lo, cell, dims, pad``."""
         return (self.start, self.seg, self.fib, self.dat, self.lo, self.cell, self.dims,
                 self.pad)  # fmt: skip
+
+
+def hash_cells(lo, hi, cell, most):
+    """``(cell, dims (3,))``: cells of at least ``cell`` over the box ``lo``..``hi``, grown by
+    a quarter at a time until there are at most ``most``."""
+    dims = np.floor((hi - lo) / cell).astype(np.int64) + 1
+    while int(np.prod(dims)) > most:
+        cell *= 1.25
+        dims = np.floor((hi - lo) / cell).astype(np.int64) + 1
+    return cell, dims
 
 
 def _priorities(fibers, round_):

@@ -299,16 +299,16 @@ def relax(points, counts, radii, grid, margins, params: FlexParams, *, contacts=
     if len(radii) and radii.min() <= 0:
         raise FiberfillError("--flex needs fibers of radius > 0 (they touch by their radii)")
     run = _Relaxation(points, counts, radii, grid, margins, params, contacts, gap)
-    # The lay-down and the insertion: the contacts are projections, so no contact stiffness
-    # shortens the step.
-    eta = _steps(radii, run.seg_len, run.kb, run.kt, 0.0)
     one_by_one = _one_by_one(params, contacts, re_place)
-    if one_by_one == "drop":
-        converged, steps = lay_down(run, eta, _still(run.tol, eta, radii, params, params.up),
-                                    progress, re_place)  # fmt: skip
-    elif one_by_one == "insert":
-        converged, steps = insert(run, eta, _still(run.tol, eta, radii, params, None),
-                                  re_place, progress)  # fmt: skip
+    if one_by_one:
+        # Laid down or inserted: the contacts are projections, so no contact stiffness
+        # shortens the step.
+        eta = _steps(radii, run.seg_len, run.kb, run.kt, 0.0)
+        still = _still(run.tol, eta, radii, params, params.up)
+        if one_by_one == "drop":
+            converged, steps = lay_down(run, eta, still, progress, re_place)
+        else:
+            converged, steps = insert(run, eta, still, re_place, progress)
     else:
         converged, steps = run.steps(params.iterations, params.up, progress)
     if params.up is not None and not one_by_one and run.depth.max(initial=0.0) > 0:

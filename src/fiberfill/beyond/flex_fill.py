@@ -29,9 +29,11 @@ def flex_fibers(fibers, grid, params, margins, contacts, gap, fit_params, rng, b
     the fibers kept."""
     from ..fit import fit
 
-    again = _re_placer(fibers, grid, margins, gap, fit_params, rng, bounds, density)
+    again = None
+    if contacts:
+        again = _re_placer(fibers, grid, margins, gap, fit_params, rng, bounds, density)
     r = relax(fibers.points, fibers.counts, fibers.radii, grid, margins, params,
-              contacts=contacts, gap=gap, re_place=again if contacts else None,
+              contacts=contacts, gap=gap, re_place=again,
               progress=None if progress is None else (lambda f: progress("flex", f)))  # fmt: skip
     points, counts = r.points, fibers.counts
     offsets = fiber_offsets(counts)
@@ -41,14 +43,14 @@ def flex_fibers(fibers, grid, params, margins, contacts, gap, fit_params, rng, b
     one_by_one = _one_by_one(params, contacts, again)
     if one_by_one and fit_params.misfit != "keep":
         keep = ~out & ~r.unplaced & ~r.reverted_fibers
-        r.dropped = int((~keep).sum())
-        if r.dropped and one_by_one == "drop":
+        dropped = int((~keep).sum())
+        if dropped and one_by_one == "drop":
             log.warning("settle: %d of %d fibers found no room in the pile and were dropped "
                         "(it reached the top of the shape, or they were squeezed in); ask for "
-                        "fewer to keep them all", r.dropped, len(counts))  # fmt: skip
-        elif r.dropped:
+                        "fewer to keep them all", dropped, len(counts))  # fmt: skip
+        elif dropped:
             log.warning("flex: %d of %d fibers found no room in the pack after %d new poses "
-                        "each and were dropped; ask for less to keep them all", r.dropped,
+                        "each and were dropped; ask for less to keep them all", dropped,
                         len(counts), ROUNDS)  # fmt: skip
     elif out.any() and fit_params.misfit == "drop":
         keep = ~out
@@ -58,8 +60,7 @@ def flex_fibers(fibers, grid, params, margins, contacts, gap, fit_params, rng, b
         fitted = fit(points[rows], counts[bad], fibers.lengths[bad], grid, fit_params, rng=rng,
                      margins=margins[bad], bounds=bounds, density=density)  # fmt: skip
         points[rows] = fitted.points
-    if fit_params.misfit == "drop":
-        r.dropped = int((~keep).sum())
+    r.dropped = int((~keep).sum())
     log.info("flex: %d of %d fibers still stick out (%s)", int(out.sum()), len(counts),
              fit_params.misfit)  # fmt: skip
     return r, keep, points[np.repeat(keep, counts)]

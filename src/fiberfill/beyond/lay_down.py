@@ -22,6 +22,7 @@ import numpy as np
 
 from ..aggregate import vertex_ranges
 from ..kernels import flex as _fk
+from .contact_pass import hash_cells
 
 __all__ = ["lay_down", "insert", "ROUNDS", "REJECT"]
 
@@ -124,15 +125,11 @@ class _Kernel:
     def __init__(self, run, eta, still, up, weight, friction, flat, fall):
         self.run, self.eta, self.still, self.up = run, eta, still, up
         self.weight, self.friction, self.flat, self.fall = weight, friction, flat, fall
-        radii, grid = run.radii, run.grid
-        self.lo = np.asarray(grid.origin, np.float64)
-        hi = self.lo + (np.asarray(grid.values.shape) - 1) * float(grid.h)
+        radii = run.radii
+        lo, hi = run.grid.bounds
+        self.lo = np.asarray(lo, np.float64)
         cell = float(2 * radii.max() + run.seg_len.max() + run.gap + run.extra + radii.max())
-        dims = np.floor((hi - self.lo) / cell).astype(np.int64) + 1
-        while int(np.prod(dims)) > _CELLS:
-            cell *= 1.25
-            dims = np.floor((hi - self.lo) / cell).astype(np.int64) + 1
-        self.cell, self.dims = cell, dims
+        self.cell, self.dims = hash_cells(self.lo, hi, cell, _CELLS)
 
     def parts(self, points, order, first, state, progress):
         """Lay down ``order[first:]`` onto ``order[:first]`` (``state``: the call's that
